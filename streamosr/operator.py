@@ -41,7 +41,9 @@ class Operator:
     """Base class of every pipeline step.
 
     Subclasses set ``name`` (the registry name), ``params`` (settings) and
-    implement :meth:`process`. Override :meth:`process_batch` for a vectorised
+    implement :meth:`process`. Settings are checked from ``params`` and then by
+    :meth:`validate` (cross-setting checks, nothing else); :meth:`setup` builds
+    the runtime state. Override :meth:`process_batch` for a vectorised
     path, :meth:`flush` to emit pending results at end of stream, and
     :meth:`snapshot` / :meth:`restore` when the operator holds state.
     """
@@ -67,10 +69,15 @@ class Operator:
                     value = type(value)(value)
             setattr(self, key, value)
         self.validate()
+        self.setup()
 
     # -- configuration -----------------------------------------------------
     def validate(self) -> None:
-        """Cross-setting checks; raise :class:`ConfigError`. Default: nothing."""
+        """Cross-setting checks only (no state): raise :class:`ConfigError`. Default: nothing."""
+
+    def setup(self) -> None:
+        """Allocate the runtime state from the validated settings (called once, after
+        :meth:`validate`; :meth:`restore` may then replace it). Default: nothing."""
 
     def get_params(self) -> dict[str, Any]:
         """The settings as given (after validation), by name."""
