@@ -44,7 +44,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy.special import softmax
 
 from streamosr_haptics.operators.recognition.regression import ClusterRegression
 
@@ -180,7 +179,8 @@ class OnlineClusterer:
         _, d = self._nearest(np.asarray(x, float))
         if not len(d):
             return {}
-        p = softmax(-0.5 * d)
+        p = np.exp(-0.5 * (d - d.min()))  # softmax(-d / 2) (scipy's costs 15 us per call here)
+        p /= p.sum()
         return {c.id: float(pi) for c, pi in zip(self.clusters_, p)}
 
     def predict_one(self, x: np.ndarray) -> int:

@@ -124,28 +124,16 @@ class Promotion:
                 "indices": list(self.indices)}
 
 
-def _promote_parts(gate: Any, classifier: Any, clusterer: Any, cluster: int, name: str,
-                   samples: np.ndarray | None = None) -> tuple[np.ndarray, bool, float, float]:
-    """Clusterer, then gate and classifier; the samples, whether the class is new, tau before/after."""
-    real = clusterer.real_points(cluster)
-    if samples is not None and (samples.shape != real.shape or not np.array_equal(samples, real)):
-        raise ValueError(f"label command for cluster {cluster}: its samples ({samples.shape[0]}) are "
-                         f"not the clusterer's ({real.shape[0]}): the command was resolved against "
-                         "another state")
-    new_class = name not in set(gate.classes_.tolist())
-    before = float(gate.tau_nov_)
-    Z = clusterer.promote(cluster, name)
-    gate.promote(Z, name)
-    classifier.promote(Z, name)
-    return Z, new_class, before, float(gate.tau_nov_)
-
-
 def promote(recogniser: Any, cluster: int, name: str) -> Promotion:
-    """Promote cluster ``cluster`` of an :class:`OpenSetRecogniser` (ours: gate, classifier,
-    clusterer with ``promote``) to known class ``name``."""
-    Z, new, before, after = _promote_parts(recogniser.gate, recogniser.classifier,
-                                           recogniser.clusterer, int(cluster), str(name))
-    return Promotion(int(cluster), str(name), len(Z), new, before, after)
+    """Promote cluster ``cluster`` of an :class:`OpenSetRecogniser` to known class ``name``.
+
+    The command is resolved and passed through the recogniser's steps as the stream
+    would pass it (:func:`apply_label`); steps with plugged models cannot promote.
+    """
+    out = apply_label(recogniser.steps, LabelCommand(int(cluster), str(name)))
+    e = next(m.payload for m in out if m.topic == PROMOTED_TOPIC)
+    return Promotion(int(e["cluster"]), str(e["name"]), int(e["n"]), bool(e["new_class"]),
+                     float(e["tau_nov_before"]), float(e["tau_nov_after"]), tuple(e["indices"]))
 
 
 @dataclass(frozen=True)

@@ -23,18 +23,12 @@ keeps removed samples, each as its own cluster; ``ari_before_removal`` is the
 online value after the last sample; ``ari_truly_novel`` covers truly novel
 routed samples only (outliers excluded).
 
->>> import numpy as np
->>> labels = np.repeat([f"o{i}" for i in range(5)], 8)
->>> s = next(splits(labels, repetitions=1, known_classes=3, seed=0))
->>> len(s.known), len(s.train), len(s.test)
-(3, 18, 22)
->>> sorted(set(labels[s.train])) == sorted(s.known)
-True
+The splits are :mod:`~streamosr_haptics.operators.recognition.splits`'s (re-exported here).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -45,7 +39,13 @@ from streamosr_haptics.operators.recognition.ari import RecognitionMonitor
 from streamosr_haptics.operators.recognition.features_io import FeatureTable
 from streamosr_haptics.operators.recognition.promotion import AutoPromotion, promote
 from streamosr_haptics.operators.recognition.recogniser import OpenSetRecogniser
-from streamosr_haptics.operators.recognition.scaling import FeatureScaler
+from streamosr_haptics.operators.recognition.splits import (
+    Split,
+    prepare_table,
+    split_at,
+    split_seed,
+    splits,
+)
 
 __all__ = [
     "METRICS",
@@ -66,83 +66,6 @@ METRICS: tuple[str, ...] = (
     "classifier_accuracy", "ari", "ari_outliers_as_singletons", "ari_before_removal",
     "ari_truly_novel", "n_clusters", "n_novel_classes", "outliers_removed", "n_routed", "tau_nov",
 )
-
-
-def split_seed(seed: int, repetition: int) -> int:
-    """The integer seed of repetition ``repetition`` (also seeds the recogniser)."""
-    return int(np.random.SeedSequence([int(seed), int(repetition)]).generate_state(1)[0])
-
-
-@dataclass(frozen=True)
-class Split:
-    """One repetition: which classes are known, which rows train, which rows stream (in order)."""
-
-    repetition: int
-    seed: int
-    known: tuple[str, ...]
-    train: np.ndarray
-    test: np.ndarray
-
-
-def splits(
-    labels: np.ndarray,
-    *,
-    repetitions: int = 25,
-    known_classes: int = 12,
-    seed: int = 0,
-    train_fraction: float = 0.75,
-) -> Iterator[Split]:
-    """Yield the protocol's splits over rows with these ``labels``.
-
-    Indices refer to positions in ``labels``; pass the valid rows only.
-    """
-    labels = np.asarray(labels).astype(str)
-    classes = np.unique(labels)
-    if repetitions < 1:
-        raise ValueError(f"repetitions must be >= 1; got {repetitions}")
-    if not 1 <= known_classes <= len(classes):
-        raise ValueError(f"known_classes must be in [1, {len(classes)}] (the table has "
-                         f"{len(classes)} object classes); got {known_classes}")
-    if not 0.0 < train_fraction < 1.0:
-        raise ValueError(f"train_fraction must be in (0, 1); got {train_fraction}")
-    for r in range(repetitions):
-        yield _make_split(labels, classes, r, seed, known_classes, train_fraction)
-
-
-def split_at(
-    labels: np.ndarray,
-    *,
-    repetition: int = 0,
-    known_classes: int = 12,
-    seed: int = 0,
-    train_fraction: float = 0.75,
-) -> Split:
-    """Repetition ``repetition`` of :func:`splits` alone (the same split)."""
-    if repetition < 0:
-        raise ValueError(f"repetition must be >= 0; got {repetition}")
-    labels = np.asarray(labels).astype(str)
-    return _make_split(labels, np.unique(labels), repetition, seed, known_classes, train_fraction)
-
-
-def _make_split(labels: np.ndarray, classes: np.ndarray, r: int, seed: int, known_classes: int,
-                train_fraction: float) -> Split:
-    if not 1 <= known_classes <= len(classes):
-        raise ValueError(f"known_classes must be in [1, {len(classes)}] (the table has "
-                         f"{len(classes)} object classes); got {known_classes}")
-    s = split_seed(seed, r)
-    rng = np.random.default_rng(s)
-    known = tuple(sorted(rng.choice(classes, size=known_classes, replace=False).tolist()))
-    train, test = [], []
-    for c in known:
-        rows = np.flatnonzero(labels == c)
-        rows = rows[rng.permutation(len(rows))]
-        n_train = int(np.clip(round(train_fraction * len(rows)), 1, max(1, len(rows) - 1)))
-        train.extend(rows[:n_train].tolist())
-        test.extend(rows[n_train:].tolist())
-    test.extend(np.flatnonzero(~np.isin(labels, known)).tolist())
-    test_arr = np.array(test, dtype=int)
-    test_arr = test_arr[rng.permutation(len(test_arr))]
-    return Split(r, s, known, np.array(sorted(train), dtype=int), test_arr)
 
 
 @dataclass
@@ -268,14 +191,6 @@ def _promotions_now(rec: Any, cluster: int, k: int, split: Split, labels: np.nda
         out.append({"after": k, **p.to_json(), "majority": str(names[np.argmax(counts)]),
                     "purity": float(counts.max() / len(t))})
     return out
-
-
-def prepare_table(table: FeatureTable, log_columns: tuple[str, ...] = ("stiffness", "viscosity")
-                  ) -> FeatureTable:
-    """Flag rows the scaler cannot use (non-positive where a log is taken)."""
-    usable = FeatureScaler(log_columns=log_columns).usable(table.X)
-    cols = " or ".join(log_columns) if log_columns else "a property"
-    return table.flag(~usable, f"{cols} <= 0 (cannot be log-scaled)")
 
 
 def summarise(per_rep: list[dict[str, float]]) -> dict[str, dict[str, Any]]:

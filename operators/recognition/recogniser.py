@@ -1,19 +1,27 @@
-"""The open-set recogniser: scaler -> novelty gate -> classifier | online clusterer.
+"""The open-set recogniser as one object: the recogniser's operators chained in-process.
 
-:class:`OpenSetRecogniser` composes the parts; each part is pluggable (the
-baselines of ``streamosr experiment`` drop theirs into the same slots):
+:class:`OpenSetRecogniser` is not a second implementation: it builds the
+pipeline's own steps (``novelty-gate`` -> ``nb-classifier`` | ``online-clusterer``,
+:mod:`~streamosr_haptics.operators.recognition.operators`) and passes each sample
+through them exactly as the runner does in ``pipelines/replay.toml`` and in a live
+worker. So the paper's evaluation protocol (:func:`~streamosr_haptics.operators.recognition.protocol.run_stream`,
+``streamosr evaluate`` / ``experiment``), streaming replay and live make their
+decisions with the same code.
 
-- ``gate``: ``fit(Z, y)``, ``is_known(Z) -> bool array``; ``score_samples(Z)``
-  if it has a score (else NaN is reported);
+Each decision model is pluggable (the baselines of ``streamosr experiment`` drop
+theirs in; see the steps' ``use_model``):
+
+- ``gate``: ``fit(Z, y)``, ``decide(Z) -> (known, score)`` or ``is_known(Z)``
+  (with ``score_samples(Z)`` if it has a score, else NaN is reported);
 - ``classifier``: ``fit(Z, y)``, ``predict(Z) -> labels``;
 - ``clusterer``: ``fit(Z, y)`` (may ignore its arguments), ``learn_one(z) -> int``
   cluster id, optionally ``remove_outliers() -> positions`` (positions among the
   samples it was given, in order; those samples become outliers).
 
-``Z`` are features after the :class:`~streamosr_haptics.operators.recognition.scaling.FeatureScaler`
-(log stiffness/viscosity, standardised with training statistics); ``scaler=None``
-keeps the default scaler, pass ``FeatureScaler(log_columns=())`` for plain
-standardisation.
+``Z`` are features after the gate step's
+:class:`~streamosr_haptics.operators.recognition.scaling.FeatureScaler` (log
+stiffness/viscosity, standardised with training statistics); ``log_columns=()``
+gives plain standardisation.
 
 >>> import numpy as np
 >>> rng = np.random.default_rng(0)
@@ -34,16 +42,14 @@ from typing import Any
 
 import numpy as np
 
-from streamosr_haptics.operators.recognition.clusterer import OnlineClusterer
-from streamosr_haptics.operators.recognition.gate import NaiveBayesClassifier, NoveltyGate
+from streamosr.message import Message
+from streamosr_haptics.operators.messages import PROPERTIES, FeatureRow
+from streamosr_haptics.operators.recognition.decide_ops import ClassifierOperator, ClustererOperator
+from streamosr_haptics.operators.recognition.gate_op import GateOperator
+from streamosr_haptics.operators.recognition.rows import RT, RecognitionRow, novel_label
 from streamosr_haptics.operators.recognition.scaling import FeatureScaler
 
 __all__ = ["OpenSetRecogniser", "Step", "novel_label"]
-
-
-def novel_label(cluster: int) -> str:
-    """The label of novel cluster ``cluster`` (``"novel-<id>"``; -1 is ``"outlier"``)."""
-    return "outlier" if cluster < 0 else f"novel-{cluster}"
 
 
 @dataclass(frozen=True)
@@ -56,20 +62,34 @@ class Step:
     cluster: int = -1
 
 
+def _plain(settings: dict[str, Any] | None) -> dict[str, Any]:
+    """Settings with numpy scalars as Python values (the steps' Param checks want plain types)."""
+    return {k: (v.item() if isinstance(v, np.generic) else v) for k, v in (settings or {}).items()}
+
+
+def _row(x: np.ndarray, label: str = "") -> FeatureRow:
+    return FeatureRow("", label, 0, *(float(v) for v in x))
+
+
+def _drop(_: Message) -> None:
+    pass
+
+
 class OpenSetRecogniser:
-    """Gate, classify known samples, cluster novel ones online.
+    """Gate, classify known samples, cluster novel ones online (the pipeline's steps, in-process).
 
     Parameters
     ----------
-    gate, classifier, clusterer, scaler :
-        The parts (see module docstring); ``None`` builds ours with ``seed`` and
-        the keyword settings below.
+    gate, classifier, clusterer :
+        Decision models to plug into the steps (see module docstring); ``None``
+        keeps the step's own (:class:`NoveltyGate`, :class:`NaiveBayesClassifier`,
+        :class:`OnlineClusterer`).
     seed : int
-        Seeds the default gate's folds and the default clusterer's generator.
+        Seeds the gate's calibration folds and the clusterer's generated points.
     gate_settings, clusterer_settings : dict
-        Keyword arguments of the default :class:`NoveltyGate` / :class:`OnlineClusterer`.
+        Settings of the ``novelty-gate`` / ``online-clusterer`` steps (their Param tables).
     log_columns : tuple of str
-        Properties the default scaler log-transforms.
+        Properties the scaler log-transforms.
     """
 
     def __init__(
@@ -78,57 +98,96 @@ class OpenSetRecogniser:
         gate: Any = None,
         classifier: Any = None,
         clusterer: Any = None,
-        scaler: Any = None,
         seed: int = 0,
         gate_settings: dict[str, Any] | None = None,
         clusterer_settings: dict[str, Any] | None = None,
         log_columns: tuple[str, ...] = ("stiffness", "viscosity"),
     ):
-        self.seed = seed
-        self.gate = gate if gate is not None else NoveltyGate(seed=seed, **(gate_settings or {}))
-        self.classifier = classifier if classifier is not None else NaiveBayesClassifier(
-            var_smoothing=getattr(self.gate, "var_smoothing", 1e-9))
-        self.clusterer = clusterer if clusterer is not None else OnlineClusterer(
-            seed=seed, **(clusterer_settings or {}))
-        self.scaler = scaler if scaler is not None else FeatureScaler(log_columns=log_columns)
+        self.seed = int(seed)
+        self._parts = (gate, classifier, clusterer)
+        self._gate_settings = {"seed": self.seed, **_plain(gate_settings),
+                               "log_columns": list(log_columns)}
+        self._clusterer_settings = {"seed": self.seed, **_plain(clusterer_settings),
+                                    "log_columns": list(log_columns)}
+        self._build()
 
+    def _build(self) -> None:
+        gate, classifier, clusterer = self._parts
+        g = GateOperator.build("novelty-gate", self._gate_settings)
+        smoothing = getattr(gate, "var_smoothing", None) if gate is not None \
+            else self._gate_settings.get("var_smoothing")
+        c = ClassifierOperator.build("nb-classifier", {
+            "var_smoothing": float(smoothing) if isinstance(smoothing, (int, float)) else 1e-9,
+            "log_columns": self._gate_settings["log_columns"]})
+        k = ClustererOperator.build("online-clusterer", self._clusterer_settings)
+        if gate is not None:
+            g.use_model(gate)
+        if classifier is not None:
+            c.use_model(classifier)
+        if clusterer is not None:
+            k.use_model(clusterer)
+        #: the steps, by role (``promotion.apply_label`` takes this dict)
+        self.steps: dict[str, Any] = {"gate": g, "classifier": c, "clusterer": k}
+        self.n_seen_ = 0
+
+    # -- the parts, as the experiments inspect them ----------------------------------------
+    @property
+    def gate(self) -> Any:
+        return self.steps["gate"].model
+
+    @property
+    def classifier(self) -> Any:
+        return self.steps["classifier"].model
+
+    @property
+    def clusterer(self) -> Any:
+        return self.steps["clusterer"].model
+
+    @property
+    def scaler(self) -> FeatureScaler:
+        return self.steps["gate"].scaler
+
+    @property
+    def routed_(self) -> list[int]:
+        """Stream positions sent to the clusterer, in order."""
+        return self.steps["clusterer"].indices
+
+    # -- fit and decide ------------------------------------------------------------------
     def fit(self, X: np.ndarray, y: np.ndarray) -> OpenSetRecogniser:
         """Fit scaler, gate, classifier and the clusterer's regression on known-class rows."""
         X = np.asarray(X, float)
         y = np.asarray(y).astype(str)
-        self.scaler.fit(X)
-        Z = self.scaler.transform(X)
-        self.gate.fit(Z, y)
-        self.classifier.fit(Z, y)
-        self.clusterer.fit(Z, y)
-        self.n_seen_ = 0
-        self.routed_: list[int] = []  # stream positions sent to the clusterer
+        if X.ndim != 2 or X.shape[1] != len(PROPERTIES) or len(y) != len(X):
+            raise ValueError(f"fit needs X of shape (n, {len(PROPERTIES)}) ({', '.join(PROPERTIES)}) "
+                             f"and one label per row; got X {X.shape}, y {y.shape}")
+        self._build()
+        g, c, k = self.steps["gate"], self.steps["classifier"], self.steps["clusterer"]
+        for i, (x, label) in enumerate(zip(X, y)):
+            g.process(Message(RT["train"], i, RecognitionRow(i, "train", _row(x, str(label)))), _drop)
+        scaled: list[Message] = []
+        g.fit(scaled.append)
+        for m in scaled:
+            c.process(m, _drop)
+            k.process(m, _drop)
+        c.fit()
+        k.fit()
+        self._t = len(X)
         return self
-
-    def decide_known(self, z: np.ndarray) -> tuple[bool, float]:
-        """Gate verdict and score for one scaled sample (no state change)."""
-        if hasattr(self.gate, "decide"):
-            known, score = self.gate.decide(z[None])
-            return bool(known[0]), float(score[0])
-        known = bool(self.gate.is_known(z[None])[0])
-        score = float(self.gate.score_samples(z[None])[0]) if hasattr(self.gate, "score_samples") \
-            else float("nan")
-        return known, score
 
     def learn_one(self, x: np.ndarray) -> Step:
         """Decide one raw sample; novel samples update the clusterer."""
-        z = self.scaler.transform(np.asarray(x, float))
-        known, score = self.decide_known(z)
         pos = self.n_seen_
         self.n_seen_ += 1
-        if known:
-            return Step(True, str(self.classifier.predict(z[None])[0]), score)
-        cluster = int(self.clusterer.learn_one(z))
-        self.routed_.append(pos)
-        return Step(False, novel_label(cluster), score, cluster)
+        self._t += 1
+        routed: list[Message] = []
+        msg = Message(RT["test"], self._t, RecognitionRow(pos, "test", _row(np.asarray(x, float))))
+        self.steps["gate"].process(msg, routed.append)
+        (m,) = routed
+        out: list[Message] = []
+        self.steps["classifier" if m.topic == RT["known"] else "clusterer"].process(m, out.append)
+        d = out[0].payload
+        return Step(bool(d.known), str(d.label), float(d.score), int(d.cluster))
 
     def finish(self) -> list[int]:
         """End of stream: remove outlier clusters; return the stream positions removed."""
-        if not hasattr(self.clusterer, "remove_outliers"):
-            return []
-        return sorted(self.routed_[i] for i in self.clusterer.remove_outliers())
+        return sorted(self.steps["clusterer"].remove_outliers())

@@ -29,15 +29,11 @@ CASES: dict[str, Callable[[Path], Case]] = {}
 #: sources are checked by their own tests (files, sockets); the contract checks the rest
 SOURCE_CASES: dict[str, Callable[[Path], Case]] = {}
 
-# the recogniser's cases live with its tests (issue 5)
-from tests.recognition.contract_cases import CASES as _RECOGNITION_CASES  # noqa: E402
 
 
 def _case(make: Callable[[Path], dict[str, Any]]) -> Callable[[Path], Case]:
     return lambda tmp: Case(**make(tmp))
 
-
-CASES.update({n: _case(f) for n, f in _RECOGNITION_CASES.items()})
 
 # the MCAP area's cases (sensor-decoder, mcap-sink) live with its tests (issue 3)
 from tests.mcap.cases import MCAP_CASES  # noqa: E402

@@ -152,3 +152,36 @@ def test_bench_quick_reports_ratios():
     assert {"ari_growth_ratio", "ari_speedup_vs_sklearn", "decision_us_p50",
             "decision_vs_sklearn_nb_predict"} <= set(r)
     assert all(v > 0 for v in r.values())
+
+
+def test_the_recogniser_is_the_pipeline_steps():
+    """One implementation: OpenSetRecogniser drives the registered steps of the replay pipeline."""
+    from streamosr.registry import resolve
+
+    rec = OpenSetRecogniser(seed=0)
+    for role, name in (("gate", "novelty-gate"), ("classifier", "nb-classifier"),
+                       ("clusterer", "online-clusterer")):
+        assert type(rec.steps[role]) is resolve(name)
+    s = split_at(T.labels, repetition=0, known_classes=7, seed=0)
+    r = run_stream(T.X, T.labels, s, rec)
+    # the clusterer step saw exactly the rows the gate called novel, in stream order
+    assert rec.routed_ == np.flatnonzero(~r.known).tolist()
+
+
+def test_plugged_models_cannot_snapshot_or_promote():
+    from streamosr_haptics.operators.recognition.promotion import promote
+
+    s = split_at(T.labels, repetition=0, known_classes=7, seed=0)
+    rec = OpenSetRecogniser(gate=_AllNovel(), clusterer=_OneCluster())
+    run_stream(T.X, T.labels, s, rec)
+    with pytest.raises(TypeError, match="plugged _AllNovel"):
+        rec.steps["gate"].snapshot()
+    with pytest.raises(TypeError, match="plugged _OneCluster"):
+        promote(rec, 0, "mug")
+    with pytest.raises(ValueError, match="use_model\\(\\) after fitting"):
+        rec.steps["gate"].use_model(_AllNovel())
+
+
+def test_fit_names_the_expected_shape():
+    with pytest.raises(ValueError, match=r"X of shape \(n, 4\)"):
+        OpenSetRecogniser().fit(np.zeros((3, 2)), ["a", "b", "c"])
