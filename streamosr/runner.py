@@ -29,115 +29,35 @@ How a run ends decides what happens to pending work:
   their files stay ``PATH.partial`` too.
 
 Per-step counters (messages in and out, errors, time spent) are in
-:attr:`RunResult.stats`; where the run stopped in :attr:`RunResult.messages_read`
-and :attr:`RunResult.last_log_time`.
+:attr:`RunResult.stats` (:mod:`streamosr.result`); where the run stopped in
+:attr:`RunResult.messages_read` and :attr:`RunResult.last_log_time`. Pulling the
+sources is :mod:`streamosr.feeds`.
+
+(Why this module is over 400 lines: it is one class, whose push API, step
+execution with its error policies, flush and stop rules share the run's state;
+split further, that state would have to become public.)
 """
 
 from __future__ import annotations
 
 import copy
 import heapq
-import queue
 import signal
 import threading
 import time
-from collections import Counter
-from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
-from itertools import chain
+from collections.abc import Callable
 from typing import Any
 
 from streamosr.errors import StepError
+from streamosr.feeds import live_chunks, replay_chunks
 from streamosr.message import DEAD_LETTER_TOPIC, DeadLetter, Message
 from streamosr.operator import Operator, Sink, Source
 from streamosr.pipeline import DEAD_LETTER, BuiltPipeline
+from streamosr.result import RunResult, StepStats
 
 __all__ = ["Runner", "RunResult", "StepStats"]
 
 _perf = time.perf_counter_ns
-
-
-@dataclass
-class StepStats:
-    """Counters of one step."""
-
-    operator: str
-    messages_in: int = 0
-    messages_out: int = 0
-    errors: int = 0
-    time_ns: int = 0
-    error_reasons: Counter = field(default_factory=Counter)
-
-    def to_json(self) -> dict[str, Any]:
-        return {
-            "operator": self.operator,
-            "messages_in": self.messages_in,
-            "messages_out": self.messages_out,
-            "errors": self.errors,
-            "time_s": self.time_ns / 1e9,
-            "error_reasons": dict(self.error_reasons.most_common(20)),
-        }
-
-
-@dataclass
-class RunResult:
-    """What a run did: counters, dead letters, how it ended."""
-
-    pipeline: str
-    stats: dict[str, StepStats]
-    operator_stats: dict[str, dict[str, Any]]
-    dead_letters: list[DeadLetter]
-    dead_letter_count: int
-    stopped: str  # "end", "signal", "error", "limit"
-    wall_s: float
-    dropped_chunks: int = 0
-    dropped_messages: int = 0
-    error: str | None = None
-    signal: int | None = None  # the signal number when stopped by SIGINT / SIGTERM
-    messages_read: int = 0  # source messages read
-    last_log_time: int | None = None  # log time of the last source message read
-
-    @property
-    def complete(self) -> bool:
-        """Whether the run reached the end of its input (or its message limit)."""
-        return self.stopped in ("end", "limit")
-
-    def to_json(self) -> dict[str, Any]:
-        return {
-            "pipeline": self.pipeline,
-            "stopped": self.stopped,
-            "signal": signal.Signals(self.signal).name if self.signal else None,
-            "messages_read": self.messages_read,
-            "last_log_time": self.last_log_time,
-            "error": self.error,
-            "wall_s": self.wall_s,
-            "dropped_chunks": self.dropped_chunks,
-            "dropped_messages": self.dropped_messages,
-            "dead_letters": self.dead_letter_count,
-            "dead_letter_samples": [d.to_json() for d in self.dead_letters[:20]],
-            "steps": {
-                k: {**v.to_json(), **({"operator_stats": self.operator_stats[k]} if self.operator_stats.get(k) else {})}
-                for k, v in self.stats.items()
-            },
-        }
-
-    def format_table(self) -> str:
-        """Per-step counters as a plain-text table."""
-        rows = [("step", "operator", "in", "out", "errors", "time s")]
-        for k, v in self.stats.items():
-            rows.append((k, v.operator, str(v.messages_in), str(v.messages_out), str(v.errors), f"{v.time_ns / 1e9:.3f}"))
-        widths = [max(len(r[i]) for r in rows) for i in range(6)]
-        lines = ["  ".join(c.ljust(w) if i < 2 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths))) for r in rows]
-        lines.append(f"stopped: {self.stopped}; wall {self.wall_s:.3f} s; dead letters {self.dead_letter_count}")
-        if self.dropped_chunks:
-            lines.append(f"dropped by backpressure: {self.dropped_chunks} chunks, {self.dropped_messages} messages")
-        for k, extra in self.operator_stats.items():
-            if extra:
-                lines.append(f"{k}: " + ", ".join(f"{a}={b}" for a, b in extra.items()))
-        return "\n".join(lines)
-
-
-_END = object()
 
 
 class _Stop(Exception):
@@ -335,121 +255,6 @@ class Runner:
         return failures
 
     # -- sources --------------------------------------------------------------
-    def _replay_chunks(self, names: list[str]) -> Iterator[dict[str, list[Message]]]:
-        srcs = [self.p.operators[n] for n in names]
-        if len(srcs) == 1:
-            name = names[0]
-            for chunk in srcs[0].chunks():  # type: ignore[attr-defined]
-                if chunk:
-                    yield {name: chunk}
-            return
-        streams = [
-            ((m.log_time, k, m) for m in chain.from_iterable(s.chunks()))  # type: ignore[attr-defined]
-            for k, s in enumerate(srcs)
-        ]
-        merged = heapq.merge(*streams, key=lambda t: (t[0], t[1]))
-        size = self.chunk_size
-        while True:
-            group: dict[str, list[Message]] = {}
-            n = 0
-            for _, k, m in merged:
-                group.setdefault(names[k], []).append(m)
-                n += 1
-                if n >= size:
-                    break
-            if not n:
-                return
-            yield group
-
-    def _live_chunks(self, names: list[str]) -> Iterator[dict[str, list[Message]]]:
-        q: queue.Queue = queue.Queue(maxsize=self.queue_size)
-        done = threading.Event()
-        errors: list[BaseException] = []
-        remaining = [len(names)]
-        lock = threading.Lock()
-
-        def put(item: Any) -> None:
-            if self.backpressure == "block":
-                while not done.is_set():
-                    try:
-                        q.put(item, timeout=0.1)
-                        return
-                    except queue.Full:
-                        continue
-            else:
-                while True:
-                    try:
-                        q.put_nowait(item)
-                        return
-                    except queue.Full:
-                        try:
-                            old = q.get_nowait()
-                            if old is not _END and isinstance(old, tuple):
-                                self._dropped[0] += 1
-                                self._dropped[1] += len(old[1])
-                        except queue.Empty:
-                            pass
-
-        def pump(name: str, src: Source) -> None:
-            try:
-                for chunk in src.chunks():
-                    if done.is_set():
-                        break
-                    if chunk:
-                        put((name, chunk))
-            except BaseException as exc:  # reported in the main thread
-                errors.append(exc)
-            finally:
-                with lock:
-                    remaining[0] -= 1
-                    last = remaining[0] == 0
-                if last:
-                    try:
-                        q.put(_END, timeout=1.0)
-                    except queue.Full:
-                        pass
-
-        threads = [
-            threading.Thread(target=pump, args=(n, self.p.operators[n]), name=f"source-{n}", daemon=True)
-            for n in names
-        ]
-        for t in threads:
-            t.start()
-        try:
-            while True:
-                if self._stop_reason is not None:
-                    return
-                try:
-                    item = q.get(timeout=0.1)
-                except queue.Empty:
-                    if remaining[0] == 0 and q.empty():
-                        break
-                    continue
-                if item is _END:
-                    break
-                group: dict[str, list[Message]] = {}
-                name, chunk = item
-                group.setdefault(name, []).extend(chunk)
-                n = len(chunk)
-                while n < self.chunk_size:
-                    try:
-                        item = q.get_nowait()
-                    except queue.Empty:
-                        break
-                    if item is _END:
-                        yield group
-                        return
-                    name, chunk = item
-                    group.setdefault(name, []).extend(chunk)
-                    n += len(chunk)
-                yield group
-        finally:
-            done.set()
-            for t in threads:
-                t.join(timeout=2.0)
-            if errors:
-                raise errors[0]
-
     # -- the run ----------------------------------------------------------------
     def start(self, *, open_sources: bool = True) -> None:
         """Begin a run driven from outside (push mode), or the first step of :meth:`run`.
@@ -592,9 +397,12 @@ class Runner:
                 self.start()
                 gens = []
                 if replay:
-                    gens.append(self._replay_chunks(replay))
+                    gens.append(replay_chunks({n: self.p.operators[n] for n in replay}, self.chunk_size))
                 if live:
-                    gens.append(self._live_chunks(live))
+                    gens.append(live_chunks({n: self.p.operators[n] for n in live},
+                                            chunk_size=self.chunk_size, queue_size=self.queue_size,
+                                            backpressure=self.backpressure, dropped=self._dropped,
+                                            stopped=lambda: self._stop_reason is not None))
                 for gen in gens:
                     for group in gen:
                         self.feed_group(group)

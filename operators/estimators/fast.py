@@ -8,6 +8,11 @@ the time-reversed rebound filter), so the two agree to rounding (a test holds th
 1e-9). The whole state lives in one float64 vector (:mod:`.layout`); the kernels
 update it in place and write the running estimates into preallocated outputs.
 
+(Why this module is over 400 lines: the three estimators' kernels share the small
+Kalman helpers (``_cv_step``, ``_update_into``, ...) that numba compiles and inlines
+into each of them; one module keeps them, their on-disk ``cache=True`` entries and
+the reference they must match to 1e-9 side by side.)
+
 >>> import numpy as np
 >>> from streamosr_haptics.operators.estimators import layout as L
 >>> s = np.zeros(L.SLIDE_SIZE); cfg = np.zeros(L.CFG_SIZE)

@@ -44,8 +44,8 @@ from mcap.records import Channel, Chunk, Schema
 from mcap.records import Message as McapMessage
 
 from streamosr.errors import ConfigError, DataError, UserError
+from streamosr.io.mcap_reader import READ_ERRORS, SkippingReader
 from streamosr.io.mcap_records import ChannelInfo, ChunkError, decompress_chunk, split_chunk
-from streamosr.io.mcap_source import READ_ERRORS, _Reader
 from streamosr.io.ros2_cdr import MessageBatch, decode_columns, gather
 from streamosr.io.rosbag_meta import BagInfo, is_bag, resolve
 from streamosr.message import Message
@@ -221,7 +221,7 @@ class RosbagSource(Source):
             raise UserError(f"{path}: cannot read ({exc.strerror or exc})") from None
         first = self._messages
         with f:
-            reader = _Reader(f, emit_chunks=True, validate_crcs=self.validate_crcs,
+            reader = SkippingReader(f, emit_chunks=True, validate_crcs=self.validate_crcs,
                              record_size_limit=max(64, os.fstat(f.fileno()).st_size))
             try:
                 for rec in reader.records:

@@ -1,0 +1,486 @@
+"""The live worker: one pipeline per robot, fed from one zenoh hub, results published.
+
+The rules (what a robot's run is, resume, gaps, stops) are in
+:mod:`streamosr_haptics.workflows.live`; the spec each robot runs is built by
+:mod:`streamosr_haptics.workflows.live_spec`.
+
+(Why this module is over 400 lines: it is the worker's one class and the two small
+records it keeps per robot; its dispatcher thread, snapshots and metrics share the
+worker's state.)
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import secrets
+import signal
+import socket
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from streamosr.errors import UserError
+from streamosr.io.payload import to_jsonable
+from streamosr.io.zenoh_config import (
+    open_session,
+)
+from streamosr.io.zenoh_io import (
+    KEY_ROOT,
+    ZenohHub,
+    check_robot_expr,
+    encode_attachment,
+    output_key,
+)
+from streamosr.message import Message
+from streamosr.operator import Source
+from streamosr.pipeline import Pipeline
+from streamosr.runner import Runner
+from streamosr.state import load_state, save_state
+from streamosr_haptics.workflows.live_spec import (
+    DEFAULT_SPEC,
+    PER_RUN,
+    check_training,
+    fit_recogniser,
+    live_recorder,
+    result_steps,
+    results_recorder,
+    robot_path,
+    train_or_drop,
+)
+
+__all__ = ["Worker"]
+
+
+class _RobotRun:
+    """One robot's pipeline runs (one after another) and what they did."""
+
+    def __init__(self, robot: str):
+        self.robot = robot
+        self.runs = 0
+        self.resumed = 0
+        self.running = False
+        self.runner: Runner | None = None
+        self.results: list[dict[str, Any]] = []
+        self.errors: list[str] = []
+        self.back = threading.Event()
+        self.back.set()
+        self.metrics: dict[str, Any] | None = None  # the latest robot_metrics(), set by the dispatcher
+
+
+class _Pipe:
+    """One run of one robot's pipeline, driven by the worker's dispatcher thread."""
+
+    def __init__(self, worker: Worker, rr: _RobotRun):
+        self.rr = rr
+        self.worker = worker
+        self.built = worker.build(rr.robot, rr.runs + 1)
+        self.runner = Runner(self.built, handle_signals=False)
+        self.src_name = self.built.sources[0]
+        self.src = self.built.operators[self.src_name]
+        if worker._restore(self.runner, rr.robot):
+            rr.resumed += 1
+        else:
+            worker._restore_model(self.runner)
+        self.runner.start(open_sources=False)  # the worker's dispatcher feeds the source's messages
+        assert worker._hub is not None
+        self.src.attach(worker._hub)  # type: ignore[attr-defined]
+        self.t0 = time.perf_counter()
+        self.last_save = time.monotonic()
+        self.error: BaseException | None = None
+        rr.runner = self.runner
+        rr.runs += 1
+        rr.running = True
+
+    def _pass(self, msgs: list[Message]) -> None:
+        if self.worker._labels is not None and self.error is None:
+            self.worker._labels.apply(self.rr.robot, self.runner)  # label commands, between batches
+        if not msgs or self.error is not None:
+            return
+        try:
+            self.runner.feed(self.src_name, msgs)
+        except Exception as exc:  # a failing step ends this robot's run, not the worker
+            self.error = exc
+        every = self.worker.snapshot_every_s
+        if every:
+            now = time.monotonic()
+            if now - self.last_save >= every:
+                self.last_save = now
+                self.worker._save(self.runner, self.rr.robot)
+
+    def feed(self, items: list[tuple]) -> None:
+        self._pass(self.src.convert(items))  # type: ignore[attr-defined]
+
+    def tick(self) -> bool:
+        """Timers; True when the run is over (robot gone or silent, or a step failed)."""
+        msgs, done = self.src.tick()  # type: ignore[attr-defined]
+        self._pass(msgs)
+        return done or self.error is not None
+
+    def finish(self, stopped: str = "end") -> None:
+        """End the run (flushed unless ``stopped == "signal"``), save the state after it, record the result."""
+        r = self.runner
+        if stopped == "signal":
+            r.stop("signal", signal.SIGTERM)
+        err = self.error
+        result = r.finish(err)
+        self.rr.results.append(result.to_json())
+        if err is not None:
+            self.rr.errors.append(f"{type(err).__name__}: {err}")
+        try:
+            self.worker._save(r, self.rr.robot)
+        except Exception as exc:
+            self.rr.errors.append(f"cannot save the state: {type(exc).__name__}: {exc}")
+        self.rr.running = False
+
+
+class Worker:
+    """Serve every robot matching ``robots``: one pipeline per robot, one zenoh session.
+
+    Parameters
+    ----------
+    spec
+        The per-robot pipeline (``pipelines/live.toml``); it has one ``zenoh-source``.
+    robots
+        Robot-id key expressions this worker serves.
+    session
+        ``open_session`` keyword arguments (``config_file``, ``mode``, ``connect``, ``listen``).
+    exit_when_done
+        Return once ``expect_robots`` robots have been served and every one of
+        them has gone (bounded runs, tests); otherwise run until :meth:`stop`.
+    """
+
+    def __init__(
+        self,
+        spec: str = DEFAULT_SPEC,
+        *,
+        robots: list[str] | None = None,
+        session: dict[str, Any] | None = None,
+        overrides: list[str] | None = None,
+        out: str | None = None,
+        record: str | None = None,
+        state_dir: str | None = None,
+        snapshot_every_s: float = 5.0,
+        metrics_every_s: float = 1.0,
+        exit_when_done: bool = False,
+        expect_robots: int = 1,
+        max_wait_s: float = 0.0,
+        worker_id: str | None = None,
+        root: str = KEY_ROOT,
+        train_features: str | None = None,
+        exit_grace_s: float = 1.0,
+    ):
+        self.spec = spec
+        self.robots = [check_robot_expr(r) for r in (robots or ["*"])]
+        self.session_kw = dict(session or {})
+        self.overrides = list(overrides or [])
+        self.out = out
+        self.record = record
+        self.state_dir = state_dir
+        self.snapshot_every_s = snapshot_every_s
+        self.metrics_every_s = metrics_every_s
+        self.exit_when_done = exit_when_done
+        self.expect_robots = expect_robots
+        self.max_wait_s = max_wait_s
+        host = re.sub(r"[^A-Za-z0-9_.-]", "-", socket.gethostname()) or "host"
+        self.worker_id = worker_id or f"{host}-{os.getpid()}-{secrets.token_hex(2)}"
+        self.root = root
+        self.exit_grace_s = exit_grace_s
+        self._model: Any = None  # npz bytes of the fitted recogniser steps; False: fit per robot
+        self._model_error = ""
+        self.train_features = train_features
+        if train_features and not Path(train_features).is_file():
+            raise UserError(f"--train-features {train_features}: no such file")
+        self.hub_name = f"live-{self.worker_id}"
+        self._stop = threading.Event()
+        self._lock = threading.Lock()
+        self._robots: dict[str, _RobotRun] = {}
+        self._session: Any = None
+        self._hub: ZenohHub | None = None
+        self._labels: Any = None  # streamosr_haptics.workflows.label.LiveLabels: the cmd/label topic
+        self._metric_pubs: dict[str, Any] = {}
+        self._metric_seq = 0
+        self._epoch = secrets.randbits(63)
+        self.recogniser = True
+        self.stopped_by_user = 0  # the signal number when SIGINT / SIGTERM stopped the worker
+        self.build("check-robot")  # validate the spec before anything opens
+        self.training_warnings = check_training(train_features, spec, self.overrides) if train_features else []
+
+    # -- pipelines --------------------------------------------------------------------
+    def build(self, robot: str, run: int = 1) -> Any:
+        """The per-robot pipeline for ``robot`` (its ``run``-th run), built (raises :class:`SpecError`)."""
+        p = Pipeline.from_toml(self.spec, self.overrides)
+        sources = [s for s in p.steps.values() if s.operator == "zenoh-source"]
+        if len(sources) != 1:
+            raise UserError(f"{self.spec}: a live pipeline needs exactly one 'zenoh-source' step; "
+                            f"found {len(sources)}")
+        src = sources[0]
+        src.settings.update(robots=[robot], hub=self.hub_name, pipeline_id=self.worker_id, root=self.root)
+        for s in p.steps.values():
+            if s.operator == "zenoh-sink":
+                s.settings.update(robot=robot, hub=self.hub_name, root=self.root)
+        if not train_or_drop(p, self.train_features):
+            self.recogniser = False  # no model: the recogniser cannot decide live; estimators only
+        if self.record:
+            rec = live_recorder(robot_path(self.record, robot, run), robot)
+            p.add("record", "mcap-sink", inputs=[src.name], **rec.get_params())
+        if self.out:
+            producers = result_steps(p, src.name)
+            res = results_recorder(robot_path(self.out, robot, run), robot)
+            p.add("results", "mcap-sink", inputs=producers, **res.get_params())
+        if robot == "check-robot":
+            # the hub does not exist yet: only validate the spec
+            for s in p.steps.values():
+                if s.operator in ("zenoh-source", "zenoh-sink"):
+                    s.settings.pop("hub", None)
+            problems = [x for x in p.problems()]
+            if problems:
+                from streamosr.errors import SpecError
+
+                raise SpecError(problems, source=self.spec)
+            return None
+        return p.build()
+
+    def _state_path(self, robot: str) -> Path | None:
+        return Path(self.state_dir) / f"{robot}.npz" if self.state_dir else None
+
+    def _save(self, runner: Runner, robot: str) -> None:
+        path = self._state_path(robot)
+        if path is None:
+            return
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + ".tmp.npz")
+        save_state(tmp, runner.snapshot())
+        os.replace(tmp, path)
+
+    def _restore(self, runner: Runner, robot: str) -> bool:
+        path = self._state_path(robot)
+        if path is None or not path.exists():
+            return False
+        state = load_state(path)
+        steps = state.get("steps", {})
+        for name in runner.p.order:
+            if name in PER_RUN:  # each run writes its own files: a new run starts them afresh
+                continue
+            if name in steps and steps[name]:
+                runner.p.operators[name].restore(steps[name])
+        return True
+
+    def _restore_model(self, runner: Runner) -> None:
+        """Start a new robot's recogniser from a model fitted once per worker.
+
+        Fitting from ``train_features`` does not depend on the stream, so fitting it once and
+        restoring a copy into each new robot's pipeline gives the state the pipeline would
+        reach by fitting at its first feature row, without every robot fitting its own (a
+        burst of work that stalls every robot's dispatcher). Any problem: fit lazily as usual.
+        """
+        if not self.train_features or self._model is False:
+            return
+        from streamosr.state import dumps_state, loads_state
+
+        try:
+            if self._model is None:
+                self._model = dumps_state(fit_recogniser(self.build("model-template", 1)))
+            model = loads_state(self._model)
+            for name, state in model.items():
+                runner.p.operators[name].restore(state)
+        except Exception as exc:  # the recogniser changed: fit per robot, as without a template
+            self._model = False
+            self._model_error = f"{type(exc).__name__}: {exc}"
+
+    # -- metrics ------------------------------------------------------------------------
+    def robot_metrics(self, rr: _RobotRun) -> dict[str, Any]:
+        """What the worker knows of one robot's pipeline (published as ``out/worker``)."""
+        m: dict[str, Any] = {"robot": rr.robot, "worker": self.worker_id, "running": rr.running,
+                             "runs": rr.runs, "resumed": rr.resumed, "errors": rr.errors[-3:],
+                             "t_ns": time.time_ns()}
+        runner = rr.runner
+        if runner is not None:
+            for name in runner.p.order:
+                op = runner.p.operators[name]
+                st = op.stats()
+                if isinstance(op, Source):
+                    m["source"] = {k: st.get(k) for k in ("messages", "gaps", "missing", "bad_attachment", "silences")}
+                elif op.name == "sensor-decoder":
+                    m["decoder"] = {k: v for k, v in st.items() if isinstance(v, (int, float))}
+            m["dead_letters"] = runner.dead_letter_count
+        return m
+
+    def _publish_metrics(self) -> None:
+        if self._session is None:
+            return
+        import zenoh
+
+        for robot, rr in list(self._robots.items()):
+            key = output_key(robot, "/worker", self.root)
+            pub = self._metric_pubs.get(key)
+            if pub is None:
+                pub = self._session.declare_publisher(key, encoding=zenoh.Encoding.APPLICATION_JSON,
+                                                      congestion_control=zenoh.CongestionControl.DROP)
+                self._metric_pubs[key] = pub
+            metrics = rr.metrics  # made by the dispatcher thread, the only one touching the pipeline
+            if metrics is None:
+                continue
+            data = json.dumps(to_jsonable(metrics), separators=(",", ":"))
+            self._metric_seq += 1
+            pub.put(data, attachment=encode_attachment(self._epoch, self._metric_seq, time.time_ns(), time.time_ns()))
+
+    # -- run --------------------------------------------------------------------------------
+    def stop(self) -> None:
+        self._stop.set()
+
+    def _done(self) -> bool:
+        with self._lock:
+            runs = list(self._robots.values())
+        if len(runs) < self.expect_robots:
+            return False
+        return all(r.runs > 0 and not r.running and not r.back.is_set() for r in runs)
+
+    def _dispatcher(self) -> None:
+        """One thread for every robot: drain the hub's merged queue, pass each robot's
+        messages through its own pipeline (started on its first message)."""
+        import queue as _queue
+
+        hub = self._hub
+        assert hub is not None
+        q = hub.claim(None)
+        pipes: dict[str, _Pipe] = {}
+        next_tick = next_metrics = time.monotonic()
+        idle_since: float | None = None
+        try:
+            while not self._stop.is_set():
+                groups: dict[str, list[tuple]] = {}
+                try:
+                    item = q.get(timeout=0.05)
+                except _queue.Empty:
+                    item = None
+                if item is not None:
+                    groups[item[0]] = [item]
+                    for _ in range(4096):
+                        try:
+                            item = q.get_nowait()
+                        except _queue.Empty:
+                            break
+                        groups.setdefault(item[0], []).append(item)
+                for robot, items in groups.items():
+                    pipe = pipes.get(robot)
+                    if pipe is None:
+                        with self._lock:
+                            rr = self._robots.get(robot)
+                            if rr is None:
+                                rr = self._robots[robot] = _RobotRun(robot)
+                                rr.back.clear()
+                        try:
+                            pipe = pipes[robot] = _Pipe(self, rr)
+                        except Exception as exc:
+                            rr.errors.append(f"cannot start the pipeline: {type(exc).__name__}: {exc}")
+                            continue
+                    pipe.feed(items)
+                now = time.monotonic()
+                # timers only once the queue is drained: a robot whose last messages still wait in
+                # it is not ended (under load its token can go before its data is processed)
+                if self.metrics_every_s and now >= next_metrics:
+                    next_metrics = now + self.metrics_every_s
+                    for rr in list(self._robots.values()):
+                        rr.metrics = self.robot_metrics(rr)
+                if now >= next_tick and q.empty():
+                    next_tick = now + 0.05
+                    for robot, pipe in list(pipes.items()):
+                        if pipe.tick():
+                            del pipes[robot]
+                            pipe.finish()
+                    if (self.exit_when_done and not pipes and q.empty()
+                            and len(self._robots) >= self.expect_robots):
+                        # done once nothing came back for exit_grace_s (a robot may return)
+                        idle_since = now if idle_since is None else idle_since
+                        if now - idle_since >= self.exit_grace_s:
+                            self._dispatch_done.set()
+                    else:
+                        idle_since = None
+        finally:
+            for pipe in pipes.values():
+                pipe.finish("signal")
+            hub.release(None)
+
+    def run(self, ready: threading.Event | None = None) -> dict[str, Any]:
+        """Serve until stopped (or done, with ``exit_when_done``); returns a summary."""
+        kw = dict(self.session_kw)
+        self._session = open_session(kw.pop("config_file", None), **kw)
+        t0 = time.monotonic()
+        token: Any = None
+        dispatcher: threading.Thread | None = None
+        self._dispatch_done = threading.Event()
+        try:
+            self._hub = ZenohHub(self._session, self.robots, root=self.root)
+            self._hub.register(self.hub_name)
+            from streamosr_haptics.workflows.label import LiveLabels
+
+            self._labels = LiveLabels(self._session, self.robots, self.root)
+            token = self._session.liveliness().declare_token(f"{self.root}/_workers/{self.worker_id}")
+            dispatcher = threading.Thread(target=self._dispatcher, name="dispatcher", daemon=True)
+            dispatcher.start()
+            if ready is not None:
+                ready.set()
+            next_metrics = time.monotonic()
+            while not self._stop.is_set():
+                time.sleep(0.05)
+                now = time.monotonic()
+                if self.metrics_every_s and now >= next_metrics:
+                    next_metrics = now + self.metrics_every_s
+                    try:
+                        self._publish_metrics()
+                    except Exception:
+                        pass
+                if self.exit_when_done and (self._dispatch_done.is_set() if dispatcher else self._done()):
+                    break
+                if self.max_wait_s and not self._robots and now - t0 > self.max_wait_s:
+                    break
+        finally:
+            self._stop.set()
+            if dispatcher is not None:
+                dispatcher.join(60)
+            for rr in list(self._robots.values()):  # the dispatcher is done: this thread may read them
+                rr.metrics = self.robot_metrics(rr)
+            try:
+                self._publish_metrics()
+            except Exception:
+                pass
+            for pub in self._metric_pubs.values():
+                try:
+                    pub.undeclare()
+                except Exception:
+                    pass
+            if token is not None:
+                try:
+                    token.undeclare()
+                except Exception:
+                    pass
+            if self._labels is not None:
+                self._labels.close()
+            if self._hub is not None:
+                self._hub.close()
+            self._session.close()
+            self._session = None
+        return self.summary(time.monotonic() - t0)
+
+    def summary(self, wall_s: float) -> dict[str, Any]:
+        robots = {}
+        for robot, rr in sorted(self._robots.items()):
+            res = rr.results
+            src = [r["steps"]["source"].get("operator_stats", {}) for r in res if "source" in r.get("steps", {})]
+            robots[robot] = {
+                "runs": rr.runs, "resumed": rr.resumed, "errors": rr.errors,
+                "messages": sum(s.get("messages", 0) for s in src),
+                "gaps": sum(s.get("gaps", 0) for s in src),
+                "missing": sum(s.get("missing", 0) for s in src),
+                "dead_letters": sum(r.get("dead_letters", 0) for r in res),
+                "dropped_messages": sum(r.get("dropped_messages", 0) for r in res),
+                "steps": {k: {"in": v["messages_in"], "out": v["messages_out"]}
+                          for k, v in (res[-1]["steps"].items() if res else [])},
+                # what a step says of the input (a topic read without schema, one skipped)
+                "hints": sorted({h for r in res for v in r.get("steps", {}).values()
+                                 for h in v.get("operator_stats", {}).get("hints", [])}),
+            }
+        return {"worker": self.worker_id, "robots_expr": self.robots, "wall_s": wall_s, "robots": robots}
