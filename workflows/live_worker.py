@@ -302,7 +302,8 @@ class Worker:
                 op = runner.p.operators[name]
                 st = op.stats()
                 if isinstance(op, Source):
-                    m["source"] = {k: st.get(k) for k in ("messages", "gaps", "missing", "bad_attachment", "silences")}
+                    m["source"] = {k: st.get(k) for k in ("messages", "gaps", "missing", "bad_attachment", "silences",
+                                                          "duplicates", "reordered", "zenoh_missed")}
                 elif op.name == "sensor-decoder":
                     m["decoder"] = {k: v for k, v in st.items() if isinstance(v, (int, float))}
             m["dead_letters"] = runner.dead_letter_count

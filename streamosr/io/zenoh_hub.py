@@ -1,4 +1,12 @@
-"""One zenoh subscriber for many robots, feeding one bounded queue per robot (:class:`ZenohHub`)."""
+"""One zenoh subscriber for many robots, feeding one bounded queue per robot (:class:`ZenohHub`).
+
+The subscriber is zenoh's ``AdvancedSubscriber``: on declaration and whenever a robot's
+publisher appears (late-publisher detection) it asks the publishers' caches for their history,
+it recovers samples missed in transit from the cache (heartbeats tell it a key's last sequence
+number), and its sample-miss listener reports what could not be recovered (older than the
+cache). A miss becomes a hub item of its own (:data:`MISS`) in the robot's queue, in order with
+its samples, for the source's gap accounting.
+"""
 
 from __future__ import annotations
 
@@ -19,10 +27,12 @@ from streamosr.io.zenoh_keys import (
     check_robot_expr,
 )
 
-__all__ = ["HubItem", "ZenohHub", "open_hub"]
+__all__ = ["MISS", "HubItem", "ZenohHub", "open_hub"]
 
 
 HubItem = tuple  # (robot, kind, data, attachment bytes | None, encoding str, recv_ns)
+#: the ``encoding`` of a hub item that reports samples zenoh could not recover; ``data`` is their count
+MISS = "zenoh/sample-miss"
 _LIVE_HUBS: weakref.WeakSet = weakref.WeakSet()
 
 
@@ -54,6 +64,7 @@ class ZenohHub:
         *,
         root: str = KEY_ROOT,
         queue_size: int = 4096,
+        history: bool = True,
     ):
         self.session = session
         self.root = root
@@ -71,13 +82,30 @@ class ZenohHub:
         self.received = 0
         self.foreign = 0
         self.blocked_s = 0.0
-        self._subs = [
-            session.declare_subscriber(f"{root}/{r}/*", self._on_sample) for r in self.robots
-        ]
+        self.missed = 0  # samples zenoh's miss listener reported lost (not recoverable from a cache)
+        self.unattributed_misses = 0  # misses of a source the hub never had a sample of
+        self._sources: dict[tuple[int, str], tuple[str, str]] = {}  # zenoh source id -> (robot, kind)
+        self._subs: list[Any] = []
+        self._miss_listeners: list[Any] = []
+        self._declare(history)
         self._live_subs = [
             session.liveliness().declare_subscriber(f"{root}/{r}/robot", self._on_token, history=True)
             for r in self.robots
         ]
+
+    def _declare(self, history: bool) -> None:
+        """An ``AdvancedSubscriber`` per robot expression: history (late joining), recovery, misses."""
+        from zenoh import ext
+
+        for r in self.robots:
+            sub = ext.declare_advanced_subscriber(
+                self.session, f"{self.root}/{r}/*", self._on_sample,
+                history=ext.HistoryConfig(detect_late_publishers=True) if history else None,
+                recovery=ext.RecoveryConfig(heartbeat=True),
+                subscriber_detection=True,
+            )
+            self._subs.append(sub)
+            self._miss_listeners.append(sub.sample_miss_listener(self._on_miss))
 
     # -- registry of named hubs (a worker shares one hub between its pipelines) --
     def register(self, name: str) -> None:
@@ -101,8 +129,28 @@ class ZenohHub:
             self.foreign += 1
             return
         att = sample.attachment
-        item = (robot, kind, sample.payload.to_bytes(), att.to_bytes() if att is not None else None,
-                str(sample.encoding), _now_ns())
+        si = sample.source_info
+        if si is not None:  # who published it: a miss names its source only
+            sid = si.source_id
+            src = (sid.eid, str(sid.zid))
+            if src not in self._sources:
+                self._sources[src] = (robot, kind)
+        self._enqueue(robot, (robot, kind, sample.payload.to_bytes(), att.to_bytes() if att is not None else None,
+                              str(sample.encoding), _now_ns()))
+        self.received += 1
+
+    def _on_miss(self, miss: Any) -> None:
+        """zenoh could not recover ``miss.nb`` samples of one publisher (older than its cache)."""
+        sid = miss.source
+        where = self._sources.get((sid.eid, str(sid.zid)))
+        self.missed += int(miss.nb)
+        if where is None:
+            self.unattributed_misses += int(miss.nb)
+            return
+        robot, kind = where
+        self._enqueue(robot, (robot, kind, int(miss.nb), None, MISS, _now_ns()))
+
+    def _enqueue(self, robot: str, item: tuple) -> None:
         q = self._queue_for(robot)
         try:
             q.put_nowait(item)
@@ -115,7 +163,6 @@ class ZenohHub:
                 except queue.Full:
                     continue
             self.blocked_s += time.monotonic() - t0
-        self.received += 1
 
     def _on_token(self, sample: Any) -> None:
         key = str(sample.key_expr)
@@ -236,12 +283,12 @@ class ZenohHub:
 
     def close(self) -> None:
         self._closed.set()
-        for s in self._subs + self._live_subs:
+        for s in self._miss_listeners + self._subs + self._live_subs:
             try:
                 s.undeclare()
             except Exception:
                 pass
-        self._subs, self._live_subs = [], []
+        self._subs, self._live_subs, self._miss_listeners = [], [], []
         with ZenohHub._registry_lock:
             for k in [k for k, v in ZenohHub._registry.items() if v is self]:
                 del ZenohHub._registry[k]
@@ -257,13 +304,14 @@ def open_hub(
     listen: Sequence[str] | None = None,
     root: str = KEY_ROOT,
     queue_size: int = 4096,
+    history: bool = True,
 ) -> tuple[ZenohHub, Any]:
     """Open a session and a :class:`ZenohHub` on it (registered as ``name``).
 
     Returns ``(hub, session)``; close the hub, then the session.
     """
     session = open_session(zenoh_config, mode=mode, connect=connect, listen=listen)
-    hub = ZenohHub(session, robots, root=root, queue_size=queue_size)
+    hub = ZenohHub(session, robots, root=root, queue_size=queue_size, history=history)
     if name:
         hub.register(name)
     return hub, session
