@@ -99,13 +99,15 @@ def publish_session(
     stop: threading.Event | None = None,
     progress: Callable[[int], None] | None = None,
     cache_s: float = CACHE_S,
+    linger_s: float = 0.1,
 ) -> dict[str, Any]:
     """Publish one robot's session on ``zsession``; returns what was sent.
 
     ``stop`` ends the session early (the robot then goes away mid-trial, as a
     killed publisher does, except that its liveliness token is undeclared).
     ``cache_s``: seconds of data each key's publisher cache keeps (at 1 kHz in
-    batches of ``batch``), what a restarted worker can get back.
+    batches of ``batch``), what a restarted worker can get back. ``linger_s``: stay
+    up this long after the last put (a worker restarting then still gets it from the cache).
     """
     check_robot_id(robot)
     pub = RobotPublisher(zsession, robot, cache_s=cache_s, puts_per_s=1000 / batch)
@@ -146,7 +148,7 @@ def publish_session(
                 progress(samples)
         return {"robot": robot, "messages": n, "samples": samples, "late_ms_max": late_max / 1e6}
     finally:
-        time.sleep(0.1)  # let the last puts leave before the token goes
+        time.sleep(linger_s)  # let the last puts leave (and be fetched from the cache) before the token goes
         pub.close()
 
 

@@ -1,11 +1,20 @@
 """One zenoh subscriber for many robots, feeding one bounded queue per robot (:class:`ZenohHub`).
 
-The subscriber is zenoh's ``AdvancedSubscriber``: on declaration and whenever a robot's
-publisher appears (late-publisher detection) it asks the publishers' caches for their history,
-it recovers samples missed in transit from the cache (heartbeats tell it a key's last sequence
-number), and its sample-miss listener reports what could not be recovered (older than the
-cache). A miss becomes a hub item of its own (:data:`MISS`) in the robot's queue, in order with
-its samples, for the source's gap accounting.
+The subscriber is zenoh's ``AdvancedSubscriber``: it recovers samples missed in transit from
+the publisher's cache (heartbeats tell it a key's last sequence number), and its sample-miss
+listener reports what could not be recovered (older than the cache). A miss becomes a hub item
+of its own (:data:`MISS`) in the robot's queue, in order with its samples, for the source's gap
+accounting.
+
+History (what a robot published before this hub subscribed: a restarted worker) is asked of the
+publishers' caches by the hub itself each time a robot's liveliness token appears (twice, see
+:data:`HISTORY_RETRY_S`): a
+``get`` on ``<root>/<robot>/*/@adv/**`` (the queryable zenoh's ``AdvancedPublisher`` cache
+declares) accepting replies of any key. zenoh's own ``HistoryConfig`` is not used: zenoh-ext
+1.10.2 drops a key's history when a live sample of it arrives first (measured: a subscriber
+joining three keys publishing at 100 Hz got the history of one key and only live samples of the
+other two), and a restarted worker needs all of it; the source orders and deduplicates the
+replies (:mod:`streamosr.io.zenoh_order`).
 """
 
 from __future__ import annotations
@@ -33,6 +42,10 @@ __all__ = ["MISS", "HubItem", "ZenohHub", "open_hub"]
 HubItem = tuple  # (robot, kind, data, attachment bytes | None, encoding str, recv_ns)
 #: the ``encoding`` of a hub item that reports samples zenoh could not recover; ``data`` is their count
 MISS = "zenoh/sample-miss"
+#: the history of a robot that appears is asked at once and again this many seconds later (the
+#: first query can reach the robot before its cache's queryable is known here; replies twice are
+#: dropped as duplicates by the source)
+HISTORY_RETRY_S = 1.0
 _LIVE_HUBS: weakref.WeakSet = weakref.WeakSet()
 
 
@@ -97,10 +110,12 @@ class ZenohHub:
         """An ``AdvancedSubscriber`` per robot expression: history (late joining), recovery, misses."""
         from zenoh import ext
 
+        self.history = history
+        self.history_replies = 0
+        self._queried: set[str] = set()
         for r in self.robots:
             sub = ext.declare_advanced_subscriber(
                 self.session, f"{self.root}/{r}/*", self._on_sample,
-                history=ext.HistoryConfig(detect_late_publishers=True) if history else None,
                 recovery=ext.RecoveryConfig(heartbeat=True),
                 subscriber_detection=True,
             )
@@ -139,6 +154,27 @@ class ZenohHub:
                               str(sample.encoding), _now_ns()))
         self.received += 1
 
+    def _query_history(self, robot: str) -> None:
+        """Ask ``robot``'s publisher caches for what they hold (replies come as samples)."""
+        import zenoh
+
+        def on_reply(reply: Any) -> None:
+            try:
+                sample = reply.ok
+            except Exception:
+                return  # an error reply: nothing to recover from it
+            if sample is not None:
+                self.history_replies += 1
+                self._on_sample(sample)
+
+        if self._closed.is_set():
+            return
+        try:
+            self.session.get(f"{self.root}/{robot}/*/@adv/**", on_reply, target=zenoh.QueryTarget.ALL,
+                             consolidation=zenoh.ConsolidationMode.NONE, accept_replies=zenoh.ReplyKeyExpr.ANY)
+        except Exception:
+            pass  # a closing session: the robot's next appearance asks again
+
     def _on_miss(self, miss: Any) -> None:
         """zenoh could not recover ``miss.nb`` samples of one publisher (older than its cache)."""
         sid = miss.source
@@ -174,10 +210,19 @@ class ZenohHub:
             self._alive[robot] = alive
             if alive:
                 self._gone_at.pop(robot, None)
+                ask = self.history and robot not in self._queried
+                self._queried.add(robot)
             else:
                 self._gone_at[robot] = (time.monotonic(), _now_ns())
+                self._queried.discard(robot)
+                ask = False
         if alive:
             self._queue_for(robot)
+            if ask:  # now, and once more when the publisher's cache queryables surely reached us
+                self._query_history(robot)
+                t = threading.Timer(HISTORY_RETRY_S, self._query_history, (robot,))
+                t.daemon = True
+                t.start()
 
     def _queue_for(self, robot: str) -> queue.Queue:
         q = self._queues.get(robot)

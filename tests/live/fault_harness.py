@@ -18,7 +18,7 @@ from streamosr.io.zenoh_config import open_session
 
 from .conftest import wait_for
 
-__all__ = ["DECIDED", "Heard", "Robot", "finish", "kill", "replayed", "wait_for", "worker", "write_recording"]
+__all__ = ["DECIDED", "Heard", "Robot", "finish", "kill", "mcap_results", "replayed", "wait_for", "worker", "write_recording"]
 
 ROOT = Path(__file__).resolve().parents[2]
 ENV = {**os.environ, "STREAMOSR_NO_PROGRESS": "1", "PYTHONPATH": str(ROOT)}
@@ -45,7 +45,7 @@ def finish(p: subprocess.Popen, timeout: float = 90) -> dict[str, Any]:
     except subprocess.TimeoutExpired:
         p.kill()
         out, err = p.communicate()
-        raise AssertionError(f"worker timed out: {err[-2000:]}") from None
+        raise AssertionError(f"worker timed out: {out[-1500:]} {err[-300:]}") from None
     assert p.returncode == 0, err[-3000:]
     return json.loads(out)
 
@@ -109,7 +109,7 @@ class Robot:
         self.result: dict[str, Any] = {}
         self.thread = threading.Thread(target=lambda: self.result.update(publish_session(
             self.session, robot, seed=seed, realtime=True, short=True, wait_s=30, start_ns=self.start_ns,
-            cache_s=cache_s)), daemon=True)
+            cache_s=cache_s, linger_s=8.0)), daemon=True)  # a robot stays up after its session
         self.thread.start()
 
     def join(self, timeout: float = 60) -> None:
@@ -118,3 +118,15 @@ class Robot:
 
     def close(self) -> None:
         self.session.close()
+
+
+def mcap_results(path: Path) -> dict[str, list[dict]]:
+    """What a results MCAP holds, per topic of :data:`DECIDED`, in file order."""
+    from mcap.reader import make_reader
+
+    out: dict[str, list[dict]] = {t: [] for t in DECIDED}
+    with open(path, "rb") as f:
+        for _, ch, m in make_reader(f).iter_messages(log_time_order=False):
+            if ch.topic in out:
+                out[ch.topic].append(json.loads(m.data))
+    return out

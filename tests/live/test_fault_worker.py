@@ -1,9 +1,13 @@
-"""A worker killed with SIGKILL and restarted within the publishers' cache window loses nothing:
-every trial complete, the results equal to a replay of the robot's recording."""
+"""A worker killed with SIGKILL (mid-indentation, mid-decision, during a snapshot write) and
+restarted within the publishers' cache window loses nothing and decides once: every trial
+complete, each trial end, feature row and decision published once and written once to the
+continued results MCAP, all equal to a replay of the robot's recording."""
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
+from pathlib import Path
 
 import pytest
 
@@ -13,6 +17,7 @@ from .fault_harness import (
     Robot,
     finish,
     kill,
+    mcap_results,
     replayed,
     wait_for,
     worker,
@@ -29,29 +34,51 @@ def train_csv(tmp_path_factory) -> str:
     return str(path)
 
 
-def test_worker_sigkill_mid_indentation_recovers_every_sample(router, tmp_path, train_csv):
-    ep = router[0]
+def run_with_kill(ep: str, tmp_path: Path, train_csv: str, robot_id: str, seed: int,
+                  moment: Callable[[Heard, Path], bool], *, snapshot_s: str = "0.5") -> None:
+    """One robot's session; the worker killed once at ``moment`` and restarted 1 s later."""
     state = tmp_path / "state"
-    heard = Heard(ep, "wk-1")
-    w1 = worker(ep, "wk-1", state, train_csv)
-    robot = Robot(ep, "wk-1", seed=3)
-    # the tap trial is over (its end published) and the indentation runs: kill the worker there
-    assert wait_for(lambda: len(heard.of("wk-1", "/trial/end")) >= 1, 40)
-    time.sleep(2.0)
+    out = ["--out", str(tmp_path / "res-{robot}.mcap"), "--snapshot-every-s", snapshot_s]
+    heard = Heard(ep, robot_id)
+    w1 = worker(ep, robot_id, state, train_csv, *out)
+    robot = Robot(ep, robot_id, seed=seed)
+    assert wait_for(lambda: moment(heard, state), 60), "the moment to kill never came"
     kill(w1)
     time.sleep(1.0)  # the robot goes on: nobody hears it, its publisher's cache keeps it
-    w2 = worker(ep, "wk-1", state, train_csv)
+    w2 = worker(ep, robot_id, state, train_csv, *out)
     robot.join()
-    out = finish(w2)
+    summary = finish(w2)
     heard.close()
     robot.close()
-    r = out["robots"]["wk-1"]
+    r = summary["robots"][robot_id]
     assert r["resumed"] == 1 and (r["gaps"], r["missing"], r["errors"]) == (0, 0, [])
-    write_recording(tmp_path / "robot.mcap", "wk-1", 3, robot.start_ns)
+    write_recording(tmp_path / "robot.mcap", robot_id, seed, robot.start_ns)
     want = replayed(tmp_path / "robot.mcap", train_csv)
-    ends = heard.of("wk-1", "/trial/end")
     assert [e["primitive"] for e in want["/trial/end"]] == ["tap", "indent", "slide"]
-    assert all(e["valid"] for e in ends), [e["reasons"] for e in ends]
-    for topic in DECIDED:  # every result as the replay has it (each at least once: duplicates are item 2's)
-        got = heard.of("wk-1", topic)
-        assert all(p in got for p in want[topic]) and all(p in want[topic] for p in got), topic
+    assert all(e["valid"] for e in want["/trial/end"]) and len(want["/decisions"]) == 1
+    written = mcap_results(tmp_path / f"res-{robot_id}.mcap")
+    for topic in DECIDED:  # exactly once on zenoh and in the continued results file, as the replay
+        assert heard.of(robot_id, topic) == want[topic], topic
+        assert written[topic] == want[topic], topic
+
+
+def test_worker_sigkill_mid_indentation(router, tmp_path, train_csv):
+    def mid_indentation(heard: Heard, _state: Path) -> bool:
+        ends = heard.of("wk-1", "/trial/end")
+        return len(ends) == 1 and len(heard.of("wk-1", "/estimate/indent")) >= 150  # 1.5 s into it
+
+    run_with_kill(router[0], tmp_path, train_csv, "wk-1", 3, mid_indentation)
+
+
+def test_worker_sigkill_mid_decision(router, tmp_path, train_csv):
+    def mid_decision(heard: Heard, _state: Path) -> bool:  # the feature row is out, the decision next
+        return bool(heard.of("wk-2", "/features"))
+
+    run_with_kill(router[0], tmp_path, train_csv, "wk-2", 4, mid_decision)
+
+
+def test_worker_sigkill_during_a_snapshot_write(router, tmp_path, train_csv):
+    def writing(heard: Heard, state: Path) -> bool:  # the next state is being written aside
+        return bool(heard.of("wk-3", "/trial/end")) and (state / "wk-3.npz.tmp.npz").exists()
+
+    run_with_kill(router[0], tmp_path, train_csv, "wk-3", 5, writing, snapshot_s="0.05")
