@@ -1,13 +1,23 @@
 """Buffers and event parsing behind :class:`streamosr_haptics.operators.sensor.SensorDecoder`.
 
-``_Stream`` holds one sensor stream's undecoded batches and packs them into
-contiguous arrays; ``_Trial`` is one trial's bookkeeping; ``_parse_event`` and
-``_parse_truth`` validate the JSON trial events and ground truth of
-``recordings/FORMAT.md``. Pure data handling: no files, no sockets.
+:class:`SensorStream` holds one sensor stream's undecoded batches and packs them
+into contiguous arrays; :class:`OpenTrial` is one trial's bookkeeping;
+:func:`parse_event` and :func:`parse_truth` validate the JSON trial events and
+ground truth of ``recordings/FORMAT.md``. Pure data handling: no files, no sockets.
+
+>>> tid, truth = parse_truth({"trial_id": "s/cup/tap/0", "stiffness": 1, "viscosity": 2.0,
+...                           "restitution": 0.5, "friction": 0.2})
+>>> tid, truth["stiffness"]
+('s/cup/tap/0', 1.0)
+>>> parse_truth({"trial_id": "s/cup/tap/0", "stiffness": "stiff"})
+Traceback (most recent call last):
+...
+ValueError: field 'stiffness' must be a number; got 'stiff'
 """
 
 from __future__ import annotations
 
+import dataclasses
 import struct
 from typing import Any
 
@@ -16,10 +26,14 @@ import numpy as np
 from streamosr_haptics.operators.codec import CHANNELS, decode_batch
 from streamosr_haptics.operators.messages import PRIMITIVES, PROPERTIES, TrialInfo
 
-_INF = np.iinfo(np.int64).max
+__all__ = ["INF", "SENSORS", "OpenTrial", "SensorStream", "batch_layout", "parse_event", "parse_truth"]
+
+INF = np.iinfo(np.int64).max
+#: the sample streams, in the order the decoder keeps them
+SENSORS = ("force", "position", "command")
 
 
-def _layout(n: int, n_ch: int) -> tuple[int, struct.Struct, tuple[int, ...], int]:
+def batch_layout(n: int, n_ch: int) -> tuple[int, struct.Struct, tuple[int, ...], int]:
     """For a batch of ``n >= 1`` samples: its size, one struct reading the first and last
     stamp and every channel's element count (FORMAT.md layout), the expected counts, and
     where the counts start in the unpacked tuple (1 when n == 1: first and last are one
@@ -31,7 +45,7 @@ def _layout(n: int, n_ch: int) -> tuple[int, struct.Struct, tuple[int, ...], int
     return need, struct.Struct(f"<12xq{8 * (n - 2)}xq" + counts), (n,) * n_ch, 2
 
 
-class _Stream:
+class SensorStream:
     """The buffered, not yet emitted samples of one sensor stream.
 
     Validated messages are kept as raw CDR bytes (``raw``) and decoded in bulk
@@ -49,12 +63,12 @@ class _Stream:
         self.t = np.empty(0, np.int64)
         self.ch = [np.empty(0, np.float64) for _ in range(self.n_ch)]
         self.raw: list[tuple[Any, int, int]] = []  # (bytes, n, size) or (None, arrays...) decoded
-        self.last = -_INF  # last accepted stamp
+        self.last = -INF  # last accepted stamp
         self.seen = False
         self.count = 0  # samples buffered (decoded or not)
         self.layouts: dict[int, Any] = {}
         #: first stamp, last stamp, sample steps and their time inside messages
-        self.span = [_INF, -_INF, 0, 0]
+        self.span = [INF, -INF, 0, 0]
 
     def add_raw(self, data: Any, n: int, size: int, last: int) -> None:
         self.raw.append((data, n, size))
@@ -145,6 +159,7 @@ class _Stream:
             self.count = len(self.t) + sum(len(r[1]) if r[0] is None else r[1] for r in self.raw)
 
     def snapshot(self) -> dict[str, Any]:
+        """The buffered samples and bookkeeping (call :meth:`pack` first); ``layouts`` is a cache."""
         if self.raw:
             raise RuntimeError("pack() before snapshot")
         return {
@@ -152,58 +167,53 @@ class _Stream:
             "ch": [np.asarray(c, np.float64) for c in self.ch],
             "last": int(self.last),
             "seen": self.seen,
+            "span": [int(x) for x in self.span],
         }
 
-    def restore(self, s: dict[str, Any]) -> None:
-        self.t = np.asarray(s["t"], np.int64)
-        self.ch = [np.asarray(c, np.float64) for c in s["ch"]]
-        self.raw = []
-        self.count = len(self.t)
-        self.last = int(s["last"])
-        self.seen = bool(s["seen"])
+    @classmethod
+    def from_state(cls, kind: str, s: dict[str, Any]) -> SensorStream:
+        st = cls(kind)
+        st.t = np.asarray(s["t"], np.int64)
+        st.ch = [np.asarray(c, np.float64) for c in s["ch"]]
+        st.count = len(st.t)
+        st.last = int(s["last"])
+        st.seen = bool(s["seen"])
+        st.span = [int(x) for x in s["span"]]
+        return st
 
 
-class _Trial:
-    """An open trial: its info, end (when known), flags and what was emitted."""
+@dataclasses.dataclass(eq=False, slots=True)
+class OpenTrial:
+    """A trial being assembled: its info, end (when known), flags and what was emitted."""
 
-    __slots__ = ("info", "end_ns", "reasons", "emitted", "last_t", "status_reason", "first_t")
-
-    def __init__(self, info: TrialInfo):
-        self.info = info
-        self.end_ns: int | None = None
-        self.reasons: dict[str, str] = {}
-        self.emitted = 0
-        self.first_t: int | None = None  # first force stamp seen in the trial
-        self.last_t: int | None = None  # last force stamp seen in the trial
-        self.status_reason = ""
+    info: TrialInfo
+    end_ns: int | None = None
+    #: problem key -> the first text given for it (the TrialEnd's reasons, in order)
+    reasons: dict[str, str] = dataclasses.field(default_factory=dict)
+    emitted: int = 0
+    first_t: int | None = None  # first force stamp seen in the trial
+    last_t: int | None = None  # last force stamp seen in the trial
 
     def flag(self, key: str, text: str) -> None:
         if key not in self.reasons:
             self.reasons[key] = text
 
     def to_state(self) -> dict[str, Any]:
-        return {
-            "info": self.info.to_json(),
-            "end_ns": self.end_ns,
-            "reasons": dict(self.reasons),
-            "emitted": self.emitted,
-            "first_t": self.first_t,
-            "last_t": self.last_t,
-        }
+        state = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        state["info"] = self.info.to_json()
+        state["reasons"] = dict(self.reasons)
+        return state
 
     @classmethod
-    def from_state(cls, s: dict[str, Any]) -> _Trial:
-        i = s["info"]
-        tr = cls(TrialInfo(i["trial_id"], i["session"], i["object"], i["primitive"], int(i["repetition"]), int(i["start_ns"])))
-        tr.end_ns = None if s["end_ns"] is None else int(s["end_ns"])
-        tr.reasons = dict(s["reasons"])
-        tr.emitted = int(s["emitted"])
-        tr.first_t = None if s["first_t"] is None else int(s["first_t"])
-        tr.last_t = None if s["last_t"] is None else int(s["last_t"])
-        return tr
+    def from_state(cls, s: dict[str, Any]) -> OpenTrial:
+        """What :meth:`to_state` wrote (a key it did not write is an error, not a default)."""
+        missing = sorted({f.name for f in dataclasses.fields(cls)} - set(s))
+        if missing:
+            raise ValueError(f"trial state without {', '.join(missing)}")
+        return cls(**{**s, "info": TrialInfo(**s["info"]), "reasons": dict(s["reasons"])})
 
 
-def _parse_event(obj: dict[str, Any]) -> tuple[str, int, TrialInfo, str, str]:
+def parse_event(obj: dict[str, Any]) -> tuple[str, int, TrialInfo, str, str]:
     """Validate a trial event; returns (event, stamp, info, status, reason)."""
 
     def need(key: str, ok: bool, expected: str) -> None:
@@ -227,7 +237,8 @@ def _parse_event(obj: dict[str, Any]) -> tuple[str, int, TrialInfo, str, str]:
     return ev, stamp, info, status, str(reason)
 
 
-def _parse_truth(obj: dict[str, Any]) -> tuple[str, dict[str, float]]:
+def parse_truth(obj: dict[str, Any]) -> tuple[str, dict[str, float]]:
+    """Validate a ground-truth record; returns (trial id, property -> value)."""
     tid = obj.get("trial_id")
     if not isinstance(tid, str):
         raise ValueError(f"field 'trial_id' must be a string; got {tid!r}")

@@ -280,11 +280,11 @@ def test_first_emission_waits_for_every_stream(fmt, tmp_path):
 
 def test_bulk_decoding_equals_codec_decode_batch():
     from streamosr_haptics.operators.codec import decode_batch, encode_batch
-    from streamosr_haptics.operators.sensor import _Stream
+    from streamosr_haptics.operators.sensor_buffers import SensorStream
 
     rng = np.random.default_rng(3)
     for kind, nch in (("force", 2), ("command", 4)):
-        st = _Stream(kind)
+        st = SensorStream(kind)
         ref_t, ref_c = [], [[] for _ in range(nch)]
         t0 = 0
         for n in [1, 5, 5, 5, 2, 1, 1, 7, 7]:  # runs of equal sizes and singletons
