@@ -304,3 +304,11 @@ class Ros2Haptics(Operator):
             "skipped": dict(self._skipped),
             **({"trial_finder": self._finder.stats()} if self._finder is not None else {}),
         }
+
+    @classmethod
+    def contract_case(cls, tmp_path: Any) -> Any:
+        """A tiny robot session (a tap inside a trial, then a press) as rosbag-source delivers it."""
+        from streamosr.testing import Case
+        from streamosr_haptics.operators.example_inputs import ROS2_TOPICS, ros2_messages
+
+        return Case({"topics": dict(ROS2_TOPICS)}, ros2_messages())

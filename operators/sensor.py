@@ -357,3 +357,12 @@ class SensorDecoder(Operator):
     def counters(self) -> dict[str, int]:
         """The raw counters (messages, samples, problems) by name."""
         return dict(self._st.counts)
+
+    # -- the contract --------------------------------------------------------------------
+    @classmethod
+    def contract_case(cls, tmp_path: Any) -> Any:
+        """Three short trials as mcap-source emits them (a NaN in one, no end event in another)."""
+        from streamosr.testing import Case
+        from streamosr_haptics.operators.example_inputs import recording_messages
+
+        return Case({"batch_samples": 50}, recording_messages())

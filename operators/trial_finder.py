@@ -276,3 +276,14 @@ class TrialFinder(Operator):
         if self._bad:
             out["last_bad_record"] = self._bad
         return out
+
+    @classmethod
+    def contract_case(cls, tmp_path: Any) -> Any:
+        """ros2-haptics' records of a tiny robot session without trial events (a tap, a press)."""
+        from streamosr.operator import collect
+        from streamosr.testing import Case
+        from streamosr_haptics.operators.example_inputs import ROS2_TOPICS, ros2_messages
+        from streamosr_haptics.operators.ros2_haptics import Ros2Haptics
+
+        records = collect(Ros2Haptics(topics=dict(ROS2_TOPICS)), ros2_messages(events=False))
+        return Case({"session": "c", "object": "cup"}, records)

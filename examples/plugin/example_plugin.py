@@ -5,10 +5,21 @@ Install it with an entry point in your own package's ``pyproject.toml``::
     [project.entry-points."streamosr.operators"]
     mine = "example_plugin:OPERATORS"
 
-or name it in a spec as ``operator = "example_plugin:RunningMean"``. Check it, in your tests::
+or name it in a spec as ``operator = "example_plugin:RunningMean"``. Its ``contract_case``
+(the settings and messages to feed it) lets streamosr's own contract suite check it, in your
+tests (``test_example_plugin.py`` beside this file; ``docs/PLUGINS.md``)::
 
     from streamosr.testing import check_operator
     check_operator(RunningMean)
+
+The suite raises :class:`AssertionError` naming the property an operator breaks:
+
+>>> from streamosr.testing import check_operator
+>>> check_operator(RunningMean)
+>>> check_operator(ForgetfulMean)
+Traceback (most recent call last):
+...
+AssertionError: example-forgetful-mean: snapshot/restore after 5 messages changes the outputs
 """
 
 from __future__ import annotations
@@ -28,7 +39,7 @@ class RunningMean(Operator):
     name = "example-running-mean"
     params = {"field": Param(str, "x", doc="payload field to average")}
 
-    def validate(self) -> None:
+    def setup(self) -> None:
         self._n = 0
         self._sum = 0.0
 
@@ -45,6 +56,7 @@ class RunningMean(Operator):
 
     @classmethod
     def contract_case(cls, tmp_path: Any) -> Case:
+        """What the contract suite feeds it: ten messages with a numeric field ``x``."""
         return Case({"field": "x"}, [Message("/a", i, {"x": float(i)}) for i in range(10)])
 
 

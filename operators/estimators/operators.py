@@ -120,6 +120,20 @@ class _EstimatorOp(Operator):
         return {**{k: int(v) for k, v in self._counts.items()}, "open_trials": len(self._open),
                 "invalid_reasons": dict(self._reasons.most_common(10))}
 
+    @classmethod
+    def contract_case(cls, tmp_path: Any) -> Any:
+        """One seeded trial of the estimator's primitive (testsignals), as the decoder emits it."""
+        import numpy as np
+
+        from streamosr.testing import Case
+        from streamosr_haptics.operators.estimators.testsignals import trial
+        from streamosr_haptics.operators.example_inputs import trial_info, trial_messages
+
+        primitive = cls.estimator_cls.primitive
+        seed, duration, batch = {"tap": (0, 0.8, 150), "indent": (1, 1.5, 300), "slide": (2, 1.5, 300)}[primitive]
+        tr = trial(primitive, np.random.default_rng(seed), duration=duration)
+        return Case({}, trial_messages(tr, trial_info(primitive), batch=batch))
+
 
 class TapEstimatorOp(_EstimatorOp):
     """Coefficient of restitution per tapping trial (see streamosr_haptics.operators.estimators.tap)."""
@@ -179,3 +193,11 @@ class SteadyStateOp(Operator):
 
     def stats(self) -> dict[str, Any]:
         return self._ss.stats()
+
+    @classmethod
+    def contract_case(cls, tmp_path: Any) -> Any:
+        """The estimators' outputs of two explorations, the second incomplete."""
+        from streamosr.testing import Case
+        from streamosr_haptics.operators.example_inputs import estimate_messages
+
+        return Case({}, estimate_messages())

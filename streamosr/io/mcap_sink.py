@@ -350,3 +350,15 @@ class McapSink(Sink):
     def stats(self) -> dict[str, Any]:
         return {"path": self.path, "written": sum(self._counts.values()), "skipped": self._skipped,
                 "per_topic": dict(self._counts)}
+
+    @classmethod
+    def contract_case(cls, tmp_path: Any) -> Any:
+        """Dict payloads (JSON channels) and raw records (copied as they came) into one file."""
+        from streamosr.builtins import example_messages
+        from streamosr.io.mcap_records import ChannelInfo, RawRecord
+        from streamosr.testing import Case
+
+        ch = ChannelInfo(1, "/raw", "json", 1, "example.Raw", "jsonschema", b'{"type": "object"}')
+        raw = [Message("/raw", i * 1000 + 500, RawRecord(ch, b'{"k": %d}' % i, i * 1000 + 500, i, 0)) for i in range(3)]
+        msgs = sorted(example_messages(6) + raw, key=lambda m: m.log_time)
+        return Case({"path": str(tmp_path / "out.mcap")}, msgs, sink=True)

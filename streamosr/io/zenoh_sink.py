@@ -112,3 +112,11 @@ class ZenohSink(Sink):
     def stats(self) -> dict[str, Any]:
         return {"published": self._published, "skipped": self._skipped, "no_robot": self._no_robot,
                 "keys": len(self._pubs)}
+
+    @classmethod
+    def contract_case(cls, tmp_path: Any) -> Any:
+        """A session of its own on loopback (ephemeral port), connected to nothing: puts go nowhere."""
+        from streamosr.testing import Case
+
+        msgs = [Message("/decisions" if i % 2 else "/estimate/tap", i * 1000, {"i": i, "x": i / 3}) for i in range(8)]
+        return Case({"robot": "contract", "listen": ["tcp/127.0.0.1:0"]}, msgs, sink=True, stateful=False)

@@ -1,60 +1,37 @@
-"""One contract case per registered operator: how to build it and what to feed it.
+"""Contract cases still kept in the test tree, for operators whose class has none yet.
 
-Every operator registered with the engine (built-ins and the ``streamosr.operators``
-plugins) must have a case here; ``test_every_operator_has_a_case`` enforces it.
-A case is a function ``(tmp_path) -> Case``.
+Every registered operator carries its contract case on its class
+(``Operator.contract_case``, as river's ``_unit_test_params``), so that
+:func:`streamosr.testing.check_operator` runs on an installed copy and on a plugin
+alike; ``tests/contract/test_contract.py`` fails for an operator without one,
+except those in :data:`AWAITING`, each with the reason. Their cases come from the
+test tree meanwhile (:data:`CASES`), so the suite still runs on them.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
-from streamosr import Message
-from streamosr.builtins import example_messages
 from streamosr.testing import Case
+from tests.recognition.contract_cases import CASES as _RECOGNITION_CASES
 
-__all__ = ["CASES", "Case", "SOURCE_CASES"]
+__all__ = ["AWAITING", "CASES"]
 
-
-def _numbers(n: int = 12) -> list[Message]:
-    return example_messages(n)
-
-
-#: cases kept with the tests of their area (the engine's generic operators carry theirs on the
-#: class: ``Operator.contract_case``, which :func:`streamosr.testing.check_operator` uses)
-CASES: dict[str, Callable[[Path], Case]] = {}
-
-#: sources are checked by their own tests (files, sockets); the contract checks the rest
-SOURCE_CASES: dict[str, Callable[[Path], Case]] = {}
-
-# the recogniser's cases live with its tests (issue 5)
-from tests.recognition.contract_cases import CASES as _RECOGNITION_CASES  # noqa: E402
+#: registered operators allowed, for now, to have no case on their class: name -> why
+AWAITING: dict[str, str] = {
+    "open-set-split": "moved by the lead",
+    "novelty-gate": "moved by the lead",
+    "nb-classifier": "moved by the lead",
+    "online-clusterer": "moved by the lead",
+    "recognition-monitor": "moved by the lead",
+}
 
 
-def _case(make: Callable[[Path], dict[str, Any]]) -> Callable[[Path], Case]:
+def _case(name: str) -> Callable[[Path], Case]:
+    make = _RECOGNITION_CASES[name]
     return lambda tmp: Case(**make(tmp))
 
 
-CASES.update({n: _case(f) for n, f in _RECOGNITION_CASES.items()})
-
-# the MCAP area's cases (sensor-decoder, mcap-sink) live with its tests (issue 3)
-from tests.mcap.cases import MCAP_CASES  # noqa: E402
-
-CASES.update(MCAP_CASES)  # type: ignore[arg-type]
-
-# the estimators' cases live with their tests (issue 4)
-from tests.estimators.contract_cases import CASES as _ESTIMATOR_CASES  # noqa: E402
-
-CASES.update({n: _case(f) for n, f in _ESTIMATOR_CASES.items()})
-
-# the live area's cases (zenoh-sink) live with its tests (issue 7)
-from tests.live.contract_cases import CASES as _LIVE_CASES  # noqa: E402
-
-CASES.update({n: _case(f) for n, f in _LIVE_CASES.items()})
-
-# the ROS 2 area's cases (ros2-haptics, trial-finder) live with its tests (issue 11)
-from tests.ros2.contract_cases import CASES as _ROS2_CASES  # noqa: E402
-
-CASES.update({n: _case(f) for n, f in _ROS2_CASES.items()})
+#: the test tree's cases of the operators in AWAITING
+CASES: dict[str, Callable[[Path], Case]] = {n: _case(n) for n in AWAITING if n in _RECOGNITION_CASES}

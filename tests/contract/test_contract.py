@@ -1,14 +1,17 @@
 """The contract every operator keeps (cf. river's check suite), run over every registered one.
 
-The checks themselves are public, :func:`streamosr.testing.check_operator`, so a plugin author
-runs the same suite on an operator outside this repository (``examples/plugin``). The case of an
-operator is its class's ``contract_case`` when it has one, else the one kept with the tests of
-its area (``tests/contract/cases.py``).
+The checks themselves are public, :func:`streamosr.testing.check_operator`, and every
+operator's case is on its class (``contract_case``), so a plugin author runs the same suite
+on an operator outside this repository (``examples/plugin``). Sources are checked by the
+tests of their area (files, sockets).
 """
 
 from __future__ import annotations
 
 import importlib.util
+import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -16,39 +19,56 @@ import pytest
 from streamosr import Source
 from streamosr.registry import available, resolve
 from streamosr.testing import check_operator
-from tests.contract.cases import CASES, SOURCE_CASES
+from tests.contract.cases import AWAITING, CASES
 
 NAMES = sorted(available())
+OPERATORS = [n for n in NAMES if not issubclass(resolve(n), Source)]
 ROOT = Path(__file__).resolve().parents[2]
+PLUGIN = ROOT / "examples" / "plugin"
 
 
-def _case(name: str, tmp_path: Path):
-    tmp_path = tmp_path / name  # a folder per operator: cases write files there
-    tmp_path.mkdir(exist_ok=True)
-    cls = resolve(name)
-    case = cls.contract_case(tmp_path)
-    if case is None and name in CASES:
-        case = CASES[name](tmp_path)
-    return case
+def _folder(tmp_path: Path, name: str) -> Path:
+    path = tmp_path / name  # a folder per operator: cases write files there
+    path.mkdir(exist_ok=True)
+    return path
 
 
-def test_every_operator_has_a_case(tmp_path):
-    missing = [n for n in NAMES if not issubclass(resolve(n), Source) and n not in SOURCE_CASES
-               and _case(n, tmp_path) is None]
+def test_every_registered_operator_has_a_case_on_its_class(tmp_path):
+    missing = [n for n in OPERATORS if n not in AWAITING and resolve(n).contract_case(_folder(tmp_path, n)) is None]
     assert missing == []
 
 
-@pytest.mark.parametrize("name", [n for n in NAMES if not issubclass(resolve(n), Source)])
+def test_the_allow_list_holds_only_registered_operators_still_without_a_class_case(tmp_path):
+    assert set(AWAITING) <= set(OPERATORS)
+    assert set(CASES) == set(AWAITING)
+    moved = [n for n in AWAITING if resolve(n).contract_case(_folder(tmp_path, n)) is not None]
+    assert moved == [], "these have a case on their class now: take them off AWAITING"
+
+
+@pytest.mark.parametrize("name", OPERATORS)
 def test_contract(name, tmp_path):
     cls = resolve(name)
     assert cls.name == name
-    check_operator(cls, _case(name, tmp_path), tmp_path / name)
+    folder = _folder(tmp_path, name)
+    check_operator(cls, CASES[name](folder) if name in AWAITING else None, folder)
 
 
 def test_a_plugin_outside_the_repository_runs_the_same_suite(tmp_path):
-    spec = importlib.util.spec_from_file_location("example_plugin", ROOT / "examples" / "plugin" / "example_plugin.py")
+    spec = importlib.util.spec_from_file_location("example_plugin", PLUGIN / "example_plugin.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     check_operator(mod.RunningMean, tmp_path=tmp_path)
     with pytest.raises(AssertionError, match="snapshot/restore after .* messages changes the outputs"):
         check_operator(mod.ForgetfulMean, tmp_path=tmp_path)
+
+
+def test_the_plugins_own_tests_run_from_its_folder_outside_the_repository(tmp_path):
+    # the example plugin copied elsewhere, its tests run there as a plugin author runs them:
+    # only the installed streamosr is importable, not the repository's tests or folders
+    where = tmp_path / "my-plugin"
+    shutil.copytree(PLUGIN, where, ignore=shutil.ignore_patterns("__pycache__"))
+    cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "--rootdir", str(where),
+           "--doctest-modules", "."]
+    out = subprocess.run(cmd, cwd=where, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "3 passed" in out.stdout  # the two tests and the module's docstring example

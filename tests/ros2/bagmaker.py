@@ -18,6 +18,8 @@ import numpy as np
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
+from streamosr.io.rosbag import RosbagSource
+from streamosr.message import Message
 from streamosr_haptics.simulator.session import simulate_trial
 
 TS = get_typestore(Stores.ROS2_HUMBLE)
@@ -179,3 +181,28 @@ def reference_rows(trials: list[dict[str, Any]]) -> dict[tuple[str, int], dict[s
         out[(row.object, int(row.repetition))] = {k: float(getattr(row, k)) for k in
                                                   ("stiffness", "viscosity", "restitution", "friction")}
     return out
+
+
+def tiny_bag(path: Path, *, events: bool = True) -> Path:
+    """2.5 s at 1 kHz: a 60 ms tap at 1 s (with a trial around it when ``events``), then a press
+    (the session of :func:`streamosr_haptics.operators.example_inputs.ros2_messages`)."""
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        cf = w.add_connection("/ft", WRENCH, typestore=TS)
+        cp = w.add_connection("/pose", POSE, typestore=TS)
+        ce = w.add_connection("/trials", STRING, typestore=TS)
+        ev = {"session": "c", "object": "cup", "primitive": "tap", "repetition": 0, "trial_id": "c/cup/tap/0"}
+        for k in range(2500):
+            t = T0 + k * 1_000_000
+            if events and k == 400:
+                w.write(ce, t, string(json.dumps({"event": "start", "stamp_ns": t, **ev})))
+            fz = 2.0 if 1000 <= k < 1060 or 1900 <= k < 2400 else 0.0
+            w.write(cf, t, wrench(t, 0.1 * fz, fz))
+            w.write(cp, t, pose(t, 0.0, 0.001 * np.sin(k / 50.0)))
+            if events and k == 1600:
+                w.write(ce, t, string(json.dumps({"event": "end", "stamp_ns": t, **ev})))
+    return path
+
+
+def bag_messages(path: Path) -> list[Message]:
+    """What rosbag-source delivers for the bag at ``path`` (batches of 300)."""
+    return [m for c in RosbagSource(paths=[str(path)], batch=300).chunks() for m in c]

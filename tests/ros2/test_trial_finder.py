@@ -14,8 +14,7 @@ from streamosr.io.rosbag import resolve
 from streamosr_haptics.operators.ros2_haptics import Ros2Haptics
 from streamosr_haptics.operators.trial_finder import TrialFinder
 from tests.contract.equality import deep_equal
-from tests.ros2.bagmaker import T0
-from tests.ros2.contract_cases import bag_messages, tiny_bag
+from tests.ros2.bagmaker import T0, bag_messages, tiny_bag
 
 
 @pytest.fixture(scope="module")

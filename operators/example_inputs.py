@@ -1,0 +1,174 @@
+"""Seeded example inputs of the haptic operators: what their contract cases feed them.
+
+Package code (not the test tree), so that ``streamosr.testing.check_operator`` runs on
+an installed copy and a plugin author can feed their own operator the same streams:
+
+- :func:`recording_messages`: raw records of a few short trials in the recording
+  format (``recordings/FORMAT.md``), as ``mcap-source`` emits them: one trial with a
+  NaN, one without end event, ground truth after each;
+- :func:`trial_messages`: one trial's channels (:mod:`~streamosr_haptics.operators.estimators.testsignals`)
+  as the decoder's ``SampleBatch`` messages and its ``TrialEnd``;
+- :func:`estimate_messages`: the three estimators' outputs for two explorations
+  (the second incomplete), as ``steady-state`` receives them;
+- :func:`ros2_messages`: a tiny robot session (2.5 s at 1 kHz: a tap inside a trial,
+  then a press) as ``rosbag-source`` delivers it, decoded columns per topic with a
+  watermark (:class:`ColumnBatch`).
+
+Everything is deterministic (fixed seeds, fixed stamps).
+
+>>> msgs = recording_messages(trials=1)
+>>> [m.topic for m in msgs[:4]]
+['/haptics/trial', '/haptics/force', '/haptics/position', '/haptics/command']
+>>> from streamosr_haptics.operators.estimators.testsignals import tap_trial
+>>> [m.topic for m in trial_messages(tap_trial(np.random.default_rng(0), duration=0.2), trial_info("tap"))]
+['/trial/samples', '/trial/end']
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from typing import Any
+
+import numpy as np
+
+from streamosr.message import Message
+from streamosr_haptics.operators.codec import TOPICS, encode_batch, encode_json
+from streamosr_haptics.operators.messages import (
+    TOPIC,
+    EstimateBatch,
+    SampleBatch,
+    TrialEnd,
+    TrialInfo,
+)
+from streamosr_haptics.operators.stamp_merge import Record, record_channel
+
+__all__ = ["ROS2_TOPICS", "ColumnBatch", "estimate_messages", "recording_messages", "ros2_messages",
+           "trial_info", "trial_messages"]
+
+#: the topics of :func:`ros2_messages` and their message types (ros2-haptics' ``topics`` setting)
+ROS2_TOPICS = {"/ft": "geometry_msgs/msg/WrenchStamped", "/pose": "geometry_msgs/msg/PoseStamped",
+               "/trials": "std_msgs/msg/String"}
+_T0 = 1_700_000_000_000_000_000
+
+
+def trial_info(primitive: str, obj: str = "cup", rep: int = 0, session: str = "s", start_ns: int = 0) -> TrialInfo:
+    """The info of trial ``session/obj/primitive/rep``."""
+    return TrialInfo(f"{session}/{obj}/{primitive}/{rep}", session, obj, primitive, rep, start_ns)
+
+
+def trial_messages(tr: dict[str, Any], info: TrialInfo, *, batch: int = 500, valid: bool = True,
+                   reasons: tuple[str, ...] = (), truth: dict[str, float] | None = None) -> list[Message]:
+    """A trial (the channels of a ``testsignals`` trial) as SampleBatch messages of ``batch``
+    samples, then its TrialEnd (``truth`` defaults to the trial's)."""
+    out = []
+    n = len(tr["t_ns"])
+    for a in range(0, n, batch):
+        b = min(n, a + batch)
+        sb = SampleBatch(info, tr["t_ns"][a:b], tr["force_n"][a:b], tr["force_t"][a:b],
+                         tr["pos_n"][a:b], tr["pos_t"][a:b])
+        out.append(Message(TOPIC["samples"], int(tr["t_ns"][b - 1]), sb))
+    end_ns = int(tr["t_ns"][-1]) if n else info.start_ns
+    out.append(Message(TOPIC["end"], end_ns, TrialEnd(info, end_ns, n, valid=valid, reasons=reasons,
+                                                      truth=truth if truth is not None else tr.get("truth"))))
+    return out
+
+
+def estimate_messages(seed: int = 3) -> list[Message]:
+    """Estimator outputs of two explorations of one object (the second without its slide)."""
+    msgs = []
+    t = np.arange(3000, dtype=np.int64) * 1_000_000
+    rng = np.random.default_rng(seed)
+    for rep in range(2):
+        for prim, names in [("tap", ("restitution",)), ("indent", ("stiffness", "viscosity")),
+                            ("slide", ("friction",))]:
+            if rep == 1 and prim == "slide":
+                continue  # an incomplete exploration: flushed at the end, flagged
+            ti = trial_info(prim, rep=rep)
+            for a in range(0, 3000, 1000):
+                vals = {k: 1.0 + 0.01 * rng.standard_normal(1000) for k in names}
+                var = {k: np.full(1000, 1e-4) for k in names}
+                msgs.append(Message(f"{TOPIC['estimate']}/{prim}", int(t[a + 999]),
+                                    EstimateBatch(ti, t[a:a + 1000], vals, var)))
+            msgs.append(Message(TOPIC["end"], int(t[-1]), TrialEnd(ti, int(t[-1]), 3000,
+                                                                  truth={k: 1.0 for k in names})))
+    return msgs
+
+
+def recording_messages(trials: int = 3, n: int = 120, batch: int = 40) -> list[Message]:
+    """Raw records of ``trials`` short trials of ``n`` samples in batches of ``batch``
+    (trial 1 has a NaN force sample, trial 2 no end event)."""
+    channels = {k: record_channel(k) for k in TOPICS}
+    out = []
+    t0 = 10**18
+    for k in range(trials):
+        t = t0 + np.arange(n, dtype=np.int64) * 1_000_000
+        tid = f"c/obj/tap/{k}"
+        ev = {"event": "start", "stamp_ns": int(t[0]), "session": "c", "object": "obj", "primitive": "tap",
+              "repetition": k, "trial_id": tid}
+        msgs = [("trial", int(t[0]), encode_json(ev))]
+        x = np.sin(np.arange(n) / 7.0).astype(np.float32) + k
+        if k == 1:
+            x[50] = np.nan
+        for i in range(0, n, batch):
+            s = t[i : i + batch]
+            lt = int(s[-1])
+            msgs.append(("force", lt, encode_batch(s, [x[i : i + batch], x[i : i + batch] / 2])))
+            msgs.append(("position", lt, encode_batch(s, [x[i : i + batch] / 100, x[i : i + batch] / 10])))
+            c = x[i : i + batch]
+            msgs.append(("command", lt, encode_batch(s, [c, c, np.full(len(s), np.nan), c])))
+        end = int(t[-1])
+        if k != 2:
+            msgs.append(("trial", end, encode_json({**ev, "event": "end", "stamp_ns": end})))
+        msgs.append(("ground_truth", end, encode_json({"trial_id": tid, "stiffness": 1.0 + k, "viscosity": 2.0,
+                                                      "restitution": 0.5, "friction": 0.2})))
+        for kind, lt, data in msgs:
+            out.append(Message(TOPICS[kind], lt, Record(channels[kind], data, lt)))
+        t0 = end + 50_000_000
+    return out
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class ColumnBatch:
+    """Consecutive ROS 2 messages of one topic, decoded to columns: what ``ros2-haptics``
+    reads from a ``rosbag-source`` batch (``msgtype``, ``log_time``, ``watermark``,
+    ``columns()``, ``len()``)."""
+
+    msgtype: str
+    log_time: np.ndarray
+    cols: dict[str, Any]
+    #: every topic was delivered up to this log time
+    watermark: int = -1
+
+    def columns(self) -> dict[str, Any]:
+        return self.cols
+
+    def __len__(self) -> int:
+        return int(self.log_time.size)
+
+
+def ros2_messages(*, events: bool = True, batch: int = 300) -> list[Message]:
+    """2.5 s at 1 kHz on :data:`ROS2_TOPICS`: a 60 ms tap at 1 s (inside a trial from 0.4 s to
+    1.6 s when ``events``), then a 0.5 s press at 1.9 s; blocks of ``batch`` ms per topic."""
+    k = np.arange(2500)
+    t = _T0 + k * 1_000_000
+    fz = np.where(((k >= 1000) & (k < 1060)) | ((k >= 1900) & (k < 2400)), 2.0, 0.0)
+    z = 0.001 * np.sin(k / 50.0)
+    ev = {"session": "c", "object": "cup", "primitive": "tap", "repetition": 0, "trial_id": "c/cup/tap/0"}
+    marks = {400: "start", 1600: "end"} if events else {}
+    out = []
+    for a in range(0, len(k), batch):
+        s = slice(a, a + batch)
+        lt = t[s]
+        w = int(lt[-1])
+        found = [(i, e) for i, e in marks.items() if a <= i < a + batch]
+        for i, e in found:
+            text = json.dumps({"event": e, "stamp_ns": int(t[i]), **ev})
+            out.append(Message("/trials", int(t[i]), ColumnBatch(ROS2_TOPICS["/trials"], t[i:i + 1],
+                                                                  {"data": [text]}, w)))
+        out.append(Message("/ft", w, ColumnBatch(ROS2_TOPICS["/ft"], lt, {
+            "header.stamp": lt.copy(), "wrench.force.z": fz[s], "wrench.force.x": 0.1 * fz[s]}, w)))
+        out.append(Message("/pose", w, ColumnBatch(ROS2_TOPICS["/pose"], lt, {
+            "header.stamp": lt.copy(), "pose.position.z": z[s], "pose.position.x": np.zeros(len(lt))}, w)))
+    out.sort(key=lambda m: m.log_time)
+    return out
