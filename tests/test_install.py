@@ -80,3 +80,31 @@ def test_the_installed_commands_work_from_another_folder(installed, tmp_path):
     rep = json.loads(r.stdout)
     assert rep["mode"] == "streaming" and rep["decisions"] == est["valid"]
     assert (tmp_path / "r.mcap").is_file() and not (tmp_path / "cache").exists()
+
+
+def test_the_contract_suite_runs_on_the_installed_operators(installed, tmp_path):
+    # the cases are on the classes, fed from package code: nothing of the repository is needed
+    bin_dir, _ = installed
+    script = tmp_path / "check.py"
+    script.write_text(
+        "import tempfile\n"
+        "from pathlib import Path\n"
+        "from streamosr.operator import Source\n"
+        "from streamosr.registry import available, resolve\n"
+        "from streamosr.testing import check_operator\n"
+        "checked = []\n"
+        "for name in sorted(available()):\n"
+        "    cls = resolve(name)\n"
+        "    with tempfile.TemporaryDirectory() as tmp:\n"
+        "        if issubclass(cls, Source) or cls.contract_case(Path(tmp)) is None:\n"
+        "            continue\n"
+        "    check_operator(cls)\n"
+        "    checked.append(name)\n"
+        "print(' '.join(checked))\n")
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
+    r = subprocess.run([str(bin_dir / "python"), str(script)], cwd=tmp_path, env=env, capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    checked = set(r.stdout.split())
+    assert {"sensor-decoder", "tap-estimator", "indent-estimator", "slide-estimator", "steady-state",
+            "ros2-haptics", "trial-finder", "mcap-sink", "zenoh-sink", "passthrough"} <= checked
