@@ -9,6 +9,9 @@ instance gives the outputs of an uninterrupted run; ``stats()`` is JSON-able.
 
 A plugin author runs the same suite on their own operator: give the class a
 ``contract_case`` (settings and the messages to feed it), or pass a :class:`Case`.
+Every registered operator of streamosr carries its case on its class, with its data
+built by installed code, so the suite runs on an installed copy as well
+(``docs/PLUGINS.md``; ``examples/plugin``).
 
 >>> from streamosr.message import Message
 >>> from streamosr.operator import Operator, Param
