@@ -228,10 +228,10 @@ def run(names: list[str], *, features: str | None = None, repetitions: int = 25,
                            for r in by_kind["tables"][:plan.denstream_tuning_reps]]
             else:
                 ds_cfgs = [r["config"] for r in by_kind["denstream-tuning"]]
-            from streamosr_haptics.workflows.experiments.report import _mode_config
+            from streamosr_haptics.workflows.experiments.report import mode_config
 
-            mode, _ = _mode_config(ds_cfgs)
-            ds_cfg = next(c for c in ds_cfgs if _mode_config([c])[0] == mode)
+            mode, _ = mode_config(ds_cfgs)
+            ds_cfg = next(c for c in ds_cfgs if mode_config([c])[0] == mode)
             jobs2 = [("novel-fraction", s, {"fraction": f, "denstream": ds_cfg})
                      for f, s in frac_splits]
             by_kind["novel-fraction"] = _map(jobs2, X, labels, jobs, advance)

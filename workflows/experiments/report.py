@@ -69,7 +69,7 @@ def _paired(rows: dict[str, Any], ours: str, other: str, key: str) -> str:
     return f"{p['wins']} wins / {p['ties']} ties / {p['losses']} losses"
 
 
-def _mode_config(configs: list[dict[str, Any]]) -> tuple[dict[str, Any], int]:
+def mode_config(configs: list[dict[str, Any]]) -> tuple[dict[str, Any], int]:
     c = Counter(tuple(sorted((k, str(v)) for k, v in cfg.items())) for cfg in configs)
     key, n = c.most_common(1)[0]
     return dict(key), n
@@ -88,7 +88,7 @@ def aggregate(name: str, reps: list[dict[str, Any]]) -> dict[str, Any]:
         chosen = {}
         for method in reps[0]["chosen"].get(task, {}):
             cfgs = [r["chosen"][task][method]["config"] for r in reps]
-            cfg, n = _mode_config(cfgs)
+            cfg, n = mode_config(cfgs)
             chosen[method] = {"most_often": cfg, "times": n, "of": len(reps),
                               "median": _median_config(cfgs)}
         return {"rows": rows, "chosen": chosen}
