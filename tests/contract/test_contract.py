@@ -19,7 +19,6 @@ import pytest
 from streamosr import Source
 from streamosr.registry import available, resolve
 from streamosr.testing import check_operator
-from tests.contract.cases import AWAITING, CASES
 
 NAMES = sorted(available())
 OPERATORS = [n for n in NAMES if not issubclass(resolve(n), Source)]
@@ -34,23 +33,15 @@ def _folder(tmp_path: Path, name: str) -> Path:
 
 
 def test_every_registered_operator_has_a_case_on_its_class(tmp_path):
-    missing = [n for n in OPERATORS if n not in AWAITING and resolve(n).contract_case(_folder(tmp_path, n)) is None]
+    missing = [n for n in OPERATORS if resolve(n).contract_case(_folder(tmp_path, n)) is None]
     assert missing == []
-
-
-def test_the_allow_list_holds_only_registered_operators_still_without_a_class_case(tmp_path):
-    assert set(AWAITING) <= set(OPERATORS)
-    assert set(CASES) == set(AWAITING)
-    moved = [n for n in AWAITING if resolve(n).contract_case(_folder(tmp_path, n)) is not None]
-    assert moved == [], "these have a case on their class now: take them off AWAITING"
 
 
 @pytest.mark.parametrize("name", OPERATORS)
 def test_contract(name, tmp_path):
     cls = resolve(name)
     assert cls.name == name
-    folder = _folder(tmp_path, name)
-    check_operator(cls, CASES[name](folder) if name in AWAITING else None, folder)
+    check_operator(cls, tmp_path=_folder(tmp_path, name))
 
 
 def test_a_plugin_outside_the_repository_runs_the_same_suite(tmp_path):
