@@ -45,6 +45,7 @@ import dataclasses
 import json
 import math
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -131,8 +132,12 @@ def check_operator(cls: type[Operator], case: Case | None = None, tmp_path: str 
         if case is None:
             raise AssertionError(f"{name}: no contract case (give the class a contract_case classmethod)")
 
-    def build(step: str) -> Operator:
-        return cls.build(step, dict(case.settings))
+    built: list[Operator] = []
+
+    def build(step: str, settings: dict[str, Any] | None = None) -> Operator:
+        op = cls.build(step, dict(case.settings if settings is None else settings))
+        built.append(op)
+        return op
 
     try:
         cls.build("x", {**case.settings, "no_such_setting": 1})
@@ -140,29 +145,44 @@ def check_operator(cls: type[Operator], case: Case | None = None, tmp_path: str 
         _require("step 'x': setting 'no_such_setting'" in str(exc), f"{name}: unknown setting error: {exc}")
     else:
         raise AssertionError(f"{name}: an unknown setting was accepted")
+
+    def run(op: Operator, msgs: list[Message], *, one_by_one: bool = False, flush: bool = True) -> list[Message]:
+        """Feed ``op``, then close it, as the runner closes its steps (files, sessions)."""
+        out = _run(op, msgs, one_by_one=one_by_one, flush=flush)
+        built.remove(op)
+        op.close()
+        return out
+
+    try:
+        _check(case, name, build, run)
+    finally:  # what is still open (the interrupted runs of the snapshot cuts, or after a failure)
+        for op in built:
+            op.close()
+
+
+def _check(case: Case, name: str, build: Callable[..., Operator], run: Callable[..., list[Message]]) -> None:
+    """The properties after the settings check; ``build`` makes instances, ``run`` feeds and closes one."""
     op = build(f"contract-{name}")
-    _require(cls.build("again", op.get_params()).get_params() == op.get_params(),
+    _require(build("again", op.get_params()).get_params() == op.get_params(),
              f"{name}: get_params does not round-trip")
     msgs = case.messages
     before = frozen_copy(msgs)
-    ref = _run(build(f"contract-{name}"), msgs)
+    ref = run(build(f"contract-{name}"), msgs)
     _require(deep_equal(msgs, before), f"{name}: inputs were mutated")
     if case.sink:
-        other = build(f"contract-{name}")
-        _run(other, msgs)
-        other.close()
+        run(build(f"contract-{name}"), msgs)
         return
-    _require(deep_equal(_run(build(f"contract-{name}"), msgs, one_by_one=True), ref),
+    _require(deep_equal(run(build(f"contract-{name}"), msgs, one_by_one=True), ref),
              f"{name}: one batch vs many give different outputs")
-    _require(deep_equal(_run(build(f"contract-{name}"), msgs), ref), f"{name}: two fresh instances differ")
+    _require(deep_equal(run(build(f"contract-{name}"), msgs), ref), f"{name}: two fresh instances differ")
     json.dumps(to_jsonable(op.stats()))
     if not case.stateful:
         return
     for cut in sorted({0, 1, len(msgs) // 2, len(msgs) - 1, len(msgs)}):
         first = build(f"contract-{name}")
         out = _run(first, msgs[:cut], flush=False)
-        blob = dumps_state(first.snapshot())
+        blob = dumps_state(first.snapshot())  # left open: closed at the end, as a run that stopped
         second = build(f"contract-{name}")
         second.restore(loads_state(blob))
-        out += _run(second, msgs[cut:])
+        out += run(second, msgs[cut:])
         _require(deep_equal(out, ref), f"{name}: snapshot/restore after {cut} messages changes the outputs")

@@ -16,9 +16,10 @@ from pathlib import Path
 
 import pytest
 
-from streamosr import Source
+from streamosr import Operator, Source
+from streamosr.builtins import example_messages
 from streamosr.registry import available, resolve
-from streamosr.testing import check_operator
+from streamosr.testing import Case, check_operator
 
 NAMES = sorted(available())
 OPERATORS = [n for n in NAMES if not issubclass(resolve(n), Source)]
@@ -63,3 +64,28 @@ def test_the_plugins_own_tests_run_from_its_folder_outside_the_repository(tmp_pa
     out = subprocess.run(cmd, cwd=where, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stdout + out.stderr
     assert "3 passed" in out.stdout  # the two tests and the module's docstring example
+
+
+def test_the_suite_closes_every_instance_it_builds_once():
+    class Tracked(Operator):
+        """Passes messages on; records its instances and their closing."""
+
+        name = "example-tracked"
+        instances: list = []
+
+        def setup(self) -> None:
+            Tracked.instances.append(self)
+            self.closed = 0
+
+        def process(self, msg, emit):
+            emit(msg)
+
+        def close(self) -> None:
+            self.closed += 1
+
+        @classmethod
+        def contract_case(cls, tmp_path):
+            return Case({}, example_messages(6))
+
+    check_operator(Tracked)
+    assert len(Tracked.instances) > 5 and [o.closed for o in Tracked.instances] == [1] * len(Tracked.instances)
