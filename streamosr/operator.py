@@ -30,58 +30,38 @@ from typing import Any, ClassVar
 
 from streamosr.errors import ConfigError
 from streamosr.message import Message
-from streamosr.params import REQUIRED, Param
+from streamosr.params import Configurable, Param
 
 __all__ = ["Emit", "Operator", "Param", "Sink", "Source", "collect"]
 
 Emit = Callable[[Message], None]
 
 
-class Operator:
+class Operator(Configurable):
     """Base class of every pipeline step.
 
     Subclasses set ``name`` (the registry name), ``params`` (settings) and
-    implement :meth:`process`. Settings are checked from ``params`` and then by
-    :meth:`validate` (cross-setting checks, nothing else); :meth:`setup` builds
-    the runtime state. Override :meth:`process_batch` for a vectorised
+    implement :meth:`process`. Construction is :class:`~streamosr.params.Configurable`'s:
+    settings are checked from ``params`` and then by :meth:`validate` (cross-setting
+    checks, nothing else); :meth:`setup` builds the runtime state. Override :meth:`process_batch` for a vectorised
     path, :meth:`flush` to emit pending results at end of stream, and
     :meth:`snapshot` / :meth:`restore` when the operator holds state.
     """
 
     name: ClassVar[str] = ""
     params: ClassVar[dict[str, Param]] = {}
+    owner_in_errors: ClassVar[bool] = False  # the pipeline names the step instead
     #: ``step_name`` is set by the pipeline builder (for messages and counters).
     step_name: str = ""
 
-    def __init__(self, **settings: Any):
-        unknown = sorted(set(settings) - set(self.params))
-        if unknown:
-            known = ", ".join(sorted(self.params)) or "none"
-            raise ConfigError(unknown[0], f"one of the known settings ({known})", settings[unknown[0]])
-        for key, param in self.params.items():
-            if key in settings:
-                value = param.check(key, settings[key])
-            elif param.default is REQUIRED:
-                raise ConfigError(key, f"given ({param.expected()})", None)
-            else:
-                value = param.default
-                if isinstance(value, (list, dict)):
-                    value = type(value)(value)
-            setattr(self, key, value)
-        self.validate()
-        self.setup()
-
-    # -- configuration -----------------------------------------------------
     def validate(self) -> None:
-        """Cross-setting checks only (no state): raise :class:`ConfigError`. Default: nothing."""
+        """Cross-setting checks only (no state): raise :class:`ConfigError`. Default: nothing.
+
+        The contract suite checks that calling it again changes no attribute."""
 
     def setup(self) -> None:
         """Allocate the runtime state from the validated settings (called once, after
         :meth:`validate`; :meth:`restore` may then replace it). Default: nothing."""
-
-    def get_params(self) -> dict[str, Any]:
-        """The settings as given (after validation), by name."""
-        return {k: getattr(self, k) for k in self.params}
 
     @classmethod
     def build(cls, step: str, settings: dict[str, Any]) -> Operator:
@@ -133,9 +113,6 @@ class Operator:
         """
         return None
 
-    def __repr__(self) -> str:
-        args = ", ".join(f"{k}={getattr(self, k)!r}" for k in self.params)
-        return f"{type(self).__name__}({args})"
 
 
 class Source(Operator):

@@ -1,7 +1,10 @@
-"""Declarative operator settings: one constraint table, one message format.
+"""Declarative settings: one constraint table, one message format, one engine.
 
-Each operator lists its settings as :class:`Param` objects; they are checked
-when the operator is built, before anything is computed from them.
+Every configurable class (operators, estimators, baselines, the recogniser's
+parts) lists its settings as :class:`Param` objects in a ``params`` table and
+derives from :class:`Configurable`; they are checked when the object is built,
+before anything is computed from them. The table is the only place a default
+is written.
 
 >>> p = Param(float, 0.4, interval=(0.0, 1.0), doc="centre weight")
 >>> p.check("alpha", 0.5)
@@ -17,11 +20,11 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 from streamosr.errors import ConfigError
 
-__all__ = ["Param", "REQUIRED"]
+__all__ = ["Configurable", "Param", "REQUIRED"]
 
 
 class _Required:
@@ -142,3 +145,76 @@ class Param:
             if problem:
                 raise ConfigError(name, problem, value)
         return value2
+
+
+class Configurable:
+    """Keyword-only construction from a :class:`Param` table (river's / scikit-learn's
+    "configuration is the constructor", with one declarative constraint table).
+
+    ``__init__(**settings)`` rejects unknown settings, asks for required ones, checks
+    and coerces each given value with its :class:`Param`, copies list/dict defaults,
+    stores every setting under its own name, then calls :meth:`validate`
+    (cross-setting checks only, no state) and :meth:`setup` (the runtime state).
+    ``owner_in_errors`` names the class in the :class:`ConfigError` (plain algorithm
+    classes); operators leave it off, their step name is added by the pipeline.
+
+    >>> class Smoother(Configurable):
+    ...     params = {"alpha": Param(float, 0.5, interval=(0.0, 1.0)),
+    ...               "window": Param(int, 4, interval=(1, None))}
+    ...     def setup(self):
+    ...         self.buffer_ = [0.0] * self.window
+    >>> Smoother(window=2)
+    Smoother(alpha=0.5, window=2)
+    >>> Smoother(window=2).buffer_, Smoother().get_params()
+    ([0.0, 0.0], {'alpha': 0.5, 'window': 4})
+    >>> Smoother(widow=2)
+    Traceback (most recent call last):
+    ...
+    streamosr.errors.ConfigError: step 'Smoother': setting 'widow' must be one of the known settings (alpha, window); got 2 (int)
+    """
+
+    params: ClassVar[dict[str, Param]] = {}
+    #: name the class in configuration errors (``step 'KMeansClusterer': setting ...``)
+    owner_in_errors: ClassVar[bool] = True
+
+    def __init__(self, **settings: Any):
+        try:
+            self._configure(settings)
+            self.validate()
+        except ConfigError as exc:
+            if self.owner_in_errors and exc.step is None:
+                raise exc.in_step(type(self).__name__) from None
+            raise
+        self.setup()
+
+    def _configure(self, settings: dict[str, Any]) -> None:
+        params = self.params
+        unknown = sorted(set(settings) - set(params))
+        if unknown:
+            known = ", ".join(sorted(params)) or "none"
+            raise ConfigError(unknown[0], f"one of the known settings ({known})", settings[unknown[0]])
+        for key, param in params.items():
+            if key in settings:
+                value = param.check(key, settings[key])
+            elif param.default is REQUIRED:
+                raise ConfigError(key, f"given ({param.expected()})", None)
+            else:
+                value = param.default
+                if isinstance(value, (list, dict)):
+                    value = type(value)(value)
+            setattr(self, key, value)
+
+    def validate(self) -> None:
+        """Cross-setting checks only (no state): raise :class:`ConfigError`. Default: nothing."""
+
+    def setup(self) -> None:
+        """Allocate the runtime state from the validated settings (called once, after
+        :meth:`validate`). Default: nothing."""
+
+    def get_params(self) -> dict[str, Any]:
+        """The settings as given (after validation), by name."""
+        return {k: getattr(self, k) for k in self.params}
+
+    def __repr__(self) -> str:
+        args = ", ".join(f"{k}={getattr(self, k)!r}" for k in self.params)
+        return f"{type(self).__name__}({args})"

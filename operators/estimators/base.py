@@ -17,8 +17,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from streamosr.errors import ConfigError
-from streamosr.params import Param
+from streamosr.params import Configurable, Param
 from streamosr_haptics.operators.estimators import fast, reference
 from streamosr_haptics.operators.estimators import layout as L
 
@@ -57,33 +56,26 @@ class Estimate:
     variances: dict[str, np.ndarray]
 
 
-class Estimator:
+class Estimator(Configurable):
     """Base of the per-primitive estimators; subclasses set the class attributes.
 
     Settings are keyword-only, validated against :attr:`params` (the same table the
-    operators expose) before anything is computed.
+    operators expose) before anything is computed (:class:`~streamosr.params.Configurable`;
+    cross-setting checks in :meth:`validate`).
     """
 
     primitive: ClassVar[str] = ""
     params: ClassVar[dict[str, Param]] = {}
     outputs: ClassVar[tuple[str, ...]] = ()
 
-    def __init__(self, **settings: Any):
-        unknown = sorted(set(settings) - set(self.params))
-        if unknown:
-            raise ConfigError(unknown[0], f"one of the known settings ({', '.join(sorted(self.params))})",
-                              settings[unknown[0]])
-        for key, param in self.params.items():
-            value = param.check(key, settings[key]) if key in settings else param.default
-            setattr(self, key, value)
-        self._check()
+    owner_in_errors: ClassVar[bool] = False  # the operators share the table: same messages
+
+    # -- configuration ----------------------------------------------------------------
+    def setup(self) -> None:
+        """The kernel's configuration vector and backend, and a fresh trial."""
         self.cfg_ = self._cfg()
         self._kernel: Callable[..., None] = getattr(BACKENDS[self.backend], f"{self.primitive}_run")
         self.reset()
-
-    # -- configuration ----------------------------------------------------------------
-    def _check(self) -> None:
-        """Cross-setting checks (raise :class:`ConfigError`)."""
 
     def _cfg(self) -> np.ndarray:
         cfg = np.zeros(L.CFG_SIZE)
@@ -95,10 +87,6 @@ class Estimator:
         cfg[L.C_SAT] = self.saturation_force
         cfg[L.C_PERIOD] = period
         return cfg
-
-    def get_params(self) -> dict[str, Any]:
-        """The settings by name."""
-        return {k: getattr(self, k) for k in self.params}
 
     def _initial_state(self) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
@@ -200,6 +188,3 @@ class Estimator:
             raise ValueError(f"{self.primitive} estimator state has {vec.size} values, expected {self.state_.size}")
         self.state_ = vec.copy()
         self.origin_ns_ = None if state.get("origin_ns") is None else int(state["origin_ns"])
-
-    def __repr__(self) -> str:
-        return f"{type(self).__name__}({', '.join(f'{k}={v!r}' for k, v in self.get_params().items())})"

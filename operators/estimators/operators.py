@@ -61,8 +61,10 @@ class _EstimatorOp(Operator):
     estimator_cls: ClassVar[type[Estimator]]
 
     def validate(self) -> None:
+        self.estimator_cls(**self.get_params())  # cross-setting checks now, not at the first trial
+
+    def setup(self) -> None:
         self._settings = self.get_params()
-        self.estimator_cls(**self._settings)  # cross-setting checks now, not at the first trial
         self._primitive = self.estimator_cls.primitive
         self._topic = f"{TOPIC['estimate']}/{self._primitive}"
         self._open: dict[str, tuple[TrialInfo, Estimator]] = {}
@@ -151,7 +153,7 @@ class SteadyStateOp(Operator):
     name = "steady-state"
     params = STEADY_PARAMS
 
-    def validate(self) -> None:
+    def setup(self) -> None:
         self._ss = SteadyState(**self.get_params())
         self._last_log = 0
 

@@ -42,8 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from streamosr.errors import ConfigError
-from streamosr.params import Param
+from streamosr.params import Configurable, Param
 from streamosr_haptics.operators.messages import (
     PRIMITIVES,
     EstimateBatch,
@@ -95,7 +94,7 @@ class _Buffer:
         self.last_var: dict[str, float] = {}
 
 
-class SteadyState:
+class SteadyState(Configurable):
     """Joins the estimates of an exploration's trials into one feature row.
 
     Use :meth:`add` for every :class:`EstimateBatch`, :meth:`end_trial` for every
@@ -103,14 +102,9 @@ class SteadyState:
     """
 
     params = STEADY_PARAMS
+    owner_in_errors = False  # the operator shares the table: same messages
 
-    def __init__(self, **settings: Any):
-        for key in sorted(set(settings) - set(self.params)):
-            raise ConfigError(key, f"one of the known settings ({', '.join(sorted(self.params))})",
-                              settings[key])
-        for key, param in self.params.items():
-            setattr(self, key, param.check(key, settings[key]) if key in settings else param.default)
-        self.primitives = list(self.primitives)
+    def setup(self) -> None:
         self._window_ns = int(round(self.window_s * 1e9))
         self._buffers: dict[str, _Buffer] = {}
         self._pending: dict[tuple[str, str, int], dict[str, dict[str, Any]]] = {}

@@ -88,7 +88,7 @@ class TapEstimator(Estimator):
     params = TAP_PARAMS
     outputs = ("restitution",)
 
-    def _check(self) -> None:
+    def validate(self) -> None:
         if self.release_force > self.contact_force:
             raise ConfigError("release_force", f"<= contact_force ({self.contact_force:g} N)",
                               self.release_force)
