@@ -211,6 +211,20 @@ class Configurable:
         """Allocate the runtime state from the validated settings (called once, after
         :meth:`validate`). Default: nothing."""
 
+    def check_setting(self, name: str, value: Any) -> Any:
+        """``value`` checked against setting ``name``'s :class:`Param` (for a setter that
+        changes one setting after construction), with this class's error format.
+
+        >>> Configurable.check_setting(Smoother(), "alpha", 2)
+        Traceback (most recent call last):
+        ...
+        streamosr.errors.ConfigError: step 'Smoother': setting 'alpha' must be a float in [0.0, 1.0]; got 2 (int)
+        """
+        try:
+            return self.params[name].check(name, value)
+        except ConfigError as exc:
+            raise (exc.in_step(type(self).__name__) if self.owner_in_errors else exc) from None
+
     def get_params(self) -> dict[str, Any]:
         """The settings as given (after validation), by name."""
         return {k: getattr(self, k) for k in self.params}

@@ -1,4 +1,9 @@
-"""Input checks shared by the baselines (one message format, naming what came)."""
+"""Input checks shared by the baselines (one message format, naming what came).
+
+Settings are not checked here: every baseline is a :class:`streamosr.params.Configurable`
+with a ``params`` table. Bad data raises :class:`~streamosr.errors.DataError`; a model
+used before ``fit`` (a programmer's mistake) :class:`~streamosr.errors.NotFittedError`.
+"""
 
 from __future__ import annotations
 
@@ -6,10 +11,9 @@ from typing import Any
 
 import numpy as np
 
-from streamosr.errors import ConfigError, DataError, NotFittedError
-from streamosr.params import Param
+from streamosr.errors import DataError, NotFittedError
 
-__all__ = ["check_matrix", "check_labels", "check_param", "check_fitted"]
+__all__ = ["check_matrix", "check_labels", "check_fitted"]
 
 
 def check_matrix(X: Any, *, name: str = "X", n_features: int | None = None,
@@ -48,22 +52,6 @@ def check_labels(y: Any, n: int, *, name: str = "y", min_classes: int = 1) -> np
     if k < min_classes:
         raise DataError(f"{name} must contain at least {min_classes} classes; got {k}")
     return arr
-
-
-def check_param(owner: str, name: str, value: Any, kind: type, **constraint: Any) -> Any:
-    """Validate one constructor argument with :class:`streamosr.params.Param`.
-
-    >>> check_param("KMeansClusterer", "n_clusters", 3, int, interval=(1, None))
-    3
-    >>> check_param("KMeansClusterer", "n_clusters", 0, int, interval=(1, None))
-    Traceback (most recent call last):
-    ...
-    streamosr.errors.ConfigError: step 'KMeansClusterer': setting 'n_clusters' must be an integer >= 1; got 0 (int)
-    """
-    try:
-        return Param(kind, None, **constraint).check(name, value)
-    except ConfigError as exc:
-        raise exc.in_step(owner) from None
 
 
 def check_fitted(obj: Any, attr: str) -> None:

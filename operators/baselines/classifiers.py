@@ -31,19 +31,16 @@ from sklearn.pipeline import Pipeline, make_pipeline
 from sklearn.preprocessing import StandardScaler
 from sklearn.svm import SVC
 
-from streamosr_haptics.operators.baselines._checks import (
-    check_fitted,
-    check_labels,
-    check_matrix,
-    check_param,
-)
+from streamosr.params import Configurable, Param
+from streamosr_haptics.operators.baselines._checks import check_fitted, check_labels, check_matrix
 
 __all__ = ["MLPKnownClassifier", "NCMClassifier", "PolySVMClassifier"]
 
 
-class _Wrapped:
-    model_: Pipeline | None = None
-    n_features_: int | None = None
+class _Wrapped(Configurable):
+    def setup(self) -> None:
+        self.model_: Pipeline | None = None
+        self.n_features_: int | None = None
 
     def _build(self) -> Pipeline:
         raise NotImplementedError  # pragma: no cover - abstract
@@ -68,8 +65,8 @@ class MLPKnownClassifier(_Wrapped):
 
     Parameters
     ----------
-    hidden : tuple of int
-        Units per hidden layer.
+    hidden : list of int
+        Units per hidden layer (a tuple is accepted).
     alpha : float
         L2 penalty.
     max_iter : int
@@ -78,15 +75,14 @@ class MLPKnownClassifier(_Wrapped):
         Seed of the weight initialisation.
     """
 
-    def __init__(self, *, hidden: tuple[int, ...] = (32,), alpha: float = 1e-3,
-                 max_iter: int = 300, random_state: int = 0) -> None:
-        name = type(self).__name__
-        self.hidden = tuple(check_param(
-            name, "hidden", list(hidden), list, items=int,
-            check_fn=lambda v: None if v and min(v) >= 1 else "a non-empty list of integers >= 1"))
-        self.alpha = check_param(name, "alpha", alpha, float, interval=(0.0, None))
-        self.max_iter = check_param(name, "max_iter", max_iter, int, interval=(1, None))
-        self.random_state = check_param(name, "random_state", random_state, int)
+    params = {
+        "hidden": Param(list, [32], items=int, doc="units per hidden layer",
+                        check_fn=lambda v: None if v and min(v) >= 1
+                        else "a non-empty list of integers >= 1"),
+        "alpha": Param(float, 1e-3, interval=(0.0, None), doc="L2 penalty"),
+        "max_iter": Param(int, 300, interval=(1, None), doc="Adam epochs"),
+        "random_state": Param(int, 0, doc="seed of the weight initialisation"),
+    }
 
     def fit(self, X: Any, y: Any) -> MLPKnownClassifier:
         """Fit; ``converged_`` says whether Adam met its tolerance within ``max_iter``."""
@@ -98,7 +94,7 @@ class MLPKnownClassifier(_Wrapped):
 
     def _build(self) -> Pipeline:
         return make_pipeline(StandardScaler(), MLPClassifier(
-            hidden_layer_sizes=self.hidden, alpha=self.alpha, learning_rate_init=0.01,
+            hidden_layer_sizes=tuple(self.hidden), alpha=self.alpha, learning_rate_init=0.01,
             max_iter=self.max_iter, random_state=self.random_state))
 
 
@@ -115,21 +111,21 @@ class PolySVMClassifier(_Wrapped):
         Independent term of the kernel ``(gamma <x, x'> + coef0)^degree``.
     """
 
-    def __init__(self, *, C: float = 10.0, degree: int = 3, coef0: float = 1.0) -> None:
-        name = type(self).__name__
-        self.C = check_param(name, "C", C, float, interval=(0.0, None), open_low=True)
-        self.degree = check_param(name, "degree", degree, int, interval=(1, None))
-        self.coef0 = check_param(name, "coef0", coef0, float)
+    params = {
+        "C": Param(float, 10.0, interval=(0.0, None), open_low=True, doc="soft-margin penalty"),
+        "degree": Param(int, 3, interval=(1, None), doc="polynomial degree"),
+        "coef0": Param(float, 1.0, doc="independent term of the kernel"),
+    }
 
     def _build(self) -> Pipeline:
         return make_pipeline(StandardScaler(), SVC(kernel="poly", C=self.C, degree=self.degree,
                                                    coef0=self.coef0, gamma="scale"))
 
 
-class NCMClassifier:
-    """Nearest class mean on the standardised features (Euclidean)."""
+class NCMClassifier(Configurable):
+    """Nearest class mean on the standardised features (Euclidean); no settings."""
 
-    def __init__(self) -> None:
+    def setup(self) -> None:
         self.means_: np.ndarray | None = None
         self.classes_: np.ndarray | None = None
         self.scaler_: StandardScaler | None = None

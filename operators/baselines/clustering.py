@@ -30,14 +30,21 @@ early in the stream and cluster ``0`` at its end need not be the same).
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 from river.cluster import DBSTREAM
 from sklearn.cluster import DBSCAN, KMeans
 
-from streamosr_haptics.operators.baselines._checks import check_matrix, check_param
-from streamosr_haptics.operators.baselines.denstream import FixedDenStream
+from streamosr.errors import DataError
+from streamosr.params import REQUIRED, Configurable, Param
+from streamosr_haptics.operators.baselines._checks import check_matrix
+from streamosr_haptics.operators.baselines.denstream import (
+    DENSTREAM_PARAMS,
+    FixedDenStream,
+    check_mu_beta,
+)
 from streamosr_haptics.operators.baselines.iokm import IncrementalOnlineKMeans
 
 __all__ = [
@@ -63,7 +70,7 @@ def noise_as_singletons(labels: Any) -> np.ndarray:
     return lab
 
 
-class KMeansClusterer:
+class KMeansClusterer(Configurable):
     """Batch k-means with K = the true number of novel classes (as in the paper).
 
     Parameters
@@ -78,13 +85,13 @@ class KMeansClusterer:
         Seed.
     """
 
-    def __init__(self, *, n_clusters: int, n_init: int = 10, init: str = "k-means++",
-                 random_state: int = 0) -> None:
-        name = type(self).__name__
-        self.n_clusters = check_param(name, "n_clusters", n_clusters, int, interval=(1, None))
-        self.n_init = check_param(name, "n_init", n_init, int, interval=(1, None))
-        self.init = check_param(name, "init", init, str, choices=("k-means++", "random"))
-        self.random_state = check_param(name, "random_state", random_state, int)
+    params = {
+        "n_clusters": Param(int, REQUIRED, interval=(1, None), doc="K"),
+        "n_init": Param(int, 10, interval=(1, None), doc="restarts; the lowest inertia wins"),
+        "init": Param(str, "k-means++", choices=("k-means++", "random"),
+                      doc="how each restart picks its first centres"),
+        "random_state": Param(int, 0, doc="seed"),
+    }
 
     def fit_predict(self, X: Any) -> np.ndarray:
         """Labels of the samples."""
@@ -94,22 +101,23 @@ class KMeansClusterer:
                       random_state=self.random_state).fit_predict(X)
 
 
-class IOKMClusterer:
+class IOKMClusterer(Configurable):
     """Incremental Online K-Means (K = the true number of novel classes).
 
     Parameters are those of :class:`~streamosr_haptics.operators.baselines.iokm.IncrementalOnlineKMeans`.
     """
 
-    def __init__(self, *, n_clusters: int, lr_exponent: float = 0.5, passes: int = 1) -> None:
-        self.model = IncrementalOnlineKMeans(n_clusters=n_clusters, lr_exponent=lr_exponent,
-                                             passes=passes)
+    params = IncrementalOnlineKMeans.params
+
+    def setup(self) -> None:
+        self.model = IncrementalOnlineKMeans(**self.get_params())
 
     def fit_predict(self, X: Any) -> np.ndarray:
         """Labels of the samples (the samples are used in the given order)."""
         return self.model.fit_predict(X)
 
 
-class DBSCANClusterer:
+class DBSCANClusterer(Configurable):
     """DBSCAN (Ester et al. 1996); noise is -1.
 
     Parameters
@@ -120,18 +128,18 @@ class DBSCANClusterer:
         Core-point neighbourhood size (the point included).
     """
 
-    def __init__(self, *, eps: float = 0.5, min_samples: int = 5) -> None:
-        name = type(self).__name__
-        self.eps = check_param(name, "eps", eps, float, interval=(0.0, None), open_low=True)
-        self.min_samples = check_param(name, "min_samples", min_samples, int,
-                                       interval=(1, None))
+    params = {
+        "eps": Param(float, 0.5, interval=(0.0, None), open_low=True, doc="neighbourhood radius"),
+        "min_samples": Param(int, 5, interval=(1, None),
+                             doc="core-point neighbourhood size (the point included)"),
+    }
 
     def fit_predict(self, X: Any) -> np.ndarray:
         """Labels of the samples (-1 = noise)."""
         return DBSCAN(eps=self.eps, min_samples=self.min_samples).fit_predict(check_matrix(X))
 
 
-class _RiverStream:
+class _RiverStream(Configurable):
     model: Any
 
     def learn_predict_one(self, x: Any) -> int:
@@ -147,8 +155,6 @@ class _RiverStream:
     def _as_dict(x: Any) -> dict[int, float]:
         arr = np.asarray(x, dtype=float).ravel()
         if not np.all(np.isfinite(arr)):
-            from streamosr.errors import DataError
-
             raise DataError(f"sample has NaN or infinite values: {arr.tolist()}")
         return {i: float(v) for i, v in enumerate(arr)}
 
@@ -171,13 +177,21 @@ class DenStreamClusterer(_RiverStream):
     If the stream ends before ``n_samples_init`` samples arrived, the initial
     DBSCAN runs on what there is (river would leave the model uninitialised
     and label everything 0).
+
+    Settings as :data:`~streamosr_haptics.operators.baselines.denstream.DENSTREAM_PARAMS`,
+    with defaults for a few hundred standardised samples.
     """
 
-    def __init__(self, *, decaying_factor: float = 0.01, beta: float = 0.5, mu: float = 2.5,
-                 epsilon: float = 0.5, n_samples_init: int = 20, stream_speed: int = 100) -> None:
-        self.model = FixedDenStream(decaying_factor=decaying_factor, beta=beta, mu=mu,
-                                    epsilon=epsilon, n_samples_init=n_samples_init,
-                                    stream_speed=stream_speed)
+    params = {**DENSTREAM_PARAMS,
+              **{k: replace(DENSTREAM_PARAMS[k], default=v) for k, v in (
+                  ("decaying_factor", 0.01), ("beta", 0.5), ("mu", 2.5), ("epsilon", 0.5),
+                  ("n_samples_init", 20))}}
+
+    def validate(self) -> None:
+        check_mu_beta(self)
+
+    def setup(self) -> None:
+        self.model = FixedDenStream(**self.get_params())
 
     def _finish(self) -> None:
         self.model.end_initialisation()
@@ -192,19 +206,16 @@ class DBSTREAMClusterer(_RiverStream):
     Parameters are those of :class:`river.cluster.DBSTREAM`.
     """
 
-    def __init__(self, *, clustering_threshold: float = 1.0, fading_factor: float = 0.01,
-                 cleanup_interval: float = 2, intersection_factor: float = 0.3,
-                 minimum_weight: float = 1.0) -> None:
-        name = type(self).__name__
-        for key, val in (("clustering_threshold", clustering_threshold),
-                         ("fading_factor", fading_factor), ("cleanup_interval", cleanup_interval),
-                         ("intersection_factor", intersection_factor),
-                         ("minimum_weight", minimum_weight)):
-            check_param(name, key, val, float, interval=(0.0, None), open_low=True)
-        self.model = DBSTREAM(clustering_threshold=clustering_threshold,
-                              fading_factor=fading_factor, cleanup_interval=cleanup_interval,
-                              intersection_factor=intersection_factor,
-                              minimum_weight=minimum_weight)
+    params = {key: Param(float, default, interval=(0.0, None), open_low=True, doc=doc)
+              for key, default, doc in (
+                  ("clustering_threshold", 1.0, "micro-cluster radius"),
+                  ("fading_factor", 0.01, "lambda of the fading 2^(-lambda t)"),
+                  ("cleanup_interval", 2.0, "time between clean-ups of weak micro-clusters"),
+                  ("intersection_factor", 0.3, "shared-density share that connects two micro-clusters"),
+                  ("minimum_weight", 1.0, "weight below which a micro-cluster is noise"))}
+
+    def setup(self) -> None:
+        self.model = DBSTREAM(**self.get_params())
 
     def _label(self, d: dict[int, float]) -> int:
         return int(self.model.predict_one(d)) if self.model.n_clusters else -1

@@ -55,10 +55,11 @@ from packaging.version import Version
 from river.cluster import DenStream
 from river.cluster.denstream import DenStreamMicroCluster
 
-from streamosr_haptics.operators.baselines._checks import check_param
+from streamosr.errors import ConfigError
+from streamosr.params import Configurable, Param
 
-__all__ = ["RIVER_VERSION", "UPSTREAM_FIXED", "FixedDenStream", "River026Fixes",
-           "VarianceMicroCluster"]
+__all__ = ["DENSTREAM_PARAMS", "RIVER_VERSION", "UPSTREAM_FIXED", "FixedDenStream", "River026Fixes",
+           "VarianceMicroCluster", "check_mu_beta"]
 
 #: the installed river release
 RIVER_VERSION = Version(river.__version__)
@@ -182,32 +183,54 @@ class River026Fixes(DenStream):
 _BASE: type[DenStream] = DenStream if UPSTREAM_FIXED else River026Fixes
 
 
-class FixedDenStream(_BASE):  # type: ignore[misc, valid-type]
-    """DenStream with the installed river's defects fixed (see the module docstring);
-    settings as :class:`river.cluster.DenStream`, plus ``radius``: ``"variance"`` (the
-    translation-invariant radius) or ``"river"`` (the installed river's formula, which is
-    the same from 0.27.0 on)."""
+#: the settings of river's DenStream (its defaults), validated before anything is computed
+DENSTREAM_PARAMS: dict[str, Param] = {
+    "decaying_factor": Param(float, 0.25, interval=(0.0, None), open_low=True,
+                             doc="lambda of the fading function 2^(-lambda t)"),
+    "beta": Param(float, 0.75, interval=(0.0, 1.0), open_low=True,
+                  doc="potential micro-cluster weight threshold, a fraction of mu"),
+    "mu": Param(float, 2.0, doc="core weight; mu * beta must exceed 1"),
+    "epsilon": Param(float, 0.02, interval=(0.0, None), open_low=True,
+                     doc="micro-cluster radius limit"),
+    "n_samples_init": Param(int, 1000, interval=(1, None), doc="points buffered for the initial DBSCAN"),
+    "stream_speed": Param(int, 100, interval=(1, None), doc="points per time unit"),
+}
 
-    def __init__(self, decaying_factor: float = 0.25, beta: float = 0.75, mu: float = 2,
-                 epsilon: float = 0.02, n_samples_init: int = 1000,
-                 stream_speed: int = 100, radius: str = "variance") -> None:
-        name = "DenStream"
-        check_param(name, "decaying_factor", decaying_factor, float, interval=(0.0, None),
-                    open_low=True)
-        check_param(name, "beta", beta, float, interval=(0.0, 1.0), open_low=True)
-        check_param(name, "mu", mu, float,
-                    check_fn=lambda m: None if m * beta > 1 else f"a float > 1/beta = {1 / beta:g}")
-        check_param(name, "epsilon", epsilon, float, interval=(0.0, None), open_low=True)
-        check_param(name, "n_samples_init", n_samples_init, int, interval=(1, None))
-        check_param(name, "stream_speed", stream_speed, int, interval=(1, None))
-        self.radius = check_param(name, "radius", radius, str, choices=("variance", "river"))
+
+def check_mu_beta(obj: Any) -> None:
+    """DenStream needs ``mu * beta > 1`` (river takes ``log(mu beta / (mu beta - 1))``)."""
+    if not obj.mu * obj.beta > 1:
+        raise ConfigError("mu", f"a float > 1/beta = {1 / obj.beta:g}", obj.mu)
+
+
+class FixedDenStream(Configurable, _BASE):  # type: ignore[misc, valid-type]
+    """DenStream with the installed river's defects fixed (see the module docstring);
+    settings as :class:`river.cluster.DenStream` (:data:`DENSTREAM_PARAMS`), plus
+    ``radius``: ``"variance"`` (the translation-invariant radius) or ``"river"`` (the
+    installed river's formula, which is the same from 0.27.0 on)."""
+
+    params = {
+        **DENSTREAM_PARAMS,
+        "radius": Param(str, "variance", choices=("variance", "river"),
+                        doc="'variance' (translation invariant) or 'river' (the installed formula)"),
+    }
+
+    def validate(self) -> None:
+        check_mu_beta(self)
+
+    def setup(self) -> None:
         #: the class of the micro-clusters this model makes
         self.micro_cluster_cls = (VarianceMicroCluster
-                                  if radius == "variance" and not UPSTREAM_FIXED
+                                  if self.radius == "variance" and not UPSTREAM_FIXED
                                   else DenStreamMicroCluster)
-        super().__init__(decaying_factor=decaying_factor, beta=beta, mu=mu, epsilon=epsilon,
-                         n_samples_init=n_samples_init, stream_speed=stream_speed)
+        _BASE.__init__(self, decaying_factor=self.decaying_factor, beta=self.beta, mu=self.mu,
+                       epsilon=self.epsilon, n_samples_init=self.n_samples_init,
+                       stream_speed=self.stream_speed)
         self._offline_fresh = False
+
+    def _get_params(self) -> dict[str, Any]:
+        """river's parameter hook (``clone``): the settings of the table."""
+        return self.get_params()
 
     def learn_one(self, x: dict, w: float | None = None) -> None:
         """Learn one point (river's online phase); the next prediction re-clusters."""

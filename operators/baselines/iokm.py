@@ -33,7 +33,8 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from streamosr_haptics.operators.baselines._checks import check_fitted, check_matrix, check_param
+from streamosr.params import REQUIRED, Configurable, Param
+from streamosr_haptics.operators.baselines._checks import check_fitted, check_matrix
 
 __all__ = ["IncrementalOnlineKMeans"]
 
@@ -56,7 +57,7 @@ def _online_pass(X: np.ndarray, C: np.ndarray, p: float) -> None:  # pragma: no 
             C[arg, j] += rate * (X[r, j] - C[arg, j])
 
 
-class IncrementalOnlineKMeans:
+class IncrementalOnlineKMeans(Configurable):
     """Deterministic incremental (split-then-online-update) k-means.
 
     Parameters
@@ -70,12 +71,13 @@ class IncrementalOnlineKMeans:
         Online passes over the samples after each split.
     """
 
-    def __init__(self, *, n_clusters: int, lr_exponent: float = 0.5, passes: int = 1) -> None:
-        name = type(self).__name__
-        self.n_clusters = check_param(name, "n_clusters", n_clusters, int, interval=(1, None))
-        self.lr_exponent = check_param(name, "lr_exponent", lr_exponent, float,
-                                       interval=(0.5, 1.0))
-        self.passes = check_param(name, "passes", passes, int, interval=(1, None))
+    params = {
+        "n_clusters": Param(int, REQUIRED, interval=(1, None), doc="number of centres K"),
+        "lr_exponent": Param(float, 0.5, interval=(0.5, 1.0), doc="p of the learning rate n^-p"),
+        "passes": Param(int, 1, interval=(1, None), doc="online passes after each split"),
+    }
+
+    def setup(self) -> None:
         self.cluster_centers_: np.ndarray | None = None
 
     @staticmethod

@@ -35,22 +35,21 @@ from scipy.optimize import minimize
 from sklearn.ensemble import IsolationForest
 from sklearn.mixture import GaussianMixture
 
-from streamosr_haptics.operators.baselines._checks import (
-    check_fitted,
-    check_labels,
-    check_matrix,
-    check_param,
-)
+from streamosr.params import Configurable, Param
+from streamosr_haptics.operators.baselines._checks import check_fitted, check_labels, check_matrix
 
 __all__ = ["GMMNovelty", "IsolationForestNovelty", "NearestNonOutlier", "NoveltyDetector"]
 
 
-class NoveltyDetector:
+class NoveltyDetector(Configurable):
     """Shared machinery: scaling, the ``known_rate`` threshold, ``predict_known``."""
 
-    def __init__(self, *, known_rate: float = 0.95) -> None:
-        self.known_rate = check_param(type(self).__name__, "known_rate", known_rate, float,
-                                      interval=(0.0, 1.0), open_low=True)
+    params = {
+        "known_rate": Param(float, 0.95, interval=(0.0, 1.0), open_low=True,
+                            doc="fraction of training samples scored as known; sets threshold_"),
+    }
+
+    def setup(self) -> None:
         self.mean_: np.ndarray | None = None
         self.scale_: np.ndarray | None = None
         self.train_scores_: np.ndarray | None = None
@@ -80,8 +79,7 @@ class NoveltyDetector:
     def set_known_rate(self, known_rate: float) -> NoveltyDetector:
         """Move the threshold so ``known_rate`` of the training samples score as known."""
         check_fitted(self, "train_scores_")
-        self.known_rate = check_param(type(self).__name__, "known_rate", known_rate, float,
-                                      interval=(0.0, 1.0), open_low=True)
+        self.known_rate = self.check_setting("known_rate", known_rate)
         assert self.train_scores_ is not None
         self.threshold_ = float(np.quantile(self.train_scores_, 1.0 - self.known_rate))
         return self
@@ -116,14 +114,16 @@ class IsolationForestNovelty(NoveltyDetector):
         Seed of the forest.
     """
 
-    def __init__(self, *, n_estimators: int = 100, max_samples: float = 1.0,
-                 known_rate: float = 0.95, random_state: int = 0) -> None:
-        super().__init__(known_rate=known_rate)
-        name = type(self).__name__
-        self.n_estimators = check_param(name, "n_estimators", n_estimators, int, interval=(1, None))
-        self.max_samples = check_param(name, "max_samples", max_samples, float,
-                                       interval=(0.0, 1.0), open_low=True)
-        self.random_state = check_param(name, "random_state", random_state, int)
+    params = {
+        "n_estimators": Param(int, 100, interval=(1, None), doc="number of trees"),
+        "max_samples": Param(float, 1.0, interval=(0.0, 1.0), open_low=True,
+                             doc="fraction of the training samples drawn per tree"),
+        **NoveltyDetector.params,
+        "random_state": Param(int, 0, doc="seed of the forest"),
+    }
+
+    def setup(self) -> None:
+        super().setup()
         self.forest_: IsolationForest | None = None
 
     def _fit_scaled(self, Z: np.ndarray, y: np.ndarray) -> None:
@@ -149,15 +149,17 @@ class GMMNovelty(NoveltyDetector):
         As in :class:`IsolationForestNovelty`.
     """
 
-    def __init__(self, *, n_components: int | None = None, covariance_type: str = "full",
-                 known_rate: float = 0.95, random_state: int = 0) -> None:
-        super().__init__(known_rate=known_rate)
-        name = type(self).__name__
-        self.n_components = check_param(name, "n_components", n_components, int,
-                                        interval=(1, None), nullable=True)
-        self.covariance_type = check_param(name, "covariance_type", covariance_type, str,
-                                           choices=("full", "diag", "tied", "spherical"))
-        self.random_state = check_param(name, "random_state", random_state, int)
+    params = {
+        "n_components": Param(int, None, interval=(1, None), nullable=True,
+                              doc="mixture components; unset: one per known class"),
+        "covariance_type": Param(str, "full", choices=("full", "diag", "tied", "spherical"),
+                                 doc="covariance of each component"),
+        **NoveltyDetector.params,
+        "random_state": Param(int, 0, doc="seed of the mixture"),
+    }
+
+    def setup(self) -> None:
+        super().setup()
         self.gmm_: GaussianMixture | None = None
 
     def _fit_scaled(self, Z: np.ndarray, y: np.ndarray) -> None:
@@ -202,13 +204,15 @@ class NearestNonOutlier(NoveltyDetector):
         As in :class:`IsolationForestNovelty`.
     """
 
-    def __init__(self, *, rank: int | None = None, weight_decay: float = 1e-2,
-                 known_rate: float = 0.95) -> None:
-        super().__init__(known_rate=known_rate)
-        name = type(self).__name__
-        self.rank = check_param(name, "rank", rank, int, interval=(1, None), nullable=True)
-        self.weight_decay = check_param(name, "weight_decay", weight_decay, float,
-                                        interval=(0.0, None))
+    params = {
+        "rank": Param(int, None, interval=(1, None), nullable=True,
+                      doc="rows of W; unset: the number of features"),
+        "weight_decay": Param(float, 1e-2, interval=(0.0, None), doc="weight of ||W - I||^2"),
+        **NoveltyDetector.params,
+    }
+
+    def setup(self) -> None:
+        super().setup()
         self.W_: np.ndarray | None = None
         self.means_: np.ndarray | None = None
         self.classes_: np.ndarray | None = None

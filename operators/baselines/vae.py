@@ -26,12 +26,13 @@ from typing import Any
 
 import numpy as np
 
-from streamosr_haptics.operators.baselines._checks import check_fitted, check_matrix, check_param
+from streamosr.params import Configurable, Param
+from streamosr_haptics.operators.baselines._checks import check_fitted, check_matrix
 
 __all__ = ["TinyVAE"]
 
 
-class TinyVAE:
+class TinyVAE(Configurable):
     """One-hidden-layer Gaussian VAE trained by Adam (numpy only).
 
     Parameters
@@ -50,17 +51,16 @@ class TinyVAE:
         Seed of the initialisation, the minibatches and the reparameterisation noise.
     """
 
-    def __init__(self, *, latent: int = 2, hidden: int = 32, epochs: int = 200,
-                 batch_size: int = 32, learning_rate: float = 5e-3,
-                 random_state: int = 0) -> None:
-        name = type(self).__name__
-        self.latent = check_param(name, "latent", latent, int, interval=(1, None))
-        self.hidden = check_param(name, "hidden", hidden, int, interval=(1, None))
-        self.epochs = check_param(name, "epochs", epochs, int, interval=(1, None))
-        self.batch_size = check_param(name, "batch_size", batch_size, int, interval=(1, None))
-        self.learning_rate = check_param(name, "learning_rate", learning_rate, float,
-                                         interval=(0.0, None), open_low=True)
-        self.random_state = check_param(name, "random_state", random_state, int)
+    params = {
+        "latent": Param(int, 2, interval=(1, None), doc="latent dimensions"),
+        "hidden": Param(int, 32, interval=(1, None), doc="hidden units of encoder and decoder"),
+        "epochs": Param(int, 200, interval=(1, None), doc="passes over the training samples"),
+        "batch_size": Param(int, 32, interval=(1, None), doc="minibatch size"),
+        "learning_rate": Param(float, 5e-3, interval=(0.0, None), open_low=True, doc="Adam step"),
+        "random_state": Param(int, 0, doc="seed of initialisation, minibatches and noise"),
+    }
+
+    def setup(self) -> None:
         self.params_: dict[str, np.ndarray] | None = None
         self.mean_: np.ndarray | None = None
         self.scale_: np.ndarray | None = None
