@@ -18,6 +18,7 @@ streamosr.errors.ConfigError: setting 'alpha' must be a float in [0.0, 1.0]; got
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
@@ -49,10 +50,11 @@ class Param:
     """One setting: its type, default, constraint and documentation.
 
     ``kind`` is ``float``, ``int``, ``bool``, ``str``, ``list`` or ``dict``; ints are
-    accepted for floats. ``interval`` is a closed ``(lo, hi)`` (``None`` for an open
-    end), ``choices`` a set of allowed values, ``items`` the element kind of a list,
-    ``check_fn`` a callable returning an error text or ``None``. ``nullable``
-    allows ``None`` (TOML has no null: a setting left out keeps its default).
+    accepted for floats, and numpy's numbers for both (stored as Python numbers).
+    ``interval`` is a closed ``(lo, hi)`` (``None`` for an open end), ``choices`` a set
+    of allowed values, ``items`` the element kind of a list, ``check_fn`` a callable
+    returning an error text or ``None``. ``nullable`` allows ``None`` (TOML has no
+    null: a setting left out keeps its default).
     """
 
     kind: type
@@ -88,18 +90,18 @@ class Param:
 
     def _coerce(self, value: Any, kind: type) -> Any:
         if kind is float:
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
+            if isinstance(value, bool) or not isinstance(value, numbers.Real):
                 raise TypeError
             value = float(value)
             if math.isnan(value):
                 raise TypeError
             return value
         if kind is int:
-            if isinstance(value, bool) or not isinstance(value, int):
+            if isinstance(value, bool) or not isinstance(value, numbers.Integral):
                 if isinstance(value, float) and value.is_integer():
                     return int(value)
                 raise TypeError
-            return value
+            return int(value)
         if kind is bool:
             if not isinstance(value, bool):
                 raise TypeError
@@ -215,10 +217,14 @@ class Configurable:
         """``value`` checked against setting ``name``'s :class:`Param` (for a setter that
         changes one setting after construction), with this class's error format.
 
-        >>> Configurable.check_setting(Smoother(), "alpha", 2)
+        >>> class Rate(Configurable):
+        ...     params = {"rate": Param(float, 0.5, interval=(0.0, 1.0))}
+        >>> Rate().check_setting("rate", 1)
+        1.0
+        >>> Rate().check_setting("rate", 2)
         Traceback (most recent call last):
         ...
-        streamosr.errors.ConfigError: step 'Smoother': setting 'alpha' must be a float in [0.0, 1.0]; got 2 (int)
+        streamosr.errors.ConfigError: step 'Rate': setting 'rate' must be a float in [0.0, 1.0]; got 2 (int)
         """
         try:
             return self.params[name].check(name, value)

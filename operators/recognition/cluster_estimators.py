@@ -35,12 +35,17 @@ founding sample itself is 1.8 away) while its *spread* is about right.
 
 from __future__ import annotations
 
-from typing import Any
+from dataclasses import replace
 
 import numpy as np
 from scipy.stats import chi2
 
-from streamosr_haptics.operators.recognition.clusterer import Cluster, OnlineClusterer
+from streamosr.params import Param
+from streamosr_haptics.operators.recognition.clusterer import (
+    CLUSTERER_PARAMS,
+    Cluster,
+    OnlineClusterer,
+)
 
 __all__ = ["BayesianClusterer"]
 
@@ -63,14 +68,16 @@ class BayesianClusterer(OnlineClusterer):
         As :class:`~streamosr_haptics.operators.recognition.clusterer.OnlineClusterer`.
     """
 
-    def __init__(self, *, beta: float = 2.0, prior_strength: float = 2.0, n_gen: int = 40,
-                 tau_out: int = 3, lambda_mu: float = 1.0, lambda_sigma2: float = 1.0,
-                 seed: int = 0) -> None:
-        if not prior_strength > 0:
-            raise ValueError(f"prior_strength must be > 0; got {prior_strength!r}")
-        super().__init__(alpha=1.0, beta=beta, n_gen=n_gen, tau_update=1, tau_out=tau_out,
-                         lambda_mu=lambda_mu, lambda_sigma2=lambda_sigma2, seed=seed)
-        self.prior_strength = float(prior_strength)
+    params = {
+        "beta": replace(CLUSTERER_PARAMS["beta"], default=2.0,
+                        doc="multiplier of the predictive variance"),
+        "prior_strength": Param(float, 2.0, interval=(0.0, None), open_low=True,
+                                doc="pseudo-points the prior variance counts for (nu_0)"),
+        **{k: CLUSTERER_PARAMS[k] for k in ("n_gen", "tau_out", "lambda_mu", "lambda_sigma2", "seed")},
+    }
+    #: not settings here: the centre is the founding sample's, refitted after every point
+    alpha = 1.0
+    tau_update = 1
 
     def _prior_var(self, x: np.ndarray) -> np.ndarray:
         v = self.regression_.predict_var(np.asarray(x, float)[None])[0]
@@ -93,9 +100,3 @@ class BayesianClusterer(OnlineClusterer):
         c.eta = float(chi2.ppf(self.n_gen / (self.n_gen + 1.0), real.shape[1]))
         c.since_update = 0
         c.refits += 1
-
-    def snapshot(self) -> dict[str, Any]:
-        s = super().snapshot()
-        s["settings"] = {k: v for k, v in s["settings"].items()
-                         if k not in ("alpha", "tau_update")} | {"prior_strength": self.prior_strength}
-        return s

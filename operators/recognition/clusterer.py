@@ -46,9 +46,23 @@ from typing import Any
 import numpy as np
 from scipy.special import softmax
 
-from streamosr_haptics.operators.recognition.regression import ClusterRegression
+from streamosr.params import Configurable, Param
+from streamosr_haptics.operators.baselines._checks import check_fitted
+from streamosr_haptics.operators.recognition.regression import REGRESSION_PARAMS, ClusterRegression
 
-__all__ = ["Cluster", "OnlineClusterer", "mahalanobis_sq"]
+__all__ = ["CLUSTERER_PARAMS", "Cluster", "OnlineClusterer", "mahalanobis_sq"]
+
+#: the online clusterer's settings (:class:`OnlineClusterer`)
+CLUSTERER_PARAMS: dict[str, Param] = {
+    "alpha": Param(float, 0.4, interval=(0.0, 1.0), doc="new-cluster centre weight (eq. 10)"),
+    "beta": Param(float, 1.5, interval=(0.0, None), open_low=True,
+                  doc="new-cluster variance factor (eq. 11)"),
+    "n_gen": Param(int, 40, interval=(1, None), doc="generated points per new cluster"),
+    "tau_update": Param(int, 15, interval=(1, None), doc="real points between refits"),
+    "tau_out": Param(int, 3, interval=(0, None), doc="clusters with fewer points are outliers"),
+    **REGRESSION_PARAMS,
+    "seed": Param(int, 0, interval=(0, None), doc="seed of the generated points"),
+}
 
 
 def mahalanobis_sq(X: np.ndarray, mean: np.ndarray, var: np.ndarray) -> np.ndarray:
@@ -87,7 +101,7 @@ class Cluster:
                    int(s["since_update"]), [int(m) for m in s["members"]], int(s["refits"]))
 
 
-class OnlineClusterer:
+class OnlineClusterer(Configurable):
     """Online clustering of novel samples with regression-predicted new clusters.
 
     Parameters
@@ -108,33 +122,10 @@ class OnlineClusterer:
         Seeds the generator of the N_gen points.
     """
 
-    def __init__(
-        self,
-        *,
-        alpha: float = 0.4,
-        beta: float = 1.5,
-        n_gen: int = 40,
-        tau_update: int = 15,
-        tau_out: int = 3,
-        lambda_mu: float = 1.0,
-        lambda_sigma2: float = 1.0,
-        seed: int = 0,
-    ):
-        if not 0.0 <= alpha <= 1.0:
-            raise ValueError(f"alpha must be in [0, 1]; got {alpha!r}")
-        if not beta > 0:
-            raise ValueError(f"beta must be > 0; got {beta!r}")
-        for name, v, lo in (("n_gen", n_gen, 1), ("tau_update", tau_update, 1), ("tau_out", tau_out, 0)):
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
-                raise ValueError(f"{name} must be an integer >= {lo}; got {v!r}")
-        self.alpha = alpha
-        self.beta = beta
-        self.n_gen = int(n_gen)
-        self.tau_update = int(tau_update)
-        self.tau_out = int(tau_out)
-        self.lambda_mu = lambda_mu
-        self.lambda_sigma2 = lambda_sigma2
-        self.seed = seed
+    params = CLUSTERER_PARAMS
+
+    def setup(self) -> None:
+        self.regression_: ClusterRegression | None = None
 
     # -- training --------------------------------------------------------------
     def fit(self, X: np.ndarray, y: np.ndarray) -> OnlineClusterer:
@@ -177,6 +168,7 @@ class OnlineClusterer:
 
     def probabilities(self, x: np.ndarray) -> dict[int, float]:
         """p(u | x) for every cluster (eq. 2)."""
+        check_fitted(self, "regression_")
         _, d = self._nearest(np.asarray(x, float))
         if not len(d):
             return {}
@@ -185,6 +177,7 @@ class OnlineClusterer:
 
     def predict_one(self, x: np.ndarray) -> int:
         """The cluster x would join, or -1 if it would found a new one (no state change)."""
+        check_fitted(self, "regression_")
         x = np.asarray(x, float)
         k, d = self._nearest(x)
         if k >= 0 and d[k] <= self.clusters_[k].eta:
@@ -193,6 +186,7 @@ class OnlineClusterer:
 
     def new_cluster_parameters(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(centre, variance) of a cluster founded by x (eqs. 10-11, variance floored)."""
+        check_fitted(self, "regression_")
         x = np.asarray(x, float)
         mean = (1.0 - self.alpha) * self.regression_.predict_mean(x[None])[0] + self.alpha * x
         var = np.maximum(self.beta * self.regression_.predict_var(x[None])[0], self.var_floor_)
@@ -201,6 +195,7 @@ class OnlineClusterer:
     # -- learning ----------------------------------------------------------------
     def learn_one(self, x: np.ndarray) -> int:
         """Assign x (creating a cluster if needed), update, and return its cluster id."""
+        check_fitted(self, "regression_")
         x = np.asarray(x, float)
         pos = len(self.labels_)
         k, d = self._nearest(x)
@@ -233,6 +228,7 @@ class OnlineClusterer:
 
     def remove_outliers(self) -> list[int]:
         """Remove clusters with fewer than ``tau_out`` real points; return their samples' positions."""
+        check_fitted(self, "regression_")
         removed: list[int] = []
         keep = []
         for c in self.clusters_:
@@ -280,11 +276,9 @@ class OnlineClusterer:
 
     # -- state -------------------------------------------------------------------
     def snapshot(self) -> dict[str, Any]:
+        check_fitted(self, "regression_")
         return {
-            "settings": {"alpha": self.alpha, "beta": self.beta, "n_gen": self.n_gen,
-                         "tau_update": self.tau_update, "tau_out": self.tau_out,
-                         "lambda_mu": self.lambda_mu, "lambda_sigma2": self.lambda_sigma2,
-                         "seed": self.seed},
+            "settings": self.get_params(),
             "regression": self.regression_.snapshot(),
             "var_floor": self.var_floor_,
             "widest_var": self.widest_var_,

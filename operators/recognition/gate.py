@@ -58,22 +58,62 @@ from scipy.special import logsumexp
 from sklearn.model_selection import StratifiedKFold
 from sklearn.naive_bayes import GaussianNB
 
+from streamosr.params import Configurable, Param
+from streamosr_haptics.operators.baselines._checks import check_fitted
 from streamosr_haptics.operators.recognition.conformal import conformal_threshold
 
-__all__ = ["GaussianClasses", "NaiveBayesClassifier", "NoveltyGate", "check_samples"]
+__all__ = ["CLASSIFIER_PARAMS", "GATE_PARAMS", "GaussianClasses", "NaiveBayesClassifier",
+           "NoveltyGate", "check_samples"]
 
 
-class GaussianClasses:
+def _below_one(v: float) -> str | None:
+    return None if v < 1.0 else "a float < 1"
+
+
+_VAR_SMOOTHING = Param(float, 1e-9, interval=(0.0, None), doc="GaussianNB var_smoothing")
+_PROMOTION_PRIOR = Param(float, 10.0, interval=(0.0, None),
+                         doc="pseudo-samples of the widest known spread in a promoted class's variance")
+
+#: the novelty gate's settings (:class:`NoveltyGate`)
+GATE_PARAMS: dict[str, Param] = {
+    "score": Param(str, "mixture", choices=("mixture", "max"),
+                   doc="ln sum_y p(y)p(x|y) or max_y ln p(x|y)"),
+    "tau_nov": Param(float, None, nullable=True, doc="threshold; unset: calibrated"),
+    "threshold": Param(str, "quantile", choices=("quantile", "conformal"),
+                       doc="tau_nov rule: target_novel_rate quantile (the paper's tables) or "
+                           "split conformal at epsilon"),
+    "target_novel_rate": Param(float, 0.05, interval=(0.0, 1.0), check_fn=_below_one,
+                               doc="quantile rule: fraction of known samples called novel"),
+    "epsilon": Param(float, 0.05, interval=(0.0, 1.0), open_low=True, check_fn=_below_one,
+                     doc="conformal rule: bound on the expected false-novel rate"),
+    "per_class": Param(bool, False, doc="class-conditional (Mondrian) thresholds tau_y"),
+    "calibration": Param(str, "cv", choices=("cv", "train", "split"),
+                         doc="held-out scores: out-of-fold (cv), in-sample, or a held-out "
+                             "split the gate's model does not see"),
+    "calibration_fraction": Param(float, 0.25, interval=(0.0, 1.0), open_low=True,
+                                  check_fn=_below_one, doc="share of each class held out (split)"),
+    "cv_folds": Param(int, 5, interval=(2, None), doc="folds of the calibration"),
+    "var_smoothing": _VAR_SMOOTHING,
+    "promotion_prior": _PROMOTION_PRIOR,
+    "seed": Param(int, 0, interval=(0, None), doc="seed of the calibration folds"),
+}
+
+#: the known-object classifier's settings (:class:`NaiveBayesClassifier`)
+CLASSIFIER_PARAMS: dict[str, Param] = {"var_smoothing": _VAR_SMOOTHING,
+                                       "promotion_prior": _PROMOTION_PRIOR}
+
+
+class GaussianClasses(Configurable):
     """Per-class diagonal Gaussians fitted by scikit-learn's GaussianNB, evaluated in numpy.
 
     Holds ``classes_``, ``theta_`` (means), ``var_`` (variances incl. smoothing) and
     ``log_prior_``; :meth:`class_log_likelihood` is ln p(x | y) for every class.
     """
 
-    def __init__(self, *, var_smoothing: float = 1e-9):
-        if not var_smoothing >= 0:
-            raise ValueError(f"var_smoothing must be >= 0; got {var_smoothing!r}")
-        self.var_smoothing = var_smoothing
+    params = {"var_smoothing": _VAR_SMOOTHING}
+
+    def setup(self) -> None:
+        self.theta_: np.ndarray | None = None
 
     def fit(self, X: np.ndarray, y: np.ndarray) -> GaussianClasses:
         X, y = _check_xy(X, y)
@@ -109,6 +149,7 @@ class GaussianClasses:
         >>> g.classes_.tolist(), g.theta_[:, 0].tolist(), g.class_count_.tolist()
         (['a', 'b', 'c'], [1.0, 11.0, 22.0], [2.0, 2.0, 2.0])
         """
+        check_fitted(self, "theta_")
         if self.class_count_ is None:
             raise ValueError("add_samples: this model was saved without class counts (a state from "
                              "before promotion existed); refit it to promote")
@@ -139,6 +180,7 @@ class GaussianClasses:
 
     def class_log_likelihood(self, X: np.ndarray) -> np.ndarray:
         """ln p(x | y), shape (n, classes): the same terms GaussianNB uses."""
+        check_fitted(self, "theta_")
         X = np.atleast_2d(np.asarray(X, float))
         norm = -0.5 * np.sum(np.log(2.0 * np.pi * self.var_), axis=1)
         d2 = ((X[:, None, :] - self.theta_[None]) ** 2 / self.var_[None]).sum(axis=2)
@@ -186,7 +228,7 @@ def _check_xy(X: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return X, y
 
 
-class NaiveBayesClassifier:
+class NaiveBayesClassifier(Configurable):
     """Known-object classifier: maximum posterior argmax_y p(y | x) of a Gaussian NB.
 
     Parameters
@@ -198,11 +240,10 @@ class NaiveBayesClassifier:
         As :class:`NoveltyGate`'s (for :meth:`promote`).
     """
 
-    def __init__(self, *, var_smoothing: float = 1e-9, promotion_prior: float = 10.0):
-        if not promotion_prior >= 0:
-            raise ValueError(f"promotion_prior must be >= 0; got {promotion_prior!r}")
-        self.var_smoothing = var_smoothing
-        self.promotion_prior = promotion_prior
+    params = CLASSIFIER_PARAMS
+
+    def setup(self) -> None:
+        self.model_: GaussianClasses | None = None
 
     def fit(self, X: np.ndarray, y: np.ndarray) -> NaiveBayesClassifier:
         self.model_ = GaussianClasses(var_smoothing=self.var_smoothing).fit(X, y)
@@ -211,11 +252,13 @@ class NaiveBayesClassifier:
 
     def predict_proba(self, X: np.ndarray) -> np.ndarray:
         """p(y | x) for every known class (columns in ``classes_`` order)."""
+        check_fitted(self, "model_")
         jll = self.model_.joint_log_likelihood(X)
         return np.exp(jll - logsumexp(jll, axis=1, keepdims=True))
 
     def predict(self, X: np.ndarray) -> np.ndarray:
         """The most probable known class of each row."""
+        check_fitted(self, "model_")
         return self.classes_[np.argmax(self.model_.joint_log_likelihood(X), axis=1)]
 
     def predict_one(self, x: np.ndarray) -> str:
@@ -224,23 +267,24 @@ class NaiveBayesClassifier:
     def promote(self, X: np.ndarray, name: str) -> NaiveBayesClassifier:
         """Add samples of class ``name`` (new or known) by sums (:meth:`GaussianClasses.add_samples`,
         a new class's variance shrunk with ``promotion_prior`` pseudo-samples)."""
+        check_fitted(self, "model_")
         self.model_.add_samples(X, str(name), prior_count=self.promotion_prior)
         self.classes_ = self.model_.classes_
         return self
 
     def snapshot(self) -> dict[str, Any]:
-        return {"var_smoothing": self.var_smoothing, "promotion_prior": self.promotion_prior,
-                "model": self.model_.snapshot()}
+        check_fitted(self, "model_")
+        return {**self.get_params(), "model": self.model_.snapshot()}
 
     @classmethod
     def from_snapshot(cls, s: dict[str, Any]) -> NaiveBayesClassifier:
-        c = cls(var_smoothing=s["var_smoothing"], promotion_prior=s.get("promotion_prior", 10.0))
+        c = cls(**{k: s[k] for k in cls.params if k in s})  # older states: defaults
         c.model_ = GaussianClasses.from_snapshot(s["model"])
         c.classes_ = c.model_.classes_
         return c
 
 
-class NoveltyGate:
+class NoveltyGate(Configurable):
     """Known iff ln p(x | Y) >= tau_nov (paper eq. 1, inequality as corrected).
 
     Parameters
@@ -280,50 +324,10 @@ class NoveltyGate:
     be re-derived when :meth:`promote` adds a class.
     """
 
-    def __init__(
-        self,
-        *,
-        score: str = "mixture",
-        tau_nov: float | None = None,
-        threshold: str = "quantile",
-        target_novel_rate: float = 0.05,
-        epsilon: float = 0.05,
-        per_class: bool = False,
-        calibration: str = "cv",
-        calibration_fraction: float = 0.25,
-        cv_folds: int = 5,
-        var_smoothing: float = 1e-9,
-        promotion_prior: float = 10.0,
-        seed: int = 0,
-    ):
-        if score not in ("mixture", "max"):
-            raise ValueError(f"score must be 'mixture' or 'max'; got {score!r}")
-        if threshold not in ("quantile", "conformal"):
-            raise ValueError(f"threshold must be 'quantile' or 'conformal'; got {threshold!r}")
-        if calibration not in ("cv", "train", "split"):
-            raise ValueError(f"calibration must be 'cv', 'train' or 'split'; got {calibration!r}")
-        if not 0.0 <= target_novel_rate < 1.0:
-            raise ValueError(f"target_novel_rate must be in [0, 1); got {target_novel_rate!r}")
-        if not 0.0 < epsilon < 1.0:
-            raise ValueError(f"epsilon must be in (0, 1); got {epsilon!r}")
-        if not 0.0 < calibration_fraction < 1.0:
-            raise ValueError(f"calibration_fraction must be in (0, 1); got {calibration_fraction!r}")
-        if cv_folds < 2:
-            raise ValueError(f"cv_folds must be >= 2; got {cv_folds!r}")
-        if not promotion_prior >= 0:
-            raise ValueError(f"promotion_prior must be >= 0; got {promotion_prior!r}")
-        self.score = score
-        self.tau_nov = tau_nov
-        self.threshold = threshold
-        self.target_novel_rate = target_novel_rate
-        self.epsilon = epsilon
-        self.per_class = bool(per_class)
-        self.calibration = calibration
-        self.calibration_fraction = calibration_fraction
-        self.cv_folds = cv_folds
-        self.var_smoothing = var_smoothing
-        self.promotion_prior = promotion_prior
-        self.seed = seed
+    params = GATE_PARAMS
+
+    def setup(self) -> None:
+        self.model_: GaussianClasses | None = None
 
     def _scores(self, model: GaussianClasses, X: np.ndarray) -> np.ndarray:
         if self.score == "mixture":
@@ -441,6 +445,7 @@ class NoveltyGate:
         only. Then the threshold is re-derived from the enlarged training set by the
         same rule as in :meth:`fit`.
         """
+        check_fitted(self, "model_")
         X = check_samples(X, self.train_X_.shape[1], "promote")
         if self.model_.class_count_ is None or (not len(self.train_X_) and self.tau_nov is None):
             raise ValueError("promote: this gate was saved without its class counts or training "
@@ -463,6 +468,7 @@ class NoveltyGate:
     # -- deciding ------------------------------------------------------------------------
     def score_samples(self, X: np.ndarray) -> np.ndarray:
         """The novelty score ln p(x | Y) of each row (higher: more like a known object)."""
+        check_fitted(self, "model_")
         return self._scores(self.model_, X)
 
     def is_known(self, X: np.ndarray) -> np.ndarray:
@@ -481,24 +487,16 @@ class NoveltyGate:
         return float(self.score_samples(np.asarray(x, float)[None])[0])
 
     # -- state ---------------------------------------------------------------------------
-    def _settings(self) -> dict[str, Any]:
-        return {"score": self.score, "tau_nov": self.tau_nov, "threshold": self.threshold,
-                "target_novel_rate": self.target_novel_rate, "epsilon": self.epsilon,
-                "per_class": self.per_class, "calibration": self.calibration,
-                "calibration_fraction": self.calibration_fraction, "cv_folds": self.cv_folds,
-                "var_smoothing": self.var_smoothing, "promotion_prior": self.promotion_prior,
-                "seed": self.seed}
-
     def snapshot(self) -> dict[str, Any]:
-        return {**self._settings(), "tau_nov_": self.tau_nov_, "class_tau": self.class_tau_,
+        check_fitted(self, "model_")
+        return {**self.get_params(), "tau_nov_": self.tau_nov_, "class_tau": self.class_tau_,
                 "feasible": self.feasible_, "folds": self.folds_, "train_X": self.train_X_,
                 "train_y": self.train_y_.tolist(), "promoted": list(self.promoted_),
                 "model": self.model_.snapshot()}
 
     @classmethod
     def from_snapshot(cls, s: dict[str, Any]) -> NoveltyGate:
-        defaults = cls()._settings()
-        g = cls(**{k: s.get(k, v) for k, v in defaults.items()})
+        g = cls(**{k: s[k] for k in cls.params if k in s})  # older states: defaults
         g.model_ = GaussianClasses.from_snapshot(s["model"])
         g.classes_ = g.model_.classes_
         g.tau_nov_ = float(s["tau_nov_"])

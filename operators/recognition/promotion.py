@@ -46,6 +46,8 @@ from typing import Any
 
 import numpy as np
 
+from streamosr.params import Configurable, Param
+
 __all__ = ["AutoPromotion", "LabelCommand", "Promotion", "apply_label", "promote", "resolve"]
 
 #: the topic of (resolved) label commands inside the recogniser
@@ -148,8 +150,7 @@ def promote(recogniser: Any, cluster: int, name: str) -> Promotion:
     return Promotion(int(cluster), str(name), len(Z), new, before, after)
 
 
-@dataclass(frozen=True)
-class AutoPromotion:
+class AutoPromotion(Configurable):
     """Promote a cluster by itself once it is big and compact (off unless ``min_samples > 0``).
 
     The rule: a live cluster with at least ``min_samples`` real samples whose real
@@ -163,20 +164,15 @@ class AutoPromotion:
     False
     """
 
-    min_samples: int = 0
-    max_spread: float = 1.0
-    prefix: str = "auto-"
-
-    def __post_init__(self) -> None:
-        if isinstance(self.min_samples, bool) or not isinstance(self.min_samples, int) \
-                or self.min_samples < 0:
-            raise ValueError(f"auto promotion: min_samples must be an integer >= 0 (0: off); "
-                             f"got {self.min_samples!r}")
-        if not self.max_spread > 0:
-            raise ValueError(f"auto promotion: max_spread must be > 0; got {self.max_spread!r}")
-        if not self.prefix or self.prefix.startswith("novel-"):
-            raise ValueError(f"auto promotion: prefix must be non-empty and not 'novel-'; "
-                             f"got {self.prefix!r}")
+    params = {
+        "min_samples": Param(int, 0, interval=(0, None),
+                             doc="real samples a cluster needs to be promoted (0: off)"),
+        "max_spread": Param(float, 1.0, interval=(0.0, None), open_low=True,
+                            doc="largest variance, as a multiple of the widest known class's"),
+        "prefix": Param(str, "auto-", check_fn=lambda p: None if p and not p.startswith("novel-")
+                        else "a non-empty prefix not starting with 'novel-'",
+                        doc="class name prefix of an automatically promoted cluster"),
+    }
 
     @property
     def enabled(self) -> bool:

@@ -28,7 +28,18 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["LAMBDAS", "ClusterRegression", "quadratic_features", "select_lambda"]
+from streamosr.params import Configurable, Param
+from streamosr_haptics.operators.baselines._checks import check_fitted
+
+__all__ = ["LAMBDAS", "REGRESSION_PARAMS", "ClusterRegression", "quadratic_features",
+           "select_lambda"]
+
+#: the Tikhonov regularisation of eqs. 8-9 (:class:`ClusterRegression`)
+REGRESSION_PARAMS: dict[str, Param] = {
+    "lambda_mu": Param(float, 1.0, interval=(0.0, None), doc="Tikhonov lambda of W_mu (eq. 8)"),
+    "lambda_sigma2": Param(float, 1.0, interval=(0.0, None),
+                           doc="Tikhonov lambda of W_sigma2 (eq. 9)"),
+}
 
 _IU = np.triu_indices(4)
 
@@ -50,7 +61,7 @@ def class_moments(X: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray,
     return classes, mu, var
 
 
-class ClusterRegression:
+class ClusterRegression(Configurable):
     """Map a sample to the mean and variance of the cluster it would belong to.
 
     Parameters
@@ -61,12 +72,7 @@ class ClusterRegression:
         stabilises the solve when products are nearly collinear.
     """
 
-    def __init__(self, *, lambda_mu: float = 1.0, lambda_sigma2: float = 1.0):
-        for name, v in (("lambda_mu", lambda_mu), ("lambda_sigma2", lambda_sigma2)):
-            if not v >= 0:
-                raise ValueError(f"{name} must be >= 0; got {v!r}")
-        self.lambda_mu = lambda_mu
-        self.lambda_sigma2 = lambda_sigma2
+    params = REGRESSION_PARAMS
 
     def fit(self, X: np.ndarray, y: np.ndarray) -> ClusterRegression:
         X = np.asarray(X, float)
@@ -106,6 +112,7 @@ class ClusterRegression:
         >>> bool(np.allclose(inc.W_mu_, ClusterRegression().fit(X, y).W_mu_))
         True
         """
+        check_fitted(self, "W_mu_")
         if not hasattr(self, "gram_"):
             raise ValueError("add_class: this regression was saved without its sums (a state from "
                              "before promotion existed); refit it to promote")
@@ -137,21 +144,23 @@ class ClusterRegression:
 
     def predict_mean(self, X: np.ndarray) -> np.ndarray:
         """W_mu a for each row (eq. 6)."""
+        check_fitted(self, "W_mu_")
         return quadratic_features(X) @ self.W_mu_.T
 
     def predict_var(self, X: np.ndarray) -> np.ndarray:
         """W_sigma2 a for each row (eq. 7); may be <= 0, callers keep it positive."""
+        check_fitted(self, "W_sigma2_")
         return quadratic_features(X) @ self.W_sigma2_.T
 
     def snapshot(self) -> dict[str, Any]:
-        return {"lambda_mu": self.lambda_mu, "lambda_sigma2": self.lambda_sigma2,
-                "W_mu": self.W_mu_, "W_sigma2": self.W_sigma2_, "classes": self.classes_.tolist(),
+        check_fitted(self, "W_mu_")
+        return {**self.get_params(), "W_mu": self.W_mu_, "W_sigma2": self.W_sigma2_, "classes": self.classes_.tolist(),
                 "class_mean": self.class_mean_, "class_var": self.class_var_,
                 "gram": self.gram_, "a_sum": self.a_sum_, "class_count": self.class_count_}
 
     @classmethod
     def from_snapshot(cls, s: dict[str, Any]) -> ClusterRegression:
-        r = cls(lambda_mu=s["lambda_mu"], lambda_sigma2=s["lambda_sigma2"])
+        r = cls(**{k: s[k] for k in cls.params})
         r.W_mu_ = np.asarray(s["W_mu"], float)
         r.W_sigma2_ = np.asarray(s["W_sigma2"], float)
         r.classes_ = np.array(s["classes"], dtype=str)

@@ -27,32 +27,43 @@ are reported by :meth:`FeatureScaler.usable`; callers flag those rows.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
+from streamosr.params import Configurable, Param
+from streamosr_haptics.operators.baselines._checks import check_fitted
 from streamosr_haptics.operators.messages import PROPERTIES
 
-__all__ = ["FeatureScaler"]
+__all__ = ["LOG_COLUMNS", "FeatureScaler"]
 
 
-class FeatureScaler:
+def _properties(cols: list[str]) -> str | None:
+    bad = [c for c in cols if c not in PROPERTIES]
+    if bad:
+        return f"some of {', '.join(PROPERTIES)} (unknown property {bad[0]!r})"
+    return None
+
+
+#: the columns logged before standardising (:class:`FeatureScaler`)
+LOG_COLUMNS = Param(list, ["stiffness", "viscosity"], items=str, check_fn=_properties,
+                    doc="properties log-transformed before standardising")
+
+
+class FeatureScaler(Configurable):
     """Log (selected columns) then standardise with training statistics.
 
     Parameters
     ----------
-    log_columns : sequence of str
+    log_columns : list of str (a tuple is accepted)
         Properties to log-transform before standardising (default stiffness and
         viscosity); empty for plain standardisation.
     """
 
-    def __init__(self, *, log_columns: Sequence[str] = ("stiffness", "viscosity")):
-        bad = [c for c in log_columns if c not in PROPERTIES]
-        if bad:
-            raise ValueError(f"log_columns: unknown property {bad[0]!r}; expected some of "
-                             f"{', '.join(PROPERTIES)}")
-        self.log_columns = tuple(log_columns)
+    params = {"log_columns": LOG_COLUMNS}
+
+    def setup(self) -> None:
+        self.mean_: np.ndarray | None = None
         self._log = np.array([p in self.log_columns for p in PROPERTIES])
 
     def usable(self, X: np.ndarray) -> np.ndarray:
@@ -86,12 +97,14 @@ class FeatureScaler:
 
     def transform(self, X: np.ndarray) -> np.ndarray:
         """Scaled copy of ``X`` (shape kept for 2-d input; 1-d in, 1-d out)."""
+        check_fitted(self, "mean_")
         one = np.ndim(X) == 1
         Z = (self._pre(X) - self.mean_) / self.scale_
         return Z[0] if one else Z
 
     def inverse_transform(self, Z: np.ndarray) -> np.ndarray:
         """Back to physical units."""
+        check_fitted(self, "mean_")
         one = np.ndim(Z) == 1
         X = np.array(Z, dtype=float, ndmin=2) * self.scale_ + self.mean_
         if self._log.any():
@@ -99,6 +112,7 @@ class FeatureScaler:
         return X[0] if one else X
 
     def snapshot(self) -> dict[str, Any]:
+        check_fitted(self, "mean_")
         return {"log_columns": list(self.log_columns), "mean": self.mean_, "scale": self.scale_}
 
     @classmethod

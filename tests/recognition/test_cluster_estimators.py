@@ -54,7 +54,7 @@ def test_two_new_objects_like_the_known_ones_make_two_clusters():
 
 
 def test_bad_prior_strength():
-    with pytest.raises(ValueError, match="prior_strength must be > 0"):
+    with pytest.raises(ValueError, match=r"setting 'prior_strength' must be a float > 0.0; got 0"):
         BayesianClusterer(prior_strength=0)
 
 

@@ -136,11 +136,11 @@ def test_seeded():
 
 
 @pytest.mark.parametrize("kw,match", [
-    ({"alpha": 1.5}, r"alpha must be in \[0, 1\]"),
-    ({"beta": 0}, "beta must be > 0"),
-    ({"n_gen": 0}, "n_gen must be an integer >= 1"),
-    ({"tau_update": 2.5}, "tau_update must be an integer"),
-    ({"tau_out": -1}, "tau_out must be an integer >= 0"),
+    ({"alpha": 1.5}, r"setting 'alpha' must be a float in \[0.0, 1.0\]; got 1.5"),
+    ({"beta": 0}, "setting 'beta' must be a float > 0.0; got 0"),
+    ({"n_gen": 0}, "setting 'n_gen' must be an integer >= 1; got 0"),
+    ({"tau_update": 2.5}, "setting 'tau_update' must be an integer >= 1; got 2.5"),
+    ({"tau_out": -1}, "setting 'tau_out' must be an integer >= 0; got -1"),
 ])
 def test_bad_settings(kw, match):
     with pytest.raises(ValueError, match=match):

@@ -4,6 +4,7 @@ from scipy.special import logsumexp
 from scipy.stats import norm
 from sklearn.naive_bayes import GaussianNB
 
+from streamosr.errors import ConfigError
 from streamosr_haptics.operators.recognition.gate import (
     GaussianClasses,
     NaiveBayesClassifier,
@@ -86,10 +87,10 @@ def test_snapshot_round_trip():
 
 
 @pytest.mark.parametrize("kw,match", [
-    ({"score": "mean"}, "score must be 'mixture' or 'max'"),
-    ({"calibration": "grid"}, "calibration must be"),
-    ({"target_novel_rate": 1.0}, r"target_novel_rate must be in \[0, 1\)"),
-    ({"cv_folds": 1}, "cv_folds must be >= 2"),
+    ({"score": "mean"}, "setting 'score' must be one of 'mixture', 'max'; got 'mean'"),
+    ({"calibration": "grid"}, "setting 'calibration' must be one of 'cv', 'train', 'split'"),
+    ({"target_novel_rate": 1.0}, "setting 'target_novel_rate' must be a float < 1; got 1.0"),
+    ({"cv_folds": 1}, "setting 'cv_folds' must be an integer >= 2; got 1"),
 ])
 def test_bad_settings(kw, match):
     with pytest.raises(ValueError, match=match):
@@ -111,5 +112,5 @@ def test_scaler_log_then_standardise():
     np.testing.assert_allclose(s.inverse_transform(Z), X)
     with pytest.raises(ValueError, match="finite and positive in stiffness, viscosity"):
         FeatureScaler().fit(np.array([[-1.0, 1, 1, 1]]))
-    with pytest.raises(ValueError, match="unknown property 'mass'"):
+    with pytest.raises(ConfigError, match=r"setting 'log_columns' must be some of .*\(unknown property 'mass'\)"):
         FeatureScaler(log_columns=("mass",))

@@ -158,7 +158,7 @@ def test_auto_promotion_needs_size_and_compactness():
     assert big.id in AutoPromotion(min_samples=big.n_real).candidates(rec.clusterer)
     assert AutoPromotion(min_samples=big.n_real + 1).candidates(rec.clusterer) == []
     assert AutoPromotion(min_samples=2, max_spread=1e-6).candidates(rec.clusterer) == []
-    with pytest.raises(ValueError, match="min_samples must be an integer >= 0"):
+    with pytest.raises(ValueError, match="setting 'min_samples' must be an integer >= 0; got -1"):
         AutoPromotion(min_samples=-1)
     t, split = _split()
     res = run_stream(t.X, t.labels, split, auto_promotion=AutoPromotion(min_samples=5))

@@ -127,7 +127,7 @@ def test_evaluate_cli_json(tmp_path, capsys):
 @pytest.mark.parametrize("args,match", [
     (["--known-classes", "10"], r"--known-classes must be in \[1, 9\]"),
     (["--repetitions", "0"], "--repetitions must be >= 1"),
-    (["--alpha", "2"], r"invalid recogniser option: alpha must be in \[0, 1\]"),
+    (["--alpha", "2"], r"invalid recogniser option: .*setting 'alpha' must be a float in \[0.0, 1.0\]; got 2.0"),
 ])
 def test_evaluate_cli_errors(tmp_path, capsys, args, match):
     path = tmp_path / "f.csv"

@@ -55,7 +55,7 @@ def test_regularisation_shrinks_weights():
 
 
 def test_bad_lambda():
-    with pytest.raises(ValueError, match="lambda_mu must be >= 0"):
+    with pytest.raises(ValueError, match="setting 'lambda_mu' must be a float >= 0.0; got -1"):
         ClusterRegression(lambda_mu=-1)
 
 
