@@ -89,16 +89,21 @@ class Ros2Haptics(Operator):
     }
 
     def validate(self) -> None:
-        self._robots = parse_profile(self.profile)
-        names = [r.name for r in self._robots]
+        self._robot_index(parse_profile(self.profile))
+
+    def _robot_index(self, robots: list[RobotProfile]) -> int:
+        names = [r.name for r in robots]
         if self.robot:
             if self.robot not in names:
                 raise UserError(f"robot profile has no robot {self.robot!r} (robots: {', '.join(names)})")
-            self._index = names.index(self.robot)
-        elif len(self._robots) > 1:
+            return names.index(self.robot)
+        if len(robots) > 1:
             raise UserError("robot profile has several robots: set robot = NAME, one adapter per robot")
-        else:
-            self._index = 0
+        return 0
+
+    def setup(self) -> None:
+        self._robots = parse_profile(self.profile)
+        self._index = self._robot_index(self._robots)
         self._spec: RobotProfile = self._robots[self._index]
         self._reset()
         if self.topics:

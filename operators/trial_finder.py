@@ -90,7 +90,7 @@ class TrialFinder(Operator):
                               doc="normal travel under load that makes an indentation, m"),
     }
 
-    def validate(self) -> None:
+    def setup(self) -> None:
         self._topics = {self.prefix + TOPICS[k]: k for k in TOPICS}
         self._merge = int(self.merge_ms * _MS)
         self._pre = int(self.tap_pre_ms * _MS)

@@ -45,7 +45,7 @@ class TopicFilter(Operator):
         "prefix": Param(bool, False, doc="match topic prefixes instead of whole topics"),
     }
 
-    def validate(self) -> None:
+    def setup(self) -> None:
         self._set = frozenset(self.topics)
         self._prefixes = tuple(self.topics)
 

@@ -2,8 +2,9 @@
 
 Every operator of streamosr keeps one contract (cf. river's ``check_estimator``):
 it builds from its settings and rejects an unknown setting naming it and the
-step; ``get_params`` round-trips; inputs are not mutated; one batch or many give
-the same outputs; two fresh instances give the same outputs (seeded); a snapshot
+step; ``get_params`` round-trips; ``validate()`` only checks (called again, it
+changes no attribute: runtime state is made in ``setup()``); inputs are not
+mutated; one batch or many give the same outputs; two fresh instances give the same outputs (seeded); a snapshot
 taken at any cut, saved as npz bytes (never pickle) and restored into a fresh
 instance gives the outputs of an uninterrupted run; ``stats()`` is JSON-able.
 
@@ -148,13 +149,13 @@ def check_operator(cls: type[Operator], case: Case | None = None, tmp_path: str 
         other = build(f"contract-{name}")
         _run(other, msgs)
         other.close()
-        return
+        return _check_validate(op, name)
     _require(deep_equal(_run(build(f"contract-{name}"), msgs, one_by_one=True), ref),
              f"{name}: one batch vs many give different outputs")
     _require(deep_equal(_run(build(f"contract-{name}"), msgs), ref), f"{name}: two fresh instances differ")
     json.dumps(to_jsonable(op.stats()))
     if not case.stateful:
-        return
+        return _check_validate(op, name)
     for cut in sorted({0, 1, len(msgs) // 2, len(msgs) - 1, len(msgs)}):
         first = build(f"contract-{name}")
         out = _run(first, msgs[:cut], flush=False)
@@ -163,3 +164,16 @@ def check_operator(cls: type[Operator], case: Case | None = None, tmp_path: str 
         second.restore(loads_state(blob))
         out += _run(second, msgs[cut:])
         _require(deep_equal(out, ref), f"{name}: snapshot/restore after {cut} messages changes the outputs")
+    _check_validate(op, name)
+
+
+def _check_validate(op: Operator, name: str) -> None:
+    """A second :meth:`~streamosr.operator.Operator.validate` adds, drops or rebinds no
+    attribute: it only checks (the runtime state is :meth:`~streamosr.operator.Operator.setup`'s)."""
+    before = dict(vars(op))
+    op.validate()
+    after = vars(op)
+    changed = sorted(k for k in before.keys() | after.keys()
+                     if k not in before or k not in after or after[k] is not before[k])
+    _require(not changed, f"{name}: validate() changed {', '.join(changed)} (validate only checks "
+             "settings; runtime state belongs in setup())")

@@ -161,7 +161,7 @@ def bench_source(args: argparse.Namespace) -> dict[str, Any]:
     class _Discard(Sink):
         name = "bench-discard"
 
-        def validate(self) -> None:
+        def setup(self) -> None:
             self.samples = 0
             self.ends = 0
 

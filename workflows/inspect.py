@@ -48,7 +48,7 @@ class _Collect(Sink):
 
     name = "inspect-collect"
 
-    def validate(self) -> None:
+    def setup(self) -> None:
         self.ends: list[TrialEnd] = []
         self.batches = 0
 

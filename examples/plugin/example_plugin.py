@@ -28,7 +28,7 @@ class RunningMean(Operator):
     name = "example-running-mean"
     params = {"field": Param(str, "x", doc="payload field to average")}
 
-    def validate(self) -> None:
+    def setup(self) -> None:
         self._n = 0
         self._sum = 0.0
 

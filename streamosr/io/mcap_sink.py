@@ -168,6 +168,15 @@ class McapSink(Sink):
     }
 
     def validate(self) -> None:
+        if self.schemas:
+            declared_schemas(self.schemas)
+        if self.raw_schemas:
+            _named_mapping(self.raw_schemas, "raw_schemas")
+        for name, value in self.metadata.items():
+            if not isinstance(value, dict):
+                raise ConfigError("metadata", "a table of {name: {key: value}}", {name: value})
+
+    def setup(self) -> None:
         self._out: OutFile | None = None
         self._w: Writer | None = None
         self._channels: dict[tuple[str, Any], int] = {}
@@ -181,9 +190,6 @@ class McapSink(Sink):
         self._pending_keys: list[list[Any]] = []
         self._declared = declared_schemas(self.schemas) if self.schemas else {}
         self._raw_texts = _named_mapping(self.raw_schemas, "raw_schemas") if self.raw_schemas else {}
-        for name, value in self.metadata.items():
-            if not isinstance(value, dict):
-                raise ConfigError("metadata", "a table of {name: {key: value}}", {name: value})
         self._exclude = tuple(self.exclude)
         self._skipped = 0
 

@@ -362,6 +362,8 @@ class McapSource(Source):
             from streamosr.errors import ConfigError
 
             raise ConfigError("paths", "at most one '-' (standard input)", self.paths)
+
+    def setup(self) -> None:
         self._allow = frozenset(self.topics) if self.topics else None
         self._resume: tuple[int, int] | None = None
         self._progress_fn: Callable[[int, int | None], None] | None = None

@@ -159,6 +159,8 @@ class RosbagSource(Source):
     def validate(self) -> None:
         if not self.paths:
             raise ConfigError("paths", "a non-empty list of bag folders or .mcap files", self.paths)
+
+    def setup(self) -> None:
         self._allow = frozenset(self.topics) if self.topics else None
         self._skip_batches = 0
         self._reset()

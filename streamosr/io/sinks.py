@@ -35,7 +35,7 @@ class _FileSink(Sink):
     and rows written, so a resumed run continues the same file.
     """
 
-    def validate(self) -> None:
+    def setup(self) -> None:
         self._out: OutFile | None = None
         self._stdout: Any = None
         self._n = 0
@@ -132,8 +132,8 @@ class CsvSink(_FileSink):
         "float_format": Param(str, ".9g", doc="format spec for floats"),
     }
 
-    def validate(self) -> None:
-        super().validate()
+    def setup(self) -> None:
+        super().setup()
         self._cols: list[str] = list(self.columns)
         self._header = False
 
@@ -186,7 +186,7 @@ class MemorySink(Sink):
     name = "memory-sink"
     params = {"forward": Param(bool, False, doc="also emit every message downstream")}
 
-    def validate(self) -> None:
+    def setup(self) -> None:
         self.messages: list[Message] = []
 
     def process(self, msg: Message, emit: Emit) -> None:

@@ -47,6 +47,8 @@ class ZenohSink(Sink):
     def validate(self) -> None:
         if self.robot:
             check_robot_id(self.robot)
+
+    def setup(self) -> None:
         self._session_ref: Any = None
         self._session: Any = None
         self._pubs: dict[str, Any] = {}

@@ -84,16 +84,18 @@ class ZenohSource(Source):
     }
 
     def validate(self) -> None:
-        if self.direct:
-            self.live = False  # type: ignore[misc]  # the runner pulls chunks() itself
-        self._exprs = [check_robot_expr(r) for r in self.robots]
-        if not self._exprs:
+        if not [check_robot_expr(r) for r in self.robots]:
             raise ConfigError("robots", "at least one robot-id key expression", self.robots)
-        self._single = self._exprs[0] if len(self._exprs) == 1 and _ROBOT_RE.match(self._exprs[0]) else None
         try:
             self.topic_format.format(robot="r", kind="k")
         except (KeyError, IndexError, ValueError):
             raise ConfigError("topic_format", "a format using only {robot} and {kind}", self.topic_format) from None
+
+    def setup(self) -> None:
+        if self.direct:
+            self.live = False  # type: ignore[misc]  # the runner pulls chunks() itself
+        self._exprs = [check_robot_expr(r) for r in self.robots]
+        self._single = self._exprs[0] if len(self._exprs) == 1 and _ROBOT_RE.match(self._exprs[0]) else None
         self._kinds = frozenset(self.kinds) if self.kinds else None
         self._stop = threading.Event()
         self._hub: ZenohHub | None = None

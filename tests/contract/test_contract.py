@@ -20,6 +20,13 @@ from tests.contract.cases import CASES, SOURCE_CASES
 
 NAMES = sorted(available())
 ROOT = Path(__file__).resolve().parents[2]
+#: operators whose validate() still builds runtime state: their modules are being rewritten
+#: on other branches (the recogniser operators by the lead, the sensor decoder by its owner),
+#: which move that state into setup(). Until then the contract says so: they must fail the
+#: validate check and only it; remove a name once its setup() holds the state (the test fails
+#: when an operator listed here passes).
+VALIDATE_BUILDS_STATE = {"nb-classifier", "novelty-gate", "online-clusterer", "open-set-split",
+                         "recognition-monitor", "sensor-decoder"}
 
 
 def _case(name: str, tmp_path: Path):
@@ -42,7 +49,33 @@ def test_every_operator_has_a_case(tmp_path):
 def test_contract(name, tmp_path):
     cls = resolve(name)
     assert cls.name == name
+    if name in VALIDATE_BUILDS_STATE:
+        with pytest.raises(AssertionError, match=r"validate\(\) changed"):
+            check_operator(cls, _case(name, tmp_path), tmp_path / name)
+        return
     check_operator(cls, _case(name, tmp_path), tmp_path / name)
+
+
+def test_validate_that_builds_state_breaks_the_contract(tmp_path):
+    from streamosr.message import Message
+    from streamosr.operator import Operator
+    from streamosr.testing import Case
+
+    class Counting(Operator):
+        name = "example-counting"
+
+        def validate(self) -> None:
+            self._seen = []  # runtime state: belongs in setup()
+
+        def process(self, msg, emit):
+            self._seen.append(msg.payload)
+            emit(msg)
+
+    case = Case({}, [Message("/x", i, i) for i in range(3)], stateful=False)
+    with pytest.raises(AssertionError, match=r"example-counting: validate\(\) changed _seen"):
+        check_operator(Counting, case, tmp_path)
+    Counting.setup, Counting.validate = Counting.validate, Operator.validate
+    check_operator(Counting, case, tmp_path)
 
 
 def test_a_plugin_outside_the_repository_runs_the_same_suite(tmp_path):
