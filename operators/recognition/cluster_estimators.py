@@ -41,6 +41,7 @@ import numpy as np
 from scipy.stats import chi2
 
 from streamosr.params import Param
+from streamosr_haptics.operators.baselines._checks import check_fitted
 from streamosr_haptics.operators.recognition.clusterer import (
     CLUSTERER_PARAMS,
     Cluster,
@@ -80,6 +81,7 @@ class BayesianClusterer(OnlineClusterer):
     tau_update = 1
 
     def _prior_var(self, x: np.ndarray) -> np.ndarray:
+        check_fitted(self, "regression_")
         v = self.regression_.predict_var(np.asarray(x, float)[None])[0]
         return np.maximum(v, self.var_floor_)
 
