@@ -51,9 +51,14 @@ from streamosr.message import Message
 from streamosr.operator import Emit, Operator, Param
 from streamosr_haptics.operators.messages import TOPIC, Decision, FeatureRow
 from streamosr_haptics.operators.recognition.ari import RecognitionMonitor
-from streamosr_haptics.operators.recognition.clusterer import OnlineClusterer
+from streamosr_haptics.operators.recognition.clusterer import CLUSTERER_PARAMS, OnlineClusterer
 from streamosr_haptics.operators.recognition.features_io import FeatureTable, read_features
-from streamosr_haptics.operators.recognition.gate import NaiveBayesClassifier, NoveltyGate
+from streamosr_haptics.operators.recognition.gate import (
+    CLASSIFIER_PARAMS,
+    GATE_PARAMS,
+    NaiveBayesClassifier,
+    NoveltyGate,
+)
 from streamosr_haptics.operators.recognition.promotion import (
     LABEL_TOPIC,
     PROMOTED_TOPIC,
@@ -61,7 +66,7 @@ from streamosr_haptics.operators.recognition.promotion import (
 )
 from streamosr_haptics.operators.recognition.protocol import prepare_table, split_at
 from streamosr_haptics.operators.recognition.recogniser import novel_label
-from streamosr_haptics.operators.recognition.scaling import FeatureScaler
+from streamosr_haptics.operators.recognition.scaling import LOG_COLUMNS, FeatureScaler
 
 __all__ = [
     "CURVE_KEYS",
@@ -143,12 +148,8 @@ class RecognitionRow:
                    float("nan") if s["score"] is None else float(s["score"]))
 
 
-_LOG_COLUMNS = Param(list, ["stiffness", "viscosity"], items=str,
-                     doc="properties log-transformed before standardising")
-
-
-_PROMOTION_PRIOR = Param(float, 10.0, interval=(0.0, None),
-                         doc="pseudo-samples of the widest known spread in a promoted class's variance")
+#: the settings of the recogniser's parts are their classes' tables (defaults written once)
+_LOG_COLUMNS = LOG_COLUMNS
 
 
 def _load_training(path: str, step: str, log_columns: tuple[str, ...]) -> FeatureTable:
@@ -303,10 +304,6 @@ class _Trained(Operator):
         self._fitted = bool(s["fitted"])
 
 
-def _below_one(v: float) -> str | None:
-    return "a number in (0, 1)" if v >= 1.0 else None
-
-
 def _live_row(msg: Message, n: int) -> RecognitionRow:
     row = msg.payload
     if not isinstance(row, FeatureRow):
@@ -319,26 +316,7 @@ class GateOperator(_Trained):
 
     name = "novelty-gate"
     params = {
-        "score": Param(str, "mixture", choices=("mixture", "max"),
-                       doc="ln sum_y p(y)p(x|y) or max_y ln p(x|y)"),
-        "tau_nov": Param(float, None, nullable=True, doc="threshold; unset: calibrated"),
-        "threshold": Param(str, "quantile", choices=("quantile", "conformal"),
-                           doc="tau_nov rule: target_novel_rate quantile (the paper's tables) or "
-                               "split conformal at epsilon"),
-        "target_novel_rate": Param(float, 0.05, interval=(0.0, 0.99),
-                                   doc="quantile rule: fraction of known samples called novel"),
-        "epsilon": Param(float, 0.05, interval=(0.0, 1.0), open_low=True, check_fn=_below_one,
-                         doc="conformal rule: bound on the expected false-novel rate"),
-        "per_class": Param(bool, False, doc="class-conditional (Mondrian) thresholds tau_y"),
-        "calibration": Param(str, "cv", choices=("cv", "train", "split"),
-                             doc="held-out scores: out-of-fold (cv), in-sample, or a held-out "
-                                 "split the gate's model does not see"),
-        "calibration_fraction": Param(float, 0.25, interval=(0.0, 1.0), open_low=True,
-                                      check_fn=_below_one, doc="share of each class held out (split)"),
-        "cv_folds": Param(int, 5, interval=(2, None), doc="folds of the calibration"),
-        "var_smoothing": Param(float, 1e-9, interval=(0.0, None), doc="GaussianNB var_smoothing"),
-        "promotion_prior": _PROMOTION_PRIOR,
-        "seed": Param(int, 0, interval=(0, None), doc="seed of the calibration folds"),
+        **GATE_PARAMS,
         "log_columns": _LOG_COLUMNS,
         "train_features": Param(str, "", doc="features CSV to train on (live use); empty: "
                                              "train on /recognition/train rows"),
@@ -489,8 +467,7 @@ class ClassifierOperator(_Trained):
 
     name = "nb-classifier"
     params = {
-        "var_smoothing": Param(float, 1e-9, interval=(0.0, None), doc="GaussianNB var_smoothing"),
-        "promotion_prior": _PROMOTION_PRIOR,
+        **CLASSIFIER_PARAMS,
         "log_columns": _LOG_COLUMNS,
         "train_features": Param(str, "", doc="features CSV to train on (live use)"),
     }
@@ -543,16 +520,7 @@ class ClustererOperator(_Trained):
 
     name = "online-clusterer"
     params = {
-        "alpha": Param(float, 0.4, interval=(0.0, 1.0), doc="new-cluster centre weight (eq. 10)"),
-        "beta": Param(float, 1.5, interval=(0.0, None), open_low=True,
-                      doc="new-cluster variance factor (eq. 11)"),
-        "n_gen": Param(int, 40, interval=(1, None), doc="generated points per new cluster"),
-        "tau_update": Param(int, 15, interval=(1, None), doc="real points between refits"),
-        "tau_out": Param(int, 3, interval=(0, None), doc="clusters with fewer points are outliers"),
-        "lambda_mu": Param(float, 1.0, interval=(0.0, None), doc="Tikhonov lambda of W_mu (eq. 8)"),
-        "lambda_sigma2": Param(float, 1.0, interval=(0.0, None),
-                               doc="Tikhonov lambda of W_sigma2 (eq. 9)"),
-        "seed": Param(int, 0, interval=(0, None), doc="seed of the generated points"),
+        **CLUSTERER_PARAMS,
         "remove_outliers_at_end": Param(bool, True, doc="remove outlier clusters at end of stream"),
         "log_columns": _LOG_COLUMNS,
         "train_features": Param(str, "", doc="features CSV to train on (live use)"),
