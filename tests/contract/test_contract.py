@@ -56,6 +56,20 @@ def test_contract(name, tmp_path):
     check_operator(cls, _case(name, tmp_path), tmp_path / name)
 
 
+#: the sources' own tests feed them; here only that validate() builds nothing
+SOURCE_SETTINGS = {"mcap-source": {"paths": [str(ROOT / "recordings" / "sample.mcap")]},
+                   "rosbag-source": {"paths": ["no-such-bag"]}, "zenoh-source": {}}
+
+
+def test_sources_validate_builds_nothing():
+    from streamosr.testing import _check_validate
+
+    sources = [n for n in NAMES if issubclass(resolve(n), Source)]
+    assert sorted(SOURCE_SETTINGS) == sources
+    for name in sources:
+        _check_validate(resolve(name).build("source", SOURCE_SETTINGS[name]), name)
+
+
 def test_validate_that_builds_state_breaks_the_contract(tmp_path):
     from streamosr.message import Message
     from streamosr.operator import Operator
