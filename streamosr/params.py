@@ -90,14 +90,16 @@ class Param:
 
     def _coerce(self, value: Any, kind: type) -> Any:
         if kind is float:
-            if isinstance(value, bool) or not isinstance(value, numbers.Real):
+            if type(value) not in (float, int) and (isinstance(value, bool)
+                                                    or not isinstance(value, numbers.Real)):
                 raise TypeError
             value = float(value)
             if math.isnan(value):
                 raise TypeError
             return value
         if kind is int:
-            if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+            if type(value) is not int and (isinstance(value, bool)
+                                           or not isinstance(value, numbers.Integral)):
                 if isinstance(value, float) and value.is_integer():
                     return int(value)
                 raise TypeError
