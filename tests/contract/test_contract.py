@@ -20,13 +20,11 @@ from tests.contract.cases import CASES, SOURCE_CASES
 
 NAMES = sorted(available())
 ROOT = Path(__file__).resolve().parents[2]
-#: operators whose validate() still builds runtime state: their modules are being rewritten
-#: on other branches (the recogniser operators by the lead, the sensor decoder by its owner),
-#: which move that state into setup(). Until then the contract says so: they must fail the
-#: validate check and only it; remove a name once its setup() holds the state (the test fails
-#: when an operator listed here passes).
-VALIDATE_BUILDS_STATE = {"nb-classifier", "novelty-gate", "online-clusterer", "open-set-split",
-                         "recognition-monitor", "sensor-decoder"}
+#: operators whose validate() still builds runtime state: their module is being rewritten on
+#: another branch (the sensor decoder, by its owner), which moves that state into setup().
+#: Until then the contract says so: they must fail the validate check and only it; remove a
+#: name once its setup() holds the state (the test fails when an operator listed here passes).
+VALIDATE_BUILDS_STATE = {"sensor-decoder"}
 
 
 def _case(name: str, tmp_path: Path):
