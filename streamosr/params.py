@@ -51,7 +51,8 @@ class Param:
 
     ``kind`` is ``float``, ``int``, ``bool``, ``str``, ``list`` or ``dict``; ints are
     accepted for floats, and numpy's numbers for both (stored as Python numbers).
-    ``interval`` is a closed ``(lo, hi)`` (``None`` for an open end), ``choices`` a set
+    ``interval`` is a closed ``(lo, hi)`` (``None`` for no bound; ``open_low`` /
+    ``open_high`` exclude an end), ``choices`` a set
     of allowed values, ``items`` the element kind of a list, ``check_fn`` a callable
     returning an error text or ``None``. ``nullable`` allows ``None`` (TOML has no
     null: a setting left out keeps its default).
@@ -62,6 +63,7 @@ class Param:
     doc: str = ""
     interval: tuple[float | None, float | None] | None = None
     open_low: bool = False
+    open_high: bool = False
     choices: Sequence[Any] | None = None
     items: type | None = None
     nullable: bool = False
@@ -78,12 +80,13 @@ class Param:
         if self.interval is not None:
             lo, hi = self.interval
             left = "(" if self.open_low else "["
+            right = ")" if self.open_high else "]"
             if lo is not None and hi is not None:
-                base += f" in {left}{lo}, {hi}]"
+                base += f" in {left}{lo}, {hi}{right}"
             elif lo is not None:
                 base += f" > {lo}" if self.open_low else f" >= {lo}"
             elif hi is not None:
-                base += f" <= {hi}"
+                base += f" < {hi}" if self.open_high else f" <= {hi}"
         if self.nullable:
             base += " or null"
         return base
@@ -142,7 +145,7 @@ class Param:
             lo, hi = self.interval
             if lo is not None and (value2 < lo or (self.open_low and value2 == lo)):
                 raise ConfigError(name, self.expected(), value)
-            if hi is not None and value2 > hi:
+            if hi is not None and (value2 > hi or (self.open_high and value2 == hi)):
                 raise ConfigError(name, self.expected(), value)
         if self.check_fn is not None:
             problem = self.check_fn(value2)

@@ -66,10 +66,6 @@ __all__ = ["CLASSIFIER_PARAMS", "GATE_PARAMS", "GaussianClasses", "NaiveBayesCla
            "NoveltyGate", "check_samples"]
 
 
-def _below_one(v: float) -> str | None:
-    return None if v < 1.0 else "a float < 1"
-
-
 _VAR_SMOOTHING = Param(float, 1e-9, interval=(0.0, None), doc="GaussianNB var_smoothing")
 _PROMOTION_PRIOR = Param(float, 10.0, interval=(0.0, None),
                          doc="pseudo-samples of the widest known spread in a promoted class's variance")
@@ -82,16 +78,16 @@ GATE_PARAMS: dict[str, Param] = {
     "threshold": Param(str, "quantile", choices=("quantile", "conformal"),
                        doc="tau_nov rule: target_novel_rate quantile (the paper's tables) or "
                            "split conformal at epsilon"),
-    "target_novel_rate": Param(float, 0.05, interval=(0.0, 1.0), check_fn=_below_one,
+    "target_novel_rate": Param(float, 0.05, interval=(0.0, 1.0), open_high=True,
                                doc="quantile rule: fraction of known samples called novel"),
-    "epsilon": Param(float, 0.05, interval=(0.0, 1.0), open_low=True, check_fn=_below_one,
+    "epsilon": Param(float, 0.05, interval=(0.0, 1.0), open_low=True, open_high=True,
                      doc="conformal rule: bound on the expected false-novel rate"),
     "per_class": Param(bool, False, doc="class-conditional (Mondrian) thresholds tau_y"),
     "calibration": Param(str, "cv", choices=("cv", "train", "split"),
                          doc="held-out scores: out-of-fold (cv), in-sample, or a held-out "
                              "split the gate's model does not see"),
     "calibration_fraction": Param(float, 0.25, interval=(0.0, 1.0), open_low=True,
-                                  check_fn=_below_one, doc="share of each class held out (split)"),
+                                  open_high=True, doc="share of each class held out (split)"),
     "cv_folds": Param(int, 5, interval=(2, None), doc="folds of the calibration"),
     "var_smoothing": _VAR_SMOOTHING,
     "promotion_prior": _PROMOTION_PRIOR,

@@ -71,6 +71,15 @@ def test_operators_keep_their_messages_and_the_step_is_added_by_build():
         Gain.build("g", {"k": -1})
 
 
+def test_open_ends():
+    p = Param(float, 0.5, interval=(0.0, 1.0), open_low=True, open_high=True)
+    assert p.expected() == "a float in (0.0, 1.0)" and p.check("x", 0.999) == 0.999
+    for bad in (0.0, 1.0):
+        with pytest.raises(ConfigError, match=r"setting 'x' must be a float in \(0.0, 1.0\)"):
+            p.check("x", bad)
+    assert Param(int, 0, interval=(None, 10), open_high=True).expected() == "an integer < 10"
+
+
 def test_check_setting_is_the_table_check():
     w = Window(size=2)
     assert w.check_setting("hi", 3) == 3.0

@@ -112,9 +112,9 @@ def test_quantile_rule_stays_the_default_and_unchanged():
 def test_bad_settings_are_named():
     with pytest.raises(ConfigError, match="setting 'threshold' must be one of 'quantile', 'conformal'"):
         NoveltyGate(threshold="cp")
-    with pytest.raises(ConfigError, match=r"setting 'epsilon' must be a float in \(0.0, 1.0\]"):
+    with pytest.raises(ConfigError, match=r"setting 'epsilon' must be a float in \(0.0, 1.0\); got 0.0"):
         NoveltyGate(epsilon=0.0)
-    with pytest.raises(ConfigError, match="setting 'epsilon' must be a float < 1; got 1.0"):
+    with pytest.raises(ConfigError, match=r"setting 'epsilon' must be a float in \(0.0, 1.0\); got 1.0"):
         NoveltyGate(epsilon=1.0)
     with pytest.raises(ConfigError, match="epsilon"):
         GateOperator(epsilon=1.0)

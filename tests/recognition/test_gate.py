@@ -89,7 +89,7 @@ def test_snapshot_round_trip():
 @pytest.mark.parametrize("kw,match", [
     ({"score": "mean"}, "setting 'score' must be one of 'mixture', 'max'; got 'mean'"),
     ({"calibration": "grid"}, "setting 'calibration' must be one of 'cv', 'train', 'split'"),
-    ({"target_novel_rate": 1.0}, "setting 'target_novel_rate' must be a float < 1; got 1.0"),
+    ({"target_novel_rate": 1.0}, r"setting 'target_novel_rate' must be a float in \[0.0, 1.0\); got 1.0"),
     ({"cv_folds": 1}, "setting 'cv_folds' must be an integer >= 2; got 1"),
 ])
 def test_bad_settings(kw, match):
