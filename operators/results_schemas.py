@@ -14,19 +14,31 @@ pipeline names this mapping in the sink's settings,
 'streamosr.TapEstimate'
 >>> len({s["title"] for s in RESULTS_SCHEMAS.values()}) == len(RESULTS_SCHEMAS)  # one name per schema
 True
+
+The live view (``streamosr live --foxglove``, ``foxglove-sink``) serves the results topics
+and three more, declared in :data:`LIVE_VIEW_SCHEMAS`: the force and position signals
+(``/trial/samples``, a point every 10 ms of sensor time, made by :func:`sample_points`, the encoder
+named in :data:`LIVE_VIEW_ENCODERS`) and the gate's routed rows (``/recognition/known``,
+``/recognition/novel``, with their novelty score).
+
+>>> sorted(set(LIVE_VIEW_SCHEMAS) - set(RESULTS_SCHEMAS))
+['/recognition/known', '/recognition/novel', '/trial/samples']
 """
 
 from __future__ import annotations
 
+import math
 from typing import Any
+
+import numpy as np
 
 from streamosr_haptics.operators.estimators.indent import IndentEstimator
 from streamosr_haptics.operators.estimators.slide import SlideEstimator
 from streamosr_haptics.operators.estimators.tap import TapEstimator
-from streamosr_haptics.operators.messages import PRIMITIVES, PROPERTIES, TOPIC
+from streamosr_haptics.operators.messages import PRIMITIVES, PROPERTIES, TOPIC, SampleBatch
 from streamosr_haptics.operators.recognition.operators import RT
 
-__all__ = ["RESULTS_SCHEMAS"]
+__all__ = ["LIVE_VIEW_ENCODERS", "LIVE_VIEW_SCHEMAS", "RESULTS_SCHEMAS", "sample_points"]
 
 _DRAFT = "https://json-schema.org/draft/2020-12/schema"
 _INT = {"type": "integer"}
@@ -147,3 +159,71 @@ RESULTS_SCHEMAS: dict[str, dict[str, Any]] = {
     TOPIC["metrics"]: _METRICS,
     RT["summary"]: _SUMMARY,
 }
+
+
+# -- the live view (Foxglove): the results topics and three more ---------------------------
+
+_ROUTED = _object(
+    "streamosr.RoutedRow", "a feature row the novelty gate routed (known: to the classifier, else to the "
+    "clusterer), with its score ln p(x|Y)",
+    {"index": _INT, "role": _STR, **_ROW_FIELDS, "truth_known": _BOOL_OR_NULL, "known": _BOOL_OR_NULL,
+     "score": _NUM_OR_NULL},
+    ["index", "role", *_ROW_REQUIRED, "truth_known", "known", "score"],
+)
+
+_SAMPLE_POINT = _object(
+    "streamosr.SamplePoint", "the last sample of a 10 ms window of the signals: force in N, position in m, "
+    "at the sensor's stamp t_ns (the message's log time); n: the samples of its decoder batch", {
+        "trial_id": _STR,
+        "object": _STR,
+        "primitive": {"enum": list(PRIMITIVES)},
+        "n": _INT,
+        "t_ns": _INT_OR_NULL,
+        **{k: _NUM_OR_NULL for k in ("force_n", "force_t", "pos_n", "pos_t")},
+    })
+
+
+def sample_points(batch: SampleBatch, period_ns: int = 10_000_000) -> list[tuple[int, dict[str, Any]]]:
+    """The plot points of a decoder batch (``/trial/samples`` in the live view): the last sample
+    of each ``period_ns`` window of sensor time (10 ms: 100 Hz), as ``(log time, point)`` pairs.
+
+    A handful of dictionaries per batch, never one per 1 kHz sample: a 10-sample live batch
+    gives one or two points, a 1500-sample batch of a recording 150.
+
+    >>> import numpy as np
+    >>> from streamosr_haptics.operators.messages import TrialInfo
+    >>> info = TrialInfo("s/cup/tap/0", "s", "cup", "tap", 0, 0)
+    >>> t = np.arange(25) * 1_000_000                      # 25 ms at 1 kHz
+    >>> pts = sample_points(SampleBatch(info, t, t / 1e6, np.zeros(25), np.zeros(25), np.zeros(25)))
+    >>> [(lt, p["force_n"], p["n"]) for lt, p in pts]
+    [(9000000, 9.0, 25), (19000000, 19.0, 25), (24000000, 24.0, 25)]
+    """
+    tr = batch.trial
+    n = len(batch)
+    if n == 0:
+        return []
+    bucket = np.asarray(batch.t_ns) // period_ns
+    idx = np.append(np.flatnonzero(bucket[1:] != bucket[:-1]), n - 1)
+    cols = {k: np.asarray(getattr(batch, k), float)[idx] for k in ("force_n", "force_t", "pos_n", "pos_t")}
+    t = np.asarray(batch.t_ns)[idx]
+    out = []
+    for j in range(len(idx)):
+        point: dict[str, Any] = {"trial_id": tr.trial_id, "object": tr.object, "primitive": tr.primitive, "n": n,
+                                 "t_ns": int(t[j])}
+        for k, col in cols.items():
+            v = float(col[j])
+            point[k] = v if math.isfinite(v) else None  # a NaN sample is null
+        out.append((int(t[j]), point))
+    return out
+
+
+#: topic -> JSON schema of everything the live view serves (``foxglove-sink``'s ``schemas``)
+LIVE_VIEW_SCHEMAS: dict[str, dict[str, Any]] = {
+    **RESULTS_SCHEMAS,
+    TOPIC["samples"]: _SAMPLE_POINT,
+    RT["known"]: _ROUTED,
+    RT["novel"]: _ROUTED,
+}
+
+#: topic -> the encoder of its payload in the live view (``foxglove-sink``'s ``encoders``)
+LIVE_VIEW_ENCODERS = {TOPIC["samples"]: sample_points}

@@ -38,6 +38,7 @@ BUILTINS: dict[str, str] = {
     "memory-sink": "streamosr.io.sinks:MemorySink",
     "zenoh-source": "streamosr.io.zenoh_source:ZenohSource",
     "zenoh-sink": "streamosr.io.zenoh_sink:ZenohSink",
+    "foxglove-sink": "streamosr.io.foxglove_sink:FoxgloveSink",
 }
 
 

@@ -248,6 +248,7 @@ class Worker:
         root: str = KEY_ROOT,
         train_features: str | None = None,
         exit_grace_s: float = 1.0,
+        foxglove: tuple[str, int] | None = None,
     ):
         self.spec = spec
         self.robots = [check_robot_expr(r) for r in (robots or ["*"])]
@@ -265,6 +266,8 @@ class Worker:
         self.worker_id = worker_id or f"{host}-{os.getpid()}-{secrets.token_hex(2)}"
         self.root = root
         self.exit_grace_s = exit_grace_s
+        self.foxglove = foxglove  # (host, port) of the live view; the bound port once run() opened it
+        self._view: Any = None
         self._model: Any = None  # npz bytes of the fitted recogniser steps; False: fit per robot
         self._model_error = ""
         self.train_features = train_features
@@ -307,6 +310,10 @@ class Worker:
             producers = _result_steps(p, src.name)
             res = results_recorder(robot_path(self.out, robot, run), robot)
             p.add("results", "mcap-sink", inputs=producers, **res.get_params())
+        if self.foxglove:
+            from streamosr_haptics.workflows.live_view import add_view
+
+            add_view(p, robot, self.foxglove, _result_steps(p, src.name), src.name)
         if robot == "check-robot":
             # the hub does not exist yet: only validate the spec
             for s in p.steps.values():
@@ -481,8 +488,18 @@ class Worker:
                 pipe.finish("signal")
             hub.release(None)
 
+    def open_view(self) -> str | None:
+        """Start the ``--foxglove`` server now (:meth:`run` does, first, otherwise); its ws:// URL."""
+        if self.foxglove and self._view is None:
+            from streamosr_haptics.workflows.live_view import open_view
+
+            self._view = open_view(self.foxglove)
+            self.foxglove = (self.foxglove[0], self._view.port)  # the bound port (asked 0: any free one)
+        return self._view.url if self._view is not None else None
+
     def run(self, ready: threading.Event | None = None) -> dict[str, Any]:
         """Serve until stopped (or done, with ``exit_when_done``); returns a summary."""
+        self.open_view()  # first: a port in use stops the worker before anything opens
         kw = dict(self.session_kw)
         self._session = open_session(kw.pop("config_file", None), **kw)
         t0 = time.monotonic()
@@ -540,6 +557,9 @@ class Worker:
                 self._hub.close()
             self._session.close()
             self._session = None
+            if self._view is not None:
+                self._view.release()
+                self._view = None
         return self.summary(time.monotonic() - t0)
 
     def summary(self, wall_s: float) -> dict[str, Any]:
@@ -560,7 +580,8 @@ class Worker:
                 "hints": sorted({h for r in res for v in r.get("steps", {}).values()
                                  for h in v.get("operator_stats", {}).get("hints", [])}),
             }
-        return {"worker": self.worker_id, "robots_expr": self.robots, "wall_s": wall_s, "robots": robots}
+        return {"worker": self.worker_id, "robots_expr": self.robots, "wall_s": wall_s, "robots": robots,
+                **({"foxglove": f"{self.foxglove[0]}:{self.foxglove[1]}"} if self.foxglove else {})}
 
 
 def fit_recogniser(built: Any) -> dict[str, Any]:
@@ -737,6 +758,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--train-features", metavar="FEATURES.csv", default=None,
                    help="features CSV the recogniser is trained on (e.g. `streamosr estimate` output); "
                    "without it the worker runs the estimators only")
+    from streamosr_haptics.workflows.live_view import add_view_option
+
+    add_view_option(p)
     add_zenoh_options(p, listen=[DEFAULT_WORKER_ENDPOINT])
     add_common(p)
     p.set_defaults(func=_cmd)
@@ -744,6 +768,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def _cmd(args: argparse.Namespace) -> int:
 
+    from streamosr_haptics.workflows.live_view import view_option
+
+    view = view_option(args.foxglove)
     kw = session_kwargs(args)
     if kw["listen"] == ["none"]:
         kw["listen"] = []
@@ -758,12 +785,15 @@ def _cmd(args: argparse.Namespace) -> int:
         args.spec, robots=args.robots or ["*"], session=kw, overrides=args.set, out=args.out,
         record=args.record, state_dir=args.state_dir, snapshot_every_s=args.snapshot_every_s,
         exit_when_done=args.exit_when_done, expect_robots=args.expect_robots, max_wait_s=args.max_wait_s,
-        worker_id=args.worker_id, train_features=args.train_features,
+        worker_id=args.worker_id, train_features=args.train_features, foxglove=view,
     )
     if not worker.recogniser:
         print("streamosr: note: no --train-features: estimates and features only, no decisions", file=sys.stderr)
     for w in worker.training_warnings:
         print(f"streamosr: warning: {w}", file=sys.stderr)
+    if view:
+        print(f"streamosr: Foxglove live view on {worker.open_view()} (layout docs/foxglove/streamosr-layout.json)",
+              file=sys.stderr, flush=True)
     def stop(signum: int, _frame: Any) -> None:
         worker.stopped_by_user = signum
         worker.stop()
