@@ -6,8 +6,7 @@ one is already running in this process at that address, hands out the same one;
 :meth:`FoxgloveServer.release` stops it when its last user lets go. A live
 worker opens the server once (so that clients stay connected while robots come
 and go) and its robots' ``foxglove-sink`` steps share it; channels are shared
-per topic too, so a robot's second pipeline run serves on the channel its first
-one advertised. Port 0 asks the system for a free port: :attr:`FoxgloveServer.port`
+per topic between the sinks serving it at the same time. Port 0 asks the system for a free port: :attr:`FoxgloveServer.port`
 is the port bound.
 
 >>> srv = serve("127.0.0.1", 0)

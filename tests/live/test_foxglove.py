@@ -19,7 +19,7 @@ from websockets.sync.client import connect
 from streamosr.io.foxglove_server import serve
 from streamosr.io.payload import to_jsonable
 from streamosr.runner import Runner
-from streamosr_haptics.operators.results_schemas import LIVE_VIEW_SCHEMAS
+from streamosr_haptics.operators.results_schemas import LIVE_VIEW_SCHEMAS, RESULTS_SCHEMAS
 from streamosr_haptics.workflows.live import DEFAULT_SPEC, Worker, fit_recogniser, live_to_recording
 from streamosr_haptics.workflows.live_view import add_view
 from streamosr_haptics.workflows.sim_robot import publish_session
@@ -235,19 +235,39 @@ def test_cli_errors_name_the_option(tmp_path):
         busy.release()
 
 
-def test_layout_plots_only_served_fields():
-    """Every plot path of the committed layout names a served topic and a field of its schema."""
-    layout = json.loads((ROOT / "docs" / "foxglove" / "streamosr-layout.json").read_text())
-    robot = layout["globalVariables"].get("robot", "arm-1")
+def _make_layout():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("make_layout", ROOT / "docs" / "foxglove" / "make_layout.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.mark.parametrize("name", ["streamosr-layout.json", "streamosr-results-layout.json"])
+def test_layouts_plot_only_served_fields(name):
+    """The committed layouts are make_layout.py's output, and every path they plot names a topic
+    served (live: under /arm-1; a results file: the results topics) and a field of its schema."""
+    mod = _make_layout()
+    prefix = mod.FILES[name]
+    text = (ROOT / "docs" / "foxglove" / name).read_text()
+    assert text == mod.text(prefix)
+    layout = json.loads(text)
+    schemas = LIVE_VIEW_SCHEMAS if prefix else RESULTS_SCHEMAS
     paths = [p["value"] for cfg in layout["configById"].values() for p in cfg.get("paths", [])]
-    assert len(paths) >= 8
+    paths += [cfg["topicPath"] for cfg in layout["configById"].values() if "topicPath" in cfg]
+    assert len(paths) >= (16 if prefix else 12)
     for path in paths:
         topic, _, field = path.partition(".")
-        assert topic.startswith(f"/{robot}/"), path
-        schema = LIVE_VIEW_SCHEMAS[topic[len(robot) + 1:]]
-        for part in field.split("."):
+        assert topic.startswith(f"{prefix}/"), path
+        schema = schemas[topic[len(prefix):]]
+        for part in field.split(".") if field else []:
             assert part in schema["properties"], path
             schema = schema["properties"][part]
+    panels = set(layout["configById"])
+    def leaves(node):
+        return {node} if isinstance(node, str) else leaves(node["first"]) | leaves(node["second"])
+    assert leaves(layout["layout"]) == panels  # every panel placed, none missing
 
 
 @pytest.mark.parametrize("value", ["127.0.0.1:0", "[::1]:0"])
