@@ -24,6 +24,8 @@ a recording of ``recordings/FORMAT.md`` (``raw-<robot>.mcap``, or put
 ``{robot}`` in the path); ``streamosr run`` over it with ``mcap-source``
 replays to the same decisions. ``--out results.mcap`` writes each robot's
 results (trial ends, estimates, features, decisions, metrics) as JSON messages.
+``--foxglove [HOST:PORT]`` serves each robot's signals and results live to Foxglove or
+Lichtblick (loopback, port 8765 by default; docs/LIVE.md, docs/foxglove/).
 
     streamosr live --robots '*' --out build/live-{robot}.mcap
     streamosr live --robots 'lab-a-$*' --connect tcp/127.0.0.1:7447 --listen none

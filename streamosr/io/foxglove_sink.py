@@ -72,7 +72,8 @@ class FoxgloveSink(Sink):
                             doc="a topic without a declared schema: skipped (counted), or served with a "
                             "schema derived from its first payload"),
         "encoders": Param(str, "", doc="'module:attribute' naming a mapping of topic -> callable(payload) "
-                          "returning the JSON value served (default: to_json() / to_jsonable)"),
+                          "returning the JSON object served, or a list of (log time ns, object) pairs served "
+                          "as that many messages (default: to_json() / to_jsonable)"),
         "max_rate_hz": Param(dict, {}, check_fn=_check_rates,
                              doc="topic -> at most this many messages per second of log time (the rest dropped)"),
         "prefix": Param(str, "", doc="put before every topic served, e.g. '/arm-1'"),
@@ -164,7 +165,7 @@ class FoxgloveSink(Sink):
                 self._log(ch, topic, int(t), v)
 
     def _keep(self, topic: str, t: int) -> bool:
-        """The rate cap, on log time only (the same messages kept whoever watches)."""
+        """The rate cap, on log time only (never the wall clock)."""
         period = self._period.get(topic)
         if period is None:
             return True
