@@ -196,6 +196,11 @@ class FoxgloveSink(Sink):
     def close(self) -> None:
         self._release()
 
+    def watched(self, topic: str) -> bool:
+        """Whether a client subscribes to ``topic`` (as the pipeline names it, without ``prefix``)."""
+        ch = self._channels.get(topic)
+        return ch is not None and not self._released and bool(ch.has_sinks())
+
     @property
     def url(self) -> str | None:
         """``ws://HOST:PORT`` of the server once it serves (the bound port when ``port`` is 0)."""

@@ -123,7 +123,7 @@ def test_sink_serves_every_topic_with_its_declared_schema(train_csv):  # noqa: F
         declared = sorted(f"/sample{t}" for t in LIVE_VIEW_SCHEMAS)
         assert wait_for(lambda: len(client.channels) == len(LIVE_VIEW_SCHEMAS), 10), client.error
         assert sorted(c["topic"] for c in client.channels.values()) == declared == sink.stats()["channels"]
-        assert wait_for(lambda: all(sink._channels[t].has_sinks() for t in LIVE_VIEW_SCHEMAS), 10)
+        assert wait_for(lambda: all(sink.watched(t) for t in LIVE_VIEW_SCHEMAS), 10)
         for chunk in built.operators["source"].chunks():
             runner.feed("source", chunk)
         runner.finish()
@@ -166,15 +166,15 @@ def test_a_client_that_goes_away_does_not_stop_the_run(train_csv):  # noqa: F811
         sink.open()
         first = Client(srv.url)
         chunks = list(built.operators["source"].chunks())
-        assert wait_for(lambda: sink._channels["/trial/samples"].has_sinks(), 10)
+        assert wait_for(lambda: sink.watched("/trial/samples"), 10)
         half = len(chunks) // 2
         for chunk in chunks[:half]:
             runner.feed("source", chunk)
         assert wait_for(lambda: len(first.messages) > 0, 10)
         first.close()  # gone mid-run, without unsubscribing
-        assert wait_for(lambda: not sink._channels["/trial/samples"].has_sinks(), 10)
+        assert wait_for(lambda: not sink.watched("/trial/samples"), 10)
         second = Client(srv.url)
-        assert wait_for(lambda: sink._channels["/decisions"].has_sinks(), 10)
+        assert wait_for(lambda: sink.watched("/decisions"), 10)
         for chunk in chunks[half:]:
             runner.feed("source", chunk)
         result = runner.finish()
@@ -318,3 +318,28 @@ def test_a_port_in_use_is_a_user_error():
     finally:
         busy.release()
 
+
+
+def test_undeclared_topics_are_skipped_and_counted_and_a_topic_keeps_one_schema():
+    from streamosr.errors import DataError
+    from streamosr.io.foxglove_sink import FoxgloveSink
+    from streamosr.message import Message
+    from streamosr.operator import collect
+
+    sink = FoxgloveSink(port=0, schemas="streamosr_haptics.operators.results_schemas:LIVE_VIEW_SCHEMAS",
+                        prefix="/arm-9")
+    try:
+        collect(sink, [Message("/not/declared", 1, {"x": 1}), Message("/not/declared", 2, {"x": 2})], flush=False)
+        st = sink.stats()
+        assert st["skipped_undeclared"] == {"/not/declared": 2}
+        assert "/arm-9/decisions" in st["channels"] and "/arm-9/not/declared" not in st["channels"]
+        srv = serve("127.0.0.1", int(sink.url.rsplit(":", 1)[1]))  # the same server, one more user
+        try:
+            with pytest.raises(DataError, match="topic '/arm-9/decisions' is already served with schema "
+                                                "'streamosr.Decision'; cannot serve it with 'other' too"):
+                srv.channel("/arm-9/decisions", "other", b"{}")
+        finally:
+            srv.release()
+    finally:
+        sink.close()
+    assert sink.url is not None and not sink.watched("/decisions")
