@@ -5,6 +5,7 @@ message-data frame and validates its payload against the channel's advertised JS
 from __future__ import annotations
 
 import json
+import re
 import struct
 import subprocess
 import sys
@@ -20,7 +21,7 @@ from streamosr.io.foxglove_server import serve
 from streamosr.io.payload import to_jsonable
 from streamosr.runner import Runner
 from streamosr_haptics.operators.results_schemas import LIVE_VIEW_SCHEMAS, RESULTS_SCHEMAS
-from streamosr_haptics.workflows.live import DEFAULT_SPEC, Worker, fit_recogniser, live_to_recording
+from streamosr_haptics.workflows.live import DEFAULT_SPEC, fit_recogniser, live_to_recording
 from streamosr_haptics.workflows.live_view import add_view
 from streamosr_haptics.workflows.sim_robot import publish_session
 
@@ -187,27 +188,40 @@ def test_a_client_that_goes_away_does_not_stop_the_run(train_csv):  # noqa: F811
         srv.release()
 
 
-def test_live_worker_serves_a_robot(router, train_csv):  # noqa: F811
+def test_live_command_serves_a_robot(router, train_csv):  # noqa: F811
+    """End to end: `streamosr live --foxglove 127.0.0.1:0` in its own process, a robot on zenoh,
+    the protocol client subscribed to the channels the worker advertises for it."""
     from streamosr.io.zenoh_config import open_session
 
-    w = Worker(session=dict(mode="client", connect=router, listen=[]), exit_when_done=True, robots=["fx-1"],
-               train_features=train_csv, foxglove=("127.0.0.1", 0))
-    url = w.open_view()
-    assert url is not None and w.foxglove[1] > 0 and url.endswith(f":{w.foxglove[1]}")
-    client = Client(url)
-    out: dict = {}
-    ready = threading.Event()
-    t = threading.Thread(target=lambda: out.update(w.run(ready)), daemon=True)
-    t.start()
-    assert ready.wait(10)
-    s = open_session(mode="client", connect=router)
+    p = subprocess.Popen([sys.executable, "-m", "streamosr", "live", "--robots", "fx-1", "--mode", "client",
+                          "--connect", router[0], "--listen", "none", "--exit-when-done", "--json",
+                          "--train-features", train_csv, "--foxglove", "127.0.0.1:0"],
+                         cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        publish_session(s, "fx-1", objects=1, trials=1, seed=3, realtime=True, short=True, wait_s=20)
-        t.join(60)
+        url, seen = None, []
+        for _ in range(200):  # the line saying where the view is served comes before the worker opens zenoh
+            seen.append(p.stderr.readline())
+            m = re.search(r"Foxglove live view on (ws://127\.0\.0\.1:\d+)", seen[-1])
+            if m or not seen[-1]:
+                url = m.group(1) if m else None
+                break
+        assert url, f"no 'Foxglove live view on ws://...' line on stderr: {seen}"
+        client = Client(url)
+        s = open_session(mode="client", connect=router)
+        try:
+            publish_session(s, "fx-1", objects=1, trials=1, seed=3, realtime=True, short=True, wait_s=20)
+        finally:
+            s.close()
+        out, err = p.communicate(timeout=60)
     finally:
-        s.close()
+        if p.poll() is None:
+            p.kill()
+            p.communicate()
     client.close()
-    assert not t.is_alive() and out["robots"]["fx-1"]["errors"] == [] and out["foxglove"] == f"127.0.0.1:{w.foxglove[1]}"
+    assert p.returncode == 0, err[-2000:]
+    summary = json.loads(out)
+    r = summary["robots"]["fx-1"]
+    assert r["errors"] == [] and r["dead_letters"] == 0 and url.endswith(summary["foxglove"].split(":")[-1])
     assert client.error is None and client.invalid == []
     got = client.per_topic()
     # the tap trial (the robot's first 150 ms) may be over before the client has subscribed to the
@@ -217,8 +231,7 @@ def test_live_worker_serves_a_robot(router, train_csv):  # noqa: F811
     assert want <= set(got), got
     assert got["/fx-1/decisions"] == 1 and got["/fx-1/trial/end"] >= 2 and got["/fx-1/trial/samples"] > 50
     assert len(client.channels) == len(LIVE_VIEW_SCHEMAS)
-    steps = out["robots"]["fx-1"]["steps"]
-    assert steps["foxglove"]["in"] > got["/fx-1/trial/samples"] / 2 and out["robots"]["fx-1"]["dead_letters"] == 0
+    assert r["steps"]["foxglove"]["in"] > got["/fx-1/trial/samples"] / 2
 
 
 def test_cli_errors_name_the_option(tmp_path):
