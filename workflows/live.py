@@ -24,6 +24,8 @@ a recording of ``recordings/FORMAT.md`` (``raw-<robot>.mcap``, or put
 ``{robot}`` in the path); ``streamosr run`` over it with ``mcap-source``
 replays to the same decisions. ``--out results.mcap`` writes each robot's
 results (trial ends, estimates, features, decisions, metrics) as JSON messages.
+``--foxglove [HOST:PORT]`` serves each robot's signals and results live to Foxglove or
+Lichtblick (loopback, port 8765 by default; docs/LIVE.md, docs/foxglove/).
 
     streamosr live --robots '*' --out build/live-{robot}.mcap
     streamosr live --robots 'lab-a-$*' --connect tcp/127.0.0.1:7447 --listen none
@@ -92,13 +94,18 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--train-features", metavar="FEATURES.csv", default=None,
                    help="features CSV the recogniser is trained on (e.g. `streamosr estimate` output); "
                    "without it the worker runs the estimators only")
+    from streamosr_haptics.workflows.live_view import add_view_option
+
+    add_view_option(p)
     add_zenoh_options(p, listen=[DEFAULT_WORKER_ENDPOINT])
     add_common(p)
     p.set_defaults(func=_cmd)
 
 
 def _cmd(args: argparse.Namespace) -> int:
+    from streamosr_haptics.workflows.live_view import view_option
 
+    view = view_option(args.foxglove)
     kw = session_kwargs(args)
     if kw["listen"] == ["none"]:
         kw["listen"] = []
@@ -113,12 +120,15 @@ def _cmd(args: argparse.Namespace) -> int:
         args.spec, robots=args.robots or ["*"], session=kw, overrides=args.set, out=args.out,
         record=args.record, state_dir=args.state_dir, snapshot_every_s=args.snapshot_every_s,
         exit_when_done=args.exit_when_done, expect_robots=args.expect_robots, max_wait_s=args.max_wait_s,
-        worker_id=args.worker_id, train_features=args.train_features,
+        worker_id=args.worker_id, train_features=args.train_features, foxglove=view,
     )
     if not worker.recogniser:
         print("streamosr: note: no --train-features: estimates and features only, no decisions", file=sys.stderr)
     for w in worker.training_warnings:
         print(f"streamosr: warning: {w}", file=sys.stderr)
+    if view:
+        print(f"streamosr: Foxglove live view on {worker.open_view()} (layout docs/foxglove/streamosr-layout.json)",
+              file=sys.stderr, flush=True)
     def stop(signum: int, _frame: Any) -> None:
         worker.stopped_by_user = signum
         worker.stop()
