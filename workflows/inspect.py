@@ -43,7 +43,7 @@ __all__ = ["add_parser", "format_report", "inspect_recording"]
 _SENSORS = ("force", "position", "command")
 
 
-class _Collect(Sink):
+class Collect(Sink):
     """Keep every TrialEnd and count samples per trial (inspect only)."""
 
     name = "inspect-collect"
@@ -80,11 +80,11 @@ def inspect_recording(
     pipe = Pipeline("inspect")
     pipe.add("source", "mcap-source", paths=list(paths), on_damage="warn")
     pipe.add("decoder", "sensor-decoder", inputs=["source"], topics=dict(topics or {}), max_gap_ms=max_gap_ms)
-    pipe.add("collect", _Collect, inputs=["decoder"])
+    pipe.add("collect", Collect, inputs=["decoder"])
     built = pipe.build()
     src = built.operators["source"]
     dec = built.operators["decoder"]
-    col: _Collect = built.operators["collect"]  # type: ignore[assignment]
+    col: Collect = built.operators["collect"]  # type: ignore[assignment]
     with make_progress("inspect", total=100.0, quiet=not progress) as bar:
         src.on_progress(lambda done, total: bar.update(100.0 * done / total if total else 0))  # type: ignore[attr-defined]
         result = Runner(built, handle_signals=True).run()

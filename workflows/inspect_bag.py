@@ -23,14 +23,14 @@ def inspect_bag(bags: list[str], *, profile: str | None = None, trials: str | No
     from streamosr.runner import Runner
     from streamosr_haptics.operators.messages import TrialEnd
     from streamosr_haptics.simulator.session import PRIMITIVES
-    from streamosr_haptics.workflows.inspect import _Collect
+    from streamosr_haptics.workflows.inspect import Collect
     from streamosr_haptics.workflows.ros2_input import wire_input
 
     infos = [resolve(b) for b in bags]
     p = Pipeline("inspect-bag")
     p.add("source", "mcap-source", paths=["-"])
     p.add("decode", "sensor-decoder", inputs=["source"], max_gap_ms=max_gap_ms)
-    p.add("collect", _Collect, inputs=["decode"])
+    p.add("collect", Collect, inputs=["decode"])
     chosen = wire_input(p, list(bags), profile=profile, trials=trials, labels=labels)
     built = p.build()
     with make_progress("inspect", quiet=not progress):

@@ -44,7 +44,7 @@ from typing import Any
 
 from streamosr.errors import ConfigError
 from streamosr.io.foxglove_server import DEFAULT_HOST, DEFAULT_PORT, FoxgloveServer, serve
-from streamosr.io.mcap_sink import _named_mapping, declared_schemas, json_schema_of
+from streamosr.io.mcap_sink import declared_schemas, json_schema_of, named_mapping
 from streamosr.io.payload import to_jsonable
 from streamosr.message import Message
 from streamosr.operator import Emit, Param, Sink
@@ -90,7 +90,7 @@ class FoxgloveSink(Sink):
     def setup(self) -> None:
         self._declared = declared_schemas(self.schemas) if self.schemas else {}
         self._encoders: dict[str, Callable[[Any], Any]] = (
-            _named_mapping(self.encoders, "encoders") if self.encoders else {})
+            named_mapping(self.encoders, "encoders") if self.encoders else {})
         for topic, fn in self._encoders.items():
             if not callable(fn):
                 raise ConfigError("encoders", f"a mapping of topic -> callable (topic {topic!r} has a "

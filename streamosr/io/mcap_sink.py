@@ -51,7 +51,7 @@ from streamosr.io.payload import to_jsonable
 from streamosr.message import Message
 from streamosr.operator import Emit, Param, Sink
 
-__all__ = ["McapSink", "declared_schemas", "json_schema_of"]
+__all__ = ["McapSink", "declared_schemas", "json_schema_of", "named_mapping"]
 
 _COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
 
@@ -86,7 +86,7 @@ def json_schema_of(title: str, value: Any) -> dict[str, Any]:
     return schema
 
 
-def _named_mapping(path: str, setting: str) -> dict[str, Any]:
+def named_mapping(path: str, setting: str) -> dict[str, Any]:
     """The mapping a ``module:attribute`` setting names; :class:`ConfigError` naming the setting."""
     import importlib
 
@@ -171,7 +171,7 @@ class McapSink(Sink):
         if self.schemas:
             declared_schemas(self.schemas)
         if self.raw_schemas:
-            _named_mapping(self.raw_schemas, "raw_schemas")
+            named_mapping(self.raw_schemas, "raw_schemas")
         for name, value in self.metadata.items():
             if not isinstance(value, dict):
                 raise ConfigError("metadata", "a table of {name: {key: value}}", {name: value})
@@ -189,7 +189,7 @@ class McapSink(Sink):
         self._resume_from: int | None = None
         self._pending_keys: list[list[Any]] = []
         self._declared = declared_schemas(self.schemas) if self.schemas else {}
-        self._raw_texts = _named_mapping(self.raw_schemas, "raw_schemas") if self.raw_schemas else {}
+        self._raw_texts = named_mapping(self.raw_schemas, "raw_schemas") if self.raw_schemas else {}
         self._exclude = tuple(self.exclude)
         self._skipped = 0
 

@@ -36,13 +36,13 @@ from streamosr_haptics.workflows.experiments.search import (
     search,
 )
 from streamosr_haptics.workflows.experiments.tuning import (
-    _key,
-    _memo,
     ari_all,
     classifier_objectives,
     cluster_routed,
     clusterer_objectives,
+    config_key,
     inner_splits,
+    memoised,
     novelty_objectives,
     scale,
 )
@@ -86,9 +86,9 @@ def _test_scorer(table: str, name: str, X: np.ndarray, labels: np.ndarray, split
 
         def novelty(cfg: dict[str, Any]) -> float:
             struct = {k: v for k, v in cfg.items() if k != "rate"}
-            if _key(struct) not in gates:
-                gates[_key(struct)] = make_detector(name, struct, seed).fit(Zf, ytr)
-            gate = gates[_key(struct)]
+            if config_key(struct) not in gates:
+                gates[config_key(struct)] = make_detector(name, struct, seed).fit(Zf, ytr)
+            gate = gates[config_key(struct)]
             set_gate_rate(gate, cfg["rate"])
             return float(np.mean(gate.is_known(Zt) == truth))
 
@@ -131,7 +131,7 @@ def tuning_task(X: np.ndarray, labels: np.ndarray, split: Split, *,
         out[table] = {}
         for name in names:
             space = SPACES[table][name]
-            score = _memo(_test_scorer(table, name, X, labels, split, seed))
+            score = memoised(_test_scorer(table, name, X, labels, split, seed))
             res: dict[str, Any] = {"grid": {}, "tpe": {}}
             for b in budgets:
                 cfg, val, _ = search(space, b, objectives[name], tuner="grid", seed=seed)

@@ -118,16 +118,16 @@ def cluster_routed(name: str, config: dict[str, Any], Z_fit: np.ndarray, y_fit: 
     return np.asarray(cl.fit_predict(Z_routed), dtype=np.int64)
 
 
-def _key(cfg: dict[str, Any]) -> tuple:
+def config_key(cfg: dict[str, Any]) -> tuple:
     return tuple(sorted((k, str(v)) for k, v in cfg.items()))
 
 
-def _memo(fn: Callable[[dict[str, Any]], float]) -> Callable[[dict[str, Any]], float]:
+def memoised(fn: Callable[[dict[str, Any]], float]) -> Callable[[dict[str, Any]], float]:
     """``fn`` evaluated once per distinct configuration (a tuner may propose one twice)."""
     seen: dict[tuple, float] = {}
 
     def wrapped(cfg: dict[str, Any]) -> float:
-        k = _key(cfg)
+        k = config_key(cfg)
         if k not in seen:
             seen[k] = fn(cfg)
         return seen[k]
@@ -153,7 +153,7 @@ def novelty_objectives(X: np.ndarray, y: np.ndarray, inner: list[Split], seed: i
 
         def evaluate(cfg: dict[str, Any]) -> float:
             struct = {k: v for k, v in cfg.items() if k != "rate"}
-            key = _key(struct)
+            key = config_key(struct)
             if key not in gates:
                 gates[key] = [make_detector(name, struct, seed).fit(Zf, yf)
                               for Zf, yf, _, _ in folds]
@@ -163,7 +163,7 @@ def novelty_objectives(X: np.ndarray, y: np.ndarray, inner: list[Split], seed: i
                 scores.append(float(np.mean(gate.is_known(Zv) == truth)))
             return _mean(scores)
 
-        return _memo(evaluate)
+        return memoised(evaluate)
 
     return {name: objective(name) for name in methods}
 
@@ -183,7 +183,7 @@ def classifier_objectives(X: np.ndarray, y: np.ndarray, inner: list[Split], seed
             return _mean([float(np.mean(make_classifier(name, cfg, seed).fit(Zf, yf).predict(Zv)
                                         == yv)) for Zf, yf, Zv, yv in folds])
 
-        return _memo(evaluate)
+        return memoised(evaluate)
 
     return {name: objective(name) for name in methods}
 
@@ -208,7 +208,7 @@ def clusterer_objectives(X: np.ndarray, y: np.ndarray, inner: list[Split], seed:
                                                      seed=seed, vae=vae))
                           for Zf, yf, Zr, yr, k, vae in folds])
 
-        return _memo(evaluate)
+        return memoised(evaluate)
 
     return {name: objective(name) for name in methods}
 
