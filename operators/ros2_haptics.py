@@ -47,7 +47,7 @@ from typing import Any
 import numpy as np
 
 from streamosr.errors import ConfigError, DataError, UserError
-from streamosr.message import Message
+from streamosr.message import Message, StreamGap, StreamSilence
 from streamosr.operator import Emit, Operator, Param
 from streamosr_haptics.operators.ros2_profile import (
     JOINTS,
@@ -115,6 +115,7 @@ class Ros2Haptics(Operator):
         self._safe = {"force": -_INF, "position": -_INF}
         self._watermarked = False
         self._finder: TrialFinder | None = None
+        self._markers: list[Message] = []  # a live source's gap / silence markers, held until their time
 
     def _resolve(self, topics: dict[str, str]) -> None:
         specs = list(self._robots)
@@ -158,6 +159,18 @@ class Ros2Haptics(Operator):
             self._drain(m, emit)
 
     def _drain(self, m: Message, emit: Emit) -> None:
+        self._drain_samples(m, emit)
+        self._release_markers(emit)
+
+    def _release_markers(self, emit: Emit, final: bool = False) -> None:
+        """Pass a live source's StreamGap / StreamSilence on once the samples before it are out
+        (so the decoder flags the trial it hit), stamped no earlier than them."""
+        lt = self._merger._lt
+        while self._markers and (final or self._markers[0].log_time <= lt):
+            mk = self._markers.pop(0)
+            emit(Message(mk.topic, max(mk.log_time, lt, 0), mk.payload))
+
+    def _drain_samples(self, m: Message, emit: Emit) -> None:
         w = getattr(m.payload, "watermark", None)
         if w is None or w < 0:
             self._merger.drain(self._out(emit))
@@ -183,6 +196,9 @@ class Ros2Haptics(Operator):
 
     def _one(self, m: Message) -> None:
         b = m.payload
+        if isinstance(b, (StreamGap, StreamSilence)):
+            self._markers.append(m)
+            return
         roles = self._roles.get(m.topic)
         if roles is None or not hasattr(b, "columns"):
             t = getattr(b, "msgtype", type(b).__name__)
@@ -261,6 +277,7 @@ class Ros2Haptics(Operator):
         self._merger.drain(self._out(emit), final=True)
         if self._finder is not None:
             self._finder.flush(emit)
+        self._release_markers(emit, final=True)
 
     # -- state and reporting -------------------------------------------------------------------
     def snapshot(self) -> dict[str, Any]:

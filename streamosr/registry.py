@@ -37,6 +37,7 @@ BUILTINS: dict[str, str] = {
     "csv-sink": "streamosr.io.sinks:CsvSink",
     "memory-sink": "streamosr.io.sinks:MemorySink",
     "zenoh-source": "streamosr.io.zenoh_source:ZenohSource",
+    "rmw-zenoh-source": "streamosr.io.rmw_zenoh_source:RmwZenohSource",
     "zenoh-sink": "streamosr.io.zenoh_sink:ZenohSink",
 }
 

@@ -248,6 +248,9 @@ class Worker:
         root: str = KEY_ROOT,
         train_features: str | None = None,
         exit_grace_s: float = 1.0,
+        rmw_zenoh: bool = False,
+        domain: int = 0,
+        profile: dict[str, Any] | None = None,
     ):
         self.spec = spec
         self.robots = [check_robot_expr(r) for r in (robots or ["*"])]
@@ -265,6 +268,9 @@ class Worker:
         self.worker_id = worker_id or f"{host}-{os.getpid()}-{secrets.token_hex(2)}"
         self.root = root
         self.exit_grace_s = exit_grace_s
+        self.rmw_zenoh = rmw_zenoh  # ROS 2 robots on rmw_zenoh (docs/ROS2.md) instead of streamosr's layout
+        self.domain = domain
+        self.profile = dict(profile or {})
         self._model: Any = None  # npz bytes of the fitted recogniser steps; False: fit per robot
         self._model_error = ""
         self.train_features = train_features
@@ -295,6 +301,14 @@ class Worker:
                             f"found {len(sources)}")
         src = sources[0]
         src.settings.update(robots=[robot], hub=self.hub_name, pipeline_id=self.worker_id, root=self.root)
+        recorded = src.name
+        if self.rmw_zenoh:  # rmw-zenoh-source -> ros2-haptics -> decode; the recording is the adapter's output
+            from streamosr_haptics.workflows.ros2_input import wire_rmw
+
+            hub = self._hub
+            topics = hub.topics(robot) if hub is not None and hasattr(hub, "topics") else {}
+            recorded = wire_rmw(p, self.profile, robot, topics)
+            src.settings["domain"] = self.domain
         for s in p.steps.values():
             if s.operator == "zenoh-sink":
                 s.settings.update(robot=robot, hub=self.hub_name, root=self.root)
@@ -302,7 +316,7 @@ class Worker:
             self.recogniser = False  # no model: the recogniser cannot decide live; estimators only
         if self.record:
             rec = live_recorder(robot_path(self.record, robot, run), robot)
-            p.add("record", "mcap-sink", inputs=[src.name], **rec.get_params())
+            p.add("record", "mcap-sink", inputs=[recorded], **rec.get_params())
         if self.out:
             producers = _result_steps(p, src.name)
             res = results_recorder(robot_path(self.out, robot, run), robot)
@@ -490,7 +504,14 @@ class Worker:
         dispatcher: threading.Thread | None = None
         self._dispatch_done = threading.Event()
         try:
-            self._hub = ZenohHub(self._session, self.robots, root=self.root)
+            if self.rmw_zenoh:
+                from streamosr.io.rmw_zenoh_hub import RmwZenohHub
+                from streamosr_haptics.workflows.ros2_input import rmw_route
+
+                self._hub = RmwZenohHub(self._session, self.robots, domain=self.domain,
+                                        route=rmw_route(self.profile), root=self.root)
+            else:
+                self._hub = ZenohHub(self._session, self.robots, root=self.root)
             self._hub.register(self.hub_name)
             from streamosr_haptics.workflows.label import LiveLabels
 
@@ -560,7 +581,10 @@ class Worker:
                 "hints": sorted({h for r in res for v in r.get("steps", {}).values()
                                  for h in v.get("operator_stats", {}).get("hints", [])}),
             }
-        return {"worker": self.worker_id, "robots_expr": self.robots, "wall_s": wall_s, "robots": robots}
+        out = {"worker": self.worker_id, "robots_expr": self.robots, "wall_s": wall_s, "robots": robots}
+        if self.rmw_zenoh and self._hub is not None and hasattr(self._hub, "discovery"):
+            out["rmw_zenoh"] = self._hub.discovery()  # robots appeared / gone, topics not used
+        return out
 
 
 def fit_recogniser(built: Any) -> dict[str, Any]:
@@ -737,9 +761,41 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--train-features", metavar="FEATURES.csv", default=None,
                    help="features CSV the recogniser is trained on (e.g. `streamosr estimate` output); "
                    "without it the worker runs the estimators only")
+    p.add_argument("--rmw-zenoh", action="store_true",
+                   help="serve ROS 2 robots running rmw_zenoh (their topics, liveliness tokens and attachments; "
+                   "docs/ROS2.md) instead of streamosr's key layout")
+    p.add_argument("--domain", type=int, default=None, metavar="N",
+                   help="with --rmw-zenoh: the ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID, else 0)")
+    p.add_argument("--profile", metavar="ROBOT.toml", default=None,
+                   help="with --rmw-zenoh: the robot profile (topics, fields, several robots; docs/ROS2.md)")
     add_zenoh_options(p, listen=[DEFAULT_WORKER_ENDPOINT])
     add_common(p)
     p.set_defaults(func=_cmd)
+
+
+def _rmw_args(args: argparse.Namespace) -> dict[str, Any]:
+    """``--rmw-zenoh``, ``--domain``, ``--profile`` as Worker arguments (errors name the option)."""
+    if not args.rmw_zenoh:
+        for opt, v in (("--domain", args.domain), ("--profile", args.profile)):
+            if v is not None:
+                raise UserError(f"{opt} is for ROS 2 robots on rmw_zenoh: add --rmw-zenoh")
+        return {}
+    from streamosr_haptics.workflows.ros2_input import load_profile, rmw_robot_ids
+
+    domain = args.domain
+    if domain is None:
+        env = os.environ.get("ROS_DOMAIN_ID", "0") or "0"
+        if not env.isdigit():
+            raise UserError(f"ROS_DOMAIN_ID={env!r}: expected a domain id 0-232 (or give --domain)")
+        domain = int(env)
+    if not 0 <= domain <= 232:
+        raise UserError(f"--domain {domain}: expected a ROS domain id 0-232")
+    profile = load_profile(args.profile)
+    try:
+        rmw_robot_ids(profile)
+    except UserError as exc:
+        raise UserError(f"{args.profile}: {exc}") from None
+    return {"rmw_zenoh": True, "domain": domain, "profile": profile}
 
 
 def _cmd(args: argparse.Namespace) -> int:
@@ -758,7 +814,7 @@ def _cmd(args: argparse.Namespace) -> int:
         args.spec, robots=args.robots or ["*"], session=kw, overrides=args.set, out=args.out,
         record=args.record, state_dir=args.state_dir, snapshot_every_s=args.snapshot_every_s,
         exit_when_done=args.exit_when_done, expect_robots=args.expect_robots, max_wait_s=args.max_wait_s,
-        worker_id=args.worker_id, train_features=args.train_features,
+        worker_id=args.worker_id, train_features=args.train_features, **_rmw_args(args),
     )
     if not worker.recogniser:
         print("streamosr: note: no --train-features: estimates and features only, no decisions", file=sys.stderr)
@@ -772,9 +828,10 @@ def _cmd(args: argparse.Namespace) -> int:
         signal.signal(sig, stop)
     summary = worker.run()
     if not summary["robots"] and not worker.stopped_by_user:
+        where = (f"ROS 2 domain {worker.domain} (rmw_zenoh)" if worker.rmw_zenoh else f"key root {worker.root!r}")
         raise UserError(f"no robot published anything within {summary['wall_s']:.1f} s: nothing reached the "
-                        f"estimators (listening for robots {', '.join(worker.robots)} under key root "
-                        f"{worker.root!r}; zenoh mode {kw.get('mode') or 'peer'}, listening on "
+                        f"estimators (listening for robots {', '.join(worker.robots)} under "
+                        f"{where}; zenoh mode {kw.get('mode') or 'peer'}, listening on "
                         f"{', '.join(kw.get('listen') or []) or 'nothing'}, connecting to "
                         f"{', '.join(kw.get('connect') or []) or 'nothing (scouting only)'})")
     if args.json:

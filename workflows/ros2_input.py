@@ -181,3 +181,77 @@ def wire_input(p: Any, bags: list[str] | None, *, profile: str | None = None, tr
         p.add("trials", "trial-finder", inputs=list(d.inputs), **settings)
         d.inputs = ["trials"]
     return None
+
+
+# -- live ROS 2 robots over rmw_zenoh ---------------------------------------------------------
+def rmw_robot_ids(profile: dict[str, Any], default: str = "ros2") -> list[str]:
+    """The robot ids of a profile for ``streamosr live --rmw-zenoh``: each ``[robots.NAME]``, else
+    the profile's ``name``, else ``default``."""
+    from streamosr.io.zenoh_keys import check_robot_id
+    from streamosr_haptics.operators.ros2_profile import parse_profile
+
+    robots = parse_profile(profile)
+    ids = [r.name or default for r in robots]
+    for i in ids:
+        check_robot_id(i, "robot profile: name")
+    return ids
+
+
+def rmw_route(profile: dict[str, Any], default: str = "ros2") -> Any:
+    """``route(topic, msgtype) -> robot id | None`` for an :class:`~streamosr.io.rmw_zenoh_hub.RmwZenohHub`:
+    which robot of ``profile`` a discovered publisher's topic may serve (the topics it names, else
+    every topic of the types it would choose among, as for a bag; String topics for the trials).
+
+    >>> route = rmw_route({"robots": {"a": {"force": {"topic": "/a/ft"}, "position": {"topic": "/a/pose"}}}})
+    >>> route("/a/ft", "geometry_msgs/msg/WrenchStamped"), route("/a/trial", "std_msgs/msg/String"), route("/b/ft", "x")
+    ('a', 'a', None)
+    """
+    from streamosr_haptics.operators.ros2_profile import _DEFAULT_TYPE, STRING, parse_profile
+
+    robots = parse_profile(profile)
+    ids = rmw_robot_ids(profile, default)
+    several = len(robots) > 1
+
+    def takes(r: Any, topic: str, msgtype: str) -> bool:
+        named = {r.force.topic, r.position.topic, r.trials, r.ground_truth} - {""}
+        if topic in named:
+            return True
+        if several:  # each names its force and position topics; its String topics are in its namespace
+            ns = "/" + r.force.topic.strip("/").split("/")[0] + "/"
+            return msgtype == STRING and topic.startswith(ns) and r.trials_mode != "auto"
+        for kind in ("force", "position"):
+            s = getattr(r, kind)
+            if not s.topic and msgtype == (s.type or _DEFAULT_TYPE[kind]):
+                return True
+        return msgtype == STRING  # trial events or ground truth: the adapter chooses
+
+    def route(topic: str, msgtype: str) -> str | None:
+        for rid, r in zip(ids, robots):
+            if takes(r, topic, msgtype):
+                return rid
+        return None
+
+    return route
+
+
+def wire_rmw(p: Any, profile: dict[str, Any], robot: str, topics: dict[str, str], *,
+             trials: str | None = None) -> str:
+    """Rewrite a live pipeline (steps ``source``, a zenoh source, and ``decode``) for a ROS 2 robot on
+    rmw_zenoh: ``rmw-zenoh-source`` -> ``ros2-haptics`` (step ``adapt``, ``robot`` of ``profile``,
+    resolved against its discovered ``topics``) -> ``decode``. Returns the adapter's step name."""
+    src = next(s for s in p.steps.values() if s.operator == "zenoh-source")
+    if "decode" not in p.steps:
+        raise UserError("the live pipeline needs a step named 'decode' to read a ROS 2 robot")
+    names = rmw_robot_ids(profile)
+    src.operator = "rmw-zenoh-source"
+    for k in ("topic_format", "kinds"):
+        src.settings.pop(k, None)
+    name = robot if robot in names else names[0]
+    from streamosr_haptics.operators.ros2_profile import parse_profile
+
+    spec = parse_profile(profile)[names.index(name)]
+    find: dict[str, Any] = {"session": spec.session or name}
+    p.add("adapt", "ros2-haptics", inputs=[src.name], profile=profile, robot=spec.name if len(names) > 1 else "",
+          topics=dict(topics), trials="auto" if trials == "auto" else "profile", find_trials=find)
+    p.steps["decode"].inputs = ["adapt"]
+    return "adapt"

@@ -71,11 +71,17 @@ class ZenohHub:
         self.received = 0
         self.foreign = 0
         self.blocked_s = 0.0
+        self._subs: list[Any] = []
+        self._live_subs: list[Any] = []
+        self._declare()
+
+    def _declare(self) -> None:
+        """Declare the subscribers (a hub of another key layout declares its own)."""
         self._subs = [
-            session.declare_subscriber(f"{root}/{r}/*", self._on_sample) for r in self.robots
+            self.session.declare_subscriber(f"{self.root}/{r}/*", self._on_sample) for r in self.robots
         ]
         self._live_subs = [
-            session.liveliness().declare_subscriber(f"{root}/{r}/robot", self._on_token, history=True)
+            self.session.liveliness().declare_subscriber(f"{self.root}/{r}/robot", self._on_token, history=True)
             for r in self.robots
         ]
 
@@ -103,6 +109,10 @@ class ZenohHub:
         att = sample.attachment
         item = (robot, kind, sample.payload.to_bytes(), att.to_bytes() if att is not None else None,
                 str(sample.encoding), _now_ns())
+        self._put(robot, item)
+
+    def _put(self, robot: str, item: HubItem) -> None:
+        """Queue ``item`` for ``robot``, blocking (in slices, so a closing hub never hangs) when full."""
         q = self._queue_for(robot)
         try:
             q.put_nowait(item)

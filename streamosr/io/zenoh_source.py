@@ -29,7 +29,6 @@ from streamosr.operator import Param, Source
 __all__ = ["ZenohSource"]
 
 
-
 _ENC_NAMES = {"application/cdr": ("cdr", "ros2msg"), "application/json": ("json", "jsonschema")}
 
 
@@ -296,15 +295,15 @@ class ZenohSource(Source):
             except queue.Empty:
                 item = None
             if item is not None:
-                self._convert(item, out)
+                items = [item]
                 if self.coalesce_ms and q.empty():
                     time.sleep(self.coalesce_ms / 1000)
-                while len(out) < size:
+                while len(items) < size:
                     try:
-                        item = q.get_nowait()
+                        items.append(q.get_nowait())
                     except queue.Empty:
                         break
-                    self._convert(item, out)
+                out = self.convert(items)
             now = time.monotonic()
             done = False
             if now >= next_timer:

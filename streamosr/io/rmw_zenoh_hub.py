@@ -1,0 +1,167 @@
+"""A :class:`~streamosr.io.zenoh_hub.ZenohHub` for ROS 2 robots running rmw_zenoh (:class:`RmwZenohHub`).
+
+Discovery is rmw_zenoh's own: the hub subscribes to the liveliness tokens of one ROS domain
+(``@ros2_lv/<domain>/**``, with history, so publishers already up are seen at once). Each
+publisher token (``MP``) names a topic and its type; ``route(topic, type)`` (given by the
+caller, who knows which topics matter) says which robot the topic belongs to, or ``None``.
+The hub then subscribes to that topic's data (``<domain>/<topic>/*/*``: any type and hash, so
+a wrong one is seen and reported, not silently missed) and queues each sample for its robot as
+a hub item ``(robot, topic, payload, attachment, "<type>;<type hash>", recv_ns)``. Topics no
+robot takes are never subscribed (a camera on the same domain costs nothing).
+
+A robot is *alive* while one of its publishers' tokens is; it *appears* with its first and
+*goes* with its last (counted, and told to ``log``), which ends its pipeline as for a streamosr
+robot whose token went.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from streamosr.io.rmw_zenoh import parse_token, token_subscription, topic_subscription
+from streamosr.io.zenoh_hub import ZenohHub
+from streamosr.io.zenoh_keys import KEY_ROOT, _now_ns
+
+__all__ = ["RmwZenohHub", "Route"]
+
+#: ``route(topic, msgtype) -> robot id | None``
+Route = Callable[[str, str], "str | None"]
+
+
+def _stderr(text: str) -> None:
+    print(f"streamosr: {text}", file=sys.stderr, flush=True)
+
+
+class RmwZenohHub(ZenohHub):
+    """One ROS domain's rmw_zenoh publishers, routed to robots, one bounded queue per robot.
+
+    ``robots`` filters the robot ids ``route`` returns (key expressions of one chunk, as for
+    streamosr robots). ``log(text)`` is told when a robot appears or goes (default: stderr).
+    """
+
+    def __init__(self, session: Any, robots: Sequence[str] = ("*",), *, domain: int = 0, route: Route,
+                 root: str = KEY_ROOT, queue_size: int = 4096, log: Callable[[str], None] | None = _stderr):
+        self.domain = int(domain)
+        self.route = route
+        self.log = log
+        self._glock = threading.Lock()
+        self._pubs: dict[str, tuple[str, Any]] = {}  # token key -> (robot, entity)
+        self._topics: dict[str, dict[str, str]] = {}  # robot -> topic -> type
+        self._topic_robot: dict[str, str] = {}
+        self._data_subs: dict[str, Any] = {}
+        self.appeared: dict[str, int] = {}
+        self.disappeared: dict[str, int] = {}
+        self.bad_tokens = 0
+        self.unused_topics: dict[str, str] = {}
+        self.nodes = 0
+        super().__init__(session, robots, root=root, queue_size=queue_size)
+        import zenoh
+
+        self._selectors = [zenoh.KeyExpr(r) for r in self.robots]
+
+    def _declare(self) -> None:
+        self._live_subs = [self.session.liveliness().declare_subscriber(
+            token_subscription(self.domain), self._on_rmw_token, history=True)]
+
+    def _selected(self, robot: str) -> bool:
+        import zenoh
+
+        try:
+            k = zenoh.KeyExpr(robot)
+        except Exception:
+            return False
+        return any(s.intersects(k) for s in self._selectors)
+
+    # -- callbacks (zenoh threads) ------------------------------------------------
+    def _on_rmw_token(self, sample: Any) -> None:
+        import zenoh
+
+        key = str(sample.key_expr)
+        alive = sample.kind == zenoh.SampleKind.PUT
+        try:
+            e = parse_token(key)
+        except ValueError:
+            self.bad_tokens += 1
+            return
+        if e.kind == "NN":
+            self.nodes += 1 if alive else 0
+            return
+        if e.kind != "MP":
+            return
+        if not alive:
+            self._publisher_gone(key)
+            return
+        robot = self.route(e.topic, e.msgtype)
+        if robot is None or not self._selected(robot):
+            self.unused_topics[e.topic] = e.msgtype
+            return
+        with self._glock:
+            first = not any(r == robot for r, _ in self._pubs.values())
+            self._pubs[key] = (robot, e)
+            self._topics.setdefault(robot, {})[e.topic] = e.msgtype
+            self._topic_robot[e.topic] = robot
+            new_topic = e.topic not in self._data_subs
+            if new_topic:
+                self._data_subs[e.topic] = None
+        if new_topic:
+            sub = self.session.declare_subscriber(topic_subscription(self.domain, e.topic),
+                                                  lambda s, r=robot, t=e.topic: self._on_rmw_sample(s, r, t))
+            self._data_subs[e.topic] = sub
+        if first:
+            with self._lock:
+                self._alive[robot] = True
+                self._gone_at.pop(robot, None)
+            self.appeared[robot] = self.appeared.get(robot, 0) + 1
+            if self.log:
+                self.log(f"rmw_zenoh domain {self.domain}: robot {robot!r} appeared (publisher of {e.topic} "
+                         f"[{e.msgtype}], node {e.namespace.rstrip('/')}/{e.node})")
+            self._queue_for(robot)
+
+    def _publisher_gone(self, key: str) -> None:
+        with self._glock:
+            got = self._pubs.pop(key, None)
+            if got is None:
+                return
+            robot = got[0]
+            last = not any(r == robot for r, _ in self._pubs.values())
+        if last:
+            with self._lock:
+                self._alive[robot] = False
+                self._gone_at[robot] = (time.monotonic(), _now_ns())
+            self.disappeared[robot] = self.disappeared.get(robot, 0) + 1
+            if self.log:
+                self.log(f"rmw_zenoh domain {self.domain}: robot {robot!r} gone (its last publisher's "
+                         f"liveliness token, {got[1].topic}, was dropped)")
+
+    def _on_rmw_sample(self, sample: Any, robot: str, topic: str) -> None:
+        key = str(sample.key_expr)
+        head, _, thash = key.rpartition("/")
+        typ = head.rpartition("/")[2]  # the DDS type name (the source checks it)
+        att = sample.attachment
+        self._put(robot, (robot, topic, sample.payload.to_bytes(), att.to_bytes() if att is not None else None,
+                          f"{typ};{thash}", _now_ns()))
+
+    # -- what was discovered ------------------------------------------------------------
+    def topics(self, robot: str) -> dict[str, str]:
+        """The topics (-> ROS message type) of ``robot``'s publishers seen so far."""
+        with self._glock:
+            return dict(self._topics.get(robot, {}))
+
+    def discovery(self) -> dict[str, Any]:
+        """Counters of the discovery (robots appeared / gone, topics not used, bad tokens)."""
+        with self._glock:
+            publishers = sorted(f"{e.topic} [{e.msgtype}]" for _, e in self._pubs.values())
+        return {"domain": self.domain, "appeared": dict(self.appeared), "disappeared": dict(self.disappeared),
+                "publishers": publishers, "unused_topics": dict(sorted(self.unused_topics.items())),
+                "bad_tokens": self.bad_tokens}
+
+    def close(self) -> None:
+        for s in list(self._data_subs.values()):
+            if s is not None:
+                self._subs.append(s)
+        self._data_subs = {}
+        super().close()

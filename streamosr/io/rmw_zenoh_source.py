@@ -1,0 +1,226 @@
+"""``rmw-zenoh-source``: a ROS 2 robot's rmw_zenoh topics as the batches ``rosbag-source`` emits.
+
+A :class:`~streamosr.io.zenoh_source.ZenohSource` over an :class:`~streamosr.io.rmw_zenoh_hub.RmwZenohHub`
+(the layout of :mod:`streamosr.io.rmw_zenoh`): the messages of one topic that arrive together
+become one :class:`~streamosr.io.rosbag.Ros2Batch` (log time = the attachment's source
+timestamp; CDR decoded on demand by :mod:`streamosr.io.ros2_cdr`, exactly as a bag's), so
+whatever reads a bag's batches (``ros2-haptics``) reads a live robot unchanged.
+
+Losses are accounted as for streamosr robots: per robot and topic, the attachment's sequence
+number (rmw_zenoh numbers from 1 per publisher) must go up by one; a jump is a
+:class:`~streamosr.message.StreamGap` (counted ``gaps`` / ``missing``), a new publisher gid is a
+restart (``restarts``, the numbering starts again). A put whose attachment is not rmw_zenoh's,
+or whose key names a type hash other than the decoder's definition of that type (the robot
+was built with another message definition: its bytes would be misread), is dropped, counted
+(``bad_attachment``, ``bad_type_hash``), said in ``hints`` and announced as a gap.
+
+Batches carry a watermark (every message with a log time up to it has been delivered): the
+latest log time received, less ``reorder_ms`` (messages of several publishers may arrive a
+little out of their source order), so a trial event published a little after the samples it
+stamps still comes out before them.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from streamosr.errors import ConfigError
+from streamosr.io.mcap_records import ChannelInfo
+from streamosr.io.rmw_zenoh import NO_HASH, decode_attachment, expected_type_hash, ros_type_name
+from streamosr.io.rmw_zenoh_hub import RmwZenohHub
+from streamosr.io.ros2_cdr import MessageBatch
+from streamosr.io.rosbag import Ros2Batch
+from streamosr.io.zenoh_config import session_args, shared_session
+from streamosr.io.zenoh_hub import HubItem
+from streamosr.io.zenoh_keys import _default_id, pipeline_token_key
+from streamosr.io.zenoh_source import ZenohSource, _KeyState
+from streamosr.message import GAP_TOPIC, Message, StreamGap
+from streamosr.operator import Param
+
+__all__ = ["RmwZenohSource"]
+
+_RCL_TOPICS = ("/rosout", "/parameter_events")
+_EPOCH_MASK = (1 << 63) - 1
+
+
+class RmwZenohSource(ZenohSource):
+    """ROS 2 topics of an rmw_zenoh robot as :class:`Ros2Batch` messages (gaps and silences as
+    ``zenoh-source``'s). Standalone it takes ``topics`` of ``domain`` as robot ``robot``; in
+    ``streamosr live --rmw-zenoh`` the worker's hub routes the topics to robots."""
+
+    name = "rmw-zenoh-source"
+    params = {
+        **ZenohSource.params,
+        "domain": Param(int, 0, interval=(0, 232), doc="ROS_DOMAIN_ID of the robot"),
+        "topics": Param(list, [], items=str, doc="standalone: these topics (empty: every topic but rcl's "
+                        "/rosout and /parameter_events)"),
+        "robot": Param(str, "ros2", doc="standalone: the robot id the topics are given"),
+        "reorder_ms": Param(float, 100.0, interval=(0, 10_000), doc="watermark lag: how late a message may "
+                            "arrive after messages of later source time and still be put in order"),
+        "check_type_hash": Param(bool, True, doc="drop messages whose key names another type hash than the "
+                                 "decoder's definition of their type"),
+    }
+
+    def validate(self) -> None:
+        super().validate()
+        self._channels_rmw: dict[tuple[str, str, str], ChannelInfo] = {}
+        self._bad_hash = 0
+        self._foreign_type = 0
+        self._late = 0
+        self._hints: dict[str, str] = {}
+        self._wm = -(2**63)
+        self._max_lt = -(2**63)
+        if self.topics and any(not t.startswith("/") for t in self.topics):
+            raise ConfigError("topics", "fully qualified ROS topic names ('/ns/topic')", self.topics)
+
+    def _route(self, topic: str, msgtype: str) -> str | None:
+        if self.topics:
+            return self.robot if topic in self.topics else None
+        return None if topic in _RCL_TOPICS else self.robot
+
+    def open(self) -> None:
+        if self._hub is not None:
+            return
+        if self.hub:
+            return super().open()
+        self._session_ref = shared_session(self.zenoh_config or None, **session_args(self))
+        self._hub = RmwZenohHub(self._session_ref.session, self._exprs, domain=self.domain, route=self._route,
+                                root=self.root, queue_size=self.queue_size)
+        self._own_hub = True
+        self._queue = self._hub.claim(self._single)
+        pid = self.pipeline_id or _default_id(self.step_name)
+        self._token = self._hub.session.liveliness().declare_token(pipeline_token_key(self._single, pid, self.root))
+        self._opened_at = time.monotonic()
+
+    # -- data --------------------------------------------------------------------
+    def _drop(self, robot: str, topic: str, ks: _KeyState, r: dict[str, Any], why: str, out: list[Message]) -> None:
+        r["gaps"] += 1
+        r["missing"] += 1
+        ks.gaps += 1
+        ks.missing += 1
+        self._gap_msgs += 1
+        out.append(Message(GAP_TOPIC, r["log_time"], StreamGap(
+            robot, topic, ks.next_seq, ks.next_seq, 1, r["log_time"], f"unusable message of {topic} dropped: {why}")))
+
+    def _check_type(self, topic: str, enc: str) -> str:
+        """'' if the key's type and hash are usable, else why not."""
+        dds, _, thash = enc.partition(";")
+        try:
+            msgtype = ros_type_name(dds)
+        except ValueError as exc:
+            self._foreign_type += 1
+            return str(exc)
+        if not self.check_type_hash or thash == NO_HASH:
+            return ""
+        want = expected_type_hash(msgtype)
+        if want and thash != want:
+            self._bad_hash += 1
+            why = (f"type hash {thash} is not that of the {msgtype} the decoder knows ({want}): the robot's "
+                   "message definition differs, its bytes would be misread")
+            self._hints[f"{topic} type hash"] = f"topic {topic}: {why}; its messages are dropped"
+            return why
+        return ""
+
+    def convert(self, items: Sequence[HubItem]) -> list[Message]:
+        """Hub items -> gap markers, then one :class:`Ros2Batch` per topic (first-seen order)."""
+        out: list[Message] = []
+        runs: dict[tuple[str, str, str], tuple[list[int], list[bytes]]] = {}
+        now = time.monotonic()
+        wm_before = self._wm
+        for robot, topic, data, att_bytes, enc, recv_ns in items:
+            r = self._robot(robot, recv_ns)
+            r["last_rx"] = now
+            if r["silent"]:
+                r["silent"] = r["done"] = False
+            if self._kinds is not None and topic not in self._kinds:
+                self._filtered += 1
+                continue
+            ks = self._keys.get((robot, topic))
+            if ks is None:
+                ks = self._keys[(robot, topic)] = _KeyState()
+                ks.next_seq = 1
+            why = self._check_type(topic, enc)
+            if why:
+                self._drop(robot, topic, ks, r, why, out)
+                continue
+            try:
+                att = decode_attachment(att_bytes)
+            except ValueError as exc:
+                self._bad_attachment += 1
+                which = "none" if att_bytes is None else "foreign"
+                self._hints[f"{topic} attachment {which}"] = f"topic {topic}: {exc}; such messages are " + (
+                    "dropped" if self.require_attachment else "taken without loss detection")
+                if self.require_attachment:
+                    self._drop(robot, topic, ks, r, str(exc), out)
+                    continue
+                seq, lt, epoch = ks.next_seq, recv_ns, ks.epoch if ks.epoch is not None else 0
+            else:
+                seq, lt = att.seq, att.source_ts
+                epoch = int.from_bytes(att.gid[:8], "little") & _EPOCH_MASK
+            if ks.epoch != epoch:
+                if ks.epoch is not None:
+                    ks.restarts += 1
+                ks.epoch = epoch
+                ks.next_seq = 1  # rmw_zenoh numbers each publisher's messages from 1
+            if seq < ks.next_seq:
+                ks.stale += 1
+                continue
+            if seq > ks.next_seq:
+                missing = seq - ks.next_seq
+                ks.gaps += 1
+                ks.missing += missing
+                r["gaps"] += 1
+                r["missing"] += missing
+                self._gap_msgs += 1
+                when = "before this source subscribed" if not ks.received else "lost in transit"
+                out.append(Message(GAP_TOPIC, lt, StreamGap(
+                    robot, topic, ks.next_seq, seq, missing, lt,
+                    f"{missing} message(s) of {topic} {when} (seq {ks.next_seq}..{seq - 1})")))
+            ks.next_seq = seq + 1
+            ks.received += 1
+            r["messages"] += 1
+            if lt > r["log_time"]:
+                r["log_time"] = lt
+            if lt <= wm_before:
+                self._late += 1
+            if lt > self._max_lt:
+                self._max_lt = lt
+            run = runs.get((robot, topic, enc))
+            if run is None:
+                run = runs[(robot, topic, enc)] = ([], [])
+            run[0].append(lt)
+            run[1].append(data)
+        if runs:
+            self._wm = max(self._wm, self._max_lt - int(self.reorder_ms * 1e6))
+        last = len(runs) - 1
+        for i, ((robot, topic, enc), (lts, datas)) in enumerate(runs.items()):
+            ch = self._rmw_channel(robot, topic, enc)
+            lt_arr = np.asarray(lts, np.int64)
+            # only the call's last batch may say everything up to the new watermark has come
+            wm = self._wm if i == last else wm_before
+            self._emitted += len(datas)
+            out.append(Message(topic, int(lt_arr.max()), Ros2Batch(ch, lt_arr, MessageBatch.from_list(datas), wm)))
+        return out
+
+    def _rmw_channel(self, robot: str, topic: str, enc: str) -> ChannelInfo:
+        key = (robot, topic, enc)
+        ch = self._channels_rmw.get(key)
+        if ch is None:
+            dds, _, thash = enc.partition(";")
+            ch = ChannelInfo(len(self._channels_rmw) + 1, topic, "cdr", 0, ros_type_name(dds), "ros2msg", b"",
+                             {"robot": robot, "domain": str(self.domain), "type_hash": thash,
+                              "encoding": "cdr", "key": f"{self.domain}{topic}/{dds}/{thash}"})
+            self._channels_rmw[key] = ch
+        return ch
+
+    def stats(self) -> dict[str, Any]:
+        st = super().stats()
+        st.update(bad_type_hash=self._bad_hash, foreign_type=self._foreign_type, late=self._late,
+                  watermark=self._wm, hints=sorted(self._hints.values()))
+        if isinstance(self._hub, RmwZenohHub):
+            st["discovery"] = self._hub.discovery()
+        return st
