@@ -115,7 +115,7 @@ class Ros2Haptics(Operator):
         self._safe = {"force": -_INF, "position": -_INF}
         self._watermarked = False
         self._finder: TrialFinder | None = None
-        self._markers: list[Message] = []  # a live source's gap / silence markers, held until their time
+        self._markers: list[tuple[int, Message]] = []  # a live source's gap / silence markers, held until their stamp
 
     def _resolve(self, topics: dict[str, str]) -> None:
         specs = list(self._robots)
@@ -164,11 +164,11 @@ class Ros2Haptics(Operator):
 
     def _release_markers(self, emit: Emit, final: bool = False) -> None:
         """Pass a live source's StreamGap / StreamSilence on once the samples before it are out
-        (so the decoder flags the trial it hit), stamped no earlier than them."""
+        (so the decoder flags the trial it hit), with their log time."""
         lt = self._merger._lt
-        while self._markers and (final or self._markers[0].log_time <= lt):
-            mk = self._markers.pop(0)
-            emit(Message(mk.topic, max(mk.log_time, lt, 0), mk.payload))
+        while self._markers and (final or self._markers[0][0] <= lt):
+            _, mk = self._markers.pop(0)
+            emit(Message(mk.topic, max(lt, 0), mk.payload))  # on the stamp clock of the records around it
 
     def _drain_samples(self, m: Message, emit: Emit) -> None:
         w = getattr(m.payload, "watermark", None)
@@ -197,7 +197,8 @@ class Ros2Haptics(Operator):
     def _one(self, m: Message) -> None:
         b = m.payload
         if isinstance(b, (StreamGap, StreamSilence)):
-            self._markers.append(m)
+            # its place on the stamp clock: after the newest sample received before it
+            self._markers.append((max(self._merger.last.values()), m))
             return
         roles = self._roles.get(m.topic)
         if roles is None or not hasattr(b, "columns"):
