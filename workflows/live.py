@@ -466,7 +466,9 @@ class Worker:
                         try:
                             pipe = pipes[robot] = _Pipe(self, rr)
                         except Exception as exc:
-                            rr.errors.append(f"cannot start the pipeline: {type(exc).__name__}: {exc}")
+                            why = f"cannot start the pipeline: {type(exc).__name__}: {exc}"
+                            if why not in rr.errors:  # said once, not at every message of the robot
+                                rr.errors.append(why)
                             continue
                     pipe.feed(items)
                 now = time.monotonic()

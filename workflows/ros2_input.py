@@ -251,7 +251,9 @@ def wire_rmw(p: Any, profile: dict[str, Any], robot: str, topics: dict[str, str]
 
     spec = parse_profile(profile)[names.index(name)]
     find: dict[str, Any] = {"session": spec.session or name}
-    p.add("adapt", "ros2-haptics", inputs=[src.name], profile=profile, robot=spec.name if len(names) > 1 else "",
-          topics=dict(topics), trials="auto" if trials == "auto" else "profile", find_trials=find)
+    # this robot's table only: it is resolved against its own topics (other robots may be another worker's)
+    own = {"robots": {name: profile["robots"][name]}} if "robots" in profile else profile
+    p.add("adapt", "ros2-haptics", inputs=[src.name], profile=own, topics=dict(topics),
+          trials="auto" if trials == "auto" else "profile", find_trials=find)
     p.steps["decode"].inputs = ["adapt"]
     return "adapt"

@@ -24,7 +24,7 @@ from typing import Any
 
 from streamosr.io.rmw_zenoh import parse_token, token_subscription, topic_subscription
 from streamosr.io.zenoh_hub import ZenohHub
-from streamosr.io.zenoh_keys import KEY_ROOT, _now_ns
+from streamosr.io.zenoh_keys import KEY_ROOT, _now_ns, check_robot_expr
 
 __all__ = ["RmwZenohHub", "Route"]
 
@@ -58,10 +58,11 @@ class RmwZenohHub(ZenohHub):
         self.bad_tokens = 0
         self.unused_topics: dict[str, str] = {}
         self.nodes = 0
-        super().__init__(session, robots, root=root, queue_size=queue_size)
         import zenoh
 
-        self._selectors = [zenoh.KeyExpr(r) for r in self.robots]
+        # before the subscribers are declared: tokens already up arrive at once
+        self._selectors = [zenoh.KeyExpr(check_robot_expr(r)) for r in robots] or [zenoh.KeyExpr("*")]
+        super().__init__(session, robots, root=root, queue_size=queue_size)
 
     def _declare(self) -> None:
         self._live_subs = [self.session.liveliness().declare_subscriber(

@@ -120,6 +120,70 @@ def test_four_robots_two_workers_lossless_once_and_replay_equal(router, tmp_path
     monitor_session.close()
 
 
+def test_four_rmw_zenoh_robots_two_workers_lossless_once_and_replay_equal(router, tmp_path, train_csv):
+    """The acceptance test with ROS 2 robots on rmw_zenoh: each a fake rmw_zenoh robot (plain zenoh,
+    rosbags' CDR, zenoh-ext attachments, liveliness tokens; tests/ros2/rmw_robot.py) publishing the
+    same simulated session as sim-robot, one WrenchStamped / PoseStamped per sample at 1 kHz."""
+    from tests.ros2.rmw_robot import FakeRmwRobot, sim_messages
+
+    ep = router[0]
+    robots = ["a_0", "a_1", "b_0", "b_1"]  # ROS names: no '-'
+    fleet = tmp_path / "fleet.toml"
+    fleet.write_text("".join(f'[robots.{r}]\nforce.topic = "/{r}/ft_sensor/wrench"\n'
+                             f'position.topic = "/{r}/tcp_pose"\n' for r in robots))
+    common = ["--rmw-zenoh", "--domain", "21", "--profile", str(fleet), "--mode", "client", "--connect", ep,
+              "--listen", "none", "--exit-when-done", "--train-features", train_csv, "--expect-robots", "2",
+              "--json", "--record", str(tmp_path / "raw-{robot}.mcap"), "--out", str(tmp_path / "res-{robot}.mcap")]
+    wa = cli("live", "--robots", "a_$*", "--worker-id", "wa", *common)
+    wb = cli("live", "--robots", "b_$*", "--worker-id", "wb", *common)
+    monitor_session = open_session(mode="client", connect=router)
+    state = MonitorState()
+    subs = watch(monitor_session, state, ["*"])
+    sessions = [open_session(mode="client", connect=router) for _ in robots]
+    msgs = {r: sim_messages(r, i, f"/{r}") for i, r in enumerate(robots)}
+    fakes = {r: FakeRmwRobot(s, msgs[r].conns, domain=21, namespace=f"/{r}") for s, r in zip(sessions, robots)}
+    try:
+        for f in fakes.values():
+            f.wait_matched(60)
+        sent: dict[str, int] = {}
+        pubs = [threading.Thread(target=lambda r=r: sent.update({r: fakes[r].publish(msgs[r].messages, realtime=True)}))
+                for r in robots]
+        for t in pubs:
+            t.start()
+        for t in pubs:
+            t.join(120)
+    finally:
+        for f in fakes.values():
+            f.close()
+    sa, sb = finish(wa), finish(wb)
+    for s in sessions:
+        s.close()
+    assert sorted(sa["robots"]) == ["a_0", "a_1"] and sorted(sb["robots"]) == ["b_0", "b_1"]
+    assert sa["rmw_zenoh"]["appeared"] == {"a_0": 1, "a_1": 1} and sb["rmw_zenoh"]["disappeared"] == {"b_0": 1, "b_1": 1}
+    served = {**sa["robots"], **sb["robots"]}
+    for i, robot in enumerate(robots):
+        got = served[robot]
+        assert got["errors"] == [] and got["runs"] == 1
+        assert (got["gaps"], got["missing"], got["dropped_messages"], got["dead_letters"]) == (0, 0, 0, 0)
+        assert got["messages"] == sent[robot] == len(msgs[robot].messages)  # no message lost
+        live = results(tmp_path / f"res-{robot}.mcap")
+        ends = [p for t, _, p in live if t == "/trial/end"]
+        want = expected_trials(robot, seed=i)
+        assert sorted(e["trial_id"] for e in ends) == sorted(want)  # every trial exactly once
+        assert all(e["valid"] for e in ends), [e["reasons"] for e in ends]
+        assert {e["trial_id"]: e["n_samples"] for e in ends} == want  # no sample lost
+        decisions = [p for t, _, p in live if t == "/decisions"]
+        assert len(decisions) == 1 and decisions[0]["true_label"] == "sponge"  # one exploration
+        assert [p["object"] for t, _, p in live if t == "/features"] == ["sponge"]
+        # what the decoder saw (the adapter's output, recorded) replays to exactly the same results
+        assert as_results(replay(str(tmp_path / f"raw-{robot}.mcap"), train_features=train_csv)) == live
+    snap = state.snapshot()
+    assert all(snap[r]["trials"] == 3 and snap[r]["decisions"] == 1 for r in robots), snap
+    for s in subs:
+        s.undeclare()
+    monitor_session.close()
+
+
 def _worker(router, **kw) -> tuple[Worker, threading.Thread, dict]:
     w = Worker(session=dict(mode="client", connect=router, listen=[]), exit_when_done=True, **kw)
     ready = threading.Event()
