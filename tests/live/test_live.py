@@ -142,22 +142,26 @@ def test_four_rmw_zenoh_robots_two_workers_lossless_once_and_replay_equal(router
     sessions = [open_session(mode="client", connect=router) for _ in robots]
     msgs = {r: sim_messages(r, i, f"/{r}") for i, r in enumerate(robots)}
     fakes = {r: FakeRmwRobot(s, msgs[r].conns, domain=21, namespace=f"/{r}") for s, r in zip(sessions, robots)}
+    sent: dict[str, int] = {}
     try:
         for f in fakes.values():
             f.wait_matched(60)
-        sent: dict[str, int] = {}
         pubs = [threading.Thread(target=lambda r=r: sent.update({r: fakes[r].publish(msgs[r].messages, realtime=True)}))
                 for r in robots]
         for t in pubs:
             t.start()
         for t in pubs:
             t.join(120)
-    finally:
         for f in fakes.values():
             f.close()
-    sa, sb = finish(wa), finish(wb)
-    for s in sessions:
-        s.close()
+        sa, sb = finish(wa), finish(wb)
+    finally:
+        for w in (wa, wb):  # a failure above leaves no worker behind
+            if w.poll() is None:
+                w.kill()
+                w.communicate()
+        for s in sessions:
+            s.close()
     assert sorted(sa["robots"]) == ["a_0", "a_1"] and sorted(sb["robots"]) == ["b_0", "b_1"]
     assert sa["rmw_zenoh"]["appeared"] == {"a_0": 1, "a_1": 1} and sb["rmw_zenoh"]["disappeared"] == {"b_0": 1, "b_1": 1}
     served = {**sa["robots"], **sb["robots"]}

@@ -123,3 +123,39 @@ def test_cli_options_for_rmw_zenoh_say_what_is_wrong(tmp_path):
     bad.write_text('name = "a/b"\n')
     p = run("--rmw-zenoh", "--profile", str(bad))
     assert p.returncode == 2 and f"{bad}: setting 'robot profile: name'" in p.stderr, p.stderr
+
+
+def test_rmw_zenoh_source_on_its_own_takes_the_topics_it_is_given(sponge):
+    """``rmw-zenoh-source`` in a spec of one's own: the named topics only, as bag batches, ending
+    when the robot goes (``end_when_done``)."""
+    import numpy as np
+
+    from streamosr.io.rmw_zenoh_source import RmwZenohSource
+    from streamosr.io.rosbag import Ros2Batch
+
+    _, _, msgs = sponge
+    robot_session = open_session(mode="peer", listen=["tcp/127.0.0.1:0"], adminspace=True)
+    src = RmwZenohSource(domain=14, topics=["/ft_sensor/wrench"], mode="peer", listen=["tcp/127.0.0.1:0"],
+                         connect=listening_locators(robot_session), end_when_done=True, linger_s=0.2, max_wait_s=20)
+    try:
+        src.open()
+        robot = FakeRmwRobot(robot_session, msgs.conns, domain=14)
+        ft = robot.pubs["/ft_sensor/wrench"][0]
+        for _ in range(1000):  # bounded: until the source subscribed to the one topic it takes
+            if ft.matching_status.matching:
+                break
+            threading.Event().wait(0.02)
+        part = msgs.messages[:3000]
+        robot.publish(part)
+        robot.close()
+        got = [m for chunk in src.chunks() for m in chunk]
+        st = src.stats()
+    finally:
+        src.close()
+        robot_session.close()
+    batches = [m.payload for m in got if isinstance(m.payload, Ros2Batch)]
+    assert {b.topic for b in batches} == {"/ft_sensor/wrench"} and len(got) == len(batches)
+    stamps = np.concatenate([b.columns()["header.stamp"] for b in batches])
+    assert stamps.tolist() == [lt for t, lt, _ in part if t == "/ft_sensor/wrench"]
+    assert st["discovery"]["unused_topics"] == {"/tcp_pose": "geometry_msgs/msg/PoseStamped",
+                                                "/trial_events": "std_msgs/msg/String"}
