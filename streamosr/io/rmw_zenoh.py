@@ -155,8 +155,8 @@ def token_subscription(domain: int) -> str:
 
 def publisher_token(domain: int, zid: str, node_id: int, entity_id: int, namespace: str, node: str, topic: str,
                     msgtype: str, type_hash: str, qos: str = "::,10:,:,:,,", enclave: str = "") -> str:
-    """A publisher's liveliness token as rmw_zenoh declares it (``qos``: its compact QoS, default
-    reliable, volatile, keep last 10 — as ``qos_to_keyexpr`` writes the defaults).
+    """A publisher's liveliness token as rmw_zenoh declares it (``qos``: its compact QoS as
+    ``qos_to_keyexpr`` writes it; the default is design.md's example with a depth of 10).
 
     >>> publisher_token(0, "ab12", 0, 10, "/", "talker", "/chatter", "std_msgs/msg/String", "RIHS01_x")
     '@ros2_lv/0/ab12/0/10/MP/%/%/talker/%chatter/std_msgs::msg::dds_::String_/RIHS01_x/::,10:,:,:,,'

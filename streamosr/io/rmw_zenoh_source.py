@@ -67,6 +67,11 @@ class RmwZenohSource(ZenohSource):
 
     def validate(self) -> None:
         super().validate()
+        if self.topics and any(not t.startswith("/") for t in self.topics):
+            raise ConfigError("topics", "fully qualified ROS topic names ('/ns/topic')", self.topics)
+
+    def setup(self) -> None:
+        super().setup()
         self._channels_rmw: dict[tuple[str, str, str], ChannelInfo] = {}
         self._bad_hash = 0
         self._foreign_type = 0
@@ -74,8 +79,6 @@ class RmwZenohSource(ZenohSource):
         self._hints: dict[str, str] = {}
         self._wm = -(2**63)
         self._max_lt = -(2**63)
-        if self.topics and any(not t.startswith("/") for t in self.topics):
-            raise ConfigError("topics", "fully qualified ROS topic names ('/ns/topic')", self.topics)
 
     def _route(self, topic: str, msgtype: str) -> str | None:
         if self.topics:

@@ -155,3 +155,12 @@ def test_attachment_struct_fast_path_equals_zenoh_ext():
         assert att == struct.pack("<qqB16s", seq, ts, 16, gid)
 
     check()
+
+
+def test_source_settings_are_checked():
+    from streamosr.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="topics.*fully qualified ROS topic names"):
+        RmwZenohSource(topics=["ft_sensor/wrench"])
+    with pytest.raises(ConfigError, match="domain"):
+        RmwZenohSource(domain=300)
