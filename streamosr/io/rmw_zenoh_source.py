@@ -55,6 +55,8 @@ class RmwZenohSource(ZenohSource):
     name = "rmw-zenoh-source"
     params = {
         **ZenohSource.params,
+        "kinds": Param(list, [], items=str, doc="only these ROS topics (of those routed to the robot); empty: all"),
+        "topic_format": Param(str, "/{kind}", doc="not used: a message's topic is its ROS topic"),
         "domain": Param(int, 0, interval=(0, 232), doc="ROS_DOMAIN_ID of the robot"),
         "topics": Param(list, [], items=str, doc="standalone: these topics (empty: every topic but rcl's "
                         "/rosout and /parameter_events)"),
