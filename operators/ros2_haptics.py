@@ -89,16 +89,21 @@ class Ros2Haptics(Operator):
     }
 
     def validate(self) -> None:
-        self._robots = parse_profile(self.profile)
-        names = [r.name for r in self._robots]
+        self._robot_index(parse_profile(self.profile))
+
+    def _robot_index(self, robots: list[RobotProfile]) -> int:
+        names = [r.name for r in robots]
         if self.robot:
             if self.robot not in names:
                 raise UserError(f"robot profile has no robot {self.robot!r} (robots: {', '.join(names)})")
-            self._index = names.index(self.robot)
-        elif len(self._robots) > 1:
+            return names.index(self.robot)
+        if len(robots) > 1:
             raise UserError("robot profile has several robots: set robot = NAME, one adapter per robot")
-        else:
-            self._index = 0
+        return 0
+
+    def setup(self) -> None:
+        self._robots = parse_profile(self.profile)
+        self._index = self._robot_index(self._robots)
         self._spec: RobotProfile = self._robots[self._index]
         self._reset()
         if self.topics:
@@ -322,3 +327,11 @@ class Ros2Haptics(Operator):
             "skipped": dict(self._skipped),
             **({"trial_finder": self._finder.stats()} if self._finder is not None else {}),
         }
+
+    @classmethod
+    def contract_case(cls, tmp_path: Any) -> Any:
+        """A tiny robot session (a tap inside a trial, then a press) as rosbag-source delivers it."""
+        from streamosr.testing import Case
+        from streamosr_haptics.operators.example_inputs import ROS2_TOPICS, ros2_messages
+
+        return Case({"topics": dict(ROS2_TOPICS)}, ros2_messages())

@@ -61,8 +61,10 @@ class _EstimatorOp(Operator):
     estimator_cls: ClassVar[type[Estimator]]
 
     def validate(self) -> None:
+        self.estimator_cls(**self.get_params())  # cross-setting checks now, not at the first trial
+
+    def setup(self) -> None:
         self._settings = self.get_params()
-        self.estimator_cls(**self._settings)  # cross-setting checks now, not at the first trial
         self._primitive = self.estimator_cls.primitive
         self._topic = f"{TOPIC['estimate']}/{self._primitive}"
         self._open: dict[str, tuple[TrialInfo, Estimator]] = {}
@@ -120,6 +122,20 @@ class _EstimatorOp(Operator):
         return {**{k: int(v) for k, v in self._counts.items()}, "open_trials": len(self._open),
                 "invalid_reasons": dict(self._reasons.most_common(10))}
 
+    @classmethod
+    def contract_case(cls, tmp_path: Any) -> Any:
+        """One seeded trial of the estimator's primitive (testsignals), as the decoder emits it."""
+        import numpy as np
+
+        from streamosr.testing import Case
+        from streamosr_haptics.operators.estimators.testsignals import trial
+        from streamosr_haptics.operators.example_inputs import trial_info, trial_messages
+
+        primitive = cls.estimator_cls.primitive
+        seed, duration, batch = {"tap": (0, 0.8, 150), "indent": (1, 1.5, 300), "slide": (2, 1.5, 300)}[primitive]
+        tr = trial(primitive, np.random.default_rng(seed), duration=duration)
+        return Case({}, trial_messages(tr, trial_info(primitive), batch=batch))
+
 
 class TapEstimatorOp(_EstimatorOp):
     """Coefficient of restitution per tapping trial (see streamosr_haptics.operators.estimators.tap)."""
@@ -151,7 +167,7 @@ class SteadyStateOp(Operator):
     name = "steady-state"
     params = STEADY_PARAMS
 
-    def validate(self) -> None:
+    def setup(self) -> None:
         self._ss = SteadyState(**self.get_params())
         self._last_log = 0
 
@@ -179,3 +195,11 @@ class SteadyStateOp(Operator):
 
     def stats(self) -> dict[str, Any]:
         return self._ss.stats()
+
+    @classmethod
+    def contract_case(cls, tmp_path: Any) -> Any:
+        """The estimators' outputs of two explorations, the second incomplete."""
+        from streamosr.testing import Case
+        from streamosr_haptics.operators.example_inputs import estimate_messages
+
+        return Case({}, estimate_messages())

@@ -9,11 +9,10 @@ import numpy as np
 from streamosr.errors import DataError
 from streamosr.message import Message
 from streamosr.operator import Emit, Param
-from streamosr_haptics.operators.recognition.clusterer import OnlineClusterer
-from streamosr_haptics.operators.recognition.gate import NaiveBayesClassifier
+from streamosr_haptics.operators.recognition.clusterer import CLUSTERER_PARAMS, OnlineClusterer
+from streamosr_haptics.operators.recognition.gate import CLASSIFIER_PARAMS, NaiveBayesClassifier
 from streamosr_haptics.operators.recognition.rows import (
     LOG_COLUMNS,
-    PROMOTION_PRIOR,
     RT,
     RecognitionRow,
     TrainedStep,
@@ -32,8 +31,7 @@ class ClassifierOperator(TrainedStep):
     model_attr, own_model = "_clf", "NaiveBayesClassifier"
     fit_before = "a row to classify"
     params = {
-        "var_smoothing": Param(float, 1e-9, interval=(0.0, None), doc="GaussianNB var_smoothing"),
-        "promotion_prior": PROMOTION_PRIOR,
+        **CLASSIFIER_PARAMS,
         "log_columns": LOG_COLUMNS,
         "train_features": Param(str, "", doc="features CSV to train on (live use)"),
     }
@@ -97,16 +95,7 @@ class ClustererOperator(TrainedStep):
     model_attr, own_model = "_cl", "OnlineClusterer"
     fit_before = "a novel row"
     params = {
-        "alpha": Param(float, 0.4, interval=(0.0, 1.0), doc="new-cluster centre weight (eq. 10)"),
-        "beta": Param(float, 1.5, interval=(0.0, None), open_low=True,
-                      doc="new-cluster variance factor (eq. 11)"),
-        "n_gen": Param(int, 40, interval=(1, None), doc="generated points per new cluster"),
-        "tau_update": Param(int, 15, interval=(1, None), doc="real points between refits"),
-        "tau_out": Param(int, 3, interval=(0, None), doc="clusters with fewer points are outliers"),
-        "lambda_mu": Param(float, 1.0, interval=(0.0, None), doc="Tikhonov lambda of W_mu (eq. 8)"),
-        "lambda_sigma2": Param(float, 1.0, interval=(0.0, None),
-                               doc="Tikhonov lambda of W_sigma2 (eq. 9)"),
-        "seed": Param(int, 0, interval=(0, None), doc="seed of the generated points"),
+        **CLUSTERER_PARAMS,
         "remove_outliers_at_end": Param(bool, True, doc="remove outlier clusters at end of stream"),
         "log_columns": LOG_COLUMNS,
         "train_features": Param(str, "", doc="features CSV to train on (live use)"),

@@ -9,14 +9,12 @@ import numpy as np
 from streamosr.errors import DataError
 from streamosr.message import Message
 from streamosr.operator import Emit, Param
-from streamosr_haptics.operators.recognition.gate import NoveltyGate
+from streamosr_haptics.operators.recognition.gate import GATE_PARAMS, NoveltyGate
 from streamosr_haptics.operators.recognition.rows import (
     LOG_COLUMNS,
-    PROMOTION_PRIOR,
     RT,
     RecognitionRow,
     TrainedStep,
-    below_one,
     label_command,
     live_row,
     load_training,
@@ -32,26 +30,7 @@ class GateOperator(TrainedStep):
     name = "novelty-gate"
     model_attr, own_model = "_gate", "NoveltyGate"
     params = {
-        "score": Param(str, "mixture", choices=("mixture", "max"),
-                       doc="ln sum_y p(y)p(x|y) or max_y ln p(x|y)"),
-        "tau_nov": Param(float, None, nullable=True, doc="threshold; unset: calibrated"),
-        "threshold": Param(str, "quantile", choices=("quantile", "conformal"),
-                           doc="tau_nov rule: target_novel_rate quantile (the paper's tables) or "
-                               "split conformal at epsilon"),
-        "target_novel_rate": Param(float, 0.05, interval=(0.0, 0.99),
-                                   doc="quantile rule: fraction of known samples called novel"),
-        "epsilon": Param(float, 0.05, interval=(0.0, 1.0), open_low=True, check_fn=below_one,
-                         doc="conformal rule: bound on the expected false-novel rate"),
-        "per_class": Param(bool, False, doc="class-conditional (Mondrian) thresholds tau_y"),
-        "calibration": Param(str, "cv", choices=("cv", "train", "split"),
-                             doc="held-out scores: out-of-fold (cv), in-sample, or a held-out "
-                                 "split the gate's model does not see"),
-        "calibration_fraction": Param(float, 0.25, interval=(0.0, 1.0), open_low=True,
-                                      check_fn=below_one, doc="share of each class held out (split)"),
-        "cv_folds": Param(int, 5, interval=(2, None), doc="folds of the calibration"),
-        "var_smoothing": Param(float, 1e-9, interval=(0.0, None), doc="GaussianNB var_smoothing"),
-        "promotion_prior": PROMOTION_PRIOR,
-        "seed": Param(int, 0, interval=(0, None), doc="seed of the calibration folds"),
+        **GATE_PARAMS,
         "log_columns": LOG_COLUMNS,
         "train_features": Param(str, "", doc="features CSV to train on (live use); empty: "
                                              "train on /recognition/train rows"),

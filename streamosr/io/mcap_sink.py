@@ -168,6 +168,15 @@ class McapSink(Sink):
     }
 
     def validate(self) -> None:
+        if self.schemas:
+            declared_schemas(self.schemas)
+        if self.raw_schemas:
+            _named_mapping(self.raw_schemas, "raw_schemas")
+        for name, value in self.metadata.items():
+            if not isinstance(value, dict):
+                raise ConfigError("metadata", "a table of {name: {key: value}}", {name: value})
+
+    def setup(self) -> None:
         self._out: OutFile | None = None
         self._w: Writer | None = None
         self._channels: dict[tuple[str, Any], int] = {}
@@ -181,9 +190,6 @@ class McapSink(Sink):
         self._pending_keys: list[list[Any]] = []
         self._declared = declared_schemas(self.schemas) if self.schemas else {}
         self._raw_texts = _named_mapping(self.raw_schemas, "raw_schemas") if self.raw_schemas else {}
-        for name, value in self.metadata.items():
-            if not isinstance(value, dict):
-                raise ConfigError("metadata", "a table of {name: {key: value}}", {name: value})
         self._exclude = tuple(self.exclude)
         self._skipped = 0
 
@@ -350,3 +356,15 @@ class McapSink(Sink):
     def stats(self) -> dict[str, Any]:
         return {"path": self.path, "written": sum(self._counts.values()), "skipped": self._skipped,
                 "per_topic": dict(self._counts)}
+
+    @classmethod
+    def contract_case(cls, tmp_path: Any) -> Any:
+        """Dict payloads (JSON channels) and raw records (copied as they came) into one file."""
+        from streamosr.builtins import example_messages
+        from streamosr.io.mcap_records import ChannelInfo, RawRecord
+        from streamosr.testing import Case
+
+        ch = ChannelInfo(1, "/raw", "json", 1, "example.Raw", "jsonschema", b'{"type": "object"}')
+        raw = [Message("/raw", i * 1000 + 500, RawRecord(ch, b'{"k": %d}' % i, i * 1000 + 500, i, 0)) for i in range(3)]
+        msgs = sorted(example_messages(6) + raw, key=lambda m: m.log_time)
+        return Case({"path": str(tmp_path / "out.mcap")}, msgs, sink=True)
