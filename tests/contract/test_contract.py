@@ -46,7 +46,7 @@ def test_contract(name, tmp_path):
 
 #: the sources' own tests feed them; here only that validate() builds nothing
 SOURCE_SETTINGS = {"mcap-source": {"paths": [str(ROOT / "recordings" / "sample.mcap")]},
-                   "rosbag-source": {"paths": ["no-such-bag"]}, "zenoh-source": {}}
+                   "rosbag-source": {"paths": ["no-such-bag"]}, "zenoh-source": {}, "rmw-zenoh-source": {}}
 
 
 def test_sources_validate_builds_nothing():
