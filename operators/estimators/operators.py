@@ -90,7 +90,11 @@ class _EstimatorOp(Operator):
                 self._counts["other_primitive_messages"] += 1
                 return
             entry = self._open.pop(p.trial.trial_id, None)
-            mine = entry[1].reasons(p.end_ns) if entry is not None else ["no samples reached the estimator"]
+            # a trial the decoder flagged may have had its later samples withheld
+            # (invalid_samples = "drop"): judge the samples that came, up to the last one, not
+            # up to the trial's end (else the withheld tail reads as "no contact in the last ...")
+            end = p.end_ns if p.valid else None
+            mine = entry[1].reasons(end) if entry is not None else ["no samples reached the estimator"]
             self._counts["trials"] += 1
             if mine:
                 self._counts["invalid_trials"] += 1

@@ -77,12 +77,13 @@ def session(objects: list[str], reps: int = 1, *, idle_s: float = 1.0, seed: int
 
 def write_bag(path: str | Path, trials: list[dict[str, Any]], *, events: bool = True,
               position: str = "pose", upside_down: bool = False, second_wrench: bool = False,
-              idle_s: float = 1.0) -> Path:
-    """Write ``trials`` (from :func:`session`) as a rosbag2 MCAP bag; returns its folder."""
+              idle_s: float = 1.0, drop_wrench: frozenset[int] = frozenset()) -> Path:
+    """Write ``trials`` (from :func:`session`) as a rosbag2 MCAP bag; returns its folder.
+    ``drop_wrench``: stamps whose WrenchStamped is left out (messages lost)."""
     path = Path(path)
     with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
         _robot(w, trials, "", events=events, position=position, upside_down=upside_down,
-               second_wrench=second_wrench, idle_s=idle_s)
+               second_wrench=second_wrench, idle_s=idle_s, drop_wrench=drop_wrench)
     return path
 
 
@@ -96,7 +97,8 @@ def write_robots_bag(path: str | Path, robots: dict[str, tuple[list[dict[str, An
 
 
 def _robot(w: Writer, trials: list[dict[str, Any]], ns: str, *, events: bool = True, position: str = "pose",
-           upside_down: bool = False, second_wrench: bool = False, idle_s: float = 1.0) -> None:
+           upside_down: bool = False, second_wrench: bool = False, idle_s: float = 1.0,
+           drop_wrench: frozenset[int] = frozenset()) -> None:
     cf = w.add_connection(f"{ns}/ft_sensor/wrench", WRENCH, typestore=TS)
     if position == "pose":
         cp = w.add_connection(f"{ns}/tcp_pose", POSE, typestore=TS)
@@ -126,7 +128,8 @@ def _robot(w: Writer, trials: list[dict[str, Any]], ns: str, *, events: bool = T
             s = int(ts[k])
             if ce is not None and s == int(t[0]):
                 w.write(ce, start, string(json.dumps({"event": "start", **ev})))
-            w.write(cf, s, wrench(s, ftg[k], sign * fn[k]))
+            if s not in drop_wrench:
+                w.write(cf, s, wrench(s, ftg[k], sign * fn[k]))
             if c2 is not None:
                 w.write(c2, s, wrench(s, 0.0, 0.0))
             w.write(cp, s, pose(s, pt[k], pn[k]) if position == "pose" else joints(s, pt[k], pn[k]))

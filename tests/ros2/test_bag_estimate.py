@@ -125,3 +125,21 @@ def test_two_robots_in_one_bag(tmp_path, trials, truth):
     assert [(r["object"], r["session"]) for r in rows] == [("ceramic_mug", "right"), ("sponge", "bag-0")]
     _check(rows[1:], {("sponge", 0): truth[("sponge", 0)]})  # trial events: exactly the same samples
     _check(rows[:1], {("ceramic_mug", 0): truth[("ceramic_mug", 0)]}, rel=0.02)  # trials found (auto)
+
+
+def test_lost_force_messages_flag_the_trial_with_that_reason_only(tmp_path, trials):
+    """Five WrenchStamped lost mid-indentation: the indent row is invalid for the gap, and the
+    samples the decoder then withholds are not misread as a loss of contact."""
+    from tests.ros2 import bagmaker
+
+    one = [t for t in trials if t["object"] == trials[0]["object"] and t["repetition"] == 0]
+    ind = next(t for t in one if t["primitive"] == "indent")
+    mid = int(ind["t_ns"][len(ind["t_ns"]) // 2])
+    bag = bagmaker.write_bag(tmp_path / "holes", one,
+                             drop_wrench=frozenset(mid + 1_000_000 * k for k in range(5)))
+    out = tmp_path / "f.csv"
+    estimate([str(bag)], str(out), quiet=True)
+    (row,) = read_csv(out)
+    assert row["valid"] == "False"
+    assert row["reason"].startswith("indent: gap in the force stream: 1 step(s) > 1.5 ms, the largest 6.000 ms")
+    assert "no contact" not in row["reason"]
