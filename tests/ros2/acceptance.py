@@ -6,7 +6,9 @@ Writes three bags with rosbags' Writer from the simulator's signals (five object
 explorations): with trial events, without them, and with JointState position (mm) and an
 upside-down force sensor; runs ``streamosr estimate`` on each (the last with a profile) and
 prints the worst-row errors against the synthesised values and the auto trials' differences
-to the marked ones, as JSON.
+to the marked ones, as JSON. A fourth bag has the same layout but signals from the
+estimators' own contact laws (``testsignals``), estimated with the default dual filter and
+with the cascade.
 """
 
 from __future__ import annotations
@@ -24,8 +26,21 @@ PROPS = ("stiffness", "viscosity", "restitution", "friction")
 REL = ("stiffness", "viscosity")
 
 
+def _worst(rows: list[dict[str, str]], truth: dict) -> dict[str, float]:
+    return {k: max(abs(float(r[k]) / truth[(r["object"], int(r["repetition"]))][k] - 1) if k in REL
+                   else abs(float(r[k]) - truth[(r["object"], int(r["repetition"]))][k]) for r in rows)
+            for k in PROPS}
+
+
+def _estimate(bag: Path, csv_path: Path, root: Path, *extra: str) -> list[dict[str, str]]:
+    subprocess.run([sys.executable, "-m", "streamosr", "estimate", str(bag), "--out", str(csv_path), *extra],
+                   check=True, cwd=root, stdout=sys.stderr)
+    with open(csv_path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
 def main(out: Path) -> dict[str, Any]:
-    from tests.ros2.bagmaker import session, truth_rows, write_bag
+    from tests.ros2.bagmaker import model_session, session, truth_rows, write_bag
 
     root = Path(__file__).resolve().parents[2]
     shutil.rmtree(out, ignore_errors=True)
@@ -42,19 +57,21 @@ def main(out: Path) -> dict[str, Any]:
     for name, bag, extra in (("markers", "markers", []), ("auto", "nomarkers", []),
                              ("joints_upside_down", "joints", ["--profile", str(prof)])):
         csv_path = out / f"{name}.csv"
-        subprocess.run([sys.executable, "-m", "streamosr", "estimate", str(out / bag), "--out", str(csv_path), *extra],
-                       check=True, cwd=root)
-        with open(csv_path, newline="") as f:
-            rows[name] = list(csv.DictReader(f))
+        rows[name] = _estimate(out / bag, csv_path, root, *extra)
         res[name] = {"rows": len(rows[name]), "valid": sum(r["valid"] == "True" for r in rows[name])}
         if name != "auto":
-            err = {k: max(abs(float(r[k]) / truth[(r["object"], int(r["repetition"]))][k] - 1) if k in REL
-                          else abs(float(r[k]) - truth[(r["object"], int(r["repetition"]))][k]) for r in rows[name])
-                   for k in PROPS}
-            res[name]["worst_error"] = err
+            res[name]["worst_error"] = _worst(rows[name], truth)
     res["auto"]["max_diff_to_markers"] = {
         k: max((abs(float(a[k]) / float(m[k]) - 1) if k in REL else abs(float(a[k]) - float(m[k])))
                for a, m in zip(rows["auto"], rows["markers"])) for k in PROPS}
+    # the same bag layout from the estimators' own contact laws (their model-matched world)
+    ideal = model_session(OBJECTS, 2)
+    write_bag(out / "model", ideal)
+    itruth = truth_rows(ideal)
+    for name, extra in (("model_dual", ()), ("model_cascade", ("--set", "indent.method=cascade"))):
+        got = _estimate(out / "model", out / f"{name}.csv", root, *extra)
+        res[name] = {"rows": len(got), "valid": sum(r["valid"] == "True" for r in got),
+                     "worst_error": _worst(got, itruth)}
     return res
 
 

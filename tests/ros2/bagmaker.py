@@ -209,3 +209,37 @@ def tiny_bag(path: Path, *, events: bool = True) -> Path:
 def bag_messages(path: Path) -> list[Message]:
     """What rosbag-source delivers for the bag at ``path`` (batches of 300)."""
     return [m for c in RosbagSource(paths=[str(path)], batch=300).chunks() for m in c]
+
+
+#: per object: the contact laws' values of :mod:`~streamosr_haptics.operators.estimators.testsignals`
+#: (the estimators' own models: the world where their accuracy is the paper's)
+MODEL_VALUES = {
+    "sponge": {"stiffness": 300.0, "viscosity": 3.0, "restitution": 0.25, "friction": 0.9},
+    "ceramic_mug": {"stiffness": 2500.0, "viscosity": 8.0, "restitution": 0.7, "friction": 0.35},
+    "rubber_ball": {"stiffness": 900.0, "viscosity": 5.0, "restitution": 0.8, "friction": 0.75},
+    "wooden_block": {"stiffness": 1800.0, "viscosity": 12.0, "restitution": 0.5, "friction": 0.45},
+    "foam_block": {"stiffness": 150.0, "viscosity": 2.0, "restitution": 0.15, "friction": 0.6},
+}
+
+
+def model_session(objects: list[str], reps: int = 1, *, idle_s: float = 1.0, seed: int = 0) -> list[dict[str, Any]]:
+    """Like :func:`session`, but each trial follows the estimators' own contact laws
+    (Kelvin-Voigt indentation, Hunt-Crossley tap, Coulomb slide: ``testsignals``) with the
+    object's :data:`MODEL_VALUES`, so the rows must come back at those values."""
+    from streamosr_haptics.operators.estimators import testsignals
+
+    out = []
+    t = T0
+    rng = np.random.default_rng(seed)
+    for rep in range(reps):
+        for obj in objects:
+            v = MODEL_VALUES[obj]
+            for prim, kw in (("tap", {"restitution": v["restitution"]}),
+                             ("indent", {"stiffness": v["stiffness"], "viscosity": v["viscosity"]}),
+                             ("slide", {"friction": v["friction"]})):
+                t += int(idle_s * 1e9)
+                tr = testsignals.trial(prim, rng, t0_ns=t, **kw)
+                tr.update(object=obj, primitive=prim, repetition=rep, session="bag-0")
+                out.append(tr)
+                t = int(tr["t_ns"][-1])
+    return out

@@ -143,3 +143,26 @@ def test_lost_force_messages_flag_the_trial_with_that_reason_only(tmp_path, tria
     assert row["valid"] == "False"
     assert row["reason"].startswith("indent: gap in the force stream: 1 step(s) > 1.5 ms, the largest 6.000 ms")
     assert "no contact" not in row["reason"]
+
+
+def test_model_matched_bag_gives_back_the_values_it_was_made_with(tmp_path):
+    """A bag from the estimators' own contact laws (no file format adds error): the cascade is
+    within the ROS 2 issue's bounds (stiffness 1 %, viscosity 5 %, restitution 0.03, friction
+    0.02); the default dual filter's stiffness is biased low by 1-2 % on its own model
+    (docs/ROS2.md, "Acceptance on synthesised bags")."""
+    from tests.ros2 import bagmaker
+
+    trials = bagmaker.model_session(["sponge", "ceramic_mug"], 1)
+    truth = bagmaker.truth_rows(trials)
+    bag = bagmaker.write_bag(tmp_path / "model", trials)
+    for method, k_tol in (("cascade", 0.01), ("dual", 0.02)):
+        out = tmp_path / f"{method}.csv"
+        estimate([str(bag)], str(out), overrides=[f"indent.method={method}"], quiet=True)
+        rows = read_csv(out)
+        assert len(rows) == 2 and all(r["valid"] == "True" for r in rows)
+        for r in rows:
+            t = truth[(r["object"], int(r["repetition"]))]
+            assert abs(float(r["stiffness"]) / t["stiffness"] - 1) < k_tol, (method, r)
+            assert abs(float(r["viscosity"]) / t["viscosity"] - 1) < 0.05, (method, r)
+            assert abs(float(r["restitution"]) - t["restitution"]) < 0.03, (method, r)
+            assert abs(float(r["friction"]) - t["friction"]) < 0.02, (method, r)
