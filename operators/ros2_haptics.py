@@ -47,7 +47,7 @@ from typing import Any
 import numpy as np
 
 from streamosr.errors import ConfigError, DataError, UserError
-from streamosr.message import Message
+from streamosr.message import Message, StreamGap, StreamSilence
 from streamosr.operator import Emit, Operator, Param
 from streamosr_haptics.operators.ros2_profile import (
     JOINTS,
@@ -89,16 +89,21 @@ class Ros2Haptics(Operator):
     }
 
     def validate(self) -> None:
-        self._robots = parse_profile(self.profile)
-        names = [r.name for r in self._robots]
+        self._robot_index(parse_profile(self.profile))
+
+    def _robot_index(self, robots: list[RobotProfile]) -> int:
+        names = [r.name for r in robots]
         if self.robot:
             if self.robot not in names:
                 raise UserError(f"robot profile has no robot {self.robot!r} (robots: {', '.join(names)})")
-            self._index = names.index(self.robot)
-        elif len(self._robots) > 1:
+            return names.index(self.robot)
+        if len(robots) > 1:
             raise UserError("robot profile has several robots: set robot = NAME, one adapter per robot")
-        else:
-            self._index = 0
+        return 0
+
+    def setup(self) -> None:
+        self._robots = parse_profile(self.profile)
+        self._index = self._robot_index(self._robots)
         self._spec: RobotProfile = self._robots[self._index]
         self._reset()
         if self.topics:
@@ -115,6 +120,7 @@ class Ros2Haptics(Operator):
         self._safe = {"force": -_INF, "position": -_INF}
         self._watermarked = False
         self._finder: TrialFinder | None = None
+        self._markers: list[tuple[int, Message]] = []  # a live source's gap / silence markers, held until their stamp
 
     def _resolve(self, topics: dict[str, str]) -> None:
         specs = list(self._robots)
@@ -158,6 +164,18 @@ class Ros2Haptics(Operator):
             self._drain(m, emit)
 
     def _drain(self, m: Message, emit: Emit) -> None:
+        self._drain_samples(m, emit)
+        self._release_markers(emit)
+
+    def _release_markers(self, emit: Emit, final: bool = False) -> None:
+        """Pass a live source's StreamGap / StreamSilence on once the samples before it are out
+        (so the decoder flags the trial it hit), with their log time."""
+        lt = self._merger._lt
+        while self._markers and (final or self._markers[0][0] <= lt):
+            _, mk = self._markers.pop(0)
+            emit(Message(mk.topic, max(lt, 0), mk.payload))  # on the stamp clock of the records around it
+
+    def _drain_samples(self, m: Message, emit: Emit) -> None:
         w = getattr(m.payload, "watermark", None)
         if w is None or w < 0:
             self._merger.drain(self._out(emit))
@@ -183,6 +201,10 @@ class Ros2Haptics(Operator):
 
     def _one(self, m: Message) -> None:
         b = m.payload
+        if isinstance(b, (StreamGap, StreamSilence)):
+            # its place on the stamp clock: after the newest sample received before it
+            self._markers.append((max(self._merger.last.values()), m))
+            return
         roles = self._roles.get(m.topic)
         if roles is None or not hasattr(b, "columns"):
             t = getattr(b, "msgtype", type(b).__name__)
@@ -261,6 +283,7 @@ class Ros2Haptics(Operator):
         self._merger.drain(self._out(emit), final=True)
         if self._finder is not None:
             self._finder.flush(emit)
+        self._release_markers(emit, final=True)
 
     # -- state and reporting -------------------------------------------------------------------
     def snapshot(self) -> dict[str, Any]:

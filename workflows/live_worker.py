@@ -171,6 +171,10 @@ class Worker:
         root: str = KEY_ROOT,
         train_features: str | None = None,
         exit_grace_s: float = 1.0,
+        foxglove: tuple[str, int] | None = None,
+        rmw_zenoh: bool = False,
+        domain: int = 0,
+        profile: dict[str, Any] | None = None,
     ):
         self.spec = spec
         self.robots = [check_robot_expr(r) for r in (robots or ["*"])]
@@ -188,6 +192,11 @@ class Worker:
         self.worker_id = worker_id or f"{host}-{os.getpid()}-{secrets.token_hex(2)}"
         self.root = root
         self.exit_grace_s = exit_grace_s
+        self.foxglove = foxglove  # (host, port) of the live view; the bound port once open_view() ran
+        self._view: Any = None
+        self.rmw_zenoh = rmw_zenoh  # ROS 2 robots on rmw_zenoh (docs/ROS2.md) instead of streamosr's layout
+        self.domain = domain
+        self.profile = dict(profile or {})
         self._model: Any = None  # npz bytes of the fitted recogniser steps; False: fit per robot
         self._model_error = ""
         self.train_features = train_features
@@ -218,6 +227,14 @@ class Worker:
                             f"found {len(sources)}")
         src = sources[0]
         src.settings.update(robots=[robot], hub=self.hub_name, pipeline_id=self.worker_id, root=self.root)
+        recorded = src.name
+        if self.rmw_zenoh:  # rmw-zenoh-source -> ros2-haptics -> decode; the recording is the adapter's output
+            from streamosr_haptics.workflows.ros2_input import wire_rmw
+
+            hub = self._hub
+            topics = hub.topics(robot) if hub is not None and hasattr(hub, "topics") else {}
+            recorded = wire_rmw(p, self.profile, robot, topics)
+            src.settings["domain"] = self.domain
         for s in p.steps.values():
             if s.operator == "zenoh-sink":
                 s.settings.update(robot=robot, hub=self.hub_name, root=self.root)
@@ -225,11 +242,15 @@ class Worker:
             self.recogniser = False  # no model: the recogniser cannot decide live; estimators only
         if self.record:
             rec = live_recorder(robot_path(self.record, robot, run), robot)
-            p.add("record", "mcap-sink", inputs=[src.name], **rec.get_params())
+            p.add("record", "mcap-sink", inputs=[recorded], **rec.get_params())
         if self.out:
             producers = result_steps(p, src.name)
             res = results_recorder(robot_path(self.out, robot, run), robot)
             p.add("results", "mcap-sink", inputs=producers, **res.get_params())
+        if self.foxglove:
+            from streamosr_haptics.workflows.live_view import add_view
+
+            add_view(p, robot, self.foxglove, result_steps(p, src.name), src.name)
         if robot == "check-robot":
             # the hub does not exist yet: only validate the spec
             for s in p.steps.values():
@@ -375,7 +396,9 @@ class Worker:
                         try:
                             pipe = pipes[robot] = _Pipe(self, rr)
                         except Exception as exc:
-                            rr.errors.append(f"cannot start the pipeline: {type(exc).__name__}: {exc}")
+                            why = f"cannot start the pipeline: {type(exc).__name__}: {exc}"
+                            if why not in rr.errors:  # said once, not at every message of the robot
+                                rr.errors.append(why)
                             continue
                     pipe.feed(items)
                 now = time.monotonic()
@@ -404,8 +427,18 @@ class Worker:
                 pipe.finish("signal")
             hub.release(None)
 
+    def open_view(self) -> str | None:
+        """Start the ``--foxglove`` server now (:meth:`run` does, first, otherwise); its ws:// URL."""
+        if self.foxglove and self._view is None:
+            from streamosr_haptics.workflows.live_view import open_view
+
+            self._view = open_view(self.foxglove)
+            self.foxglove = (self.foxglove[0], self._view.port)  # the bound port (asked 0: any free one)
+        return self._view.url if self._view is not None else None
+
     def run(self, ready: threading.Event | None = None) -> dict[str, Any]:
         """Serve until stopped (or done, with ``exit_when_done``); returns a summary."""
+        self.open_view()  # first: a port in use stops the worker before anything opens
         kw = dict(self.session_kw)
         self._session = open_session(kw.pop("config_file", None), **kw)
         t0 = time.monotonic()
@@ -413,7 +446,14 @@ class Worker:
         dispatcher: threading.Thread | None = None
         self._dispatch_done = threading.Event()
         try:
-            self._hub = ZenohHub(self._session, self.robots, root=self.root)
+            if self.rmw_zenoh:
+                from streamosr.io.rmw_zenoh_hub import RmwZenohHub
+                from streamosr_haptics.workflows.ros2_input import rmw_route
+
+                self._hub = RmwZenohHub(self._session, self.robots, domain=self.domain,
+                                        route=rmw_route(self.profile), root=self.root)
+            else:
+                self._hub = ZenohHub(self._session, self.robots, root=self.root)
             self._hub.register(self.hub_name)
             from streamosr_haptics.workflows.label import LiveLabels
 
@@ -463,6 +503,9 @@ class Worker:
                 self._hub.close()
             self._session.close()
             self._session = None
+            if self._view is not None:
+                self._view.release()
+                self._view = None
         return self.summary(time.monotonic() - t0)
 
     def summary(self, wall_s: float) -> dict[str, Any]:
@@ -483,4 +526,8 @@ class Worker:
                 "hints": sorted({h for r in res for v in r.get("steps", {}).values()
                                  for h in v.get("operator_stats", {}).get("hints", [])}),
             }
-        return {"worker": self.worker_id, "robots_expr": self.robots, "wall_s": wall_s, "robots": robots}
+        out = {"worker": self.worker_id, "robots_expr": self.robots, "wall_s": wall_s, "robots": robots,
+               **({"foxglove": f"{self.foxglove[0]}:{self.foxglove[1]}"} if self.foxglove else {})}
+        if self.rmw_zenoh and self._hub is not None and hasattr(self._hub, "discovery"):
+            out["rmw_zenoh"] = self._hub.discovery()  # robots appeared / gone, topics not used
+        return out

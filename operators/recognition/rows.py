@@ -17,20 +17,22 @@ import numpy as np
 
 from streamosr.errors import DataError
 from streamosr.message import Message
-from streamosr.operator import Operator, Param
+from streamosr.operator import Operator
 from streamosr_haptics.operators.messages import TOPIC, Decision, FeatureRow
 from streamosr_haptics.operators.recognition.features_io import FeatureTable, read_features
+from streamosr_haptics.operators.recognition.gate import CLASSIFIER_PARAMS
 from streamosr_haptics.operators.recognition.promotion import (
     LABEL_TOPIC,
     PROMOTED_TOPIC,
     LabelCommand,
 )
+from streamosr_haptics.operators.recognition.scaling import LOG_COLUMNS as SCALER_LOG_COLUMNS
 from streamosr_haptics.operators.recognition.scaling import FeatureScaler
 from streamosr_haptics.operators.recognition.splits import prepare_table
 
 __all__ = [
     "CURVE_KEYS", "LOG_COLUMNS", "PROMOTION_PRIOR", "RT", "STEP_NS", "RecognitionRow",
-    "TrainedStep", "below_one", "decision", "label_command", "live_row", "load_training",
+    "TrainedStep", "decision", "label_command", "live_row", "load_training",
     "novel_label", "row_from_state", "row_to_state", "with_reason",
 ]
 
@@ -102,12 +104,9 @@ class RecognitionRow:
                    float("nan") if s["score"] is None else float(s["score"]))
 
 
-LOG_COLUMNS = Param(list, ["stiffness", "viscosity"], items=str,
-                     doc="properties log-transformed before standardising")
-
-
-PROMOTION_PRIOR = Param(float, 10.0, interval=(0.0, None),
-                         doc="pseudo-samples of the widest known spread in a promoted class's variance")
+#: the settings of the recogniser's parts are their classes' tables (defaults written once)
+LOG_COLUMNS = SCALER_LOG_COLUMNS
+PROMOTION_PRIOR = CLASSIFIER_PARAMS["promotion_prior"]
 
 
 def load_training(path: str, step: str, log_columns: tuple[str, ...]) -> FeatureTable:
@@ -203,10 +202,6 @@ class TrainedStep(Operator):
         self._Z = [np.asarray(z, float) for z in s["Z"]]
         self._y = [str(v) for v in s["y"]]
         self._fitted = bool(s["fitted"])
-
-
-def below_one(v: float) -> str | None:
-    return "a number in (0, 1)" if v >= 1.0 else None
 
 
 def live_row(msg: Message, n: int) -> RecognitionRow:

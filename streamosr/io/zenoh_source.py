@@ -29,7 +29,6 @@ from streamosr.operator import Param, Source
 __all__ = ["ZenohSource"]
 
 
-
 _ENC_NAMES = {"application/cdr": ("cdr", "ros2msg"), "application/json": ("json", "jsonschema")}
 
 
@@ -84,16 +83,18 @@ class ZenohSource(Source):
     }
 
     def validate(self) -> None:
-        if self.direct:
-            self.live = False  # type: ignore[misc]  # the runner pulls chunks() itself
-        self._exprs = [check_robot_expr(r) for r in self.robots]
-        if not self._exprs:
+        if not [check_robot_expr(r) for r in self.robots]:
             raise ConfigError("robots", "at least one robot-id key expression", self.robots)
-        self._single = self._exprs[0] if len(self._exprs) == 1 and _ROBOT_RE.match(self._exprs[0]) else None
         try:
             self.topic_format.format(robot="r", kind="k")
         except (KeyError, IndexError, ValueError):
             raise ConfigError("topic_format", "a format using only {robot} and {kind}", self.topic_format) from None
+
+    def setup(self) -> None:
+        if self.direct:
+            self.live = False  # type: ignore[misc]  # the runner pulls chunks() itself
+        self._exprs = [check_robot_expr(r) for r in self.robots]
+        self._single = self._exprs[0] if len(self._exprs) == 1 and _ROBOT_RE.match(self._exprs[0]) else None
         self._kinds = frozenset(self.kinds) if self.kinds else None
         self._stop = threading.Event()
         self._hub: ZenohHub | None = None
@@ -296,15 +297,15 @@ class ZenohSource(Source):
             except queue.Empty:
                 item = None
             if item is not None:
-                self._convert(item, out)
+                items = [item]
                 if self.coalesce_ms and q.empty():
                     time.sleep(self.coalesce_ms / 1000)
-                while len(out) < size:
+                while len(items) < size:
                     try:
-                        item = q.get_nowait()
+                        items.append(q.get_nowait())
                     except queue.Empty:
                         break
-                    self._convert(item, out)
+                out = self.convert(items)
             now = time.monotonic()
             done = False
             if now >= next_timer:

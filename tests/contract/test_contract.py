@@ -45,6 +45,42 @@ def test_contract(name, tmp_path):
     check_operator(cls, tmp_path=_folder(tmp_path, name))
 
 
+#: the sources' own tests feed them; here only that validate() builds nothing
+SOURCE_SETTINGS = {"mcap-source": {"paths": [str(ROOT / "recordings" / "sample.mcap")]},
+                   "rosbag-source": {"paths": ["no-such-bag"]}, "zenoh-source": {}, "rmw-zenoh-source": {}}
+
+
+def test_sources_validate_builds_nothing():
+    from streamosr.testing import _check_validate
+
+    sources = [n for n in NAMES if issubclass(resolve(n), Source)]
+    assert sorted(SOURCE_SETTINGS) == sources
+    for name in sources:
+        _check_validate(resolve(name).build("source", SOURCE_SETTINGS[name]), name)
+
+
+def test_validate_that_builds_state_breaks_the_contract(tmp_path):
+    from streamosr.message import Message
+    from streamosr.operator import Operator
+    from streamosr.testing import Case
+
+    class Counting(Operator):
+        name = "example-counting"
+
+        def validate(self) -> None:
+            self._seen = []  # runtime state: belongs in setup()
+
+        def process(self, msg, emit):
+            self._seen.append(msg.payload)
+            emit(msg)
+
+    case = Case({}, [Message("/x", i, i) for i in range(3)], stateful=False)
+    with pytest.raises(AssertionError, match=r"example-counting: validate\(\) changed _seen"):
+        check_operator(Counting, case, tmp_path)
+    Counting.setup, Counting.validate = Counting.validate, Operator.validate
+    check_operator(Counting, case, tmp_path)
+
+
 def test_a_plugin_outside_the_repository_runs_the_same_suite(tmp_path):
     spec = importlib.util.spec_from_file_location("example_plugin", PLUGIN / "example_plugin.py")
     mod = importlib.util.module_from_spec(spec)

@@ -77,12 +77,13 @@ def session(objects: list[str], reps: int = 1, *, idle_s: float = 1.0, seed: int
 
 def write_bag(path: str | Path, trials: list[dict[str, Any]], *, events: bool = True,
               position: str = "pose", upside_down: bool = False, second_wrench: bool = False,
-              idle_s: float = 1.0) -> Path:
-    """Write ``trials`` (from :func:`session`) as a rosbag2 MCAP bag; returns its folder."""
+              idle_s: float = 1.0, drop_wrench: frozenset[int] = frozenset()) -> Path:
+    """Write ``trials`` (from :func:`session`) as a rosbag2 MCAP bag; returns its folder.
+    ``drop_wrench``: stamps whose WrenchStamped is left out (messages lost)."""
     path = Path(path)
     with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
         _robot(w, trials, "", events=events, position=position, upside_down=upside_down,
-               second_wrench=second_wrench, idle_s=idle_s)
+               second_wrench=second_wrench, idle_s=idle_s, drop_wrench=drop_wrench)
     return path
 
 
@@ -96,7 +97,8 @@ def write_robots_bag(path: str | Path, robots: dict[str, tuple[list[dict[str, An
 
 
 def _robot(w: Writer, trials: list[dict[str, Any]], ns: str, *, events: bool = True, position: str = "pose",
-           upside_down: bool = False, second_wrench: bool = False, idle_s: float = 1.0) -> None:
+           upside_down: bool = False, second_wrench: bool = False, idle_s: float = 1.0,
+           drop_wrench: frozenset[int] = frozenset()) -> None:
     cf = w.add_connection(f"{ns}/ft_sensor/wrench", WRENCH, typestore=TS)
     if position == "pose":
         cp = w.add_connection(f"{ns}/tcp_pose", POSE, typestore=TS)
@@ -126,7 +128,8 @@ def _robot(w: Writer, trials: list[dict[str, Any]], ns: str, *, events: bool = T
             s = int(ts[k])
             if ce is not None and s == int(t[0]):
                 w.write(ce, start, string(json.dumps({"event": "start", **ev})))
-            w.write(cf, s, wrench(s, ftg[k], sign * fn[k]))
+            if s not in drop_wrench:
+                w.write(cf, s, wrench(s, ftg[k], sign * fn[k]))
             if c2 is not None:
                 w.write(c2, s, wrench(s, 0.0, 0.0))
             w.write(cp, s, pose(s, pt[k], pn[k]) if position == "pose" else joints(s, pt[k], pn[k]))
@@ -206,3 +209,37 @@ def tiny_bag(path: Path, *, events: bool = True) -> Path:
 def bag_messages(path: Path) -> list[Message]:
     """What rosbag-source delivers for the bag at ``path`` (batches of 300)."""
     return [m for c in RosbagSource(paths=[str(path)], batch=300).chunks() for m in c]
+
+
+#: per object: the contact laws' values of :mod:`~streamosr_haptics.operators.estimators.testsignals`
+#: (the estimators' own models: the world where their accuracy is the paper's)
+MODEL_VALUES = {
+    "sponge": {"stiffness": 300.0, "viscosity": 3.0, "restitution": 0.25, "friction": 0.9},
+    "ceramic_mug": {"stiffness": 2500.0, "viscosity": 8.0, "restitution": 0.7, "friction": 0.35},
+    "rubber_ball": {"stiffness": 900.0, "viscosity": 5.0, "restitution": 0.8, "friction": 0.75},
+    "wooden_block": {"stiffness": 1800.0, "viscosity": 12.0, "restitution": 0.5, "friction": 0.45},
+    "foam_block": {"stiffness": 150.0, "viscosity": 2.0, "restitution": 0.15, "friction": 0.6},
+}
+
+
+def model_session(objects: list[str], reps: int = 1, *, idle_s: float = 1.0, seed: int = 0) -> list[dict[str, Any]]:
+    """Like :func:`session`, but each trial follows the estimators' own contact laws
+    (Kelvin-Voigt indentation, Hunt-Crossley tap, Coulomb slide: ``testsignals``) with the
+    object's :data:`MODEL_VALUES`, so the rows must come back at those values."""
+    from streamosr_haptics.operators.estimators import testsignals
+
+    out = []
+    t = T0
+    rng = np.random.default_rng(seed)
+    for rep in range(reps):
+        for obj in objects:
+            v = MODEL_VALUES[obj]
+            for prim, kw in (("tap", {"restitution": v["restitution"]}),
+                             ("indent", {"stiffness": v["stiffness"], "viscosity": v["viscosity"]}),
+                             ("slide", {"friction": v["friction"]})):
+                t += int(idle_s * 1e9)
+                tr = testsignals.trial(prim, rng, t0_ns=t, **kw)
+                tr.update(object=obj, primitive=prim, repetition=rep, session="bag-0")
+                out.append(tr)
+                t = int(tr["t_ns"][-1])
+    return out
