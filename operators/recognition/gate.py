@@ -45,7 +45,6 @@ added later by sums (:meth:`GaussianClasses.add_samples`, :meth:`NoveltyGate.pro
 >>> NaiveBayesClassifier().fit(X, y).predict(np.array([[6.0, 6, 6, 6]])).tolist()
 ['b']
 """
-
 from __future__ import annotations
 
 import math
@@ -54,21 +53,24 @@ import zlib
 from typing import Any
 
 import numpy as np
-from scipy.special import logsumexp
 from sklearn.model_selection import StratifiedKFold
-from sklearn.naive_bayes import GaussianNB
 
 from streamosr.params import Configurable, Param
 from streamosr_haptics.operators.baselines._checks import check_fitted
+from streamosr_haptics.operators.recognition.bayes import (
+    CLASSIFIER_PARAMS,
+    PROMOTION_PRIOR,
+    VAR_SMOOTHING,
+    GaussianClasses,
+    NaiveBayesClassifier,
+    check_samples,
+    check_xy,
+)
 from streamosr_haptics.operators.recognition.conformal import conformal_threshold
 
 __all__ = ["CLASSIFIER_PARAMS", "GATE_PARAMS", "GaussianClasses", "NaiveBayesClassifier",
            "NoveltyGate", "check_samples"]
 
-
-_VAR_SMOOTHING = Param(float, 1e-9, interval=(0.0, None), doc="GaussianNB var_smoothing")
-_PROMOTION_PRIOR = Param(float, 10.0, interval=(0.0, None),
-                         doc="pseudo-samples of the widest known spread in a promoted class's variance")
 
 #: the novelty gate's settings (:class:`NoveltyGate`)
 GATE_PARAMS: dict[str, Param] = {
@@ -89,195 +91,10 @@ GATE_PARAMS: dict[str, Param] = {
     "calibration_fraction": Param(float, 0.25, interval=(0.0, 1.0), open_low=True,
                                   open_high=True, doc="share of each class held out (split)"),
     "cv_folds": Param(int, 5, interval=(2, None), doc="folds of the calibration"),
-    "var_smoothing": _VAR_SMOOTHING,
-    "promotion_prior": _PROMOTION_PRIOR,
+    "var_smoothing": VAR_SMOOTHING,
+    "promotion_prior": PROMOTION_PRIOR,
     "seed": Param(int, 0, interval=(0, None), doc="seed of the calibration folds"),
 }
-
-#: the known-object classifier's settings (:class:`NaiveBayesClassifier`)
-CLASSIFIER_PARAMS: dict[str, Param] = {"var_smoothing": _VAR_SMOOTHING,
-                                       "promotion_prior": _PROMOTION_PRIOR}
-
-
-class GaussianClasses(Configurable):
-    """Per-class diagonal Gaussians fitted by scikit-learn's GaussianNB, evaluated in numpy.
-
-    Holds ``classes_``, ``theta_`` (means), ``var_`` (variances incl. smoothing) and
-    ``log_prior_``; :meth:`class_log_likelihood` is ln p(x | y) for every class.
-    """
-
-    params = {"var_smoothing": _VAR_SMOOTHING}
-
-    def setup(self) -> None:
-        self.theta_: np.ndarray | None = None
-
-    def fit(self, X: np.ndarray, y: np.ndarray) -> GaussianClasses:
-        X, y = _check_xy(X, y)
-        nb = GaussianNB(var_smoothing=self.var_smoothing).fit(X, y)
-        self.classes_ = np.asarray(nb.classes_).astype(str)
-        self.theta_ = np.asarray(nb.theta_, float)
-        self.var_ = np.asarray(nb.var_, float)
-        self.class_count_ = np.asarray(nb.class_count_, float)
-        self.epsilon_ = float(nb.epsilon_)
-        self.log_prior_ = np.log(np.asarray(nb.class_prior_, float))
-        return self
-
-    def add_samples(self, X: np.ndarray, name: str, *, prior_count: float = 0.0) -> GaussianClasses:
-        """Add samples of class ``name`` (new or known) by updating the class sums, no refit.
-
-        A class is its count n, mean and variance (sums of x and x^2): a new class gets
-        the samples' mean and ddof=0 variance; a known class merges them (Chan et al.'s
-        pooled update, as GaussianNB.partial_fit). The smoothing ``epsilon_`` of the
-        first fit is kept (as partial_fit does) and priors become counts / total.
-        A new class is inserted in sorted order, where a refit would put it.
-
-        ``prior_count`` k0 > 0 shrinks a *new* class's variance towards the widest
-        variance of the other classes (per feature), v = (m v_samples + k0 v_widest) /
-        (m + k0): the posterior variance with k0 pseudo-samples of the widest known
-        object's spread. A class promoted from a handful of samples otherwise gets a
-        variance far too small (5 samples: ddof=0 variance 0.8x the true one on
-        average; and a cluster's members were chosen for being close to each other),
-        and the gate rejects the object's next samples (``docs/RECOGNISER.md``,
-        "Promotion", for the measured effect of the prior).
-
-        >>> g = GaussianClasses().fit(np.array([[0.0], [2.0], [10.0], [12.0]]), np.array(list("aabb")))
-        >>> g = g.add_samples(np.array([[20.0], [24.0]]), "c")
-        >>> g.classes_.tolist(), g.theta_[:, 0].tolist(), g.class_count_.tolist()
-        (['a', 'b', 'c'], [1.0, 11.0, 22.0], [2.0, 2.0, 2.0])
-        """
-        check_fitted(self, "theta_")
-        if self.class_count_ is None:
-            raise ValueError("add_samples: this model was saved without class counts (a state from "
-                             "before promotion existed); refit it to promote")
-        X = check_samples(X, self.theta_.shape[1], "add_samples")
-        m = float(len(X))
-        mu, var = X.mean(axis=0), X.var(axis=0)
-        hit = np.flatnonzero(self.classes_ == name)
-        if len(hit):
-            k = int(hit[0])
-            n = self.class_count_[k]
-            old_mu, old_var = self.theta_[k], self.var_[k] - self.epsilon_
-            tot = n + m
-            ssd = n * old_var + m * var + (n * m / tot) * (old_mu - mu) ** 2
-            self.theta_[k] = (n * old_mu + m * mu) / tot
-            self.var_[k] = ssd / tot + self.epsilon_
-            self.class_count_[k] = tot
-        else:
-            if prior_count > 0 and len(self.classes_):
-                widest = (self.var_ - self.epsilon_).max(axis=0)
-                var = (m * var + prior_count * widest) / (m + prior_count)
-            k = int(np.searchsorted(self.classes_, name))
-            self.classes_ = np.array([*self.classes_[:k].tolist(), name, *self.classes_[k:].tolist()])
-            self.theta_ = np.insert(self.theta_, k, mu, axis=0)
-            self.var_ = np.insert(self.var_, k, var + self.epsilon_, axis=0)
-            self.class_count_ = np.insert(self.class_count_, k, m)
-        self.log_prior_ = np.log(self.class_count_ / self.class_count_.sum())
-        return self
-
-    def class_log_likelihood(self, X: np.ndarray) -> np.ndarray:
-        """ln p(x | y), shape (n, classes): the same terms GaussianNB uses."""
-        check_fitted(self, "theta_")
-        X = np.atleast_2d(np.asarray(X, float))
-        norm = -0.5 * np.sum(np.log(2.0 * np.pi * self.var_), axis=1)
-        d2 = ((X[:, None, :] - self.theta_[None]) ** 2 / self.var_[None]).sum(axis=2)
-        return norm[None] - 0.5 * d2
-
-    def joint_log_likelihood(self, X: np.ndarray) -> np.ndarray:
-        """ln p(y) + ln p(x | y) (equals ``GaussianNB.predict_joint_log_proba``)."""
-        return self.class_log_likelihood(X) + self.log_prior_[None]
-
-    def snapshot(self) -> dict[str, Any]:
-        return {"var_smoothing": self.var_smoothing, "classes": self.classes_.tolist(),
-                "theta": self.theta_, "var": self.var_, "log_prior": self.log_prior_,
-                "class_count": self.class_count_, "epsilon": self.epsilon_}
-
-    @classmethod
-    def from_snapshot(cls, s: dict[str, Any]) -> GaussianClasses:
-        g = cls(var_smoothing=s["var_smoothing"])
-        g.classes_ = np.array(s["classes"], dtype=str)
-        g.theta_ = np.asarray(s["theta"], float)
-        g.var_ = np.asarray(s["var"], float)
-        g.log_prior_ = np.asarray(s["log_prior"], float)
-        # states written before promotion existed have no counts: they cannot take new samples
-        g.class_count_ = np.asarray(s["class_count"], float) if "class_count" in s else None
-        g.epsilon_ = float(s.get("epsilon", 0.0))
-        return g
-
-
-def check_samples(X: np.ndarray, d: int, what: str) -> np.ndarray:
-    """``X`` as a finite (m >= 1, d) float array, else ``ValueError`` naming ``what``."""
-    X = np.atleast_2d(np.asarray(X, float))
-    if len(X) == 0 or X.shape[1] != d or not np.isfinite(X).all():
-        raise ValueError(f"{what}: expected finite samples of shape (m >= 1, {d}); got {X.shape}")
-    return X
-
-
-def _check_xy(X: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    X = np.asarray(X, float)
-    y = np.asarray(y)
-    if X.ndim != 2 or len(X) != len(y):
-        raise ValueError(f"expected X of shape (n, d) and y of length n; got {X.shape} and {y.shape}")
-    if len(X) == 0:
-        raise ValueError("no training samples")
-    if not np.isfinite(X).all():
-        raise ValueError("training samples must be finite")
-    return X, y
-
-
-class NaiveBayesClassifier(Configurable):
-    """Known-object classifier: maximum posterior argmax_y p(y | x) of a Gaussian NB.
-
-    Parameters
-    ----------
-    var_smoothing : float
-        As in scikit-learn's GaussianNB (fraction of the largest feature variance
-        added to every variance).
-    promotion_prior : float
-        As :class:`NoveltyGate`'s (for :meth:`promote`).
-    """
-
-    params = CLASSIFIER_PARAMS
-
-    def setup(self) -> None:
-        self.model_: GaussianClasses | None = None
-
-    def fit(self, X: np.ndarray, y: np.ndarray) -> NaiveBayesClassifier:
-        self.model_ = GaussianClasses(var_smoothing=self.var_smoothing).fit(X, y)
-        self.classes_ = self.model_.classes_
-        return self
-
-    def predict_proba(self, X: np.ndarray) -> np.ndarray:
-        """p(y | x) for every known class (columns in ``classes_`` order)."""
-        check_fitted(self, "model_")
-        jll = self.model_.joint_log_likelihood(X)
-        return np.exp(jll - logsumexp(jll, axis=1, keepdims=True))
-
-    def predict(self, X: np.ndarray) -> np.ndarray:
-        """The most probable known class of each row."""
-        check_fitted(self, "model_")
-        return self.classes_[np.argmax(self.model_.joint_log_likelihood(X), axis=1)]
-
-    def predict_one(self, x: np.ndarray) -> str:
-        return str(self.predict(np.asarray(x, float)[None])[0])
-
-    def promote(self, X: np.ndarray, name: str) -> NaiveBayesClassifier:
-        """Add samples of class ``name`` (new or known) by sums (:meth:`GaussianClasses.add_samples`,
-        a new class's variance shrunk with ``promotion_prior`` pseudo-samples)."""
-        check_fitted(self, "model_")
-        self.model_.add_samples(X, str(name), prior_count=self.promotion_prior)
-        self.classes_ = self.model_.classes_
-        return self
-
-    def snapshot(self) -> dict[str, Any]:
-        check_fitted(self, "model_")
-        return {**self.get_params(), "model": self.model_.snapshot()}
-
-    @classmethod
-    def from_snapshot(cls, s: dict[str, Any]) -> NaiveBayesClassifier:
-        c = cls(**{k: s[k] for k in cls.params if k in s})  # older states: defaults
-        c.model_ = GaussianClasses.from_snapshot(s["model"])
-        c.classes_ = c.model_.classes_
-        return c
 
 
 class NoveltyGate(Configurable):
@@ -334,7 +151,7 @@ class NoveltyGate(Configurable):
 
     # -- fitting and calibration -------------------------------------------------------
     def fit(self, X: np.ndarray, y: np.ndarray) -> NoveltyGate:
-        X, y = _check_xy(X, y)
+        X, y = check_xy(X, y)
         self.train_X_, self.train_y_ = X.copy(), np.asarray(y).astype(str)
         self.promoted_: list[str] = []  # classes added by promote(), in order
         _, counts = np.unique(self.train_y_, return_counts=True)
