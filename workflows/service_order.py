@@ -1,0 +1,185 @@
+"""The recogniser service's input order: every robot's feature rows in one deterministic sequence.
+
+A row's key is ``(log time, robot, session, object, repetition)``: the log time is the
+exploration's end (the log time of the trial end that completed it, the stamp the worker puts
+in the attachment), then the robot id and the row's own identity break ties. Rows are decided
+in key order. Live, a row is held until no row with a smaller key can still come:
+
+- every robot whose pipeline is alive (its ``pipeline/<worker>`` liveliness token) has shown
+  progress past the row's log time (its *watermark*: the largest log time of anything the
+  service received from it: feature rows and the ``progress`` topics, trial ends by default),
+  strictly (``mark > t``), the row's own robot included;
+- a robot whose pipeline is gone does not hold anything back (its last rows came before its
+  token went);
+- a robot alive but without progress for ``idle_s`` (wall clock) stops holding rows back
+  (counted in ``idle_releases``); a row of it that then arrives behind the released ones is
+  *late*: counted, decided at once, and the only way live and replay can differ.
+
+A replay of the same rows (:meth:`RowOrder.release` with ``final=True``) therefore releases
+them in the same order as live, late rows apart. Duplicates (a key already released or
+pending: a republished row) are dropped and counted.
+
+>>> o = RowOrder()
+>>> o.set_alive("arm-1", True); o.set_alive("arm-2", True)
+>>> o.add("arm-2", 50, {"session": "s2", "object": "cup", "repetition": 0})
+'pending'
+>>> o.release()         # arm-1 has shown nothing yet: it may still send an earlier row
+[]
+>>> o.mark("arm-1", 60); o.mark("arm-2", 55)
+>>> [(e.robot, e.log_time) for e in o.release()]
+[('arm-2', 50)]
+>>> o.add("arm-1", 40, {"session": "s1", "object": "cup", "repetition": 0})
+'late'
+"""
+
+from __future__ import annotations
+
+import heapq
+from dataclasses import dataclass, field
+from typing import Any
+
+__all__ = ["OrderedRow", "RowOrder", "row_key"]
+
+Key = tuple[int, str, str, str, int]
+
+
+def row_key(robot: str, log_time: int, row: dict[str, Any]) -> Key:
+    """The sort key of one robot's feature row (its JSON)."""
+    return (int(log_time), robot, str(row.get("session", "")), str(row.get("object", "")),
+            int(row.get("repetition", 0) or 0))
+
+
+@dataclass(order=True)
+class OrderedRow:
+    """One feature row waiting for its turn: its key, robot, log time and JSON."""
+
+    key: Key
+    robot: str = field(compare=False)
+    log_time: int = field(compare=False)
+    row: dict[str, Any] = field(compare=False)
+
+    def to_state(self) -> dict[str, Any]:
+        return {"key": list(self.key), "robot": self.robot, "log_time": self.log_time, "row": self.row}
+
+    @classmethod
+    def from_state(cls, s: dict[str, Any]) -> OrderedRow:
+        k = s["key"]
+        return cls((int(k[0]), str(k[1]), str(k[2]), str(k[3]), int(k[4])), s["robot"], int(s["log_time"]),
+                   dict(s["row"]))
+
+
+class RowOrder:
+    """Hold feature rows until their turn (see the module documentation for the rule)."""
+
+    def __init__(self, idle_s: float = 0.0):
+        if idle_s < 0:
+            raise ValueError(f"idle_s must be >= 0; got {idle_s}")
+        self.idle_s = idle_s
+        self._pending: list[OrderedRow] = []
+        self._pending_keys: set[Key] = set()
+        self._released: set[Key] = set()
+        self.last: Key | None = None
+        self.marks: dict[str, int] = {}
+        self._advanced_at: dict[str, float] = {}
+        self._alive: dict[str, int] = {}
+        self.counts = {"rows": 0, "released": 0, "duplicates": 0, "late": 0, "idle_releases": 0}
+
+    # -- what arrives -----------------------------------------------------------------
+    def mark(self, robot: str, log_time: int, now: float = 0.0) -> None:
+        """``robot`` has progressed to ``log_time`` (anything it published; not a row itself)."""
+        if log_time > self.marks.get(robot, -1):
+            self.marks[robot] = int(log_time)
+            self._advanced_at[robot] = now
+
+    def set_alive(self, robot: str, alive: bool) -> None:
+        """A pipeline serving ``robot`` appeared (``True``) or went away (``False``)."""
+        n = self._alive.get(robot, 0) + (1 if alive else -1)
+        self._alive[robot] = max(n, 0)
+
+    def alive(self) -> list[str]:
+        return sorted(r for r, n in self._alive.items() if n > 0)
+
+    def add(self, robot: str, log_time: int, row: dict[str, Any], now: float = 0.0) -> str:
+        """Take one row; returns ``"pending"``, ``"duplicate"`` (dropped) or ``"late"`` (its turn
+        has passed: the caller decides it at once, see :meth:`take_late`)."""
+        key = row_key(robot, log_time, row)
+        self.counts["rows"] += 1
+        self.mark(robot, log_time, now)
+        if key in self._released or key in self._pending_keys:
+            self.counts["duplicates"] += 1
+            return "duplicate"
+        if self.last is not None and key < self.last:
+            self.counts["late"] += 1
+            self._released.add(key)
+            return "late"
+        heapq.heappush(self._pending, OrderedRow(key, robot, int(log_time), row))
+        self._pending_keys.add(key)
+        return "pending"
+
+    # -- what leaves -----------------------------------------------------------------
+    def _blocked(self, t: int, now: float | None) -> bool:
+        for robot in self.alive():
+            if self.marks.get(robot, -1) > t:
+                continue
+            if self.idle_s and now is not None and now - self._advanced_at.get(robot, now) >= self.idle_s:
+                self.counts["idle_releases"] += 1
+                continue
+            return True
+        return False
+
+    def release(self, now: float | None = None, *, final: bool = False) -> list[OrderedRow]:
+        """The rows whose turn has come, in key order (``final``: every pending row)."""
+        out: list[OrderedRow] = []
+        while self._pending:
+            head = self._pending[0]
+            if not final and self._blocked(head.key[0], now):
+                break
+            heapq.heappop(self._pending)
+            self._pending_keys.discard(head.key)
+            self._released.add(head.key)
+            self.last = head.key
+            out.append(head)
+        self.counts["released"] += len(out)
+        return out
+
+    @property
+    def pending(self) -> int:
+        return len(self._pending)
+
+    # -- state -------------------------------------------------------------------------
+    def to_state(self) -> dict[str, Any]:
+        """What a restarted or standby service needs (liveliness and wall clocks are live facts, not state)."""
+        return {"pending": [r.to_state() for r in sorted(self._pending)],
+                "released": [list(k) for k in sorted(self._released)],
+                "last": list(self.last) if self.last is not None else None,
+                "marks": dict(self.marks), "counts": dict(self.counts), "idle_s": self.idle_s}
+
+    @classmethod
+    def from_state(cls, s: dict[str, Any]) -> RowOrder:
+        o = cls(float(s.get("idle_s", 0.0)))
+        o._pending = [OrderedRow.from_state(r) for r in s["pending"]]
+        heapq.heapify(o._pending)
+        o._pending_keys = {r.key for r in o._pending}
+        o._released = {OrderedRow.from_state({"key": k, "robot": "", "log_time": 0, "row": {}}).key
+                       for k in s["released"]}
+        last = s.get("last")
+        o.last = OrderedRow.from_state({"key": last, "robot": "", "log_time": 0, "row": {}}).key if last else None
+        o.marks = {str(k): int(v) for k, v in s["marks"].items()}
+        o.counts = {**o.counts, **{k: int(v) for k, v in s["counts"].items()}}
+        return o
+
+    def merge(self, other: RowOrder) -> None:
+        """Take what ``other`` (a standby's own view) saw that this state has not: rows not yet
+        released or pending here, and progress marks; the live facts (liveliness, idle clocks) too."""
+        for r in sorted(other._pending):
+            if r.key in self._released or r.key in self._pending_keys:
+                continue
+            if self.last is not None and r.key < self.last:
+                continue  # decided by the state's owner before it saved: its effect is in the state
+            heapq.heappush(self._pending, r)
+            self._pending_keys.add(r.key)
+        for robot, t in other.marks.items():
+            if t > self.marks.get(robot, -1):
+                self.marks[robot] = t
+        self._advanced_at.update(other._advanced_at)
+        self._alive = dict(other._alive)
