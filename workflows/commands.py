@@ -21,7 +21,7 @@ COMMANDS: list[str] = [
     "replay",
     "inspect",
     "label",
-    "live", "monitor", "router", "sim_robot",
+    "live", "monitor", "recogniser_service", "router", "sim_robot",
     "simulate",
 ]
 

@@ -92,6 +92,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--train-features", metavar="FEATURES.csv", default=None,
                    help="features CSV the recogniser is trained on (e.g. `streamosr estimate` output); "
                    "without it the worker runs the estimators only")
+    p.add_argument("--recogniser", choices=("per-robot", "service"), default="per-robot",
+                   help="per-robot (default): each robot's pipeline recognises on its own; service: the "
+                   "workers publish feature rows only and one `streamosr recogniser-service` decides for "
+                   "every robot (docs/LIVE.md)")
     add_zenoh_options(p, listen=[DEFAULT_WORKER_ENDPOINT])
     add_common(p)
     p.set_defaults(func=_cmd)
@@ -113,9 +117,12 @@ def _cmd(args: argparse.Namespace) -> int:
         args.spec, robots=args.robots or ["*"], session=kw, overrides=args.set, out=args.out,
         record=args.record, state_dir=args.state_dir, snapshot_every_s=args.snapshot_every_s,
         exit_when_done=args.exit_when_done, expect_robots=args.expect_robots, max_wait_s=args.max_wait_s,
-        worker_id=args.worker_id, train_features=args.train_features,
+        worker_id=args.worker_id, train_features=None if args.recogniser == "service" else args.train_features,
     )
-    if not worker.recogniser:
+    if args.recogniser == "service":
+        print("streamosr: note: --recogniser service: estimates and feature rows only; decisions come from "
+              "`streamosr recogniser-service`", file=sys.stderr)
+    elif not worker.recogniser:
         print("streamosr: note: no --train-features: estimates and features only, no decisions", file=sys.stderr)
     for w in worker.training_warnings:
         print(f"streamosr: warning: {w}", file=sys.stderr)

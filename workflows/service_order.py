@@ -10,7 +10,8 @@ in key order. Live, a row is held until no row with a smaller key can still come
   service received from it: feature rows and the ``progress`` topics, trial ends by default),
   strictly (``mark > t``), the row's own robot included;
 - a robot whose pipeline is gone does not hold anything back (its last rows came before its
-  token went);
+  token went); nor does one whose pipeline has not appeared yet: ``expect`` (the fleet's size)
+  holds every row until that many robots' pipelines have appeared;
 - a robot alive but without progress for ``idle_s`` (wall clock) stops holding rows back
   (counted in ``idle_releases``); a row of it that then arrives behind the released ones is
   *late*: counted, decided at once, and the only way live and replay can differ.
@@ -77,6 +78,7 @@ class RowOrder:
         self.idle_s = idle_s
         self._pending: list[OrderedRow] = []
         self._pending_keys: set[Key] = set()
+        self._late: list[OrderedRow] = []
         self._released: set[Key] = set()
         self.last: Key | None = None
         self.marks: dict[str, int] = {}
@@ -111,6 +113,7 @@ class RowOrder:
         if self.last is not None and key < self.last:
             self.counts["late"] += 1
             self._released.add(key)
+            self._late.append(OrderedRow(key, robot, int(log_time), row))
             return "late"
         heapq.heappush(self._pending, OrderedRow(key, robot, int(log_time), row))
         self._pending_keys.add(key)
@@ -127,9 +130,14 @@ class RowOrder:
             return True
         return False
 
-    def release(self, now: float | None = None, *, final: bool = False) -> list[OrderedRow]:
-        """The rows whose turn has come, in key order (``final``: every pending row)."""
+    def release(self, now: float | None = None, *, final: bool = False, expect: int = 0) -> list[OrderedRow]:
+        """The rows whose turn has come, in key order (``final``: every pending row). ``expect``:
+        nothing before that many robots' pipelines have appeared (a fleet of known size: a robot
+        whose pipeline is not up yet cannot hold rows back, so without it its first rows could
+        come late)."""
         out: list[OrderedRow] = []
+        if not final and len(self._alive) < expect:
+            return out
         while self._pending:
             head = self._pending[0]
             if not final and self._blocked(head.key[0], now):
@@ -140,6 +148,11 @@ class RowOrder:
             self.last = head.key
             out.append(head)
         self.counts["released"] += len(out)
+        return out
+
+    def take_late(self) -> list[OrderedRow]:
+        """The late rows taken since the last call (their turn passed; decide them now)."""
+        out, self._late = self._late, []
         return out
 
     @property
