@@ -52,6 +52,7 @@ from streamosr.io.zenoh_config import (
     shared_session,
 )
 from streamosr.io.zenoh_keys import KEY_ROOT, check_robot_expr, check_robot_id, decode_attachment
+from streamosr.io.zenoh_publisher import undeclare_all
 from streamosr.message import Message
 from streamosr_haptics.workflows.service_core import (
     RESULT_TOPICS,
@@ -88,13 +89,16 @@ class RecogniserService:
         Output topics (under ``<root>/<robot>/out/``) whose log times advance a robot's
         watermark, besides its feature rows: ``trial/end`` (default; one per trial) or
         ``estimate/**`` too (one per 10 ms: lower latency, more messages).
+    settle_s
+        At start, how long to listen for an active service of the group before taking the role.
     """
 
     def __init__(self, *, train_features: str | None, spec: str = SERVICE_SPEC, robots: list[str] | None = None,
                  session: dict[str, Any] | None = None, overrides: list[str] | None = None,
                  state_dir: str | None = None, group: str = "lab", service_id: str | None = None,
                  root: str = KEY_ROOT, progress: list[str] | None = None, exit_when_done: bool = False,
-                 expect_robots: int = 1, exit_grace_s: float = 1.0, max_wait_s: float = 0.0):
+                 expect_robots: int = 1, exit_grace_s: float = 1.0, max_wait_s: float = 0.0,
+                 settle_s: float = 1.0):
         if train_features and not Path(train_features).is_file():
             raise UserError(f"--train-features {train_features}: no such file")
         self.robots = [check_robot_expr(r) for r in (robots or ["*"])]
@@ -110,6 +114,7 @@ class RecogniserService:
         self.expect_robots = expect_robots
         self.exit_grace_s = exit_grace_s
         self.max_wait_s = max_wait_s
+        self.settle_s = settle_s
         self.role = "starting"
         self.takeovers = 0
         self.published = 0
@@ -275,8 +280,14 @@ class RecogniserService:
             entities.append(session.liveliness().declare_subscriber(self._role_key("active", "*"), self._on_active,
                                                                     history=True))
             for r in session.liveliness().get(self._role_key("active", "*"), timeout=1.0):
-                if r.ok is not None:  # known now, whatever the subscriber's history delivers later
+                if r.ok is not None:
                     self._actives[str(r.ok.key_expr)] = True
+            settle = time.monotonic() + self.settle_s  # the subscriber's history may come later than the get
+            while not self._others_active() and time.monotonic() < settle:
+                try:
+                    self._apply(self._q.get(timeout=0.05), time.monotonic())
+                except queue.Empty:
+                    pass
             self.role = "standby" if self._others_active() else "active"
             token = session.liveliness().declare_token(self._role_key(self.role))
             if ready is not None:
@@ -307,16 +318,7 @@ class RecogniserService:
                     break
         finally:
             self._stop.set()
-            for e in entities:
-                try:
-                    e.undeclare()
-                except Exception:
-                    pass
-            if token is not None:
-                try:
-                    token.undeclare()
-                except Exception:
-                    pass
+            undeclare_all(entities + ([token] if token is not None else []))
             self.core.close()
             self._sink.close()
             ref.close()

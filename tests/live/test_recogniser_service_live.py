@@ -8,89 +8,26 @@ results files.
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
-import threading
-from pathlib import Path
 
 import pytest
 
 from streamosr.io.payload import to_jsonable
 from streamosr.io.zenoh_config import open_session
-from streamosr.io.zenoh_keys import decode_attachment
 from streamosr_haptics.workflows.service_core import replay_service
 
 from .conftest import wait_for
+from .service_helpers import Results, cli, train_without  # noqa: F401 - cli is a fixture
+from .test_live import finish
 
-ROOT = Path(__file__).resolve().parents[2]
-ENV = {**os.environ, "STREAMOSR_NO_PROGRESS": "1", "PYTHONPATH": str(ROOT)}
 NOVEL = "wooden_block"  # the catalogue's 2nd object: novel to the recogniser (not in its training)
-
-
-@pytest.fixture
-def cli():
-    """Start ``streamosr ARGS`` processes; any still running at the end of the test is killed."""
-    procs: list[subprocess.Popen] = []
-
-    def start(*args: str) -> subprocess.Popen:
-        p = subprocess.Popen([sys.executable, "-m", "streamosr", *args], cwd=ROOT, env=ENV,
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        procs.append(p)
-        return p
-
-    yield start
-    for p in procs:
-        if p.poll() is None:
-            p.kill()
-            p.communicate()
-
-
-def finish(p: subprocess.Popen, timeout: float = 90) -> dict:
-    try:
-        out, err = p.communicate(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        p.kill()
-        out, err = p.communicate()
-        raise AssertionError(f"timed out: {err[-2000:]}") from None
-    assert p.returncode == 0, err[-3000:]
-    return json.loads(out)
 
 
 @pytest.fixture(scope="module")
 def train_without_novel(tmp_path_factory) -> str:
-    """The simulator's true features of 19 objects: the wooden block is novel to the recogniser."""
-    from streamosr_haptics.simulator.truth import true_features, write_features_csv
-
-    path = tmp_path_factory.mktemp("train") / "train.csv"
-    write_features_csv([r for r in true_features(20, 5, seed=100) if r["object"] != NOVEL], path)
-    return str(path)
+    return train_without(tmp_path_factory.mktemp("train") / "train.csv", (NOVEL,))
 
 
-class Results:
-    """A plain zenoh subscriber of every robot's results (what a monitor sees)."""
-
-    def __init__(self, session, topics=("decisions", "metrics", "recognition/**")):
-        self.got: list[tuple[str, str, int, dict]] = []
-        self._lock = threading.Lock()
-        self.subs = [session.declare_subscriber(f"streamosr/*/out/{t}", self._on) for t in topics]
-
-    def _on(self, s) -> None:
-        parts = str(s.key_expr).split("/")
-        att = decode_attachment(s.attachment.to_bytes())
-        with self._lock:
-            self.got.append((parts[1], "/" + "/".join(parts[3:]), att.log_time, json.loads(s.payload.to_bytes())))
-
-    def of(self, topic: str) -> list[tuple[str, str, int, dict]]:
-        with self._lock:
-            return [g for g in self.got if g[1] == topic]
-
-    def close(self) -> None:
-        for s in self.subs:
-            s.undeclare()
-
-
-def test_two_robots_same_novel_object_same_cluster_and_replay_equal(router, tmp_path, train_without_novel, cli):
+def test_two_robots_same_novel_object_same_cluster_and_replay_equal(router, tmp_path, train_without_novel, cli):  # noqa: F811
     ep = router[0]
     zc = ["--mode", "client", "--connect", ep]
     session = open_session(mode="client", connect=router)
@@ -102,7 +39,7 @@ def test_two_robots_same_novel_object_same_cluster_and_replay_equal(router, tmp_
         session.close()
 
 
-def _two_robots(cli, session, seen, zc, tmp_path, train_without_novel) -> None:
+def _two_robots(cli, session, seen, zc, tmp_path, train_without_novel) -> None:  # noqa: F811
     # alpha = 1: a cluster founded by one sample is centred on it (the paper's 0.4 pulls the centre
     # 60 % towards the regression's prediction, so even an identical second sample may found its own)
     service = cli("recogniser-service", "--train-features", train_without_novel, "--set", "cluster.alpha=1.0",
