@@ -152,6 +152,6 @@ def test_a_bad_row_is_counted_and_skipped_not_decided(tmp_path):
     core.feed.order.add("a", 1, {**_row(), "valid": "yes"})
     out: list = []
     assert core.decide(core.feed.order.release(final=True), lambda r, m: out.append(m)) == 0
-    assert out == [] and core.bad_rows == 1 and "field valid" in core.errors[0]
+    assert out == [] and core.bad_rows == 1 and "robot a: feature row at log time 1: field (row)" in core.errors[0]
     with pytest.raises(DataError, match="not a recogniser service state"):
         core.restore({"steps": {}})
