@@ -81,6 +81,11 @@ def test_standby_takes_over_after_sigkill_nothing_lost_nor_duplicated(router, tm
         publish(session, rows[10:], seq)  # published after the kill
         assert wait_for(lambda: role("active", "svc-b"), timeout_s=20)
         assert wait_for(lambda: len(decided()) >= 20, timeout_s=20), decided()
+        # a label command to the service that took over: the shared recogniser learns the class
+        session.put("streamosr/r-1/cmd/label", json.dumps({"cluster": 3, "name": "foam"}))
+        assert wait_for(lambda: seen.of("/recognition/promoted"), timeout_s=10), seen.of("/recognition/label-rejected")
+        robot, _, _, promoted = seen.of("/recognition/promoted")[0]
+        assert robot == "r-1" and promoted["name"] == "foam" and promoted["new_class"]
         for t in tokens:
             t.undeclare()
         out, err = standby.communicate(timeout=30)
@@ -93,7 +98,8 @@ def test_standby_takes_over_after_sigkill_nothing_lost_nor_duplicated(router, tm
         assert sorted(g[2] for g in results_after) == sorted(after)
         # the two services together published exactly what one replay of the whole stream gives
         replayed = [[r, t, lt, to_jsonable(p)] for r, t, lt, p in replay_service(rows, train_features=train)]
-        assert sorted(map(json.dumps, replayed)) == sorted(json.dumps(list(g)) for g in seen.got)
+        streamed = [g for g in seen.got if not g[1].startswith(("/recognition/promoted", "/recognition/label"))]
+        assert sorted(map(json.dumps, replayed)) == sorted(json.dumps(list(g)) for g in streamed)
         labels = {lt: p["label"] for _, _, lt, p in seen.of("/decisions")}
         # the clusters founded before the kill are in the state the standby took over: the foam block's
         # rows after the kill get the next cluster id, and two of them share it
