@@ -37,7 +37,9 @@ BUILTINS: dict[str, str] = {
     "csv-sink": "streamosr.io.sinks:CsvSink",
     "memory-sink": "streamosr.io.sinks:MemorySink",
     "zenoh-source": "streamosr.io.zenoh_source:ZenohSource",
+    "rmw-zenoh-source": "streamosr.io.rmw_zenoh_source:RmwZenohSource",
     "zenoh-sink": "streamosr.io.zenoh_sink:ZenohSink",
+    "foxglove-sink": "streamosr.io.foxglove_sink:FoxgloveSink",
 }
 
 

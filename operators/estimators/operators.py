@@ -61,8 +61,10 @@ class _EstimatorOp(Operator):
     estimator_cls: ClassVar[type[Estimator]]
 
     def validate(self) -> None:
+        self.estimator_cls(**self.get_params())  # cross-setting checks now, not at the first trial
+
+    def setup(self) -> None:
         self._settings = self.get_params()
-        self.estimator_cls(**self._settings)  # cross-setting checks now, not at the first trial
         self._primitive = self.estimator_cls.primitive
         self._topic = f"{TOPIC['estimate']}/{self._primitive}"
         self._open: dict[str, tuple[TrialInfo, Estimator]] = {}
@@ -88,7 +90,11 @@ class _EstimatorOp(Operator):
                 self._counts["other_primitive_messages"] += 1
                 return
             entry = self._open.pop(p.trial.trial_id, None)
-            mine = entry[1].reasons(p.end_ns) if entry is not None else ["no samples reached the estimator"]
+            # a trial the decoder flagged may have had its later samples withheld
+            # (invalid_samples = "drop"): judge the samples that came, up to the last one, not
+            # up to the trial's end (else the withheld tail reads as "no contact in the last ...")
+            end = p.end_ns if p.valid else None
+            mine = entry[1].reasons(end) if entry is not None else ["no samples reached the estimator"]
             self._counts["trials"] += 1
             if mine:
                 self._counts["invalid_trials"] += 1
@@ -119,6 +125,20 @@ class _EstimatorOp(Operator):
     def stats(self) -> dict[str, Any]:
         return {**{k: int(v) for k, v in self._counts.items()}, "open_trials": len(self._open),
                 "invalid_reasons": dict(self._reasons.most_common(10))}
+
+    @classmethod
+    def contract_case(cls, tmp_path: Any) -> Any:
+        """One seeded trial of the estimator's primitive (testsignals), as the decoder emits it."""
+        import numpy as np
+
+        from streamosr.testing import Case
+        from streamosr_haptics.operators.estimators.testsignals import trial
+        from streamosr_haptics.operators.example_inputs import trial_info, trial_messages
+
+        primitive = cls.estimator_cls.primitive
+        seed, duration, batch = {"tap": (0, 0.8, 150), "indent": (1, 1.5, 300), "slide": (2, 1.5, 300)}[primitive]
+        tr = trial(primitive, np.random.default_rng(seed), duration=duration)
+        return Case({}, trial_messages(tr, trial_info(primitive), batch=batch))
 
 
 class TapEstimatorOp(_EstimatorOp):
@@ -151,7 +171,7 @@ class SteadyStateOp(Operator):
     name = "steady-state"
     params = STEADY_PARAMS
 
-    def validate(self) -> None:
+    def setup(self) -> None:
         self._ss = SteadyState(**self.get_params())
         self._last_log = 0
 
@@ -179,3 +199,11 @@ class SteadyStateOp(Operator):
 
     def stats(self) -> dict[str, Any]:
         return self._ss.stats()
+
+    @classmethod
+    def contract_case(cls, tmp_path: Any) -> Any:
+        """The estimators' outputs of two explorations, the second incomplete."""
+        from streamosr.testing import Case
+        from streamosr_haptics.operators.example_inputs import estimate_messages
+
+        return Case({}, estimate_messages())
