@@ -77,3 +77,11 @@ def _two_robots(cli, session, seen, zc, tmp_path, train_without_novel) -> None: 
     as_live = [[r, t, lt, to_jsonable(p)] for r, t, lt, p in replayed]
     assert len(as_live) == len(seen.got) >= 12
     assert sorted(map(json.dumps, as_live)) == sorted(json.dumps(list(g)) for g in seen.got)
+    # and so does the command's replay path
+    files = sum((["--replay", str(tmp_path / f"res-{r}.mcap")] for r in ("arm-1", "arm-2")), [])
+    p = cli("recogniser-service", *files, "--train-features", train_without_novel, "--set", "cluster.alpha=1.0")
+    out, err = p.communicate(timeout=60)
+    assert p.returncode == 0, err[-2000:]
+    lines = [json.loads(x) for x in out.splitlines()]
+    assert sorted(json.dumps([x["robot"], x["topic"], x["log_time"], x["payload"]]) for x in lines) == \
+        sorted(map(json.dumps, as_live))

@@ -141,6 +141,8 @@ def test_bad_rows_and_bad_setups_are_named():
         row_from_json([1], log_time=1, where="k")
     with pytest.raises(UserError, match="needs --train-features"):
         ServiceCore(train_features=None)
+    with pytest.raises(DataError, match="nowhere.mcap: no such results file"):
+        replay_service(["nowhere.mcap"])
     with pytest.raises(ValueError, match="idle_s must be >= 0"):
         RowOrder(-1)
 
