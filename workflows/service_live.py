@@ -274,6 +274,7 @@ class RecogniserService:
             if ready is not None:
                 ready.set()
             since: list[float | None] = [None]
+            next_forget = time.monotonic()
             while not self._stop.is_set():
                 try:
                     items = [self._q.get(timeout=0.05)]
@@ -293,6 +294,9 @@ class RecogniserService:
                     token = session.liveliness().declare_token(self._role_key("active"))
                 if self.role == "active":
                     self._decide(now)
+                elif now >= next_forget:  # a standby releases nothing: its view is cut to the horizon here
+                    next_forget = now + 1.0
+                    self.core.feed.order.forget()
                 if self.exit_when_done and self._done(now, since):
                     break
                 if self.max_wait_s and not self.seen and now - t0 > self.max_wait_s:

@@ -14,7 +14,9 @@ in key order. Live, a row is held until no row with a smaller key can still come
   holds every row until that many robots' pipelines have appeared;
 - a robot alive but without progress for ``idle_s`` (wall clock) stops holding rows back
   (counted in ``idle_releases``); a row of it that then arrives behind the released ones is
-  *late*: counted, decided at once, and the only way live and replay can differ.
+  *late*: counted, decided at once, and the only way live and replay can differ;
+- keys are kept for ``horizon_s`` of log time behind the stream (to tell duplicates); a row
+  older than that is *stale*: dropped and counted.
 
 A replay of the same rows (:meth:`RowOrder.release` with ``final=True``) therefore releases
 them in the same order as live, late rows apart. Duplicates (a key already released or
@@ -72,10 +74,15 @@ class OrderedRow:
 class RowOrder:
     """Hold feature rows until their turn (see the module documentation for the rule)."""
 
-    def __init__(self, idle_s: float = 0.0):
+    def __init__(self, idle_s: float = 0.0, horizon_s: float = 3600.0):
         if idle_s < 0:
             raise ValueError(f"idle_s must be >= 0; got {idle_s}")
+        if horizon_s <= 0:
+            raise ValueError(f"horizon_s must be > 0; got {horizon_s}")
         self.idle_s = idle_s
+        self.horizon_s = horizon_s
+        self._horizon_ns = int(horizon_s * 1e9)
+        self._idle: set[str] = set()
         self._pending: list[OrderedRow] = []
         self._pending_keys: set[Key] = set()
         self._late: list[OrderedRow] = []
@@ -84,7 +91,7 @@ class RowOrder:
         self.marks: dict[str, int] = {}
         self._advanced_at: dict[str, float] = {}
         self._alive: dict[str, int] = {}
-        self.counts = {"rows": 0, "released": 0, "duplicates": 0, "late": 0, "idle_releases": 0}
+        self.counts = {"rows": 0, "released": 0, "duplicates": 0, "late": 0, "idle_releases": 0, "stale": 0}
 
     # -- what arrives -----------------------------------------------------------------
     def mark(self, robot: str, log_time: int, now: float = 0.0) -> None:
@@ -92,6 +99,7 @@ class RowOrder:
         if log_time > self.marks.get(robot, -1):
             self.marks[robot] = int(log_time)
             self._advanced_at[robot] = now
+            self._idle.discard(robot)
 
     def set_alive(self, robot: str, alive: bool) -> None:
         """A pipeline serving ``robot`` appeared (``True``) or went away (``False``)."""
@@ -102,11 +110,17 @@ class RowOrder:
         return sorted(r for r, n in self._alive.items() if n > 0)
 
     def add(self, robot: str, log_time: int, row: dict[str, Any], now: float = 0.0) -> str:
-        """Take one row; returns ``"pending"``, ``"duplicate"`` (dropped) or ``"late"`` (its turn
-        has passed: the caller decides it at once, see :meth:`take_late`)."""
+        """Take one row; returns ``"pending"``, ``"duplicate"`` (dropped), ``"late"`` (its turn
+        has passed: the caller decides it at once, see :meth:`take_late`) or ``"stale"`` (older
+        than ``horizon_s`` behind the stream: dropped, as keys that old are no longer kept to
+        tell a duplicate)."""
         key = row_key(robot, log_time, row)
         self.counts["rows"] += 1
         self.mark(robot, log_time, now)
+        front = self.last[0] if self.last is not None else max(self.marks.values())
+        if key[0] < front - self._horizon_ns:
+            self.counts["stale"] += 1
+            return "stale"
         if key in self._released or key in self._pending_keys:
             self.counts["duplicates"] += 1
             return "duplicate"
@@ -125,7 +139,9 @@ class RowOrder:
             if self.marks.get(robot, -1) > t:
                 continue
             if self.idle_s and now is not None and now - self._advanced_at.get(robot, now) >= self.idle_s:
-                self.counts["idle_releases"] += 1
+                if robot not in self._idle:  # once per silence, not per call
+                    self._idle.add(robot)
+                    self.counts["idle_releases"] += 1
                 continue
             return True
         return False
@@ -148,7 +164,23 @@ class RowOrder:
             self.last = head.key
             out.append(head)
         self.counts["released"] += len(out)
+        if out:
+            self.forget()
         return out
+
+    def forget(self) -> None:
+        """Keep the keys (decided, and pending ones never decided: a standby's) of the last
+        ``horizon_s`` of log time only, so the state stays the size of that window."""
+        front = self.last[0] if self.last is not None else max(self.marks.values(), default=0)
+        floor = front - self._horizon_ns
+        if self._released and min(self._released)[0] < floor:
+            self._released = {k for k in self._released if k[0] >= floor}
+        if self.last is None and self._pending and self._pending[0].key[0] < floor:
+            old = [r for r in self._pending if r.key[0] < floor]
+            self._pending = [r for r in self._pending if r.key[0] >= floor]
+            heapq.heapify(self._pending)
+            self._pending_keys -= {r.key for r in old}
+            self.counts["stale"] += len(old)
 
     def take_late(self) -> list[OrderedRow]:
         """The late rows taken since the last call (their turn passed; decide them now)."""
@@ -165,11 +197,12 @@ class RowOrder:
         return {"pending": [r.to_state() for r in sorted(self._pending)],
                 "released": [list(k) for k in sorted(self._released)],
                 "last": list(self.last) if self.last is not None else None,
-                "marks": dict(self.marks), "counts": dict(self.counts), "idle_s": self.idle_s}
+                "marks": dict(self.marks), "counts": dict(self.counts), "idle_s": self.idle_s,
+                "horizon_s": self.horizon_s}
 
     @classmethod
     def from_state(cls, s: dict[str, Any]) -> RowOrder:
-        o = cls(float(s.get("idle_s", 0.0)))
+        o = cls(float(s.get("idle_s", 0.0)), float(s.get("horizon_s", 3600.0)))
         o._pending = [OrderedRow.from_state(r) for r in s["pending"]]
         heapq.heapify(o._pending)
         o._pending_keys = {r.key for r in o._pending}

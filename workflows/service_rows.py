@@ -71,10 +71,13 @@ class FeatureFeed(Source):
     name = "feature-feed"
     params = {"idle_s": Param(float, 30.0, interval=(0.0, None),
                               doc="a live robot without progress for this long (wall s) stops holding "
-                                  "other robots' rows back (0: never)")}
+                                  "other robots' rows back (0: never)"),
+              "horizon_s": Param(float, 3600.0, interval=(0.0, None), open_low=True,
+                                 doc="log time (s) behind the stream for which decided keys are kept "
+                                     "(duplicates told apart); older rows are dropped as stale")}
 
     def validate(self) -> None:
-        self.order = RowOrder(self.idle_s)
+        self.order = RowOrder(self.idle_s, self.horizon_s)
         self.fed = 0  # rows emitted so far: the next row's index in the gate (its n_live)
 
     def chunks(self) -> Iterator[list[Message]]:

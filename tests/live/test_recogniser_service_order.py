@@ -157,3 +157,20 @@ def test_a_bad_row_is_counted_and_skipped_not_decided(tmp_path):
     assert out == [] and core.bad_rows == 1 and "robot a: feature row at log time 1: field (row)" in core.errors[0]
     with pytest.raises(DataError, match="not a recogniser service state"):
         core.restore({"steps": {}})
+
+
+def test_keys_are_kept_for_the_horizon_only_and_older_rows_are_stale():
+    o = RowOrder(horizon_s=1e-6)  # 1000 ns of log time
+    o.set_alive("a", True)
+    for t in (100, 600, 1500, 3000):
+        o.add("a", t, _row(rep=t))
+    o.mark("a", 5000)
+    assert [r.log_time for r in o.release()] == [100, 600, 1500, 3000]
+    assert o.to_state()["released"] == [list(k) for k in sorted({(3000, "a", "s", "cup", 3000)})]
+    assert o.add("a", 1000, _row(rep=1000)) == "stale" and o.counts["stale"] == 1
+    assert o.add("a", 2500, _row(rep=2500)) == "late"
+    standby = RowOrder(horizon_s=1e-6)  # never releases: its pending rows are cut to the window too
+    for t in (100, 200, 5000):
+        standby.add("a", t, _row(rep=t))
+    standby.forget()
+    assert standby.pending == 1 and standby.counts["stale"] == 2
