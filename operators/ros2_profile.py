@@ -35,7 +35,7 @@ from typing import Any
 
 from streamosr.errors import UserError
 
-__all__ = ["Axis", "RobotProfile", "StreamMap", "parse_profile", "resolve_profile"]
+__all__ = ["DEFAULT_TYPE", "Axis", "RobotProfile", "StreamMap", "parse_profile", "resolve_profile"]
 
 WRENCH = "geometry_msgs/msg/WrenchStamped"
 POSE = "geometry_msgs/msg/PoseStamped"
@@ -48,7 +48,8 @@ DEFAULT_FIELDS: dict[str, tuple[str, str]] = {
     POSE: ("pose.position.z", "pose.position.x"),
     JOINTS: ("position", "position"),
 }
-_DEFAULT_TYPE = {"force": WRENCH, "position": POSE}
+#: the message type of each stream when a profile names none
+DEFAULT_TYPE = {"force": WRENCH, "position": POSE}
 _ROBOT_KEYS = {"name", "session", "stamp", "object", "force", "position", "trials"}
 _STREAM_KEYS = {"topic", "type", "mounting", "normal", "tangential", "stamp"}
 _AXIS_KEYS = {"field", "joint", "sign", "scale"}
@@ -181,7 +182,7 @@ def _pick(kind: str, s: StreamMap, topics: dict[str, str], taken: set[str]) -> S
                             f"(topics: {', '.join(sorted(topics)) or 'none'})")
         typ = s.type or topics.get(s.topic, "")
     else:
-        typ = s.type or _DEFAULT_TYPE[kind]
+        typ = s.type or DEFAULT_TYPE[kind]
         cands = sorted(t for t, ty in topics.items() if ty == typ and t not in taken)
         if not cands:
             raise UserError(f"no {typ} topic for {kind} in the bag (topics: "

@@ -206,7 +206,7 @@ def rmw_route(profile: dict[str, Any], default: str = "ros2") -> Any:
     >>> route("/a/ft", "geometry_msgs/msg/WrenchStamped"), route("/a/trial", "std_msgs/msg/String"), route("/b/ft", "x")
     ('a', 'a', None)
     """
-    from streamosr_haptics.operators.ros2_profile import _DEFAULT_TYPE, STRING, parse_profile
+    from streamosr_haptics.operators.ros2_profile import DEFAULT_TYPE, STRING, parse_profile
 
     robots = parse_profile(profile)
     ids = rmw_robot_ids(profile, default)
@@ -221,7 +221,7 @@ def rmw_route(profile: dict[str, Any], default: str = "ros2") -> Any:
             return msgtype == STRING and topic.startswith(ns) and r.trials_mode != "auto"
         for kind in ("force", "position"):
             s = getattr(r, kind)
-            if not s.topic and msgtype == (s.type or _DEFAULT_TYPE[kind]):
+            if not s.topic and msgtype == (s.type or DEFAULT_TYPE[kind]):
                 return True
         return msgtype == STRING  # trial events or ground truth: the adapter chooses
 
