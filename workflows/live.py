@@ -24,6 +24,8 @@ a recording of ``recordings/FORMAT.md`` (``raw-<robot>.mcap``, or put
 ``{robot}`` in the path); ``streamosr run`` over it with ``mcap-source``
 replays to the same decisions. ``--out results.mcap`` writes each robot's
 results (trial ends, estimates, features, decisions, metrics) as JSON messages.
+``--foxglove [HOST:PORT]`` serves each robot's signals and results live to Foxglove or
+Lichtblick (loopback, port 8765 by default; docs/LIVE.md, docs/foxglove/).
 
     streamosr live --robots '*' --out build/live-{robot}.mcap
     streamosr live --robots 'lab-a-$*' --connect tcp/127.0.0.1:7447 --listen none
@@ -32,6 +34,7 @@ results (trial ends, estimates, features, decisions, metrics) as JSON messages.
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 from pathlib import Path
@@ -92,13 +95,54 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--train-features", metavar="FEATURES.csv", default=None,
                    help="features CSV the recogniser is trained on (e.g. `streamosr estimate` output); "
                    "without it the worker runs the estimators only")
+    p.add_argument("--recogniser", choices=("per-robot", "service"), default="per-robot",
+                   help="per-robot (default): each robot's pipeline recognises on its own; service: the "
+                   "workers publish feature rows only and one `streamosr recogniser-service` decides for "
+                   "every robot (docs/LIVE.md)")
+    from streamosr_haptics.workflows.live_view import add_view_option
+
+    add_view_option(p)
+    p.add_argument("--rmw-zenoh", action="store_true",
+                   help="serve ROS 2 robots running rmw_zenoh (their topics, liveliness tokens and attachments; "
+                   "docs/ROS2.md) instead of streamosr's key layout")
+    p.add_argument("--domain", type=int, default=None, metavar="N",
+                   help="with --rmw-zenoh: the ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID, else 0)")
+    p.add_argument("--profile", metavar="ROBOT.toml", default=None,
+                   help="with --rmw-zenoh: the robot profile (topics, fields, several robots; docs/ROS2.md)")
     add_zenoh_options(p, listen=[DEFAULT_WORKER_ENDPOINT])
     add_common(p)
     p.set_defaults(func=_cmd)
 
 
-def _cmd(args: argparse.Namespace) -> int:
+def _rmw_args(args: argparse.Namespace) -> dict[str, Any]:
+    """``--rmw-zenoh``, ``--domain``, ``--profile`` as Worker arguments (errors name the option)."""
+    if not args.rmw_zenoh:
+        for opt, v in (("--domain", args.domain), ("--profile", args.profile)):
+            if v is not None:
+                raise UserError(f"{opt} is for ROS 2 robots on rmw_zenoh: add --rmw-zenoh")
+        return {}
+    from streamosr_haptics.workflows.ros2_input import load_profile, rmw_robot_ids
 
+    domain = args.domain
+    if domain is None:
+        env = os.environ.get("ROS_DOMAIN_ID", "0") or "0"
+        if not env.isdigit():
+            raise UserError(f"ROS_DOMAIN_ID={env!r}: expected a domain id 0-232 (or give --domain)")
+        domain = int(env)
+    if not 0 <= domain <= 232:
+        raise UserError(f"--domain {domain}: expected a ROS domain id 0-232")
+    profile = load_profile(args.profile)
+    try:
+        rmw_robot_ids(profile)
+    except UserError as exc:
+        raise UserError(f"{args.profile}: {exc}") from None
+    return {"rmw_zenoh": True, "domain": domain, "profile": profile}
+
+
+def _cmd(args: argparse.Namespace) -> int:
+    from streamosr_haptics.workflows.live_view import view_option
+
+    view = view_option(args.foxglove)
     kw = session_kwargs(args)
     if kw["listen"] == ["none"]:
         kw["listen"] = []
@@ -113,12 +157,19 @@ def _cmd(args: argparse.Namespace) -> int:
         args.spec, robots=args.robots or ["*"], session=kw, overrides=args.set, out=args.out,
         record=args.record, state_dir=args.state_dir, snapshot_every_s=args.snapshot_every_s,
         exit_when_done=args.exit_when_done, expect_robots=args.expect_robots, max_wait_s=args.max_wait_s,
-        worker_id=args.worker_id, train_features=args.train_features,
+        worker_id=args.worker_id, train_features=None if args.recogniser == "service" else args.train_features,
+        foxglove=view, **_rmw_args(args),
     )
-    if not worker.recogniser:
+    if args.recogniser == "service":
+        print("streamosr: note: --recogniser service: estimates and feature rows only; decisions come from "
+              "`streamosr recogniser-service`", file=sys.stderr)
+    elif not worker.recogniser:
         print("streamosr: note: no --train-features: estimates and features only, no decisions", file=sys.stderr)
     for w in worker.training_warnings:
         print(f"streamosr: warning: {w}", file=sys.stderr)
+    if view:
+        print(f"streamosr: Foxglove live view on {worker.open_view()} (layout docs/foxglove/streamosr-layout.json)",
+              file=sys.stderr, flush=True)
     def stop(signum: int, _frame: Any) -> None:
         worker.stopped_by_user = signum
         worker.stop()
@@ -127,9 +178,10 @@ def _cmd(args: argparse.Namespace) -> int:
         signal.signal(sig, stop)
     summary = worker.run()
     if not summary["robots"] and not worker.stopped_by_user:
+        where = f"ROS 2 domain {worker.domain} (rmw_zenoh)" if worker.rmw_zenoh else f"key root {worker.root!r}"
         raise UserError(f"no robot published anything within {summary['wall_s']:.1f} s: nothing reached the "
-                        f"estimators (listening for robots {', '.join(worker.robots)} under key root "
-                        f"{worker.root!r}; zenoh mode {kw.get('mode') or 'peer'}, listening on "
+                        f"estimators (listening for robots {', '.join(worker.robots)} under "
+                        f"{where}; zenoh mode {kw.get('mode') or 'peer'}, listening on "
                         f"{', '.join(kw.get('listen') or []) or 'nothing'}, connecting to "
                         f"{', '.join(kw.get('connect') or []) or 'nothing (scouting only)'})")
     if args.json:

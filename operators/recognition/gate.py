@@ -45,7 +45,6 @@ added later by sums (:meth:`GaussianClasses.add_samples`, :meth:`NoveltyGate.pro
 >>> NaiveBayesClassifier().fit(X, y).predict(np.array([[6.0, 6, 6, 6]])).tolist()
 ['b']
 """
-
 from __future__ import annotations
 
 import math
@@ -54,193 +53,51 @@ import zlib
 from typing import Any
 
 import numpy as np
-from scipy.special import logsumexp
 from sklearn.model_selection import StratifiedKFold
-from sklearn.naive_bayes import GaussianNB
 
+from streamosr.params import Configurable, Param
+from streamosr_haptics.operators.baselines._checks import check_fitted
+from streamosr_haptics.operators.recognition.bayes import (
+    CLASSIFIER_PARAMS,
+    PROMOTION_PRIOR,
+    VAR_SMOOTHING,
+    GaussianClasses,
+    NaiveBayesClassifier,
+    check_samples,
+    check_xy,
+)
 from streamosr_haptics.operators.recognition.conformal import conformal_threshold
 
-__all__ = ["GaussianClasses", "NaiveBayesClassifier", "NoveltyGate", "check_samples"]
+__all__ = ["CLASSIFIER_PARAMS", "GATE_PARAMS", "GaussianClasses", "NaiveBayesClassifier",
+           "NoveltyGate", "check_samples"]
 
 
-class GaussianClasses:
-    """Per-class diagonal Gaussians fitted by scikit-learn's GaussianNB, evaluated in numpy.
-
-    Holds ``classes_``, ``theta_`` (means), ``var_`` (variances incl. smoothing) and
-    ``log_prior_``; :meth:`class_log_likelihood` is ln p(x | y) for every class.
-    """
-
-    def __init__(self, *, var_smoothing: float = 1e-9):
-        if not var_smoothing >= 0:
-            raise ValueError(f"var_smoothing must be >= 0; got {var_smoothing!r}")
-        self.var_smoothing = var_smoothing
-
-    def fit(self, X: np.ndarray, y: np.ndarray) -> GaussianClasses:
-        X, y = _check_xy(X, y)
-        nb = GaussianNB(var_smoothing=self.var_smoothing).fit(X, y)
-        self.classes_ = np.asarray(nb.classes_).astype(str)
-        self.theta_ = np.asarray(nb.theta_, float)
-        self.var_ = np.asarray(nb.var_, float)
-        self.class_count_ = np.asarray(nb.class_count_, float)
-        self.epsilon_ = float(nb.epsilon_)
-        self.log_prior_ = np.log(np.asarray(nb.class_prior_, float))
-        return self
-
-    def add_samples(self, X: np.ndarray, name: str, *, prior_count: float = 0.0) -> GaussianClasses:
-        """Add samples of class ``name`` (new or known) by updating the class sums, no refit.
-
-        A class is its count n, mean and variance (sums of x and x^2): a new class gets
-        the samples' mean and ddof=0 variance; a known class merges them (Chan et al.'s
-        pooled update, as GaussianNB.partial_fit). The smoothing ``epsilon_`` of the
-        first fit is kept (as partial_fit does) and priors become counts / total.
-        A new class is inserted in sorted order, where a refit would put it.
-
-        ``prior_count`` k0 > 0 shrinks a *new* class's variance towards the widest
-        variance of the other classes (per feature), v = (m v_samples + k0 v_widest) /
-        (m + k0): the posterior variance with k0 pseudo-samples of the widest known
-        object's spread. A class promoted from a handful of samples otherwise gets a
-        variance far too small (5 samples: ddof=0 variance 0.8x the true one on
-        average; and a cluster's members were chosen for being close to each other),
-        and the gate rejects the object's next samples (``docs/RECOGNISER.md``,
-        "Promotion", for the measured effect of the prior).
-
-        >>> g = GaussianClasses().fit(np.array([[0.0], [2.0], [10.0], [12.0]]), np.array(list("aabb")))
-        >>> g = g.add_samples(np.array([[20.0], [24.0]]), "c")
-        >>> g.classes_.tolist(), g.theta_[:, 0].tolist(), g.class_count_.tolist()
-        (['a', 'b', 'c'], [1.0, 11.0, 22.0], [2.0, 2.0, 2.0])
-        """
-        if self.class_count_ is None:
-            raise ValueError("add_samples: this model was saved without class counts (a state from "
-                             "before promotion existed); refit it to promote")
-        X = check_samples(X, self.theta_.shape[1], "add_samples")
-        m = float(len(X))
-        mu, var = X.mean(axis=0), X.var(axis=0)
-        hit = np.flatnonzero(self.classes_ == name)
-        if len(hit):
-            k = int(hit[0])
-            n = self.class_count_[k]
-            old_mu, old_var = self.theta_[k], self.var_[k] - self.epsilon_
-            tot = n + m
-            ssd = n * old_var + m * var + (n * m / tot) * (old_mu - mu) ** 2
-            self.theta_[k] = (n * old_mu + m * mu) / tot
-            self.var_[k] = ssd / tot + self.epsilon_
-            self.class_count_[k] = tot
-        else:
-            if prior_count > 0 and len(self.classes_):
-                widest = (self.var_ - self.epsilon_).max(axis=0)
-                var = (m * var + prior_count * widest) / (m + prior_count)
-            k = int(np.searchsorted(self.classes_, name))
-            self.classes_ = np.array([*self.classes_[:k].tolist(), name, *self.classes_[k:].tolist()])
-            self.theta_ = np.insert(self.theta_, k, mu, axis=0)
-            self.var_ = np.insert(self.var_, k, var + self.epsilon_, axis=0)
-            self.class_count_ = np.insert(self.class_count_, k, m)
-        self.log_prior_ = np.log(self.class_count_ / self.class_count_.sum())
-        return self
-
-    def class_log_likelihood(self, X: np.ndarray) -> np.ndarray:
-        """ln p(x | y), shape (n, classes): the same terms GaussianNB uses."""
-        X = np.atleast_2d(np.asarray(X, float))
-        norm = -0.5 * np.sum(np.log(2.0 * np.pi * self.var_), axis=1)
-        d2 = ((X[:, None, :] - self.theta_[None]) ** 2 / self.var_[None]).sum(axis=2)
-        return norm[None] - 0.5 * d2
-
-    def joint_log_likelihood(self, X: np.ndarray) -> np.ndarray:
-        """ln p(y) + ln p(x | y) (equals ``GaussianNB.predict_joint_log_proba``)."""
-        return self.class_log_likelihood(X) + self.log_prior_[None]
-
-    def snapshot(self) -> dict[str, Any]:
-        return {"var_smoothing": self.var_smoothing, "classes": self.classes_.tolist(),
-                "theta": self.theta_, "var": self.var_, "log_prior": self.log_prior_,
-                "class_count": self.class_count_, "epsilon": self.epsilon_}
-
-    @classmethod
-    def from_snapshot(cls, s: dict[str, Any]) -> GaussianClasses:
-        g = cls(var_smoothing=s["var_smoothing"])
-        g.classes_ = np.array(s["classes"], dtype=str)
-        g.theta_ = np.asarray(s["theta"], float)
-        g.var_ = np.asarray(s["var"], float)
-        g.log_prior_ = np.asarray(s["log_prior"], float)
-        # states written before promotion existed have no counts: they cannot take new samples
-        g.class_count_ = np.asarray(s["class_count"], float) if "class_count" in s else None
-        g.epsilon_ = float(s.get("epsilon", 0.0))
-        return g
+#: the novelty gate's settings (:class:`NoveltyGate`)
+GATE_PARAMS: dict[str, Param] = {
+    "score": Param(str, "mixture", choices=("mixture", "max"),
+                   doc="ln sum_y p(y)p(x|y) or max_y ln p(x|y)"),
+    "tau_nov": Param(float, None, nullable=True, doc="threshold; unset: calibrated"),
+    "threshold": Param(str, "quantile", choices=("quantile", "conformal"),
+                       doc="tau_nov rule: target_novel_rate quantile (the paper's tables) or "
+                           "split conformal at epsilon"),
+    "target_novel_rate": Param(float, 0.05, interval=(0.0, 1.0), open_high=True,
+                               doc="quantile rule: fraction of known samples called novel"),
+    "epsilon": Param(float, 0.05, interval=(0.0, 1.0), open_low=True, open_high=True,
+                     doc="conformal rule: bound on the expected false-novel rate"),
+    "per_class": Param(bool, False, doc="class-conditional (Mondrian) thresholds tau_y"),
+    "calibration": Param(str, "cv", choices=("cv", "train", "split"),
+                         doc="held-out scores: out-of-fold (cv), in-sample, or a held-out "
+                             "split the gate's model does not see"),
+    "calibration_fraction": Param(float, 0.25, interval=(0.0, 1.0), open_low=True,
+                                  open_high=True, doc="share of each class held out (split)"),
+    "cv_folds": Param(int, 5, interval=(2, None), doc="folds of the calibration"),
+    "var_smoothing": VAR_SMOOTHING,
+    "promotion_prior": PROMOTION_PRIOR,
+    "seed": Param(int, 0, interval=(0, None), doc="seed of the calibration folds"),
+}
 
 
-def check_samples(X: np.ndarray, d: int, what: str) -> np.ndarray:
-    """``X`` as a finite (m >= 1, d) float array, else ``ValueError`` naming ``what``."""
-    X = np.atleast_2d(np.asarray(X, float))
-    if len(X) == 0 or X.shape[1] != d or not np.isfinite(X).all():
-        raise ValueError(f"{what}: expected finite samples of shape (m >= 1, {d}); got {X.shape}")
-    return X
-
-
-def _check_xy(X: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    X = np.asarray(X, float)
-    y = np.asarray(y)
-    if X.ndim != 2 or len(X) != len(y):
-        raise ValueError(f"expected X of shape (n, d) and y of length n; got {X.shape} and {y.shape}")
-    if len(X) == 0:
-        raise ValueError("no training samples")
-    if not np.isfinite(X).all():
-        raise ValueError("training samples must be finite")
-    return X, y
-
-
-class NaiveBayesClassifier:
-    """Known-object classifier: maximum posterior argmax_y p(y | x) of a Gaussian NB.
-
-    Parameters
-    ----------
-    var_smoothing : float
-        As in scikit-learn's GaussianNB (fraction of the largest feature variance
-        added to every variance).
-    promotion_prior : float
-        As :class:`NoveltyGate`'s (for :meth:`promote`).
-    """
-
-    def __init__(self, *, var_smoothing: float = 1e-9, promotion_prior: float = 10.0):
-        if not promotion_prior >= 0:
-            raise ValueError(f"promotion_prior must be >= 0; got {promotion_prior!r}")
-        self.var_smoothing = var_smoothing
-        self.promotion_prior = promotion_prior
-
-    def fit(self, X: np.ndarray, y: np.ndarray) -> NaiveBayesClassifier:
-        self.model_ = GaussianClasses(var_smoothing=self.var_smoothing).fit(X, y)
-        self.classes_ = self.model_.classes_
-        return self
-
-    def predict_proba(self, X: np.ndarray) -> np.ndarray:
-        """p(y | x) for every known class (columns in ``classes_`` order)."""
-        jll = self.model_.joint_log_likelihood(X)
-        return np.exp(jll - logsumexp(jll, axis=1, keepdims=True))
-
-    def predict(self, X: np.ndarray) -> np.ndarray:
-        """The most probable known class of each row."""
-        return self.classes_[np.argmax(self.model_.joint_log_likelihood(X), axis=1)]
-
-    def predict_one(self, x: np.ndarray) -> str:
-        return str(self.predict(np.asarray(x, float)[None])[0])
-
-    def promote(self, X: np.ndarray, name: str) -> NaiveBayesClassifier:
-        """Add samples of class ``name`` (new or known) by sums (:meth:`GaussianClasses.add_samples`,
-        a new class's variance shrunk with ``promotion_prior`` pseudo-samples)."""
-        self.model_.add_samples(X, str(name), prior_count=self.promotion_prior)
-        self.classes_ = self.model_.classes_
-        return self
-
-    def snapshot(self) -> dict[str, Any]:
-        return {"var_smoothing": self.var_smoothing, "promotion_prior": self.promotion_prior,
-                "model": self.model_.snapshot()}
-
-    @classmethod
-    def from_snapshot(cls, s: dict[str, Any]) -> NaiveBayesClassifier:
-        c = cls(var_smoothing=s["var_smoothing"], promotion_prior=s.get("promotion_prior", 10.0))
-        c.model_ = GaussianClasses.from_snapshot(s["model"])
-        c.classes_ = c.model_.classes_
-        return c
-
-
-class NoveltyGate:
+class NoveltyGate(Configurable):
     """Known iff ln p(x | Y) >= tau_nov (paper eq. 1, inequality as corrected).
 
     Parameters
@@ -280,50 +137,10 @@ class NoveltyGate:
     be re-derived when :meth:`promote` adds a class.
     """
 
-    def __init__(
-        self,
-        *,
-        score: str = "mixture",
-        tau_nov: float | None = None,
-        threshold: str = "quantile",
-        target_novel_rate: float = 0.05,
-        epsilon: float = 0.05,
-        per_class: bool = False,
-        calibration: str = "cv",
-        calibration_fraction: float = 0.25,
-        cv_folds: int = 5,
-        var_smoothing: float = 1e-9,
-        promotion_prior: float = 10.0,
-        seed: int = 0,
-    ):
-        if score not in ("mixture", "max"):
-            raise ValueError(f"score must be 'mixture' or 'max'; got {score!r}")
-        if threshold not in ("quantile", "conformal"):
-            raise ValueError(f"threshold must be 'quantile' or 'conformal'; got {threshold!r}")
-        if calibration not in ("cv", "train", "split"):
-            raise ValueError(f"calibration must be 'cv', 'train' or 'split'; got {calibration!r}")
-        if not 0.0 <= target_novel_rate < 1.0:
-            raise ValueError(f"target_novel_rate must be in [0, 1); got {target_novel_rate!r}")
-        if not 0.0 < epsilon < 1.0:
-            raise ValueError(f"epsilon must be in (0, 1); got {epsilon!r}")
-        if not 0.0 < calibration_fraction < 1.0:
-            raise ValueError(f"calibration_fraction must be in (0, 1); got {calibration_fraction!r}")
-        if cv_folds < 2:
-            raise ValueError(f"cv_folds must be >= 2; got {cv_folds!r}")
-        if not promotion_prior >= 0:
-            raise ValueError(f"promotion_prior must be >= 0; got {promotion_prior!r}")
-        self.score = score
-        self.tau_nov = tau_nov
-        self.threshold = threshold
-        self.target_novel_rate = target_novel_rate
-        self.epsilon = epsilon
-        self.per_class = bool(per_class)
-        self.calibration = calibration
-        self.calibration_fraction = calibration_fraction
-        self.cv_folds = cv_folds
-        self.var_smoothing = var_smoothing
-        self.promotion_prior = promotion_prior
-        self.seed = seed
+    params = GATE_PARAMS
+
+    def setup(self) -> None:
+        self.model_: GaussianClasses | None = None
 
     def _scores(self, model: GaussianClasses, X: np.ndarray) -> np.ndarray:
         if self.score == "mixture":
@@ -334,7 +151,7 @@ class NoveltyGate:
 
     # -- fitting and calibration -------------------------------------------------------
     def fit(self, X: np.ndarray, y: np.ndarray) -> NoveltyGate:
-        X, y = _check_xy(X, y)
+        X, y = check_xy(X, y)
         self.train_X_, self.train_y_ = X.copy(), np.asarray(y).astype(str)
         self.promoted_: list[str] = []  # classes added by promote(), in order
         _, counts = np.unique(self.train_y_, return_counts=True)
@@ -441,6 +258,7 @@ class NoveltyGate:
         only. Then the threshold is re-derived from the enlarged training set by the
         same rule as in :meth:`fit`.
         """
+        check_fitted(self, "model_")
         X = check_samples(X, self.train_X_.shape[1], "promote")
         if self.model_.class_count_ is None or (not len(self.train_X_) and self.tau_nov is None):
             raise ValueError("promote: this gate was saved without its class counts or training "
@@ -463,6 +281,7 @@ class NoveltyGate:
     # -- deciding ------------------------------------------------------------------------
     def score_samples(self, X: np.ndarray) -> np.ndarray:
         """The novelty score ln p(x | Y) of each row (higher: more like a known object)."""
+        check_fitted(self, "model_")
         return self._scores(self.model_, X)
 
     def is_known(self, X: np.ndarray) -> np.ndarray:
@@ -481,24 +300,16 @@ class NoveltyGate:
         return float(self.score_samples(np.asarray(x, float)[None])[0])
 
     # -- state ---------------------------------------------------------------------------
-    def _settings(self) -> dict[str, Any]:
-        return {"score": self.score, "tau_nov": self.tau_nov, "threshold": self.threshold,
-                "target_novel_rate": self.target_novel_rate, "epsilon": self.epsilon,
-                "per_class": self.per_class, "calibration": self.calibration,
-                "calibration_fraction": self.calibration_fraction, "cv_folds": self.cv_folds,
-                "var_smoothing": self.var_smoothing, "promotion_prior": self.promotion_prior,
-                "seed": self.seed}
-
     def snapshot(self) -> dict[str, Any]:
-        return {**self._settings(), "tau_nov_": self.tau_nov_, "class_tau": self.class_tau_,
+        check_fitted(self, "model_")
+        return {**self.get_params(), "tau_nov_": self.tau_nov_, "class_tau": self.class_tau_,
                 "feasible": self.feasible_, "folds": self.folds_, "train_X": self.train_X_,
                 "train_y": self.train_y_.tolist(), "promoted": list(self.promoted_),
                 "model": self.model_.snapshot()}
 
     @classmethod
     def from_snapshot(cls, s: dict[str, Any]) -> NoveltyGate:
-        defaults = cls()._settings()
-        g = cls(**{k: s.get(k, v) for k, v in defaults.items()})
+        g = cls(**{k: s[k] for k in cls.params if k in s})  # older states: defaults
         g.model_ = GaussianClasses.from_snapshot(s["model"])
         g.classes_ = g.model_.classes_
         g.tau_nov_ = float(s["tau_nov_"])

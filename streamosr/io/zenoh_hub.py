@@ -46,6 +46,7 @@ MISS = "zenoh/sample-miss"
 #: first query can reach the robot before its cache's queryable is known here; replies twice are
 #: dropped as duplicates by the source)
 HISTORY_RETRY_S = 1.0
+
 _LIVE_HUBS: weakref.WeakSet = weakref.WeakSet()
 
 
@@ -98,21 +99,20 @@ class ZenohHub:
         self.missed = 0  # samples zenoh's miss listener reported lost (not recoverable from a cache)
         self.unattributed_misses = 0  # misses of a source the hub never had a sample of
         self._sources: dict[tuple[int, str], tuple[str, str]] = {}  # zenoh source id -> (robot, kind)
-        self._subs: list[Any] = []
-        self._miss_listeners: list[Any] = []
-        self._declare(history)
-        self._live_subs = [
-            session.liveliness().declare_subscriber(f"{root}/{r}/robot", self._on_token, history=True)
-            for r in self.robots
-        ]
-
-    def _declare(self, history: bool) -> None:
-        """An ``AdvancedSubscriber`` per robot expression: history (late joining), recovery, misses."""
-        from zenoh import ext
-
         self.history = history
         self.history_replies = 0
         self._queried: set[str] = set()
+        self._subs: list[Any] = []
+        self._miss_listeners: list[Any] = []
+        self._live_subs: list[Any] = []
+        self._declare()
+
+    def _declare(self) -> None:
+        """Declare the subscribers (a hub of another key layout declares its own): an
+        ``AdvancedSubscriber`` per robot expression (recovery, sample-miss listener), and the
+        robots' liveliness tokens (whose appearance asks the publishers' caches for history)."""
+        from zenoh import ext
+
         for r in self.robots:
             sub = ext.declare_advanced_subscriber(
                 self.session, f"{self.root}/{r}/*", self._on_sample,
@@ -121,6 +121,10 @@ class ZenohHub:
             )
             self._subs.append(sub)
             self._miss_listeners.append(sub.sample_miss_listener(self._on_miss))
+        self._live_subs = [
+            self.session.liveliness().declare_subscriber(f"{self.root}/{r}/robot", self._on_token, history=True)
+            for r in self.robots
+        ]
 
     # -- registry of named hubs (a worker shares one hub between its pipelines) --
     def register(self, name: str) -> None:
@@ -150,9 +154,9 @@ class ZenohHub:
             src = (sid.eid, str(sid.zid))
             if src not in self._sources:
                 self._sources[src] = (robot, kind)
-        self._enqueue(robot, (robot, kind, sample.payload.to_bytes(), att.to_bytes() if att is not None else None,
-                              str(sample.encoding), _now_ns()))
-        self.received += 1
+        item = (robot, kind, sample.payload.to_bytes(), att.to_bytes() if att is not None else None,
+                str(sample.encoding), _now_ns())
+        self._put(robot, item)
 
     def _query_history(self, robot: str) -> None:
         """Ask ``robot``'s publisher caches for what they hold (replies come as samples)."""
@@ -184,9 +188,11 @@ class ZenohHub:
             self.unattributed_misses += int(miss.nb)
             return
         robot, kind = where
-        self._enqueue(robot, (robot, kind, int(miss.nb), None, MISS, _now_ns()))
+        self._put(robot, (robot, kind, int(miss.nb), None, MISS, _now_ns()))
 
-    def _enqueue(self, robot: str, item: tuple) -> None:
+
+    def _put(self, robot: str, item: HubItem) -> None:
+        """Queue ``item`` for ``robot``, blocking (in slices, so a closing hub never hangs) when full."""
         q = self._queue_for(robot)
         try:
             q.put_nowait(item)
@@ -199,6 +205,7 @@ class ZenohHub:
                 except queue.Full:
                     continue
             self.blocked_s += time.monotonic() - t0
+        self.received += 1
 
     def _on_token(self, sample: Any) -> None:
         key = str(sample.key_expr)
