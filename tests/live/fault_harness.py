@@ -100,7 +100,7 @@ def replayed(path: Path, train_csv: str) -> dict[str, list[dict]]:
 class Robot:
     """A simulated robot publishing one session in a thread of this process (realtime, --short)."""
 
-    def __init__(self, ep: str, robot: str, seed: int, *, cache_s: float = 20.0):
+    def __init__(self, ep: str, robot: str, seed: int, *, cache_s: float = 20.0, objects: int = 1):
         from streamosr_haptics.workflows.sim_robot import publish_session
 
         self.robot, self.seed = robot, seed
@@ -108,7 +108,8 @@ class Robot:
         self.start_ns = time.time_ns() + 200_000_000
         self.result: dict[str, Any] = {}
         self.thread = threading.Thread(target=lambda: self.result.update(publish_session(
-            self.session, robot, seed=seed, realtime=True, short=True, wait_s=30, start_ns=self.start_ns,
+            self.session, robot, objects=objects, seed=seed, realtime=True, short=True, wait_s=30,
+            start_ns=self.start_ns,
             cache_s=cache_s, linger_s=8.0)), daemon=True)  # a robot stays up after its session
         self.thread.start()
 
