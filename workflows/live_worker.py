@@ -316,6 +316,8 @@ class Worker:
         for name in runner.p.order:
             if name in PER_RUN and not per_run:  # a new run starts its files afresh
                 continue
+            if name in PER_RUN and (steps.get(name) or {}).get("path") != getattr(runner.p.operators[name], "path", None):
+                continue  # continued with another --out / --record path: that file starts afresh
             if name in steps and steps[name]:
                 runner.p.operators[name].restore(steps[name])
 
