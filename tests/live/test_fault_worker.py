@@ -40,16 +40,21 @@ def run_with_kill(ep: str, tmp_path: Path, train_csv: str, robot_id: str, seed: 
     state = tmp_path / "state"
     out = ["--out", str(tmp_path / "res-{robot}.mcap"), "--snapshot-every-s", snapshot_s]
     heard = Heard(ep, robot_id)
-    w1 = worker(ep, robot_id, state, train_csv, *out)
+    w1 = w2 = worker(ep, robot_id, state, train_csv, *out)
     robot = Robot(ep, robot_id, seed=seed)
-    assert wait_for(lambda: moment(heard, state), 60), "the moment to kill never came"
-    kill(w1)
-    time.sleep(1.0)  # the robot goes on: nobody hears it, its publisher's cache keeps it
-    w2 = worker(ep, robot_id, state, train_csv, *out)
-    robot.join()
-    summary = finish(w2)
-    heard.close()
-    robot.close()
+    try:
+        assert wait_for(lambda: moment(heard, state), 60), "the moment to kill never came"
+        kill(w1)
+        time.sleep(1.0)  # the robot goes on: nobody hears it, its publisher's cache keeps it
+        w2 = worker(ep, robot_id, state, train_csv, *out)
+        robot.join()
+        summary = finish(w2)
+    finally:  # nothing left running when an assertion fails
+        for p in (w1, w2):
+            if p.poll() is None:
+                kill(p)
+        heard.close()
+        robot.close()
     r = summary["robots"][robot_id]
     assert r["resumed"] == 1 and (r["gaps"], r["missing"], r["errors"]) == (0, 0, [])
     write_recording(tmp_path / "robot.mcap", robot_id, seed, robot.start_ns)
