@@ -128,7 +128,7 @@ class RecogniserService:
         if kind == "alive":
             robot = self._robot_of(key)
             self.seen.add(robot)
-            order.set_alive(robot, bool(extra))
+            order.set_alive(robot, bool(extra), now)
         elif kind == "active":
             self._actives[key] = bool(extra)
         elif kind == "result":
@@ -223,7 +223,7 @@ class RecogniserService:
     def _done(self, now: float, since: list[float | None]) -> bool:
         order = self.core.feed.order
         idle = (len(self.seen) >= self.expect_robots and not order.alive() and not order.pending
-                and self._q.empty())
+                and not order.lingering(now) and self._q.empty())
         if not idle:
             since[0] = None
             return False

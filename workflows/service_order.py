@@ -9,9 +9,11 @@ in key order. Live, a row is held until no row with a smaller key can still come
   progress past the row's log time (its *watermark*: the largest log time of anything the
   service received from it: feature rows and the ``progress`` topics, trial ends by default),
   strictly (``mark > t``), the row's own robot included;
-- a robot whose pipeline is gone does not hold anything back (its last rows came before its
-  token went); nor does one whose pipeline has not appeared yet: ``expect`` (the fleet's size)
-  holds every row until that many robots' pipelines have appeared;
+- a robot whose pipeline is gone does not hold anything back once ``linger_s`` (wall clock)
+  has passed since its token went and since anything last came from it: a liveliness
+  declaration travels ahead of queued data, so a worker's last rows may come just after its
+  token's end; nor does a robot whose pipeline has not appeared yet: ``expect`` (the fleet's
+  size) holds every row until that many robots' pipelines have appeared;
 - a robot alive but without progress for ``idle_s`` (wall clock) stops holding rows back
   (counted in ``idle_releases``); a row of it that then arrives behind the released ones is
   *late*: counted, decided at once, and the only way live and replay can differ;
@@ -74,13 +76,18 @@ class OrderedRow:
 class RowOrder:
     """Hold feature rows until their turn (see the module documentation for the rule)."""
 
-    def __init__(self, idle_s: float = 0.0, horizon_s: float = 3600.0):
+    def __init__(self, idle_s: float = 0.0, horizon_s: float = 3600.0, linger_s: float = 0.0):
         if idle_s < 0:
             raise ValueError(f"idle_s must be >= 0; got {idle_s}")
+        if linger_s < 0:
+            raise ValueError(f"linger_s must be >= 0; got {linger_s}")
         if horizon_s <= 0:
             raise ValueError(f"horizon_s must be > 0; got {horizon_s}")
         self.idle_s = idle_s
         self.horizon_s = horizon_s
+        self.linger_s = linger_s
+        self._gone_at: dict[str, float] = {}
+        self._rx_at: dict[str, float] = {}
         self._horizon_ns = int(horizon_s * 1e9)
         self._idle: set[str] = set()
         self._pending: list[OrderedRow] = []
@@ -96,15 +103,27 @@ class RowOrder:
     # -- what arrives -----------------------------------------------------------------
     def mark(self, robot: str, log_time: int, now: float = 0.0) -> None:
         """``robot`` has progressed to ``log_time`` (anything it published; not a row itself)."""
+        self._rx_at[robot] = now
         if log_time > self.marks.get(robot, -1):
             self.marks[robot] = int(log_time)
             self._advanced_at[robot] = now
             self._idle.discard(robot)
 
-    def set_alive(self, robot: str, alive: bool) -> None:
-        """A pipeline serving ``robot`` appeared (``True``) or went away (``False``)."""
+    def set_alive(self, robot: str, alive: bool, now: float = 0.0) -> None:
+        """A pipeline serving ``robot`` appeared (``True``) or went away (``False``) at ``now``."""
         n = self._alive.get(robot, 0) + (1 if alive else -1)
         self._alive[robot] = max(n, 0)
+        if n <= 0:
+            self._gone_at[robot] = now
+        else:
+            self._gone_at.pop(robot, None)
+
+    def _lingering(self, robot: str, now: float | None) -> bool:
+        """Whether a robot whose pipelines are all gone may still have rows on the way."""
+        if not self.linger_s or now is None or robot not in self._gone_at:
+            return False
+        return (now - self._gone_at[robot] < self.linger_s
+                or now - self._rx_at.get(robot, self._gone_at[robot]) < self.linger_s)
 
     def alive(self) -> list[str]:
         return sorted(r for r, n in self._alive.items() if n > 0)
@@ -144,7 +163,12 @@ class RowOrder:
                     self.counts["idle_releases"] += 1
                 continue
             return True
-        return False
+        return any(self.marks.get(r, -1) <= t and self._lingering(r, now)
+                   for r, n in self._alive.items() if n == 0)
+
+    def lingering(self, now: float | None) -> bool:
+        """Whether any robot whose pipeline went is still within ``linger_s``."""
+        return any(self._lingering(r, now) for r, n in self._alive.items() if n == 0)
 
     def release(self, now: float | None = None, *, final: bool = False, expect: int = 0) -> list[OrderedRow]:
         """The rows whose turn has come, in key order (``final``: every pending row). ``expect``:
@@ -198,11 +222,11 @@ class RowOrder:
                 "released": [list(k) for k in sorted(self._released)],
                 "last": list(self.last) if self.last is not None else None,
                 "marks": dict(self.marks), "counts": dict(self.counts), "idle_s": self.idle_s,
-                "horizon_s": self.horizon_s}
+                "horizon_s": self.horizon_s, "linger_s": self.linger_s}
 
     @classmethod
     def from_state(cls, s: dict[str, Any]) -> RowOrder:
-        o = cls(float(s.get("idle_s", 0.0)), float(s.get("horizon_s", 3600.0)))
+        o = cls(float(s.get("idle_s", 0.0)), float(s.get("horizon_s", 3600.0)), float(s.get("linger_s", 0.0)))
         o._pending = [OrderedRow.from_state(r) for r in s["pending"]]
         heapq.heapify(o._pending)
         o._pending_keys = {r.key for r in o._pending}
@@ -229,3 +253,5 @@ class RowOrder:
                 self.marks[robot] = t
         self._advanced_at.update(other._advanced_at)
         self._alive = dict(other._alive)
+        self._gone_at = dict(other._gone_at)
+        self._rx_at.update(other._rx_at)

@@ -74,10 +74,13 @@ class FeatureFeed(Source):
                                   "other robots' rows back (0: never)"),
               "horizon_s": Param(float, 3600.0, interval=(0.0, None), open_low=True,
                                  doc="log time (s) behind the stream for which decided keys are kept "
-                                     "(duplicates told apart); older rows are dropped as stale")}
+                                     "(duplicates told apart); older rows are dropped as stale"),
+              "linger_s": Param(float, 0.5, interval=(0.0, None),
+                                doc="after a robot's pipeline token goes, its rows still hold others back for "
+                                    "this long (wall s; a token's end can overtake the worker's last rows)")}
 
     def validate(self) -> None:
-        self.order = RowOrder(self.idle_s, self.horizon_s)
+        self.order = RowOrder(self.idle_s, self.horizon_s, self.linger_s)
         self.fed = 0  # rows emitted so far: the next row's index in the gate (its n_live)
 
     def chunks(self) -> Iterator[list[Message]]:

@@ -49,6 +49,31 @@ def test_a_gone_robot_holds_nothing_back_and_expect_waits_for_the_fleet():
     assert [r.log_time for r in o.release(expect=2)] == [5]
 
 
+def test_a_gone_robots_rows_still_hold_others_back_for_linger_s():
+    """A token's end can overtake the worker's last row: within linger_s of the token going (and of
+    the robot's last message) the robot still holds later rows back, so its last row is not late."""
+    o = RowOrder(linger_s=0.5)
+    for r in "ab":
+        o.set_alive(r, True, now=0.0)
+    o.add("b", 50, _row(), now=0.0)
+    o.mark("b", 60, now=0.0)
+    o.set_alive("a", False, now=1.0)  # a's token went before its row at log time 40 arrived
+    assert o.release(now=1.2) == [] and o.lingering(1.2)
+    assert o.add("a", 40, _row(), now=1.3) == "pending"  # in time: not late
+    assert o.release(now=1.5) == []  # 0.2 s after a's last message: it may still send more
+    assert [r.log_time for r in o.release(now=1.8)] == [40, 50] and not o.lingering(1.8)
+    assert o.counts["late"] == 0
+    no_linger = RowOrder()  # without linger_s the same arrival order makes a's row late
+    for r in "ab":
+        no_linger.set_alive(r, True)
+    no_linger.add("b", 50, _row())
+    no_linger.mark("b", 60)
+    no_linger.set_alive("a", False)
+    assert len(no_linger.release(now=1.2)) == 1 and no_linger.add("a", 40, _row()) == "late"
+    with pytest.raises(ValueError, match="linger_s"):
+        RowOrder(linger_s=-1)
+
+
 def test_an_idle_robot_stops_holding_rows_back_after_idle_s():
     o = RowOrder(idle_s=10.0)
     o.set_alive("a", True)
