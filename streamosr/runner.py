@@ -59,6 +59,11 @@ __all__ = ["Runner", "RunResult", "StepStats"]
 
 _perf = time.perf_counter_ns
 
+#: a batch step under ``on_error="skip"`` checkpoints its state for a rollback every this many
+#: batches or messages (see :meth:`Runner._skip_batch`)
+ROLLBACK_EVERY = 64
+ROLLBACK_MESSAGES = 8192
+
 
 class _Stop(Exception):
     pass
@@ -114,6 +119,8 @@ class Runner:
         self._dl_consumers = [n for n in self._steps if DEAD_LETTER in pipeline.steps[n].inputs]
         self._inputs = {n: [i for i in pipeline.steps[n].inputs] for n in self._steps}
         self._skip = {n: pipeline.steps[n].on_error == "skip" for n in self._steps}
+        # per skip batch step: (checkpoint, batches since, messages since); see _skip_batch
+        self._rollback: dict[str, tuple[dict[str, Any], list[list[Message]], int]] = {}
         self._vectorised = {
             n: type(pipeline.operators[n]).process_batch is not Operator.process_batch for n in self._steps
         }
@@ -165,20 +172,47 @@ class Runner:
                 st.time_ns += _perf() - t0
                 raise StepError(name, m.topic, m.log_time, exc) from exc
         elif self._vectorised[name]:
-            # a failing batch is rolled back (state as before it, its outputs dropped) and processed
-            # again one message at a time, so that only the failing messages become dead letters
-            before = copy.deepcopy(op.snapshot())
-            part: list[Message] = []
-            try:
-                op.process_batch(batch, part.append)
-                out.extend(part)
-            except Exception:
-                op.restore(before)
-                self._one_by_one(name, op, batch, emit)
+            self._skip_batch(name, op, batch, out)
         else:
             self._one_by_one(name, op, batch, emit)
         st.time_ns += _perf() - t0
         st.messages_out += len(out)
+
+    def _skip_batch(self, name: str, op: Operator, batch: list[Message], out: list[Message]) -> None:
+        """A batch step under ``on_error="skip"``: a failing batch is rolled back (state as before
+        it, its outputs dropped) and processed again one message at a time, so that only the
+        failing messages become dead letters.
+
+        The rollback point is a checkpoint (a deep copy of the step's snapshot) taken every
+        :data:`ROLLBACK_EVERY` batches (or :data:`ROLLBACK_MESSAGES` messages), not before each
+        batch (a snapshot per 10-sample batch cost a live worker a fifth of its time): on a
+        failure the step is restored to it and the batches since are processed again with their
+        outputs dropped (they went downstream already; a step's output is a function of its
+        state and input, as resuming requires), then the failing batch one message at a time.
+        A sink's writes cannot be taken back: a failing batch of a sink is written again one
+        message at a time (a sink whose batch write can fail part-way writes it atomically)."""
+        if isinstance(op, Sink):  # a sink's effect is outside: nothing to replay; its own per-message path
+            try:
+                op.process_batch(batch, out.append)
+            except Exception:
+                self._one_by_one(name, op, batch, out.append)
+            return
+        ck = self._rollback.get(name)
+        if ck is None or len(ck[1]) >= ROLLBACK_EVERY or ck[2] >= ROLLBACK_MESSAGES:
+            ck = self._rollback[name] = (copy.deepcopy(op.snapshot()), [], 0)
+        part: list[Message] = []
+        try:
+            op.process_batch(batch, part.append)
+        except Exception:
+            del self._rollback[name]
+            op.restore(ck[0])
+            for done in ck[1]:
+                op.process_batch(done, lambda _m: None)
+            self._one_by_one(name, op, batch, out.append)
+            return
+        out.extend(part)
+        ck[1].append(batch)
+        self._rollback[name] = (ck[0], ck[1], ck[2] + len(batch))
 
     def _one_by_one(self, name: str, op: Operator, batch: list[Message], emit: Callable[[Message], None]) -> None:
         """``process`` each message; a failing one becomes a dead letter and the rest go on."""
@@ -225,6 +259,7 @@ class Runner:
         neither does a step failing to flush for the sinks after it.
         """
         failures = []
+        self._rollback.clear()  # a flush changes state outside process_batch: no replay across it
         for idx, name in enumerate(self._steps):
             op = self.p.operators[name]
             out: list[Message] = []
@@ -452,6 +487,7 @@ class Runner:
             raise ValueError(f"state has no entry for steps {missing}")
         if state.get("pipeline") not in (None, self.p.name):
             raise ValueError(f"state is of pipeline {state.get('pipeline')!r}, not {self.p.name!r}")
+        self._rollback.clear()
         for n in self.p.order:
             self.p.operators[n].restore(steps[n])
 

@@ -6,7 +6,7 @@ import pytest
 
 from streamosr import Message, Pipeline, Runner, StepError
 from streamosr.message import DEAD_LETTER_TOPIC, DeadLetter
-from streamosr.operator import Operator
+from streamosr.operator import Operator, Sink
 from streamosr.state import load_state, save_state
 from tests.engine.helpers import FailOn, Numbers, Slow, Summer
 
@@ -229,12 +229,17 @@ class _BatchSum(Operator):
         self.total = int(state["total"])
 
 
-def test_skip_policy_on_a_batch_step_dead_letters_only_the_failing_message():
+@pytest.mark.parametrize("chunk,every", [(100, 64), (2, 64), (1, 2), (3, 1)])
+def test_skip_policy_on_a_batch_step_dead_letters_only_the_failing_message(chunk, every, monkeypatch):
+    """Whatever the batching and the checkpoint period: the step is rolled back to its last
+    checkpoint, the batches since are redone without output, the failing one message by message."""
+    import streamosr.runner as runner_mod
     from streamosr.bench import ArraySource
 
+    monkeypatch.setattr(runner_mod, "ROLLBACK_EVERY", every)
     msgs = [Message("/n", i, p) for i, p in enumerate([1, 2, "bad", 4, 5, "bad", 7])]
     p = Pipeline("batch-skip")
-    p.add("src", ArraySource, messages=msgs, chunk=100)
+    p.add("src", ArraySource, messages=msgs, chunk=chunk)
     p.add("sum", _BatchSum, inputs=["src"], on_error="skip")
     p.add("out", "memory-sink", inputs=["sum"])
     p.add("dl", "memory-sink", inputs=["dead_letter"])
@@ -244,3 +249,36 @@ def test_skip_policy_on_a_batch_step_dead_letters_only_the_failing_message():
     assert [m.payload for m in built.operators["out"].messages] == [1, 3, 7, 12, 19]
     assert [d.payload.log_time for d in built.operators["dl"].messages] == [2, 5]
     assert res.dead_letter_count == 2 and res.stats["sum"].errors == 2
+
+
+class _BatchSink(Sink):
+    """A vectorised sink that fails a batch holding 'bad' before writing any of it."""
+
+    name = "test-batch-sink"
+
+    def validate(self) -> None:
+        self.written: list = []
+
+    def process(self, msg: Message, emit) -> None:
+        if msg.payload == "bad":
+            raise ValueError("bad payload")
+        self.written.append(msg.payload)
+
+    def process_batch(self, msgs: list[Message], emit) -> None:
+        if any(m.payload == "bad" for m in msgs):
+            raise ValueError("bad payload in batch")
+        self.written += [m.payload for m in msgs]
+
+
+def test_skip_policy_on_a_batch_sink_writes_the_good_messages_once():
+    from streamosr.bench import ArraySource
+
+    msgs = [Message("/n", i, p) for i, p in enumerate([1, 2, "bad", 4, 5, "bad", 7])]
+    p = Pipeline("sink-skip")
+    p.add("src", ArraySource, messages=msgs, chunk=3)
+    p.add("out", _BatchSink, inputs=["src"], on_error="skip")
+    p.add("dl", "memory-sink", inputs=["dead_letter"])
+    built = p.build()
+    Runner(built, handle_signals=False).run()
+    assert built.operators["out"].written == [1, 2, 4, 5, 7]
+    assert [d.payload.log_time for d in built.operators["dl"].messages] == [2, 5]
