@@ -40,6 +40,7 @@ from streamosr_haptics.operators.estimators.layout import (
     C_CONTACT,
     C_GAP,
     C_GUARD,
+    C_LAG,
     C_METHOD,
     C_MINSPEED,
     C_MINWIN,
@@ -56,12 +57,21 @@ from streamosr_haptics.operators.estimators.layout import (
     C_SV0,
     C_WINDOW,
     INDENT_FX,
+    INDENT_LAG,
+    INDENT_NLAG,
     INDENT_PREV,
     INDENT_PTH,
     INDENT_RUN,
     INDENT_TH,
     INDENT_XS,
     INIT,
+    LAG_F,
+    LAG_P0J,
+    LAG_PJJ,
+    LAG_STRIDE,
+    LAG_T,
+    LAG_UPD,
+    LAG_X,
     MAX_GAP,
     MAX_LOSS,
     N_CONTACT,
@@ -323,31 +333,116 @@ def _indent_cascade(s, cfg, dt, ti, f, p, upd, h, w):
 
 
 @njit(cache=True)
+def _lag_predict(s, dt, lag):
+    """The smoother's time update, before the state filter's: every slot one sample further
+    back (slot 1 takes the current state), ``P_0j = F P_0,j-1`` (the new current state against
+    each past one)."""
+    for j in range(lag, 0, -1):
+        o = INDENT_LAG + j * LAG_STRIDE
+        q = o - LAG_STRIDE
+        if j == 1:
+            s[o + LAG_X] = s[X0]
+            s[o + LAG_X + 1] = s[X1]
+            a00, a01, a10, a11 = s[P00], s[P01], s[P10], s[P11]
+        else:
+            s[o + LAG_X] = s[q + LAG_X]
+            s[o + LAG_X + 1] = s[q + LAG_X + 1]
+            a00, a01, a10, a11 = s[q + LAG_P0J], s[q + LAG_P0J + 1], s[q + LAG_P0J + 2], s[q + LAG_P0J + 3]
+        for k in range(4):
+            s[o + LAG_PJJ + k] = s[P00 + k] if j == 1 else s[q + LAG_PJJ + k]
+        s[o + LAG_P0J] = a00 + dt * a10
+        s[o + LAG_P0J + 1] = a01 + dt * a11
+        s[o + LAG_P0J + 2] = a10
+        s[o + LAG_P0J + 3] = a11
+        s[o + LAG_F] = s[q + LAG_F]
+        s[o + LAG_T] = s[q + LAG_T]
+        s[o + LAG_UPD] = s[q + LAG_UPD]
+    if s[INDENT_NLAG] < lag:
+        s[INDENT_NLAG] += 1.0
+
+
+@njit(cache=True)
+def _lag_update(s, g, z, r, lag):
+    """What a measurement ``z = g x + noise(r)`` of the current state tells of the past ones
+    (the augmented filter's update, blocks of the past states; before the state's own update:
+    it needs the prior ``x``, ``P``)."""
+    u0 = s[P00] * g[0] + s[P01] * g[1]  # P_00 g'
+    u1 = s[P10] * g[0] + s[P11] * g[1]
+    si = 1.0 / (g[0] * u0 + g[1] * u1 + r)
+    y = z - (g[0] * s[X0] + g[1] * s[X1])
+    for j in range(1, int(s[INDENT_NLAG]) + 1):
+        o = INDENT_LAG + j * LAG_STRIDE
+        c0 = s[o + LAG_P0J] * g[0] + s[o + LAG_P0J + 2] * g[1]  # P_0j' g'
+        c1 = s[o + LAG_P0J + 1] * g[0] + s[o + LAG_P0J + 3] * g[1]
+        s[o + LAG_X] += c0 * si * y
+        s[o + LAG_X + 1] += c1 * si * y
+        s[o + LAG_PJJ] -= c0 * c0 * si
+        s[o + LAG_PJJ + 1] -= c0 * c1 * si
+        s[o + LAG_PJJ + 2] -= c1 * c0 * si
+        s[o + LAG_PJJ + 3] -= c1 * c1 * si
+        s[o + LAG_P0J] -= u0 * c0 * si
+        s[o + LAG_P0J + 1] -= u0 * c1 * si
+        s[o + LAG_P0J + 2] -= u1 * c0 * si
+        s[o + LAG_P0J + 3] -= u1 * c1 * si
+
+
+@njit(cache=True)
+def _dual_state_update(s, g, z, r, lag, w):
+    """A measurement of the state filter (and, with a lag, of the smoother's past states)."""
+    if lag > 0:
+        _lag_update(s, g, z, r, lag)
+    _update_into(s, X0, P00, 2, g, z, r, w)
+
+
+@njit(cache=True)
 def _indent_dual(s, cfg, dt, ti, f, p, upd, h, g, w):
     """Dual filter (Wan & Nelson), each filter updated with the other's latest estimate: both
-    time updates; the state filter's position update; the parameter filter's update on the
-    force through that state; then the state filter's force update through those parameters.
+    time updates; the state filter's position update; the parameter filter's update on a force
+    through that state (``lag`` samples back: the fixed-lag smoothed state and the force of
+    that sample); then the state filter's force update through those parameters.
     Each force measurement's variance is inflated by the other filter's covariance."""
+    lag = int(cfg[C_LAG])
+    if lag > 0:
+        _lag_predict(s, dt, lag)
     _cv_predict(s, dt, cfg[C_QACC])
     g[0] = 1.0
     g[1] = 0.0
-    _update_into(s, X0, P00, 2, g, p, cfg[C_SP2], w)
-    if upd:
-        _param_predict(s, cfg, INDENT_PTH, C_QTH, 3, ti)
+    _dual_state_update(s, g, p, cfg[C_SP2], lag, w)
+    if lag > 0:
+        o = INDENT_LAG  # slot 0: this sample's force, time, update flag (the state is the filter's)
+        s[o + LAG_F] = f
+        s[o + LAG_T] = ti
+        s[o + LAG_UPD] = 1.0 if upd else 0.0
+        o = INDENT_LAG + lag * LAG_STRIDE
+        if s[INDENT_NLAG] == lag and s[o + LAG_UPD] == 1.0:
+            _dual_param_update(s, cfg, s[o + LAG_X], s[o + LAG_X + 1], o + LAG_PJJ, s[o + LAG_F], s[o + LAG_T], h, g, w)
+    elif upd:
+        _dual_param_update(s, cfg, s[X0], s[X1], P00, f, ti, h, g, w)
+    if upd and s[N_UPDATES] > 0.0:
         h[0] = s[X0] - s[INDENT_XS]
         h[1] = s[X1]
         h[2] = 1.0
-        g[0] = s[INDENT_TH]
-        g[1] = s[INDENT_TH + 1]
-        rth = cfg[C_RF] + _quad(s, P00, 2, g)  # the parameter filter's measurement
-        _update_into(s, INDENT_TH, INDENT_PTH, 3, h, f, rth, w)
-        s[N_UPDATES] += 1.0
-        s[T_PARAM] = ti
         k = s[INDENT_TH]
         rx = cfg[C_RF] + _quad(s, INDENT_PTH, 3, h)  # the force row of the state filter
         g[0] = k
         g[1] = s[INDENT_TH + 1]
-        _update_into(s, X0, P00, 2, g, f - s[INDENT_TH + 2] + k * s[INDENT_XS], rx, w)
+        _dual_state_update(s, g, f - s[INDENT_TH + 2] + k * s[INDENT_XS], rx, lag, w)
+
+
+@njit(cache=True)
+def _dual_param_update(s, cfg, x0, x1, pxx, f, tf, h, g, w):
+    """The dual's parameter filter on force ``f`` at time ``tf`` through the state ``(x0, x1)``
+    of covariance ``s[pxx:pxx + 4]``."""
+    _param_predict(s, cfg, INDENT_PTH, C_QTH, 3, tf)
+    h[0] = x0 - s[INDENT_XS]
+    h[1] = x1
+    h[2] = 1.0
+    g[0] = s[INDENT_TH]
+    g[1] = s[INDENT_TH + 1]
+    rth = cfg[C_RF] + _quad(s, pxx, 2, g)  # the parameter filter's measurement
+    _update_into(s, INDENT_TH, INDENT_PTH, 3, h, f, rth, w)
+    s[N_UPDATES] += 1.0
+    s[T_PARAM] = tf
 
 
 @njit(cache=True)
@@ -373,6 +468,11 @@ def indent_run(s, cfg, t, fn, pn, vals, var):
                 _cv_init(s, cfg, p)
                 s[INDENT_FX] = f
                 s[INDENT_FX + 1] = 0.0
+                if dual and cfg[C_LAG] > 0.0:  # the smoother starts afresh with the state filter
+                    s[INDENT_NLAG] = 0.0
+                    s[INDENT_LAG + LAG_F] = f
+                    s[INDENT_LAG + LAG_T] = ti
+                    s[INDENT_LAG + LAG_UPD] = 0.0
             elif dt > 0.0:
                 if dual:
                     _indent_dual(s, cfg, dt, ti, f, p, upd, h, g, w)
@@ -621,7 +721,6 @@ def warm_up() -> None:
     """Compile (or load from the cache) every kernel on a tiny input."""
     from streamosr_haptics.operators.estimators.layout import (
         CFG_SIZE,
-        INDENT_SIZE,
         SLIDE_SIZE,
         state_size,
     )
@@ -630,7 +729,7 @@ def warm_up() -> None:
     t = np.arange(3, dtype=np.float64) * 1e-3
     x = np.zeros(3)
     out = np.empty((3, 2))
-    indent_run(np.zeros(INDENT_SIZE), cfg, t, x, x, out, out.copy())
+    indent_run(np.zeros(state_size("indent", lag=1)), cfg, t, x, x, out, out.copy())
     o1 = np.empty((3, 1))
     slide_run(np.zeros(SLIDE_SIZE), cfg, t, x, x, x, o1, o1.copy())
     tap_run(np.zeros(state_size("tap", 4)), cfg, t, x, x, o1, o1.copy())

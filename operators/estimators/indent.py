@@ -18,8 +18,15 @@ its measurement update with the *other's prior estimate* (the latest before this
   parameter filter's ``(k, b, f0)``, variance ``sigma_force^2 + h P_theta h'``
   (``h = [depth, rate, 1]``: the parameters' uncertainty seen by the state);
 - the parameter filter measures the raw force with ``H = [depth, rate, 1]`` of the state
-  filter's prediction, variance ``sigma_force^2 + [k, b] P_x [k, b]'`` (the state's
-  uncertainty seen by the parameters).
+  after its position update, variance ``sigma_force^2 + [k, b] P_x [k, b]'`` (the state's
+  uncertainty seen by the parameters); with ``lag_samples = L > 0`` (default 20) it takes each
+  force ``L`` samples late, against the **fixed-lag smoothed** state of that sample and its
+  covariance (the augmented-state smoother: Simon, Optimal State Estimation, 2006, sec. 9.3).
+  The filtered state's amplitude response ``1 + (w/w_n)^2`` read the stiffness 0.9-1.8 % low on
+  signals of this very model (``testsignals``); the smoother's ``1 / (1 + (w/w_n)^4)`` does not
+  (``docs/ESTIMATOR_ACCURACY.md``). The fast path keeps the smoother's blocks that enter the
+  estimate only (each past state, its covariance, its covariance with the current state):
+  O(L) per sample.
 
 Wan & Nelson's weight filter linearises the measurement through the state's dependence on
 the weights (a recurrent derivative); here the parameters enter the measurement only, and
@@ -68,7 +75,12 @@ Defaults, justified (measured on the simulator's 20 objects, ``docs/ESTIMATORS.m
   ``b`` on hard objects. Worst object's median (stiffness, viscosity) error on the full
   simulated session: ``5e-4`` (3.9 %, 38 %), ``7e-4`` (3.2 %, 22 %), ``1e-3`` (2.5 %,
   11 %), ``1.5e-3`` (2.0 %, 23 %), ``2e-3`` (1.7 %, 36 %), ``5e-3`` (1.0 %, 49 %),
-  ``1e-2`` (0.7 %, 70 %); ``sigma_force`` 0.02 / 0.05 at ``1e-3``: viscosity 174 % / 36 %.
+  ``1e-2`` (0.7 %, 70 %); ``sigma_force`` 0.02 / 0.05 at ``1e-3``: viscosity 174 % / 36 %
+  (this sweep was of the dual without its smoother, ``lag_samples = 0``).
+- ``lag_samples = 20``: two time constants of the dual's state filter (``1/w_n`` about 10 ms);
+  on the model's own signals lag 10 left -0.1 to -0.4 % of stiffness, 20 and 30 gave the same
+  (+0.1 %); on the simulated session it halved the viscosity error over all explorations
+  (8.5 % to 4.5 %).
 - ``settle_s = 0.5``: about the filter's memory, shorter than one indentation cycle.
 - ``stiffness0 = 1000`` N/m (sd 1e4), ``viscosity0 = 5`` N s/m (sd 100), offset 0 (sd 5 N):
   uninformative (150 to 25000 N/m, 2 to 30 N s/m); the first cycle fixes them.
@@ -125,6 +137,9 @@ INDENT_PARAMS: dict[str, Param] = {
     "stiffness_rw": Param(float, 2.0, interval=(0.0, None), doc="stiffness random walk (N/m/sqrt(s))"),
     "viscosity_rw": Param(float, 0.05, interval=(0.0, None), doc="viscosity random walk (N s/m/sqrt(s))"),
     "offset_rw": Param(float, 0.02, interval=(0.0, None), doc="force-offset random walk (N/sqrt(s))"),
+    "lag_samples": Param(int, 20, interval=(0, L.LAG_MAX),
+                         doc="dual: the parameter filter takes each force this many samples late, against "
+                             "the fixed-lag smoothed state of its sample (0: the filtered state at once)"),
     "settle_s": Param(float, 0.5, interval=(0.0, None),
                       doc="contact time before the parameter filter is updated (s): the filter memory"),
     "max_contact_loss_s": Param(float, 0.4, interval=_POS, open_low=True,
@@ -157,10 +172,11 @@ class IndentEstimator(Estimator):
         cfg[L.C_QTH : L.C_QTH + 3] = [self.stiffness_rw**2, self.viscosity_rw**2, self.offset_rw**2]
         cfg[L.C_SETTLE] = self.settle_s
         cfg[L.C_METHOD] = 1.0 if self.method == "dual" else 0.0
+        cfg[L.C_LAG] = self.lag_samples if self.method == "dual" else 0
         return cfg
 
     def _initial_state(self) -> np.ndarray:
-        s = np.zeros(L.INDENT_SIZE)
+        s = np.zeros(L.state_size("indent", lag=int(self.cfg_[L.C_LAG])))
         s[L.INDENT_TH : L.INDENT_TH + 3] = self.cfg_[L.C_TH0 : L.C_TH0 + 3]
         s[L.INDENT_PTH : L.INDENT_PTH + 9] = np.diag(self.cfg_[L.C_PTH0 : L.C_PTH0 + 3]).ravel()
         return s

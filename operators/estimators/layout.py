@@ -15,12 +15,16 @@ from __future__ import annotations
 __all__ = [
     "COMMON",
     "INDENT_FX",
+    "INDENT_LAG",
+    "INDENT_NLAG",
     "INDENT_PREV",
     "INDENT_PTH",
     "INDENT_RUN",
     "INDENT_SIZE",
     "INDENT_TH",
     "INDENT_XS",
+    "LAG_MAX",
+    "LAG_STRIDE",
     "SLIDE_PTH",
     "SLIDE_SIZE",
     "SLIDE_TH",
@@ -66,7 +70,17 @@ INDENT_PTH = 28  # 3 x 3, row major
 INDENT_FX = 37  # the force through the state filter's gains: value, rate
 INDENT_RUN = 39  # start of the current run of contact samples (s)
 INDENT_PREV = 40  # previous filtered position and filtered force
+INDENT_NLAG = 42  # dual: lag slots filled (0 after a re-initialisation of the state filter)
 INDENT_SIZE = 44
+#: dual's fixed-lag smoother: slots j = 0..lag from INDENT_LAG on, each LAG_STRIDE values: the
+#: sample j steps back's smoothed state (2), its covariance P_jj (2 x 2), the cross covariance
+#: P_0j of the current state with it (2 x 2), and that sample's force, time and update flag
+#: (slot 0: the current sample's force, time and flag only; its state is the filter's)
+INDENT_LAG = INDENT_SIZE
+LAG_X, LAG_PJJ, LAG_P0J, LAG_F, LAG_T, LAG_UPD = 0, 2, 6, 10, 11, 12
+LAG_STRIDE = 13
+#: the largest ``lag_samples``
+LAG_MAX = 200
 
 # -- slide: friction coefficient and its variance ---------------------------------------
 SLIDE_TH = 24
@@ -92,10 +106,11 @@ TAP_WIN = TAP_RING + 2 * TAP_RING_MAX  # rebound window entries: position, time
 TAP_WIN_STRIDE = 2
 
 
-def state_size(primitive: str, window_capacity: int = 0) -> int:
-    """Length of the state vector of ``primitive`` (tap: with its window capacity)."""
+def state_size(primitive: str, window_capacity: int = 0, lag: int = 0) -> int:
+    """Length of the state vector of ``primitive`` (tap: with its window capacity; indent: with
+    its smoother's lag slots)."""
     if primitive == "indent":
-        return INDENT_SIZE
+        return INDENT_LAG + (LAG_STRIDE * (lag + 1) if lag else 0)
     if primitive == "slide":
         return SLIDE_SIZE
     if primitive == "tap":
@@ -117,8 +132,9 @@ C_PTH0 = 12  # 3 initial variances
 C_QTH = 15  # 3 random-walk rates (variance per s)
 C_SETTLE = 18  # contact time before the parameters are updated (s)
 C_METHOD = 19  # 1 the dual filter, 0 the cascade
+C_LAG = 20  # dual: the parameter filter's lag (samples) behind the state filter's smoother
 # slide
 C_MU0, C_PMU0, C_QMU, C_MINSPEED = 9, 10, 11, 12
 # tap
 C_RELEASE, C_GUARD, C_WINDOW, C_CAPACITY, C_MINWIN, C_APPROACH, C_SA0 = 9, 10, 11, 12, 13, 14, 15
-CFG_SIZE = 20
+CFG_SIZE = 21

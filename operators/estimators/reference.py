@@ -147,18 +147,95 @@ def _indent_dual(s, cfg, kf, pf, dt, ti, f, p, upd) -> None:
     kf.predict(F=F, Q=Q)
     kf.update(p)
     if upd:
-        if s[L.N_UPDATES] > 0:
-            pf.predict(Q=np.diag(cfg[L.C_QTH : L.C_QTH + 3] * (ti - s[L.T_PARAM])))
-        h_th = np.array([[kf.x[0, 0] - s[L.INDENT_XS], kf.x[1, 0], 1.0]])
-        h_x = np.array([[pf.x[0, 0], pf.x[1, 0]]])
-        r_th = cfg[L.C_RF] + (h_x @ (kf.P @ h_x.T))[0, 0]  # the parameter filter's measurement
-        pf.update(np.array([[f]]), R=np.array([[r_th]]), H=h_th)
-        s[L.N_UPDATES] += 1
-        s[L.T_PARAM] = ti
-        k, b, f0 = pf.x[0, 0], pf.x[1, 0], pf.x[2, 0]
-        r_x = cfg[L.C_RF] + (h_th @ (pf.P @ h_th.T))[0, 0]  # the state filter's force row
-        kf.update(np.array([[f - f0 + k * s[L.INDENT_XS]]]), R=np.array([[r_x]]), H=np.array([[k, b]]))
+        _dual_param(s, cfg, pf, kf.x[0, 0], kf.x[1, 0], kf.P, f, ti)
+        _dual_force_row(s, cfg, kf, pf, f, np.array([[pf.x[0, 0], pf.x[1, 0]]]))
     _sync(s, kf)
+
+
+def _dual_param(s, cfg, pf, x0, x1, pxx, f, tf) -> None:
+    """The dual's parameter filter on force ``f`` at ``tf`` through the state ``(x0, x1)`` of covariance ``pxx``."""
+    if s[L.N_UPDATES] > 0:
+        pf.predict(Q=np.diag(cfg[L.C_QTH : L.C_QTH + 3] * (tf - s[L.T_PARAM])))
+    h_th = np.array([[x0 - s[L.INDENT_XS], x1, 1.0]])
+    h_x = np.array([[pf.x[0, 0], pf.x[1, 0]]])
+    r_th = cfg[L.C_RF] + (h_x @ (pxx @ h_x.T))[0, 0]  # the parameter filter's measurement
+    pf.update(np.array([[f]]), R=np.array([[r_th]]), H=h_th)
+    s[L.N_UPDATES] += 1
+    s[L.T_PARAM] = tf
+
+
+def _dual_force_row(s, cfg, kf, pf, f, pad) -> None:
+    """The state filter's force row ``F - f0 + k x_s = [k, b] x`` (``pad``: ``H`` over the whole state)."""
+    k, b, f0 = pf.x[0, 0], pf.x[1, 0], pf.x[2, 0]
+    h_th = np.array([[kf.x[0, 0] - s[L.INDENT_XS], kf.x[1, 0], 1.0]])
+    r_x = cfg[L.C_RF] + (h_th @ (pf.P @ h_th.T))[0, 0]
+    pad[0, 0], pad[0, 1] = k, b
+    kf.update(np.array([[f - f0 + k * s[L.INDENT_XS]]]), R=np.array([[r_x]]), H=pad)
+
+
+def _slot(j: int) -> int:
+    return L.INDENT_LAG + j * L.LAG_STRIDE
+
+
+def _lagged_filter(s: np.ndarray, cfg: np.ndarray, lag: int) -> KalmanFilter:
+    """The textbook fixed-lag smoother: a filterpy filter on the augmented state
+    ``(x_t, x_t-1, ..., x_t-lag)``. The state vector keeps its blocks ``P_00``, ``P_0j``, ``P_jj``
+    only; the blocks between two past samples never enter them and start at zero."""
+    n = 2 * (lag + 1)
+    ka = KalmanFilter(dim_x=n, dim_z=1)
+    ka.x = np.zeros((n, 1))
+    ka.P = np.zeros((n, n))
+    ka.R = np.array([[cfg[L.C_SP2]]])
+    ka.x[0, 0], ka.x[1, 0] = s[L.X0], s[L.X1]
+    ka.P[:2, :2] = [[s[L.P00], s[L.P01]], [s[L.P10], s[L.P11]]]
+    for j in range(1, lag + 1):
+        o, b = _slot(j), 2 * j
+        ka.x[b : b + 2, 0] = s[o + L.LAG_X : o + L.LAG_X + 2]
+        ka.P[b : b + 2, b : b + 2] = s[o + L.LAG_PJJ : o + L.LAG_PJJ + 4].reshape(2, 2)
+        ka.P[:2, b : b + 2] = s[o + L.LAG_P0J : o + L.LAG_P0J + 4].reshape(2, 2)
+        ka.P[b : b + 2, :2] = ka.P[:2, b : b + 2].T
+    return ka
+
+
+def _lagged_sync(s: np.ndarray, ka: KalmanFilter, lag: int) -> None:
+    s[L.X0], s[L.X1] = ka.x[0, 0], ka.x[1, 0]
+    s[L.P00], s[L.P01], s[L.P10], s[L.P11] = ka.P[0, 0], ka.P[0, 1], ka.P[1, 0], ka.P[1, 1]
+    for j in range(1, lag + 1):
+        o, b = _slot(j), 2 * j
+        s[o + L.LAG_X : o + L.LAG_X + 2] = ka.x[b : b + 2, 0]
+        s[o + L.LAG_PJJ : o + L.LAG_PJJ + 4] = ka.P[b : b + 2, b : b + 2].ravel()
+        s[o + L.LAG_P0J : o + L.LAG_P0J + 4] = ka.P[:2, b : b + 2].ravel()
+
+
+def _indent_dual_lagged(s, cfg, ka, pf, lag, dt, ti, f, p, upd) -> None:
+    """The dual with the parameter filter ``lag`` samples behind, on the smoothed state of that
+    sample: the augmented filter's time update (a shift), the position update, the parameter
+    update on the sample ``lag`` back, the force row of this sample."""
+    n = 2 * (lag + 1)
+    F, Q = _fq(dt, cfg[L.C_QACC])
+    Fa = np.zeros((n, n))
+    Fa[:2, :2] = F
+    Fa[2:, :-2] = np.eye(n - 2)
+    Qa = np.zeros((n, n))
+    Qa[:2, :2] = Q
+    ka.predict(F=Fa, Q=Qa)
+    for j in range(lag, 0, -1):  # each slot's force, time and flag one sample further back
+        o = _slot(j)
+        s[o + L.LAG_F : o + L.LAG_UPD + 1] = s[o - L.LAG_STRIDE + L.LAG_F : o - L.LAG_STRIDE + L.LAG_UPD + 1]
+    s[L.INDENT_NLAG] = min(s[L.INDENT_NLAG] + 1, lag)
+    h = np.zeros((1, n))
+    h[0, 0] = 1.0
+    ka.update(p, H=h)
+    o = _slot(0)
+    s[o + L.LAG_F], s[o + L.LAG_T], s[o + L.LAG_UPD] = f, ti, float(upd)
+    o = _slot(lag)
+    if s[L.INDENT_NLAG] == lag and s[o + L.LAG_UPD] == 1:
+        b = 2 * lag
+        _dual_param(s, cfg, pf, ka.x[b, 0], ka.x[b + 1, 0], ka.P[b : b + 2, b : b + 2], s[o + L.LAG_F],
+                    s[o + L.LAG_T])
+    if upd and s[L.N_UPDATES] > 0:
+        _dual_force_row(s, cfg, ka, pf, f, np.zeros((1, n)))
+    s[L.X0], s[L.X1] = ka.x[0, 0], ka.x[1, 0]
 
 
 def indent_run(s, cfg, t, fn, pn, vals, var) -> None:
@@ -169,6 +246,8 @@ def indent_run(s, cfg, t, fn, pn, vals, var) -> None:
     ff.x = np.array([[s[L.INDENT_FX]], [s[L.INDENT_FX + 1]]])
     pf = _param_filter(s, L.INDENT_TH, L.INDENT_PTH, 3, cfg[L.C_RF])
     dual = cfg[L.C_METHOD] == 1
+    lag = int(cfg[L.C_LAG]) if dual else 0
+    ka = _lagged_filter(s, cfg, lag) if lag else None
     for i in range(len(t)):
         s[L.N_SAMPLES] += 1
         f, p, ti = float(fn[i]), float(pn[i]), float(t[i])
@@ -179,8 +258,16 @@ def indent_run(s, cfg, t, fn, pn, vals, var) -> None:
                 _cv_init(kf, cfg, p)
                 _cv_init(ff, cfg, f)
                 _sync(s, kf)
+                if ka is not None:  # the smoother starts afresh with the state filter
+                    ka.x[:2], ka.P[:2, :], ka.P[:, :2] = kf.x, 0.0, 0.0
+                    ka.P[:2, :2] = kf.P
+                    s[L.INDENT_NLAG] = 0
+                    o = _slot(0)
+                    s[o + L.LAG_F], s[o + L.LAG_T], s[o + L.LAG_UPD] = f, ti, 0.0
             elif dt > 0:
-                if dual:
+                if ka is not None:
+                    _indent_dual_lagged(s, cfg, ka, pf, lag, dt, ti, f, p, upd)
+                elif dual:
                     _indent_dual(s, cfg, kf, pf, dt, ti, f, p, upd)
                 else:
                     _indent_cascade(s, cfg, kf, ff, pf, dt, ti, f, p, upd)
@@ -192,6 +279,8 @@ def indent_run(s, cfg, t, fn, pn, vals, var) -> None:
         else:
             vals[i] = np.nan
             var[i] = np.nan
+    if ka is not None:
+        _lagged_sync(s, ka, lag)
     s[L.INDENT_FX], s[L.INDENT_FX + 1] = ff.x[0, 0], ff.x[1, 0]
     s[L.INDENT_TH : L.INDENT_TH + 3] = pf.x[:, 0]
     s[L.INDENT_PTH : L.INDENT_PTH + 9] = pf.P.ravel()

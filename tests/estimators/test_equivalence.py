@@ -65,8 +65,9 @@ def _compare(primitive: str, tr: dict, cuts_fast: list[int], cuts_ref: list[int]
 
 
 #: every primitive, the indentation with each of its filter structures
-KINDS = [("tap", {}), ("indent", {"method": "dual"}), ("indent", {"method": "cascade"}), ("slide", {})]
-KIND_IDS = ["tap", "indent-dual", "indent-cascade", "slide"]
+KINDS = [("tap", {}), ("indent", {"method": "dual"}), ("indent", {"method": "dual", "lag_samples": 0}),
+         ("indent", {"method": "cascade"}), ("slide", {})]
+KIND_IDS = ["tap", "indent-dual", "indent-dual-unsmoothed", "indent-cascade", "slide"]
 
 
 @pytest.mark.parametrize("primitive,settings", KINDS, ids=KIND_IDS)

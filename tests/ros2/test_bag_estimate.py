@@ -146,16 +146,16 @@ def test_lost_force_messages_flag_the_trial_with_that_reason_only(tmp_path, tria
 
 
 def test_model_matched_bag_gives_back_the_values_it_was_made_with(tmp_path):
-    """A bag from the estimators' own contact laws (no file format adds error): the cascade is
-    within the ROS 2 issue's bounds (stiffness 1 %, viscosity 5 %, restitution 0.03, friction
-    0.02); the default dual filter's stiffness is biased low by 1-2 % on its own model
-    (docs/ROS2.md, "Acceptance on synthesised bags")."""
+    """A bag from the estimators' own contact laws (no file format adds error): both indentation
+    methods are within the ROS 2 issue's bounds (stiffness 1 %, viscosity 5 %, restitution 0.03,
+    friction 0.02); the dual filter without its smoother (``lag_samples = 0``) is biased low by
+    1-2 % in stiffness on its own model (docs/ROS2.md, "Acceptance on synthesised bags")."""
     from tests.ros2 import bagmaker
 
     trials = bagmaker.model_session(["sponge", "ceramic_mug"], 1)
     truth = bagmaker.truth_rows(trials)
     bag = bagmaker.write_bag(tmp_path / "model", trials)
-    for method, k_tol in (("cascade", 0.01), ("dual", 0.02)):
+    for method, k_tol in (("cascade", 0.01), ("dual", 0.01)):
         out = tmp_path / f"{method}.csv"
         estimate([str(bag)], str(out), overrides=[f"indent.method={method}"], quiet=True)
         rows = read_csv(out)
@@ -166,3 +166,8 @@ def test_model_matched_bag_gives_back_the_values_it_was_made_with(tmp_path):
             assert abs(float(r["viscosity"]) / t["viscosity"] - 1) < 0.05, (method, r)
             assert abs(float(r["restitution"]) - t["restitution"]) < 0.03, (method, r)
             assert abs(float(r["friction"]) - t["friction"]) < 0.02, (method, r)
+    out = tmp_path / "unsmoothed.csv"
+    estimate([str(bag)], str(out), overrides=["indent.lag_samples=0"], quiet=True)
+    for r in read_csv(out):  # why the dual smooths: on the filtered state at once it reads k low
+        t = truth[(r["object"], int(r["repetition"]))]
+        assert -0.03 < float(r["stiffness"]) / t["stiffness"] - 1 < -0.005, r

@@ -8,7 +8,8 @@ session (20 objects x 25 explorations): the session recording is the one
 ``make demo`` simulates and caches (:func:`streamosr_haptics.workflows.demo.simulated_session`,
 its name carries a hash of the simulator's source), the features come from
 :func:`streamosr_haptics.workflows.estimate.estimate` and are cached next to it under
-``cache/`` (outside git) as ``experiment-features-<recording>.csv``, so both
+``cache/`` (outside git) as ``experiment-features-<recording>-est<digest>.csv`` (the digest of
+the estimating code: :func:`estimator_digest`), so both
 are computed once. If simulation or estimation fails, the simulator's *true*
 properties (:func:`simulator.true_features`) are used and the source says so
 (``--features`` always wins).
@@ -60,14 +61,31 @@ def _stdout_to_stderr() -> Iterator[None]:
         os.close(saved)
 
 
+def estimator_digest() -> str:
+    """A digest of what turns a recording into features (the estimate spec, the decoder, the
+    estimators' code): a cached features file is reused only by the code that made it."""
+    import hashlib
+
+    from streamosr_haptics import operators
+    from streamosr_haptics.workflows.estimate import DEFAULT_SPEC
+
+    root = Path(operators.__file__).parent
+    files = [Path(DEFAULT_SPEC), *sorted((root / "estimators").glob("*.py")), *sorted(root.glob("sensor*.py"))]
+    h = hashlib.sha256()
+    for f in files:
+        h.update(f.name.encode() + b"\0" + f.read_bytes())
+    return h.hexdigest()[:10]
+
+
 def estimated_session_features(cache: Path = CACHE_DIR, *, quiet: bool = False) -> Path:
-    """The cached features CSV estimated from the full simulated session (made on first use)."""
+    """The cached features CSV estimated from the full simulated session (made on first use;
+    its name carries :func:`estimator_digest`, so a changed estimator estimates afresh)."""
     from streamosr_haptics.workflows.demo import simulated_session
     from streamosr_haptics.workflows.estimate import estimate
 
     with _stdout_to_stderr():
         rec = simulated_session(cache)
-        out = cache / f"experiment-features-{rec.stem}.csv"
+        out = cache / f"experiment-features-{rec.stem}-est{estimator_digest()}.csv"
         if not out.is_file():
             tmp = out.with_name(out.name + ".tmp")
             estimate([str(rec)], str(tmp), quiet=quiet)
