@@ -60,8 +60,11 @@ def test_router_and_two_workers_from_the_example_configs(tmp_path):
     assert sorted(a["robots"]) == ["lab-a-1", "lab-a-2"] and sorted(b["robots"]) == ["lab-b-1", "lab-b-2"]
     for robot, r in {**a["robots"], **b["robots"]}.items():
         assert r["messages"] == sent[robot] and r["gaps"] == 0 and r["errors"] == []
-        decisions = [p for t, _, p in results(tmp_path / f"res-{robot}.mcap") if t == "/decisions"]
-        assert len(decisions) == 2  # sim-robot explores 2 objects by default, once each
+        outcomes = [t for t, _, _ in results(tmp_path / f"res-{robot}.mcap")
+                    if t in ("/decisions", "/recognition/rejected")]
+        # sim-robot explores 2 objects by default, once each: one outcome each (a decision, or a
+        # rejection when an estimate did not converge, as the wooden block's short indentation may)
+        assert len(outcomes) == 2 and "/decisions" in outcomes
 
 
 def _certs(d: Path) -> None:

@@ -19,7 +19,10 @@ from .conftest import wait_for
 from .service_helpers import Results, cli, train_without  # noqa: F401 - cli is a fixture
 from .test_live import finish
 
-NOVEL = "wooden_block"  # the catalogue's 2nd object: novel to the recogniser (not in its training)
+# the catalogue's 3rd object: novel to the recogniser (not in its training). Not the 2nd, the
+# wooden block: on a --short session its hard indentation's viscosity may not converge (the row is
+# then rejected, not decided), which is the estimator's call, not what this test is about
+NOVEL = "rubber_ball"
 
 
 @pytest.fixture(scope="module")

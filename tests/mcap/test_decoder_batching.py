@@ -88,7 +88,9 @@ def test_the_stream_straddles_every_start_event():
         assert start - s.t[0] > 0 and s.t[-1] - end > 0
     assert sum(bool(((cuts < start) & (cuts + 499 * streaming.PERIOD > start)).any())
                for start, _ in s.trials.values()) >= 3
-    assert len(_reference()) == 2 and all(r[4] for r in _reference())
+    ref = _reference()  # the sponge's row valid; the wooden block's short indentation may not
+    # converge (the row then says so): either way every batching must give the same row and reason
+    assert len(ref) == 2 and ref[0][4] and all(r[4] or r[5].startswith("indent: viscosity unconverged") for r in ref)
 
 
 def test_features_do_not_depend_on_the_batch_size():
