@@ -76,11 +76,14 @@ class _Pipe:
     def __init__(self, worker: Worker, rr: _RobotRun):
         self.rr = rr
         self.worker = worker
-        self.built = worker.build(rr.robot, rr.runs + 1)
+        state = worker._load(rr.robot)
+        self.run, continuing = worker.run_of(state, rr.runs)
+        self.built = worker.build(rr.robot, self.run)
         self.runner = Runner(self.built, handle_signals=False)
         self.src_name = self.built.sources[0]
         self.src = self.built.operators[self.src_name]
-        if worker._restore(self.runner, rr.robot):
+        if state is not None:
+            worker._restore(self.runner, state, per_run=continuing)
             rr.resumed += 1
         else:
             worker._restore_model(self.runner)
@@ -108,7 +111,7 @@ class _Pipe:
             now = time.monotonic()
             if now - self.last_save >= every:
                 self.last_save = now
-                self.worker._save(self.runner, self.rr.robot)
+                self.worker._save(self.runner, self.rr.robot, self.run)
 
     def feed(self, items: list[tuple]) -> None:
         self._pass(self.src.convert(items))  # type: ignore[attr-defined]
@@ -129,8 +132,8 @@ class _Pipe:
         self.rr.results.append(result.to_json())
         if err is not None:
             self.rr.errors.append(f"{type(err).__name__}: {err}")
-        try:
-            self.worker._save(r, self.rr.robot)
+        try:  # after a final flush the next run writes new files; after a stop it continues these
+            self.worker._save(r, self.rr.robot, self.run, final=stopped != "signal")
         except Exception as exc:
             self.rr.errors.append(f"cannot save the state: {type(exc).__name__}: {exc}")
         self.rr.running = False
@@ -238,6 +241,8 @@ class Worker:
         for s in p.steps.values():
             if s.operator == "zenoh-sink":
                 s.settings.update(robot=robot, hub=self.hub_name, root=self.root)
+                if self.state_dir:  # what was published, so a restored pipeline publishes it once
+                    s.settings.setdefault("ledger", str(Path(self.state_dir) / f"{robot}.published"))
         if not train_or_drop(p, self.train_features):
             self.recogniser = False  # no model: the recogniser cannot decide live; estimators only
         if self.record:
@@ -267,27 +272,54 @@ class Worker:
     def _state_path(self, robot: str) -> Path | None:
         return Path(self.state_dir) / f"{robot}.npz" if self.state_dir else None
 
-    def _save(self, runner: Runner, robot: str) -> None:
+    def _save(self, runner: Runner, robot: str, run: int, final: bool = False) -> None:
+        """Save ``robot``'s state atomically (written aside, then renamed: a kill mid-write leaves
+        the previous one); ``final``: after the run's final flush (the next run is a new one)."""
         path = self._state_path(robot)
         if path is None:
             return
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(path.name + ".tmp.npz")
-        save_state(tmp, runner.snapshot())
+        state = runner.snapshot()
+        state["worker"] = {"run": int(run), "final": bool(final)}
+        save_state(tmp, state)
         os.replace(tmp, path)
 
-    def _restore(self, runner: Runner, robot: str) -> bool:
+    def _load(self, robot: str) -> dict[str, Any] | None:
         path = self._state_path(robot)
         if path is None or not path.exists():
-            return False
-        state = load_state(path)
+            return None
+        return load_state(path)
+
+    @staticmethod
+    def run_of(state: dict[str, Any] | None, runs_here: int) -> tuple[int, bool]:
+        """(the run number a new pipeline run of a robot gets, whether it continues the saved run).
+
+        A state saved mid-run (periodic snapshots, a stop by signal; the process may have been
+        killed since) is continued: same run, same files, resumed. After a final flush the
+        next run is the next number.
+
+        >>> Worker.run_of(None, 0), Worker.run_of({"worker": {"run": 2, "final": False}}, 0)
+        ((1, False), (2, True))
+        >>> Worker.run_of({"worker": {"run": 2, "final": True}}, 0)
+        (3, False)
+        """
+        info = (state or {}).get("worker") or {}
+        if not info:
+            return runs_here + 1, False
+        final = bool(info.get("final"))
+        return int(info["run"]) + (1 if final else 0), not final
+
+    def _restore(self, runner: Runner, state: dict[str, Any], *, per_run: bool = False) -> None:
+        """Restore each step; the run's own files (``--out``, ``--record``) only when continuing it."""
         steps = state.get("steps", {})
         for name in runner.p.order:
-            if name in PER_RUN:  # each run writes its own files: a new run starts them afresh
+            if name in PER_RUN and not per_run:  # a new run starts its files afresh
                 continue
+            if name in PER_RUN and (steps.get(name) or {}).get("path") != getattr(runner.p.operators[name], "path", None):
+                continue  # continued with another --out / --record path: that file starts afresh
             if name in steps and steps[name]:
                 runner.p.operators[name].restore(steps[name])
-        return True
 
     def _restore_model(self, runner: Runner) -> None:
         """Start a new robot's recogniser from a model fitted once per worker.
@@ -323,7 +355,8 @@ class Worker:
                 op = runner.p.operators[name]
                 st = op.stats()
                 if isinstance(op, Source):
-                    m["source"] = {k: st.get(k) for k in ("messages", "gaps", "missing", "bad_attachment", "silences")}
+                    m["source"] = {k: st.get(k) for k in ("messages", "gaps", "missing", "bad_attachment", "silences",
+                                                          "duplicates", "reordered", "zenoh_missed")}
                 elif op.name == "sensor-decoder":
                     m["decoder"] = {k: v for k, v in st.items() if isinstance(v, (int, float))}
             m["dead_letters"] = runner.dead_letter_count

@@ -36,6 +36,7 @@ from streamosr.io.zenoh_config import (
     session_kwargs,
 )
 from streamosr.io.zenoh_io import RobotPublisher, check_robot_id
+from streamosr.io.zenoh_publisher import CACHE_S
 from streamosr_haptics.operators.codec import SCHEMAS
 
 __all__ = ["SHORT_ROBOT", "add_parser", "publish_session", "session_messages"]
@@ -97,14 +98,21 @@ def publish_session(
     wait_s: float = 10.0,
     stop: threading.Event | None = None,
     progress: Callable[[int], None] | None = None,
+    cache_s: float = CACHE_S,
+    linger_s: float = 0.1,
+    release: threading.Event | None = None,
 ) -> dict[str, Any]:
     """Publish one robot's session on ``zsession``; returns what was sent.
 
     ``stop`` ends the session early (the robot then goes away mid-trial, as a
     killed publisher does, except that its liveliness token is undeclared).
+    ``cache_s``: seconds of data each key's publisher cache keeps (at 1 kHz in
+    batches of ``batch``), what a restarted worker can get back. ``linger_s``: stay
+    up this long after the last put (a worker restarting then still gets it from the cache);
+    ``release``, if given, ends that wait early when set (a robot that stays up until told).
     """
     check_robot_id(robot)
-    pub = RobotPublisher(zsession, robot)
+    pub = RobotPublisher(zsession, robot, cache_s=cache_s, puts_per_s=1000 / batch)
     try:
         if wait_s > 0:
             p = pub._publisher("force")
@@ -142,7 +150,11 @@ def publish_session(
                 progress(samples)
         return {"robot": robot, "messages": n, "samples": samples, "late_ms_max": late_max / 1e6}
     finally:
-        time.sleep(0.1)  # let the last puts leave before the token goes
+        # let the last puts leave (and be fetched from the cache) before the token goes
+        if release is not None:
+            release.wait(linger_s)
+        else:
+            time.sleep(linger_s)
         pub.close()
 
 
@@ -165,6 +177,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--batch", type=int, default=10, metavar="N", help="samples per sensor message (default 10)")
     p.add_argument("--short", action="store_true",
                    help="a shorter protocol (8 s indentation, 3 s slide) for demos and tests")
+    p.add_argument("--cache-s", type=float, default=CACHE_S,
+                   help=f"seconds of data each key's publisher cache keeps for a worker that restarts or "
+                   f"missed some (default {CACHE_S:g}; at 1 kHz in batches of --batch)")
     p.add_argument("--wait-s", type=float, default=10.0,
                    help="wait this long for a subscriber before publishing (0: do not wait)")
     add_zenoh_options(p, listen=[DEFAULT_LISTEN], connect=[DEFAULT_WORKER_ENDPOINT])
@@ -182,6 +197,8 @@ def _cmd(args: argparse.Namespace) -> int:
         raise UserError(f"--objects must be in 1..20; got {args.objects}")
     if args.trials < 1 or args.batch < 1:
         raise UserError(f"--trials and --batch must be >= 1; got {args.trials} and {args.batch}")
+    if not args.cache_s > 0:
+        raise UserError(f"--cache-s must be > 0 (seconds of data kept for late subscribers); got {args.cache_s}")
     kw = session_kwargs(args)
     zs = open_session(kw.pop("config_file"), **kw)
     stop = threading.Event()
@@ -194,6 +211,7 @@ def _cmd(args: argparse.Namespace) -> int:
             results[i] = publish_session(
                 zs, robot, objects=args.objects, trials=args.trials, seed=args.seed + i,
                 realtime=args.realtime, batch=args.batch, short=args.short, wait_s=args.wait_s, stop=stop,
+                cache_s=args.cache_s,
                 progress=lambda s, i=i: done.__setitem__(i, s))
         except BaseException as exc:
             errors.append(exc)

@@ -202,7 +202,8 @@ class McapSink(Sink):
         if self._w is None:
             out = self._outfile()
             if self._resume_from is not None:  # the interrupted run's file moves aside, then is copied
-                os.replace(out.partial, self._previous())
+                if not self._previous().exists():  # (it exists when a resume was itself killed mid-copy)
+                    os.replace(out.partial, self._previous())
             f = out.open()
             self._w = Writer(f, chunk_size=self.chunk_size, compression=_COMPRESSION[self.compression],
                              enable_data_crcs=True)
@@ -286,6 +287,8 @@ class McapSink(Sink):
 
     # -- state ---------------------------------------------------------------------
     def snapshot(self) -> dict[str, Any]:
+        if self._w is not None and not self._finished and self._resume_from is None:
+            self._w.flush()  # every message counted below is in the file, even if the process dies now
         return {"path": self.path, "written": sum(self._counts.values()), "per_topic": dict(self._counts),
                 "channels": [list(k) for k in self._channel_keys]}
 
@@ -296,7 +299,7 @@ class McapSink(Sink):
         n = int(state.get("written", 0))
         if n > 0:
             partial = self._outfile().partial
-            if not partial.is_file():
+            if not partial.is_file() and not self._previous().is_file():
                 raise DataError(f"step {self.step_name or self.name!r}: cannot resume: {partial} is missing "
                                 f"(the checkpoint says {n} messages were written there)")
             self._resume_from = n
@@ -307,44 +310,53 @@ class McapSink(Sink):
         return partial.with_name(partial.name + ".previous")
 
     def _copy_previous(self, n: int) -> None:
-        """Copy the first ``n`` messages of the interrupted run's file (renamed aside) into this one."""
-        from mcap.reader import make_reader
+        """Copy the first ``n`` messages of the interrupted run's file (renamed aside) into this one.
+
+        The file is read as a stream (schemas and channels as they come), so a file its process
+        could not finish (killed: no summary, a cut last chunk) resumes as well as a closed one,
+        as long as it holds the ``n`` messages the checkpoint counted.
+        """
+        from mcap.records import Channel, Schema
+        from mcap.records import Message as McapMessage
+        from mcap.stream_reader import StreamReader
+
+        from streamosr.io.mcap_reader import READ_ERRORS
 
         out = self._outfile()
         prev = self._previous()
         w = self._w
         assert w is not None
         where = f"step {self.step_name or self.name!r}: cannot resume from {out.partial}"
+        sid_map: dict[int, int] = {}
+        cid_map: dict[int, int] = {}
+        copied = 0
         try:
-            # the new file is already open at PATH.partial: the old content was moved aside first
             with open(prev, "rb") as f:
-                reader = make_reader(f)
-                summary = reader.get_summary()
-                if summary is None:
-                    raise DataError(f"{where}: the file has no summary (not finished)")
-                sid_map: dict[int, int] = {}
-                for sid in sorted(summary.schemas):
-                    sc = summary.schemas[sid]
-                    sid_map[sid] = self._schema(sc.name, sc.encoding, bytes(sc.data))
-                cid_map: dict[int, int] = {}
-                for cid in sorted(summary.channels):
-                    ch = summary.channels[cid]
-                    cid_map[cid] = w.register_channel(ch.topic, ch.message_encoding,
-                                                      sid_map.get(ch.schema_id, 0), dict(ch.metadata))
-                if len(self._pending_keys) != len(cid_map):
-                    raise DataError(f"{where}: it has {len(cid_map)} channels, the checkpoint says "
-                                    f"{len(self._pending_keys)}")
-                for k, new_id in zip(self._pending_keys, (cid_map[c] for c in sorted(cid_map))):
-                    key: tuple[str, Any] = (k[0], tuple(k[1:]) if k[1] == "raw" else "json")
-                    self._channel_keys.append(list(k))
-                    self._channels[key] = new_id
-                copied = 0
-                for _, ch, m in reader.iter_messages(log_time_order=False):
-                    if copied >= n:
+                records = StreamReader(f).records
+                while copied < n:
+                    try:
+                        rec = next(records)
+                    except StopIteration:
                         break
-                    w.add_message(cid_map[ch.id], m.log_time, m.data, m.publish_time, m.sequence)
-                    self._counts[ch.topic] = self._counts.get(ch.topic, 0) + 1
-                    copied += 1
+                    except READ_ERRORS:  # the cut end of a killed run's file
+                        break
+                    if isinstance(rec, Schema):
+                        sid_map[rec.id] = self._schema(rec.name, rec.encoding, bytes(rec.data))
+                    elif isinstance(rec, Channel) and rec.id not in cid_map:
+                        if len(cid_map) >= len(self._pending_keys):
+                            raise DataError(f"{where}: it has more channels before message {copied} than "
+                                            f"the checkpoint's {len(self._pending_keys)}")
+                        k = self._pending_keys[len(cid_map)]
+                        new_id = w.register_channel(rec.topic, rec.message_encoding, sid_map.get(rec.schema_id, 0),
+                                                    dict(rec.metadata))
+                        cid_map[rec.id] = new_id
+                        self._channel_keys.append(list(k))
+                        self._channels[(k[0], tuple(k[1:]) if k[1] == "raw" else "json")] = new_id
+                    elif isinstance(rec, McapMessage):
+                        w.add_message(cid_map[rec.channel_id], rec.log_time, rec.data, rec.publish_time, rec.sequence)
+                        topic = self._channel_keys[list(cid_map).index(rec.channel_id)][0]
+                        self._counts[topic] = self._counts.get(topic, 0) + 1
+                        copied += 1
         except DataError:
             raise
         except Exception as exc:

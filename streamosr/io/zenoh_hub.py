@@ -1,4 +1,21 @@
-"""One zenoh subscriber for many robots, feeding one bounded queue per robot (:class:`ZenohHub`)."""
+"""One zenoh subscriber for many robots, feeding one bounded queue per robot (:class:`ZenohHub`).
+
+The subscriber is zenoh's ``AdvancedSubscriber``: it recovers samples missed in transit from
+the publisher's cache (heartbeats tell it a key's last sequence number), and its sample-miss
+listener reports what could not be recovered (older than the cache). A miss becomes a hub item
+of its own (:data:`MISS`) in the robot's queue, in order with its samples, for the source's gap
+accounting.
+
+History (what a robot published before this hub subscribed: a restarted worker) is asked of the
+publishers' caches by the hub itself each time a robot's liveliness token appears (twice, see
+:data:`HISTORY_RETRY_S`): a
+``get`` on ``<root>/<robot>/*/@adv/**`` (the queryable zenoh's ``AdvancedPublisher`` cache
+declares) accepting replies of any key. zenoh's own ``HistoryConfig`` is not used: zenoh-ext
+1.10.2 drops a key's history when a live sample of it arrives first (measured: a subscriber
+joining three keys publishing at 100 Hz got the history of one key and only live samples of the
+other two), and a restarted worker needs all of it; the source orders and deduplicates the
+replies (:mod:`streamosr.io.zenoh_order`).
+"""
 
 from __future__ import annotations
 
@@ -19,10 +36,17 @@ from streamosr.io.zenoh_keys import (
     check_robot_expr,
 )
 
-__all__ = ["HubItem", "ZenohHub", "open_hub"]
+__all__ = ["MISS", "HubItem", "ZenohHub", "open_hub"]
 
 
 HubItem = tuple  # (robot, kind, data, attachment bytes | None, encoding str, recv_ns)
+#: the ``encoding`` of a hub item that reports samples zenoh could not recover; ``data`` is their count
+MISS = "zenoh/sample-miss"
+#: the history of a robot that appears is asked at once and again this many seconds later (the
+#: first query can reach the robot before its cache's queryable is known here; replies twice are
+#: dropped as duplicates by the source)
+HISTORY_RETRY_S = 1.0
+
 _LIVE_HUBS: weakref.WeakSet = weakref.WeakSet()
 
 
@@ -54,6 +78,7 @@ class ZenohHub:
         *,
         root: str = KEY_ROOT,
         queue_size: int = 4096,
+        history: bool = True,
     ):
         self.session = session
         self.root = root
@@ -71,15 +96,31 @@ class ZenohHub:
         self.received = 0
         self.foreign = 0
         self.blocked_s = 0.0
+        self.missed = 0  # samples zenoh's miss listener reported lost (not recoverable from a cache)
+        self.unattributed_misses = 0  # misses of a source the hub never had a sample of
+        self._sources: dict[tuple[int, str], tuple[str, str]] = {}  # zenoh source id -> (robot, kind)
+        self.history = history
+        self.history_replies = 0
+        self._queried: set[str] = set()
         self._subs: list[Any] = []
+        self._miss_listeners: list[Any] = []
         self._live_subs: list[Any] = []
         self._declare()
 
     def _declare(self) -> None:
-        """Declare the subscribers (a hub of another key layout declares its own)."""
-        self._subs = [
-            self.session.declare_subscriber(f"{self.root}/{r}/*", self._on_sample) for r in self.robots
-        ]
+        """Declare the subscribers (a hub of another key layout declares its own): an
+        ``AdvancedSubscriber`` per robot expression (recovery, sample-miss listener), and the
+        robots' liveliness tokens (whose appearance asks the publishers' caches for history)."""
+        from zenoh import ext
+
+        for r in self.robots:
+            sub = ext.declare_advanced_subscriber(
+                self.session, f"{self.root}/{r}/*", self._on_sample,
+                recovery=ext.RecoveryConfig(heartbeat=True),
+                subscriber_detection=True,
+            )
+            self._subs.append(sub)
+            self._miss_listeners.append(sub.sample_miss_listener(self._on_miss))
         self._live_subs = [
             self.session.liveliness().declare_subscriber(f"{self.root}/{r}/robot", self._on_token, history=True)
             for r in self.robots
@@ -107,9 +148,48 @@ class ZenohHub:
             self.foreign += 1
             return
         att = sample.attachment
+        si = sample.source_info
+        if si is not None:  # who published it: a miss names its source only
+            sid = si.source_id
+            src = (sid.eid, str(sid.zid))
+            if src not in self._sources:
+                self._sources[src] = (robot, kind)
         item = (robot, kind, sample.payload.to_bytes(), att.to_bytes() if att is not None else None,
                 str(sample.encoding), _now_ns())
         self._put(robot, item)
+
+    def _query_history(self, robot: str) -> None:
+        """Ask ``robot``'s publisher caches for what they hold (replies come as samples)."""
+        import zenoh
+
+        def on_reply(reply: Any) -> None:
+            try:
+                sample = reply.ok
+            except Exception:
+                return  # an error reply: nothing to recover from it
+            if sample is not None:
+                self.history_replies += 1
+                self._on_sample(sample)
+
+        if self._closed.is_set():
+            return
+        try:
+            self.session.get(f"{self.root}/{robot}/*/@adv/**", on_reply, target=zenoh.QueryTarget.ALL,
+                             consolidation=zenoh.ConsolidationMode.NONE, accept_replies=zenoh.ReplyKeyExpr.ANY)
+        except Exception:
+            pass  # a closing session: the robot's next appearance asks again
+
+    def _on_miss(self, miss: Any) -> None:
+        """zenoh could not recover ``miss.nb`` samples of one publisher (older than its cache)."""
+        sid = miss.source
+        where = self._sources.get((sid.eid, str(sid.zid)))
+        self.missed += int(miss.nb)
+        if where is None:
+            self.unattributed_misses += int(miss.nb)
+            return
+        robot, kind = where
+        self._put(robot, (robot, kind, int(miss.nb), None, MISS, _now_ns()))
+
 
     def _put(self, robot: str, item: HubItem) -> None:
         """Queue ``item`` for ``robot``, blocking (in slices, so a closing hub never hangs) when full."""
@@ -137,10 +217,19 @@ class ZenohHub:
             self._alive[robot] = alive
             if alive:
                 self._gone_at.pop(robot, None)
+                ask = self.history and robot not in self._queried
+                self._queried.add(robot)
             else:
                 self._gone_at[robot] = (time.monotonic(), _now_ns())
+                self._queried.discard(robot)
+                ask = False
         if alive:
             self._queue_for(robot)
+            if ask:  # now, and once more when the publisher's cache queryables surely reached us
+                self._query_history(robot)
+                t = threading.Timer(HISTORY_RETRY_S, self._query_history, (robot,))
+                t.daemon = True
+                t.start()
 
     def _queue_for(self, robot: str) -> queue.Queue:
         q = self._queues.get(robot)
@@ -246,12 +335,12 @@ class ZenohHub:
 
     def close(self) -> None:
         self._closed.set()
-        for s in self._subs + self._live_subs:
+        for s in self._miss_listeners + self._subs + self._live_subs:
             try:
                 s.undeclare()
             except Exception:
                 pass
-        self._subs, self._live_subs = [], []
+        self._subs, self._live_subs, self._miss_listeners = [], [], []
         with ZenohHub._registry_lock:
             for k in [k for k, v in ZenohHub._registry.items() if v is self]:
                 del ZenohHub._registry[k]
@@ -267,13 +356,14 @@ def open_hub(
     listen: Sequence[str] | None = None,
     root: str = KEY_ROOT,
     queue_size: int = 4096,
+    history: bool = True,
 ) -> tuple[ZenohHub, Any]:
     """Open a session and a :class:`ZenohHub` on it (registered as ``name``).
 
     Returns ``(hub, session)``; close the hub, then the session.
     """
     session = open_session(zenoh_config, mode=mode, connect=connect, listen=listen)
-    hub = ZenohHub(session, robots, root=root, queue_size=queue_size)
+    hub = ZenohHub(session, robots, root=root, queue_size=queue_size, history=history)
     if name:
         hub.register(name)
     return hub, session

@@ -1,12 +1,18 @@
 """Key expressions, the per-put attachment and the stream markers of streamosr's zenoh layout.
 
 Robots publish under ``streamosr/<robot>/<kind>``; results go under
-``streamosr/<robot>/out/...`` (``docs/LIVE.md``). Every put carries a 33-byte
+``streamosr/<robot>/out/...`` (``docs/LIVE.md``). Every put carries an
 attachment: version, publisher epoch, per-key sequence number, log time and
-publication wall time.
+publication wall time (33 bytes, version 1), and, from version 2 (41 bytes), the
+robot-wide publication order (one counter over every key of the publisher, from 0),
+which lets a subscriber put samples recovered from several keys' caches back in the
+order the robot published them.
 
 >>> decode_attachment(encode_attachment(7, 3, 10, 20)).seq
 3
+>>> a = encode_attachment(7, 3, 10, 20, order=12)
+>>> len(a), decode_attachment(a).seq, attachment_order(a)
+(41, 3, 12)
 >>> input_key("arm-1", "force")
 'streamosr/arm-1/force'
 """
@@ -28,6 +34,8 @@ KEY_ROOT = "streamosr"
 _ATT = struct.Struct("<BQQqq")
 ATTACHMENT_SIZE = _ATT.size
 _ATT_VERSION = 1
+_ATT2 = struct.Struct("<BQQqqQ")
+ATTACHMENT_V2_SIZE = _ATT2.size
 _ROBOT_RE = re.compile(r"^[A-Za-z0-9.-][A-Za-z0-9_.-]*$")
 _ROBOT_EXPR_RE = re.compile(r"^(\*|\*\*|(?:[A-Za-z0-9_.-]|\$\*)+)$")
 _RESERVED_KINDS = ("out", "robot", "pipeline", "cmd")
@@ -42,9 +50,18 @@ class Attachment(NamedTuple):
     pub_ns: int
 
 
-def encode_attachment(epoch: int, seq: int, log_time: int, pub_ns: int) -> bytes:
-    """The 33 attachment bytes (see the module documentation)."""
-    return _ATT.pack(_ATT_VERSION, epoch, seq, log_time, pub_ns)
+def encode_attachment(epoch: int, seq: int, log_time: int, pub_ns: int, order: int | None = None) -> bytes:
+    """The attachment bytes: 33 (version 1), or 41 (version 2) with the robot-wide ``order``."""
+    if order is None:
+        return _ATT.pack(_ATT_VERSION, epoch, seq, log_time, pub_ns)
+    return _ATT2.pack(2, epoch, seq, log_time, pub_ns, order)
+
+
+def attachment_order(data: bytes | None) -> int | None:
+    """The robot-wide publication order of a version-2 attachment, else ``None``."""
+    if data is not None and len(data) == ATTACHMENT_V2_SIZE and data[0] == 2:
+        return int.from_bytes(data[33:41], "little")
+    return None
 
 
 def decode_attachment(data: bytes | None) -> Attachment:
@@ -53,15 +70,18 @@ def decode_attachment(data: bytes | None) -> Attachment:
     >>> decode_attachment(b"x")
     Traceback (most recent call last):
     ...
-    ValueError: attachment has 1 bytes, expected 33 (streamosr v1)
+    ValueError: attachment has 1 bytes, expected 33 (streamosr v1) or 41 (v2)
     """
     if data is None:
         raise ValueError("no attachment (expected 33 bytes: version, epoch, seq, log time, publication time)")
-    if len(data) != ATTACHMENT_SIZE:
-        raise ValueError(f"attachment has {len(data)} bytes, expected {ATTACHMENT_SIZE} (streamosr v1)")
-    version, epoch, seq, log_time, pub = _ATT.unpack(data)
-    if version != _ATT_VERSION:
-        raise ValueError(f"attachment version {version}, expected {_ATT_VERSION}")
+    n = len(data)
+    if n != ATTACHMENT_SIZE and n != ATTACHMENT_V2_SIZE:
+        raise ValueError(f"attachment has {n} bytes, expected {ATTACHMENT_SIZE} (streamosr v1) "
+                         f"or {ATTACHMENT_V2_SIZE} (v2)")
+    version, epoch, seq, log_time, pub = _ATT.unpack_from(data)
+    if version != (_ATT_VERSION if n == ATTACHMENT_SIZE else 2):
+        raise ValueError(f"attachment version {version}, expected {_ATT_VERSION if n == ATTACHMENT_SIZE else 2} "
+                         f"for {n} bytes")
     return Attachment(epoch, seq, log_time, pub)
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import secrets
 from typing import Any
 
@@ -32,6 +33,16 @@ class ZenohSink(Sink):
     prefix) are published reliable and blocking; the rest (running estimates)
     drop under congestion rather than stall the pipeline. With ``robot``
     empty, the robot is the first chunk of each topic (``/arm-3/decisions``).
+
+    Exactly once across crashes: with ``ledger`` set, every lossless message
+    is appended (topic, log time) to that file right after its put (one
+    unbuffered write: a killed process loses none), and the sink's snapshot
+    holds the ledger's length. A pipeline restored from that snapshot
+    regenerates what came after it; the sink skips (and counts as
+    ``deduplicated``) each message the ledger says was already published
+    after the snapshot. A message is published twice only if the process dies
+    between the put and the ledger write; it then carries the same topic and
+    log time (the consumer's idempotency key, with the robot and trial id).
     """
 
     name = "zenoh-sink"
@@ -41,6 +52,8 @@ class ZenohSink(Sink):
         "lossless": Param(list, ["/decisions", "/metrics", "/trial", "/features"], items=str,
                           doc="topic prefixes published reliable + blocking; others may drop under congestion"),
         "hub": Param(str, "", doc="name of a ZenohHub of this process whose session to use"),
+        "ledger": Param(str, "", doc="file of what was published (lossless topics), so a pipeline "
+                        "restored from a snapshot does not publish it again; empty: none"),
         **ZENOH_SETTINGS,
     }
 
@@ -57,6 +70,21 @@ class ZenohSink(Sink):
         self._published = 0
         self._skipped = 0
         self._no_robot = 0
+        self._ledger_fd: int | None = None
+        self._ledger_bytes = 0
+        self._ledger_from: int | None = None  # restored: continue the file from here
+        self._already: dict[tuple[str, int], int] = {}  # published after the snapshot, before the crash
+        self._deduplicated = 0
+
+    def _ledger_write(self, line: bytes) -> None:
+        if self._ledger_fd is None:
+            os.makedirs(os.path.dirname(os.path.abspath(self.ledger)), exist_ok=True)
+            self._ledger_fd = os.open(self.ledger, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+            if self._ledger_from is None:  # a fresh pipeline: nothing of an older ledger applies
+                os.ftruncate(self._ledger_fd, 0)
+                self._ledger_bytes = 0
+        os.write(self._ledger_fd, line)
+        self._ledger_bytes += len(line)
 
     def _open(self) -> Any:
         if self._session is None:
@@ -95,6 +123,17 @@ class ZenohSink(Sink):
                 self._no_robot += 1
                 return
             robot, topic = parts[0], "/" + "/".join(parts[1:])
+        lossless = bool(self.ledger) and any(topic.startswith(p) for p in self.lossless)
+        if lossless and self._already:
+            k = (msg.topic, int(msg.log_time))
+            left = self._already.get(k, 0)
+            if left:  # published before the crash, after the restored snapshot
+                if left == 1:
+                    del self._already[k]
+                else:
+                    self._already[k] = left - 1
+                self._deduplicated += 1
+                return
         key = output_key(robot, topic, self.root)
         pub = self._publisher(key, topic)
         n = self._seq[key]
@@ -102,8 +141,37 @@ class ZenohSink(Sink):
         data = json.dumps(to_jsonable(msg.payload), separators=(",", ":"))
         pub.put(data, attachment=encode_attachment(self._epoch, n, int(msg.log_time), _now_ns()))
         self._published += 1
+        if lossless:
+            self._ledger_write(f"{int(msg.log_time)}\t{msg.topic}\n".encode())
+
+    # -- state: where the ledger was at the snapshot ----------------------------------
+    def snapshot(self) -> dict[str, Any]:
+        return {"ledger_bytes": self._ledger_bytes} if self.ledger else {}
+
+    def restore(self, state: dict[str, Any]) -> None:
+        if not self.ledger or not state:
+            return
+        at = int(state.get("ledger_bytes", 0))
+        self._ledger_from = self._ledger_bytes = at
+        self._already = {}
+        try:
+            with open(self.ledger, "rb") as f:
+                f.seek(at)
+                tail = f.read()
+        except FileNotFoundError:
+            return
+        for line in tail.decode("utf-8", "replace").splitlines():
+            t, _, topic = line.partition("\t")
+            if topic and t.lstrip("-").isdigit():
+                k = (topic, int(t))
+                self._already[k] = self._already.get(k, 0) + 1
+        # the ledger goes on after the snapshot's part plus what the crashed run published
+        self._ledger_bytes = at + len(tail)
 
     def close(self) -> None:
+        if self._ledger_fd is not None:
+            os.close(self._ledger_fd)
+            self._ledger_fd = None
         undeclare_all(self._pubs.values())
         self._pubs.clear()
         if self._session_ref is not None:
@@ -113,7 +181,7 @@ class ZenohSink(Sink):
 
     def stats(self) -> dict[str, Any]:
         return {"published": self._published, "skipped": self._skipped, "no_robot": self._no_robot,
-                "keys": len(self._pubs)}
+                "keys": len(self._pubs), "deduplicated": self._deduplicated}
 
     @classmethod
     def contract_case(cls, tmp_path: Any) -> Any:

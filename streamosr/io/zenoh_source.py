@@ -12,16 +12,18 @@ from typing import Any
 from streamosr.errors import ConfigError
 from streamosr.io.mcap_records import ChannelInfo, RawRecord
 from streamosr.io.zenoh_config import ZENOH_SETTINGS, session_args, shared_session
-from streamosr.io.zenoh_hub import HubItem, ZenohHub
+from streamosr.io.zenoh_hub import MISS, HubItem, ZenohHub
 from streamosr.io.zenoh_keys import (
     _ROBOT_RE,
     Attachment,
     _default_id,
+    attachment_order,
     check_robot_expr,
     decode_attachment,
     input_key,
     pipeline_token_key,
 )
+from streamosr.io.zenoh_order import Resequencer
 from streamosr.io.zenoh_publisher import undeclare_all
 from streamosr.message import GAP_TOPIC, SILENCE_TOPIC, Message, StreamGap, StreamSilence
 from streamosr.operator import Param, Source
@@ -33,7 +35,7 @@ _ENC_NAMES = {"application/cdr": ("cdr", "ros2msg"), "application/json": ("json"
 
 
 class _KeyState:
-    __slots__ = ("epoch", "next_seq", "received", "gaps", "missing", "restarts", "stale")
+    __slots__ = ("epoch", "next_seq", "received", "gaps", "missing", "restarts", "stale", "unconfirmed", "zenoh_missed")
 
     def __init__(self) -> None:
         self.epoch: int | None = None
@@ -43,6 +45,8 @@ class _KeyState:
         self.missing = 0
         self.restarts = 0
         self.stale = 0
+        self.unconfirmed = 0  # missing counted from the sequence numbers, not (yet) reported by zenoh
+        self.zenoh_missed = 0  # missing reported by zenoh's sample-miss listener
 
 
 class ZenohSource(Source):
@@ -75,6 +79,8 @@ class ZenohSource(Source):
         "expect_robots": Param(int, 0, interval=(0, None), doc="with end_when_done: do not end before this many robots were seen"),
         "max_wait_s": Param(float, 0.0, interval=(0, None), doc="end after this long with no robot at all (0: wait forever)"),
         "require_attachment": Param(bool, True, doc="drop (and count as a gap) samples without a valid attachment"),
+        "reorder_s": Param(float, 5.0, interval=(0, None), doc="hold a robot's sample at most this long for "
+                           "an earlier one (history and recovery come key by key); then the earlier is lost"),
         "pipeline_id": Param(str, "", doc="id of this pipeline's liveliness token; empty: host-pid-step"),
         "direct": Param(bool, False, doc="let the runner pull this source in its own thread instead of "
                         "through a thread and queue of its own (one source per pipeline; the source's "
@@ -104,6 +110,7 @@ class ZenohSource(Source):
         self._keys: dict[tuple[str, str], _KeyState] = {}
         self._channels: dict[tuple[str, str, str], ChannelInfo] = {}
         self._robots: dict[str, dict[str, Any]] = {}
+        self._order: dict[str, Resequencer] = {}
         self._bad_attachment = 0
         self._unknown_encoding = 0
         self._filtered = 0
@@ -198,9 +205,59 @@ class ZenohSource(Source):
     def _convert(self, item: HubItem, out: list[Message]) -> None:
         robot, kind, data, att_bytes, encoding, recv_ns = item
         r = self._robot(robot, recv_ns)
-        r["last_rx"] = time.monotonic()
+        now = r["last_rx"] = time.monotonic()
         if r["silent"]:
             r["silent"] = r["done"] = False
+        if encoding == MISS:
+            self._miss(robot, kind, int(data), out)
+            return
+        order = attachment_order(att_bytes)
+        if order is None:  # no robot-wide order (a v1 publisher, a bad attachment): as it came
+            self._accept(item, r, out)
+            return
+        rs = self._order.get(robot)
+        if rs is None:
+            rs = self._order[robot] = Resequencer(self.reorder_s)
+        for it in rs.push(int.from_bytes(att_bytes[1:9], "little"), order, item, now):
+            self._accept(it, r, out)
+
+    def _miss(self, robot: str, kind: str, nb: int, out: list[Message]) -> None:
+        """zenoh gave up ``nb`` samples of ``robot``/``kind`` (older than the publisher's cache):
+        what was held for them goes on, and the loss is the key's gap (once: a gap the
+        sequence numbers already counted is only confirmed)."""
+        r = self._robots[robot]
+        rs = self._order.get(robot)
+        if rs is not None:
+            for it in rs.flush():
+                self._accept(it, r, out)
+        ks = self._keys.get((robot, kind))
+        if ks is None:
+            ks = self._keys[(robot, kind)] = _KeyState()
+        ks.zenoh_missed += nb
+        confirmed = min(nb, ks.unconfirmed)
+        ks.unconfirmed -= confirmed
+        rest = nb - confirmed
+        if rest:
+            self._gap(robot, kind, ks, r, ks.next_seq + rest, r["log_time"],
+                      "not recoverable from the publisher's cache (zenoh sample miss)", out)
+            ks.unconfirmed -= rest  # the miss reported it: not to be confirmed again
+            ks.next_seq += rest
+
+    def _gap(self, robot: str, kind: str, ks: _KeyState, r: dict[str, Any], got: int, log_time: int,
+             why: str, out: list[Message]) -> None:
+        missing = got - ks.next_seq
+        ks.gaps += 1
+        ks.missing += missing
+        ks.unconfirmed += missing
+        r["gaps"] += 1
+        r["missing"] += missing
+        self._gap_msgs += 1
+        out.append(Message(GAP_TOPIC, log_time, StreamGap(
+            robot, kind, ks.next_seq, got, missing, log_time,
+            f"{missing} message(s) of {input_key(robot, kind, self.root)} {why} (seq {ks.next_seq}..{got - 1})")))
+
+    def _accept(self, item: HubItem, r: dict[str, Any], out: list[Message]) -> None:
+        robot, kind, data, att_bytes, encoding, recv_ns = item
         if self._kinds is not None and kind not in self._kinds:
             self._filtered += 1
             return
@@ -230,16 +287,9 @@ class ZenohSource(Source):
             ks.stale += 1  # a duplicate or out of order: already accounted for
             return
         if att.seq > ks.next_seq:
-            missing = att.seq - ks.next_seq
-            ks.gaps += 1
-            ks.missing += missing
-            r["gaps"] += 1
-            r["missing"] += missing
-            self._gap_msgs += 1
-            why = "before this source subscribed" if not ks.received else "lost in transit"
-            out.append(Message(GAP_TOPIC, att.log_time, StreamGap(
-                robot, kind, ks.next_seq, att.seq, missing, att.log_time,
-                f"{missing} message(s) of {input_key(robot, kind, self.root)} {why} (seq {ks.next_seq}..{att.seq - 1})")))
+            self._gap(robot, kind, ks, r, att.seq, att.log_time,
+                      "before this source subscribed" if not ks.received else "lost in transit (not in the publisher's cache)",
+                      out)
         ks.next_seq = att.seq + 1
         ks.received += 1
         r["messages"] += 1
@@ -254,6 +304,10 @@ class ZenohSource(Source):
         now = time.monotonic()
         hub = self._hub
         assert hub is not None
+        for robot, rs in self._order.items():  # an earlier sample that never came: go on without it
+            if rs.pending:
+                for it in rs.expire(now):
+                    self._accept(it, self._robots[robot], out)
         for robot, r in self._robots.items():
             if r["silent"]:
                 continue
@@ -268,6 +322,10 @@ class ZenohSource(Source):
             elif self.silence_s and quiet >= self.silence_s:
                 reason = f"no data for {self.silence_s:g} s"
             if reason is not None:
+                rs = self._order.get(robot)
+                if rs is not None and rs.pending:  # what waited for earlier samples goes on without them
+                    for it in rs.flush():
+                        self._accept(it, r, out)
                 r["silent"] = True
                 r["reason"] = reason
                 self._silence_msgs += 1
@@ -322,9 +380,14 @@ class ZenohSource(Source):
 
     def snapshot(self) -> dict[str, Any]:
         return {"keys": {f"{r}/{k}": [s.epoch if s.epoch is not None else -1, s.next_seq, s.received]
-                         for (r, k), s in self._keys.items()}}
+                         for (r, k), s in self._keys.items()},
+                "order": {r: rs.state() for r, rs in self._order.items()}}
 
     def restore(self, state: dict[str, Any]) -> None:
+        self._order = {}
+        for robot, st in (state or {}).get("order", {}).items():
+            rs = self._order[robot] = Resequencer(self.reorder_s)
+            rs.restore(st)  # what the snapshot covers: samples before this order are dropped
         self._keys = {}
         for key, (epoch, nxt, received) in (state or {}).get("keys", {}).items():
             robot, _, kind = key.partition("/")
@@ -338,6 +401,7 @@ class ZenohSource(Source):
         keys = {f"{r}/{k}": {"received": s.received, "gaps": s.gaps, "missing": s.missing,
                              "restarts": s.restarts, "stale": s.stale}
                 for (r, k), s in sorted(self._keys.items())}
+        order = list(self._order.values())
         out = {
             "messages": self._emitted,
             "gaps": sum(s.gaps for s in self._keys.values()),
@@ -346,6 +410,11 @@ class ZenohSource(Source):
             "unknown_encoding": self._unknown_encoding,
             "filtered": self._filtered,
             "silences": self._silence_msgs,
+            # samples already processed (covered by the restored snapshot, or duplicates), dropped
+            "duplicates": sum(rs.duplicates for rs in order),
+            "reordered": sum(rs.held for rs in order),  # waited for an earlier sample of another key
+            "order_skipped": sum(rs.skipped for rs in order),  # never came (the per-key gaps count them)
+            "zenoh_missed": sum(s.zenoh_missed for s in self._keys.values()),
             "robots": sorted(self._robots),
             "keys": keys,
         }

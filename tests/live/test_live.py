@@ -246,19 +246,18 @@ def test_worker_restarted_resumes_from_its_snapshot(router, tmp_path):
     w1.send_signal(signal.SIGKILL)
     w1.wait(10)
     assert (state_dir / "rs-1.npz").exists()
-    time.sleep(0.5)  # the robot goes on publishing: nobody hears it
+    time.sleep(0.5)  # the robot goes on publishing: nobody hears it, its cache keeps it
     w2 = cli(*args, "--out", str(tmp_path / "b.mcap"))
     pub.join(30)
     out = finish(w2)
     sub.undeclare()
     s.close()
     r = out["robots"]["rs-1"]
-    assert r["resumed"] == 1 and r["gaps"] >= 1 and r["missing"] >= 1
+    # what the robot published while no worker ran came back from its publisher's cache
+    assert r["resumed"] == 1 and r["gaps"] == 0 and r["missing"] == 0
     ids = [e["trial_id"] for e in ends]
     assert len(ids) == len(set(ids)) == 3  # tap (worker 1), indent and slide (worker 2), each once
-    by = {e["primitive"]: e for e in ends}
-    assert by["tap"]["valid"] and by["slide"]["valid"]
-    assert not by["indent"]["valid"]  # it lost messages while no worker ran
+    assert all(e["valid"] for e in ends), [e["reasons"] for e in ends]
 
 
 def test_malformed_payloads_counted_never_a_crash(router, tmp_path):

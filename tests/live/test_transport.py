@@ -245,7 +245,7 @@ def test_hub_keeps_a_new_robots_first_messages_until_claimed(router):
     session.close()
 
 
-def test_snapshot_restore_detects_what_was_missed_while_down(router):
+def test_snapshot_restore_recovers_what_was_published_while_down(router):
     src = make_source(router, robots=["snap-1"], end_when_done=False)
     session = client(router)
     pub = RobotPublisher(session, "snap-1")
@@ -261,11 +261,14 @@ def test_snapshot_restore_detects_what_was_missed_while_down(router):
     src2.restore(state)
     wait_for(lambda: pub._publisher("force").matching_status.matching)
     pub.put("force", cdr_batch(2), 3, schema=FORCE)
+    assert wait_for(lambda: src2._hub.history_replies >= 2, 10)  # the cache answered (the robot is still up)
     pub.close()
     msgs = collect(src2)
-    gaps = [m.payload for m in msgs if m.topic == GAP_TOPIC]
-    assert [(g.expected, g.got) for g in gaps] == [(1, 2)]
-    assert [m.log_time for m in msgs if m.topic == "/force"] == [3]
+    # the put nobody heard comes back from the publisher's cache (history); the one before the
+    # snapshot, also in the cache, is not fed twice
+    assert not [m for m in msgs if m.topic == GAP_TOPIC]
+    assert [m.log_time for m in msgs if m.topic == "/force"] == [2, 3]
+    assert src2.stats()["duplicates"] >= 1
     src2.close()
     session.close()
 

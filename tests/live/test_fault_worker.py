@@ -1,0 +1,92 @@
+"""A worker killed with SIGKILL (mid-indentation, mid-decision, during a snapshot write) and
+restarted within the publishers' cache window loses nothing and decides once: every trial
+complete, each trial end, feature row and decision published once and written once to the
+continued results MCAP, all equal to a replay of the robot's recording."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+
+from .fault_harness import (
+    DECIDED,
+    Heard,
+    Robot,
+    finish,
+    kill,
+    mcap_results,
+    replayed,
+    wait_for,
+    worker,
+    write_recording,
+)
+
+
+@pytest.fixture(scope="module")
+def train_csv(tmp_path_factory) -> str:
+    from streamosr_haptics.simulator.truth import true_features, write_features_csv
+
+    path = tmp_path_factory.mktemp("train") / "train.csv"
+    write_features_csv(true_features(20, 5, seed=100), path)
+    return str(path)
+
+
+def run_with_kill(ep: str, tmp_path: Path, train_csv: str, robot_id: str, seed: int,
+                  moment: Callable[[Heard, Path], bool], *, snapshot_s: str = "0.5") -> None:
+    """One robot's session; the worker killed once at ``moment`` and restarted 1 s later."""
+    state = tmp_path / "state"
+    out = ["--out", str(tmp_path / "res-{robot}.mcap"), "--snapshot-every-s", snapshot_s]
+    heard = Heard(ep, robot_id)
+    w1 = w2 = worker(ep, robot_id, state, train_csv, *out)
+    robot = Robot(ep, robot_id, seed=seed)
+    try:
+        assert wait_for(lambda: moment(heard, state), 60), "the moment to kill never came"
+        kill(w1)
+        time.sleep(1.0)  # the robot goes on: nobody hears it, its publisher's cache keeps it
+        w2 = worker(ep, robot_id, state, train_csv, *out)
+        # the robot stays up (its cache with it) until the restarted worker is done: that worker
+        # ends its run after silence_s without data, however long it took to start
+        summary = finish(w2)
+        robot.release()
+        robot.join()
+    finally:  # nothing left running when an assertion fails
+        for p in (w1, w2):
+            if p.poll() is None:
+                kill(p)
+        heard.close()
+        robot.close()
+    r = summary["robots"][robot_id]
+    assert r["resumed"] == 1 and (r["gaps"], r["missing"], r["errors"]) == (0, 0, [])
+    write_recording(tmp_path / "robot.mcap", robot_id, seed, robot.start_ns)
+    want = replayed(tmp_path / "robot.mcap", train_csv)
+    assert [e["primitive"] for e in want["/trial/end"]] == ["tap", "indent", "slide"]
+    assert all(e["valid"] for e in want["/trial/end"]) and len(want["/decisions"]) == 1
+    written = mcap_results(tmp_path / f"res-{robot_id}.mcap")
+    for topic in DECIDED:  # exactly once on zenoh and in the continued results file, as the replay
+        assert heard.of(robot_id, topic) == want[topic], topic
+        assert written[topic] == want[topic], topic
+
+
+def test_worker_sigkill_mid_indentation(router, tmp_path, train_csv):
+    def mid_indentation(heard: Heard, _state: Path) -> bool:
+        ends = heard.of("wk-1", "/trial/end")
+        return len(ends) == 1 and len(heard.of("wk-1", "/estimate/indent")) >= 150  # 1.5 s into it
+
+    run_with_kill(router[0], tmp_path, train_csv, "wk-1", 3, mid_indentation)
+
+
+def test_worker_sigkill_mid_decision(router, tmp_path, train_csv):
+    def mid_decision(heard: Heard, _state: Path) -> bool:  # the feature row is out, the decision next
+        return bool(heard.of("wk-2", "/features"))
+
+    run_with_kill(router[0], tmp_path, train_csv, "wk-2", 4, mid_decision)
+
+
+def test_worker_sigkill_during_a_snapshot_write(router, tmp_path, train_csv):
+    def writing(heard: Heard, state: Path) -> bool:  # the next state is being written aside
+        return bool(heard.of("wk-3", "/trial/end")) and (state / "wk-3.npz.tmp.npz").exists()
+
+    run_with_kill(router[0], tmp_path, train_csv, "wk-3", 5, writing, snapshot_s="0.05")
