@@ -279,11 +279,9 @@ class Worker:
         if path is None:
             return
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".tmp.npz")
         state = runner.snapshot()
         state["worker"] = {"run": int(run), "final": bool(final)}
-        save_state(tmp, state)
-        os.replace(tmp, path)
+        save_state(path, state)  # atomic: written aside as PATH.tmp, then renamed
 
     def _load(self, robot: str) -> dict[str, Any] | None:
         path = self._state_path(robot)

@@ -20,7 +20,8 @@ the stop, and a run that writes nothing leaves no file. The number of messages
 written is part of the snapshot: a run resumed from a checkpoint copies that
 many messages of ``PATH.partial`` into a new file (same schemas and channels,
 in the same order) and continues it, so the resumed run's file holds the same
-messages as an uninterrupted run's.
+messages as an uninterrupted run's. A run killed after it committed ``PATH``
+but before its state said so resumes from ``PATH`` the same way.
 
 >>> import os, tempfile
 >>> from streamosr.message import Message
@@ -203,7 +204,9 @@ class McapSink(Sink):
             out = self._outfile()
             if self._resume_from is not None:  # the interrupted run's file moves aside, then is copied
                 if not self._previous().exists():  # (it exists when a resume was itself killed mid-copy)
-                    os.replace(out.partial, self._previous())
+                    # PATH itself when the run was committed after its last checkpoint (the process
+                    # died between the commit and the next save): the resumed run writes it again
+                    os.replace(out.partial if out.partial.is_file() else out.path, self._previous())
             f = out.open()
             self._w = Writer(f, chunk_size=self.chunk_size, compression=_COMPRESSION[self.compression],
                              enable_data_crcs=True)
@@ -298,8 +301,9 @@ class McapSink(Sink):
         self._outfile().check_same(state.get("path"))
         n = int(state.get("written", 0))
         if n > 0:
-            partial = self._outfile().partial
-            if not partial.is_file() and not self._previous().is_file():
+            out = self._outfile()
+            partial = out.partial
+            if not partial.is_file() and not self._previous().is_file() and not out.path.is_file():
                 raise DataError(f"step {self.step_name or self.name!r}: cannot resume: {partial} is missing "
                                 f"(the checkpoint says {n} messages were written there)")
             self._resume_from = n

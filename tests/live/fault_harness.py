@@ -45,8 +45,10 @@ def finish(p: subprocess.Popen, timeout: float = 90) -> dict[str, Any]:
     except subprocess.TimeoutExpired:
         p.kill()
         out, err = p.communicate()
-        raise AssertionError(f"worker timed out: {out[-1500:]} {err[-4000:]}") from None
-    assert p.returncode == 0, err[-3000:]
+        said = "\n".join(x for x in err.splitlines() if "training rows for class" not in x)
+        raise AssertionError(f"worker timed out: {out[-1500:]} {said[-3000:]}") from None
+    said = "\n".join(x for x in err.splitlines() if "training rows for class" not in x)  # not the fit's warnings
+    assert p.returncode == 0, f"exit code {p.returncode}: {said[-3000:]} / stdout: {out[-3000:]}"
     return json.loads(out)
 
 

@@ -87,6 +87,6 @@ def test_worker_sigkill_mid_decision(router, tmp_path, train_csv):
 
 def test_worker_sigkill_during_a_snapshot_write(router, tmp_path, train_csv):
     def writing(heard: Heard, state: Path) -> bool:  # the next state is being written aside
-        return bool(heard.of("wk-3", "/trial/end")) and (state / "wk-3.npz.tmp.npz").exists()
+        return bool(heard.of("wk-3", "/trial/end")) and (state / "wk-3.npz.tmp").exists()
 
     run_with_kill(router[0], tmp_path, train_csv, "wk-3", 5, writing, snapshot_s="0.05")

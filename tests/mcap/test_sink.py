@@ -97,3 +97,33 @@ def test_numpy_payload_and_bad_path(tmp_path):
     bad.step_name = "out"
     with pytest.raises(UserError, match=r"step 'out': cannot (create|write)"):
         collect(bad, [Message("/a", 1, {})])
+
+
+def test_a_run_committed_after_its_checkpoint_resumes_from_the_committed_file(tmp_path):
+    """Killed between committing PATH and saving the state that says so: the state still says
+    mid-run, PATH.partial is gone; the resumed run copies the checkpoint's messages from PATH,
+    writes the rest again and commits the same messages as an uninterrupted run."""
+    from streamosr.io.mcap_sink import McapSink
+
+    msgs = [Message("/n", i, {"i": i}) for i in range(10)]
+
+    def read(p):
+        with open(p, "rb") as f:
+            return [(ch.topic, m.log_time, m.data) for _, ch, m in make_reader(f).iter_messages()]
+
+    whole = tmp_path / "whole.mcap"
+    ref = McapSink(path=str(whole))
+    collect(ref, msgs)
+    ref.close()
+    path = tmp_path / "r.mcap"
+    first = McapSink(path=str(path))
+    collect(first, msgs[:4], flush=False)
+    state = json.loads(json.dumps(first.snapshot()))  # the last checkpoint: 4 written
+    collect(first, msgs[4:])  # the run goes on to its end and commits PATH, then the process dies
+    first.close()
+    assert path.is_file() and not (tmp_path / "r.mcap.partial").exists()
+    again = McapSink(path=str(path))
+    again.restore(state)
+    collect(again, msgs[4:])  # what came after the checkpoint comes again (the publishers' caches)
+    again.close()
+    assert read(path) == read(whole)
