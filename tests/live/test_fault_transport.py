@@ -8,14 +8,14 @@ from streamosr.io.zenoh_order import Resequencer
 from streamosr.message import Message
 
 from .conftest import wait_for
-from .test_transport import FORCE, cdr_batch, client, collect, make_source
+from .test_transport import FORCE, cdr_batch, client, collect, make_source, wait_subscribed
 
 
 def test_beyond_the_cache_window_the_loss_is_counted_exactly(router):
     src = make_source(router, robots=["win-1"], end_when_done=False)
     session = client(router)
     pub = RobotPublisher(session, "win-1", cache_s=2, puts_per_s=1)  # a cache of 2 puts per key
-    assert wait_for(lambda: pub._publisher("force").matching_status.matching, 10)
+    wait_subscribed(pub)
     pub.put("force", cdr_batch(0), 1, schema=FORCE)
     it = src.chunks()
     got: list[Message] = []
