@@ -44,6 +44,7 @@ from streamosr_haptics.operators.estimators.layout import (
     C_METHOD,
     C_MINSPEED,
     C_MINWIN,
+    C_OFFSET,
     C_PERIOD,
     C_QACC,
     C_QMU,
@@ -92,10 +93,14 @@ from streamosr_haptics.operators.estimators.layout import (
     T_FIRST,
     T_LAST,
     T_PARAM,
+    TAP_BIAS,
     TAP_BIAS_N,
     TAP_BIAS_SUM,
     TAP_CONTACT_S,
     TAP_E,
+    TAP_FRING,
+    TAP_FRING_MAX,
+    TAP_FRING_POS,
     TAP_N_IMPACTS,
     TAP_P,
     TAP_PHASE,
@@ -606,6 +611,37 @@ def _ca_fit(s, cfg, offs, t_target):
 
 
 @njit(cache=True)
+def _tap_offset_push(s, cfg, f):
+    """Keep ``f`` in the offset ring (the last ``C_OFFSET + guard`` free-space forces) and its sum."""
+    m = int(cfg[C_OFFSET]) + int(cfg[C_GUARD])
+    pos = int(s[TAP_FRING_POS])
+    if s[TAP_BIAS_N] >= m:
+        s[TAP_BIAS_SUM] -= s[TAP_FRING + (pos - m) % TAP_FRING_MAX]
+    else:
+        s[TAP_BIAS_N] += 1.0
+    s[TAP_FRING + pos] = f
+    s[TAP_BIAS_SUM] += f
+    s[TAP_FRING_POS] = float((pos + 1) % TAP_FRING_MAX)
+
+
+@njit(cache=True)
+def _tap_offset_freeze(s, cfg):
+    """The offset for the rest of the trial: the mean of the ring's forces before the last
+    ``guard`` (summed afresh, so it depends on nothing older than the ring)."""
+    guard = int(cfg[C_GUARD])
+    nf = int(s[TAP_BIAS_N])
+    n = nf - guard
+    if n <= 0:
+        s[TAP_BIAS] = s[TAP_BIAS_SUM] / nf if nf > 0 else 0.0
+        return
+    start = int(s[TAP_FRING_POS]) - nf
+    acc = 0.0
+    for k in range(n):
+        acc += s[TAP_FRING + (start + k) % TAP_FRING_MAX]
+    s[TAP_BIAS] = acc / n
+
+
+@njit(cache=True)
 def _tap_impact(s, cfg, ti):
     """Approach velocity at the impact sample from the ring (all but the last ``guard``)."""
     guard = int(cfg[C_GUARD])
@@ -647,8 +683,8 @@ def _tap_finish_window(s, cfg):
 def tap_run(s, cfg, t, fn, pn, vals, var):
     """Impact state machine over one batch; restitution in ``vals[:, 0]`` once the rebound is seen.
 
-    Phases: 0 approach (positions kept in a ring, the free-space force averaged as the
-    sensor offset), 1 in contact, 2 rebound window, 3 done, 4 failed (a new contact cut
+    Phases: 0 approach (positions kept in a ring, the free-space forces in a second one
+    whose mean is the sensor offset, frozen at the impact), 1 in contact, 2 rebound window, 3 done, 4 failed (a new contact cut
     the rebound window short). Forces are compared with the thresholds after removing
     the offset.
     """
@@ -664,19 +700,22 @@ def tap_run(s, cfg, t, fn, pn, vals, var):
             if dt >= 0.0:
                 if abs(f) >= cfg[C_SAT]:
                     s[N_SAT] += 1.0
-                bias = s[TAP_BIAS_SUM] / s[TAP_BIAS_N] if s[TAP_BIAS_N] > 0.0 else 0.0
-                fc = f - bias
                 phase = s[TAP_PHASE]
+                if phase == 0.0:
+                    bias = s[TAP_BIAS_SUM] / s[TAP_BIAS_N] if s[TAP_BIAS_N] > 0.0 else 0.0
+                else:
+                    bias = s[TAP_BIAS]
+                fc = f - bias
                 if phase == 0.0:
                     if fc > cfg[C_CONTACT]:
                         _contact(s, ti)
                         s[TAP_N_IMPACTS] = 1.0
                         s[TAP_T_IMPACT] = ti
                         s[TAP_PHASE] = 1.0
+                        _tap_offset_freeze(s, cfg)
                         _tap_impact(s, cfg, ti)
                     else:
-                        s[TAP_BIAS_SUM] += f
-                        s[TAP_BIAS_N] += 1.0
+                        _tap_offset_push(s, cfg, f)
                         pos = int(s[TAP_RING_POS])
                         s[TAP_RING + 2 * pos] = p
                         s[TAP_RING + 2 * pos + 1] = ti

@@ -97,12 +97,16 @@ TAP_RING_N, TAP_RING_POS = 33, 34  # ring fill and next write position
 TAP_WIN_N = 35  # samples in the rebound window
 TAP_N_IMPACTS = 36  # contacts that started (a second one ends the rebound window)
 TAP_CONTACT_S = 37  # duration of the first contact (s)
-TAP_BIAS_SUM, TAP_BIAS_N = 38, 39  # free-space force: the sensor's offset
+TAP_BIAS_SUM, TAP_BIAS_N = 38, 39  # free-space force: sum and count of the offset ring's entries
 TAP_X = 40  # constant-acceleration filter: 3 means then 3 x 3 covariance (scratch)
 TAP_P = 43
 TAP_RING = 52  # ring of (position, time) of the approach, TAP_RING_MAX entries
 TAP_RING_MAX = 128
-TAP_WIN = TAP_RING + 2 * TAP_RING_MAX  # rebound window entries: position, time
+TAP_FRING_POS = TAP_RING + 2 * TAP_RING_MAX  # the offset ring's next write position
+TAP_BIAS = TAP_FRING_POS + 1  # the offset frozen at the impact
+TAP_FRING = TAP_BIAS + 1  # ring of the free-space forces before the impact, TAP_FRING_MAX entries
+TAP_FRING_MAX = 256
+TAP_WIN = TAP_FRING + TAP_FRING_MAX  # rebound window entries: position, time
 TAP_WIN_STRIDE = 2
 
 
@@ -137,4 +141,5 @@ C_LAG = 20  # dual: the parameter filter's lag (samples) behind the state filter
 C_MU0, C_PMU0, C_QMU, C_MINSPEED = 9, 10, 11, 12
 # tap
 C_RELEASE, C_GUARD, C_WINDOW, C_CAPACITY, C_MINWIN, C_APPROACH, C_SA0 = 9, 10, 11, 12, 13, 14, 15
+C_OFFSET = 16  # samples of free-space force the offset is the mean of (before the guard)
 CFG_SIZE = 21

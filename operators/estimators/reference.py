@@ -345,6 +345,31 @@ def _ca_fit(s: np.ndarray, cfg: np.ndarray, offs: list[int], t_target: float) ->
     return float(kf.x[1, 0]), float(kf.P[1, 1])
 
 
+def _tap_offset_push(s: np.ndarray, cfg: np.ndarray, f: float) -> None:
+    m = int(cfg[L.C_OFFSET]) + int(cfg[L.C_GUARD])
+    pos = int(s[L.TAP_FRING_POS])
+    if s[L.TAP_BIAS_N] >= m:
+        s[L.TAP_BIAS_SUM] -= s[L.TAP_FRING + (pos - m) % L.TAP_FRING_MAX]
+    else:
+        s[L.TAP_BIAS_N] += 1
+    s[L.TAP_FRING + pos] = f
+    s[L.TAP_BIAS_SUM] += f
+    s[L.TAP_FRING_POS] = (pos + 1) % L.TAP_FRING_MAX
+
+
+def _tap_offset_freeze(s: np.ndarray, cfg: np.ndarray) -> None:
+    nf = int(s[L.TAP_BIAS_N])
+    n = nf - int(cfg[L.C_GUARD])
+    if n <= 0:
+        s[L.TAP_BIAS] = s[L.TAP_BIAS_SUM] / nf if nf > 0 else 0.0
+        return
+    start = int(s[L.TAP_FRING_POS]) - nf
+    acc = 0.0
+    for k in range(n):
+        acc += s[L.TAP_FRING + (start + k) % L.TAP_FRING_MAX]
+    s[L.TAP_BIAS] = acc / n
+
+
 def _tap_impact(s: np.ndarray, cfg: np.ndarray, ti: float) -> None:
     guard = int(cfg[L.C_GUARD])
     n = int(s[L.TAP_RING_N]) - guard
@@ -380,19 +405,22 @@ def tap_run(s, cfg, t, fn, pn, vals, var) -> None:
             dt = _accept(s, cfg, ti)
             if dt >= 0:
                 s[L.N_SAT] += abs(f) >= cfg[L.C_SAT]
-                bias = s[L.TAP_BIAS_SUM] / s[L.TAP_BIAS_N] if s[L.TAP_BIAS_N] > 0 else 0.0
-                fc = f - bias
                 phase = s[L.TAP_PHASE]
+                if phase == 0:
+                    bias = s[L.TAP_BIAS_SUM] / s[L.TAP_BIAS_N] if s[L.TAP_BIAS_N] > 0 else 0.0
+                else:
+                    bias = s[L.TAP_BIAS]
+                fc = f - bias
                 if phase == 0:
                     if fc > cfg[L.C_CONTACT]:
                         _contact(s, ti)
                         s[L.TAP_N_IMPACTS] = 1
                         s[L.TAP_T_IMPACT] = ti
                         s[L.TAP_PHASE] = 1
+                        _tap_offset_freeze(s, cfg)
                         _tap_impact(s, cfg, ti)
                     else:
-                        s[L.TAP_BIAS_SUM] += f
-                        s[L.TAP_BIAS_N] += 1
+                        _tap_offset_push(s, cfg, f)
                         pos = int(s[L.TAP_RING_POS])
                         s[ring + 2 * pos], s[ring + 2 * pos + 1] = p, ti
                         s[L.TAP_RING_POS] = (pos + 1) % L.TAP_RING_MAX

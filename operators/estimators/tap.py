@@ -1,8 +1,12 @@
 """Tapping: the coefficient of restitution from approach and rebound velocities.
 
 ``e = -v_out / v_in`` (normal axis positive into the object). The free-space normal
-force before the impact is averaged as the sensor's offset and removed before every
-threshold test. The impact is the first sample whose force exceeds ``contact_force``;
+force of the last ``offset_window_s`` before the impact (leaving out the
+``guard_samples`` just before it) is averaged as the sensor's offset and removed before
+every threshold test; before the impact, the running mean of the last window is. So the
+estimate depends only on the last ``max(offset_window_s, approach_window_s)`` before the
+impact and what follows it, not on where the trial starts: a trial found from the signals
+(``--trials auto``) and the same trial between markers give the same restitution. The impact is the first sample whose force exceeds ``contact_force``;
 contact ends when it falls to ``release_force`` (hysteresis against noise).
 
 The state filter is a constant-acceleration Kalman filter on the normal position (a
@@ -26,6 +30,8 @@ Defaults, justified:
 - ``contact_force = 0.5`` N, ``release_force = 0.3`` N: over 10 sd of the sensor noise
   (0.02 N) after offset removal; an impact peaks at several N, so the crossings are
   within a few ms of the surface crossings.
+- ``offset_window_s = 0.1``: 100 samples at 1 kHz put the offset's sd at 0.002 N, and a
+  sensor's drift over 0.1 s is far less.
 - ``guard_samples = 2``; ``approach_window_s = 0.05``, ``rebound_window_s = 0.03``:
   enough samples of 10 um encoder steps for a velocity sd of ~0.1 mm/s, short against
   the motion's changes.
@@ -70,6 +76,9 @@ TAP_PARAMS: dict[str, Param] = {
                               doc="free rebound smoothed back to the release (s)"),
     "min_window_samples": Param(int, 5, interval=(2, None),
                                 doc="fewer rebound samples before a new contact make the trial invalid"),
+    "offset_window_s": Param(float, 0.1, interval=(0.001, None),
+                             doc="free-space force before the impact (and its guard) averaged as the "
+                                 "sensor's offset (s)"),
     "approach_window_s": Param(float, 0.05, interval=(0.002, 0.12),
                                doc="free approach before the impact the velocity is fitted on (s)"),
     "jerk_noise": Param(float, 1.0, interval=_POS, open_low=True,
@@ -98,6 +107,12 @@ class TapEstimator(Estimator):
                               f"({(L.TAP_RING_MAX - self.guard_samples) / self.sample_rate_hz:g} s at "
                               f"{self.sample_rate_hz:g} Hz)", self.approach_window_s)
 
+        offset = round(self.offset_window_s * self.sample_rate_hz) + self.guard_samples
+        if offset > L.TAP_FRING_MAX:
+            raise ConfigError("offset_window_s", f"at most {L.TAP_FRING_MAX} samples with the guard "
+                              f"({(L.TAP_FRING_MAX - self.guard_samples) / self.sample_rate_hz:g} s at "
+                              f"{self.sample_rate_hz:g} Hz)", self.offset_window_s)
+
     def _capacity(self) -> int:
         return int(math.ceil(self.rebound_window_s * self.sample_rate_hz * 2)) + 8
 
@@ -106,12 +121,15 @@ class TapEstimator(Estimator):
         cfg[L.C_CONTACT] = self.contact_force
         cfg[L.C_RELEASE] = self.release_force
         cfg[L.C_GUARD] = self.guard_samples
-        cfg[L.C_WINDOW] = self.rebound_window_s
+        # half a period short: the window ends on the sample ``rebound_window_s`` after the
+        # release whatever the stamps' rounding (else 0.750 - 0.720 < 0.03 in floats decides)
+        cfg[L.C_WINDOW] = self.rebound_window_s - 0.5 / self.sample_rate_hz
         cfg[L.C_CAPACITY] = self._capacity()
         cfg[L.C_MINWIN] = self.min_window_samples
         cfg[L.C_APPROACH] = max(int(round(self.approach_window_s * self.sample_rate_hz)), 2)
         cfg[L.C_QACC] = self.jerk_noise**2
         cfg[L.C_SA0] = self.accel_sd0**2
+        cfg[L.C_OFFSET] = max(int(round(self.offset_window_s * self.sample_rate_hz)), 1)
         return cfg
 
     def _initial_state(self) -> np.ndarray:

@@ -74,7 +74,16 @@ def test_snapshot_mid_trial_continues_exactly(method, backend):
         b.restore(a.snapshot())
         rest = _fit(b, tr, cut)
         for k in ref.values:
-            assert np.array_equal(np.concatenate([first.values[k], rest.values[k]]), ref.values[k], equal_nan=True)
-            assert np.array_equal(np.concatenate([first.variances[k], rest.variances[k]]), ref.variances[k],
-                                  equal_nan=True)
-        assert np.array_equal(b.state_, whole.state_)
+            _same(np.concatenate([first.values[k], rest.values[k]]), ref.values[k], backend)
+            _same(np.concatenate([first.variances[k], rest.variances[k]]), ref.variances[k], backend)
+        _same(b.state_, whole.state_, backend)
+
+
+def _same(a: np.ndarray, b: np.ndarray, backend: str) -> None:
+    """Bit-exact for the fast backend (the one that runs); the filterpy reference multiplies
+    its 40-odd-wide augmented matrices with numpy's BLAS, whose rounding can depend on the
+    arrays' memory alignment, which a restore changes (seen: 3e-15 relative at one cut)."""
+    if backend == "fast":
+        assert np.array_equal(a, b, equal_nan=True)
+    else:
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=0.0, equal_nan=True)

@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from streamosr.errors import ConfigError
 from streamosr_haptics.operators.estimators import (
     IndentEstimator,
     SlideEstimator,
@@ -187,3 +188,27 @@ def test_the_operator_flags_and_forwards_with_the_decoder_reasons():
     assert isinstance(end, TrialEnd) and not end.valid
     assert end.reasons[0] == "aborted: operator stop" and end.reasons[1].startswith("no contact")
     assert all(isinstance(e, EstimateBatch) for e in ests)
+
+
+# -- where the trial starts -------------------------------------------------------------------
+@pytest.mark.parametrize("backend", ["fast", "filterpy"])
+def test_tap_restitution_does_not_depend_on_where_the_trial_starts(backend):
+    """A trial found from the signals starts elsewhere than the marked one: with a drifting
+    sensor offset, the offset (the last ``offset_window_s`` before the impact) and the rebound
+    window (ended on a sample count, not on the stamps' rounding) are the same."""
+    tr = tap_trial(np.random.default_rng(0), restitution=0.3, k=3e3, duration=1.2)  # soft: a slow release
+    drift = np.linspace(-0.05, 0.05, len(tr["t_ns"]))  # 0.1 N over the trial: a whole-trial mean misses
+    tr["force_n"] = tr["force_n"] + drift
+    impact = int(np.argmax(tr["force_n"] - drift > 0.5))
+    got = []
+    for start in (0, impact // 3, impact - 200, impact - 103):
+        est = TapEstimator(backend=backend)
+        out = _fit(est, _drop(tr, slice(start, None)))
+        got.append((out.values["restitution"][-1], *est.velocities_))
+    assert np.isfinite(got[0]).all()
+    np.testing.assert_allclose(got[1:], [got[0]] * 3, rtol=1e-12)
+
+
+def test_tap_offset_window_longer_than_its_ring_is_a_config_error():
+    with pytest.raises(ConfigError, match="offset_window_s"):
+        TapEstimator(offset_window_s=0.3)

@@ -95,7 +95,17 @@ def test_sample_reproduces_from_the_code(tmp_path):
     out = tmp_path / "again.mcap"
     stats = write_session(out, **SAMPLE_ARGS, jobs=1)
     assert stats["samples"] == 216_000
-    assert _read(out)[3] == _read(SAMPLE)[3], "recordings/sample.mcap is stale: regenerate it (recordings/README.md)"
+    again, committed = _read(out)[3], _read(SAMPLE)[3]
+    stale = "recordings/sample.mcap is stale: regenerate it (recordings/README.md)"
+    assert [m[:3] for m in again] == [m[:3] for m in committed], stale
+    truth = TOPICS["ground_truth"]
+    # the signals bit for bit; the ground truth is a least-squares fit (LAPACK), whose last bits
+    # depend on the CPU's BLAS kernels (seen: 3e-15 relative between two machines)
+    assert [m for m in again if m[0] != truth] == [m for m in committed if m[0] != truth], stale
+    for a, b in ((json.loads(x[3]), json.loads(y[3])) for x, y in zip(again, committed) if x[0] == truth):
+        assert a.keys() == b.keys(), stale
+        for k, v in b.items():
+            assert a[k] == (pytest.approx(v, rel=1e-12) if isinstance(v, float) else v), stale
 
 
 def test_writer_reports_size_and_leaves_no_partial_file(tmp_path):
