@@ -144,11 +144,31 @@ def _cpu_s(pid: int) -> float:
         return float("nan")
 
 
-def _step(ep: str, session: Any, n: int, tag: str, expect: dict[str, int], worker_pid: int,
-          session_s: float, stagger_s: float = STAGGER_S) -> dict[str, Any]:
+def _breakdown(docs: dict[str, dict], gcs: dict[str, list[dict]]) -> dict[str, Any]:
+    """The step's latency stages from its robots' last worker metrics (:mod:`streamosr.latency`)."""
+    from streamosr.latency import merge, percentile
+
+    out: dict[str, Any] = {}
+    for stage in ("transport", "queue", "compute", "snapshot"):
+        hs = [d["latency"][stage] for d in docs.values() if d.get("latency")]
+        counts = merge(h["counts"] for h in hs)
+        n = sum(h["n"] for h in hs)
+        top = max((h["max_ms"] for h in hs), default=float("nan"))
+        out[stage] = {"n": n, "p50_ms": min(percentile(counts, 50), top), "p99_ms": min(percentile(counts, 99), top),
+                      "max_ms": top,
+                      "mean_ms": sum(h["sum_ms"] for h in hs) / n if n else float("nan")}
+    if gcs:  # per worker process: its last report minus its first of the step, summed
+        out["gc"] = {k: sum(g[-1][k] - g[0][k] for g in gcs.values()) for k in ("collections", "pause_s", "over_1ms")}
+        out["gc"]["max_ms_since_start"] = max(g[-1]["max_ms"] for g in gcs.values())
+    return out
+
+
+def _step(ep: str, session: Any, n: int, tag: str, expect: dict[str, int], worker_pid: int | list[int],
+          session_s: float, stagger_s: float = STAGGER_S, robots: list[str] | None = None) -> dict[str, Any]:
     from streamosr.io.zenoh_io import decode_attachment
 
-    robots = [f"{tag}-{i}" for i in range(n)]
+    robots = robots or [f"{tag}-{i}" for i in range(n)]
+    pids = worker_pid if isinstance(worker_pid, list) else [worker_pid]
     outs: list[tuple[str, str, bytes, int]] = []
     lock = threading.Lock()
 
@@ -159,30 +179,51 @@ def _step(ep: str, session: Any, n: int, tag: str, expect: dict[str, int], worke
         with lock:
             outs.append((key, key.split("/", 3)[3], s.payload.to_bytes(), pub_ns))
 
-    sub = session.declare_subscriber(f"streamosr/{tag}-$*/out/**", cb)
+    sub = session.declare_subscriber("streamosr/*/out/**", cb)
     ctx = mp.get_context("spawn")
     rx, tx = ctx.Pipe(duplex=False)
     proc = ctx.Process(target=_publisher, args=(ep, robots, tx, 0.3, stagger_s), daemon=True)
     proc.start()
-    cpu0 = _cpu_s(worker_pid)
+    cpu0 = sum(_cpu_s(p) for p in pids)
     res = rx.recv() if rx.poll(120) else None
     proc.join(10)
     if res is None:
         sub.undeclare()
         return {"robots": n, "ok": False, "error": "publisher did not finish"}
 
+    mine = set(robots)
+
     def n_ends() -> int:
         with lock:
-            return sum(1 for _, t, _, _ in outs if t == "trial/end")
+            return sum(1 for key, t, _, _ in outs if t == "trial/end" and key.split("/")[1] in mine)
 
     end = time.monotonic() + 15
     while n_ends() < len(expect) * n and time.monotonic() < end:
         time.sleep(0.05)
     time.sleep(0.3)
-    cpu = _cpu_s(worker_pid) - cpu0
+    cpu = sum(_cpu_s(p) for p in pids) - cpu0
+    ended_ns = time.time_ns()
+
+    def last_metrics() -> dict[str, dict]:
+        docs: dict[str, dict] = {}
+        with lock:
+            for key, t, data, _ in outs:
+                if t == "worker" and key.split("/")[1] in mine:
+                    docs[key.split("/")[1]] = json.loads(data)
+        return docs
+
+    end = time.monotonic() + 3.0  # the worker publishes its metrics every second
+    while time.monotonic() < end and not (len(docs := last_metrics()) == n
+                                          and all(d.get("t_ns", 0) >= ended_ns for d in docs.values())):
+        time.sleep(0.1)
+    docs = last_metrics()
     sub.undeclare()
     with lock:
-        got = list(outs)
+        got = [o for o in outs if o[0].split("/")[1] in mine]
+    gcs: dict[str, list[dict]] = {}
+    for _, t, d, _ in got:
+        if t == "worker" and (doc := json.loads(d)).get("gc"):
+            gcs.setdefault(str(doc.get("worker")), []).append(doc["gc"])
     ends: dict[str, list[dict]] = {r: [] for r in robots}
     lat: list[float] = []
     lat_topic = None
@@ -224,16 +265,78 @@ def _step(ep: str, session: Any, n: int, tag: str, expect: dict[str, int], worke
         # worker CPU per robot and second of 1 kHz data: with the GIL a worker has about
         # one core, so 1 / this is the robots one otherwise idle core could serve
         "worker_cpu_per_robot_s": cpu / (n * session_s),
+        "workers": len(pids),
+        # where the time goes, per force batch (the worker's own clocks; streamosr.latency)
+        "latency_breakdown": _breakdown(docs, gcs),
+    }
+
+
+def _start_worker(ep: str, robots: str, worker_id: str, train: str) -> subprocess.Popen:
+    env = {**os.environ, "STREAMOSR_NO_PROGRESS": "1"}
+    return subprocess.Popen(
+        [sys.executable, "-m", "streamosr", "live", "--robots", robots, "--mode", "client", "--connect", ep,
+         "--listen", "none", "--json", "--worker-id", worker_id, "--train-features", train],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _stop_workers(workers: list[subprocess.Popen]) -> None:
+    for w in workers:
+        w.send_signal(signal.SIGTERM)
+    for w in workers:
+        try:
+            w.communicate(timeout=60)
+        except subprocess.TimeoutExpired:
+            w.kill()
+
+
+def _ramp(ep: str, session: Any, ramp: list[int], expect: dict[str, int], pids: list[int], session_s: float,
+          max_late_ms: float, max_p99_ms: float, tag: str) -> list[dict[str, Any]]:
+    """Steps of ``ramp`` robots until one is not sustained; with two workers, robot ``i`` is
+    named for worker ``i % 2`` (``w0-...``, ``w1-...``: each worker serves its own)."""
+    w = len(pids)
+    names = (lambda n, t: [f"w{i % w}-{t}-{i}" for i in range(n)]) if w > 1 else (lambda n, t: None)
+    _step(ep, session, max(w, 1), f"{tag}warmup", expect, pids, 1.0, robots=names(max(w, 1), f"{tag}warmup"))
+    steps: list[dict[str, Any]] = []
+    for n in ramp:
+        r = _step(ep, session, n, f"{tag}b{n}", expect, pids, session_s, robots=names(n, f"{tag}b{n}"))
+        r["sustained"] = bool(r.get("lossless") and r["publisher_late_ms"] <= max_late_ms
+                              and r["p99_ms"] <= max_p99_ms)
+        steps.append(r)
+        if not r["sustained"]:
+            break
+    return steps
+
+
+def _summary(steps: list[dict[str, Any]]) -> dict[str, Any]:
+    ok = [s for s in steps if s["sustained"]]
+    best = ok[-1] if ok else (steps[0] if steps else {})
+    return {
+        "robots_sustained": best["robots"] if ok else 0,
+        "p50_ms": best.get("p50_ms"),
+        "p99_ms": best.get("p99_ms"),
+        "latency_to": best.get("latency_to"),
+        # the issue's target: the most robots with zero loss and p99 under 10 ms
+        "robots_p99_under_10ms": max([x["robots"] for x in steps if x.get("lossless") and x["p99_ms"] < 10.0],
+                                     default=0),
+        "latency_breakdown": best.get("latency_breakdown"),
+        "robots_per_core_estimate": 1.0 / float(np.nanmedian([s["worker_cpu_per_robot_s"] for s in steps]))
+        if steps else None,
     }
 
 
 def bench_live(args: argparse.Namespace) -> dict[str, Any]:
-    """Ramp the number of robots on one worker; see the module documentation."""
+    """Ramp the number of robots on one worker, then on two worker processes; see the module
+    documentation."""
+    import shutil
+    import tempfile
+
     from streamosr.io.zenoh_config import listening_locators, open_session
+    from streamosr_haptics.simulator.truth import true_features, write_features_csv
     from streamosr_haptics.workflows.sim_robot import session_messages
 
     quick = bool(getattr(args, "quick", False))
     ramp = [2, 5] if quick else [5, 10, 20, 30, 40]
+    ramp2 = [4] if quick else [10, 20, 30, 40]
     max_late_ms, max_p99_ms = 50.0, 100.0
     expect: dict[str, int] = {}
     start = 0
@@ -246,22 +349,16 @@ def bench_live(args: argparse.Namespace) -> dict[str, Any]:
                 start = ev["stamp_ns"]
             else:
                 expect[ev["trial_id"].split("/", 1)[1]] = (ev["stamp_ns"] - start) // 1_000_000
+    session_s = (max(stamps) - min(stamps)) / 1e9
     router = open_session(mode="router", listen=["tcp/127.0.0.1:0"], adminspace=True)
     ep = listening_locators(router)[0]
     session = open_session(mode="client", connect=[ep], listen=[])
-    env = {**os.environ, "STREAMOSR_NO_PROGRESS": "1"}
-    import tempfile
-
-    from streamosr_haptics.simulator.truth import true_features, write_features_csv
-
     tmp = tempfile.mkdtemp(prefix="streamosr-bench-live-")
     train = os.path.join(tmp, "train.csv")
     write_features_csv(true_features(20, 5, seed=100), train)
-    worker = subprocess.Popen(
-        [sys.executable, "-m", "streamosr", "live", "--robots", "*", "--mode", "client", "--connect", ep,
-         "--listen", "none", "--json", "--worker-id", "bench", "--train-features", train],
-        env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    workers = [_start_worker(ep, "*", "bench", train)]
     steps: list[dict[str, Any]] = []
+    steps2: list[dict[str, Any]] = []
     try:
         other = open_session(mode="client", connect=[ep], listen=[])
         try:
@@ -269,39 +366,24 @@ def bench_live(args: argparse.Namespace) -> dict[str, Any]:
         finally:
             other.close()
         time.sleep(1.0)
-        _step(ep, session, 1, "warmup", expect, worker.pid, 1.0)  # JIT, caches, first fits
-        for n in ramp:
-            r = _step(ep, session, n, f"b{n}", expect, worker.pid, (max(stamps) - min(stamps)) / 1e9)
-            r["sustained"] = bool(r.get("lossless") and r["publisher_late_ms"] <= max_late_ms
-                                  and r["p99_ms"] <= max_p99_ms)
-            steps.append(r)
-            if not r["sustained"]:
-                break
+        steps = _ramp(ep, session, ramp, expect, [workers[0].pid], session_s, max_late_ms, max_p99_ms, "")
+        _stop_workers(workers)
+        # the same ramp on two worker processes (one per core), each serving half the robots
+        workers = [_start_worker(ep, f"w{k}-$*", f"bench-{k}", train) for k in range(2)]
+        time.sleep(1.0)
+        steps2 = _ramp(ep, session, ramp2, expect, [w.pid for w in workers], session_s, max_late_ms, max_p99_ms,
+                       "two-")
     finally:
-        worker.send_signal(signal.SIGTERM)
-        try:
-            worker.communicate(timeout=60)
-        except subprocess.TimeoutExpired:
-            worker.kill()
+        _stop_workers(workers)
         session.close()
         router.close()
-        import shutil
-
         shutil.rmtree(tmp, ignore_errors=True)
-    ok = [s for s in steps if s["sustained"]]
-    best = ok[-1] if ok else (steps[0] if steps else {})
+    one = _summary(steps)
     return {
-        "robots_sustained": best["robots"] if ok else 0,
-        "p50_ms": best.get("p50_ms"),
-        "p99_ms": best.get("p99_ms"),
-        "latency_to": best.get("latency_to"),
-        # the issue's target: the most robots with zero loss and p99 under 10 ms
-        "robots_p99_under_10ms": max([x["robots"] for x in steps if x.get("lossless") and x["p99_ms"] < 10.0],
-                                     default=0),
+        **one,
         **base,
-        "ratio_p99_to_baseline": (best.get("p99_ms") or float("nan")) / base["baseline_p99_ms"],
-        "robots_per_core_estimate": 1.0 / float(np.nanmedian([s["worker_cpu_per_robot_s"] for s in steps]))
-        if steps else None,
+        "ratio_p99_to_baseline": (one["p99_ms"] or float("nan")) / base["baseline_p99_ms"],
+        "two_workers": {**_summary(steps2), "ramp": steps2},
         "load_average": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
         "stagger_s": STAGGER_S,
         "criteria": {"zero_loss": True, "max_publisher_late_ms": max_late_ms, "max_p99_ms": max_p99_ms},

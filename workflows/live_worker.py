@@ -11,6 +11,7 @@ worker's state.)
 
 from __future__ import annotations
 
+import gc
 import json
 import os
 import re
@@ -30,10 +31,12 @@ from streamosr.io.zenoh_config import (
 from streamosr.io.zenoh_io import (
     KEY_ROOT,
     ZenohHub,
+    attachment_pub_ns,
     check_robot_expr,
     encode_attachment,
     output_key,
 )
+from streamosr.latency import GcPauses, StageHistogram
 from streamosr.message import Message
 from streamosr.operator import Source
 from streamosr.pipeline import Pipeline
@@ -68,6 +71,37 @@ class _RobotRun:
         self.back = threading.Event()
         self.back.set()
         self.metrics: dict[str, Any] | None = None  # the latest robot_metrics(), set by the dispatcher
+        self.latency = _Stages()
+
+
+class _Stages:
+    """Where a robot's force batches spend their time in this worker (``bench live``'s
+    ``latency_breakdown``): ``transport`` from the robot's put (its attachment's clock) to
+    the hub's subscriber callback (publisher, router hop, zenoh's delivery; live samples only,
+    not the history a robot's cache replays when it appears), ``queue`` from
+    there until the dispatcher takes it, ``compute`` until the pipeline has processed (and
+    published the outputs of) the group it came in; ``snapshot`` times the state saves
+    (made after a group is processed: counted in that group's ``compute`` too)."""
+
+    __slots__ = ("transport", "queue", "compute", "snapshot")
+
+    def __init__(self) -> None:
+        self.transport = StageHistogram()
+        self.queue = StageHistogram()
+        self.compute = StageHistogram()
+        self.snapshot = StageHistogram()
+
+    def observe(self, items: list[tuple], taken_ns: int, done_ns: int) -> None:
+        for item in items:
+            if item[1] == "force" and not (len(item) > 6 and item[6]):  # history replies: not live
+                pub = attachment_pub_ns(item[3])
+                if pub is not None:
+                    self.transport.add_ns(item[5] - pub)
+                    self.queue.add_ns(taken_ns - item[5])
+                    self.compute.add_ns(done_ns - taken_ns)
+
+    def to_json(self) -> dict[str, Any]:
+        return {k: getattr(self, k).to_json() for k in self.__slots__}
 
 
 class _Pipe:
@@ -111,7 +145,9 @@ class _Pipe:
             now = time.monotonic()
             if now - self.last_save >= every:
                 self.last_save = now
+                t0 = time.perf_counter_ns()
                 self.worker._save(self.runner, self.rr.robot, self.run)
+                self.rr.latency.snapshot.add_ns(time.perf_counter_ns() - t0)
 
     def feed(self, items: list[tuple]) -> None:
         self._pass(self.src.convert(items))  # type: ignore[attr-defined]
@@ -214,6 +250,7 @@ class Worker:
         self._labels: Any = None  # streamosr_haptics.workflows.label.LiveLabels: the cmd/label topic
         self._metric_pubs: dict[str, Any] = {}
         self._metric_seq = 0
+        self._gc = GcPauses()
         self._epoch = secrets.randbits(63)
         self.recogniser = True
         self.stopped_by_user = 0  # the signal number when SIGINT / SIGTERM stopped the worker
@@ -358,6 +395,8 @@ class Worker:
                 elif op.name == "sensor-decoder":
                     m["decoder"] = {k: v for k, v in st.items() if isinstance(v, (int, float))}
             m["dead_letters"] = runner.dead_letter_count
+        m["latency"] = rr.latency.to_json()
+        m["gc"] = self._gc.to_json()  # the worker process's, every robot's the same
         return m
 
     def _publish_metrics(self) -> None:
@@ -431,7 +470,9 @@ class Worker:
                             if why not in rr.errors:  # said once, not at every message of the robot
                                 rr.errors.append(why)
                             continue
+                    taken = time.time_ns()
                     pipe.feed(items)
+                    pipe.rr.latency.observe(items, taken, time.time_ns())
                 now = time.monotonic()
                 # timers only once the queue is drained: a robot whose last messages still wait in
                 # it is not ended (under load its token can go before its data is processed)
@@ -470,6 +511,7 @@ class Worker:
     def run(self, ready: threading.Event | None = None) -> dict[str, Any]:
         """Serve until stopped (or done, with ``exit_when_done``); returns a summary."""
         self.open_view()  # first: a port in use stops the worker before anything opens
+        self._gc.start()
         kw = dict(self.session_kw)
         self._session = open_session(kw.pop("config_file", None), **kw)
         t0 = time.monotonic()
@@ -490,6 +532,11 @@ class Worker:
 
             self._labels = LiveLabels(self._session, self.robots, self.root)
             token = self._session.liveliness().declare_token(f"{self.root}/_workers/{self.worker_id}")
+            # what exists now lives as long as the worker (modules, numba's and zenoh's objects, the
+            # hub): out of the collector's sight, a full collection scans only what came since
+            # (measured: start-up collections of up to 170 ms; docs/LIVE.md, "Benchmark")
+            gc.collect()
+            gc.freeze()
             dispatcher = threading.Thread(target=self._dispatcher, name="dispatcher", daemon=True)
             dispatcher.start()
             if ready is not None:
@@ -537,6 +584,7 @@ class Worker:
             if self._view is not None:
                 self._view.release()
                 self._view = None
+            self._gc.stop()
         return self.summary(time.monotonic() - t0)
 
     def summary(self, wall_s: float) -> dict[str, Any]:

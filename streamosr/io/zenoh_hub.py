@@ -39,7 +39,7 @@ from streamosr.io.zenoh_keys import (
 __all__ = ["MISS", "HubItem", "ZenohHub", "open_hub"]
 
 
-HubItem = tuple  # (robot, kind, data, attachment bytes | None, encoding str, recv_ns)
+HubItem = tuple  # (robot, kind, data, attachment bytes | None, encoding str, recv_ns[, from history])
 #: the ``encoding`` of a hub item that reports samples zenoh could not recover; ``data`` is their count
 MISS = "zenoh/sample-miss"
 #: the history of a robot that appears is asked at once and again this many seconds later (the
@@ -140,7 +140,7 @@ class ZenohHub:
         return hub
 
     # -- callbacks (zenoh threads) ------------------------------------------------
-    def _on_sample(self, sample: Any) -> None:
+    def _on_sample(self, sample: Any, history: bool = False) -> None:
         key = str(sample.key_expr)
         rest = key[len(self.root) + 1:]
         robot, _, kind = rest.partition("/")
@@ -155,7 +155,7 @@ class ZenohHub:
             if src not in self._sources:
                 self._sources[src] = (robot, kind)
         item = (robot, kind, sample.payload.to_bytes(), att.to_bytes() if att is not None else None,
-                str(sample.encoding), _now_ns())
+                str(sample.encoding), _now_ns(), history)
         self._put(robot, item)
 
     def _query_history(self, robot: str) -> None:
@@ -169,7 +169,7 @@ class ZenohHub:
                 return  # an error reply: nothing to recover from it
             if sample is not None:
                 self.history_replies += 1
-                self._on_sample(sample)
+                self._on_sample(sample, history=True)
 
         if self._closed.is_set():
             return

@@ -36,6 +36,7 @@ ATTACHMENT_SIZE = _ATT.size
 _ATT_VERSION = 1
 _ATT2 = struct.Struct("<BQQqqQ")
 ATTACHMENT_V2_SIZE = _ATT2.size
+_PUB_NS = struct.Struct("<q")  # at byte 25 of both versions
 _ROBOT_RE = re.compile(r"^[A-Za-z0-9.-][A-Za-z0-9_.-]*$")
 _ROBOT_EXPR_RE = re.compile(r"^(\*|\*\*|(?:[A-Za-z0-9_.-]|\$\*)+)$")
 _RESERVED_KINDS = ("out", "robot", "pipeline", "cmd")
@@ -55,6 +56,18 @@ def encode_attachment(epoch: int, seq: int, log_time: int, pub_ns: int, order: i
     if order is None:
         return _ATT.pack(_ATT_VERSION, epoch, seq, log_time, pub_ns)
     return _ATT2.pack(2, epoch, seq, log_time, pub_ns, order)
+
+
+def attachment_pub_ns(data: bytes | None) -> int | None:
+    """The publisher's wall clock (ns) at the put of an attachment of ours, else ``None``
+    (cheap: no validation beyond the size; :func:`decode_attachment` checks).
+
+    >>> attachment_pub_ns(encode_attachment(1, 2, 3, 44, 5)), attachment_pub_ns(b"x")
+    (44, None)
+    """
+    if data is not None and len(data) in (ATTACHMENT_SIZE, ATTACHMENT_V2_SIZE):
+        return _PUB_NS.unpack_from(data, 25)[0]
+    return None
 
 
 def attachment_order(data: bytes | None) -> int | None:

@@ -203,7 +203,7 @@ class ZenohSource(Source):
         return r
 
     def _convert(self, item: HubItem, out: list[Message]) -> None:
-        robot, kind, data, att_bytes, encoding, recv_ns = item
+        robot, kind, data, att_bytes, encoding, recv_ns = item[:6]
         r = self._robot(robot, recv_ns)
         now = r["last_rx"] = time.monotonic()
         if r["silent"]:
@@ -257,7 +257,7 @@ class ZenohSource(Source):
             f"{missing} message(s) of {input_key(robot, kind, self.root)} {why} (seq {ks.next_seq}..{got - 1})")))
 
     def _accept(self, item: HubItem, r: dict[str, Any], out: list[Message]) -> None:
-        robot, kind, data, att_bytes, encoding, recv_ns = item
+        robot, kind, data, att_bytes, encoding, recv_ns = item[:6]
         if self._kinds is not None and kind not in self._kinds:
             self._filtered += 1
             return

@@ -1,0 +1,56 @@
+"""The worker's latency stages (``bench live``'s ``latency_breakdown``): what each stage counts."""
+
+from __future__ import annotations
+
+import math
+
+from streamosr.io.zenoh_keys import encode_attachment
+from streamosr.latency import BINS, StageHistogram, merge, percentile
+from streamosr_haptics.workflows.live_bench import _breakdown
+from streamosr_haptics.workflows.live_worker import _Stages
+
+MS = 1_000_000
+
+
+def _item(kind: str, pub_ms: float, recv_ms: float, history: bool = False) -> tuple:
+    att = encode_attachment(1, 0, 0, int(pub_ms * MS), 0)
+    return ("arm-1", kind, b"", att, "application/cdr", int(recv_ms * MS), history)
+
+
+def test_stages_time_live_force_batches_only():
+    st = _Stages()
+    items = [_item("force", 0.0, 2.0), _item("position", 0.0, 2.0), _item("force", 1.0, 1.5),
+             _item("force", -900.0, 1.0, history=True),  # a cache's history reply: not a live latency
+             ("arm-1", "force", b"", None, "application/cdr", 1 * MS)]  # no attachment of ours
+    st.observe(items, taken_ns=5 * MS, done_ns=9 * MS)
+    assert st.transport.n == st.queue.n == st.compute.n == 2
+    assert math.isclose(st.transport.sum_ms, 2.0 + 0.5)
+    assert math.isclose(st.queue.sum_ms, 3.0 + 3.5)
+    assert math.isclose(st.compute.max_ms, 4.0) and math.isclose(st.compute.sum_ms, 8.0)
+    assert st.snapshot.n == 0
+
+
+def test_a_clock_behind_counts_as_zero_and_the_bins_hold_everything():
+    h = StageHistogram()
+    h.add_ns(-5)
+    h.add_ns(10**15)  # 11 days: the last bin
+    assert h.counts[0] == 1 and h.counts[BINS - 1] == 1 and h.n == 2
+    assert math.isnan(percentile([0] * BINS, 50))
+
+
+def test_breakdown_merges_robots_and_sums_gc_per_worker():
+    a, b = _Stages(), _Stages()
+    a.observe([_item("force", 0.0, 1.0)] * 99, taken_ns=1 * MS, done_ns=2 * MS)
+    b.observe([_item("force", 0.0, 30.0)], taken_ns=30 * MS, done_ns=31 * MS)
+    docs = {"r1": {"latency": a.to_json()}, "r2": {"latency": b.to_json()}}
+    gc = {"w0": [{"collections": 3, "pause_s": 0.01, "over_1ms": 0, "max_ms": 2.0},
+                 {"collections": 5, "pause_s": 0.03, "over_1ms": 1, "max_ms": 4.0}],
+          "w1": [{"collections": 1, "pause_s": 0.0, "over_1ms": 0, "max_ms": 1.0}] * 2}
+    out = _breakdown(docs, gc)
+    assert out["transport"]["n"] == 100
+    assert 0.89 < out["transport"]["p50_ms"] < 1.13  # 99 of them at 1 ms: within its bin (10 per decade)
+    assert out["transport"]["max_ms"] == 30.0 and out["transport"]["p99_ms"] <= 30.0
+    assert out["gc"]["collections"] == 2 and math.isclose(out["gc"]["pause_s"], 0.02)
+    assert out["gc"]["max_ms_since_start"] == 4.0
+    assert merge([a.transport.counts, b.transport.counts]) == [x + y for x, y in zip(a.transport.counts,
+                                                                                      b.transport.counts)]
