@@ -253,9 +253,9 @@ def expected_type_hash(msgtype: str) -> str:
     >>> expected_type_hash("std_msgs/msg/String")
     'RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18'
     """
-    from streamosr.io.ros2_cdr import _default_store
+    from streamosr.io.ros2_cdr import default_store
 
-    ts = _default_store()
+    ts = default_store()
     if msgtype not in ts.types:
         return ""
     return str(ts.hash_rihs01(msgtype))

@@ -24,7 +24,7 @@ from typing import Any
 
 from streamosr.io.rmw_zenoh import parse_token, token_subscription, topic_subscription
 from streamosr.io.zenoh_hub import ZenohHub
-from streamosr.io.zenoh_keys import KEY_ROOT, _now_ns, check_robot_expr
+from streamosr.io.zenoh_keys import KEY_ROOT, check_robot_expr, now_ns
 
 __all__ = ["RmwZenohHub", "Route"]
 
@@ -132,7 +132,7 @@ class RmwZenohHub(ZenohHub):
         if last:
             with self._lock:
                 self._alive[robot] = False
-                self._gone_at[robot] = (time.monotonic(), _now_ns())
+                self._gone_at[robot] = (time.monotonic(), now_ns())
             self.disappeared[robot] = self.disappeared.get(robot, 0) + 1
             if self.log:
                 self.log(f"rmw_zenoh domain {self.domain}: robot {robot!r} gone (its last publisher's "
@@ -144,7 +144,7 @@ class RmwZenohHub(ZenohHub):
         typ = head.rpartition("/")[2]  # the DDS type name (the source checks it)
         att = sample.attachment
         self._put(robot, (robot, topic, sample.payload.to_bytes(), att.to_bytes() if att is not None else None,
-                          f"{typ};{thash}", _now_ns()))
+                          f"{typ};{thash}", now_ns()))
 
     # -- what was discovered ------------------------------------------------------------
     def topics(self, robot: str) -> dict[str, str]:

@@ -36,8 +36,8 @@ from streamosr.io.ros2_cdr import MessageBatch
 from streamosr.io.rosbag import Ros2Batch
 from streamosr.io.zenoh_config import session_args, shared_session
 from streamosr.io.zenoh_hub import HubItem
-from streamosr.io.zenoh_keys import _default_id, pipeline_token_key
-from streamosr.io.zenoh_source import ZenohSource, _KeyState
+from streamosr.io.zenoh_keys import default_id, pipeline_token_key
+from streamosr.io.zenoh_source import KeyState, ZenohSource
 from streamosr.message import GAP_TOPIC, Message, StreamGap
 from streamosr.operator import Param
 
@@ -97,12 +97,12 @@ class RmwZenohSource(ZenohSource):
                                 root=self.root, queue_size=self.queue_size)
         self._own_hub = True
         self._queue = self._hub.claim(self._single)
-        pid = self.pipeline_id or _default_id(self.step_name)
+        pid = self.pipeline_id or default_id(self.step_name)
         self._token = self._hub.session.liveliness().declare_token(pipeline_token_key(self._single, pid, self.root))
         self._opened_at = time.monotonic()
 
     # -- data --------------------------------------------------------------------
-    def _drop(self, robot: str, topic: str, ks: _KeyState, r: dict[str, Any], why: str, out: list[Message]) -> None:
+    def _drop(self, robot: str, topic: str, ks: KeyState, r: dict[str, Any], why: str, out: list[Message]) -> None:
         r["gaps"] += 1
         r["missing"] += 1
         ks.gaps += 1
@@ -146,7 +146,7 @@ class RmwZenohSource(ZenohSource):
                 continue
             ks = self._keys.get((robot, topic))
             if ks is None:
-                ks = self._keys[(robot, topic)] = _KeyState()
+                ks = self._keys[(robot, topic)] = KeyState()
                 ks.next_seq = 1
             why = self._check_type(topic, enc)
             if why:

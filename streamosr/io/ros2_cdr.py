@@ -258,7 +258,7 @@ def _joint_state(batch: MessageBatch, what: str, ts: Any) -> dict[str, Any] | No
 
 # -- generic (rosbags typestore) ------------------------------------------------------------
 @functools.cache
-def _default_store() -> Any:
+def default_store() -> Any:
     from rosbags.typesys import Stores, get_typestore
 
     return get_typestore(Stores.ROS2_HUMBLE)
@@ -270,7 +270,7 @@ def typestore_for(msgtype: str, schema_text: str = "") -> Any:
     >>> typestore_for("geometry_msgs/msg/WrenchStamped").types["geometry_msgs/msg/WrenchStamped"].__msgtype__
     'geometry_msgs/msg/WrenchStamped'
     """
-    ts = _default_store()
+    ts = default_store()
     if msgtype not in ts.types:
         if not schema_text:
             raise DataError(f"message type {msgtype!r} is not a standard ROS 2 type and the bag has no definition of it")

@@ -30,10 +30,10 @@ from typing import Any
 from streamosr.errors import ConfigError
 from streamosr.io.zenoh_config import open_session
 from streamosr.io.zenoh_keys import (
-    _RESERVED_KINDS,
     KEY_ROOT,
-    _now_ns,
+    RESERVED_KINDS,
     check_robot_expr,
+    now_ns,
 )
 
 __all__ = ["MISS", "HubItem", "ZenohHub", "open_hub"]
@@ -144,7 +144,7 @@ class ZenohHub:
         key = str(sample.key_expr)
         rest = key[len(self.root) + 1:]
         robot, _, kind = rest.partition("/")
-        if not robot or not kind or "/" in kind or kind in _RESERVED_KINDS:
+        if not robot or not kind or "/" in kind or kind in RESERVED_KINDS:
             self.foreign += 1
             return
         att = sample.attachment
@@ -155,7 +155,7 @@ class ZenohHub:
             if src not in self._sources:
                 self._sources[src] = (robot, kind)
         item = (robot, kind, sample.payload.to_bytes(), att.to_bytes() if att is not None else None,
-                str(sample.encoding), _now_ns(), history)
+                str(sample.encoding), now_ns(), history)
         self._put(robot, item)
 
     def _query_history(self, robot: str) -> None:
@@ -188,7 +188,7 @@ class ZenohHub:
             self.unattributed_misses += int(miss.nb)
             return
         robot, kind = where
-        self._put(robot, (robot, kind, int(miss.nb), None, MISS, _now_ns()))
+        self._put(robot, (robot, kind, int(miss.nb), None, MISS, now_ns()))
 
 
     def _put(self, robot: str, item: HubItem) -> None:
@@ -220,7 +220,7 @@ class ZenohHub:
                 ask = self.history and robot not in self._queried
                 self._queried.add(robot)
             else:
-                self._gone_at[robot] = (time.monotonic(), _now_ns())
+                self._gone_at[robot] = (time.monotonic(), now_ns())
                 self._queried.discard(robot)
                 ask = False
         if alive:

@@ -37,9 +37,9 @@ _ATT_VERSION = 1
 _ATT2 = struct.Struct("<BQQqqQ")
 ATTACHMENT_V2_SIZE = _ATT2.size
 _PUB_NS = struct.Struct("<q")  # at byte 25 of both versions
-_ROBOT_RE = re.compile(r"^[A-Za-z0-9.-][A-Za-z0-9_.-]*$")
+ROBOT_RE = re.compile(r"^[A-Za-z0-9.-][A-Za-z0-9_.-]*$")
 _ROBOT_EXPR_RE = re.compile(r"^(\*|\*\*|(?:[A-Za-z0-9_.-]|\$\*)+)$")
-_RESERVED_KINDS = ("out", "robot", "pipeline", "cmd")
+RESERVED_KINDS = ("out", "robot", "pipeline", "cmd")
 
 
 class Attachment(NamedTuple):
@@ -100,7 +100,7 @@ def decode_attachment(data: bytes | None) -> Attachment:
 
 def check_robot_id(robot: str, setting: str = "robot") -> str:
     """``robot`` if it is a valid robot id (one key chunk), else :class:`ConfigError`."""
-    if not isinstance(robot, str) or not _ROBOT_RE.match(robot) or robot in ("_workers",):
+    if not isinstance(robot, str) or not ROBOT_RE.match(robot) or robot in ("_workers",):
         raise ConfigError(
             setting, "one key chunk of letters, digits, '_', '-', '.' (not starting with '_')", robot
         )
@@ -154,10 +154,10 @@ def pipeline_token_key(robot: str | None, pipeline_id: str, root: str = KEY_ROOT
     return f"{root}/{robot}/pipeline/{pipeline_id}" if robot else f"{root}/_workers/{pipeline_id}"
 
 
-def _now_ns() -> int:
+def now_ns() -> int:
     return time.time_ns()
 
 
-def _default_id(step: str) -> str:
+def default_id(step: str) -> str:
     host = re.sub(r"[^A-Za-z0-9_.-]", "-", socket.gethostname()) or "host"
     return f"{host}-{os.getpid()}-{step or 'zenoh'}-{secrets.token_hex(2)}"

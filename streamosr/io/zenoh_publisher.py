@@ -22,12 +22,12 @@ from typing import Any
 
 from streamosr.errors import ConfigError
 from streamosr.io.zenoh_keys import (
-    _RESERVED_KINDS,
     KEY_ROOT,
-    _now_ns,
+    RESERVED_KINDS,
     check_robot_id,
     encode_attachment,
     input_key,
+    now_ns,
     robot_token_key,
 )
 
@@ -122,8 +122,8 @@ class RobotPublisher:
             z = self._z
             from zenoh import ext
 
-            if kind in _RESERVED_KINDS or "/" in kind or not kind:
-                raise ConfigError("kind", f"one key chunk other than {', '.join(_RESERVED_KINDS)}", kind)
+            if kind in RESERVED_KINDS or "/" in kind or not kind:
+                raise ConfigError("kind", f"one key chunk other than {', '.join(RESERVED_KINDS)}", kind)
             key = input_key(self.robot, kind, self.root)
             adv = ext.declare_advanced_publisher(
                 self.session, key,
@@ -156,7 +156,7 @@ class RobotPublisher:
             self._encodings[key] = enc
         order = self._order
         self._order = order + 1
-        pub.put(data, encoding=enc, attachment=encode_attachment(self.epoch, n, int(log_time), _now_ns(), order))
+        pub.put(data, encoding=enc, attachment=encode_attachment(self.epoch, n, int(log_time), now_ns(), order))
         self.sent += 1
         return n
 

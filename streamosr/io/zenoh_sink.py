@@ -11,10 +11,10 @@ from streamosr.io.payload import to_jsonable
 from streamosr.io.zenoh_config import ZENOH_SETTINGS, session_args, shared_session
 from streamosr.io.zenoh_hub import ZenohHub
 from streamosr.io.zenoh_keys import (
-    _ROBOT_RE,
-    _now_ns,
+    ROBOT_RE,
     check_robot_id,
     encode_attachment,
+    now_ns,
     output_key,
 )
 from streamosr.io.zenoh_publisher import undeclare_all
@@ -119,7 +119,7 @@ class ZenohSink(Sink):
         robot = self.robot
         if not robot:
             parts = [p for p in topic.split("/") if p]
-            if len(parts) < 2 or not _ROBOT_RE.match(parts[0]):
+            if len(parts) < 2 or not ROBOT_RE.match(parts[0]):
                 self._no_robot += 1
                 return
             robot, topic = parts[0], "/" + "/".join(parts[1:])
@@ -139,7 +139,7 @@ class ZenohSink(Sink):
         n = self._seq[key]
         self._seq[key] = n + 1
         data = json.dumps(to_jsonable(msg.payload), separators=(",", ":"))
-        pub.put(data, attachment=encode_attachment(self._epoch, n, int(msg.log_time), _now_ns()))
+        pub.put(data, attachment=encode_attachment(self._epoch, n, int(msg.log_time), now_ns()))
         self._published += 1
         if lossless:
             self._ledger_write(f"{int(msg.log_time)}\t{msg.topic}\n".encode())

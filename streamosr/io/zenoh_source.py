@@ -14,12 +14,12 @@ from streamosr.io.mcap_records import ChannelInfo, RawRecord
 from streamosr.io.zenoh_config import ZENOH_SETTINGS, session_args, shared_session
 from streamosr.io.zenoh_hub import MISS, HubItem, ZenohHub
 from streamosr.io.zenoh_keys import (
-    _ROBOT_RE,
+    ROBOT_RE,
     Attachment,
-    _default_id,
     attachment_order,
     check_robot_expr,
     decode_attachment,
+    default_id,
     input_key,
     pipeline_token_key,
 )
@@ -34,7 +34,7 @@ __all__ = ["ZenohSource"]
 _ENC_NAMES = {"application/cdr": ("cdr", "ros2msg"), "application/json": ("json", "jsonschema")}
 
 
-class _KeyState:
+class KeyState:
     __slots__ = ("epoch", "next_seq", "received", "gaps", "missing", "restarts", "stale", "unconfirmed", "zenoh_missed")
 
     def __init__(self) -> None:
@@ -100,14 +100,14 @@ class ZenohSource(Source):
         if self.direct:
             self.live = False  # type: ignore[misc]  # the runner pulls chunks() itself
         self._exprs = [check_robot_expr(r) for r in self.robots]
-        self._single = self._exprs[0] if len(self._exprs) == 1 and _ROBOT_RE.match(self._exprs[0]) else None
+        self._single = self._exprs[0] if len(self._exprs) == 1 and ROBOT_RE.match(self._exprs[0]) else None
         self._kinds = frozenset(self.kinds) if self.kinds else None
         self._stop = threading.Event()
         self._hub: ZenohHub | None = None
         self._own_hub = False
         self._session_ref: Any = None
         self._token: Any = None
-        self._keys: dict[tuple[str, str], _KeyState] = {}
+        self._keys: dict[tuple[str, str], KeyState] = {}
         self._channels: dict[tuple[str, str, str], ChannelInfo] = {}
         self._robots: dict[str, dict[str, Any]] = {}
         self._order: dict[str, Resequencer] = {}
@@ -129,7 +129,7 @@ class ZenohSource(Source):
             self._hub = ZenohHub(self._session_ref.session, self._exprs, root=self.root, queue_size=self.queue_size)
             self._own_hub = True
         self._queue = self._hub.claim(self._single)
-        pid = self.pipeline_id or _default_id(self.step_name)
+        pid = self.pipeline_id or default_id(self.step_name)
         self._token = self._hub.session.liveliness().declare_token(pipeline_token_key(self._single, pid, self.root))
         self._opened_at = time.monotonic()
 
@@ -139,7 +139,7 @@ class ZenohSource(Source):
         self._hub = hub
         self._own_hub = False
         self._attached = True
-        pid = self.pipeline_id or _default_id(self.step_name)
+        pid = self.pipeline_id or default_id(self.step_name)
         self._token = hub.session.liveliness().declare_token(pipeline_token_key(self._single, pid, self.root))
         self._opened_at = time.monotonic()
 
@@ -232,7 +232,7 @@ class ZenohSource(Source):
                 self._accept(it, r, out)
         ks = self._keys.get((robot, kind))
         if ks is None:
-            ks = self._keys[(robot, kind)] = _KeyState()
+            ks = self._keys[(robot, kind)] = KeyState()
         ks.zenoh_missed += nb
         confirmed = min(nb, ks.unconfirmed)
         ks.unconfirmed -= confirmed
@@ -243,7 +243,7 @@ class ZenohSource(Source):
             ks.unconfirmed -= rest  # the miss reported it: not to be confirmed again
             ks.next_seq += rest
 
-    def _gap(self, robot: str, kind: str, ks: _KeyState, r: dict[str, Any], got: int, log_time: int,
+    def _gap(self, robot: str, kind: str, ks: KeyState, r: dict[str, Any], got: int, log_time: int,
              why: str, out: list[Message]) -> None:
         missing = got - ks.next_seq
         ks.gaps += 1
@@ -263,7 +263,7 @@ class ZenohSource(Source):
             return
         ks = self._keys.get((robot, kind))
         if ks is None:
-            ks = self._keys[(robot, kind)] = _KeyState()
+            ks = self._keys[(robot, kind)] = KeyState()
         try:
             att = decode_attachment(att_bytes)
         except ValueError as exc:
@@ -391,7 +391,7 @@ class ZenohSource(Source):
         self._keys = {}
         for key, (epoch, nxt, received) in (state or {}).get("keys", {}).items():
             robot, _, kind = key.partition("/")
-            ks = _KeyState()
+            ks = KeyState()
             ks.epoch = None if epoch == -1 else int(epoch)
             ks.next_seq = int(nxt)
             ks.received = int(received)
