@@ -126,6 +126,7 @@ class _Pipe:
         self.src.attach(worker._hub)  # type: ignore[attr-defined]
         self.t0 = time.perf_counter()
         self.last_save = time.monotonic()
+        self.saved_log: int | None = None  # log time of the data at the last save (or the first seen)
         self.error: BaseException | None = None
         rr.runner = self.runner
         rr.runs += 1
@@ -142,9 +143,15 @@ class _Pipe:
             self.error = exc
         every = self.worker.snapshot_every_s
         if every:
+            # every `every` seconds of wall clock or of the robot's data, whichever comes first: a
+            # worker catching up on a cache's history saves as it goes, so one killed again soon
+            # after its restart does not fall back to a snapshot older than the cache holds
             now = time.monotonic()
-            if now - self.last_save >= every:
-                self.last_save = now
+            log = msgs[-1].log_time
+            if self.saved_log is None:
+                self.saved_log = log
+            if now - self.last_save >= every or log - self.saved_log >= every * 1e9:
+                self.last_save, self.saved_log = now, log
                 t0 = time.perf_counter_ns()
                 self.worker._save(self.runner, self.rr.robot, self.run)
                 self.rr.latency.snapshot.add_ns(time.perf_counter_ns() - t0)
