@@ -39,7 +39,8 @@ Defaults, justified:
   deceleration is constant); ``accel_sd0 = 10`` m/s^2, ``velocity_sd0 = 1`` m/s:
   uninformative starts.
 
-Measured on the simulator's full session: median absolute error per object <= 0.016.
+Measured on the simulator's full session: median absolute error per object <= 0.027 (the plush toy;
+``docs/ESTIMATOR_ACCURACY.md``).
 
 >>> import numpy as np
 >>> from streamosr_haptics.operators.estimators.testsignals import tap_trial
