@@ -143,14 +143,16 @@ class _Pipe:
             self.error = exc
         every = self.worker.snapshot_every_s
         if every:
-            # every `every` seconds of wall clock or of the robot's data, whichever comes first: a
-            # worker catching up on a cache's history saves as it goes, so one killed again soon
-            # after its restart does not fall back to a snapshot older than the cache holds
+            # every `every` seconds of wall clock or of the robot's data, whichever comes first (but
+            # not twice within a second: a save costs tens of ms in the dispatcher): a worker catching
+            # up on a cache's history saves as it goes, so one killed again soon after its restart
+            # does not fall back to a snapshot older than the cache holds
             now = time.monotonic()
             log = msgs[-1].log_time
             if self.saved_log is None:
                 self.saved_log = log
-            if now - self.last_save >= every or log - self.saved_log >= every * 1e9:
+            since = now - self.last_save
+            if since >= every or (since >= 1.0 and log - self.saved_log >= every * 1e9):
                 self.last_save, self.saved_log = now, log
                 t0 = time.perf_counter_ns()
                 self.worker._save(self.runner, self.rr.robot, self.run)
