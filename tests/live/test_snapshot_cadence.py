@@ -1,0 +1,59 @@
+"""When the live worker saves a robot's state: every ``snapshot_every_s`` of wall clock or of
+the robot's data, whichever first, but not twice within a second."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import pytest
+
+from streamosr.message import Message
+from streamosr_haptics.workflows import live_worker
+from streamosr_haptics.workflows.live_worker import _Pipe, _RobotRun
+
+S = 1_000_000_000
+
+
+def _pipe(every: float, saves: list[float], clock: list[float]) -> _Pipe:
+    pipe = object.__new__(_Pipe)
+    worker = SimpleNamespace(_labels=None, snapshot_every_s=every,
+                             _save=lambda runner, robot, run: saves.append(clock[0]))
+    pipe.worker, pipe.rr, pipe.run, pipe.src_name, pipe.error = worker, _RobotRun("arm-1"), 1, "src", None
+    pipe.runner = SimpleNamespace(feed=lambda name, msgs: None)
+    pipe.last_save, pipe.saved_log = clock[0], None
+    return pipe
+
+
+@pytest.fixture
+def clock(monkeypatch):
+    now = [100.0]
+    monkeypatch.setattr(live_worker.time, "monotonic", lambda: now[0])
+    return now
+
+
+def test_live_data_saves_on_the_wall_clock(clock):
+    saves: list[float] = []
+    pipe = _pipe(5.0, saves, clock)
+    for k in range(120):  # 12 s of data arriving in real time, a batch every 0.1 s
+        clock[0] = 100.0 + 0.1 * (k + 1)
+        pipe._pass([Message("/force", k * S // 10, None)])
+    assert saves == pytest.approx([105.0, 110.0])
+
+
+def test_a_catch_up_saves_by_data_time_at_most_once_a_second(clock):
+    saves: list[float] = []
+    pipe = _pipe(5.0, saves, clock)
+    for k in range(300):  # 30 s of history processed in 3 s of wall clock
+        clock[0] = 100.0 + 0.01 * (k + 1)
+        pipe._pass([Message("/force", k * S // 10, None)])
+    # every 5 s of data, but no two saves within a second of wall clock
+    assert len(saves) == 3 and all(b - a >= 1.0 - 1e-9 for a, b in zip(saves, saves[1:]))
+    assert saves[0] == pytest.approx(101.0)
+
+
+def test_no_snapshots_when_off(clock):
+    saves: list[float] = []
+    pipe = _pipe(0.0, saves, clock)
+    clock[0] = 1e6
+    pipe._pass([Message("/force", 10**12, None)])
+    assert saves == []
