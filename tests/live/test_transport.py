@@ -227,7 +227,9 @@ def test_hub_keeps_a_new_robots_first_messages_until_claimed(router):
     wait_subscribed(pub)
     for i in range(3):
         pub.put("force", cdr_batch(i), i + 1, schema=FORCE)
-    assert wait_for(lambda: hub.received == 3)
+    # live samples only: the robot's cache may answer the hub's history query with the same three
+    # (its token can reach the hub before or after the puts; the source drops such duplicates)
+    assert wait_for(lambda: hub.received - hub.history_replies == 3)
     assert seen == ["hub-7"]
     src = ZenohSource(robots=["hub-7"], hub="test-hub", end_when_done=True, linger_s=0.2)
     src.open()
