@@ -76,6 +76,9 @@ def test_standby_takes_over_after_sigkill_nothing_lost_nor_duplicated(router, tm
         seq = [0]
         publish(session, rows[:10], seq)
         assert wait_for(lambda: decided() == list(range(10)), timeout_s=20), decided()
+        # the active saves its state after it publishes a decision: killed in between, it leaves none
+        # and the standby starts from the training features (not what this test is about)
+        assert wait_for(lambda: (tmp_path / "state" / "recogniser-lab.npz").exists(), timeout_s=10)
         active.send_signal(signal.SIGKILL)
         active.communicate(timeout=10)
         publish(session, rows[10:], seq)  # published after the kill
