@@ -65,7 +65,7 @@ def _two_robots(cli, session, seen, zc, tmp_path, train_without_novel) -> None: 
     assert summary["rows"]["late"] == summary["rows"]["duplicates"] == 0 and summary["rows"]["fed"] == 6
     assert wait_for(lambda: len(seen.of("/decisions")) + len(seen.of("/recognition/rejected")) >= 6, timeout_s=5)
     novel = {robot: p for robot, _, _, p in seen.of("/decisions") if p["true_label"] == NOVEL}
-    assert sorted(novel) == ["arm-1", "arm-2"]  # one decision per robot's exploration of it
+    assert sorted(novel) == ["arm-1", "arm-2"], seen.of("/recognition/rejected")  # one decision per robot's exploration of it
     a, b = novel["arm-1"], novel["arm-2"]
     assert not a["known"] and not b["known"]
     assert a["label"] == b["label"] and a["label"].startswith("novel-")  # the same cluster
