@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import gc
 import math
-import threading
 import time
 from collections.abc import Iterable, Sequence
 
@@ -113,19 +112,22 @@ class GcPauses:
         self.max_ms = 0.0
         self.over_1ms = 0
         self._t0: float | None = None
-        self._lock = threading.Lock()
 
     def _cb(self, phase: str, info: dict) -> None:
+        # no lock: the callback runs in whichever thread's allocation started the collection,
+        # possibly one inside to_json (a lock held there would deadlock it); collections do
+        # not nest and the GIL is held, so these updates are not torn
         if phase == "start":
             self._t0 = time.perf_counter()
         elif self._t0 is not None:
             dt = time.perf_counter() - self._t0
             self._t0 = None
-            with self._lock:
-                self.collections += 1
-                self.pause_s += dt
-                self.max_ms = max(self.max_ms, dt * 1e3)
-                self.over_1ms += dt > 1e-3
+            self.collections += 1
+            self.pause_s += dt
+            if dt * 1e3 > self.max_ms:
+                self.max_ms = dt * 1e3
+            if dt > 1e-3:
+                self.over_1ms += 1
 
     def start(self) -> GcPauses:
         if self._cb not in gc.callbacks:
@@ -137,9 +139,8 @@ class GcPauses:
             gc.callbacks.remove(self._cb)
 
     def to_json(self) -> dict:
-        with self._lock:
-            return {"collections": self.collections, "pause_s": self.pause_s, "max_ms": self.max_ms,
-                    "over_1ms": self.over_1ms}
+        n, pause, top, over = self.collections, self.pause_s, self.max_ms, self.over_1ms
+        return {"collections": n, "pause_s": pause, "max_ms": top, "over_1ms": over}
 
     def __enter__(self) -> GcPauses:
         return self.start()
