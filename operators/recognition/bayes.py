@@ -24,17 +24,21 @@ from sklearn.naive_bayes import GaussianNB
 from streamosr.params import Configurable, Param
 from streamosr_haptics.operators.baselines._checks import check_fitted
 
-__all__ = ["CLASSIFIER_PARAMS", "PROMOTION_PRIOR", "VAR_SMOOTHING", "GaussianClasses",
+__all__ = ["CLASSIFIER_PARAMS", "PROMOTION_PRIOR", "PROMOTION_WEIGHT", "VAR_SMOOTHING", "GaussianClasses",
            "NaiveBayesClassifier", "check_samples", "check_xy"]
 
 
 VAR_SMOOTHING = Param(float, 1e-9, interval=(0.0, None), doc="GaussianNB var_smoothing")
 PROMOTION_PRIOR = Param(float, 10.0, interval=(0.0, None),
                          doc="pseudo-samples of the widest known spread in a promoted class's variance")
+PROMOTION_WEIGHT = Param(str, "mean", choices=("mean", "count"),
+                         doc="a promoted class's prior p(y): the mean of the known classes' (mean), "
+                             "or its sample count as GaussianNB refitted would give (count)")
 
 #: the known-object classifier's settings (:class:`NaiveBayesClassifier`)
 CLASSIFIER_PARAMS: dict[str, Param] = {"var_smoothing": VAR_SMOOTHING,
-                                       "promotion_prior": PROMOTION_PRIOR}
+                                       "promotion_prior": PROMOTION_PRIOR,
+                                       "promotion_weight": PROMOTION_WEIGHT}
 
 
 class GaussianClasses(Configurable):
@@ -58,16 +62,26 @@ class GaussianClasses(Configurable):
         self.class_count_ = np.asarray(nb.class_count_, float)
         self.epsilon_ = float(nb.epsilon_)
         self.log_prior_ = np.log(np.asarray(nb.class_prior_, float))
+        self.weight_ = self.class_count_.copy()
         return self
 
-    def add_samples(self, X: np.ndarray, name: str, *, prior_count: float = 0.0) -> GaussianClasses:
+    def add_samples(self, X: np.ndarray, name: str, *, prior_count: float = 0.0,
+                    weight: str = "count") -> GaussianClasses:
         """Add samples of class ``name`` (new or known) by updating the class sums, no refit.
 
         A class is its count n, mean and variance (sums of x and x^2): a new class gets
         the samples' mean and ddof=0 variance; a known class merges them (Chan et al.'s
         pooled update, as GaussianNB.partial_fit). The smoothing ``epsilon_`` of the
-        first fit is kept (as partial_fit does) and priors become counts / total.
-        A new class is inserted in sorted order, where a refit would put it.
+        first fit is kept (as partial_fit does). A new class is inserted in sorted order,
+        where a refit would put it.
+
+        Class priors are weights / total. ``weight="count"``: a class's weight is its
+        sample count, so the priors are what a refit gives. ``weight="mean"``: a new
+        class gets the mean weight of the classes it joins, and merged samples leave
+        weights unchanged. A training set's class counts say how many samples were
+        collected, not how often an object turns up; a class promoted from 5 samples
+        would otherwise start with 1/4 of a 20-sample class's prior. That costs its
+        mixture score ln 4 = 1.4 nats at the gate, and its posterior at the classifier.
 
         ``prior_count`` k0 > 0 shrinks a *new* class's variance towards the widest
         variance of the other classes (per feature), v = (m v_samples + k0 v_widest) /
@@ -82,7 +96,12 @@ class GaussianClasses(Configurable):
         >>> g = g.add_samples(np.array([[20.0], [24.0]]), "c")
         >>> g.classes_.tolist(), g.theta_[:, 0].tolist(), g.class_count_.tolist()
         (['a', 'b', 'c'], [1.0, 11.0, 22.0], [2.0, 2.0, 2.0])
+        >>> g = g.add_samples(np.array([[30.0]]), "d", weight="mean")
+        >>> np.exp(g.log_prior_).round(2).tolist()
+        [0.25, 0.25, 0.25, 0.25]
         """
+        if weight not in ("count", "mean"):
+            raise ValueError(f"add_samples: weight must be 'count' or 'mean'; got {weight!r}")
         check_fitted(self, "theta_")
         if self.class_count_ is None:
             raise ValueError("add_samples: this model was saved without class counts (a state from "
@@ -100,6 +119,8 @@ class GaussianClasses(Configurable):
             self.theta_[k] = (n * old_mu + m * mu) / tot
             self.var_[k] = ssd / tot + self.epsilon_
             self.class_count_[k] = tot
+            if weight == "count":
+                self.weight_[k] = tot
         else:
             if prior_count > 0 and len(self.classes_):
                 widest = (self.var_ - self.epsilon_).max(axis=0)
@@ -109,7 +130,8 @@ class GaussianClasses(Configurable):
             self.theta_ = np.insert(self.theta_, k, mu, axis=0)
             self.var_ = np.insert(self.var_, k, var + self.epsilon_, axis=0)
             self.class_count_ = np.insert(self.class_count_, k, m)
-        self.log_prior_ = np.log(self.class_count_ / self.class_count_.sum())
+            self.weight_ = np.insert(self.weight_, k, m if weight == "count" else self.weight_.mean())
+        self.log_prior_ = np.log(self.weight_ / self.weight_.sum())
         return self
 
     def class_log_likelihood(self, X: np.ndarray) -> np.ndarray:
@@ -127,7 +149,7 @@ class GaussianClasses(Configurable):
     def snapshot(self) -> dict[str, Any]:
         return {"var_smoothing": self.var_smoothing, "classes": self.classes_.tolist(),
                 "theta": self.theta_, "var": self.var_, "log_prior": self.log_prior_,
-                "class_count": self.class_count_, "epsilon": self.epsilon_}
+                "class_count": self.class_count_, "weight": self.weight_, "epsilon": self.epsilon_}
 
     @classmethod
     def from_snapshot(cls, s: dict[str, Any]) -> GaussianClasses:
@@ -138,6 +160,9 @@ class GaussianClasses(Configurable):
         g.log_prior_ = np.asarray(s["log_prior"], float)
         # states written before promotion existed have no counts: they cannot take new samples
         g.class_count_ = np.asarray(s["class_count"], float) if "class_count" in s else None
+        # states from before class weights: the weights were the counts
+        g.weight_ = (np.asarray(s["weight"], float) if "weight" in s else
+                     None if g.class_count_ is None else g.class_count_.copy())
         g.epsilon_ = float(s.get("epsilon", 0.0))
         return g
 
@@ -170,7 +195,7 @@ class NaiveBayesClassifier(Configurable):
     var_smoothing : float
         As in scikit-learn's GaussianNB (fraction of the largest feature variance
         added to every variance).
-    promotion_prior : float
+    promotion_prior, promotion_weight
         As :class:`NoveltyGate`'s (for :meth:`promote`).
     """
 
@@ -200,9 +225,11 @@ class NaiveBayesClassifier(Configurable):
 
     def promote(self, X: np.ndarray, name: str) -> NaiveBayesClassifier:
         """Add samples of class ``name`` (new or known) by sums (:meth:`GaussianClasses.add_samples`,
-        a new class's variance shrunk with ``promotion_prior`` pseudo-samples)."""
+        a new class's variance shrunk with ``promotion_prior`` pseudo-samples, its prior
+        set by ``promotion_weight``)."""
         check_fitted(self, "model_")
-        self.model_.add_samples(X, str(name), prior_count=self.promotion_prior)
+        self.model_.add_samples(X, str(name), prior_count=self.promotion_prior,
+                                weight=self.promotion_weight)
         self.classes_ = self.model_.classes_
         return self
 

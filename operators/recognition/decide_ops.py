@@ -39,7 +39,8 @@ class ClassifierOperator(TrainedStep):
     def setup(self) -> None:
         self._init_training()
         self._clf = NaiveBayesClassifier(var_smoothing=self.var_smoothing,
-                                         promotion_prior=self.promotion_prior)
+                                         promotion_prior=self.promotion_prior,
+                                         promotion_weight=self.promotion_weight)
 
     def process(self, msg: Message, emit: Emit) -> None:
         if msg.topic == RT["train"]:

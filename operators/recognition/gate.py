@@ -60,6 +60,7 @@ from streamosr_haptics.operators.baselines._checks import check_fitted
 from streamosr_haptics.operators.recognition.bayes import (
     CLASSIFIER_PARAMS,
     PROMOTION_PRIOR,
+    PROMOTION_WEIGHT,
     VAR_SMOOTHING,
     GaussianClasses,
     NaiveBayesClassifier,
@@ -93,6 +94,7 @@ GATE_PARAMS: dict[str, Param] = {
     "cv_folds": Param(int, 5, interval=(2, None), doc="folds of the calibration"),
     "var_smoothing": VAR_SMOOTHING,
     "promotion_prior": PROMOTION_PRIOR,
+    "promotion_weight": PROMOTION_WEIGHT,
     "seed": Param(int, 0, interval=(0, None), doc="seed of the calibration folds"),
 }
 
@@ -130,6 +132,9 @@ class NoveltyGate(Configurable):
     promotion_prior : float
         Pseudo-samples of the widest known spread a promoted class's variance is shrunk
         with (:meth:`GaussianClasses.add_samples`).
+    promotion_weight : {"mean", "count"}
+        A promoted class's prior p(y): the mean of the known classes' (default), or
+        its sample count (what a refit would give; :meth:`GaussianClasses.add_samples`).
     seed : int
         Seeds the fold assignment and the split.
 
@@ -209,7 +214,8 @@ class NoveltyGate(Configurable):
         for c in self.promoted_:
             rows = y == c
             if rows.any():
-                m.add_samples(X[rows], c, prior_count=self.promotion_prior)
+                m.add_samples(X[rows], c, prior_count=self.promotion_prior,
+                              weight=self.promotion_weight)
         return m
 
     def _score_own(self, model: GaussianClasses, X: np.ndarray, y: np.ndarray
@@ -273,7 +279,8 @@ class NoveltyGate(Configurable):
         to_model = new & ~self._held_out_mask()
         if not to_model.any():
             to_model = new
-        self.model_.add_samples(self.train_X_[to_model], str(name), prior_count=self.promotion_prior)
+        self.model_.add_samples(self.train_X_[to_model], str(name), prior_count=self.promotion_prior,
+                                weight=self.promotion_weight)
         self.classes_ = self.model_.classes_
         self._calibrate()
         return self

@@ -43,7 +43,8 @@ class GateOperator(TrainedStep):
                                  per_class=self.per_class, calibration=self.calibration,
                                  calibration_fraction=self.calibration_fraction,
                                  cv_folds=self.cv_folds, var_smoothing=self.var_smoothing,
-                                 promotion_prior=self.promotion_prior, seed=self.seed)
+                                 promotion_prior=self.promotion_prior,
+                                 promotion_weight=self.promotion_weight, seed=self.seed)
         self._promotions = 0
         self._train: list[RecognitionRow] = []
         self._train_t: list[int] = []

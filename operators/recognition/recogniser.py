@@ -118,7 +118,9 @@ class OpenSetRecogniser:
             else self._gate_settings.get("var_smoothing")
         c = ClassifierOperator.build("nb-classifier", {
             "var_smoothing": float(smoothing) if isinstance(smoothing, (int, float)) else 1e-9,
-            "promotion_prior": float(self._gate_settings.get("promotion_prior", 10.0)),
+            # the classifier promotes as the gate does (unset: both take the Param defaults)
+            **{k: self._gate_settings[k] for k in ("promotion_prior", "promotion_weight")
+               if k in self._gate_settings},
             "log_columns": self._gate_settings["log_columns"]})
         k = ClustererOperator.build("online-clusterer", self._clusterer_settings)
         if gate is not None:

@@ -9,6 +9,7 @@ from sklearn.naive_bayes import GaussianNB
 from streamosr import Message
 from streamosr.errors import DataError
 from streamosr.state import dumps_state, loads_state
+from streamosr_haptics.operators.recognition.bayes import NaiveBayesClassifier
 from streamosr_haptics.operators.recognition.clusterer import OnlineClusterer
 from streamosr_haptics.operators.recognition.gate import GaussianClasses, NoveltyGate
 from streamosr_haptics.operators.recognition.operators import (
@@ -62,6 +63,44 @@ def test_prior_count_widens_only_a_new_class_towards_the_widest_known_spread():
     merged = GaussianClasses.from_snapshot(base.snapshot()).add_samples(X[50:], "b", prior_count=7)
     again = GaussianClasses.from_snapshot(base.snapshot()).add_samples(X[50:], "b")
     np.testing.assert_array_equal(merged.var_, again.var_)
+
+
+def test_a_promoted_class_gets_the_mean_weight_not_its_sample_count():
+    X, y = _union(np.random.default_rng(4))
+    base = GaussianClasses(var_smoothing=0.0).fit(X[:50], y[:50])  # a: 30, b: 20
+    g = GaussianClasses.from_snapshot(base.snapshot()).add_samples(X[50:], "c", weight="mean")
+    np.testing.assert_allclose(np.exp(g.log_prior_), [30 / 75, 20 / 75, 25 / 75], rtol=1e-12)
+    # merged samples move the class's statistics, not its weight
+    g.add_samples(X[50:52], "b", weight="mean")
+    np.testing.assert_allclose(np.exp(g.log_prior_), [30 / 75, 20 / 75, 25 / 75], rtol=1e-12)
+    assert g.class_count_.tolist() == [30.0, 22.0, 7.0]
+    back = GaussianClasses.from_snapshot(loads_state(dumps_state(g.snapshot())))
+    np.testing.assert_array_equal(back.log_prior_, g.log_prior_)
+    back.add_samples(X[:1], "d", weight="mean")
+    np.testing.assert_allclose(np.exp(back.log_prior_[-1]), 25 / 100, rtol=1e-12)
+    with pytest.raises(ValueError, match="weight must be 'count' or 'mean'; got 'even'"):
+        g.add_samples(X[:1], "e", weight="even")
+
+
+def test_states_from_before_class_weights_weigh_by_counts():
+    X, y = _union(np.random.default_rng(5))
+    s = GaussianClasses(var_smoothing=0.0).fit(X[:50], y[:50]).snapshot()
+    del s["weight"]
+    g = GaussianClasses.from_snapshot(s).add_samples(X[50:], "c", weight="count")
+    ref = GaussianNB(var_smoothing=0.0).fit(X, y)
+    np.testing.assert_allclose(np.exp(g.log_prior_), ref.class_prior_, rtol=1e-12)
+
+
+def test_the_gate_and_classifier_promote_with_the_mean_weight_by_default():
+    X, y = _union(np.random.default_rng(6))
+    new = y == "c"
+    gate = NoveltyGate(seed=0).fit(X[~new], y[~new]).promote(X[new], "c")
+    clf = NaiveBayesClassifier().fit(X[~new], y[~new]).promote(X[new], "c")
+    for m in (gate.model_, clf.model_):
+        np.testing.assert_allclose(np.exp(m.log_prior_), [30 / 75, 20 / 75, 25 / 75], rtol=1e-12)
+    counted = NoveltyGate(seed=0, promotion_weight="count").fit(X[~new], y[~new]).promote(X[new], "c")
+    np.testing.assert_allclose(np.exp(counted.model_.log_prior_), [30 / 57, 20 / 57, 7 / 57],
+                               rtol=1e-12)
 
 
 def test_regression_refit_from_sums_equals_a_fit_on_all_classes():

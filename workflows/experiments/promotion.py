@@ -19,7 +19,11 @@ Per repetition, on the same split and stream:
 - ``overall``: the share of correct decisions over the stream, where after its
   promotion an object counts as known (so being called novel is then wrong);
   ``curve``: the same per tenth of the stream; ``overall_without`` / ``curve_without``
-  score the run without promotion on the same task (it can never name the object).
+  score the run without promotion on the same task (it can never name the object);
+- ``ideal_recognition``: the ceiling the clusterer cannot beat. Each novel object
+  alone is promoted from exactly its first n samples of the stream (a perfect,
+  pure cluster) into the trained gate and classifier, and its later samples are
+  scored as ``promoted_recognition`` is (:func:`_ideal`).
 """
 
 from __future__ import annotations
@@ -60,6 +64,30 @@ def _binned(ok: np.ndarray) -> list[float]:
     return [float(b.mean()) if len(b) else float("nan") for b in np.array_split(ok, _BINS)]
 
 
+def _ideal(split: Any, X: np.ndarray, labels: np.ndarray, n: int) -> float:
+    """Share of the later samples of novel objects called known with their name when each
+    object alone is promoted from its first ``n`` stream samples (pooled over objects)."""
+    import copy
+
+    from streamosr_haptics.operators.recognition.recogniser import OpenSetRecogniser
+
+    rec = OpenSetRecogniser(seed=split.seed).fit(X[split.train], labels[split.train])
+    test = np.asarray(split.test)
+    hits = total = 0
+    for obj in sorted(set(labels[test].tolist()) - set(split.known)):
+        rows = test[labels[test] == obj]
+        if len(rows) <= n:
+            continue
+        gate, clf = copy.deepcopy(rec.gate), copy.deepcopy(rec.classifier)
+        Z = rec.scaler.transform(X[rows])
+        gate.promote(Z[:n], obj)
+        clf.promote(Z[:n], obj)
+        later = Z[n:]
+        hits += int((gate.is_known(later) & (clf.predict(later) == obj)).sum())
+        total += len(later)
+    return hits / total if total else float("nan")
+
+
 def _rep(split: Any, X: np.ndarray, labels: np.ndarray, ns: tuple[int, ...]) -> dict[str, Any]:
     from streamosr_haptics.operators.recognition.promotion import AutoPromotion
     from streamosr_haptics.operators.recognition.protocol import run_stream
@@ -77,6 +105,8 @@ def _rep(split: Any, X: np.ndarray, labels: np.ndarray, ns: tuple[int, ...]) -> 
     modes.append(("auto", {"auto_promotion": AutoPromotion(min_samples=AUTO_MIN)}))
     for key, kw in modes:
         out[key] = _score(run_stream(X, labels, split, **kw), base, labels, split)
+        if key != "auto":
+            out[key]["ideal_recognition"] = _ideal(split, X, labels, int(key))
     return out
 
 
@@ -149,7 +179,8 @@ def run(X: np.ndarray, labels: np.ndarray, *, repetitions: int = 25, seed: int =
     keys = [k for k in reps[0][str(NS[0])] if not k.startswith("curve")]
     modes = [*map(str, NS), "auto"]
     agg: dict[str, Any] = {
-        "rows": {m: {k: _ms([r[m][k] for r in reps]) for k in keys} for m in modes},
+        "rows": {m: {k: _ms([r[m][k] for r in reps]) for k in keys if k in reps[0][m]}
+                 for m in modes},
         "base": {k: _ms([r["base"][k] for r in reps]) for k in ("overall", "orig_known")},
         "curves": {m: {k: np.nanmean([r[m][k] for r in reps], axis=0).tolist()
                        for k in ("curve", "curve_without")} for m in modes},
@@ -178,14 +209,16 @@ def markdown(result: dict[str, Any]) -> str:
         "true label of its samples. Percentages, mean ± std over repetitions.",
         "",
         "| n | promoted objects (of novel) | purity | promoted recognised after promotion | "
+        "same, from a perfect cluster (ceiling) | "
         "original known: before → after | original recognised: before → after | "
         "other novel still novel: before → after | overall: without → with promotion |",
-        "|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for n, r in rows.items():
         lines.append(
             f"| {_mode(n)} | {r['promoted_objects']['mean']:.1f} of {agg['n_novel_objects']['mean']:.0f} | "
             f"{_pm(r['purity'])} | {_pm(r['promoted_recognition'])} | "
+            f"{_pm(r['ideal_recognition']) if 'ideal_recognition' in r else '—'} | "
             f"{_pm(r['orig_known_before'])} → {_pm(r['orig_known_after'])} | "
             f"{_pm(r['orig_recognition_before'])} → {_pm(r['orig_recognition_after'])} | "
             f"{_pm(r['unpromoted_novel_before'])} → {_pm(r['unpromoted_novel_after'])} | "
@@ -201,14 +234,27 @@ def markdown(result: dict[str, Any]) -> str:
                      f"recognised with their name ({'meets' if rec >= 90 else 'misses'} the 90 % "
                      f"target); the original classes' known accuracy on the same samples moves by "
                      f"{d:+.1f} points ({verdict}).")
+        if "ideal_recognition" in r5:
+            ideal = 100 * r5["ideal_recognition"]["mean"]
+            notes.append(f"The ceiling column promotes each novel object alone from exactly its "
+                         f"first n samples of the stream, as a perfect clusterer would hand them "
+                         f"over: at n = 5 the gate and classifier then recognise {ideal:.1f} % of "
+                         "its later samples. Five samples fix the class's centre to about "
+                         "0.45 of its spread, which in this world (how hard it is: `simulate "
+                         f"--difficulty`) is {'enough' if ideal >= 90 else 'not enough'} for "
+                         f"90 %; {'the clusterer loses ' + format(ideal - rec, '.1f') + ' points to it' if ideal > rec else 'the clusterer is not below it'}.")
         dn = 100 * (r5["unpromoted_novel_after"]["mean"] - r5["unpromoted_novel_before"]["mean"])
         notes.append(f"The price: tau_nov is re-derived after each promotion (it moves by "
                      f"{r5['tau_shift']['mean']:+.2f} on average over a stream) and the classes "
                      "grow, so samples of novel objects not promoted yet are called novel "
                      f"{abs(dn):.1f} points {'less' if dn < 0 else 'more'} often than without "
                      "promotion (same samples).")
+        dr = 100 * (r5["orig_recognition_after"]["mean"] - r5["orig_recognition_before"]["mean"])
+        notes.append(f"The original classes' samples named right move by {dr:+.1f} points"
+                     + (": a promoted class takes some of its neighbours' samples." if dr < 0
+                        else "."))
         merged = r5["merged_into_known"]["mean"]
-        if merged > 0:
+        if merged >= 0.05:
             notes.append(f"{merged:.1f} promotions per repetition (n = 5) name a cluster after an "
                          "original known class (known samples the gate had called novel): they "
                          "join that class, which is why known accuracy can rise.")
