@@ -7,6 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 FORBIDDEN = ("streamosr_haptics", "operators", "pipelines", "simulator", "workflows")
 
@@ -62,3 +64,27 @@ def test_operators_import_no_file_or_socket_layer():
         if bad:
             offenders[str(path.relative_to(ROOT))] = sorted(bad)
     assert offenders == {}
+
+
+def test_the_recogniser_loads_no_baseline_it_does_not_use():
+    """The recogniser's modules share ``baselines._checks``; running the baselines package's
+    ``__init__`` must not import river, the SVM, the MLP or the VAE (a live worker's start-up)."""
+    code = (
+        "import sys;"
+        "import streamosr_haptics.operators.recognition.operators;"
+        "from streamosr_haptics.operators.baselines import _checks;"
+        "heavy = [m for m in ('river', 'sklearn.svm', 'sklearn.neural_network', "
+        "'streamosr_haptics.operators.baselines.vae', 'streamosr_haptics.operators.baselines.clustering') "
+        "if m in sys.modules];"
+        "print(','.join(heavy))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == ""
+    # and the public names still import, on first use
+    from streamosr_haptics.operators.baselines import IOKMClusterer, TinyVAE
+
+    assert IOKMClusterer.__name__ == "IOKMClusterer" and TinyVAE.__name__ == "TinyVAE"
+    import streamosr_haptics.operators.baselines as b
+
+    with pytest.raises(AttributeError, match="has no attribute 'Nope'"):
+        b.Nope  # noqa: B018

@@ -13,26 +13,38 @@ The experiment harness (:mod:`streamosr_haptics.workflows.experiment`) tunes eve
 the same budget and validation rule; see ``docs/BASELINES.md``.
 """
 
-from streamosr_haptics.operators.baselines.classifiers import (
-    MLPKnownClassifier,
-    NCMClassifier,
-    PolySVMClassifier,
-)
-from streamosr_haptics.operators.baselines.clustering import (
-    DBSCANClusterer,
-    DBSTREAMClusterer,
-    DenStreamClusterer,
-    IOKMClusterer,
-    KMeansClusterer,
-)
-from streamosr_haptics.operators.baselines.denstream import FixedDenStream
-from streamosr_haptics.operators.baselines.iokm import IncrementalOnlineKMeans
-from streamosr_haptics.operators.baselines.novelty import (
-    GMMNovelty,
-    IsolationForestNovelty,
-    NearestNonOutlier,
-)
-from streamosr_haptics.operators.baselines.vae import TinyVAE
+from __future__ import annotations
+
+from importlib import import_module
+from typing import Any
+
+#: where each public name lives. Imported on first use (PEP 562): the recogniser imports
+#: ``baselines._checks``, which runs this file, and a live worker should not pay for river,
+#: the SVM, the MLP and the VAE it never uses (about 0.3 s of its start-up).
+_WHERE = {
+    "MLPKnownClassifier": "classifiers", "NCMClassifier": "classifiers",
+    "PolySVMClassifier": "classifiers",
+    "DBSCANClusterer": "clustering", "DBSTREAMClusterer": "clustering",
+    "DenStreamClusterer": "clustering", "IOKMClusterer": "clustering",
+    "KMeansClusterer": "clustering",
+    "FixedDenStream": "denstream", "IncrementalOnlineKMeans": "iokm",
+    "GMMNovelty": "novelty", "IsolationForestNovelty": "novelty", "NearestNonOutlier": "novelty",
+    "TinyVAE": "vae",
+}
+
+
+def __getattr__(name: str) -> Any:
+    where = _WHERE.get(name)
+    if where is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(import_module(f"{__name__}.{where}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_WHERE])
+
 
 __all__ = [
     "DBSCANClusterer",
