@@ -212,9 +212,10 @@ def _step(ep: str, session: Any, n: int, tag: str, expect: dict[str, int], worke
                     docs[key.split("/")[1]] = json.loads(data)
         return docs
 
-    end = time.monotonic() + 3.0  # the worker publishes its metrics every second
-    while time.monotonic() < end and not (len(docs := last_metrics()) == n
-                                          and all(d.get("t_ns", 0) >= ended_ns for d in docs.values())):
+    # the worker publishes its metrics every second while a robot runs, and once when it ends
+    end = time.monotonic() + 3.0
+    while time.monotonic() < end and not (len(docs := last_metrics()) == n and all(
+            d.get("t_ns", 0) >= ended_ns or d.get("running") is False for d in docs.values())):
         time.sleep(0.1)
     docs = last_metrics()
     sub.undeclare()

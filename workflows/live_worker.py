@@ -57,6 +57,10 @@ from streamosr_haptics.workflows.live_spec import (
 __all__ = ["Worker"]
 
 
+#: a robot's metrics that did not change (its run ended) are published again this often
+METRICS_REPEAT_S = 10.0
+
+
 class _RobotRun:
     """One robot's pipeline runs (one after another) and what they did."""
 
@@ -259,6 +263,7 @@ class Worker:
         self._labels: Any = None  # streamosr_haptics.workflows.label.LiveLabels: the cmd/label topic
         self._metric_pubs: dict[str, Any] = {}
         self._metric_seq = 0
+        self._metrics_sent: dict[str, tuple[dict[str, Any], float]] = {}  # robot -> (doc, when)
         self._gc = GcPauses()
         self._epoch = secrets.randbits(63)
         self.recogniser = True
@@ -408,21 +413,31 @@ class Worker:
         m["gc"] = self._gc.to_json()  # the worker process's, every robot's the same
         return m
 
-    def _publish_metrics(self) -> None:
+    def _publish_metrics(self, force: bool = False) -> None:
+        """Publish each robot's metrics that are new since the last call; unchanged ones (a
+        robot whose run ended) again every :data:`METRICS_REPEAT_S`, for a monitor that joins
+        late. Serialising is what costs (about 1 ms per robot, holding the GIL the dispatcher
+        needs): republishing every robot ever seen each second made the p99 of ``bench live``
+        grow with the robots of earlier steps."""
         if self._session is None:
             return
         import zenoh
 
+        now = time.monotonic()
         for robot, rr in list(self._robots.items()):
+            metrics = rr.metrics  # made by the dispatcher thread, the only one touching the pipeline
+            if metrics is None:
+                continue
+            last = self._metrics_sent.get(robot)
+            if not force and last is not None and last[0] is metrics and now - last[1] < METRICS_REPEAT_S:
+                continue
+            self._metrics_sent[robot] = (metrics, now)
             key = output_key(robot, "/worker", self.root)
             pub = self._metric_pubs.get(key)
             if pub is None:
                 pub = self._session.declare_publisher(key, encoding=zenoh.Encoding.APPLICATION_JSON,
                                                       congestion_control=zenoh.CongestionControl.DROP)
                 self._metric_pubs[key] = pub
-            metrics = rr.metrics  # made by the dispatcher thread, the only one touching the pipeline
-            if metrics is None:
-                continue
             data = json.dumps(to_jsonable(metrics), separators=(",", ":"))
             self._metric_seq += 1
             pub.put(data, attachment=encode_attachment(self._epoch, self._metric_seq, time.time_ns(), time.time_ns()))
@@ -478,6 +493,7 @@ class Worker:
                             why = f"cannot start the pipeline: {type(exc).__name__}: {exc}"
                             if why not in rr.errors:  # said once, not at every message of the robot
                                 rr.errors.append(why)
+                                rr.metrics = self.robot_metrics(rr)  # says why
                             continue
                     taken = time.time_ns()
                     pipe.feed(items)
@@ -487,14 +503,16 @@ class Worker:
                 # it is not ended (under load its token can go before its data is processed)
                 if self.metrics_every_s and now >= next_metrics:
                     next_metrics = now + self.metrics_every_s
-                    for rr in list(self._robots.values()):
-                        rr.metrics = self.robot_metrics(rr)
+                    # robots being served; an ended run's metrics were made when it ended
+                    for pipe in pipes.values():
+                        pipe.rr.metrics = self.robot_metrics(pipe.rr)
                 if now >= next_tick and q.empty():
                     next_tick = now + 0.05
                     for robot, pipe in list(pipes.items()):
                         if pipe.tick():
                             del pipes[robot]
                             pipe.finish()
+                            pipe.rr.metrics = self.robot_metrics(pipe.rr)  # its final ones
                     if (self.exit_when_done and not pipes and q.empty()
                             and len(self._robots) >= self.expect_robots):
                         # done once nothing came back for exit_grace_s (a robot may return)
@@ -571,7 +589,7 @@ class Worker:
             for rr in list(self._robots.values()):  # the dispatcher is done: this thread may read them
                 rr.metrics = self.robot_metrics(rr)
             try:
-                self._publish_metrics()
+                self._publish_metrics(force=True)
             except Exception:
                 pass
             for pub in self._metric_pubs.values():

@@ -19,7 +19,26 @@ import numpy as np
 __all__ = ["to_jsonable"]
 
 
+_PLAIN = (str, int, bool, type(None))
+
+
 def to_jsonable(obj: Any) -> Any:
+    """``obj`` as JSON-able values; non-finite floats become ``None``.
+
+    Plain values (exact ``str``, ``int``, ``bool``, ``None``, finite ``float``) and lists of
+    them are taken as they are, before any other test: a live worker's metrics are mostly
+    histogram counts, and the generic tests cost it a millisecond per robot per second.
+
+    >>> to_jsonable([1, 2, float("nan"), (3, "x")])
+    [1, 2, None, [3, 'x']]
+    """
+    t = type(obj)
+    if t in _PLAIN:
+        return obj
+    if t is float:
+        return obj if math.isfinite(obj) else None
+    if t is list and all(type(v) is int for v in obj):
+        return list(obj)
     if hasattr(obj, "to_json") and callable(obj.to_json):
         return to_jsonable(obj.to_json())
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):

@@ -54,3 +54,41 @@ def test_breakdown_merges_robots_and_sums_gc_per_worker():
     assert out["gc"]["max_ms_since_start"] == 4.0
     assert merge([a.transport.counts, b.transport.counts]) == [x + y for x, y in zip(a.transport.counts,
                                                                                       b.transport.counts)]
+
+
+class _Pub:
+    def __init__(self, key: str, sent: list):
+        self.key, self.sent = key, sent
+
+    def put(self, data: str, attachment: bytes) -> None:
+        self.sent.append((self.key, data))
+
+
+def test_metrics_are_published_when_new_and_an_ended_runs_again_only_every_repeat(monkeypatch):
+    """Republishing every robot ever seen each second cost the dispatcher the GIL for tens of ms
+    (the p99 of ``bench live`` grew with the robots of earlier steps)."""
+    import types
+
+    from streamosr_haptics.workflows import live_worker as lw
+
+    sent: list = []
+    session = types.SimpleNamespace(declare_publisher=lambda key, **kw: _Pub(key, sent))
+    runs = {r: lw._RobotRun(r) for r in ("arm-1", "arm-2")}
+    w = types.SimpleNamespace(_session=session, _robots=runs, _metrics_sent={}, _metric_pubs={},
+                              _metric_seq=0, _epoch=1, root="streamosr")
+    clock = [100.0]
+    monkeypatch.setattr(lw.time, "monotonic", lambda: clock[0])
+    publish = lambda force=False: lw.Worker._publish_metrics(w, force)  # noqa: E731
+    runs["arm-1"].metrics = {"robot": "arm-1", "running": True, "t_ns": 1}
+    runs["arm-2"].metrics = {"robot": "arm-2", "running": False, "t_ns": 1}  # its run ended
+    publish()
+    assert [k for k, _ in sent] == ["streamosr/arm-1/out/worker", "streamosr/arm-2/out/worker"]
+    clock[0] += 1.0
+    runs["arm-1"].metrics = {"robot": "arm-1", "running": True, "t_ns": 2}  # the dispatcher's new ones
+    publish()
+    assert [k for k, _ in sent[2:]] == ["streamosr/arm-1/out/worker"]
+    clock[0] += lw.METRICS_REPEAT_S
+    publish()  # both unchanged for the repeat period: again, for a monitor that joined late
+    assert len(sent) == 5
+    publish(force=True)  # the worker's last word
+    assert len(sent) == 7
