@@ -43,7 +43,8 @@ def run_with_kill(ep: str, tmp_path: Path, train_csv: str, robot_id: str, seed: 
     w1 = w2 = worker(ep, robot_id, state, train_csv, *out)
     robot = Robot(ep, robot_id, seed=seed)
     try:
-        assert wait_for(lambda: moment(heard, state), 60), "the moment to kill never came"
+        # polled every 5 ms: a snapshot write lasts a few tens of ms on a fast machine
+        assert wait_for(lambda: moment(heard, state), 60, step_s=0.005), "the moment to kill never came"
         kill(w1)
         time.sleep(1.0)  # the robot goes on: nobody hears it, its publisher's cache keeps it
         w2 = worker(ep, robot_id, state, train_csv, *out)
@@ -87,6 +88,6 @@ def test_worker_sigkill_mid_decision(router, tmp_path, train_csv):
 
 def test_worker_sigkill_during_a_snapshot_write(router, tmp_path, train_csv):
     def writing(heard: Heard, state: Path) -> bool:  # the next state is being written aside
-        return bool(heard.of("wk-3", "/trial/end")) and (state / "wk-3.npz.tmp").exists()
+        return (state / "wk-3.npz.tmp").exists() and bool(heard.of("wk-3", "/trial/end"))
 
     run_with_kill(router[0], tmp_path, train_csv, "wk-3", 5, writing, snapshot_s="0.05")
