@@ -4,6 +4,10 @@ The engine provides ``run`` (any pipeline spec), ``operators`` (what is
 registered) and ``bench``; other packages add commands through the
 ``streamosr.commands`` entry point group (a callable taking the argparse
 sub-parsers). A user's mistake is one line on stderr and exit code 2.
+
+(Why this module is over 400 lines: besides the engine's three commands it holds the helpers
+every command shares, JSON output, progress, output checks and the exit-code handling of
+interrupts; each is small, and every command imports them all.)
 """
 
 from __future__ import annotations

@@ -17,7 +17,7 @@ __all__ = ["BENCHMARKS"]
 
 _PATHS: dict[str, str] = {
     # name: "module:function"
-    "estimators": "streamosr_haptics.workflows.estimate:bench",
+    "estimators": "streamosr_haptics.workflows.bench_estimators:bench",
     "live": "streamosr_haptics.workflows.live_bench:bench_live",
     "recogniser": "streamosr_haptics.operators.recognition.bench:bench",
     "ros2": "streamosr_haptics.workflows.bench_ros2:bench",

@@ -1,5 +1,10 @@
 """``zenoh-source``: live robot topics as the raw records ``mcap-source`` emits, with gaps and
-silences announced (see :mod:`streamosr.io.zenoh_io` for the key layout and losslessness)."""
+silences announced (see :mod:`streamosr.io.zenoh_io` for the key layout and losslessness).
+
+(Why this module is over 400 lines: it is one class, whose pull path (``read``) and push path
+(the worker's dispatcher: ``convert``) share the per-key state, the resequencing and the gap
+and silence accounting; the pure parts are already apart in ``zenoh_order`` and ``zenoh_keys``.)
+"""
 
 from __future__ import annotations
 

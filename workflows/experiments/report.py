@@ -2,6 +2,9 @@
 
 Every number is mean ± std (population std, as ``streamosr evaluate``) over
 the repetitions; the paper's figure, where it states one, is shown beside.
+
+(Why this module is over 400 lines: one aggregate, table, comment list and figure per
+experiment, written side by side so that a table and the comments on it stay together.)
 """
 
 from __future__ import annotations
