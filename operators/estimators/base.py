@@ -13,18 +13,21 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from importlib import import_module
 from typing import Any, ClassVar
 
 import numpy as np
 
 from streamosr.params import Configurable, Param
-from streamosr_haptics.operators.estimators import fast, reference
 from streamosr_haptics.operators.estimators import layout as L
 
 __all__ = ["BACKENDS", "COMMON_PARAMS", "Estimate", "Estimator"]
 
-#: backend name -> module with ``indent_run``, ``slide_run``, ``tap_run``
-BACKENDS: dict[str, Any] = {"fast": fast, "filterpy": reference}
+#: backend name -> the module with ``indent_run``, ``slide_run``, ``tap_run``, imported when an
+#: estimator first uses it (the reference imports filterpy and scipy.stats: 1.4 s that every
+#: command estimating with the fast backend, and every live worker, paid at start-up)
+BACKENDS: dict[str, str] = {"fast": "streamosr_haptics.operators.estimators.fast",
+                            "filterpy": "streamosr_haptics.operators.estimators.reference"}
 
 COMMON_PARAMS: dict[str, Param] = {
     "backend": Param(str, "fast", choices=("fast", "filterpy"),
@@ -74,7 +77,8 @@ class Estimator(Configurable):
     def setup(self) -> None:
         """The kernel's configuration vector and backend, and a fresh trial."""
         self.cfg_ = self._cfg()
-        self._kernel: Callable[..., None] = getattr(BACKENDS[self.backend], f"{self.primitive}_run")
+        self._kernel: Callable[..., None] = getattr(import_module(BACKENDS[self.backend]),
+                                                    f"{self.primitive}_run")
         self.reset()
 
     def _cfg(self) -> np.ndarray:

@@ -9,6 +9,9 @@ path is tested against, and the baseline of ``streamosr bench estimators``.
 It costs tens of microseconds per sample (filterpy allocates several small arrays
 per call), so it suits checks, not whole sessions.
 
+(Why this module is over 400 lines: it mirrors :mod:`~streamosr_haptics.operators.estimators.fast`
+function for function, so that each kernel and its reference can be read side by side.)
+
 >>> import numpy as np
 >>> from streamosr_haptics.operators.estimators import layout as L
 >>> s = np.zeros(L.SLIDE_SIZE); cfg = np.zeros(L.CFG_SIZE)
