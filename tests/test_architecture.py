@@ -88,3 +88,17 @@ def test_the_recogniser_loads_no_baseline_it_does_not_use():
 
     with pytest.raises(AttributeError, match="has no attribute 'Nope'"):
         b.Nope  # noqa: B018
+
+
+def test_the_fast_estimators_do_not_load_the_filterpy_reference():
+    """The reference backend is imported when an estimator first asks for it (1.4 s of start-up)."""
+    code = (
+        "import sys;"
+        "from streamosr_haptics.operators.estimators import IndentEstimator;"
+        "IndentEstimator();"
+        "print('filterpy' in sys.modules, end=' ');"
+        "IndentEstimator(backend='filterpy');"
+        "print('filterpy' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False True"
