@@ -27,6 +27,12 @@ def _imports(path: Path) -> set[str]:
     return found
 
 
+def _fresh_python(code: str) -> str:
+    """What ``code`` prints in a fresh interpreter (``sys.modules`` as a new process has it)."""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True)
+    return out.stdout.strip()
+
+
 def test_engine_source_imports_no_haptic_package():
     offenders = {}
     for path in (ROOT / "streamosr").rglob("*.py"):
@@ -42,8 +48,7 @@ def test_importing_the_engine_loads_no_haptic_module():
         "streamosr.cli.build_parser;"
         f"print(sorted(m for m in sys.modules if m.split('.')[0] in {FORBIDDEN!r}))"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True)
-    assert out.stdout.strip() == "[]"
+    assert _fresh_python(code) == "[]"
 
 
 def test_pipelines_folder_is_wiring_only():
@@ -78,8 +83,7 @@ def test_the_recogniser_loads_no_baseline_it_does_not_use():
         "if m in sys.modules];"
         "print(','.join(heavy))"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == ""
+    assert _fresh_python(code) == ""
     # and the public names still import, on first use
     from streamosr_haptics.operators.baselines import IOKMClusterer, TinyVAE
 
@@ -100,5 +104,4 @@ def test_the_fast_estimators_do_not_load_the_filterpy_reference():
         "IndentEstimator(backend='filterpy');"
         "print('filterpy' in sys.modules)"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "False True"
+    assert _fresh_python(code) == "False True"
