@@ -17,6 +17,7 @@ __all__ = ["BENCHMARKS"]
 
 _PATHS: dict[str, str] = {
     # name: "module:function"
+    "baselines": "streamosr_haptics.operators.baselines.bench:bench",
     "estimators": "streamosr_haptics.workflows.bench_estimators:bench",
     "live": "streamosr_haptics.workflows.live_bench:bench_live",
     "recogniser": "streamosr_haptics.operators.recognition.bench:bench",

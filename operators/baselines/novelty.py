@@ -8,8 +8,10 @@ samples that must score as known (``threshold_`` = the ``1 - known_rate``
 quantile of the training scores). :meth:`set_known_rate` moves the threshold
 without refitting, so a grid over ``known_rate`` costs one fit.
 
-* :class:`IsolationForestNovelty` -- scikit-learn's Isolation Forest,
-  score = ``score_samples`` (the negated average path-length anomaly score).
+* :class:`IsolationForestNovelty` -- the Isolation Forest, score =
+  ``score_samples`` (the negated average path-length anomaly score), grown
+  by :mod:`~streamosr_haptics.operators.baselines.iforest` (scikit-learn's
+  ``IsolationForest`` as ``backend="sklearn"``).
 * :class:`GMMNovelty` -- Abderrahmane et al. (2020): a Gaussian mixture fitted
   to all known training samples, score = its log-likelihood ``ln p(x)``.
 * :class:`NearestNonOutlier` -- Bendale & Boult (2015): a nearest-class-mean
@@ -32,11 +34,11 @@ from typing import Any
 
 import numpy as np
 from scipy.optimize import minimize
-from sklearn.ensemble import IsolationForest
 from sklearn.mixture import GaussianMixture
 
 from streamosr.params import Configurable, Param
 from streamosr_haptics.operators.baselines._checks import check_fitted, check_labels, check_matrix
+from streamosr_haptics.operators.baselines.iforest import IsolationTrees
 
 __all__ = ["GMMNovelty", "IsolationForestNovelty", "NearestNonOutlier", "NoveltyDetector"]
 
@@ -107,9 +109,16 @@ class IsolationForestNovelty(NoveltyDetector):
     n_estimators : int
         Number of trees.
     max_samples : float
-        Fraction of the training samples drawn to grow each tree, in (0, 1].
+        Fraction of the training samples drawn to grow each tree, in (0, 1]
+        (``int(max_samples * n)`` rows, at least 1, as scikit-learn counts them).
     known_rate : float
         Fraction of training samples scored as known; sets ``threshold_``.
+    backend : str
+        ``"numpy"`` (default): :class:`~streamosr_haptics.operators.baselines.iforest.IsolationTrees`,
+        the same algorithm grown level by level for all trees at once, about
+        10x faster to fit on the experiments' splits; ``"sklearn"``:
+        scikit-learn's :class:`~sklearn.ensemble.IsolationForest`. Their
+        random draws differ, so scores agree in distribution, not bit for bit.
     random_state : int
         Seed of the forest.
     """
@@ -119,17 +128,25 @@ class IsolationForestNovelty(NoveltyDetector):
         "max_samples": Param(float, 1.0, interval=(0.0, 1.0), open_low=True,
                              doc="fraction of the training samples drawn per tree"),
         **NoveltyDetector.params,
+        "backend": Param(str, "numpy", choices=("numpy", "sklearn"),
+                         doc="numpy: IsolationTrees (fast); sklearn: sklearn's IsolationForest"),
         "random_state": Param(int, 0, doc="seed of the forest"),
     }
 
     def setup(self) -> None:
         super().setup()
-        self.forest_: IsolationForest | None = None
+        self.forest_: Any = None
 
     def _fit_scaled(self, Z: np.ndarray, y: np.ndarray) -> None:
-        self.forest_ = IsolationForest(n_estimators=self.n_estimators,
-                                       max_samples=self.max_samples,
-                                       random_state=self.random_state).fit(Z)
+        if self.backend == "sklearn":
+            from sklearn.ensemble import IsolationForest
+
+            self.forest_ = IsolationForest(n_estimators=self.n_estimators,
+                                           max_samples=self.max_samples,
+                                           random_state=self.random_state).fit(Z)
+            return
+        rows = max(1, int(self.max_samples * Z.shape[0]))
+        self.forest_ = IsolationTrees(self.n_estimators, rows, seed=self.random_state).fit(Z)
 
     def _score_scaled(self, Z: np.ndarray) -> np.ndarray:
         assert self.forest_ is not None
