@@ -33,9 +33,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from sklearn.metrics import adjusted_rand_score
 
-from streamosr_haptics.operators.recognition.ari import RecognitionMonitor
+from streamosr_haptics.operators.recognition.ari import RecognitionMonitor, adjusted_rand
 from streamosr_haptics.operators.recognition.features_io import FeatureTable
 from streamosr_haptics.operators.recognition.promotion import AutoPromotion, promote
 from streamosr_haptics.operators.recognition.recogniser import OpenSetRecogniser
@@ -155,7 +154,7 @@ def run_stream(
     metrics = {k: final[k] for k in ("known_accuracy", "novel_accuracy", "overall_accuracy",
                                      "recognition_rate", "classifier_accuracy", "ari",
                                      "ari_truly_novel", "n_routed")}
-    metrics["ari_outliers_as_singletons"] = (float(adjusted_rand_score(true_routed, pred))
+    metrics["ari_outliers_as_singletons"] = (adjusted_rand(true_routed, pred)
                                              if len(pred) else float("nan"))
     metrics["ari_before_removal"] = before
     kept = routed & ~outlier

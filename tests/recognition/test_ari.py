@@ -72,3 +72,18 @@ def test_monitor_metrics_by_hand():
     with pytest.raises(KeyError, match="sample 0 was not routed"):
         m.remove_outliers([0])
     assert RecognitionMonitor.from_state(m.to_state()).metrics() == m.metrics()
+
+
+def test_batch_adjusted_rand_equals_sklearn_to_the_bit():
+    from streamosr_haptics.operators.recognition.ari import adjusted_rand
+
+    rng = np.random.default_rng(5)
+    for _ in range(500):
+        n = int(rng.integers(0, 120))
+        t = rng.integers(0, int(rng.integers(1, 9)), n).astype(str)
+        p = rng.integers(-1, int(rng.integers(1, 12)), n)
+        if rng.random() < 0.2:  # full agreement under other names
+            p = np.unique(t, return_inverse=True)[1] + 7
+        assert adjusted_rand(t, p) == adjusted_rand_score(t, p)
+    with pytest.raises(ValueError, match="different lengths: 3 true, 2 predicted"):
+        adjusted_rand([0, 1, 1], [0, 1])

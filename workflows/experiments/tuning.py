@@ -32,10 +32,10 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
-from sklearn.metrics import adjusted_rand_score
 
 from streamosr_haptics.operators.baselines.clustering import noise_as_singletons
 from streamosr_haptics.operators.baselines.vae import TinyVAE
+from streamosr_haptics.operators.recognition.ari import adjusted_rand
 from streamosr_haptics.operators.recognition.protocol import Split, splits
 from streamosr_haptics.operators.recognition.scaling import FeatureScaler
 from streamosr_haptics.workflows.experiments.methods import (
@@ -90,7 +90,7 @@ def ari_all(truth: Sequence[Any], labels: Sequence[int]) -> float:
     """ARI over every sample; -1 (noise / removed outlier) samples each form their own cluster."""
     if len(truth) == 0:
         return float("nan")
-    return float(adjusted_rand_score(np.asarray(truth).astype(str), noise_as_singletons(labels)))
+    return adjusted_rand(np.asarray(truth).astype(str), noise_as_singletons(labels))
 
 
 def ari_kept(truth: Sequence[Any], labels: Sequence[int]) -> float:
@@ -99,7 +99,7 @@ def ari_kept(truth: Sequence[Any], labels: Sequence[int]) -> float:
     keep = lab >= 0
     if not keep.any():
         return float("nan")
-    return float(adjusted_rand_score(np.asarray(truth).astype(str)[keep], lab[keep]))
+    return adjusted_rand(np.asarray(truth).astype(str)[keep], lab[keep])
 
 
 def cluster_routed(name: str, config: dict[str, Any], Z_fit: np.ndarray, y_fit: np.ndarray,
@@ -122,9 +122,19 @@ def config_key(cfg: dict[str, Any]) -> tuple:
     return tuple(sorted((k, str(v)) for k, v in cfg.items()))
 
 
-def memoised(fn: Callable[[dict[str, Any]], float]) -> Callable[[dict[str, Any]], float]:
-    """``fn`` evaluated once per distinct configuration (a tuner may propose one twice)."""
-    seen: dict[tuple, float] = {}
+def memoised(fn: Callable[[dict[str, Any]], float],
+             known: Sequence[tuple[dict[str, Any], float]] = ()) -> Callable[[dict[str, Any]], float]:
+    """``fn`` evaluated once per distinct configuration (a tuner may propose one twice).
+
+    ``known``: ``(config, score)`` pairs already evaluated by the same ``fn``
+    (another search on the same inner splits), returned without evaluating again.
+
+    >>> calls = []
+    >>> f = memoised(lambda c: calls.append(c) or c["a"] * 2.0, known=[({"a": 1}, 2.0)])
+    >>> f({"a": 1}), f({"a": 3}), f({"a": 3}), len(calls)
+    (2.0, 6.0, 6.0, 1)
+    """
+    seen: dict[tuple, float] = {config_key(c): float(v) for c, v in known}
 
     def wrapped(cfg: dict[str, Any]) -> float:
         k = config_key(cfg)
@@ -217,8 +227,8 @@ def _tune(task: str, objectives: dict[str, Objective], seed: int, tuner: str,
           budget: int) -> dict[str, dict[str, Any]]:
     out = {}
     for name, evaluate in objectives.items():
-        cfg, val, _ = search(SPACES[task][name], budget, evaluate, tuner=tuner, seed=seed)
-        out[name] = {"config": cfg, "validation": val}
+        cfg, val, hist = search(SPACES[task][name], budget, evaluate, tuner=tuner, seed=seed)
+        out[name] = {"config": cfg, "validation": val, "history": [[c, v] for c, v in hist]}
     return out
 
 
