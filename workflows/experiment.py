@@ -241,7 +241,8 @@ def run(names: list[str], *, features: str | None = None, repetitions: int = 25,
 
             methods = pick_methods({t: aggregate(t, by_kind["tables"])["rows"] for t in _TABLES})
             jobs3 = [("tuning", s, {"methods": methods, "budgets": plan.budgets,
-                                    "folds": plan.folds}) for s in std]
+                                    "folds": plan.folds, "known": r["chosen"]})
+                     for s, r in zip(std, by_kind["tables"])]
             by_kind["tuning"] = _map(jobs3, X, labels, jobs, advance)
     for name in names:
         reps = by_kind["tables"] if name in _TABLES else by_kind[name]

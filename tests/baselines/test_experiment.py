@@ -80,6 +80,28 @@ def test_tuning_never_sees_test_rows(small_csv):
     assert first["novelty"] != second["novelty"]  # the test rows did change
 
 
+def test_the_tuning_study_reuses_the_tables_validation_scores(small_csv, monkeypatch):
+    """Same results as evaluating everything again, with the tables' configurations not refitted."""
+    from streamosr_haptics.workflows.experiments import tuning
+    from streamosr_haptics.workflows.experiments.tuner_study import tuning_task
+
+    t = read_features(small_csv)
+    X, labels = t.X, t.labels.astype(str)
+    split = next(splits(labels, repetitions=1, known_classes=6, seed=3))
+    tables = tables_task(X, labels, split, folds=1, vae_epochs=5)
+    fits = []
+    real = tuning.make_classifier
+    monkeypatch.setattr(tuning, "make_classifier", lambda *a, **k: fits.append(a[0]) or real(*a, **k))
+    methods = {"classification": ["ours", "ours, but SVM"], "clustering": ["ours", "K-means"]}
+    fresh = tuning_task(X, labels, split, methods=methods, budgets=(6, 12), folds=1)
+    n_fresh = len(fits)
+    reused = tuning_task(X, labels, split, methods=methods, budgets=(6, 12), folds=1,
+                         known=tables["chosen"])
+    assert json.dumps(reused, sort_keys=True) == json.dumps(fresh, sort_keys=True)
+    # the grid of budget 12 is the tables' own: only TPE's other proposals are fitted
+    assert 0 < len(fits) - n_fresh < n_fresh
+
+
 def test_every_method_gets_the_same_budget():
     for task, grids in GRIDS.items():
         for method, grid in grids.items():

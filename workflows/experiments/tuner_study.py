@@ -115,8 +115,15 @@ def _test_scorer(table: str, name: str, X: np.ndarray, labels: np.ndarray, split
 
 def tuning_task(X: np.ndarray, labels: np.ndarray, split: Split, *,
                 methods: dict[str, Sequence[str]], budgets: Sequence[int] = BUDGETS,
-                folds: int = 3) -> dict[str, Any]:
-    """Grid and TPE at every budget, for each table's methods, on one repetition."""
+                folds: int = 3, known: dict[str, dict[str, Any]] | None = None
+                ) -> dict[str, Any]:
+    """Grid and TPE at every budget, for each table's methods, on one repetition.
+
+    ``known``: the tables' tuning of the same repetition (``tables_task``'s
+    ``chosen``, with ``folds`` the same): the validation scores of the
+    configurations it evaluated are reused, not recomputed (the objectives are
+    deterministic, so the results are the same).
+    """
     seed = split.seed
     Xtr, ytr = X[split.train], labels[split.train]
     share = 1.0 - len(split.known) / len(np.unique(labels))
@@ -131,6 +138,8 @@ def tuning_task(X: np.ndarray, labels: np.ndarray, split: Split, *,
         out[table] = {}
         for name in names:
             space = SPACES[table][name]
+            prior = ((known or {}).get(table, {}).get(name) or {}).get("history", [])
+            objectives[name] = memoised(objectives[name], known=[(c, v) for c, v in prior])
             score = memoised(_test_scorer(table, name, X, labels, split, seed))
             res: dict[str, Any] = {"grid": {}, "tpe": {}}
             for b in budgets:
