@@ -163,6 +163,12 @@ class IsolationTrees:
         return total / T
 
     def score_samples(self, X: np.ndarray) -> np.ndarray:
-        """scikit-learn's ``score_samples``: ``-2 ** (-E[h(x)] / c(max_samples))``."""
+        """scikit-learn's ``score_samples``: ``-2 ** (-E[h(x)] / c(max_samples))``.
+
+        With one row per tree ``c`` is 0 and, as in scikit-learn, every score is -0.5.
+        """
         c = float(average_path_length(np.array([self.max_samples]))[0])
-        return -(2.0 ** (-self.path_lengths(X) / c))
+        h = self.path_lengths(X)
+        if c == 0.0:
+            return np.full(h.shape, -0.5)
+        return -(2.0 ** (-h / c))

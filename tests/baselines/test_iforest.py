@@ -69,6 +69,14 @@ def test_a_constant_feature_is_never_split_on():
     assert leaves == 20 * 64 and len(f.levels_) <= f.max_depth + 1 == 7
 
 
+def test_one_row_per_tree_scores_like_sklearn():
+    X, Q = _data()
+    ours = IsolationTrees(10, 1, seed=0).fit(X).score_samples(Q)
+    ref = IsolationForest(n_estimators=10, max_samples=1, random_state=0).fit(X).score_samples(Q)
+    np.testing.assert_array_equal(ours, ref)
+    np.testing.assert_array_equal(ours, -0.5)
+
+
 def test_average_path_length_is_the_bst_formula():
     n = np.array([0, 1, 2, 3, 10, 256])
     h = np.log(n[3:] - 1.0) + np.euler_gamma
