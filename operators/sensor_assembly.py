@@ -45,6 +45,9 @@ MAX_TRUTH = 100_000  # ground truth records waiting for their trial, ids of clos
 MAX_DETAIL = 200  # invalid trials listed with their reasons in stats()
 _TRUE = None  # "every sample aligned" from align (saves building an all-True mask)
 _HEAD = struct.Struct("<BB2xI")
+#: the number of True values of a boolean array: the hot path's "all" (``ndarray.all`` goes
+#: through a Python wrapper that costs more than the test itself on a 10-sample batch)
+_count = np.count_nonzero
 _SAMPLE_KEY = {k: f"samples_{k}" for k in SENSORS}
 
 
@@ -162,15 +165,15 @@ def align(s: SensorStream, t: np.ndarray, gap: int) -> tuple[list[np.ndarray], n
     if not len(s.t):
         return [np.full(n, np.nan) for _ in range(s.n_ch)], np.zeros(n, bool)
     st = s.t
-    j = int(np.searchsorted(st, t[0], "left"))
-    if j + n <= len(st) and st[j + n - 1] == t[-1] and np.array_equal(st[j : j + n], t):
-        return [c[j : j + n] for c in s.ch], _TRUE
-    idx = np.searchsorted(st, t, "left")
+    j = int(st.searchsorted(t[0], "left"))
+    if j + n <= len(st) and st[j + n - 1] == t[-1] and _count(st[j : j + n] == t) == n:
+        return s.ch[:, j : j + n], _TRUE
+    idx = st.searchsorted(t, "left")
     inside = idx < len(st)
     idc = np.minimum(idx, len(st) - 1)
     exact = inside & (st[idc] == t)
-    if exact.all():
-        return [c[idc] for c in s.ch], exact
+    if _count(exact) == n:
+        return s.ch[:, idc], exact
     left = np.maximum(idx - 1, 0)
     ok_interp = inside & (idx > 0) & ((st[idc] - st[left]) <= gap)
     # before the first / after the last sample: hold the nearest one if it is close enough
@@ -199,7 +202,7 @@ def emit_ready(cfg: DecoderConfig, st: DecoderState, emit: Emit, *, final: bool,
     if len(f.t) and f.t[0] < tr.info.start_ns:
         # a batch logged after the start event may begin before it (a sensor streaming
         # between trials): those samples are outside the trial, whatever the batching
-        lo = int(np.searchsorted(f.t, tr.info.start_ns, "left"))
+        lo = int(f.t.searchsorted(tr.info.start_ns, "left"))
         st.outside["force"] += lo
         f.drop_before(lo)
     if not len(f.t):
@@ -210,7 +213,7 @@ def emit_ready(cfg: DecoderConfig, st: DecoderState, emit: Emit, *, final: bool,
             if s.seen and s is not f:
                 hi = min(hi, s.last)
         hi = min(hi, f.last)
-    k = int(np.searchsorted(f.t, hi, "right"))
+    k = int(f.t.searchsorted(hi, "right"))
     if k == 0:
         return
     t = f.t[:k]
@@ -223,7 +226,7 @@ def emit_ready(cfg: DecoderConfig, st: DecoderState, emit: Emit, *, final: bool,
     if tr.first_t is None:
         tr.first_t = int(t[0])
     gap = cfg.gap_ns
-    if int(t[0]) - prev > gap or (k > 1 and int((t[1:] - t[:-1]).max()) > gap):
+    if int(t[0]) - prev > gap or (k > 1 and _count((t[1:] - t[:-1]) > gap)):
         steps = np.diff(t, prepend=prev)
         gaps = steps > gap
         g = int(gaps.sum())
@@ -235,7 +238,7 @@ def emit_ready(cfg: DecoderConfig, st: DecoderState, emit: Emit, *, final: bool,
     pos = streams["position"]
     st.pack(pos)
     (pn, pt), okp = align(pos, t, gap)
-    if okp is not None and not okp.all():
+    if okp is not None and _count(okp) != k:
         bad_pos = int((~okp).sum())
         c["samples_without_position"] += bad_pos
         tr.flag("position missing", f"no position within {max_gap_ms} ms for {bad_pos} force samples "
@@ -244,7 +247,7 @@ def emit_ready(cfg: DecoderConfig, st: DecoderState, emit: Emit, *, final: bool,
     total = fn + ft
     total += pn
     total += pt
-    if not np.isfinite(total).all():
+    if _count(np.isfinite(total)) != k:
         fin_f = np.isfinite(fn) & np.isfinite(ft)
         fin_p = np.isfinite(pn) & np.isfinite(pt)
         nf = int((~fin_f).sum())
@@ -257,21 +260,21 @@ def emit_ready(cfg: DecoderConfig, st: DecoderState, emit: Emit, *, final: bool,
             tr.flag("non-finite position", f"{nonfin_p} position samples are NaN or infinite")
         good = fin_f & fin_p if good is None else good & fin_f & fin_p
     if len(pos.t):
-        j = int(np.searchsorted(pos.t, t[-1], "right")) - 1
+        j = int(pos.t.searchsorted(t[-1], "right")) - 1
         pos.drop_before(max(j, 0))
     command = None
     cmd = streams["command"]
     if cmd.seen:
         st.pack(cmd)
         cvals, okc = align(cmd, t, gap)
-        if okc is not None and not okc.all():
+        if okc is not None and _count(okc) != k:
             bad_c = int((~okc).sum())
             c["samples_without_command"] += bad_c
             tr.flag("command missing", f"no command within {max_gap_ms} ms for {bad_c} force samples")
             good = okc.copy() if good is None else good & okc
         command = dict(zip(CHANNELS["command"], cvals))
         if len(cmd.t):
-            j = int(np.searchsorted(cmd.t, t[-1], "right")) - 1
+            j = int(cmd.t.searchsorted(t[-1], "right")) - 1
             cmd.drop_before(max(j, 0))
     n_good = k if good is None else int(good.sum())
     if tr.reasons and cfg.drop_flagged:

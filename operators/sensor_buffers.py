@@ -29,6 +29,7 @@ from streamosr_haptics.operators.messages import PRIMITIVES, PROPERTIES, TrialIn
 __all__ = ["INF", "SENSORS", "OpenTrial", "SensorStream", "batch_layout", "parse_event", "parse_truth"]
 
 INF = np.iinfo(np.int64).max
+_I8, _F4 = np.dtype("<i8"), np.dtype("<f4")  # made once: a dtype string is parsed at every call
 #: the sample streams, in the order the decoder keeps them
 SENSORS = ("force", "position", "command")
 
@@ -61,7 +62,8 @@ class SensorStream:
         self.kind = kind
         self.n_ch = len(CHANNELS[kind])
         self.t = np.empty(0, np.int64)
-        self.ch = [np.empty(0, np.float64) for _ in range(self.n_ch)]
+        #: the decoded channels, one row each (float64, shape ``(n_ch, len(t))``)
+        self.ch = np.empty((self.n_ch, 0), np.float64)
         self.raw: list[tuple[Any, int, int]] = []  # (bytes, n, size) or (None, arrays...) decoded
         self.last = -INF  # last accepted stamp
         self.seen = False
@@ -85,57 +87,48 @@ class SensorStream:
     def pack(self) -> list[tuple[int, int]]:
         """Decode the raw messages; returns (first bad stamp, count) of stamps that did not increase.
 
-        Everything is written once into new arrays (leftover samples first), casting
-        float32 to float64 on the way.
+        Consecutive messages of one size are read together: their stamps with one
+        ``frombuffer`` and every channel with one more (a channel's element count sits
+        before its values, so the channels of a message are rows of one float32 block,
+        count first); float32 becomes float64 on the way. A live 10-sample message
+        costs a handful of numpy calls whatever the number of channels.
         """
         if not self.raw:
             return []
         raw, self.raw = self.raw, []
         nch = self.n_ch
-        keep = len(self.t)
-        total = keep + sum(len(r[1]) if r[0] is None else r[1] for r in raw)
-        t_out = np.empty(total, np.int64)
-        c_out = [np.empty(total, np.float64) for _ in range(nch)]
-        if keep:
-            t_out[:keep] = self.t
-            for k in range(nch):
-                c_out[k][:keep] = self.ch[k]
-        pos = keep
+        ts: list[np.ndarray] = [self.t] if len(self.t) else []
+        cs: list[np.ndarray] = [self.ch] if len(self.t) else []
         i, m = 0, len(raw)
         while i < m:
             data, n, size = raw[i]
             if data is None:  # already decoded (after repairing its stamps)
-                t_dec, c_dec = n, size
-                e = pos + len(t_dec)  # type: ignore[arg-type]
-                t_out[pos:e] = t_dec
-                for k in range(nch):
-                    c_out[k][pos:e] = c_dec[k]  # type: ignore[index]
-                pos = e
+                ts.append(n)  # type: ignore[arg-type]
+                cs.append(np.asarray(size, np.float64).reshape(nch, -1))
                 i += 1
                 continue
             j = i + 1
             while j < m and raw[j][0] is not None and raw[j][2] == size and raw[j][1] == n:
                 j += 1
             g = j - i
-            e = pos + g * n
+            buf = data if g == 1 else b"".join([r[0] for r in raw[i:j]])
             if g == 1:
-                t_dec, c_dec = decode_batch(data, nch)
-                t_out[pos:e] = t_dec
-                for k in range(nch):
-                    c_out[k][pos:e] = c_dec[k]
+                ts.append(np.frombuffer(buf, _I8, n, 12))
+                cs.append(np.frombuffer(buf, _F4, nch * (n + 1), 12 + 8 * n).reshape(nch, n + 1)[:, 1:])
             else:
-                buf = np.frombuffer(b"".join([r[0] for r in raw[i:j]]), np.uint8).reshape(g, size)
-                t_out[pos:e].reshape(g, n)[...] = buf[:, 12 : 12 + 8 * n].view("<i8")
-                off = 12 + 8 * n
-                for k in range(nch):
-                    c_out[k][pos:e].reshape(g, n)[...] = buf[:, off + 4 : off + 4 + 4 * n].view("<f4")
-                    off += 4 + 4 * n
-            pos = e
+                words = np.frombuffer(buf, np.uint8).reshape(g, size)
+                ts.append(words[:, 12 : 12 + 8 * n].view("<i8").reshape(g * n))
+                block = words[:, 12 + 8 * n : 12 + 8 * n + nch * 4 * (n + 1)].view("<f4").reshape(g, nch, n + 1)
+                cs.append(block[:, :, 1:].transpose(1, 0, 2).reshape(nch, g * n))
             i = j
-        self.t = t_out
-        self.ch = c_out
-        self.count = total
-        if total > 1 and not bool((t_out[1:] > t_out[:-1]).all()):
+        if len(ts) == 1:
+            self.t = ts[0].astype(np.int64)  # a copy: never a view of a message's bytes
+            self.ch = cs[0].astype(np.float64)
+        else:
+            self.t = np.concatenate(ts)
+            self.ch = np.concatenate(cs, axis=1, dtype=np.float64)
+        total = self.count = len(self.t)
+        if total > 1 and np.count_nonzero(self.t[1:] > self.t[:-1]) != total - 1:
             return self._repair()
         return []
 
@@ -147,7 +140,7 @@ class SensorStream:
         first = int(t[bad][0])
         count = int(bad.sum())
         self.t = t[good]
-        self.ch = [c[good] for c in self.ch]
+        self.ch = self.ch[:, good]
         self.count = len(self.t)
         self.last = int(self.t[-1]) if len(self.t) else self.last
         return [(first, count)]
@@ -155,8 +148,15 @@ class SensorStream:
     def drop_before(self, index: int) -> None:
         if index > 0:
             self.t = self.t[index:]
-            self.ch = [c[index:] for c in self.ch]
+            self.ch = self.ch[:, index:]
             self.count = len(self.t) + sum(len(r[1]) if r[0] is None else r[1] for r in self.raw)
+
+    def clear(self) -> None:
+        """Forget every buffered sample (the bookkeeping stays)."""
+        self.t = np.empty(0, np.int64)
+        self.ch = np.empty((self.n_ch, 0), np.float64)
+        self.raw = []
+        self.count = 0
 
     def snapshot(self) -> dict[str, Any]:
         """The buffered samples and bookkeeping (call :meth:`pack` first); ``layouts`` is a cache."""
@@ -174,7 +174,7 @@ class SensorStream:
     def from_state(cls, kind: str, s: dict[str, Any]) -> SensorStream:
         st = cls(kind)
         st.t = np.asarray(s["t"], np.int64)
-        st.ch = [np.asarray(c, np.float64) for c in s["ch"]]
+        st.ch = np.asarray(s["ch"], np.float64).reshape(st.n_ch, len(st.t))
         st.count = len(st.t)
         st.last = int(s["last"])
         st.seen = bool(s["seen"])

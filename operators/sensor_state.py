@@ -159,7 +159,4 @@ class DecoderState:
     def drop_streams(self) -> None:
         """End of stream: forget every buffered sample (the bookkeeping stays)."""
         for s in self.streams.values():
-            s.t = np.empty(0, np.int64)
-            s.ch = [np.empty(0, np.float64) for _ in range(s.n_ch)]
-            s.raw = []
-            s.count = 0
+            s.clear()
