@@ -236,8 +236,15 @@ def emit_ready(cfg: DecoderConfig, st: DecoderState, emit: Emit, *, final: bool,
     tr.last_t = int(t[-1])
     good = None  # None: every sample is good
     pos = streams["position"]
-    st.pack(pos)
-    (pn, pt), okp = align(pos, t, gap)
+    # live, each stream sends one message per force message, with the same stamps: take its
+    # values as they are (a bytes comparison) instead of packing, searching and releasing
+    t_bytes = t.tobytes()
+    fast = pos.take_aligned(t, t_bytes)
+    if fast is not None:
+        (pn, pt), okp = fast, _TRUE
+    else:
+        st.pack(pos)
+        (pn, pt), okp = align(pos, t, gap)
     if okp is not None and _count(okp) != k:
         bad_pos = int((~okp).sum())
         c["samples_without_position"] += bad_pos
@@ -259,21 +266,25 @@ def emit_ready(cfg: DecoderConfig, st: DecoderState, emit: Emit, *, final: bool,
             c["nonfinite_position_samples"] += nonfin_p
             tr.flag("non-finite position", f"{nonfin_p} position samples are NaN or infinite")
         good = fin_f & fin_p if good is None else good & fin_f & fin_p
-    if len(pos.t):
+    if fast is None and len(pos.t):
         j = int(pos.t.searchsorted(t[-1], "right")) - 1
         pos.drop_before(max(j, 0))
     command = None
     cmd = streams["command"]
     if cmd.seen:
-        st.pack(cmd)
-        cvals, okc = align(cmd, t, gap)
+        fast = cmd.take_aligned(t, t_bytes)
+        if fast is not None:
+            cvals, okc = fast, _TRUE
+        else:
+            st.pack(cmd)
+            cvals, okc = align(cmd, t, gap)
         if okc is not None and _count(okc) != k:
             bad_c = int((~okc).sum())
             c["samples_without_command"] += bad_c
             tr.flag("command missing", f"no command within {max_gap_ms} ms for {bad_c} force samples")
             good = okc.copy() if good is None else good & okc
         command = dict(zip(CHANNELS["command"], cvals))
-        if len(cmd.t):
+        if fast is None and len(cmd.t):
             j = int(cmd.t.searchsorted(t[-1], "right")) - 1
             cmd.drop_before(max(j, 0))
     n_good = k if good is None else int(good.sum())

@@ -132,6 +132,25 @@ class SensorStream:
             return self._repair()
         return []
 
+    def take_aligned(self, t: np.ndarray, t_bytes: bytes) -> np.ndarray | None:
+        """The live fast lane of alignment: when this stream's only pending data is one message
+        whose stamps are exactly ``t`` (``t_bytes``, compared as bytes), its channels as float64
+        (``(n_ch, len(t))``), keeping only its last sample, as :meth:`pack`, aligning and
+        releasing everything before ``t[-1]`` would; else ``None`` (nothing changed)."""
+        raw = self.raw
+        if len(raw) != 1:
+            return None
+        data, n, _size = raw[0]
+        if data is None or n != len(t) or data[12 : 12 + 8 * n] != t_bytes:
+            return None
+        nch = self.n_ch
+        block = np.frombuffer(data, _F4, nch * (n + 1), 12 + 8 * n).reshape(nch, n + 1)[:, 1:].astype(np.float64)
+        self.raw = []
+        self.t = t[-1:]
+        self.ch = block[:, -1:]
+        self.count = 1
+        return block
+
     def _repair(self) -> list[tuple[int, int]]:
         t = self.t
         prev = np.maximum.accumulate(np.concatenate(([t[0] - 1], t[:-1])))

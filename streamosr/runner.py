@@ -114,7 +114,7 @@ class Runner:
         self._signal: int | None = None
         self._started = False
         self._dropped = [0, 0]
-        sources = set(pipeline.sources)
+        sources = self._sources = frozenset(pipeline.sources)
         self._steps = [n for n in pipeline.order if n not in sources]
         self._dl_consumers = [n for n in self._steps if DEAD_LETTER in pipeline.steps[n].inputs]
         self._inputs = {n: [i for i in pipeline.steps[n].inputs] for n in self._steps}
@@ -239,11 +239,22 @@ class Runner:
                 batch = outputs.get(ins[0])
                 if not batch:
                     continue
-            else:
-                parts = [outputs[i] for i in ins if outputs.get(i)]
-                if not parts:
+            else:  # the common case is one input with messages: no list, no merge
+                batch = None
+                parts = None
+                for i in ins:
+                    o = outputs.get(i)
+                    if o:
+                        if batch is None:
+                            batch = o
+                        elif parts is None:
+                            parts = [batch, o]
+                        else:
+                            parts.append(o)
+                if batch is None:
                     continue
-                batch = parts[0] if len(parts) == 1 else list(heapq.merge(*parts, key=_log_time))
+                if parts is not None:
+                    batch = list(heapq.merge(*parts, key=_log_time))
             out: list[Message] = []
             self._run_step(name, batch, out)
             outputs[name] = out
@@ -326,7 +337,7 @@ class Runner:
         Raises :class:`StepError` when a step under the ``fail`` policy fails;
         pass it to :meth:`finish` as ``error``.
         """
-        if source not in self.stats or source not in self.p.sources:
+        if source not in self._sources:
             raise KeyError(f"{source!r} is not a source step of pipeline {self.p.name!r}")
         if messages:
             self.feed_group({source: messages})

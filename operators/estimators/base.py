@@ -106,7 +106,7 @@ class Estimator(Configurable):
         t_ns = np.asarray(t_ns)
         if self.origin_ns_ is None and len(t_ns):
             self.origin_ns_ = int(t_ns[0])
-        return (t_ns - (self.origin_ns_ or 0)).astype(np.float64) * 1e-9
+        return (t_ns - (self.origin_ns_ or 0)) * 1e-9  # int64 -> float64, then the product (one call)
 
     def _run(self, t: np.ndarray, fn: np.ndarray, ft: np.ndarray, pn: np.ndarray,
              pt: np.ndarray, vals: np.ndarray, var: np.ndarray) -> None:  # pragma: no cover

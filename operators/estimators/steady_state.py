@@ -126,10 +126,17 @@ class SteadyState(Configurable):
             if fin.any():
                 buf.first_ns = int(t[np.argmax(fin)])
         for k, v in vals.items():
-            idx = np.flatnonzero(np.isfinite(v))
-            if len(idx):
-                buf.last_value[k] = float(v[idx[-1]])
-                buf.last_var[k] = float(var[k][idx[-1]]) if k in var else math.nan
+            last = float(v[-1])
+            if math.isfinite(last):  # the usual case: the batch's last estimate (no numpy call)
+                i = len(v) - 1
+            else:
+                idx = np.flatnonzero(np.isfinite(v))
+                if not len(idx):
+                    continue
+                i = int(idx[-1])
+                last = float(v[i])
+            buf.last_value[k] = last
+            buf.last_var[k] = float(var[k][i]) if k in var else math.nan
         buf.chunks.append((t, vals, var))
         cut = int(t[-1]) - self._window_ns
         while len(buf.chunks) > 1 and int(buf.chunks[0][0][-1]) < cut:
