@@ -39,6 +39,8 @@ def to_jsonable(obj: Any) -> Any:
         return obj if math.isfinite(obj) else None
     if t is list and all(type(v) is int for v in obj):
         return list(obj)
+    if t is dict:  # before the generic tests (a live worker converts one per running estimate)
+        return {k if type(k) is str else str(k): to_jsonable(v) for k, v in obj.items()}
     if hasattr(obj, "to_json") and callable(obj.to_json):
         return to_jsonable(obj.to_json())
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):

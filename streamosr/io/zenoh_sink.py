@@ -21,6 +21,9 @@ from streamosr.io.zenoh_publisher import undeclare_all
 from streamosr.message import Message
 from streamosr.operator import Emit, Param, Sink
 
+#: ``json.dumps(obj, separators=(",", ":"))`` without building an encoder at every call
+_to_json = json.JSONEncoder(separators=(",", ":")).encode
+
 __all__ = ["ZenohSink"]
 
 
@@ -75,6 +78,7 @@ class ZenohSink(Sink):
         self._ledger_from: int | None = None  # restored: continue the file from here
         self._already: dict[tuple[str, int], int] = {}  # published after the snapshot, before the crash
         self._deduplicated = 0
+        self._routes: dict[str, tuple[int, str, str, bool]] = {}
 
     def _ledger_write(self, line: bytes) -> None:
         if self._ledger_fd is None:
@@ -111,19 +115,37 @@ class ZenohSink(Sink):
             self._seq[key] = 0
         return pub
 
-    def process(self, msg: Message, emit: Emit) -> None:
-        topic = msg.topic
+    def _route(self, topic: str) -> tuple[int, str, str, bool]:
+        """Where messages of ``topic`` go, worked out once per topic: (0 publish, 1 not one of
+        ``topics``, 2 no robot; the key; the robot's topic; whether it is ledgered)."""
+        r = self._routes.get(topic)
+        if r is not None:
+            return r
+        robot, sub = self.robot, topic
         if self.topics and not any(topic.startswith(p) for p in self.topics):
-            self._skipped += 1
-            return
-        robot = self.robot
-        if not robot:
-            parts = [p for p in topic.split("/") if p]
-            if len(parts) < 2 or not ROBOT_RE.match(parts[0]):
+            r = (1, "", topic, False)
+        else:
+            if not robot:
+                parts = [p for p in topic.split("/") if p]
+                if len(parts) < 2 or not ROBOT_RE.match(parts[0]):
+                    r = (2, "", topic, False)
+                else:
+                    robot, sub = parts[0], "/" + "/".join(parts[1:])
+            if r is None:
+                r = (0, output_key(robot, sub, self.root), sub,
+                     bool(self.ledger) and any(sub.startswith(p) for p in self.lossless))
+        if len(self._routes) < 4096:  # topics are few; a stream of distinct ones is not cached
+            self._routes[topic] = r
+        return r
+
+    def process(self, msg: Message, emit: Emit) -> None:
+        what, key, topic, lossless = self._route(msg.topic)
+        if what:
+            if what == 1:
+                self._skipped += 1
+            else:
                 self._no_robot += 1
-                return
-            robot, topic = parts[0], "/" + "/".join(parts[1:])
-        lossless = bool(self.ledger) and any(topic.startswith(p) for p in self.lossless)
+            return
         if lossless and self._already:
             k = (msg.topic, int(msg.log_time))
             left = self._already.get(k, 0)
@@ -134,11 +156,10 @@ class ZenohSink(Sink):
                     self._already[k] = left - 1
                 self._deduplicated += 1
                 return
-        key = output_key(robot, topic, self.root)
         pub = self._publisher(key, topic)
         n = self._seq[key]
         self._seq[key] = n + 1
-        data = json.dumps(to_jsonable(msg.payload), separators=(",", ":"))
+        data = _to_json(to_jsonable(msg.payload))
         pub.put(data, attachment=encode_attachment(self._epoch, n, int(msg.log_time), now_ns()))
         self._published += 1
         if lossless:
