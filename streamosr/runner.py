@@ -60,8 +60,9 @@ __all__ = ["Runner", "RunResult", "StepStats"]
 _perf = time.perf_counter_ns
 
 #: a batch step under ``on_error="skip"`` checkpoints its state for a rollback every this many
-#: batches or messages (see :meth:`Runner._skip_batch`)
-ROLLBACK_EVERY = 64
+#: batches or messages (see :meth:`Runner._skip_batch`); a live worker feeds batches of one
+#: message, so a checkpoint every 64 (a deep copy of the decoder's state) cost it 3 % of its time
+ROLLBACK_EVERY = 512
 ROLLBACK_MESSAGES = 8192
 
 

@@ -151,8 +151,9 @@ class ZenohSource(Source):
     def convert(self, items: Sequence[HubItem]) -> list[Message]:
         """The messages of hub items (``(robot, kind, data, attachment, encoding, recv_ns)``)."""
         out: list[Message] = []
+        now = time.monotonic()  # one reading for what came together
         for item in items:
-            self._convert(item, out)
+            self._convert(item, out, now)
         return out
 
     def tick(self) -> tuple[list[Message], bool]:
@@ -207,10 +208,12 @@ class ZenohSource(Source):
             self._robots[robot] = r
         return r
 
-    def _convert(self, item: HubItem, out: list[Message]) -> None:
+    def _convert(self, item: HubItem, out: list[Message], now: float | None = None) -> None:
         robot, kind, data, att_bytes, encoding, recv_ns = item[:6]
-        r = self._robot(robot, recv_ns)
-        now = r["last_rx"] = time.monotonic()
+        r = self._robots.get(robot) or self._robot(robot, recv_ns)
+        if now is None:
+            now = time.monotonic()
+        r["last_rx"] = now
         if r["silent"]:
             r["silent"] = r["done"] = False
         if encoding == MISS:
