@@ -125,6 +125,12 @@ class Runner:
         self._vectorised = {
             n: type(pipeline.operators[n]).process_batch is not Operator.process_batch for n in self._steps
         }
+        #: per step, what _run_step needs, looked up once: (operator, stats, skip, vectorised)
+        self._step_info = {n: (pipeline.operators[n], self.stats[n], self._skip[n], self._vectorised[n])
+                           for n in self._steps}
+        #: the steps in order with their inputs (one input: the name, else the tuple)
+        self._plan = [(n, self._inputs[n][0] if len(self._inputs[n]) == 1 else tuple(self._inputs[n]))
+                      for n in self._steps]
 
     # -- control --------------------------------------------------------------
     def stop(self, reason: str = "signal", signum: int | None = None) -> None:
@@ -154,15 +160,14 @@ class Runner:
             self._pending_dead.append(Message(DEAD_LETTER_TOPIC, msg.log_time, dl))
 
     def _run_step(self, name: str, batch: list[Message], out: list[Message]) -> None:
-        op = self.p.operators[name]
+        op, st, skip, vectorised = self._step_info[name]
         emit = out.append
-        st = self.stats[name]
         st.messages_in += len(batch)
         t0 = _perf()
-        if not self._skip[name]:
+        if not skip:
             m = batch[0]
             try:
-                if self._vectorised[name]:
+                if vectorised:
                     op.process_batch(batch, emit)
                 else:
                     process = op.process
@@ -172,7 +177,7 @@ class Runner:
                 st.errors += 1
                 st.time_ns += _perf() - t0
                 raise StepError(name, m.topic, m.log_time, exc) from exc
-        elif self._vectorised[name]:
+        elif vectorised:
             self._skip_batch(name, op, batch, out)
         else:
             self._one_by_one(name, op, batch, emit)
@@ -234,17 +239,17 @@ class Runner:
                 i += 1
 
     def _pass(self, outputs: dict[str, list[Message]]) -> None:
-        for name in self._steps:
-            ins = self._inputs[name]
-            if len(ins) == 1:
-                batch = outputs.get(ins[0])
+        get = outputs.get
+        for name, ins in self._plan:
+            if type(ins) is str:
+                batch = get(ins)
                 if not batch:
                     continue
             else:  # the common case is one input with messages: no list, no merge
                 batch = None
                 parts = None
                 for i in ins:
-                    o = outputs.get(i)
+                    o = get(i)
                     if o:
                         if batch is None:
                             batch = o
