@@ -7,14 +7,21 @@ of its own (:data:`MISS`) in the robot's queue, in order with its samples, for t
 accounting.
 
 History (what a robot published before this hub subscribed: a restarted worker) is asked of the
-publishers' caches by the hub itself each time a robot's liveliness token appears (twice, see
-:data:`HISTORY_RETRY_S`): a
-``get`` on ``<root>/<robot>/*/@adv/**`` (the queryable zenoh's ``AdvancedPublisher`` cache
-declares) accepting replies of any key. zenoh's own ``HistoryConfig`` is not used: zenoh-ext
-1.10.2 drops a key's history when a live sample of it arrives first (measured: a subscriber
-joining three keys publishing at 100 Hz got the history of one key and only live samples of the
-other two), and a restarted worker needs all of it; the source orders and deduplicates the
-replies (:mod:`streamosr.io.zenoh_order`).
+publishers' caches by the hub itself, for what the robot's consumer lacks: each time a robot's
+liveliness token appears, the hub queues a :data:`HISTORY` item for the robot; its consumer (the
+source, restored from a snapshot or not) answers with :meth:`ZenohHub.request_history` and its
+positions, and the hub asks each key's cache (``<root>/<robot>/<kind>/@adv/**``, the queryable
+zenoh's ``AdvancedPublisher`` cache declares; the keys are listed from the caches' liveliness
+tokens) for the samples from the key's next sequence number on (``?_sn=<next>..``, zenoh's
+sample number, which a :class:`~streamosr.io.zenoh_publisher.RobotPublisher` key shares with
+ours), or for all it holds when the consumer has no position of that key. A reply that shows the
+key's publisher is not the one of the position (another epoch), or that the numbers differ, asks
+that key's whole cache; a key whose query got no reply is asked again :data:`HISTORY_RETRY_S`
+later (the query may have reached the robot before its cache's queryable was known here).
+zenoh's own ``HistoryConfig`` is not used: zenoh-ext 1.10.2 drops a key's history when a live
+sample of it arrives first (measured: a subscriber joining three keys publishing at 100 Hz got
+the history of one key and only live samples of the other two), and a restarted worker needs all
+of it; the source orders and deduplicates the replies (:mod:`streamosr.io.zenoh_order`).
 """
 
 from __future__ import annotations
@@ -36,18 +43,44 @@ from streamosr.io.zenoh_keys import (
     now_ns,
 )
 
-__all__ = ["MISS", "HubItem", "ZenohHub", "open_hub"]
+__all__ = ["HISTORY", "MISS", "HubItem", "ZenohHub", "open_hub"]
 
 
 HubItem = tuple  # (robot, kind, data, attachment bytes | None, encoding str, recv_ns[, from history])
 #: the ``encoding`` of a hub item that reports samples zenoh could not recover; ``data`` is their count
 MISS = "zenoh/sample-miss"
-#: the history of a robot that appears is asked at once and again this many seconds later (the
-#: first query can reach the robot before its cache's queryable is known here; replies twice are
+#: the ``encoding`` of a hub item telling a robot's consumer that the robot appeared: its history
+#: can be asked (:meth:`ZenohHub.request_history`, with what the consumer already has)
+HISTORY = "zenoh/history"
+#: a key whose history query got no reply is asked again this many seconds later (the first
+#: query can reach the robot before its cache's queryable is known here; replies twice are
 #: dropped as duplicates by the source)
 HISTORY_RETRY_S = 1.0
 
 _LIVE_HUBS: weakref.WeakSet = weakref.WeakSet()
+
+
+class _HistoryQuery:
+    """One key's history query: the position it asked from, the replies it got."""
+
+    __slots__ = ("pos", "full", "replies")
+
+    def __init__(self, pos: tuple[int, int] | None):
+        self.pos = pos
+        self.full = pos is None
+        self.replies = 0
+
+    def matches(self, sample: Any) -> bool:
+        """Whether the first reply is of the position's publisher session and numbering (its
+        attachment's epoch, and a sequence number not past the position's)."""
+        att = sample.attachment
+        if att is None or self.pos is None:
+            return False
+        b = att.to_bytes()
+        if len(b) < 17:
+            return False
+        epoch, seq = int.from_bytes(b[1:9], "little"), int.from_bytes(b[9:17], "little")
+        return epoch == int(self.pos[0]) and seq <= int(self.pos[1])
 
 
 @atexit.register
@@ -101,6 +134,8 @@ class ZenohHub:
         self._sources: dict[tuple[int, str], tuple[str, str]] = {}  # zenoh source id -> (robot, kind)
         self.history = history
         self.history_replies = 0
+        self.history_queries = 0  # key caches asked
+        self.history_full = 0  # of which asked again for all they hold (a position of another publisher)
         self._queried: set[str] = set()
         self._subs: list[Any] = []
         self._miss_listeners: list[Any] = []
@@ -158,26 +193,80 @@ class ZenohHub:
                 str(sample.encoding), now_ns(), history)
         self._put(robot, item)
 
-    def _query_history(self, robot: str) -> None:
-        """Ask ``robot``'s publisher caches for what they hold (replies come as samples)."""
+    def request_history(self, robot: str, since: dict[str, tuple[int, int]] | None = None) -> None:
+        """Ask ``robot``'s publisher caches for what a consumer lacks (replies come as samples).
+
+        ``since`` maps a kind to the consumer's position in it, ``(epoch, next seq)``: that key's
+        cache is asked from ``next seq`` on; every other key of the robot (listed from its caches'
+        liveliness tokens) for all it holds. Returns at once (the queries run in a thread)."""
+        if self._closed.is_set() or not self.history:
+            return
+        t = threading.Thread(target=self._history, args=(robot, dict(since or {})),
+                             name=f"history-{robot}", daemon=True)
+        t.start()
+
+    def _cached_kinds(self, robot: str) -> set[str]:
+        """The kinds of ``robot`` whose publisher has a cache (its liveliness token ``<key>/@adv/...``)."""
+        kinds: set[str] = set()
+        try:
+            for reply in self.session.liveliness().get(f"{self.root}/{robot}/*/@adv/**", timeout=2.0):
+                try:
+                    key = str(reply.ok.key_expr)
+                except Exception:
+                    continue
+                parts = key[len(self.root) + 1:].split("/")  # robot, kind, @adv, pub, zid, eid, ...
+                if (len(parts) > 3 and parts[2] == "@adv" and parts[3] == "pub"
+                        and parts[1] not in RESERVED_KINDS and "*" not in parts[1] and "$" not in parts[1]):
+                    kinds.add(parts[1])  # (not a subscriber's token, "@adv/sub")
+        except Exception:
+            pass  # a closing session: nothing to ask
+        return kinds
+
+    def _history(self, robot: str, since: dict[str, tuple[int, int]]) -> None:
+        queries = {kind: self._query_history(robot, kind, since.get(kind))
+                   for kind in sorted(self._cached_kinds(robot) | set(since))}
+        if self._closed.wait(HISTORY_RETRY_S):
+            return
+        for kind in sorted(self._cached_kinds(robot) - set(queries)):  # a key that appeared since
+            queries[kind] = self._query_history(robot, kind, None)
+        for kind, q in list(queries.items()):
+            if q is not None and not q.replies and not q.full:  # nothing came: ask again
+                self._query_history(robot, kind, since.get(kind))
+
+    def _query_history(self, robot: str, kind: str, pos: tuple[int, int] | None) -> _HistoryQuery | None:
+        """Ask ``robot``/``kind``'s cache for the samples from ``pos`` = (epoch, next seq) on
+        (``None``: all it holds)."""
         import zenoh
+
+        if self._closed.is_set():
+            return None
+        if pos is not None and not 0 <= int(pos[1]) <= 0xFFFFFFFF:
+            pos = None  # past zenoh's 32-bit sample numbers: all the cache holds
+        q = _HistoryQuery(pos)
+        sel = f"{self.root}/{robot}/{kind}/@adv/**" + ("" if pos is None else f"?_sn={int(pos[1])}..")
 
         def on_reply(reply: Any) -> None:
             try:
                 sample = reply.ok
             except Exception:
                 return  # an error reply: nothing to recover from it
-            if sample is not None:
-                self.history_replies += 1
-                self._on_sample(sample, history=True)
+            if sample is None:
+                return
+            q.replies += 1
+            self.history_replies += 1
+            if q.replies == 1 and not q.full and not q.matches(sample):
+                # another publisher session than the position's, or other numbers: all it holds
+                self.history_full += 1
+                self._query_history(robot, kind, None)
+            self._on_sample(sample, history=True)
 
-        if self._closed.is_set():
-            return
         try:
-            self.session.get(f"{self.root}/{robot}/*/@adv/**", on_reply, target=zenoh.QueryTarget.ALL,
+            self.session.get(sel, on_reply, target=zenoh.QueryTarget.ALL,
                              consolidation=zenoh.ConsolidationMode.NONE, accept_replies=zenoh.ReplyKeyExpr.ANY)
         except Exception:
-            pass  # a closing session: the robot's next appearance asks again
+            return None  # a closing session: the robot's next appearance asks again
+        self.history_queries += 1
+        return q
 
     def _on_miss(self, miss: Any) -> None:
         """zenoh could not recover ``miss.nb`` samples of one publisher (older than its cache)."""
@@ -191,7 +280,7 @@ class ZenohHub:
         self._put(robot, (robot, kind, int(miss.nb), None, MISS, now_ns()))
 
 
-    def _put(self, robot: str, item: HubItem) -> None:
+    def _put(self, robot: str, item: HubItem, count: bool = True) -> None:
         """Queue ``item`` for ``robot``, blocking (in slices, so a closing hub never hangs) when full."""
         q = self._queue_for(robot)
         try:
@@ -205,7 +294,8 @@ class ZenohHub:
                 except queue.Full:
                     continue
             self.blocked_s += time.monotonic() - t0
-        self.received += 1
+        if count:
+            self.received += 1
 
     def _on_token(self, sample: Any) -> None:
         key = str(sample.key_expr)
@@ -225,11 +315,8 @@ class ZenohHub:
                 ask = False
         if alive:
             self._queue_for(robot)
-            if ask:  # now, and once more when the publisher's cache queryables surely reached us
-                self._query_history(robot)
-                t = threading.Timer(HISTORY_RETRY_S, self._query_history, (robot,))
-                t.daemon = True
-                t.start()
+            if ask:  # the robot's consumer asks its history, with what it has (request_history)
+                self._put(robot, (robot, "", None, None, HISTORY, now_ns()), count=False)
 
     def _queue_for(self, robot: str) -> queue.Queue:
         q = self._queues.get(robot)

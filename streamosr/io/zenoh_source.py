@@ -17,7 +17,7 @@ from typing import Any
 from streamosr.errors import ConfigError
 from streamosr.io.mcap_records import ChannelInfo, RawRecord
 from streamosr.io.zenoh_config import ZENOH_SETTINGS, session_args, shared_session
-from streamosr.io.zenoh_hub import MISS, HubItem, ZenohHub
+from streamosr.io.zenoh_hub import HISTORY, MISS, HubItem, ZenohHub
 from streamosr.io.zenoh_keys import (
     ROBOT_RE,
     Attachment,
@@ -216,6 +216,10 @@ class ZenohSource(Source):
         if encoding == MISS:
             self._miss(robot, kind, int(data), out)
             return
+        if encoding == HISTORY:  # the robot appeared: ask its caches for what this source lacks
+            if self._hub is not None:
+                self._hub.request_history(robot, self.history_since(robot))
+            return
         order = attachment_order(att_bytes)
         if order is None:  # no robot-wide order (a v1 publisher, a bad attachment): as it came
             self._accept(item, r, out)
@@ -378,6 +382,11 @@ class ZenohSource(Source):
                 yield out
             if done and q.empty():
                 return
+
+    def history_since(self, robot: str) -> dict[str, tuple[int, int]]:
+        """Per kind of ``robot``, the position (publisher epoch, next sequence number) this source
+        has (restored from a snapshot, or processed): its history is asked from there on."""
+        return {k: (s.epoch, s.next_seq) for (r, k), s in self._keys.items() if r == robot and s.epoch is not None}
 
     # -- state -------------------------------------------------------------------
     def position(self) -> dict[str, Any]:

@@ -263,14 +263,17 @@ def test_snapshot_restore_recovers_what_was_published_while_down(router):
     src2.restore(state)
     wait_for(lambda: pub._publisher("force").matching_status.matching)
     pub.put("force", cdr_batch(2), 3, schema=FORCE)
-    assert wait_for(lambda: src2._hub.history_replies >= 2, 10)  # the cache answered (the robot is still up)
-    pub.close()
-    msgs = collect(src2)
+    msgs: list[Message] = []
+    it2 = src2.chunks()  # the source asks the history when it takes the robot's appearance from the hub
+    assert wait_for(lambda: bool(msgs.extend(next(it2))) or 2 in [m.log_time for m in msgs], 10, 0)
+    pub.close()  # the cache answered while the robot was up
+    msgs += collect(src2)
     # the put nobody heard comes back from the publisher's cache (history); the one before the
-    # snapshot, also in the cache, is not fed twice
+    # snapshot is not asked for (the cache is asked from the restored position on: seq 1, maybe 2)
+    hub = src2._hub
+    assert (hub.history_queries, hub.history_full) == (1, 0) and 1 <= hub.history_replies <= 2
     assert not [m for m in msgs if m.topic == GAP_TOPIC]
     assert [m.log_time for m in msgs if m.topic == "/force"] == [2, 3]
-    assert src2.stats()["duplicates"] >= 1
     src2.close()
     session.close()
 
