@@ -1,8 +1,13 @@
 """Save and load operator state without pickle.
 
 State is a tree of dicts, lists, strings, numbers, booleans, ``None`` and numpy
-arrays. Arrays are stored as npz members (``allow_pickle=False``), the rest as
-one JSON document inside the same npz.
+arrays. Version 2 (what :func:`dumps_state` writes): a magic line, the length of
+a JSON document (the tree, and per array its dtype, shape and offset), the document,
+then every array's bytes one after another: one read and one ``json.loads`` (a live
+pipeline's state holds hundreds of small arrays, which as npz members cost a zip
+entry each to write and to read: 0.1-0.3 s per robot to load on a busy machine).
+Version 1 (still read): arrays as npz members (``allow_pickle=False``), the rest
+as one JSON document inside the same npz; written for structured dtypes.
 
 >>> import numpy as np, tempfile, os
 >>> path = os.path.join(tempfile.mkdtemp(), "s.npz")
@@ -27,7 +32,10 @@ from streamosr.errors import DataError
 __all__ = ["dumps_state", "loads_state", "load_state", "save_state"]
 
 _ARRAY_KEY = "__ndarray__"
-_VERSION = 1
+_VERSION = 1  # npz
+_VERSION_RAW = 2  # magic, JSON, then the arrays' bytes
+_MAGIC = b"STREAMOSR-STATE 2\n"
+_ALIGN = 16
 
 
 def _split(obj: Any, arrays: dict[str, np.ndarray], where: str) -> Any:
@@ -68,30 +76,65 @@ def _join(obj: Any, arrays: Any) -> Any:
 
 
 def dumps_state(state: Any) -> bytes:
-    """Serialise ``state`` to npz bytes."""
+    """Serialise ``state`` to bytes (version 2; npz, version 1, for structured dtypes).
+
+    >>> out = loads_state(dumps_state({"x": np.ones((2, 3), "<f4"), "s": np.array(["ab", "c"]), "n": 3}))
+    >>> out["x"].dtype.str, out["x"].shape, out["x"].flags.writeable, out["s"].tolist(), out["n"]
+    ('<f4', (2, 3), True, ['ab', 'c'], 3)
+    """
     arrays: dict[str, np.ndarray] = {}
     tree = _split(state, arrays, "state")
-    doc = json.dumps({"version": _VERSION, "tree": tree}, allow_nan=True)
-    buf = io.BytesIO()
-    np.savez_compressed(buf, __json__=np.frombuffer(doc.encode(), dtype=np.uint8), **arrays)
-    return buf.getvalue()
+    if any(a.dtype.fields is not None or a.dtype.hasobject for a in arrays.values()):
+        doc = json.dumps({"version": _VERSION, "tree": tree}, allow_nan=True)
+        buf = io.BytesIO()
+        np.savez_compressed(buf, __json__=np.frombuffer(doc.encode(), dtype=np.uint8), **arrays)
+        return buf.getvalue()
+    index: dict[str, list[Any]] = {}
+    parts: list[bytes] = []
+    off = 0
+    for key, a in arrays.items():
+        b = np.ascontiguousarray(a).tobytes()
+        index[key] = [a.dtype.str, list(a.shape), off]
+        pad = -len(b) % _ALIGN
+        parts.append(b + b"\0" * pad if pad else b)
+        off += len(b) + pad
+    doc = json.dumps({"version": _VERSION_RAW, "tree": tree, "arrays": index}, allow_nan=True).encode()
+    return b"".join([_MAGIC, len(doc).to_bytes(8, "little"), doc, *parts])
+
+
+def _loads_raw(data: bytes, name: str) -> Any:
+    n = int.from_bytes(data[len(_MAGIC):len(_MAGIC) + 8], "little")
+    start = len(_MAGIC) + 8
+    doc = json.loads(data[start:start + n])
+    blob = memoryview(data)[start + n:]
+    arrays = {}
+    for key, (dtype, shape, off) in doc["arrays"].items():
+        dt = np.dtype(dtype)
+        count = int(np.prod(shape, dtype=np.int64)) if shape else 1
+        if off + count * dt.itemsize > len(blob):
+            raise ValueError(f"array {key} runs past the end of the file")
+        arrays[key] = np.frombuffer(blob, dt, count, off).reshape(shape).copy()  # writable, its own
+    return doc, arrays
 
 
 def loads_state(data: bytes, *, name: str = "<bytes>") -> Any:
-    """Inverse of :func:`dumps_state`; ``name`` is used in error messages."""
+    """Inverse of :func:`dumps_state` (versions 1 and 2); ``name`` is used in error messages."""
     try:
-        with np.load(io.BytesIO(data), allow_pickle=False) as npz:
-            doc = json.loads(bytes(npz["__json__"]).decode())
-            arrays = {k: npz[k] for k in npz.files if k != "__json__"}
+        if data.startswith(_MAGIC):
+            doc, arrays = _loads_raw(data, name)
+        else:
+            with np.load(io.BytesIO(data), allow_pickle=False) as npz:
+                doc = json.loads(bytes(npz["__json__"]).decode())
+                arrays = {k: npz[k] for k in npz.files if k != "__json__"}
     except Exception as exc:
         raise DataError(f"{name}: not a streamosr state file ({type(exc).__name__}: {exc})") from None
-    if doc.get("version") != _VERSION:
-        raise DataError(f"{name}: state version {doc.get('version')!r}, expected {_VERSION}")
+    if doc.get("version") not in (_VERSION, _VERSION_RAW):
+        raise DataError(f"{name}: state version {doc.get('version')!r}, expected {_VERSION_RAW} or {_VERSION}")
     return _join(doc["tree"], arrays)
 
 
 def save_state(path: str | os.PathLike[str], state: Any) -> None:
-    """Write ``state`` atomically to ``path`` (npz)."""
+    """Write ``state`` atomically to ``path`` (written aside, then renamed)."""
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_bytes(dumps_state(state))
