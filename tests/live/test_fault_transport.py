@@ -48,3 +48,25 @@ def test_resequencer_restores_the_robot_order_and_drops_what_a_snapshot_covers()
     assert rs.push(10, 0, "new session", now=1.0) == ["new session"]  # the robot restarted
     assert rs.push(10, 2, "x", now=1.0) == [] and rs.expire(now=5.9) == [] and rs.expire(now=6.0) == ["x"]
     assert rs.skipped == 1
+
+
+def test_history_from_a_position_of_another_publisher_session_asks_the_whole_cache(router):
+    session = client(router)
+    pub = RobotPublisher(session, "hist-1", cache_s=10, puts_per_s=1)
+    for t in range(3):
+        pub.put("force", cdr_batch(t), t + 1, schema=FORCE)
+    src = make_source(router, robots=["hist-1"], end_when_done=True)
+    other = pub.epoch ^ 1  # a snapshot of the robot's previous session, two puts in
+    src.restore({"keys": {"hist-1/force": [other, 2, 2]}, "order": {"hist-1": [other, 2]}})
+    it = src.chunks()
+    msgs: list[Message] = []
+    assert wait_for(lambda: bool(msgs.extend(next(it))) or len([m for m in msgs if m.topic == "/force"]) >= 3, 10, 0)
+    pub.close()
+    msgs += collect(src)
+    hub = src._hub
+    # asked from seq 2; the reply is of another session: the whole cache is asked, nothing is lost
+    assert hub.history_full == 1 and hub.history_queries == 2
+    assert [m.log_time for m in msgs if m.topic == "/force"] == [1, 2, 3]
+    assert not [m for m in msgs if m.topic == GAP_TOPIC]
+    src.close()
+    session.close()
