@@ -290,6 +290,11 @@ class McapSink(Sink):
 
     # -- state ---------------------------------------------------------------------
     def snapshot(self) -> dict[str, Any]:
+        if self._resume_from is not None and not self._finished:
+            # restored, nothing written since: copy the resumed messages now, so this state counts
+            # them (else it would say 0 written, and a run resumed from it would start the file
+            # afresh, or copy an older run's file left aside by a copy a kill interrupted)
+            self._writer()
         if self._w is not None and not self._finished and self._resume_from is None:
             self._w.flush()  # every message counted below is in the file, even if the process dies now
         return {"path": self.path, "written": sum(self._counts.values()), "per_topic": dict(self._counts),

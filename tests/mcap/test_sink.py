@@ -127,3 +127,25 @@ def test_a_run_committed_after_its_checkpoint_resumes_from_the_committed_file(tm
     collect(again, msgs[4:])  # what came after the checkpoint comes again (the publishers' caches)
     again.close()
     assert read(path) == read(whole)
+
+
+def test_a_state_saved_before_the_resumed_run_writes_counts_the_resumed_messages(tmp_path):
+    """A restored sink saved again before its first message (a live worker restarted, killed
+    again soon) says the resumed messages are written: the next resume copies them, none lost."""
+    from streamosr.io.mcap_sink import McapSink
+
+    msgs = [Message("/n", i, {"i": i}) for i in range(6)]
+    path = tmp_path / "r.mcap"
+    first = McapSink(path=str(path))
+    collect(first, msgs[:4], flush=False)
+    state = json.loads(json.dumps(first.snapshot()))  # 4 written; then the process dies
+    second = McapSink(path=str(path))
+    second.restore(state)
+    again = json.loads(json.dumps(second.snapshot()))  # saved before any new message; dies
+    assert again["written"] == 4 and len(again["channels"]) == 1
+    third = McapSink(path=str(path))
+    third.restore(again)
+    collect(third, msgs[4:])
+    third.close()
+    with open(path, "rb") as f:
+        assert [m.log_time for _, _, m in make_reader(f).iter_messages()] == list(range(6))
