@@ -12,6 +12,7 @@ worker's state.)
 from __future__ import annotations
 
 import gc
+import hashlib
 import json
 import os
 import re
@@ -23,6 +24,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from streamosr import __version__
 from streamosr.errors import UserError
 from streamosr.io.payload import to_jsonable
 from streamosr.io.zenoh_config import (
@@ -269,7 +271,37 @@ class Worker:
         self.recogniser = True
         self.stopped_by_user = 0  # the signal number when SIGINT / SIGTERM stopped the worker
         self.build("check-robot")  # validate the spec before anything opens
-        self.training_warnings = check_training(train_features, spec, self.overrides) if train_features else []
+        self.training_warnings = self._check_training() if train_features else []
+
+    def _check_training(self) -> list[str]:
+        """:func:`check_training` (fit every recogniser step on ``train_features``: seconds, most
+        of a worker's start), once per training file, spec and version: the result is kept in
+        ``<state-dir>/training.checked``, so a restarted worker serves its robots sooner."""
+        assert self.train_features is not None
+        marker = Path(self.state_dir) / "training.checked" if self.state_dir else None
+        h = hashlib.sha256()
+        spec = Path(self.spec)
+        for part in (Path(self.train_features).read_bytes(), spec.read_bytes() if spec.is_file() else self.spec.encode(),
+                     json.dumps(self.overrides).encode(), __version__.encode()):
+            h.update(len(part).to_bytes(8, "little") + part)
+        key = h.hexdigest()
+        if marker is not None:
+            try:
+                doc = json.loads(marker.read_text())
+                if doc.get("key") == key:
+                    return [str(w) for w in doc.get("warnings", [])]
+            except (OSError, ValueError, AttributeError):
+                pass  # none yet, or unreadable: check again
+        warnings = check_training(self.train_features, self.spec, self.overrides)
+        if marker is not None:
+            try:
+                marker.parent.mkdir(parents=True, exist_ok=True)
+                tmp = marker.with_name(marker.name + ".tmp")
+                tmp.write_text(json.dumps({"key": key, "warnings": warnings}))
+                os.replace(tmp, marker)
+            except OSError:
+                pass  # checked again next time
+        return warnings
 
     # -- pipelines --------------------------------------------------------------------
     def build(self, robot: str, run: int = 1) -> Any:

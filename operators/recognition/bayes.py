@@ -19,7 +19,6 @@ from typing import Any
 
 import numpy as np
 from scipy.special import logsumexp
-from sklearn.naive_bayes import GaussianNB
 
 from streamosr.params import Configurable, Param
 from streamosr_haptics.operators.baselines._checks import check_fitted
@@ -54,6 +53,9 @@ class GaussianClasses(Configurable):
         self.theta_: np.ndarray | None = None
 
     def fit(self, X: np.ndarray, y: np.ndarray) -> GaussianClasses:
+        # imported here: a worker restored from its state never fits (scikit-learn costs seconds to import)
+        from sklearn.naive_bayes import GaussianNB
+
         X, y = check_xy(X, y)
         nb = GaussianNB(var_smoothing=self.var_smoothing).fit(X, y)
         self.classes_ = np.asarray(nb.classes_).astype(str)

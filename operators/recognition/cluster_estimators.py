@@ -38,7 +38,7 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
-from scipy.stats import chi2
+from scipy.special import gammaincinv
 
 from streamosr.params import Param
 from streamosr_haptics.operators.baselines._checks import check_fitted
@@ -49,6 +49,17 @@ from streamosr_haptics.operators.recognition.clusterer import (
 )
 
 __all__ = ["BayesianClusterer"]
+
+
+def _chi2_ppf(q: float, df: int) -> float:
+    """``scipy.stats.chi2.ppf(q, df)``, computed as scipy does it (``2 * gammaincinv(df / 2, q)``)
+    without importing ``scipy.stats`` (about 1 s of a live worker's start).
+
+    >>> from scipy.stats import chi2
+    >>> all(_chi2_ppf(n / (n + 1.0), d) == float(chi2.ppf(n / (n + 1.0), d)) for n in range(50) for d in range(1, 20))
+    True
+    """
+    return float(2.0 * gammaincinv(df / 2.0, q))
 
 
 class BayesianClusterer(OnlineClusterer):
@@ -99,6 +110,6 @@ class BayesianClusterer(OnlineClusterer):
         var_n = (nu * self._prior_var(real[0]) + ss) / (nu + n)
         c.mean = mean
         c.var = np.maximum(self.beta * var_n * (1.0 + 1.0 / n), self.var_floor_)
-        c.eta = float(chi2.ppf(self.n_gen / (self.n_gen + 1.0), real.shape[1]))
+        c.eta = _chi2_ppf(self.n_gen / (self.n_gen + 1.0), real.shape[1])
         c.since_update = 0
         c.refits += 1

@@ -53,7 +53,6 @@ import zlib
 from typing import Any
 
 import numpy as np
-from sklearn.model_selection import StratifiedKFold
 
 from streamosr.params import Configurable, Param
 from streamosr_haptics.operators.baselines._checks import check_fitted
@@ -196,6 +195,9 @@ class NoveltyGate(Configurable):
             held = self._held_out_mask()
             return self._score_own(self.model_, X[held], y[held]) + (y[held],)
         score, own = np.empty(len(X)), np.empty(len(X))
+        # imported here: scikit-learn costs seconds of a live worker's start, which never fits
+        from sklearn.model_selection import StratifiedKFold
+
         cv = StratifiedKFold(n_splits=self.folds_, shuffle=True, random_state=self.seed)
         with warnings.catch_warnings():  # a promoted class may have fewer members than folds
             warnings.filterwarnings("ignore", message="The least populated class")
