@@ -61,6 +61,9 @@ __all__ = ["Worker"]
 
 #: a robot's metrics that did not change (its run ended) are published again this often
 METRICS_REPEAT_S = 10.0
+#: a robot catching up on its caches' history saves its state at most this often (a save costs a
+#: few ms per robot; a restarted worker killed again soon after keeps what it caught up)
+CATCH_UP_SAVE_S = 0.25
 
 
 class _RobotRun:
@@ -150,15 +153,15 @@ class _Pipe:
         every = self.worker.snapshot_every_s
         if every:
             # every `every` seconds of wall clock or of the robot's data, whichever comes first (but
-            # not twice within a second: a save costs tens of ms in the dispatcher): a worker catching
-            # up on a cache's history saves as it goes, so one killed again soon after its restart
-            # does not fall back to a snapshot older than the cache holds
+            # not twice within CATCH_UP_SAVE_S): a worker catching up on a cache's history saves as
+            # it goes, so one killed again soon after its restart does not fall back to a snapshot
+            # older than the cache holds
             now = time.monotonic()
             log = msgs[-1].log_time
             if self.saved_log is None:
                 self.saved_log = log
             since = now - self.last_save
-            if since >= every or (since >= 1.0 and log - self.saved_log >= every * 1e9):
+            if since >= every or (since >= CATCH_UP_SAVE_S and log - self.saved_log >= every * 1e9):
                 self.last_save, self.saved_log = now, log
                 t0 = time.perf_counter_ns()
                 self.worker._save(self.runner, self.rr.robot, self.run)

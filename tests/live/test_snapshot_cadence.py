@@ -1,5 +1,5 @@
 """When the live worker saves a robot's state: every ``snapshot_every_s`` of wall clock or of
-the robot's data, whichever first, but not twice within a second."""
+the robot's data, whichever first, but not twice within ``CATCH_UP_SAVE_S``."""
 
 from __future__ import annotations
 
@@ -40,15 +40,21 @@ def test_live_data_saves_on_the_wall_clock(clock):
     assert saves == pytest.approx([105.0, 110.0])
 
 
-def test_a_catch_up_saves_by_data_time_at_most_once_a_second(clock):
+def test_a_catch_up_saves_by_data_time_at_most_every_catch_up_save_s(clock):
     saves: list[float] = []
     pipe = _pipe(5.0, saves, clock)
-    for k in range(300):  # 30 s of history processed in 3 s of wall clock
+    for k in range(300):  # 30 s of history processed in 3 s of wall clock: a save every 5 s of data
         clock[0] = 100.0 + 0.01 * (k + 1)
         pipe._pass([Message("/force", k * S // 10, None)])
-    # every 5 s of data, but no two saves within a second of wall clock
-    assert len(saves) == 3 and all(b - a >= 1.0 - 1e-9 for a, b in zip(saves, saves[1:]))
-    assert saves[0] == pytest.approx(101.0)
+    assert saves == pytest.approx([100.51, 101.01, 101.51, 102.01, 102.51])
+    saves.clear()
+    clock[0] = 200.0
+    pipe = _pipe(5.0, saves, clock)
+    for k in range(300):  # 30 s of history in 0.3 s: no two saves within CATCH_UP_SAVE_S
+        clock[0] = 200.0 + 0.001 * (k + 1)
+        pipe._pass([Message("/force", k * S // 10, None)])
+    gap = live_worker.CATCH_UP_SAVE_S
+    assert len(saves) == 1 and saves[0] == pytest.approx(200.0 + gap)
 
 
 def test_no_snapshots_when_off(clock):
