@@ -209,16 +209,22 @@ class ZenohSource(Source):
 
     def _convert(self, item: HubItem, out: list[Message]) -> None:
         robot, kind, data, att_bytes, encoding, recv_ns = item[:6]
+        if encoding == HISTORY:  # the robot appeared: ask its caches for what this source lacks
+            since = self.history_since(robot)
+            if since:  # a robot resumed from a position is served from now on (silence, going away),
+                # a new one from its first sample, as before (one that never publishes makes no run)
+                r = self._robot(robot, recv_ns)
+                r["last_rx"] = time.monotonic()
+                r["silent"] = r["done"] = False
+            if self._hub is not None:
+                self._hub.request_history(robot, since)
+            return
         r = self._robot(robot, recv_ns)
         now = r["last_rx"] = time.monotonic()
         if r["silent"]:
             r["silent"] = r["done"] = False
         if encoding == MISS:
             self._miss(robot, kind, int(data), out)
-            return
-        if encoding == HISTORY:  # the robot appeared: ask its caches for what this source lacks
-            if self._hub is not None:
-                self._hub.request_history(robot, self.history_since(robot))
             return
         order = attachment_order(att_bytes)
         if order is None:  # no robot-wide order (a v1 publisher, a bad attachment): as it came
@@ -343,6 +349,11 @@ class ZenohSource(Source):
                 else:
                     out.append(Message(SILENCE_TOPIC, r["log_time"],
                                        StreamSilence(robot, r["log_time"], reason, round(quiet, 3))))
+        if self.end_when_done and not self._robots and self._single is not None:
+            # started by the robot's appearance (the history item), gone before its first sample
+            alive, gone_at = hub.robot_state(self._single)
+            if alive is False and gone_at is not None and now - gone_at[0] >= self.linger_s:
+                return True
         if self.end_when_done and self._robots and len(self._robots) >= self.expect_robots:
             # every robot seen went away or silent (a robot that comes back starts a new run)
             if all(r["done"] for r in self._robots.values()):
