@@ -372,6 +372,7 @@ class McapSink(Sink):
             raise DataError(f"{where}: {type(exc).__name__}: {exc}") from None
         if copied < n:
             raise DataError(f"{where}: it holds {copied} messages, the checkpoint says {n}")
+        w.flush()  # the copy in the file before the old one goes: a kill now loses neither
         prev.unlink()
 
     def stats(self) -> dict[str, Any]:

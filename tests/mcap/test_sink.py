@@ -149,3 +149,29 @@ def test_a_state_saved_before_the_resumed_run_writes_counts_the_resumed_messages
     third.close()
     with open(path, "rb") as f:
         assert [m.log_time for _, _, m in make_reader(f).iter_messages()] == list(range(6))
+
+
+def test_the_interrupted_runs_file_goes_only_once_its_copy_is_in_the_new_file(tmp_path):
+    """A resumed run killed right after copying (before its next state) must leave the copy on
+    disk: the next resume moves that file aside and copies it again (it held nothing: 'holds 0
+    messages, the checkpoint says N' in fault_kills)."""
+    from streamosr.io.mcap_reader import READ_ERRORS
+    from streamosr.io.mcap_sink import McapSink
+
+    msgs = [Message("/n", i, {"i": i}) for i in range(6)]
+    path = tmp_path / "r.mcap"
+    first = McapSink(path=str(path))
+    collect(first, msgs[:4], flush=False)
+    state = json.loads(json.dumps(first.snapshot()))
+    second = McapSink(path=str(path))
+    second.restore(state)
+    collect(second, msgs[4:5], flush=False)  # copies the 4, then one new message; not closed (killed)
+    assert not (tmp_path / "r.mcap.partial.previous").exists()
+    on_disk = 0
+    with open(tmp_path / "r.mcap.partial", "rb") as f:  # what the file holds without the process's buffers
+        try:
+            for rec in StreamReader(f).records:
+                on_disk += type(rec).__name__ == "Message"
+        except READ_ERRORS:
+            pass
+    assert on_disk >= 4
