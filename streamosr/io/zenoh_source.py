@@ -17,7 +17,7 @@ from typing import Any
 from streamosr.errors import ConfigError
 from streamosr.io.mcap_records import ChannelInfo, RawRecord
 from streamosr.io.zenoh_config import ZENOH_SETTINGS, session_args, shared_session
-from streamosr.io.zenoh_hub import MISS, HubItem, ZenohHub
+from streamosr.io.zenoh_hub import HISTORY, MISS, HubItem, ZenohHub
 from streamosr.io.zenoh_keys import (
     ROBOT_RE,
     Attachment,
@@ -210,6 +210,16 @@ class ZenohSource(Source):
 
     def _convert(self, item: HubItem, out: list[Message], now: float | None = None) -> None:
         robot, kind, data, att_bytes, encoding, recv_ns = item[:6]
+        if encoding == HISTORY:  # the robot appeared: ask its caches for what this source lacks
+            since = self.history_since(robot)
+            if since:  # a robot resumed from a position is served from now on (silence, going away),
+                # a new one from its first sample, as before (one that never publishes makes no run)
+                r = self._robot(robot, recv_ns)
+                r["last_rx"] = time.monotonic()
+                r["silent"] = r["done"] = False
+            if self._hub is not None:
+                self._hub.request_history(robot, since)
+            return
         r = self._robots.get(robot) or self._robot(robot, recv_ns)
         if now is None:
             now = time.monotonic()
@@ -342,6 +352,11 @@ class ZenohSource(Source):
                 else:
                     out.append(Message(SILENCE_TOPIC, r["log_time"],
                                        StreamSilence(robot, r["log_time"], reason, round(quiet, 3))))
+        if self.end_when_done and not self._robots and self._single is not None:
+            # started by the robot's appearance (the history item), gone before its first sample
+            alive, gone_at = hub.robot_state(self._single)
+            if alive is False and gone_at is not None and now - gone_at[0] >= self.linger_s:
+                return True
         if self.end_when_done and self._robots and len(self._robots) >= self.expect_robots:
             # every robot seen went away or silent (a robot that comes back starts a new run)
             if all(r["done"] for r in self._robots.values()):
@@ -381,6 +396,11 @@ class ZenohSource(Source):
                 yield out
             if done and q.empty():
                 return
+
+    def history_since(self, robot: str) -> dict[str, tuple[int, int]]:
+        """Per kind of ``robot``, the position (publisher epoch, next sequence number) this source
+        has (restored from a snapshot, or processed): its history is asked from there on."""
+        return {k: (s.epoch, s.next_seq) for (r, k), s in self._keys.items() if r == robot and s.epoch is not None}
 
     # -- state -------------------------------------------------------------------
     def position(self) -> dict[str, Any]:
