@@ -45,6 +45,11 @@ __all__ = ["bench_live"]
 
 #: robots start spread over this many seconds (0: lockstep, every trial ends at the same instant)
 STAGGER_S = 3.0
+#: robot ``i`` of ``N`` also has its batches ``i / N`` of a batch period later: robots of a lab
+#: each have their own sensor clock, so their 10 ms batch boundaries do not coincide (without it
+#: 3 s / N is a whole number of periods for N = 5 ... 40 and every robot's batch arrives at the
+#: same instant; the benchmark also measures that worst case, ``lockstep``)
+PHASE_SPREAD = True
 
 
 def _shift(kind: str, data: bytes, offset: int) -> bytes:
@@ -61,9 +66,11 @@ def _shift(kind: str, data: bytes, offset: int) -> bytes:
     return bytes(buf)
 
 
-def _publisher(ep: str, robots: list[str], conn: Any, lead_s: float, stagger_s: float) -> None:
+def _publisher(ep: str, robots: list[str], conn: Any, lead_s: float, stagger_s: float,
+               spread: bool = PHASE_SPREAD) -> None:
     """Publisher process: the same short session for every robot, at 1 kHz, robot ``i``
-    starting ``i * stagger_s / N`` later (robots in lockstep are the worst case)."""
+    starting ``i * stagger_s / N`` later and, with ``spread``, ``i / N`` of a batch period
+    more (without it, robots whose batches fall at the same instant: the worst case)."""
     from streamosr.io.zenoh_config import open_session
     from streamosr.io.zenoh_io import RobotPublisher
     from streamosr_haptics.operators.codec import SCHEMAS
@@ -72,7 +79,9 @@ def _publisher(ep: str, robots: list[str], conn: Any, lead_s: float, stagger_s: 
     start = time.time_ns() + int((lead_s + 2.0) * 1e9)
     base = list(session_messages(1, 1, 0, start_ns=start, short=True, session="bench"))
     n_r = len(robots)
-    offsets = [int(i * stagger_s * 1e9) // n_r for i in range(n_r)]
+    force = [stamp for kind, stamp, _ in base if kind == "force"]
+    period = int(np.median(np.diff(force))) if spread and len(force) > 1 else 0  # a batch's span
+    offsets = [int(i * stagger_s * 1e9) // n_r + i * period // n_r for i in range(n_r)]
     plan = sorted(((stamp + offsets[i], i, kind, _shift(kind, data, offsets[i]) if offsets[i] else data)
                    for i in range(n_r) for kind, stamp, data in base), key=lambda x: (x[0], x[1]))
     session = open_session(mode="client", connect=[ep], listen=[])
@@ -164,7 +173,8 @@ def _breakdown(docs: dict[str, dict], gcs: dict[str, list[dict]]) -> dict[str, A
 
 
 def _step(ep: str, session: Any, n: int, tag: str, expect: dict[str, int], worker_pid: int | list[int],
-          session_s: float, stagger_s: float = STAGGER_S, robots: list[str] | None = None) -> dict[str, Any]:
+          session_s: float, stagger_s: float = STAGGER_S, robots: list[str] | None = None,
+          spread: bool = PHASE_SPREAD) -> dict[str, Any]:
     from streamosr.io.zenoh_io import decode_attachment
 
     robots = robots or [f"{tag}-{i}" for i in range(n)]
@@ -182,7 +192,7 @@ def _step(ep: str, session: Any, n: int, tag: str, expect: dict[str, int], worke
     sub = session.declare_subscriber("streamosr/*/out/**", cb)
     ctx = mp.get_context("spawn")
     rx, tx = ctx.Pipe(duplex=False)
-    proc = ctx.Process(target=_publisher, args=(ep, robots, tx, 0.3, stagger_s), daemon=True)
+    proc = ctx.Process(target=_publisher, args=(ep, robots, tx, 0.3, stagger_s, spread), daemon=True)
     proc.start()
     cpu0 = sum(_cpu_s(p) for p in pids)
     res = rx.recv() if rx.poll(120) else None
@@ -360,6 +370,7 @@ def bench_live(args: argparse.Namespace) -> dict[str, Any]:
     workers = [_start_worker(ep, "*", "bench", train)]
     steps: list[dict[str, Any]] = []
     steps2: list[dict[str, Any]] = []
+    lockstep: dict[str, Any] = {}
     try:
         other = open_session(mode="client", connect=[ep], listen=[])
         try:
@@ -368,6 +379,11 @@ def bench_live(args: argparse.Namespace) -> dict[str, Any]:
             other.close()
         time.sleep(1.0)
         steps = _ramp(ep, session, ramp, expect, [workers[0].pid], session_s, max_late_ms, max_p99_ms, "")
+        # the worst case, reported beside the ramp: every robot's batch at the same instant
+        n_lock = ramp[min(2, len(ramp) - 1)]
+        lockstep = _step(ep, session, n_lock, f"lock{n_lock}", expect, [workers[0].pid], session_s, spread=False)
+        lockstep["sustained"] = bool(lockstep.get("lossless") and lockstep["publisher_late_ms"] <= max_late_ms
+                                     and lockstep["p99_ms"] <= max_p99_ms)
         _stop_workers(workers)
         # the same ramp on two worker processes (one per core), each serving half the robots
         workers = [_start_worker(ep, f"w{k}-$*", f"bench-{k}", train) for k in range(2)]
@@ -387,6 +403,8 @@ def bench_live(args: argparse.Namespace) -> dict[str, Any]:
         "two_workers": {**_summary(steps2), "ramp": steps2},
         "load_average": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
         "stagger_s": STAGGER_S,
+        "batch_phases": "spread" if PHASE_SPREAD else "lockstep",
+        "lockstep": lockstep,
         "criteria": {"zero_loss": True, "max_publisher_late_ms": max_late_ms, "max_p99_ms": max_p99_ms},
         "ramp": steps,
         "cpus": os.cpu_count(),
