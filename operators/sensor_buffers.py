@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from streamosr_haptics.operators.codec import CHANNELS, decode_batch
+from streamosr_haptics.operators.codec import CHANNELS
 from streamosr_haptics.operators.messages import PRIMITIVES, PROPERTIES, TrialInfo
 
 __all__ = ["INF", "SENSORS", "OpenTrial", "SensorStream", "batch_layout", "parse_event", "parse_truth"]

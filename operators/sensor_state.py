@@ -25,8 +25,6 @@ from collections import Counter
 from collections.abc import Callable
 from typing import Any
 
-import numpy as np
-
 from streamosr_haptics.operators.sensor_buffers import INF, SENSORS, OpenTrial, SensorStream
 
 __all__ = ["DecoderConfig", "DecoderState"]
