@@ -96,21 +96,42 @@ def percentile(counts: Sequence[int], q: float) -> float:
     return bin_upper_ms(BINS - 1)
 
 
+_OLDEST = len(gc.get_count()) - 1  # the oldest generation's number (2)
+
+
 class GcPauses:
     """The garbage collector's pauses in this process, from ``gc.callbacks`` (every thread's
     collections: the GIL stops them all).
 
     >>> with GcPauses() as p:
     ...     _ = gc.collect()
-    >>> p.collections >= 1 and p.pause_s >= 0.0
+    >>> p.collections >= 1 and p.full >= 1 and p.pause_s >= 0.0
     True
+
+    With ``freeze_after_ms``, a full collection that took at least that long marks what survived
+    it to be frozen (:meth:`freeze_if_due`, called by the process's own loop between work): a
+    long-running process's full collections then scan only what came since, not again and again
+    the objects that lived through the last one. What is frozen is still freed by reference
+    counting; only cyclic garbage among it waits for :meth:`compact`.
+
+    >>> with GcPauses(freeze_after_ms=0.0) as p:
+    ...     _ = gc.collect()
+    ...     p.freeze_if_due(), p.freeze_if_due(), p.freezes
+    (True, False, 1)
+    >>> gc.unfreeze()
     """
 
-    def __init__(self) -> None:
+    def __init__(self, freeze_after_ms: float | None = None) -> None:
         self.collections = 0
         self.pause_s = 0.0
         self.max_ms = 0.0
         self.over_1ms = 0
+        self.full = 0  # full (oldest-generation) collections
+        self.full_max_ms = 0.0
+        self.freezes = 0
+        self.compactions = 0
+        self.freeze_after_ms = freeze_after_ms
+        self._freeze_due = False
         self._t0: float | None = None
 
     def _cb(self, phase: str, info: dict) -> None:
@@ -124,10 +145,37 @@ class GcPauses:
             self._t0 = None
             self.collections += 1
             self.pause_s += dt
-            if dt * 1e3 > self.max_ms:
-                self.max_ms = dt * 1e3
+            ms = dt * 1e3
+            if ms > self.max_ms:
+                self.max_ms = ms
             if dt > 1e-3:
                 self.over_1ms += 1
+            if info.get("generation") == _OLDEST:
+                self.full += 1
+                if ms > self.full_max_ms:
+                    self.full_max_ms = ms
+                if self.freeze_after_ms is not None and ms >= self.freeze_after_ms:
+                    self._freeze_due = True  # frozen by the owner's loop, not inside a collection
+
+    def freeze_if_due(self) -> bool:
+        """Freeze (``gc.freeze``) what exists if a slow full collection ran since the last call;
+        True if it did. Cheap when nothing is due: a test of one attribute."""
+        if not self._freeze_due:
+            return False
+        self._freeze_due = False
+        gc.freeze()
+        self.freezes += 1
+        return True
+
+    def compact(self) -> None:
+        """Give the frozen objects back to the collector, collect everything once (one full
+        pause, counted), then freeze what survived: the cyclic garbage frozen objects left (the
+        pipeline of a robot's ended run) is freed."""
+        gc.unfreeze()
+        gc.collect()
+        gc.freeze()
+        self._freeze_due = False
+        self.compactions += 1
 
     def start(self) -> GcPauses:
         if self._cb not in gc.callbacks:
@@ -139,8 +187,9 @@ class GcPauses:
             gc.callbacks.remove(self._cb)
 
     def to_json(self) -> dict:
-        n, pause, top, over = self.collections, self.pause_s, self.max_ms, self.over_1ms
-        return {"collections": n, "pause_s": pause, "max_ms": top, "over_1ms": over}
+        return {"collections": self.collections, "pause_s": self.pause_s, "max_ms": self.max_ms,
+                "over_1ms": self.over_1ms, "full": self.full, "full_max_ms": self.full_max_ms,
+                "freezes": self.freezes, "compactions": self.compactions}
 
     def __enter__(self) -> GcPauses:
         return self.start()

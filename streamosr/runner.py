@@ -60,10 +60,14 @@ __all__ = ["Runner", "RunResult", "StepStats"]
 _perf = time.perf_counter_ns
 
 #: a batch step under ``on_error="skip"`` checkpoints its state for a rollback every this many
-#: batches or messages (see :meth:`Runner._skip_batch`); a live worker feeds batches of one
-#: message, so a checkpoint every 64 (a deep copy of the decoder's state) cost it 3 % of its time
-ROLLBACK_EVERY = 512
-ROLLBACK_MESSAGES = 8192
+#: batches or messages (see :meth:`Runner._skip_batch`). The batches since the checkpoint are
+#: kept for the replay, and in a live worker (batches of one to three messages, 20 robots) they
+#: were the process's medium-lived objects: kept for 512 batches, they made the collector's
+#: young collections 4-11 ms and its full ones up to 77 ms (docs/LIVE.md, "Garbage collection").
+#: A checkpoint (a deep copy of the decoder's state, about 60 us) every 32 batches costs the
+#: worker well under 1 % of its time.
+ROLLBACK_EVERY = 32
+ROLLBACK_MESSAGES = 1024
 
 
 class _Stop(Exception):

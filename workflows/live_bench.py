@@ -167,8 +167,10 @@ def _breakdown(docs: dict[str, dict], gcs: dict[str, list[dict]]) -> dict[str, A
                       "max_ms": top,
                       "mean_ms": sum(h["sum_ms"] for h in hs) / n if n else float("nan")}
     if gcs:  # per worker process: its last report minus its first of the step, summed
-        out["gc"] = {k: sum(g[-1][k] - g[0][k] for g in gcs.values()) for k in ("collections", "pause_s", "over_1ms")}
+        out["gc"] = {k: sum(g[-1].get(k, 0) - g[0].get(k, 0) for g in gcs.values())
+                     for k in ("collections", "pause_s", "over_1ms", "full", "freezes", "compactions")}
         out["gc"]["max_ms_since_start"] = max(g[-1]["max_ms"] for g in gcs.values())
+        out["gc"]["full_max_ms_since_start"] = max(g[-1].get("full_max_ms", float("nan")) for g in gcs.values())
     return out
 
 

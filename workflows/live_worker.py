@@ -64,6 +64,14 @@ METRICS_REPEAT_S = 10.0
 #: a robot catching up on its caches' history saves its state at most this often (a save costs a
 #: few ms per robot; a restarted worker killed again soon after keeps what it caught up)
 CATCH_UP_SAVE_S = 0.25
+#: a full collection at least this long freezes what survived it (``GcPauses.freeze_if_due``): the
+#: pipelines built, modules imported and functions compiled since start-up, which each full
+#: collection scanned again (23-77 ms at 20 robots; docs/LIVE.md, "Garbage collection")
+GC_FREEZE_AFTER_MS = 5.0
+#: after a robot's run ended, the frozen heap is collected once (``GcPauses.compact``) as soon as
+#: no robot is served, or after this long at the latest: what an ended run left as cyclic garbage
+#: among frozen objects is freed, at the cost of one full pause
+GC_COMPACT_WITHIN_S = 600.0
 
 
 class _RobotRun:
@@ -269,7 +277,7 @@ class Worker:
         self._metric_pubs: dict[str, Any] = {}
         self._metric_seq = 0
         self._metrics_sent: dict[str, tuple[dict[str, Any], float]] = {}  # robot -> (doc, when)
-        self._gc = GcPauses()
+        self._gc = GcPauses(freeze_after_ms=GC_FREEZE_AFTER_MS)
         self._epoch = secrets.randbits(63)
         self.recogniser = True
         self.stopped_by_user = 0  # the signal number when SIGINT / SIGTERM stopped the worker
@@ -499,6 +507,8 @@ class Worker:
         pipes: dict[str, _Pipe] = {}
         next_tick = next_metrics = time.monotonic()
         idle_since: float | None = None
+        gcp = self._gc
+        compact_by: float | None = None  # a run ended: compact the frozen heap by then
         try:
             while not self._stop.is_set():
                 groups: dict[str, list[tuple]] = {}
@@ -533,6 +543,7 @@ class Worker:
                     taken = time.time_ns()
                     pipe.feed(items)
                     pipe.rr.latency.observe(items, taken, time.time_ns())
+                gcp.freeze_if_due()
                 now = time.monotonic()
                 # timers only once the queue is drained: a robot whose last messages still wait in
                 # it is not ended (under load its token can go before its data is processed)
@@ -548,6 +559,11 @@ class Worker:
                             del pipes[robot]
                             pipe.finish()
                             pipe.rr.metrics = self.robot_metrics(pipe.rr)  # its final ones
+                            if compact_by is None:
+                                compact_by = now + GC_COMPACT_WITHIN_S
+                    if compact_by is not None and (not pipes or now >= compact_by):
+                        compact_by = None
+                        gcp.compact()
                     if (self.exit_when_done and not pipes and q.empty()
                             and len(self._robots) >= self.expect_robots):
                         # done once nothing came back for exit_grace_s (a robot may return)

@@ -92,3 +92,43 @@ def test_metrics_are_published_when_new_and_an_ended_runs_again_only_every_repea
     assert len(sent) == 5
     publish(force=True)  # the worker's last word
     assert len(sent) == 7
+
+
+class _Cycle:
+    def __init__(self) -> None:
+        self.me = self
+
+
+def test_gc_freezes_after_a_slow_full_collection_and_compaction_frees_frozen_cycles():
+    """A full collection at least ``freeze_after_ms`` long freezes what survived it (the next
+    full ones do not scan it again); cyclic garbage left among frozen objects waits for
+    ``compact``, which collects it and freezes the survivors again."""
+    import gc
+    import weakref
+
+    from streamosr.latency import GcPauses
+
+    gc.collect()
+    frozen0 = gc.get_freeze_count()
+    try:
+        with GcPauses(freeze_after_ms=0.0) as p:
+            c = _Cycle()
+            alive = weakref.ref(c)
+            assert not p.freeze_if_due()  # no full collection yet: nothing frozen
+            gc.collect(0)
+            assert not p.freeze_if_due()  # a young collection does not count
+            gc.collect()
+            assert p.full >= 1 and p.freeze_if_due() and p.freezes == 1
+            assert gc.get_freeze_count() > frozen0
+            del c  # garbage now, but frozen: a collection does not see it
+            gc.collect()
+            assert alive() is not None
+            p.compact()
+            assert alive() is None and p.compactions == 1 and gc.get_freeze_count() > 0
+            doc = p.to_json()
+            assert doc["full"] == p.full and doc["freezes"] == 1 and doc["full_max_ms"] > 0
+        with GcPauses(freeze_after_ms=1e9) as slow_only:  # full collections shorter than that
+            gc.collect()
+            assert slow_only.full >= 1 and not slow_only.freeze_if_due()
+    finally:
+        gc.unfreeze()
