@@ -24,8 +24,12 @@ demo: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check .
 
+# Tests run in TEST_JOBS processes (pytest-xdist); the live tests go to one of them, one after
+# another (tests/conftest.py). TEST_JOBS=0 runs everything in this process.
+TEST_JOBS ?= 2
+
 test: lint
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n $(TEST_JOBS) --dist loadgroup
 
 bench: $(STAMP)
 	$(BIN)/streamosr bench engine
@@ -47,7 +51,7 @@ test-latest:
 	$(LATEST)/bin/python -m pip install --quiet --upgrade --upgrade-strategy eager -e '.[dev]'
 	$(LATEST)/bin/python -m pip list --format=freeze > $(LATEST)/versions.txt
 	$(LATEST)/bin/ruff check .
-	$(LATEST)/bin/python -m pytest
+	$(LATEST)/bin/python -m pytest -n $(TEST_JOBS) --dist loadgroup
 
 clean:
 	rm -rf build .pytest_cache

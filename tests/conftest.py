@@ -5,6 +5,27 @@ from __future__ import annotations
 import os
 import sys
 import threading
+from pathlib import Path
+
+import pytest
+
+_HERE = Path(__file__).resolve().parent
+#: tests that run a live zenoh session in real time (robots, routers, worker processes): under
+#: ``pytest -n 2`` they all go to one xdist worker, one after another, so two live sessions never
+#: share the two cores and their bounded waits see the timing they were written for
+_LIVE = ("live",)
+_LIVE_FILES = ("test_rmw_zenoh_live.py",)
+
+
+def pytest_collection_modifyitems(config, items) -> None:
+    for item in items:
+        path = Path(str(item.path)).resolve()
+        try:
+            rel = path.relative_to(_HERE)
+        except ValueError:
+            continue
+        if rel.parts[0] in _LIVE or rel.name in _LIVE_FILES:
+            item.add_marker(pytest.mark.xdist_group("live"))
 
 
 def pytest_sessionfinish(session, exitstatus) -> None:
