@@ -73,6 +73,13 @@ class Operator(Configurable):
         op.step_name = step
         return op
 
+    def warm_up(self) -> None:
+        """Do now the one-off work the first message would otherwise pay for (compiling a
+        kernel, loading it from a cache), so that a live runner can do it before it subscribes
+        and the first data is not held up behind it. It must not change what the operator
+        computes: a warmed-up operator gives what a fresh one gives (the contract suite checks
+        it). Default: nothing."""
+
     # -- data path ---------------------------------------------------------
     def process(self, msg: Message, emit: Emit) -> None:  # pragma: no cover - abstract
         raise NotImplementedError(f"{type(self).__name__}.process")

@@ -4,7 +4,8 @@ Every operator of streamosr keeps one contract (cf. river's ``check_estimator``)
 it builds from its settings and rejects an unknown setting naming it and the
 step; ``get_params`` round-trips; ``validate()`` only checks (called again, it
 changes no attribute: runtime state is made in ``setup()``); inputs are not
-mutated; one batch or many give the same outputs; two fresh instances give the same outputs (seeded); a snapshot
+mutated; one batch or many give the same outputs; two fresh instances give the same outputs (seeded),
+and so does one after ``warm_up()``; a snapshot
 taken at any cut, saved as npz bytes (never pickle) and restored into a fresh
 instance gives the outputs of an uninterrupted run; ``stats()`` is JSON-able.
 
@@ -176,6 +177,9 @@ def _check(case: Case, name: str, build: Callable[..., Operator], run: Callable[
     _require(deep_equal(run(build(f"contract-{name}"), msgs, one_by_one=True), ref),
              f"{name}: one batch vs many give different outputs")
     _require(deep_equal(run(build(f"contract-{name}"), msgs), ref), f"{name}: two fresh instances differ")
+    warm = build(f"contract-{name}")
+    warm.warm_up()
+    _require(deep_equal(run(warm, msgs), ref), f"{name}: warm_up() changes its outputs")
     json.dumps(to_jsonable(op.stats()))
     if not case.stateful:
         return _check_validate(op, name)

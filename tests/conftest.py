@@ -28,6 +28,17 @@ def pytest_collection_modifyitems(config, items) -> None:
             item.add_marker(pytest.mark.xdist_group("live"))
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _compiled_kernels() -> None:
+    """The estimators' numba kernels compiled once, into numba's cache on disk, before the first
+    test: the live workers that tests start as subprocesses then load them (0.4 s) instead of
+    each compiling them (10-20 s on a fresh clone, more beside the other test process), which
+    the tests' bounded waits (a robot's ``--wait-s 30``) do not allow for."""
+    from streamosr_haptics.operators.estimators.fast import warm_up
+
+    warm_up()
+
+
 def pytest_sessionfinish(session, exitstatus) -> None:
     session.config._streamosr_exitstatus = int(exitstatus)
 

@@ -280,6 +280,7 @@ class Worker:
         self._gc = GcPauses(freeze_after_ms=GC_FREEZE_AFTER_MS)
         self._epoch = secrets.randbits(63)
         self.recogniser = True
+        self.warm_up_s = 0.0  # what warm_up() took at the start of run()
         self.stopped_by_user = 0  # the signal number when SIGINT / SIGTERM stopped the worker
         self.build("check-robot")  # validate the spec before anything opens
         self.training_warnings = self._check_training() if train_features else []
@@ -315,8 +316,9 @@ class Worker:
         return warnings
 
     # -- pipelines --------------------------------------------------------------------
-    def build(self, robot: str, run: int = 1) -> Any:
-        """The per-robot pipeline for ``robot`` (its ``run``-th run), built (raises :class:`SpecError`)."""
+    def build(self, robot: str, run: int = 1, *, warm: bool = False) -> Any:
+        """The per-robot pipeline for ``robot`` (its ``run``-th run), built (raises :class:`SpecError`);
+        for ``robot == "check-robot"`` only validated (``warm``: the pipeline, unbuilt, no hub)."""
         p = Pipeline.from_toml(self.spec, self.overrides)
         sources = [s for s in p.steps.values() if s.operator == "zenoh-source"]
         if len(sources) != 1:
@@ -360,8 +362,23 @@ class Worker:
                 from streamosr.errors import SpecError
 
                 raise SpecError(problems, source=self.spec)
-            return None
+            return p if warm else None
         return p.build()
+
+    def warm_up(self) -> float:
+        """Every step's :meth:`~streamosr.operator.Operator.warm_up` on a pipeline that serves no
+        robot, before the worker subscribes; returns the seconds it took.
+
+        On a fresh install that is numba compiling the estimators' kernels, 10-20 s. Done at the
+        first robot's first message instead, it held up the dispatcher while the robots' data
+        filled the hub's queue and zenoh's blocking congestion control closed the router's link
+        to the worker (after ``wait_before_close``, 5 s): samples of a fast robot were lost
+        (found by the suite on a fresh clone with a cold numba cache). Now a robot waiting for
+        a subscriber (``sim-robot --wait-s``) waits for a worker that is ready."""
+        t0 = time.perf_counter()
+        for op in self.build("check-robot", warm=True).build().operators.values():
+            op.warm_up()
+        return time.perf_counter() - t0
 
     def _state_path(self, robot: str) -> Path | None:
         return Path(self.state_dir) / f"{robot}.npz" if self.state_dir else None
@@ -589,9 +606,10 @@ class Worker:
     def run(self, ready: threading.Event | None = None) -> dict[str, Any]:
         """Serve until stopped (or done, with ``exit_when_done``); returns a summary."""
         self.open_view()  # first: a port in use stops the worker before anything opens
-        self._gc.start()
+        self.warm_up_s = self.warm_up()  # before subscribing: nothing waits behind a compilation
         kw = dict(self.session_kw)
         self._session = open_session(kw.pop("config_file", None), **kw)
+        self._gc.start()  # (after anything that can fail before the `finally` below stops it)
         t0 = time.monotonic()
         token: Any = None
         dispatcher: threading.Thread | None = None
@@ -683,7 +701,8 @@ class Worker:
                 "hints": sorted({h for r in res for v in r.get("steps", {}).values()
                                  for h in v.get("operator_stats", {}).get("hints", [])}),
             }
-        out = {"worker": self.worker_id, "robots_expr": self.robots, "wall_s": wall_s, "robots": robots,
+        out = {"worker": self.worker_id, "robots_expr": self.robots, "wall_s": wall_s,
+               "warm_up_s": round(self.warm_up_s, 3), "robots": robots,
                **({"foxglove": f"{self.foxglove[0]}:{self.foxglove[1]}"} if self.foxglove else {})}
         if self.rmw_zenoh and self._hub is not None and hasattr(self._hub, "discovery"):
             out["rmw_zenoh"] = self._hub.discovery()  # robots appeared / gone, topics not used

@@ -29,11 +29,12 @@ False when there are any). Each trial gets a fresh estimator (reset per trial).
 from __future__ import annotations
 
 from collections import Counter
+from importlib import import_module
 from typing import Any, ClassVar
 
 from streamosr.message import Message
 from streamosr.operator import Emit, Operator
-from streamosr_haptics.operators.estimators.base import Estimator
+from streamosr_haptics.operators.estimators.base import BACKENDS, Estimator
 from streamosr_haptics.operators.estimators.indent import IndentEstimator
 from streamosr_haptics.operators.estimators.slide import SlideEstimator
 from streamosr_haptics.operators.estimators.steady_state import STEADY_PARAMS, SteadyState
@@ -70,6 +71,13 @@ class _EstimatorOp(Operator):
         self._open: dict[str, tuple[TrialInfo, Estimator]] = {}
         self._counts: Counter = Counter()
         self._reasons: Counter = Counter()
+
+    def warm_up(self) -> None:
+        """Compile the backend's kernels (or load them from numba's cache): 10-20 s on a fresh
+        install, which a live worker spends before it subscribes, not on its first robot."""
+        warm = getattr(import_module(BACKENDS[self._settings["backend"]]), "warm_up", None)
+        if warm is not None:
+            warm()
 
     def process(self, msg: Message, emit: Emit) -> None:
         p = msg.payload

@@ -27,3 +27,34 @@ def test_the_training_check_is_kept_in_the_state_dir_and_redone_when_the_file_ch
     write_features_csv(true_features(5, 3, seed=6), train)  # another training file: checked again
     live_worker.Worker(train_features=str(train), state_dir=str(state))
     assert len(calls) == 3
+
+
+def test_every_step_is_warmed_up_before_the_worker_subscribes(tmp_path, monkeypatch):
+    """On a fresh install the estimators' numba kernels compile for 10-20 s; a worker doing it at
+    its first robot's first message held the dispatcher up while the data filled its queue (and
+    zenoh closed the router's blocked link): it compiles them before it opens its session."""
+    from streamosr_haptics.operators.estimators import operators as est_ops
+
+    said: list[str] = []
+    real = est_ops._EstimatorOp.warm_up
+
+    def warm(self):
+        said.append(f"warm {self.step_name}")
+        real(self)
+
+    class Stop(Exception):
+        pass
+
+    def no_session(*a, **k):
+        said.append("session")
+        raise Stop
+
+    monkeypatch.setattr(est_ops._EstimatorOp, "warm_up", warm)
+    monkeypatch.setattr(live_worker, "open_session", no_session)
+    w = live_worker.Worker(session={"mode": "peer", "listen": [], "connect": []})
+    try:
+        w.run()
+    except Stop:
+        pass
+    assert said == ["warm tap", "warm indent", "warm slide", "session"]
+    assert w.warm_up_s > 0
