@@ -10,6 +10,7 @@ samples per message. Everything here is plain data with ``to_json()``.
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -115,6 +116,39 @@ class TrialEnd:
         }
 
 
+#: the JSON of a trial's identity as an estimate starts with it, by trial (an estimator's trials
+#: come one after another: a few entries, bounded)
+_HEADS: dict[int, tuple[TrialInfo, str]] = {}
+_KEYS: dict[str, str] = {}  # a property name as a JSON string
+
+
+def _json_head(info: TrialInfo) -> str:
+    got = _HEADS.get(id(info))
+    if got is not None and got[0] is info:
+        return got[1]
+    if len(_HEADS) >= 64:
+        _HEADS.clear()
+    head = (f'{{"trial_id":{json.dumps(info.trial_id)},"primitive":{json.dumps(info.primitive)},'
+            f'"object":{json.dumps(info.object)},')
+    _HEADS[id(info)] = (info, head)
+    return head
+
+
+def _json_last(d: dict[str, np.ndarray]) -> str:
+    """``{name: last value}`` as JSON (what ``to_jsonable`` and ``json`` make of it)."""
+    parts = []
+    for k, v in d.items():
+        if len(v):
+            key = _KEYS.get(k)
+            if key is None:
+                if len(_KEYS) >= 256:
+                    _KEYS.clear()
+                key = _KEYS[k] = json.dumps(k if type(k) is str else str(k))
+            x = float(v[-1])
+            parts.append(f"{key}:{x!r}" if math.isfinite(x) else f"{key}:null")
+    return "{" + ",".join(parts) + "}"
+
+
 @dataclass
 class EstimateBatch:
     """Running estimates of one trial over one input batch.
@@ -126,6 +160,20 @@ class EstimateBatch:
     t_ns: np.ndarray
     values: dict[str, np.ndarray]
     variances: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def to_json_bytes(self) -> bytes:
+        """:meth:`to_json` as the sinks encode it (compact JSON, a non-finite float as ``null``),
+        written directly: one running estimate per live 10-sample batch and robot, where the
+        generic conversion and encoder cost 20 us; the trial's part is encoded once per trial.
+
+        >>> info = TrialInfo("s/mug/indent/0", "s", "mug", "indent", 0, 0)
+        >>> b = EstimateBatch(info, np.array([5, 6]), {"k": np.array([1.0, 2.5])}, {"k": np.array([0.1, np.nan])})
+        >>> b.to_json_bytes()
+        b'{"trial_id":"s/mug/indent/0","primitive":"indent","object":"mug","t_ns":6,"n":2,"estimate":{"k":2.5},"variance":{"k":null}}'
+        """
+        n = len(self.t_ns)
+        return (f'{_json_head(self.trial)}"t_ns":{int(self.t_ns[-1]) if n else "null"},"n":{n},'
+                f'"estimate":{_json_last(self.values)},"variance":{_json_last(self.variances)}}}').encode()
 
     def to_json(self) -> dict[str, Any]:
         last = {k: float(v[-1]) for k, v in self.values.items() if len(v)}

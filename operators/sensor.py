@@ -110,6 +110,9 @@ class SensorDecoder(Operator):
     """Decode recording records (FORMAT.md) into per-trial SampleBatch / TrialEnd."""
 
     name = "sensor-decoder"
+    #: every field's dump makes new containers, and the streams' arrays are replaced, never
+    #: written in place (the contract suite checks it): rollback checkpoints need no deep copy
+    snapshot_copies = True
     params = {
         "topics": Param(
             dict, {}, check_fn=check_topics,

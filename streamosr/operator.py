@@ -51,6 +51,10 @@ class Operator(Configurable):
     name: ClassVar[str] = ""
     params: ClassVar[dict[str, Param]] = {}
     owner_in_errors: ClassVar[bool] = False  # the pipeline names the step instead
+    #: True when :meth:`snapshot` returns containers and arrays of its own, which later
+    #: processing never changes: the runner's rollback checkpoints then keep it as it is instead
+    #: of deep-copying it (the contract suite checks the claim)
+    snapshot_copies: ClassVar[bool] = False
     #: ``step_name`` is set by the pipeline builder (for messages and counters).
     step_name: str = ""
 

@@ -64,8 +64,10 @@ _perf = time.perf_counter_ns
 #: kept for the replay, and in a live worker (batches of one to three messages, 20 robots) they
 #: were the process's medium-lived objects: kept for 512 batches, they made the collector's
 #: young collections 4-11 ms and its full ones up to 77 ms (docs/LIVE.md, "Garbage collection").
-#: A checkpoint (a deep copy of the decoder's state, about 60 us) every 32 batches costs the
-#: worker well under 1 % of its time.
+#: A checkpoint every 32 batches: the decoder's snapshot (about 100 us on this machine, live)
+#: plus, for an operator whose snapshot is not its own copy (``Operator.snapshot_copies``), a
+#: deep copy of it (160 us more for the decoder's, which is its own copy: 4 % of a live robot's
+#: pipeline CPU saved).
 ROLLBACK_EVERY = 32
 ROLLBACK_MESSAGES = 1024
 
@@ -209,7 +211,8 @@ class Runner:
             return
         ck = self._rollback.get(name)
         if ck is None or len(ck[1]) >= ROLLBACK_EVERY or ck[2] >= ROLLBACK_MESSAGES:
-            ck = self._rollback[name] = (copy.deepcopy(op.snapshot()), [], 0)
+            state = op.snapshot()
+            ck = self._rollback[name] = (state if op.snapshot_copies else copy.deepcopy(state), [], 0)
         part: list[Message] = []
         try:
             op.process_batch(batch, part.append)

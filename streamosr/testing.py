@@ -5,7 +5,8 @@ it builds from its settings and rejects an unknown setting naming it and the
 step; ``get_params`` round-trips; ``validate()`` only checks (called again, it
 changes no attribute: runtime state is made in ``setup()``); inputs are not
 mutated; one batch or many give the same outputs; two fresh instances give the same outputs (seeded),
-and so does one after ``warm_up()``; a snapshot
+and so does one after ``warm_up()``; an operator declaring ``snapshot_copies`` has snapshots
+that later processing leaves as they were; a snapshot
 taken at any cut, saved as npz bytes (never pickle) and restored into a fresh
 instance gives the outputs of an uninterrupted run; ``stats()`` is JSON-able.
 
@@ -186,6 +187,14 @@ def _check(case: Case, name: str, build: Callable[..., Operator], run: Callable[
     for cut in sorted({0, 1, len(msgs) // 2, len(msgs) - 1, len(msgs)}):
         first = build(f"contract-{name}")
         out = _run(first, msgs[:cut], flush=False)
+        if type(first).snapshot_copies:  # the claim: processing after it never changes a snapshot
+            state = first.snapshot()
+            kept = copy.deepcopy(state)
+            _run(first, msgs[cut:], flush=True)
+            _require(deep_equal(state, kept), f"{name}: snapshot_copies, but processing after "
+                     f"the snapshot at {cut} messages changed it")
+            first = build(f"contract-{name}")
+            out = _run(first, msgs[:cut], flush=False)
         blob = dumps_state(first.snapshot())  # left open: closed at the end, as a run that stopped
         second = build(f"contract-{name}")
         second.restore(loads_state(blob))

@@ -31,7 +31,8 @@ class ZenohSink(Sink):
     """Publish messages as JSON under ``<root>/<robot>/out/<topic>``.
 
     The payload is the message payload as JSON (``to_json()`` when it has
-    one); the attachment is the streamosr attachment (sequence per key, the
+    one; a payload with a ``to_json_bytes()`` method gives those bytes itself, which must be
+    what the generic encoding of ``to_json()`` gives: a hot path's shortcut); the attachment is the streamosr attachment (sequence per key, the
     message's log time, the publication time). Topics in ``lossless`` (by
     prefix) are published reliable and blocking; the rest (running estimates)
     drop under congestion rather than stall the pipeline. With ``robot``
@@ -159,7 +160,9 @@ class ZenohSink(Sink):
         pub = self._publisher(key, topic)
         n = self._seq[key]
         self._seq[key] = n + 1
-        data = _to_json(to_jsonable(msg.payload))
+        payload = msg.payload
+        fast = getattr(payload, "to_json_bytes", None)  # a payload's own encoding of to_json()
+        data = fast() if fast is not None else _to_json(to_jsonable(payload))
         pub.put(data, attachment=encode_attachment(self._epoch, n, int(msg.log_time), now_ns()))
         self._published += 1
         if lossless:

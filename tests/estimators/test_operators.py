@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from streamosr import ConfigError
 from streamosr_haptics.operators.estimators import IndentEstimator, SlideEstimator, TapEstimator
@@ -12,7 +14,7 @@ from streamosr_haptics.operators.estimators.operators import (
     SlideEstimatorOp,
     TapEstimatorOp,
 )
-from streamosr_haptics.operators.messages import TOPIC, EstimateBatch, TrialEnd
+from streamosr_haptics.operators.messages import TOPIC, EstimateBatch, TrialEnd, TrialInfo
 from tests.estimators.helpers import as_messages, info, make_trial, run_estimator
 
 #: per-trial bounds where a method misses the mismatched world's bar (5 % stiffness, 15 % viscosity),
@@ -110,3 +112,24 @@ def test_bench_reports_rates_and_the_reference_ratio():
     assert r["engine_samples_per_s"] > 0 and r["real_time_factor"] == r["engine_samples_per_s"] / 1000
     assert set(r["reference_us_per_sample"]) == {"tap", "indent", "slide"}
     assert r["ratio_reference_to_engine"] == r["reference_workload_s"] / r["engine_s"]
+
+
+_TEXT = st.text(max_size=12)  # any characters: quotes, backslashes, control and non-ASCII ones
+_VALUES = st.lists(st.floats(allow_nan=True, allow_infinity=True), max_size=4)
+
+
+@settings(max_examples=200, deadline=None, derandomize=True)
+@given(trial_id=_TEXT, obj=_TEXT, primitive=_TEXT, n=st.integers(0, 3),
+       values=st.dictionaries(_TEXT, _VALUES, max_size=3), variances=st.dictionaries(_TEXT, _VALUES, max_size=3))
+def test_an_estimates_json_bytes_are_what_the_generic_encoding_gives(trial_id, obj, primitive, n, values, variances):
+    """EstimateBatch.to_json_bytes (the live sinks' shortcut) equals the generic path's bytes."""
+    import json
+
+    from streamosr.io.payload import to_jsonable
+
+    info = TrialInfo(trial_id, "s", obj, primitive, 0, 0)
+    b = EstimateBatch(info, np.arange(n, dtype=np.int64) + 10**18,
+                      {k: np.array(v) for k, v in values.items()}, {k: np.array(v) for k, v in variances.items()})
+    generic = json.JSONEncoder(separators=(",", ":")).encode(to_jsonable(b)).encode()
+    assert b.to_json_bytes() == generic
+    assert b.to_json_bytes() == generic  # the trial's cached part gives the same
