@@ -606,9 +606,20 @@ class Worker:
     def run(self, ready: threading.Event | None = None) -> dict[str, Any]:
         """Serve until stopped (or done, with ``exit_when_done``); returns a summary."""
         self.open_view()  # first: a port in use stops the worker before anything opens
-        self.warm_up_s = self.warm_up()  # before subscribing: nothing waits behind a compilation
-        kw = dict(self.session_kw)
-        self._session = open_session(kw.pop("config_file", None), **kw)
+        try:
+            self.warm_up_s = self.warm_up()  # before subscribing: nothing waits behind a compilation
+            if self._stop.is_set():  # SIGINT / SIGTERM during it (numba compiles to the end): no session
+                if self._view is not None:
+                    self._view.release()
+                    self._view = None
+                return self.summary(self.warm_up_s)
+            kw = dict(self.session_kw)
+            self._session = open_session(kw.pop("config_file", None), **kw)
+        except BaseException:  # (Ctrl-C during a fresh install's compilation, a bad config)
+            if self._view is not None:
+                self._view.release()
+                self._view = None
+            raise
         self._gc.start()  # (after anything that can fail before the `finally` below stops it)
         t0 = time.monotonic()
         token: Any = None

@@ -58,3 +58,20 @@ def test_every_step_is_warmed_up_before_the_worker_subscribes(tmp_path, monkeypa
         pass
     assert said == ["warm tap", "warm indent", "warm slide", "session"]
     assert w.warm_up_s > 0
+
+
+def test_a_worker_stopped_during_its_warm_up_opens_no_session(monkeypatch):
+    """SIGINT / SIGTERM while numba compiles (it finishes first): the worker ends at once after
+    it, with no session opened and nothing served."""
+    opened: list[bool] = []
+    monkeypatch.setattr(live_worker, "open_session", lambda *a, **k: opened.append(True))
+    w = live_worker.Worker(session={"mode": "peer", "listen": [], "connect": []})
+    real = w.warm_up
+
+    def stopped_meanwhile() -> float:
+        w.stop()  # as the CLI's signal handler does
+        return real()
+
+    monkeypatch.setattr(w, "warm_up", stopped_meanwhile)
+    summary = w.run()
+    assert opened == [] and summary["robots"] == {} and summary["warm_up_s"] > 0
