@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from streamosr.errors import ConfigError
+from streamosr.io import ros2_cdr
 from streamosr.io.mcap_records import ChannelInfo
 from streamosr.io.rmw_zenoh import NO_HASH, decode_attachment, expected_type_hash, ros_type_name
 from streamosr.io.rmw_zenoh_hub import RmwZenohHub
@@ -81,6 +82,11 @@ class RmwZenohSource(ZenohSource):
         self._hints: dict[str, str] = {}
         self._wm = -(2**63)
         self._max_lt = -(2**63)
+
+    def warm_up(self) -> None:
+        """Compile the JointState decoder its batches are decoded with (:func:`ros2_cdr.warm_up
+        <streamosr.io.ros2_cdr.warm_up>`): a worker does it before it subscribes."""
+        ros2_cdr.warm_up()
 
     def _route(self, topic: str, msgtype: str) -> str | None:
         if self.topics:

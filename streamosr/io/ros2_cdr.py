@@ -48,6 +48,7 @@ __all__ = [
     "decode_columns",
     "gather",
     "typestore_for",
+    "warm_up",
 ]
 
 _HEADER_FIELDS = ("header.stamp.sec", "header.stamp.nanosec")
@@ -254,6 +255,29 @@ def _joint_state(batch: MessageBatch, what: str, ts: Any) -> dict[str, Any] | No
             val[have] = gather(buf, at[have], 8 * k).view("<f8").reshape(-1, k)
         cols[key] = val
     return cols
+
+
+def warm_up() -> None:
+    """Compile the JointState kernel now (or load it from numba's cache).
+
+    A live worker calls it (through its source's ``warm_up``) before it subscribes: compiled at
+    the first robot's first JointState instead, it held up the dispatcher for about 1.7 s on a
+    cold cache (longer on a busy machine). Both kinds of buffer a batch can have are compiled
+    for: read-only (``MessageBatch.from_list``, a live source's batches) and writable.
+
+    >>> warm_up()
+    >>> len(_joint_kernel().signatures) >= 2
+    True
+    """
+    ts = typestore_for("sensor_msgs/msg/JointState")
+    t = ts.types
+    msg = t["sensor_msgs/msg/JointState"](
+        t["std_msgs/msg/Header"](t["builtin_interfaces/msg/Time"](0, 0), ""), ["j"],
+        np.zeros(1), np.zeros(0), np.zeros(0))
+    data = ts.serialize_cdr(msg, "sensor_msgs/msg/JointState")
+    ro = MessageBatch.from_list([data])
+    for batch in (ro, MessageBatch(ro.buf.copy(), ro.offsets, ro.sizes)):
+        decode_columns("sensor_msgs/msg/JointState", batch)
 
 
 # -- generic (rosbags typestore) ------------------------------------------------------------

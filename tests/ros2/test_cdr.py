@@ -153,3 +153,22 @@ def test_generic_messages_and_log_time_stamps(tmp_path):
                           topics={"/effort": "geometry_msgs/msg/Twist"})
         for chunk in RosbagSource(paths=[str(tmp_path / "b")]).chunks():
             bad.process_batch(chunk, out.append)
+
+
+def test_warm_up_compiles_what_a_live_batch_needs():
+    """After ``warm_up`` (a worker's, before it subscribes) neither a live source's read-only
+    batch nor a writable one compiles anything at its first JointState."""
+    from streamosr.io import ros2_cdr
+    from streamosr.io.rmw_zenoh_source import RmwZenohSource
+
+    RmwZenohSource().warm_up()
+    kernel = ros2_cdr._joint_kernel()
+    compiled = len(kernel.signatures)
+    assert compiled >= 2
+    t = [1_700_000_000_000_000_000 + k * 1_000_000 for k in range(3)]
+    live = MessageBatch.from_list([joints(s, 0.1 * k, -0.2 * k) for k, s in enumerate(t)])
+    assert not live.buf.flags.writeable
+    for batch in (live, MessageBatch(live.buf.copy(), live.offsets, live.sizes)):
+        cols = decode_columns("sensor_msgs/msg/JointState", batch)
+        assert cols["name"] == ["shoulder", "z_axis", "x_axis"]  # the compiled path, not the fallback
+    assert len(kernel.signatures) == compiled
