@@ -21,7 +21,10 @@ estimator answers once per trial, when the trial closes, and is left out), or
 of the decoder's sample batch (``/trial/samples``) for a pipeline without
 estimators. A warm-up robot runs first (JIT compilation, first model fits).
 Baseline, same run: the latency of a plain zenoh put -> subscriber callback of
-the same bytes through the same router.
+the same bytes through the same router. Floor, same run (``floor``): the 20-robot step
+(``--quick``: the last) against :mod:`.live_floor`, the worker's receive / queue / publish
+path with no pipeline (one put per force batch), with its CPU per robot-second and the
+share of the worker's that is: what is left above it is the per-robot pipeline's.
 
 ``--json`` gives ``{"robots_sustained": N, "p50_ms": ..., "p99_ms": ..., ...}``.
 """
@@ -176,7 +179,9 @@ def _breakdown(docs: dict[str, dict], gcs: dict[str, list[dict]]) -> dict[str, A
 
 def _step(ep: str, session: Any, n: int, tag: str, expect: dict[str, int], worker_pid: int | list[int],
           session_s: float, stagger_s: float = STAGGER_S, robots: list[str] | None = None,
-          spread: bool = PHASE_SPREAD) -> dict[str, Any]:
+          spread: bool = PHASE_SPREAD, floor: bool = False) -> dict[str, Any]:
+    """One step of ``n`` robots; ``floor``: against the transport floor (:mod:`.live_floor`),
+    which publishes no trial ends and no metrics (not waited for; loss is not judged)."""
     from streamosr.io.zenoh_io import decode_attachment
 
     robots = robots or [f"{tag}-{i}" for i in range(n)]
@@ -209,7 +214,7 @@ def _step(ep: str, session: Any, n: int, tag: str, expect: dict[str, int], worke
         with lock:
             return sum(1 for key, t, _, _ in outs if t == "trial/end" and key.split("/")[1] in mine)
 
-    end = time.monotonic() + 15
+    end = time.monotonic() + (0.0 if floor else 15.0)
     while n_ends() < len(expect) * n and time.monotonic() < end:
         time.sleep(0.05)
     time.sleep(0.3)
@@ -225,7 +230,7 @@ def _step(ep: str, session: Any, n: int, tag: str, expect: dict[str, int], worke
         return docs
 
     # the worker publishes its metrics every second while a robot runs, and once when it ends
-    end = time.monotonic() + 3.0
+    end = time.monotonic() + (0.0 if floor else 3.0)
     while time.monotonic() < end and not (len(docs := last_metrics()) == n and all(
             d.get("t_ns", 0) >= ended_ns or d.get("running") is False for d in docs.values())):
         time.sleep(0.1)
@@ -275,6 +280,7 @@ def _step(ep: str, session: Any, n: int, tag: str, expect: dict[str, int], worke
         "messages": res["messages"], "latency_samples": len(lat), "latency_to": f"/{lat_topic}" if lat_topic else None,
         "p50_ms": float(np.nanpercentile(a, 50)), "p99_ms": float(np.nanpercentile(a, 99)),
         "max_ms": float(np.nanmax(a)),
+        "force_messages": sum(len(v) for v in by_robot.values()),
         # worker CPU per robot and second of 1 kHz data: with the GIL a worker has about
         # one core, so 1 / this is the robots one otherwise idle core could serve
         "worker_cpu_per_robot_s": cpu / (n * session_s),
@@ -318,6 +324,31 @@ def _ramp(ep: str, session: Any, ramp: list[int], expect: dict[str, int], pids: 
         if not r["sustained"]:
             break
     return steps
+
+
+def _floor(ep: str, session: Any, n: int, expect: dict[str, int], session_s: float,
+           steps: list[dict[str, Any]]) -> dict[str, Any]:
+    """The ``n``-robot step against the transport floor (:mod:`.live_floor`: the worker's hub,
+    queue and dispatcher, one put per force sample, no pipeline), beside the worker's step of
+    ``n`` robots in ``steps`` (if the ramp reached it)."""
+    proc = subprocess.Popen([sys.executable, "-m", "streamosr_haptics.workflows.live_floor", ep],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        time.sleep(1.0)
+        _step(ep, session, 1, "floorwarmup", expect, [proc.pid], 1.0, floor=True)
+        r = _step(ep, session, n, f"floor{n}", expect, [proc.pid], session_s, floor=True)
+    finally:
+        _stop_workers([proc])
+    out = {k: r.get(k) for k in ("robots", "p50_ms", "p99_ms", "max_ms", "publisher_late_ms",
+                                 "latency_samples", "force_messages")}
+    out["cpu_per_robot_s"] = r.get("worker_cpu_per_robot_s")
+    out["echoed_all"] = bool(r.get("latency_samples") == r.get("force_messages"))
+    same = next((x for x in steps if x["robots"] == n), None)
+    if same is not None:  # the worker above the floor: the per-robot pipeline's share
+        out["worker_p99_ms"] = same["p99_ms"]
+        out["worker_cpu_per_robot_s"] = same["worker_cpu_per_robot_s"]
+        out["floor_share_of_worker_cpu"] = (out["cpu_per_robot_s"] or float("nan")) / same["worker_cpu_per_robot_s"]
+    return out
 
 
 def _summary(steps: list[dict[str, Any]]) -> dict[str, Any]:
@@ -373,6 +404,7 @@ def bench_live(args: argparse.Namespace) -> dict[str, Any]:
     steps: list[dict[str, Any]] = []
     steps2: list[dict[str, Any]] = []
     lockstep: dict[str, Any] = {}
+    floor: dict[str, Any] = {}
     try:
         other = open_session(mode="client", connect=[ep], listen=[])
         try:
@@ -387,6 +419,9 @@ def bench_live(args: argparse.Namespace) -> dict[str, Any]:
         lockstep["sustained"] = bool(lockstep.get("lossless") and lockstep["publisher_late_ms"] <= max_late_ms
                                      and lockstep["p99_ms"] <= max_p99_ms)
         _stop_workers(workers)
+        workers = []
+        # the machine's and zenoh's share: the same step with no pipeline behind the transport
+        floor = _floor(ep, session, 20 if 20 in ramp else ramp[-1], expect, session_s, steps)
         # the same ramp on two worker processes (one per core), each serving half the robots
         workers = [_start_worker(ep, f"w{k}-$*", f"bench-{k}", train) for k in range(2)]
         time.sleep(1.0)
@@ -403,6 +438,7 @@ def bench_live(args: argparse.Namespace) -> dict[str, Any]:
         **base,
         "ratio_p99_to_baseline": (one["p99_ms"] or float("nan")) / base["baseline_p99_ms"],
         "two_workers": {**_summary(steps2), "ramp": steps2},
+        "floor": floor,
         "load_average": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
         "stagger_s": STAGGER_S,
         "batch_phases": "spread" if PHASE_SPREAD else "lockstep",
