@@ -32,10 +32,14 @@ def test_section_runs_writes_and_reports_json(name, features, tmp_path, capsys):
     if name == "promotion":
         assert set(rows) == {"3", "5", "10", "auto"}
         assert 0 <= rows["5"]["promoted_recognition"]["mean"] <= 1
+        assert 0 <= rows["5"]["all_samples_recognition"]["mean"] <= 1
+        assert "all_samples_recognition" not in rows["auto"]
     else:
         assert len(rows) == 20 and all(0 <= r["false_novel"]["mean"] <= 1 for r in rows.values())
     md = (out / f"{name}.md").read_text()
     assert md.startswith("## Beyond the paper") and f"![{name}]({name}.png)" in md
+    if name == "promotion":  # the bound column and what it says of the 90 % target
+        assert "learnt from all its stream samples (bound)" in md and "The bound column" in md
 
 
 def test_sections_are_appended_to_the_report_with_relative_figure_links(tmp_path):

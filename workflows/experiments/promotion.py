@@ -23,7 +23,10 @@ Per repetition, on the same split and stream:
 - ``ideal_recognition``: the ceiling the clusterer cannot beat. Each novel object
   alone is promoted from exactly its first n samples of the stream (a perfect,
   pure cluster) into the trained gate and classifier, and its later samples are
-  scored as ``promoted_recognition`` is (:func:`_ideal`).
+  scored as ``promoted_recognition`` is (:func:`_ideal`);
+- ``all_samples_recognition``: an optimistic bound of any promotion from samples of
+  the stream: the same, with the class learnt from *all* of the object's stream
+  samples, the scored later ones included (``_ideal(..., fit_all=True)``).
 """
 
 from __future__ import annotations
@@ -64,9 +67,10 @@ def _binned(ok: np.ndarray) -> list[float]:
     return [float(b.mean()) if len(b) else float("nan") for b in np.array_split(ok, _BINS)]
 
 
-def _ideal(split: Any, X: np.ndarray, labels: np.ndarray, n: int) -> float:
+def _ideal(split: Any, X: np.ndarray, labels: np.ndarray, n: int, fit_all: bool = False) -> float:
     """Share of the later samples of novel objects called known with their name when each
-    object alone is promoted from its first ``n`` stream samples (pooled over objects)."""
+    object alone is promoted from its first ``n`` stream samples (pooled over objects);
+    ``fit_all``: from all of its stream samples, the scored ones included (a bound)."""
     import copy
 
     from streamosr_haptics.operators.recognition.recogniser import OpenSetRecogniser
@@ -80,8 +84,9 @@ def _ideal(split: Any, X: np.ndarray, labels: np.ndarray, n: int) -> float:
             continue
         gate, clf = copy.deepcopy(rec.gate), copy.deepcopy(rec.classifier)
         Z = rec.scaler.transform(X[rows])
-        gate.promote(Z[:n], obj)
-        clf.promote(Z[:n], obj)
+        fit = Z if fit_all else Z[:n]
+        gate.promote(fit, obj)
+        clf.promote(fit, obj)
         later = Z[n:]
         hits += int((gate.is_known(later) & (clf.predict(later) == obj)).sum())
         total += len(later)
@@ -107,6 +112,7 @@ def _rep(split: Any, X: np.ndarray, labels: np.ndarray, ns: tuple[int, ...]) -> 
         out[key] = _score(run_stream(X, labels, split, **kw), base, labels, split)
         if key != "auto":
             out[key]["ideal_recognition"] = _ideal(split, X, labels, int(key))
+            out[key]["all_samples_recognition"] = _ideal(split, X, labels, int(key), fit_all=True)
     return out
 
 
@@ -210,15 +216,17 @@ def markdown(result: dict[str, Any]) -> str:
         "",
         "| n | promoted objects (of novel) | purity | promoted recognised after promotion | "
         "same, from a perfect cluster (ceiling) | "
+        "same, the class learnt from all its stream samples (bound) | "
         "original known: before → after | original recognised: before → after | "
         "other novel still novel: before → after | overall: without → with promotion |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for n, r in rows.items():
         lines.append(
             f"| {_mode(n)} | {r['promoted_objects']['mean']:.1f} of {agg['n_novel_objects']['mean']:.0f} | "
             f"{_pm(r['purity'])} | {_pm(r['promoted_recognition'])} | "
             f"{_pm(r['ideal_recognition']) if 'ideal_recognition' in r else '—'} | "
+            f"{_pm(r['all_samples_recognition']) if 'all_samples_recognition' in r else '—'} | "
             f"{_pm(r['orig_known_before'])} → {_pm(r['orig_known_after'])} | "
             f"{_pm(r['orig_recognition_before'])} → {_pm(r['orig_recognition_after'])} | "
             f"{_pm(r['unpromoted_novel_before'])} → {_pm(r['unpromoted_novel_after'])} | "
@@ -243,6 +251,18 @@ def markdown(result: dict[str, Any]) -> str:
                          "0.45 of its spread, which in this world (how hard it is: `simulate "
                          f"--difficulty`) is {'enough' if ideal >= 90 else 'not enough'} for "
                          f"90 %; {'the clusterer loses ' + format(ideal - rec, '.1f') + ' points to it' if ideal > rec else 'the clusterer is not below it'}.")
+        if "all_samples_recognition" in r5:
+            bound = 100 * r5["all_samples_recognition"]["mean"]
+            if bound < 90:
+                verdict = ("above even that bound, so in this world it is out of reach of any "
+                           "promotion whose classes are these Gaussians")
+            else:
+                verdict = (f"below that bound by {bound - 90:.1f} points: meeting it takes a "
+                           "class learnt from 5 samples about as well as from all of them")
+            notes.append(f"The bound column learns each novel object's class from all of its "
+                         f"stream samples, the scored ones included (no promotion from the "
+                         f"stream can know more): at n = 5 it recognises {bound:.1f} % of the "
+                         f"object's later samples. The 90 % target at n = 5 is {verdict}.")
         dn = 100 * (r5["unpromoted_novel_after"]["mean"] - r5["unpromoted_novel_before"]["mean"])
         notes.append(f"The price: tau_nov is re-derived after each promotion (it moves by "
                      f"{r5['tau_shift']['mean']:+.2f} on average over a stream) and the classes "
