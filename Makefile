@@ -11,7 +11,9 @@ LATEST  = .venv-latest
 
 $(STAMP): pyproject.toml requirements.lock
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --require-hashes --no-deps -r requirements.lock
+	$(BIN)/python -m pip install --quiet --require-hashes --no-deps -r requirements.lock \
+	    || { echo "pip install -r requirements.lock failed; trying once more (a one-off error was seen on a fresh clone)" >&2; \
+	         $(BIN)/python -m pip install --quiet --require-hashes --no-deps -r requirements.lock; }
 	$(BIN)/python -m pip install --quiet --no-deps -e .
 	$(BIN)/python -m pip check
 	@touch $(STAMP)
