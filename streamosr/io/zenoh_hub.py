@@ -43,7 +43,7 @@ from streamosr.io.zenoh_keys import (
     now_ns,
 )
 
-__all__ = ["HISTORY", "MISS", "HubItem", "ZenohHub", "open_hub"]
+__all__ = ["HISTORY", "MISS", "HubItem", "MergedQueue", "ZenohHub", "open_hub"]
 
 
 HubItem = tuple  # (robot, kind, data, attachment bytes | None, encoding str, recv_ns[, from history])
@@ -90,6 +90,33 @@ def _release_callbacks() -> None:
         hub._closed.set()
 
 
+class MergedQueue(queue.Queue):
+    """The queue of a hub claimed for every robot (``claim(None)``): its robots' samples in the
+    order they came, with room for ``per_robot`` of them for each robot seen.
+
+    A merged queue the size of one robot's filled in 0.7 s of a 20-robot worker's data: a
+    dispatcher held up longer blocked zenoh's receive thread for every robot, and the router
+    closes a link blocked for ``wait_before_close`` (5 s). Each robot has the room a queue of
+    its own would have; a full queue still blocks the callback (back-pressure, nothing dropped).
+
+    >>> q = MergedQueue(2)
+    >>> q.maxsize, q.add_robot(), q.add_robot(), q.maxsize
+    (2, None, None, 4)
+    """
+
+    def __init__(self, per_robot: int):
+        super().__init__(per_robot)
+        self.per_robot = per_robot
+        self.robots = 0
+
+    def add_robot(self) -> None:
+        """One more robot's room (a robot's first sample, or a robot seen before the claim)."""
+        with self.mutex:
+            self.robots += 1
+            self.maxsize = self.per_robot * max(1, self.robots)
+            self.not_full.notify_all()
+
+
 class ZenohHub:
     """One zenoh subscriber for many robots, feeding one bounded queue per robot.
 
@@ -120,7 +147,7 @@ class ZenohHub:
         self._lock = threading.Lock()
         self._queues: dict[str, queue.Queue] = {}
         self._claimed: set[str] = set()
-        self._all: queue.Queue | None = None
+        self._all: MergedQueue | None = None
         self._listeners: list[Callable[[str], None]] = []
         self._alive: dict[str, bool] = {}
         self._gone_at: dict[str, float] = {}
@@ -326,7 +353,11 @@ class ZenohHub:
         with self._lock:
             q = self._queues.get(robot)
             if q is None:
-                q = self._all if self._all is not None else queue.Queue(self.queue_size)
+                if self._all is not None:
+                    q = self._all
+                    self._all.add_robot()
+                else:
+                    q = queue.Queue(self.queue_size)
                 self._queues[robot] = q
                 new = True
         if new:
@@ -354,9 +385,10 @@ class ZenohHub:
                 if self._all is None:
                     if self._claimed:
                         raise ConfigError("robots", "robots not already claimed by another source", sorted(self._claimed))
-                    merged: queue.Queue = queue.Queue(self.queue_size)
+                    merged = MergedQueue(self.queue_size)
                     # robots seen before the claim: move what waits into the merged queue
                     for q in self._queues.values():
+                        merged.add_robot()
                         while True:
                             try:
                                 merged.put_nowait(q.get_nowait())

@@ -247,6 +247,37 @@ def test_hub_keeps_a_new_robots_first_messages_until_claimed(router):
     session.close()
 
 
+def test_merged_queue_has_each_robots_room_and_still_blocks_when_full(router):
+    """``claim(None)`` (a worker's dispatcher): ``queue_size`` items of room per robot seen, not
+    for all of them together; a full queue blocks the callback until the consumer takes one."""
+    session = client(router)
+    hub = ZenohHub(session, ["room-$*"], queue_size=3)
+    try:
+        hub._queue_for("room-0")  # seen before the claim: its room moves into the merged queue
+        q = hub.claim(None)
+        assert q.maxsize == 3
+        item = lambda robot, i: (robot, "force", b"", None, "application/cdr", i)  # noqa: E731
+        for i in range(3):
+            hub._put("room-0", item("room-0", i))
+        for i in range(3):  # a second robot has room of its own: no wait
+            t = threading.Thread(target=hub._put, args=("room-1", item("room-1", i)), daemon=True)
+            t.start()
+            t.join(5.0)
+            assert not t.is_alive(), "a robot's first samples waited for another robot's"
+        assert q.maxsize == 6 and q.qsize() == 6
+        blocked = threading.Thread(target=hub._put, args=("room-1", item("room-1", 9)), daemon=True)
+        blocked.start()
+        blocked.join(0.3)
+        assert blocked.is_alive(), "a full merged queue must block (back-pressure), not drop"
+        assert q.get_nowait()[0] == "room-0"  # in arrival order
+        blocked.join(5.0)
+        assert not blocked.is_alive() and q.qsize() == 6
+        assert [q.get_nowait()[5] for _ in range(6)] == [1, 2, 0, 1, 2, 9]
+    finally:
+        hub.close()
+        session.close()
+
+
 def test_snapshot_restore_recovers_what_was_published_while_down(router):
     src = make_source(router, robots=["snap-1"], end_when_done=False)
     session = client(router)
