@@ -342,7 +342,8 @@ def _floor(ep: str, session: Any, n: int, expect: dict[str, int], session_s: flo
     out = {k: r.get(k) for k in ("robots", "p50_ms", "p99_ms", "max_ms", "publisher_late_ms",
                                  "latency_samples", "force_messages")}
     out["cpu_per_robot_s"] = r.get("worker_cpu_per_robot_s")
-    out["echoed_all"] = bool(r.get("latency_samples") == r.get("force_messages"))
+    # every force batch came back (a step whose publisher failed has neither count: not echoed)
+    out["echoed_all"] = r.get("force_messages") is not None and r.get("latency_samples") == r["force_messages"]
     same = next((x for x in steps if x["robots"] == n), None)
     if same is not None:  # the worker above the floor: the per-robot pipeline's share
         out["worker_p99_ms"] = same["p99_ms"]
