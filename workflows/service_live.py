@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from streamosr.errors import DataError, UserError
-from streamosr.io.zenoh_config import session_args, shared_session
+from streamosr.io.zenoh_config import in_arrival_order, session_args, shared_session
 from streamosr.io.zenoh_keys import KEY_ROOT, check_robot_expr, check_robot_id, decode_attachment
 from streamosr.io.zenoh_publisher import undeclare_all
 from streamosr.message import Message
@@ -250,16 +250,21 @@ class RecogniserService:
         try:
             self.core.start()
             out = f"{self.root}/{{}}/out"
+            # every callback on zenoh's receive thread, in arrival order: a worker's progress marks
+            # (trial ends) follow its feature rows on the wire, and RowOrder's watermark needs them
+            # to reach the queue in that order (zenoh-python's default runs each subscriber's
+            # callback in a thread of its own, which lets a mark overtake the row before it)
+            sub = session.declare_subscriber
             for expr in self.robots:
-                entities.append(session.declare_subscriber(f"{out.format(expr)}/features", self._on_row))
+                entities.append(sub(f"{out.format(expr)}/features", in_arrival_order(self._on_row)))
                 for p in self.progress:
-                    entities.append(session.declare_subscriber(f"{out.format(expr)}/{p}", self._on_progress))
+                    entities.append(sub(f"{out.format(expr)}/{p}", in_arrival_order(self._on_progress)))
                 for topic in ("decisions", "recognition/rejected"):
-                    entities.append(session.declare_subscriber(f"{out.format(expr)}/{topic}", self._on_result))
+                    entities.append(sub(f"{out.format(expr)}/{topic}", in_arrival_order(self._on_result)))
                 entities.append(session.liveliness().declare_subscriber(
-                    f"{self.root}/{expr}/pipeline/*", self._on_pipeline, history=True))
-            entities.append(session.liveliness().declare_subscriber(self._role_key("active", "*"), self._on_active,
-                                                                    history=True))
+                    f"{self.root}/{expr}/pipeline/*", in_arrival_order(self._on_pipeline), history=True))
+            entities.append(session.liveliness().declare_subscriber(
+                self._role_key("active", "*"), in_arrival_order(self._on_active), history=True))
             for r in session.liveliness().get(self._role_key("active", "*"), timeout=1.0):
                 if r.ok is not None:
                     self._actives[str(r.ok.key_expr)] = True

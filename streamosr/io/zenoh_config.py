@@ -42,6 +42,7 @@ __all__ = [
     "DEFAULT_LISTEN",
     "DEFAULT_WORKER_ENDPOINT",
     "add_zenoh_options",
+    "in_arrival_order",
     "session_kwargs",
     "MODES",
     "listening_locators",
@@ -238,14 +239,32 @@ def add_zenoh_options(p: Any, *, listen: Sequence[str] = (), connect: Sequence[s
 
 
 def session_kwargs(args: Any) -> dict[str, Any]:
-    """``config_file``, ``mode``, ``connect``, ``listen`` from :func:`add_zenoh_options` options."""
+    """``config_file``, ``mode``, ``connect``, ``listen`` from :func:`add_zenoh_options` options.
+
+    A ``--mode client`` session listens on nothing unless ``--listen`` says so: a client
+    reaches the network through the router it connects to, and a command's default listener
+    (``streamosr live``: the well-known port 7447) would keep a second client on the same host
+    from starting.
+
+    >>> import argparse
+    >>> p = argparse.ArgumentParser()
+    >>> add_zenoh_options(p, listen=[DEFAULT_WORKER_ENDPOINT])
+    >>> session_kwargs(p.parse_args([]))["listen"]
+    ['tcp/127.0.0.1:7447']
+    >>> session_kwargs(p.parse_args(["--mode", "client", "--connect", "tcp/127.0.0.1:7000"]))["listen"]
+    []
+    >>> session_kwargs(p.parse_args(["--mode", "client", "--listen", "tcp/127.0.0.1:0"]))["listen"]
+    ['tcp/127.0.0.1:0']
+    """
     cfg = getattr(args, "zenoh_config", None)
     connect = args.connect
     listen = args.listen
     if cfg is None:
         if connect is None and args._zenoh_default_connect:
             connect = list(args._zenoh_default_connect)
-        if listen is None and args._zenoh_default_listen:
+        if listen is None and args.mode == "client":
+            listen = []
+        elif listen is None and args._zenoh_default_listen:
             listen = list(args._zenoh_default_listen)
     return {"config_file": cfg, "mode": args.mode, "connect": connect, "listen": listen}
 
@@ -267,3 +286,27 @@ def session_args(op: Any) -> dict[str, Any]:
         "connect": list(op.connect) if op.connect else None,
         "listen": list(op.listen) if op.listen else None,
     }
+
+
+def in_arrival_order(callback: Any) -> Any:
+    """A subscriber handler that calls ``callback`` on zenoh's receive thread, in arrival order.
+
+    zenoh-python runs a plain Python callback in a thread of its own per subscriber
+    (``zenoh.handlers.Callback(..., indirect=True)``, its default). The callbacks of two
+    subscribers then interleave in any order, although zenoh delivers one link's samples in
+    the order they were sent: a sample of one key can reach its callback after a later
+    sample of another key. A consumer that merges several keys of one publisher (feature rows
+    and the progress marks after them, liveliness changes and data) needs the order it was
+    sent in; this handler (``indirect=False``) keeps it. ``callback`` runs on zenoh's network
+    thread, so it must only hand the sample on (a bounded queue); it must not call zenoh.
+    ``indirect`` is marked unstable in eclipse-zenoh (hence the ``<1.11`` bound in
+    pyproject.toml); tests/live/test_zenoh_order_live.py checks the order it gives.
+
+    >>> import zenoh
+    >>> h = in_arrival_order(print)
+    >>> isinstance(h, zenoh.handlers.Callback), h.indirect
+    (True, False)
+    """
+    import zenoh
+
+    return zenoh.handlers.Callback(callback, indirect=False)

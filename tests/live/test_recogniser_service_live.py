@@ -56,13 +56,13 @@ def _two_robots(cli, session, seen, zc, tmp_path, train_without_novel) -> None: 
     # rubber ball), so the novel object gives both robots the same feature row
     sims = [cli("sim-robot", "--robot", robot, "--seed", "0", "--objects", "3", "--trials", "1", "--short",
                 "--max-rate", "--wait-s", "30", *zc, "--json") for robot in ("arm-1", "arm-2")]
-    for sim in sims:
-        finish(sim)
+    published = [finish(sim) for sim in sims]
     served = finish(worker)
     summary = finish(service)
     assert sorted(served["robots"]) == ["arm-1", "arm-2"] and summary["robots"] == ["arm-1", "arm-2"]
     assert summary["role"] == "active" and summary["bad_rows"] == 0
-    assert summary["rows"]["late"] == summary["rows"]["duplicates"] == 0 and summary["rows"]["fed"] == 6
+    assert (summary["rows"]["late"], summary["rows"]["duplicates"], summary["rows"]["fed"]) == (0, 0, 6), \
+        json.dumps({"service": summary, "worker": served, "sims": published})
     assert wait_for(lambda: len(seen.of("/decisions")) + len(seen.of("/recognition/rejected")) >= 6, timeout_s=5)
     novel = {robot: p for robot, _, _, p in seen.of("/decisions") if p["true_label"] == NOVEL}
     assert sorted(novel) == ["arm-1", "arm-2"], seen.of("/recognition/rejected")  # one decision per robot's exploration of it
