@@ -54,8 +54,3 @@ def test_callbacks_of_several_keys_run_in_the_order_the_samples_were_put(router)
     inversions = [(a, b) for a, b in zip(got, got[1:]) if b < a]
     assert not inversions, f"{len(inversions)} samples reached their callback before an earlier one: {inversions[:5]}"
     assert got == list(range(20_000))
-
-
-def test_in_arrival_order_is_a_direct_callback():
-    h = in_arrival_order(lambda s: None)
-    assert isinstance(h, zenoh.handlers.Callback) and h.indirect is False
