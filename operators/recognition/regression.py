@@ -31,7 +31,7 @@ import numpy as np
 from streamosr.params import Configurable, Param
 from streamosr_haptics.operators.baselines._checks import check_fitted
 
-__all__ = ["LAMBDAS", "REGRESSION_PARAMS", "ClusterRegression", "quadratic_features",
+__all__ = ["LAMBDAS", "REGRESSION_PARAMS", "ClusterRegression", "gram", "quadratic_features",
            "select_lambda"]
 
 #: the Tikhonov regularisation of eqs. 8-9 (:class:`ClusterRegression`)
@@ -42,6 +42,25 @@ REGRESSION_PARAMS: dict[str, Param] = {
 }
 
 _IU = np.triu_indices(4)
+
+
+def gram(A: np.ndarray) -> np.ndarray:
+    """``A.T @ A``, the same to the last bit wherever ``A`` lies in memory.
+
+    numpy computes ``A.T @ A`` with BLAS's ``syrk``. With the OpenBLAS of numpy 2.4's wheels
+    (0.3.31) on an AVX-512 CPU its result changes in the last bits with the array's alignment
+    (measured: 1 400 of 1 400 shifted copies of a 30 x 14 array), so a recogniser restored from
+    a snapshot, whose arrays lie elsewhere, drifted from the uninterrupted run after its next
+    promotion. ``einsum`` (numpy's own loops, no BLAS) does not (0 of 1 400).
+
+    >>> A = np.arange(6.0).reshape(3, 2)
+    >>> gram(A).tolist()
+    [[20.0, 26.0], [26.0, 35.0]]
+    >>> shifted = np.empty(7)[1:].reshape(3, 2); shifted[:] = A
+    >>> bool(np.array_equal(gram(A), gram(shifted)))
+    True
+    """
+    return np.einsum("ki,kj->ij", A, A)
 
 
 def quadratic_features(X: np.ndarray) -> np.ndarray:
@@ -82,7 +101,7 @@ class ClusterRegression(Configurable):
         classes, mu, var = class_moments(X, y)
         inv = np.searchsorted(classes, y)
         A = quadratic_features(X)  # (M, K)
-        self.gram_ = A.T @ A
+        self.gram_ = gram(A)
         self.a_sum_ = np.array([A[inv == k].sum(axis=0) for k in range(len(classes))])
         self.class_count_ = np.bincount(inv, minlength=len(classes)).astype(float)
         self.classes_ = classes.astype(str)
@@ -138,7 +157,7 @@ class ClusterRegression(Configurable):
             self.class_var_ = np.insert(self.class_var_, k, var, axis=0)
             self.class_count_ = np.insert(self.class_count_, k, m)
             self.a_sum_ = np.insert(self.a_sum_, k, A.sum(axis=0), axis=0)
-        self.gram_ = self.gram_ + A.T @ A
+        self.gram_ = self.gram_ + gram(A)
         self._solve()
         return self
 

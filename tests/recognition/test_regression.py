@@ -4,6 +4,7 @@ import pytest
 from streamosr_haptics.operators.recognition.regression import (
     ClusterRegression,
     class_moments,
+    gram,
     quadratic_features,
 )
 
@@ -66,3 +67,23 @@ def test_snapshot():
     r = ClusterRegression().fit(X, y)
     s = ClusterRegression.from_snapshot(r.snapshot())
     np.testing.assert_array_equal(s.predict_var(X), r.predict_var(X))
+
+
+def _shifted(a: np.ndarray, offset: int) -> np.ndarray:
+    """A copy of ``a`` starting ``offset`` float64s into a fresh buffer (another alignment)."""
+    buf = np.empty(a.size + 8)
+    out = buf[offset:offset + a.size].reshape(a.shape)
+    out[:] = a
+    return out
+
+
+def test_gram_is_bitwise_the_same_at_every_alignment():
+    # A.T @ A (BLAS syrk) differed in the last bits with the alignment on an AVX-512 machine: a
+    # restored recogniser drifted from the uninterrupted one after a promotion
+    rng = np.random.default_rng(7)
+    for m in (1, 5, 30, 125):
+        A = quadratic_features(rng.normal(size=(m, 4)))
+        ref = gram(A)
+        np.testing.assert_allclose(ref, A.T @ A, rtol=1e-12, atol=1e-12)
+        for offset in range(1, 8):
+            assert np.array_equal(gram(_shifted(A, offset)), ref), (m, offset)
