@@ -365,6 +365,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--batch", type=int, default=100, help="samples per message (engine)")
     p.add_argument("--repeats", type=int, default=3, help="repeats; the best is reported")
     p.add_argument("--quick", action="store_true", help="a smaller, faster run")
+    p.add_argument("--nice", type=int, default=None, metavar="N",
+                   help="nice value of the processes a benchmark measures (live: the workers, default -10 "
+                   "where this user may raise a priority, else the current one)")
     add_common(p)
     p.set_defaults(func=_cmd_bench)
 

@@ -92,6 +92,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--max-wait-s", type=float, default=0.0,
                    help="exit if no robot appears within this time (0: wait forever)")
     p.add_argument("--worker-id", default=None, help="id of this worker (liveliness tokens); default host-pid")
+    p.add_argument("--nice", type=int, default=None, metavar="N",
+                   help="run the worker at this nice value, -20 (highest priority) to 19; below the current "
+                   "one needs root or CAP_SYS_NICE. On a host shared with other work, -10 keeps the "
+                   "latency down (docs/LIVE.md, \"A worker with scheduling priority\")")
     p.add_argument("--train-features", metavar="FEATURES.csv", default=None,
                    help="features CSV the recogniser is trained on (e.g. `streamosr estimate` output); "
                    "without it the worker runs the estimators only")
@@ -143,6 +147,10 @@ def _cmd(args: argparse.Namespace) -> int:
     from streamosr_haptics.workflows.live_view import view_option
 
     view = view_option(args.foxglove)
+    if args.nice is not None:  # first: every thread started from here on inherits it
+        from streamosr.priority import set_nice
+
+        set_nice(args.nice)
     kw = session_kwargs(args)
     if kw["listen"] == ["none"]:
         kw["listen"] = []

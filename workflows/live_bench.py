@@ -26,6 +26,13 @@ the same bytes through the same router. Floor, same run (``floor``): the 20-robo
 path with no pipeline (one put per force batch), with its CPU per robot-second and the
 share of the worker's that is: what is left above it is the per-robot pipeline's.
 
+Priority: the worker processes (and the floor) run at nice ``--nice`` (default
+:data:`WORKER_NICE`, ``streamosr live --nice``), as docs/LIVE.md recommends for a host
+shared with other work: here the simulated robots and the router share the two cores with
+them. Where this user may not raise a priority they run at the current one, and the JSON says
+so (``worker_nice``). ``default_priority`` is the one-worker ramp (5, 10, 20) again at the
+current nice value, beside it.
+
 ``--json`` gives ``{"robots_sustained": N, "p50_ms": ..., "p99_ms": ..., ...}``.
 """
 
@@ -53,7 +60,8 @@ STAGGER_S = 3.0
 #: 3 s / N is a whole number of periods for N = 5 ... 40 and every robot's batch arrives at the
 #: same instant; the benchmark also measures that worst case, ``lockstep``)
 PHASE_SPREAD = True
-
+#: the workers' nice value (``streamosr live --nice``): ahead of the simulated robots and the router
+WORKER_NICE = -10
 
 def _shift(kind: str, data: bytes, offset: int) -> bytes:
     """The same message with every stamp moved by ``offset`` ns."""
@@ -285,16 +293,19 @@ def _step(ep: str, session: Any, n: int, tag: str, expect: dict[str, int], worke
         # one core, so 1 / this is the robots one otherwise idle core could serve
         "worker_cpu_per_robot_s": cpu / (n * session_s),
         "workers": len(pids),
+        # the nice values the workers reported in their metrics (`streamosr live --nice`)
+        "worker_nice": sorted({d["nice"] for d in docs.values() if d.get("nice") is not None}),
         # where the time goes, per force batch (the worker's own clocks; streamosr.latency)
         "latency_breakdown": _breakdown(docs, gcs),
     }
 
 
-def _start_worker(ep: str, robots: str, worker_id: str, train: str) -> subprocess.Popen:
+def _start_worker(ep: str, robots: str, worker_id: str, train: str, nice: int | None = None) -> subprocess.Popen:
     env = {**os.environ, "STREAMOSR_NO_PROGRESS": "1"}
     return subprocess.Popen(
         [sys.executable, "-m", "streamosr", "live", "--robots", robots, "--mode", "client", "--connect", ep,
-         "--listen", "none", "--json", "--worker-id", worker_id, "--train-features", train],
+         "--listen", "none", "--json", "--worker-id", worker_id, "--train-features", train,
+         *(["--nice", str(nice)] if nice is not None else [])],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
@@ -327,21 +338,27 @@ def _ramp(ep: str, session: Any, ramp: list[int], expect: dict[str, int], pids: 
 
 
 def _floor(ep: str, session: Any, n: int, expect: dict[str, int], session_s: float,
-           steps: list[dict[str, Any]]) -> dict[str, Any]:
+           steps: list[dict[str, Any]], nice: int | None = None) -> dict[str, Any]:
     """The ``n``-robot step against the transport floor (:mod:`.live_floor`: the worker's hub,
     queue and dispatcher, one put per force sample, no pipeline), beside the worker's step of
     ``n`` robots in ``steps`` (if the ramp reached it)."""
-    proc = subprocess.Popen([sys.executable, "-m", "streamosr_haptics.workflows.live_floor", ep],
+    proc = subprocess.Popen([sys.executable, "-m", "streamosr_haptics.workflows.live_floor", ep,
+                             *(["--nice", str(nice)] if nice is not None else [])],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         time.sleep(1.0)
         _step(ep, session, 1, "floorwarmup", expect, [proc.pid], 1.0, floor=True)
         r = _step(ep, session, n, f"floor{n}", expect, [proc.pid], session_s, floor=True)
+        try:
+            floor_nice: int | None = os.getpriority(os.PRIO_PROCESS, proc.pid)
+        except OSError:
+            floor_nice = None
     finally:
         _stop_workers([proc])
     out = {k: r.get(k) for k in ("robots", "p50_ms", "p99_ms", "max_ms", "publisher_late_ms",
                                  "latency_samples", "force_messages")}
     out["cpu_per_robot_s"] = r.get("worker_cpu_per_robot_s")
+    out["nice"] = floor_nice
     # every force batch came back (a step whose publisher failed has neither count: not echoed)
     out["echoed_all"] = r.get("force_messages") is not None and r.get("latency_samples") == r["force_messages"]
     same = next((x for x in steps if x["robots"] == n), None)
@@ -376,13 +393,25 @@ def bench_live(args: argparse.Namespace) -> dict[str, Any]:
     import tempfile
 
     from streamosr.io.zenoh_config import listening_locators, open_session
+    from streamosr.priority import current_nice, may_set_nice
     from streamosr_haptics.simulator.truth import true_features, write_features_csv
     from streamosr_haptics.workflows.sim_robot import session_messages
 
     quick = bool(getattr(args, "quick", False))
     ramp = [2, 5] if quick else [5, 10, 20, 30, 40]
     ramp2 = [4] if quick else [10, 20, 30, 40]
+    ramp0 = [2, 5] if quick else [5, 10, 20]
     max_late_ms, max_p99_ms = 50.0, 100.0
+    asked = getattr(args, "nice", None)
+    asked = WORKER_NICE if asked is None else int(asked)
+    nice_note = None
+    if may_set_nice(asked):
+        nice: int | None = asked
+    else:
+        nice = None
+        nice_note = (f"nice {asked} not allowed for this user (needs root or CAP_SYS_NICE): "
+                     f"the workers ran at the current nice value {current_nice()}")
+        print(f"streamosr: warning: bench live: {nice_note}", file=sys.stderr)
     expect: dict[str, int] = {}
     start = 0
     stamps = []
@@ -401,9 +430,10 @@ def bench_live(args: argparse.Namespace) -> dict[str, Any]:
     tmp = tempfile.mkdtemp(prefix="streamosr-bench-live-")
     train = os.path.join(tmp, "train.csv")
     write_features_csv(true_features(20, 5, seed=100), train)
-    workers = [_start_worker(ep, "*", "bench", train)]
+    workers = [_start_worker(ep, "*", "bench", train, nice)]
     steps: list[dict[str, Any]] = []
     steps2: list[dict[str, Any]] = []
+    steps0: list[dict[str, Any]] = []
     lockstep: dict[str, Any] = {}
     floor: dict[str, Any] = {}
     try:
@@ -422,12 +452,20 @@ def bench_live(args: argparse.Namespace) -> dict[str, Any]:
         _stop_workers(workers)
         workers = []
         # the machine's and zenoh's share: the same step with no pipeline behind the transport
-        floor = _floor(ep, session, 20 if 20 in ramp else ramp[-1], expect, session_s, steps)
+        floor = _floor(ep, session, 20 if 20 in ramp else ramp[-1], expect, session_s, steps, nice)
         # the same ramp on two worker processes (one per core), each serving half the robots
-        workers = [_start_worker(ep, f"w{k}-$*", f"bench-{k}", train) for k in range(2)]
+        workers = [_start_worker(ep, f"w{k}-$*", f"bench-{k}", train, nice) for k in range(2)]
         time.sleep(1.0)
         steps2 = _ramp(ep, session, ramp2, expect, [w.pid for w in workers], session_s, max_late_ms, max_p99_ms,
                        "two-")
+        _stop_workers(workers)
+        workers = []
+        if nice is not None and nice != current_nice():
+            # beside it: one worker at this process's own priority, as `streamosr live` runs by default
+            workers = [_start_worker(ep, "*", "bench-default", train)]
+            time.sleep(1.0)
+            steps0 = _ramp(ep, session, ramp0, expect, [workers[0].pid], session_s, max_late_ms, max_p99_ms,
+                           "default-")
     finally:
         _stop_workers(workers)
         session.close()
@@ -439,6 +477,9 @@ def bench_live(args: argparse.Namespace) -> dict[str, Any]:
         **base,
         "ratio_p99_to_baseline": (one["p99_ms"] or float("nan")) / base["baseline_p99_ms"],
         "two_workers": {**_summary(steps2), "ramp": steps2},
+        "worker_nice": current_nice() if nice is None else nice,
+        **({"worker_nice_note": nice_note} if nice_note else {}),
+        "default_priority": ({**_summary(steps0), "nice": current_nice(), "ramp": steps0} if steps0 else None),
         "floor": floor,
         "load_average": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
         "stagger_s": STAGGER_S,

@@ -11,7 +11,8 @@ with the attachment and QoS ``zenoh-sink`` uses. Nothing is decoded or estimated
 What ``bench live`` measures against it (its ``floor`` entry) is what the machine, zenoh
 and the worker's own receive / queue / publish code cost and how late they are, without the
 per-robot pipeline: the worker's latency and CPU above the floor are the pipeline's.
-SIGTERM or SIGINT ends it (exit 0).
+``--nice N`` runs it at that nice value (``bench live`` gives it the workers'). SIGTERM or
+SIGINT ends it (exit 0).
 """
 
 from __future__ import annotations
@@ -94,11 +95,24 @@ class FloorWorker:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = sys.argv[1:] if argv is None else argv
+    args = list(sys.argv[1:] if argv is None else argv)
+    nice = None
+    if len(args) == 3 and args[1] == "--nice" and args[2].lstrip("-").isdigit():
+        nice = int(args.pop(2))
+        args.pop(1)
     if len(args) != 1:
-        print("usage: python -m streamosr_haptics.workflows.live_floor ENDPOINT (a router's tcp/HOST:PORT)",
-              file=sys.stderr)
+        print("usage: python -m streamosr_haptics.workflows.live_floor ENDPOINT [--nice N] "
+              "(a router's tcp/HOST:PORT; N: the nice value, as `streamosr live --nice`)", file=sys.stderr)
         return 2
+    if nice is not None:
+        from streamosr.errors import UserError
+        from streamosr.priority import set_nice
+
+        try:
+            set_nice(nice)
+        except UserError as exc:
+            print(f"live_floor: {exc}", file=sys.stderr)
+            return 2
     done = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: done.set())

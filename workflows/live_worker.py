@@ -42,6 +42,7 @@ from streamosr.latency import GcPauses, StageHistogram
 from streamosr.message import Message
 from streamosr.operator import Source
 from streamosr.pipeline import Pipeline
+from streamosr.priority import current_nice
 from streamosr.runner import Runner
 from streamosr.state import load_state, save_state
 from streamosr_haptics.workflows.live_spec import (
@@ -278,6 +279,7 @@ class Worker:
         self._metric_seq = 0
         self._metrics_sent: dict[str, tuple[dict[str, Any], float]] = {}  # robot -> (doc, when)
         self._gc = GcPauses(freeze_after_ms=GC_FREEZE_AFTER_MS)
+        self._nice = current_nice()  # `live --nice` set it before the worker was made
         self._epoch = secrets.randbits(63)
         self.recogniser = True
         self.warm_up_s = 0.0  # what warm_up() took at the start of run()
@@ -471,6 +473,7 @@ class Worker:
             m["dead_letters"] = runner.dead_letter_count
         m["latency"] = rr.latency.to_json()
         m["gc"] = self._gc.to_json()  # the worker process's, every robot's the same
+        m["nice"] = self._nice
         return m
 
     def _publish_metrics(self, force: bool = False) -> None:
@@ -713,7 +716,7 @@ class Worker:
                                  for h in v.get("operator_stats", {}).get("hints", [])}),
             }
         out = {"worker": self.worker_id, "robots_expr": self.robots, "wall_s": wall_s,
-               "warm_up_s": round(self.warm_up_s, 3), "robots": robots,
+               "warm_up_s": round(self.warm_up_s, 3), "nice": self._nice, "robots": robots,
                **({"foxglove": f"{self.foxglove[0]}:{self.foxglove[1]}"} if self.foxglove else {})}
         if self.rmw_zenoh and self._hub is not None and hasattr(self._hub, "discovery"):
             out["rmw_zenoh"] = self._hub.discovery()  # robots appeared / gone, topics not used

@@ -86,7 +86,9 @@ def test_four_robots_two_workers_lossless_once_and_replay_equal(router, tmp_path
               "--expect-robots", "2", "--json", "--record", str(tmp_path / "raw-{robot}.mcap"),
               "--out", str(tmp_path / "res-{robot}.mcap")]
     wa = cli("live", "--robots", "a-$*", "--worker-id", "wa", *common)
-    wb = cli("live", "--robots", "b-$*", "--worker-id", "wb", *common)
+    base_nice = os.getpriority(os.PRIO_PROCESS, 0)
+    # wb at a lower priority (always allowed): its summary and metrics say so
+    wb = cli("live", "--robots", "b-$*", "--worker-id", "wb", "--nice", str(min(19, base_nice + 1)), *common)
     monitor_session = open_session(mode="client", connect=router)
     state = MonitorState()
     subs = watch(monitor_session, state, ["*"])
@@ -96,6 +98,7 @@ def test_four_robots_two_workers_lossless_once_and_replay_equal(router, tmp_path
     sent = {r["robot"]: r for r in finish(sim)["robots"]}
     sa, sb = finish(wa), finish(wb)
     assert sorted(sa["robots"]) == ["a-0", "a-1"] and sorted(sb["robots"]) == ["b-0", "b-1"]
+    assert (sa["nice"], sb["nice"]) == (base_nice, min(19, base_nice + 1))
     served = {**sa["robots"], **sb["robots"]}
     for i, robot in enumerate(robots):
         got = served[robot]

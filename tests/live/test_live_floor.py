@@ -51,3 +51,8 @@ def test_floor_echoes_each_force_sample_as_the_workers_estimate(router):
 def test_floor_usage_error_is_exit_2(capsys):
     assert main([]) == 2
     assert "ENDPOINT" in capsys.readouterr().err
+
+
+def test_floor_nice_out_of_range_is_exit_2_before_connecting(capsys):
+    assert main(["tcp/127.0.0.1:1", "--nice", "40"]) == 2
+    assert "--nice 40: expected a nice value from -20" in capsys.readouterr().err

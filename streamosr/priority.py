@@ -1,0 +1,82 @@
+"""Scheduling priority of this process: ``--nice`` of the long-running commands.
+
+A live worker shares its host's cores with other work (on a test bench: the simulated robots and
+the router). Its latency then depends on how soon it gets a core back each time it wakes up, and
+a lower nice value puts it ahead of the rest (docs/LIVE.md, "A worker with scheduling priority").
+Lowering a nice value (raising the priority) needs root, ``CAP_SYS_NICE`` or an ``RLIMIT_NICE``
+that allows it (``ulimit -e``); raising it is always allowed.
+
+Linux keeps a nice value per thread, and a thread inherits its creator's: :func:`set_nice` sets
+every thread the process already has (numpy's BLAS threads start at import) so that the threads
+started later (zenoh's, the dispatcher) inherit it.
+
+>>> current_nice() == set_nice(current_nice())
+True
+>>> set_nice(25)
+Traceback (most recent call last):
+...
+streamosr.errors.UserError: --nice 25: expected a nice value from -20 (highest priority) to 19 (lowest)
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+from streamosr.errors import UserError
+
+__all__ = ["NICE_RANGE", "current_nice", "may_set_nice", "set_nice"]
+
+#: the nice values Linux and the BSDs accept
+NICE_RANGE = (-20, 19)
+
+
+def current_nice() -> int:
+    """The calling thread's nice value."""
+    return os.getpriority(os.PRIO_PROCESS, 0)
+
+
+def _threads() -> list[int]:
+    """The thread ids of this process (``0``, the calling thread, where /proc is not there)."""
+    try:
+        return [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        return [0]
+
+
+def set_nice(value: int, option: str = "--nice") -> int:
+    """Give every thread of this process the nice ``value``; the calling thread's value before.
+
+    Raises :class:`~streamosr.errors.UserError` (naming ``option``) for a value out of range or one
+    this user may not set."""
+    lo, hi = NICE_RANGE
+    if not lo <= int(value) <= hi:
+        raise UserError(f"{option} {value}: expected a nice value from {lo} (highest priority) to {hi} (lowest)")
+    before = current_nice()
+    for tid in _threads():
+        try:
+            os.setpriority(os.PRIO_PROCESS, tid, int(value))
+        except ProcessLookupError:
+            continue  # a thread that ended meanwhile
+        except PermissionError:
+            raise UserError(
+                f"{option} {value}: this user may not raise its scheduling priority above nice {before} "
+                "(needs root, CAP_SYS_NICE or an RLIMIT_NICE that allows it: `ulimit -e`); "
+                "leave out the option or grant it") from None
+    return before
+
+
+def may_set_nice(value: int) -> bool:
+    """Whether a new process of this user may set nice ``value`` (tried in a child process).
+
+    >>> may_set_nice(current_nice())
+    True
+    """
+    if int(value) >= current_nice():
+        return True
+    code = f"import os; os.setpriority(os.PRIO_PROCESS, 0, {int(value)})"
+    try:
+        return subprocess.run([sys.executable, "-c", code], capture_output=True, timeout=30).returncode == 0
+    except (OSError, subprocess.SubprocessError):
+        return False

@@ -1,0 +1,97 @@
+"""``--nice``: every thread of the process gets the nice value, and a refusal is the user's error."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from streamosr.cli import main
+from streamosr.errors import UserError
+from streamosr.priority import current_nice, may_set_nice, set_nice
+
+ROOT = Path(__file__).resolve().parents[2]
+
+_CHILD = """
+import json, os, threading
+from streamosr.priority import current_nice, set_nice
+
+started, go, recorded = threading.Event(), threading.Event(), threading.Event()
+seen = {}
+
+def early():  # a thread that exists before set_nice (numpy's BLAS threads do)
+    started.set(); go.wait(); seen["early"] = current_nice(); recorded.set()
+
+t = threading.Thread(target=early); t.start(); started.wait()
+base = current_nice()
+before = set_nice(base + 3)
+go.set(); recorded.wait(5)
+
+def late():  # one started after: inherits it
+    seen["late"] = current_nice()
+
+t2 = threading.Thread(target=late); t2.start(); t2.join(); t.join()
+tasks = [int(open(f"/proc/self/task/{k}/stat").read().rsplit(")", 1)[1].split()[16])
+         for k in os.listdir("/proc/self/task")]
+print(json.dumps({"base": base, "before": before, "main": current_nice(), "tasks": tasks, **seen}))
+"""
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="per-thread nice values are Linux's")
+def test_set_nice_reaches_the_threads_already_running_and_those_started_after():
+    # in a child: a raised nice value cannot be undone without privileges
+    out = subprocess.run([sys.executable, "-c", _CHILD], capture_output=True, text=True, timeout=60,
+                         cwd=ROOT, check=True)
+    got = json.loads(out.stdout)
+    want = got["base"] + 3
+    assert got["before"] == got["base"]
+    assert got["main"] == got["early"] == got["late"] == want
+    assert set(got["tasks"]) == {want}
+
+
+def test_a_nice_value_out_of_range_names_the_option_and_the_range():
+    with pytest.raises(UserError, match=r"--nice 20: expected a nice value from -20 .* to 19"):
+        set_nice(20)
+    with pytest.raises(UserError, match=r"--level -21: expected"):
+        set_nice(-21, "--level")
+
+
+def test_a_priority_this_user_may_not_set_is_a_user_error(monkeypatch):
+    def refuse(*_args):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(os, "setpriority", refuse)
+    with pytest.raises(UserError, match=r"--nice -10: this user may not raise its scheduling priority "
+                                        r"above nice -?\d+ \(needs root, CAP_SYS_NICE"):
+        set_nice(-10)
+
+
+def test_live_nice_errors_are_exit_2_one_line(monkeypatch, capsys):
+    assert main(["live", "--nice", "40", "--listen", "none", "--max-wait-s", "0.1"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--nice 40: expected a nice value from -20" in err
+
+    def refuse(*_args):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(os, "setpriority", refuse)
+    assert main(["live", "--nice", "-5", "--listen", "none", "--max-wait-s", "0.1"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--nice -5: this user may not raise its scheduling priority" in err
+
+
+def test_may_set_nice_asks_no_child_for_a_lower_priority(monkeypatch):
+    def no_child(*_a, **_k):
+        raise AssertionError("a child was started")
+
+    monkeypatch.setattr(subprocess, "run", no_child)
+    assert may_set_nice(current_nice()) and may_set_nice(min(19, current_nice() + 5))
+
+
+def test_may_set_nice_is_false_when_the_child_is_refused(monkeypatch):
+    monkeypatch.setattr(subprocess, "run", lambda *a, **k: subprocess.CompletedProcess(a, 1))
+    assert may_set_nice(current_nice() - 1) is False
