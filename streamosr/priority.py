@@ -26,7 +26,7 @@ import sys
 
 from streamosr.errors import UserError
 
-__all__ = ["NICE_RANGE", "current_nice", "may_set_nice", "set_nice"]
+__all__ = ["NICE_RANGE", "check_nice", "current_nice", "may_set_nice", "set_nice"]
 
 #: the nice values Linux and the BSDs accept
 NICE_RANGE = (-20, 19)
@@ -45,14 +45,24 @@ def _threads() -> list[int]:
         return [0]
 
 
+def check_nice(value: int, option: str = "--nice") -> int:
+    """``value`` if it is a nice value; else a :class:`~streamosr.errors.UserError` naming ``option``.
+
+    >>> check_nice(-10)
+    -10
+    """
+    lo, hi = NICE_RANGE
+    if not lo <= int(value) <= hi:
+        raise UserError(f"{option} {value}: expected a nice value from {lo} (highest priority) to {hi} (lowest)")
+    return int(value)
+
+
 def set_nice(value: int, option: str = "--nice") -> int:
     """Give every thread of this process the nice ``value``; the calling thread's value before.
 
     Raises :class:`~streamosr.errors.UserError` (naming ``option``) for a value out of range or one
     this user may not set."""
-    lo, hi = NICE_RANGE
-    if not lo <= int(value) <= hi:
-        raise UserError(f"{option} {value}: expected a nice value from {lo} (highest priority) to {hi} (lowest)")
+    value = check_nice(value, option)
     before = current_nice()
     for tid in _threads():
         try:

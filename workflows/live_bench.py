@@ -63,6 +63,7 @@ PHASE_SPREAD = True
 #: the workers' nice value (``streamosr live --nice``): ahead of the simulated robots and the router
 WORKER_NICE = -10
 
+
 def _shift(kind: str, data: bytes, offset: int) -> bytes:
     """The same message with every stamp moved by ``offset`` ns."""
     if kind in ("trial", "ground_truth"):
@@ -392,8 +393,9 @@ def bench_live(args: argparse.Namespace) -> dict[str, Any]:
     import shutil
     import tempfile
 
+    from streamosr.errors import UserError
     from streamosr.io.zenoh_config import listening_locators, open_session
-    from streamosr.priority import current_nice, may_set_nice
+    from streamosr.priority import check_nice, current_nice, may_set_nice
     from streamosr_haptics.simulator.truth import true_features, write_features_csv
     from streamosr_haptics.workflows.sim_robot import session_messages
 
@@ -402,11 +404,15 @@ def bench_live(args: argparse.Namespace) -> dict[str, Any]:
     ramp2 = [4] if quick else [10, 20, 30, 40]
     ramp0 = [2, 5] if quick else [5, 10, 20]
     max_late_ms, max_p99_ms = 50.0, 100.0
-    asked = getattr(args, "nice", None)
-    asked = WORKER_NICE if asked is None else int(asked)
+    given = getattr(args, "nice", None)
+    asked = WORKER_NICE if given is None else check_nice(given)
     nice_note = None
     if may_set_nice(asked):
         nice: int | None = asked
+    elif given is not None:  # asked for: not run at another priority than the one asked
+        raise UserError(f"--nice {given}: this user may not raise a process's scheduling priority above nice "
+                        f"{current_nice()} (needs root, CAP_SYS_NICE or an RLIMIT_NICE that allows it); "
+                        "leave out --nice to run at the current one")
     else:
         nice = None
         nice_note = (f"nice {asked} not allowed for this user (needs root or CAP_SYS_NICE): "

@@ -95,3 +95,14 @@ def test_may_set_nice_asks_no_child_for_a_lower_priority(monkeypatch):
 def test_may_set_nice_is_false_when_the_child_is_refused(monkeypatch):
     monkeypatch.setattr(subprocess, "run", lambda *a, **k: subprocess.CompletedProcess(a, 1))
     assert may_set_nice(current_nice() - 1) is False
+
+
+def test_bench_live_nice_errors_come_before_anything_starts(monkeypatch, capsys):
+    from streamosr import priority
+
+    assert main(["bench", "live", "--nice", "25"]) == 2
+    assert "--nice 25: expected a nice value from -20" in capsys.readouterr().err
+    monkeypatch.setattr(priority, "may_set_nice", lambda _value: False)
+    assert main(["bench", "live", "--nice", "-5"]) == 2  # asked for: not run at another priority
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--nice -5: this user may not raise a process's scheduling priority" in err
