@@ -26,7 +26,7 @@ import sys
 
 from streamosr.errors import UserError
 
-__all__ = ["NICE_RANGE", "check_nice", "current_nice", "may_set_nice", "set_nice"]
+__all__ = ["NICE_RANGE", "check_nice", "current_nice", "may_set_nice", "refused", "set_nice"]
 
 #: the nice values Linux and the BSDs accept
 NICE_RANGE = (-20, 19)
@@ -70,11 +70,16 @@ def set_nice(value: int, option: str = "--nice") -> int:
         except ProcessLookupError:
             continue  # a thread that ended meanwhile
         except PermissionError:
-            raise UserError(
-                f"{option} {value}: this user may not raise its scheduling priority above nice {before} "
-                "(needs root, CAP_SYS_NICE or an RLIMIT_NICE that allows it: `ulimit -e`); "
-                "leave out the option or grant it") from None
+            raise refused(value, option) from None
     return before
+
+
+def refused(value: int, option: str = "--nice") -> UserError:
+    """The error for a nice ``value`` this user may not set (``option`` names where it came from)."""
+    return UserError(
+        f"{option} {value}: this user may not raise its scheduling priority above nice {current_nice()} "
+        "(needs root, CAP_SYS_NICE or an RLIMIT_NICE that allows it: `ulimit -e`); "
+        "leave out the option or grant it")
 
 
 def may_set_nice(value: int) -> bool:

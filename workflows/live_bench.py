@@ -393,9 +393,8 @@ def bench_live(args: argparse.Namespace) -> dict[str, Any]:
     import shutil
     import tempfile
 
-    from streamosr.errors import UserError
     from streamosr.io.zenoh_config import listening_locators, open_session
-    from streamosr.priority import check_nice, current_nice, may_set_nice
+    from streamosr.priority import check_nice, current_nice, may_set_nice, refused
     from streamosr_haptics.simulator.truth import true_features, write_features_csv
     from streamosr_haptics.workflows.sim_robot import session_messages
 
@@ -410,9 +409,7 @@ def bench_live(args: argparse.Namespace) -> dict[str, Any]:
     if may_set_nice(asked):
         nice: int | None = asked
     elif given is not None:  # asked for: not run at another priority than the one asked
-        raise UserError(f"--nice {given}: this user may not raise a process's scheduling priority above nice "
-                        f"{current_nice()} (needs root, CAP_SYS_NICE or an RLIMIT_NICE that allows it); "
-                        "leave out --nice to run at the current one")
+        raise refused(given)
     else:
         nice = None
         nice_note = (f"nice {asked} not allowed for this user (needs root or CAP_SYS_NICE): "

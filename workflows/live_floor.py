@@ -17,6 +17,7 @@ SIGINT ends it (exit 0).
 
 from __future__ import annotations
 
+import argparse
 import json
 import queue
 import signal
@@ -24,9 +25,11 @@ import sys
 import threading
 from typing import Any
 
+from streamosr.errors import UserError
 from streamosr.io.zenoh_config import open_session
 from streamosr.io.zenoh_hub import ZenohHub
 from streamosr.io.zenoh_keys import decode_attachment, encode_attachment, now_ns, output_key
+from streamosr.priority import set_nice
 
 __all__ = ["FloorWorker", "main"]
 
@@ -95,28 +98,29 @@ class FloorWorker:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = list(sys.argv[1:] if argv is None else argv)
-    nice = None
-    if len(args) == 3 and args[1] == "--nice" and args[2].lstrip("-").isdigit():
-        nice = int(args.pop(2))
-        args.pop(1)
-    if len(args) != 1:
-        print("usage: python -m streamosr_haptics.workflows.live_floor ENDPOINT [--nice N] "
-              "(a router's tcp/HOST:PORT; N: the nice value, as `streamosr live --nice`)", file=sys.stderr)
-        return 2
-    if nice is not None:
-        from streamosr.errors import UserError
-        from streamosr.priority import set_nice
-
+    parser = argparse.ArgumentParser(prog="python -m streamosr_haptics.workflows.live_floor",
+                                     description="bench live's transport floor (see the module doc)")
+    parser.add_argument("endpoint", metavar="ENDPOINT", help="a router's tcp/HOST:PORT")
+    parser.add_argument("--nice", type=int, default=None, metavar="N",
+                        help="run at this nice value, as `streamosr live --nice`")
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # a usage error (argparse printed it): exit 2, returned for the tests
+        return int(exc.code or 0)
+    if args.nice is not None:
         try:
-            set_nice(nice)
+            set_nice(args.nice)
         except UserError as exc:
             print(f"live_floor: {exc}", file=sys.stderr)
             return 2
     done = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: done.set())
-    session = open_session(mode="client", connect=[args[0]], listen=[])
+    try:
+        session = open_session(mode="client", connect=[args.endpoint], listen=[])
+    except UserError as exc:
+        print(f"live_floor: {exc}", file=sys.stderr)
+        return 2
     worker = FloorWorker(session).start()
     try:
         while not done.wait(0.1):

@@ -105,4 +105,4 @@ def test_bench_live_nice_errors_come_before_anything_starts(monkeypatch, capsys)
     monkeypatch.setattr(priority, "may_set_nice", lambda _value: False)
     assert main(["bench", "live", "--nice", "-5"]) == 2  # asked for: not run at another priority
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "--nice -5: this user may not raise a process's scheduling priority" in err
+    assert err.count("\n") == 1 and "--nice -5: this user may not raise its scheduling priority" in err

@@ -56,3 +56,14 @@ def test_floor_usage_error_is_exit_2(capsys):
 def test_floor_nice_out_of_range_is_exit_2_before_connecting(capsys):
     assert main(["tcp/127.0.0.1:1", "--nice", "40"]) == 2
     assert "--nice 40: expected a nice value from -20" in capsys.readouterr().err
+
+
+def test_floor_nice_that_is_not_a_number_is_exit_2(capsys):
+    assert main(["tcp/127.0.0.1:1", "--nice", "high"]) == 2
+    assert "--nice: invalid int value: 'high'" in capsys.readouterr().err
+
+
+def test_floor_that_cannot_connect_is_exit_2_one_line(capsys):
+    assert main(["tcp/127.0.0.1:1"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("live_floor: cannot open a zenoh session") and "Traceback" not in err
