@@ -20,13 +20,15 @@ streamosr.errors.UserError: --nice 25: expected a nice value from -20 (highest p
 
 from __future__ import annotations
 
+import argparse
 import os
 import subprocess
 import sys
 
 from streamosr.errors import UserError
 
-__all__ = ["NICE_RANGE", "check_nice", "current_nice", "may_set_nice", "refused", "set_nice"]
+__all__ = ["NICE_RANGE", "add_nice_option", "apply_nice", "check_nice", "current_nice", "may_set_nice", "refused",
+           "set_nice"]
 
 #: the nice values Linux and the BSDs accept
 NICE_RANGE = (-20, 19)
@@ -95,3 +97,26 @@ def may_set_nice(value: int) -> bool:
         return subprocess.run([sys.executable, "-c", code], capture_output=True, timeout=30).returncode == 0
     except (OSError, subprocess.SubprocessError):
         return False
+
+
+def add_nice_option(parser: argparse.ArgumentParser, what: str) -> None:
+    """The ``--nice N`` option of a long-running command; ``what`` names what runs at it.
+
+    >>> p = argparse.ArgumentParser()
+    >>> add_nice_option(p, "the router")
+    >>> p.parse_args(["--nice", "-10"]).nice
+    -10
+    """
+    parser.add_argument(
+        "--nice", type=int, default=None, metavar="N",
+        help=f"run {what} at this nice value, -20 (highest priority) to 19; below the current one needs "
+        "root or CAP_SYS_NICE. On a host shared with other work, -10 keeps the latency down "
+        "(docs/LIVE.md, \"A worker with scheduling priority\")")
+
+
+def apply_nice(args: argparse.Namespace) -> int:
+    """Set ``args.nice`` (from :func:`add_nice_option`) if given, before any thread starts; the
+    nice value the process then runs at."""
+    if getattr(args, "nice", None) is not None:
+        set_nice(args.nice)
+    return current_nice()

@@ -47,6 +47,7 @@ from streamosr.io.zenoh_config import (
     add_zenoh_options,
     session_kwargs,
 )
+from streamosr.priority import add_nice_option, apply_nice
 from streamosr_haptics.workflows.live_spec import (
     DEFAULT_SPEC,
     check_training,
@@ -92,10 +93,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--max-wait-s", type=float, default=0.0,
                    help="exit if no robot appears within this time (0: wait forever)")
     p.add_argument("--worker-id", default=None, help="id of this worker (liveliness tokens); default host-pid")
-    p.add_argument("--nice", type=int, default=None, metavar="N",
-                   help="run the worker at this nice value, -20 (highest priority) to 19; below the current "
-                   "one needs root or CAP_SYS_NICE. On a host shared with other work, -10 keeps the "
-                   "latency down (docs/LIVE.md, \"A worker with scheduling priority\")")
+    add_nice_option(p, "the worker")
     p.add_argument("--train-features", metavar="FEATURES.csv", default=None,
                    help="features CSV the recogniser is trained on (e.g. `streamosr estimate` output); "
                    "without it the worker runs the estimators only")
@@ -147,10 +145,7 @@ def _cmd(args: argparse.Namespace) -> int:
     from streamosr_haptics.workflows.live_view import view_option
 
     view = view_option(args.foxglove)
-    if args.nice is not None:  # first: every thread started from here on inherits it
-        from streamosr.priority import set_nice
-
-        set_nice(args.nice)
+    apply_nice(args)  # first: every thread started from here on inherits it
     kw = session_kwargs(args)
     if kw["listen"] == ["none"]:
         kw["listen"] = []

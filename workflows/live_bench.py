@@ -33,6 +33,11 @@ them. Where this user may not raise a priority they run at the current one, and 
 so (``worker_nice``). ``default_priority`` is the one-worker ramp (5, 10, 20) again at the
 current nice value, beside it.
 
+Machine: every step, the floor and the whole run report ``machine``, the share of all CPUs'
+time that the hypervisor stole, that anything on this machine used, and that was idle, over
+that step (:mod:`streamosr.machine`). On a shared virtual machine a run whose steps had much
+stolen time measured the hypervisor as much as the worker.
+
 ``--json`` gives ``{"robots_sustained": N, "p50_ms": ..., "p99_ms": ..., ...}``.
 """
 
@@ -192,6 +197,7 @@ def _step(ep: str, session: Any, n: int, tag: str, expect: dict[str, int], worke
     """One step of ``n`` robots; ``floor``: against the transport floor (:mod:`.live_floor`),
     which publishes no trial ends and no metrics (not waited for; loss is not judged)."""
     from streamosr.io.zenoh_io import decode_attachment
+    from streamosr.machine import machine_share, read_cpu_times
 
     robots = robots or [f"{tag}-{i}" for i in range(n)]
     pids = worker_pid if isinstance(worker_pid, list) else [worker_pid]
@@ -209,6 +215,7 @@ def _step(ep: str, session: Any, n: int, tag: str, expect: dict[str, int], worke
     ctx = mp.get_context("spawn")
     rx, tx = ctx.Pipe(duplex=False)
     proc = ctx.Process(target=_publisher, args=(ep, robots, tx, 0.3, stagger_s, spread), daemon=True)
+    machine0 = read_cpu_times()
     proc.start()
     cpu0 = sum(_cpu_s(p) for p in pids)
     res = rx.recv() if rx.poll(120) else None
@@ -228,6 +235,7 @@ def _step(ep: str, session: Any, n: int, tag: str, expect: dict[str, int], worke
         time.sleep(0.05)
     time.sleep(0.3)
     cpu = sum(_cpu_s(p) for p in pids) - cpu0
+    machine = machine_share(machine0)
     ended_ns = time.time_ns()
 
     def last_metrics() -> dict[str, dict]:
@@ -298,6 +306,8 @@ def _step(ep: str, session: Any, n: int, tag: str, expect: dict[str, int], worke
         "worker_nice": sorted({d["nice"] for d in docs.values() if d.get("nice") is not None}),
         # where the time goes, per force batch (the worker's own clocks; streamosr.latency)
         "latency_breakdown": _breakdown(docs, gcs),
+        # the machine's CPUs over the step (streamosr.machine): the hypervisor's steal, how busy
+        "machine": machine,
     }
 
 
@@ -357,7 +367,7 @@ def _floor(ep: str, session: Any, n: int, expect: dict[str, int], session_s: flo
     finally:
         _stop_workers([proc])
     out = {k: r.get(k) for k in ("robots", "p50_ms", "p99_ms", "max_ms", "publisher_late_ms",
-                                 "latency_samples", "force_messages")}
+                                 "latency_samples", "force_messages", "machine")}
     out["cpu_per_robot_s"] = r.get("worker_cpu_per_robot_s")
     out["nice"] = floor_nice
     # every force batch came back (a step whose publisher failed has neither count: not echoed)
@@ -394,6 +404,7 @@ def bench_live(args: argparse.Namespace) -> dict[str, Any]:
     import tempfile
 
     from streamosr.io.zenoh_config import listening_locators, open_session
+    from streamosr.machine import machine_share, read_cpu_times
     from streamosr.priority import check_nice, current_nice, may_set_nice, refused
     from streamosr_haptics.simulator.truth import true_features, write_features_csv
     from streamosr_haptics.workflows.sim_robot import session_messages
@@ -427,6 +438,7 @@ def bench_live(args: argparse.Namespace) -> dict[str, Any]:
             else:
                 expect[ev["trial_id"].split("/", 1)[1]] = (ev["stamp_ns"] - start) // 1_000_000
     session_s = (max(stamps) - min(stamps)) / 1e9
+    machine0 = read_cpu_times()
     router = open_session(mode="router", listen=["tcp/127.0.0.1:0"], adminspace=True)
     ep = listening_locators(router)[0]
     session = open_session(mode="client", connect=[ep], listen=[])
@@ -485,6 +497,9 @@ def bench_live(args: argparse.Namespace) -> dict[str, Any]:
         "default_priority": ({**_summary(steps0), "nice": current_nice(), "ramp": steps0} if steps0 else None),
         "floor": floor,
         "load_average": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
+        # the whole run's CPUs (per step: each step's "machine"): a run with much stolen time
+        # measured the hypervisor as much as the worker
+        "machine": machine_share(machine0),
         "stagger_s": STAGGER_S,
         "batch_phases": "spread" if PHASE_SPREAD else "lockstep",
         "lockstep": lockstep,

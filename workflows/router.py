@@ -7,6 +7,7 @@ config (``--zenoh-config``) for other interfaces, TLS/mTLS and access control.
 
     streamosr router                                  # tcp/127.0.0.1:7447
     streamosr router --listen tcp/127.0.0.1:0 --json  # an ephemeral port, printed
+    streamosr router --nice -10                       # ahead of other work on a shared host
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from streamosr.io.zenoh_config import (
     open_session,
     session_kwargs,
 )
+from streamosr.priority import add_nice_option, apply_nice
 
 __all__ = ["add_parser"]
 
@@ -34,6 +36,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--duration-s", type=float, default=0.0, help="exit after this long (0: until Ctrl-C)")
     add_zenoh_options(p, listen=[DEFAULT_WORKER_ENDPOINT])
+    add_nice_option(p, "the router (its routing threads)")
     add_common(p)
     p.set_defaults(func=_cmd)
 
@@ -41,6 +44,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def _cmd(args: argparse.Namespace) -> int:
     from streamosr.io.zenoh_config import listening_locators
 
+    nice = apply_nice(args)  # before the session: zenoh's threads inherit it
     kw = session_kwargs(args)
     if kw["mode"] is None:
         kw["mode"] = "router"
@@ -56,7 +60,7 @@ def _cmd(args: argparse.Namespace) -> int:
         signal.signal(sig, on_signal)
     try:
         locators = listening_locators(session)
-        info = {"zid": str(session.info.zid()), "mode": kw["mode"], "locators": locators}
+        info = {"zid": str(session.info.zid()), "mode": kw["mode"], "locators": locators, "nice": nice}
         if args.json:
             emit_json(info)
         else:

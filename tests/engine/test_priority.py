@@ -106,3 +106,34 @@ def test_bench_live_nice_errors_come_before_anything_starts(monkeypatch, capsys)
     assert main(["bench", "live", "--nice", "-5"]) == 2  # asked for: not run at another priority
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--nice -5: this user may not raise its scheduling priority" in err
+
+
+@pytest.mark.parametrize("command", [["router", "--listen", "tcp/127.0.0.1:0", "--duration-s", "0.1"],
+                                     ["recogniser-service", "--listen", "none", "--max-wait-s", "0.1"]])
+def test_router_and_service_nice_errors_are_exit_2_one_line(command, capsys):
+    assert main([*command, "--nice", "-21"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--nice -21: expected a nice value from -20" in err
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="per-thread nice values are Linux's")
+def test_the_router_runs_every_thread_at_its_nice_value_and_says_so():
+    nice = min(19, current_nice() + 2)
+    p = subprocess.Popen([sys.executable, "-m", "streamosr", "router", "--listen", "tcp/127.0.0.1:0",
+                          "--nice", str(nice), "--duration-s", "20", "--json"], cwd=ROOT,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        text = ""
+        while not text.rstrip().endswith("}"):
+            line = p.stdout.readline()
+            assert line, p.stderr.read()[-2000:]
+            text += line
+        assert json.loads(text)["nice"] == nice
+        tasks = Path(f"/proc/{p.pid}/task")
+        # field 19 of a thread's stat is its nice value (after the command name in parentheses)
+        seen = {int((t / "stat").read_text().rsplit(")", 1)[1].split()[16]) for t in tasks.iterdir()}
+        assert seen == {nice} and len(list(tasks.iterdir())) > 1  # zenoh's threads too
+    finally:
+        p.terminate()
+        p.wait(15)
+    assert p.returncode == 143

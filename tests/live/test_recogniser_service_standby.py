@@ -10,6 +10,7 @@ them exactly once; what both published together equals a replay of the whole fea
 from __future__ import annotations
 
 import json
+import os
 import signal
 
 from streamosr.io.payload import to_jsonable
@@ -68,7 +69,9 @@ def test_standby_takes_over_after_sigkill_nothing_lost_nor_duplicated(router, tm
     try:
         active = cli("recogniser-service", *common, "--service-id", "svc-a")
         assert wait_for(lambda: role("active", "svc-a"), timeout_s=30)
-        standby = cli("recogniser-service", *common, "--service-id", "svc-b")
+        # the standby at a lower priority (`--nice`; raising a nice value needs no privilege)
+        standby_nice = min(19, os.getpriority(os.PRIO_PROCESS, 0) + 1)
+        standby = cli("recogniser-service", *common, "--service-id", "svc-b", "--nice", str(standby_nice))
         assert wait_for(lambda: role("standby", "svc-b") or standby.poll() is not None, timeout_s=30)
         assert standby.poll() is None, standby.communicate()[1][-3000:]
         assert role("standby", "svc-b") and not role("active", "svc-b")
@@ -95,6 +98,7 @@ def test_standby_takes_over_after_sigkill_nothing_lost_nor_duplicated(router, tm
         assert standby.returncode == 0, err[-3000:]
         summary = json.loads(out)
         assert summary["role"] == "active" and summary["takeovers"] == 1 and summary["resumed"]
+        assert summary["nice"] == standby_nice
         assert decided() == list(range(20))  # every row decided once: none lost, none twice
         after = {t for _, t, _ in rows[10:]}
         results_after = [g for g in seen.of("/decisions", "/recognition/rejected") if g[2] in after]
