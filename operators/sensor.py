@@ -139,6 +139,13 @@ class SensorDecoder(Operator):
             doc="decode the command stream into SampleBatch.command; false ignores it (counted), "
             "which saves about a third of the decoding time when no consumer needs the reference",
         ),
+        "coalesce": Param(
+            bool, False,
+            doc="emit at most one SampleBatch per sensor run of a call (the messages handed over "
+            "together), however many batch_samples it covers: a live worker that fell behind "
+            "catches up with fewer, larger batches; the samples, trial ends and features are the "
+            "same, only where the batches (and running estimates) are cut depends on arrival",
+        ),
         "lookback_ms": Param(
             float, 5000.0, interval=(0.0, None),
             doc="while no trial is open, samples older than this (behind the latest log time) "
@@ -158,6 +165,7 @@ class SensorDecoder(Operator):
             drop_flagged=self.invalid_samples == "drop",
             batch_samples=self.batch_samples,
             command=self.command,
+            coalesce=self.coalesce,
         )
         self._st = DecoderState()
         #: one route per channel object, by id (a cache: rebuilt after restore)
@@ -190,9 +198,14 @@ class SensorDecoder(Operator):
         streams = st.streams
         force = streams["force"]
         batch = cfg.batch_samples
+        coalesce = cfg.coalesce
+        due = False  # coalesce: a batch is due, emitted before the next non-sensor message or at the end
         for m in msgs:
             lt = m.log_time
             if lt < st.max_lt:
+                if due:  # emitted before the trial is flagged
+                    due = False
+                    self._emit_due(emit)
                 counts["log_time_regressions"] += 1
                 st.flag("log time", f"log time went backwards (to {lt} ns after {st.max_lt} ns)")
             else:
@@ -201,7 +214,11 @@ class SensorDecoder(Operator):
             ch = getattr(rec, "channel", None)
             r = routes.get(id(ch)) if ch is not None else None
             if r is None or r.channel is not ch or r.topic != m.topic:
-                if ch is None and self._marker(m, rec):
+                if ch is None and isinstance(rec, (StreamGap, StreamSilence)):
+                    if due:  # the samples before a marker are emitted before it flags the trial
+                        due = False
+                        self._emit_due(emit)
+                    self._marker(m, rec)
                     continue
                 r = route_of(m.topic, rec, ch, cfg.topic, cfg.kind_by_topic, st.hints)
                 if ch is not None:
@@ -216,12 +233,17 @@ class SensorDecoder(Operator):
             sensor = kind in SENSORS
             if sensor:
                 add_sensor(st, kind, lt, rec.data)
-            elif kind == "trial":
-                self._event(m, rec.data, emit)
             else:
-                self._ground_truth(m, rec.data)
+                if due:  # an event or ground truth: what was due goes first, as without coalescing
+                    due = False
+                    self._emit_due(emit)
+                if kind == "trial":
+                    self._event(m, rec.data, emit)
+                else:
+                    self._ground_truth(m, rec.data)
             # emission and closing depend only on the message sequence, never on how it was
             # cut into batches: the same input gives the same SampleBatches however it arrives
+            # (with coalesce, the same samples and trial ends; only the batches' cuts differ)
             tr = st.trial
             if tr is None:
                 if sensor:
@@ -232,17 +254,32 @@ class SensorDecoder(Operator):
                 close(cfg, st, emit, None)
                 advance(cfg, st, emit)
             elif sensor and force.count >= batch:
-                hi = min(s.last for s in streams.values() if s.seen)
-                # all streams caught up with the force stream, or (streams batched
-                # differently) twice the batch size is waiting: emit what is covered;
-                # the first emission waits for a later log time, so that every stream
-                # the recording has (command is optional) has been seen once
-                ready = streams["position"].seen and (st.started or st.max_lt > force.last)
-                if ready and (hi >= force.last or force.count >= 2 * batch) and (
-                    tr.last_t is None or hi > tr.last_t
-                ):
-                    st.started = True
-                    emit_ready(cfg, st, emit, final=False)
+                if coalesce:
+                    due = True
+                else:
+                    self._emit_due(emit)
+        if due:
+            self._emit_due(emit)
+
+    def _emit_due(self, emit: Emit) -> None:
+        """Emit the open trial's covered force samples once ``batch_samples`` are buffered."""
+        cfg, st = self._cfg, self._st
+        tr = st.trial
+        streams = st.streams
+        force = streams["force"]
+        if tr is None or force.count < cfg.batch_samples:
+            return
+        hi = min(s.last for s in streams.values() if s.seen)
+        # all streams caught up with the force stream, or (streams batched
+        # differently) twice the batch size is waiting: emit what is covered;
+        # the first emission waits for a later log time, so that every stream
+        # the recording has (command is optional) has been seen once
+        ready = streams["position"].seen and (st.started or st.max_lt > force.last)
+        if ready and (hi >= force.last or force.count >= 2 * cfg.batch_samples) and (
+            tr.last_t is None or hi > tr.last_t
+        ):
+            st.started = True
+            emit_ready(cfg, st, emit, final=False)
 
     # -- events ------------------------------------------------------------------------
     def _event(self, m: Message, data: Any, emit: Emit) -> None:

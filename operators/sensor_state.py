@@ -42,6 +42,7 @@ class DecoderConfig:
     drop_flagged: bool  # invalid_samples == "drop"
     batch_samples: int
     command: bool
+    coalesce: bool = False
 
 
 def _field(factory: Callable[[], Any], dump: Callable[[Any], Any], load: Callable[[Any], Any]) -> Any:

@@ -262,7 +262,9 @@ def _step(ep: str, session: Any, n: int, tag: str, expect: dict[str, int], worke
     ends: dict[str, list[dict]] = {r: [] for r in robots}
     lat: list[float] = []
     lat_topic = None
-    by_robot = {r: dict(map(tuple, res["force_pub"][r])) for r in robots}  # t_rel -> pub_ns
+    # per robot, its force batches' last stamps (sorted) and publication times
+    by_robot = {r: res["force_pub"][r][np.argsort(res["force_pub"][r][:, 0], kind="stable")]
+                if len(res["force_pub"][r]) else np.zeros((0, 2), np.int64) for r in robots}
     gaps = 0
     for key, topic, data, pub_ns in got:
         robot = key.split("/")[1]
@@ -279,15 +281,21 @@ def _step(ep: str, session: Any, n: int, tag: str, expect: dict[str, int], worke
                 lat_topic, lat = kind, []
             if not topic.startswith(lat_topic):
                 continue
+            # the force batches it covers: their samples' stamps (1 kHz) from first to last
             if topic.startswith("estimate"):
                 last = doc.get("t_ns")
+                first = None if last is None else last - (max(int(doc.get("n") or 1), 1) - 1) * 1_000_000
             else:
-                last = doc["t0_ns"] + (doc["n"] - 1) * 1_000_000 if doc.get("t0_ns") is not None else None
+                first = doc.get("t0_ns")
+                last = None if first is None else first + (doc["n"] - 1) * 1_000_000
             if last is None:
                 continue
-            t_pub = by_robot[robot].get(int(last))
-            if t_pub is not None:
-                lat.append((pub_ns - t_pub) / 1e6)
+            fp = by_robot[robot]
+            lo, hi = np.searchsorted(fp[:, 0], [int(first), int(last)], side="left")
+            hi += hi < len(fp) and fp[hi, 0] == int(last)
+            # every batch it covers counts, each from its own publication: a worker that
+            # fell behind and took several at once (the decoder's coalesce) is not flattered
+            lat.extend(((pub_ns - fp[lo:hi, 1]) / 1e6).tolist())
     lossless = gaps == 0 and all(
         sorted((e["trial_id"].split("/", 1)[1], e["n_samples"], e["valid"]) for e in ends[r])
         == sorted((k, v, True) for k, v in expect.items()) for r in robots)

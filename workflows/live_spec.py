@@ -17,7 +17,8 @@ from streamosr.pipeline import Pipeline
 from streamosr.runner import Runner
 from streamosr_haptics.pipelines import spec_path
 
-__all__ = ["DEFAULT_SPEC", "PER_RUN", "TRAINED", "check_training", "fit_recogniser", "live_recorder",
+__all__ = ["DEFAULT_SPEC", "PER_RUN", "TRAINED", "check_training", "differences_from_replay", "fit_recogniser",
+           "live_recorder",
            "live_to_recording", "recording_metadata", "replay", "replay_pipeline", "results_recorder",
            "result_steps", "robot_path", "train_or_drop"]
 
@@ -173,6 +174,10 @@ def live_to_recording(spec: str, recordings: list[str], *, overrides: list[str] 
         raise UserError(f"{spec}: replay needs a topic_format without {{robot}}; got {topic!r}")
     src.operator = "mcap-source"
     src.settings = {"paths": list(recordings)}
+    for s in p.steps.values():
+        if s.operator == "sensor-decoder" and s.settings.get("coalesce"):
+            # a file's chunks are not a worker's backlog: batches cut as a worker keeping up cuts them
+            s.settings["coalesce"] = False
     producers = result_steps(p, src.name)
     for name in [s.name for s in p.steps.values() if s.operator == "zenoh-sink"]:
         del p.steps[name]
@@ -218,4 +223,58 @@ def replay(recordings: str | list[str], spec: str = DEFAULT_SPEC, overrides: lis
         out += [m for m in built.operators["collect"].messages
                 if not isinstance(m.payload, RawRecord) and not m.topic.startswith("/trial/samples")]
         built.operators["collect"].messages.clear()
+    return out
+
+
+#: running estimates: one per decoder batch, so cut where the worker's batches were cut
+RUNNING = ("/estimate/indent", "/estimate/slide")
+
+
+def differences_from_replay(live: list[tuple[str, int, dict]], replayed: list[tuple[str, int, dict]],
+                            running: tuple[str, ...] = RUNNING) -> list[str]:
+    """How a worker's results differ from the replay of its recording (empty: they agree).
+
+    Both are ``(topic, log_time, payload as JSON)`` in publication order. Every result must be
+    equal, in the same order, except the running estimates (topics ``running``): a worker that fell
+    behind took the waiting messages as one batch (the decoder's ``coalesce``), so it published one
+    estimate where the replay, cutting batches as a worker keeping up does, published several. Each
+    of its estimates must then equal the replay's at the same stamp, and count (``n``) the samples
+    of the replay's estimates since the one before.
+
+    >>> est = lambda t, n, k: ("/estimate/indent", t, {"trial_id": "a", "t_ns": t, "n": n, "estimate": {"k": k}})
+    >>> replayed = [est(10, 10, 1.0), est(20, 10, 2.0), est(30, 10, 3.0), ("/decisions", 31, {"label": "mug"})]
+    >>> differences_from_replay([est(10, 10, 1.0), est(30, 20, 3.0), ("/decisions", 31, {"label": "mug"})], replayed)
+    []
+    >>> differences_from_replay([est(30, 30, 3.5), ("/decisions", 31, {"label": "mug"})], replayed)
+    ["/estimate/indent at 30: {'trial_id': 'a', 't_ns': 30, 'n': 30, 'estimate': {'k': 3.5}} where the replay has \
+{'trial_id': 'a', 't_ns': 30, 'n': 10, 'estimate': {'k': 3.0}} (n: 30 of 30)"]
+    """
+    out: list[str] = []
+    others = [r for r in live if r[0] not in running]
+    others_replayed = [r for r in replayed if r[0] not in running]
+    if others != others_replayed:
+        at = next((i for i, (a, b) in enumerate(zip(others, others_replayed)) if a != b),
+                  min(len(others), len(others_replayed)))
+        out.append(f"result {at} (not a running estimate): {others[at] if at < len(others) else 'none'} where the "
+                   f"replay has {others_replayed[at] if at < len(others_replayed) else 'none'}")
+    for topic in running:
+        mine = [r for r in live if r[0] == topic]
+        theirs = iter(r for r in replayed if r[0] == topic)
+        for t, lt, doc in mine:
+            n = 0
+            for _, rlt, rdoc in theirs:
+                if rdoc.get("trial_id") != doc.get("trial_id"):
+                    n = 0  # a trial the worker published no estimate of is not covered
+                n += int(rdoc.get("n") or 0)
+                if rlt == lt:
+                    break
+            else:
+                out.append(f"{t} at {lt}: {doc} has no replayed estimate at that time")
+                break
+            strip = {k: v for k, v in doc.items() if k != "n"}
+            if strip != {k: v for k, v in rdoc.items() if k != "n"} or n != doc.get("n"):
+                out.append(f"{t} at {lt}: {doc} where the replay has {rdoc} (n: {doc.get('n')} of {n})")
+        rest = sum(1 for _ in theirs)
+        if rest and not out:
+            out.append(f"{topic}: the replay has {rest} estimate(s) after the worker's last")
     return out

@@ -16,6 +16,7 @@ import pytest
 from streamosr.io.payload import to_jsonable
 from streamosr.io.zenoh_config import open_session
 from streamosr_haptics.workflows.live import Worker, replay
+from streamosr_haptics.workflows.live_spec import differences_from_replay
 from streamosr_haptics.workflows.monitor import MonitorState, watch
 from streamosr_haptics.workflows.sim_robot import publish_session, session_messages
 
@@ -115,7 +116,8 @@ def test_four_robots_two_workers_lossless_once_and_replay_equal(router, tmp_path
         assert len(decisions) == 1 and decisions[0]["true_label"] == "sponge"  # one exploration
         assert [p["object"] for t, _, p in live if t == "/features"] == ["sponge"]
         # the recorded session replays to exactly the same results
-        assert as_results(replay(str(tmp_path / f"raw-{robot}.mcap"), train_features=train_csv)) == live
+        assert differences_from_replay(live, as_results(replay(str(tmp_path / f"raw-{robot}.mcap"),
+                                                               train_features=train_csv))) == []
     snap = state.snapshot()
     assert all(snap[r]["trials"] == 3 and snap[r]["decisions"] == 1 for r in robots), snap
     for s in subs:
@@ -183,7 +185,8 @@ def test_four_rmw_zenoh_robots_two_workers_lossless_once_and_replay_equal(router
         assert len(decisions) == 1 and decisions[0]["true_label"] == "sponge"  # one exploration
         assert [p["object"] for t, _, p in live if t == "/features"] == ["sponge"]
         # what the decoder saw (the adapter's output, recorded) replays to exactly the same results
-        assert as_results(replay(str(tmp_path / f"raw-{robot}.mcap"), train_features=train_csv)) == live
+        assert differences_from_replay(live, as_results(replay(str(tmp_path / f"raw-{robot}.mcap"),
+                                                               train_features=train_csv))) == []
     snap = state.snapshot()
     assert all(snap[r]["trials"] == 3 and snap[r]["decisions"] == 1 for r in robots), snap
     for s in subs:

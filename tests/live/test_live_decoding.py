@@ -98,3 +98,58 @@ def test_a_robot_with_an_unusable_encoding_is_named_in_a_hint():
                     "message encoding 'cdr' with schema 'streamosr_msgs/msg/ForceBatch', got message encoding "
                     "'zenoh/bytes' and no schema; its messages are skipped")
     assert np.sum([e.n_samples for e in ends.values()]) == 0
+
+
+def _by_trial(out) -> tuple[dict, dict, int]:
+    """Per trial: its samples (every SampleBatch's columns joined) and its end; the batch count."""
+    from streamosr_haptics.operators.messages import SampleBatch, TrialEnd
+
+    cols: dict[str, list] = {}
+    ends = {}
+    n = 0
+    for m in out:
+        p = m.payload
+        if isinstance(p, SampleBatch):
+            n += 1
+            cols.setdefault(p.trial.trial_id, []).append(np.stack([p.t_ns.astype(float), p.force_n, p.force_t,
+                                                                  p.pos_n, p.pos_t]))
+        elif isinstance(p, TrialEnd):
+            ends[p.trial.trial_id] = (p.n_samples, p.valid, p.reasons)
+    return {k: np.concatenate(v, axis=1) for k, v in cols.items()}, ends, n
+
+
+def _fed(dec, msgs, sizes) -> list:
+    out: list = []
+    i = 0
+    for k in sizes:
+        dec.process_batch(msgs[i:i + k], out.append)
+        i += k
+        if i >= len(msgs):
+            break
+    dec.process_batch(msgs[i:], out.append)
+    dec.flush(out.append)
+    return out
+
+
+@pytest.mark.parametrize("lose", [None, 40])
+def test_coalesced_batches_carry_the_same_samples_and_trial_ends_however_the_messages_come(lose):
+    items = _items(True)
+    if lose is not None:  # the lose-th force message lost in transport: a gap marker, its trial flagged
+        at = [i for i, it in enumerate(items) if it[1] == "force"][lose]
+        items = items[:at] + items[at + 1:]
+    msgs = ZenohSource(robots=[ROBOT], topic_format="/haptics/{kind}").convert(items)
+    one_by_one = [1] * len(msgs)
+    ref_cols, ref_ends, ref_n = _by_trial(_fed(resolve("sensor-decoder")(batch_samples=10), msgs, one_by_one))
+    assert (lose is None) == all(valid for _, valid, _ in ref_ends.values())
+    # one message at a time (a worker keeping up): the very same batches
+    same = _by_trial(_fed(resolve("sensor-decoder")(batch_samples=10, coalesce=True), msgs, one_by_one))
+    assert same[2] == ref_n and same[1] == ref_ends
+    rng = np.random.default_rng(7)
+    for _ in range(3):  # a worker behind: groups of up to 40 messages (13 batch periods)
+        sizes = list(rng.integers(1, 41, size=len(msgs)))
+        cols, ends, n = _by_trial(_fed(resolve("sensor-decoder")(batch_samples=10, coalesce=True), msgs, sizes))
+        assert ends == ref_ends
+        assert sorted(cols) == sorted(ref_cols)
+        for tid, c in cols.items():
+            assert np.array_equal(c, ref_cols[tid], equal_nan=True), tid
+        assert n < ref_n / 3  # fewer, larger batches
