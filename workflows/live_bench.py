@@ -191,6 +191,20 @@ def _breakdown(docs: dict[str, dict], gcs: dict[str, list[dict]]) -> dict[str, A
     return out
 
 
+def covered(force_pub: np.ndarray, first: int, last: int) -> np.ndarray:
+    """Publication times of the force batches whose last sample is stamped ``first`` to ``last``
+    (``force_pub``: rows of (last stamp, publication time), sorted by stamp): the batches a result
+    computed from the samples ``first`` to ``last`` stands for.
+
+    >>> fp = np.array([[10, 100], [20, 200], [30, 300]])
+    >>> covered(fp, 11, 20).tolist(), covered(fp, 1, 30).tolist(), covered(fp, 21, 25).tolist()
+    ([200], [100, 200, 300], [])
+    """
+    lo, hi = np.searchsorted(force_pub[:, 0], [first, last], side="left")
+    hi += hi < len(force_pub) and force_pub[hi, 0] == last
+    return force_pub[lo:hi, 1]
+
+
 def _step(ep: str, session: Any, n: int, tag: str, expect: dict[str, int], worker_pid: int | list[int],
           session_s: float, stagger_s: float = STAGGER_S, robots: list[str] | None = None,
           spread: bool = PHASE_SPREAD, floor: bool = False) -> dict[str, Any]:
@@ -290,12 +304,9 @@ def _step(ep: str, session: Any, n: int, tag: str, expect: dict[str, int], worke
                 last = None if first is None else first + (doc["n"] - 1) * 1_000_000
             if last is None:
                 continue
-            fp = by_robot[robot]
-            lo, hi = np.searchsorted(fp[:, 0], [int(first), int(last)], side="left")
-            hi += hi < len(fp) and fp[hi, 0] == int(last)
             # every batch it covers counts, each from its own publication: a worker that
             # fell behind and took several at once (the decoder's coalesce) is not flattered
-            lat.extend(((pub_ns - fp[lo:hi, 1]) / 1e6).tolist())
+            lat.extend(((pub_ns - covered(by_robot[robot], int(first), int(last))) / 1e6).tolist())
     lossless = gaps == 0 and all(
         sorted((e["trial_id"].split("/", 1)[1], e["n_samples"], e["valid"]) for e in ends[r])
         == sorted((k, v, True) for k, v in expect.items()) for r in robots)
