@@ -322,10 +322,9 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     if args.json:
         emit_json(result)
     else:
-        for k, v in result.items():
-            if isinstance(v, float):
-                v = f"{v:,.4g}"
-            print(f"{k:<28} {v}")
+        from streamosr.report import render
+
+        print(render(result))
     return 0
 
 

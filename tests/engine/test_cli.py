@@ -132,3 +132,11 @@ def test_bench_engine_runs_small():
     js = json.loads(r.stdout)
     assert js["samples"] == 20000
     assert js["ratio_engine_to_loop"] > 0
+
+
+def test_bench_without_json_prints_aligned_text_of_the_same_figures():
+    r = cli("bench", "engine", "--samples", "20000", "--repeats", "1")
+    assert r.returncode == 0, r.stderr
+    lines = dict(line.split(None, 1) for line in r.stdout.splitlines())
+    assert lines["samples"].strip() == "20000" and float(lines["ratio_engine_to_loop"]) > 0
+    assert "{" not in r.stdout  # no raw dict dumps
