@@ -10,12 +10,15 @@ read the kernel's CPU accounting before and after each step:
 >>> share = b.since(a)
 >>> share["steal_pct"], share["busy_pct"], share["idle_pct"]
 (10.0, 40.0, 50.0)
->>> share["cpus"], share["wall_cpu_s"]
-(1, 2.0)
+>>> share["cpus"], share["wall_cpu_s"], share["stolen_of_wanted_pct"]
+(1, 2.0, 20.0)
 
 ``steal_pct`` is the part of all CPUs' time the hypervisor gave to someone else, ``busy_pct``
 the part spent running anything on this machine (user, nice, system, interrupts), ``idle_pct``
-the rest (idle and waiting for I/O). They add up to 100. Where ``/proc/stat`` is not there
+the rest (idle and waiting for I/O). They add up to 100. A hypervisor can only take time that
+the machine wanted (an idle virtual CPU has nothing to be stolen), so ``stolen_of_wanted_pct``,
+steal over steal plus busy, is the share of the CPU time this machine asked for that it did not
+get. Where ``/proc/stat`` is not there
 (not Linux), :func:`read_cpu_times` gives None and :func:`machine_share` an empty dict.
 """
 
@@ -66,13 +69,14 @@ class CpuTimes:
         total = busy + idle + steal
         if total <= 0:
             return {"cpus": self.cpus, "wall_cpu_s": 0.0, "steal_pct": float("nan"),
-                    "busy_pct": float("nan"), "idle_pct": float("nan")}
+                    "busy_pct": float("nan"), "idle_pct": float("nan"), "stolen_of_wanted_pct": float("nan")}
         return {
             "cpus": self.cpus,
             "wall_cpu_s": total / _HZ,  # CPU-seconds that passed, all CPUs together
             "steal_pct": round(100.0 * steal / total, 2),
             "busy_pct": round(100.0 * busy / total, 2),
             "idle_pct": round(100.0 * idle / total, 2),
+            "stolen_of_wanted_pct": round(100.0 * steal / (steal + busy), 2) if steal + busy else 0.0,
         }
 
 

@@ -18,7 +18,7 @@ def test_shares_are_of_all_cpus_time_and_add_up_to_100():
     b = CpuTimes.parse(STAT.format(u=30, s=10, i=120, st=40))
     got = b.since(a)
     assert got == {"cpus": 2, "wall_cpu_s": 200 / os.sysconf("SC_CLK_TCK"), "steal_pct": 20.0,
-                   "busy_pct": 20.0, "idle_pct": 60.0}
+                   "busy_pct": 20.0, "idle_pct": 60.0, "stolen_of_wanted_pct": 50.0}
 
 
 def test_guest_time_is_not_counted_twice():
@@ -31,7 +31,13 @@ def test_guest_time_is_not_counted_twice():
 def test_no_time_passed_gives_nan_not_a_division_error():
     a = CpuTimes.parse(STAT.format(u=1, s=1, i=1, st=1))
     got = a.since(a)
-    assert got["wall_cpu_s"] == 0.0 and all(math.isnan(got[k]) for k in ("steal_pct", "busy_pct", "idle_pct"))
+    assert got["wall_cpu_s"] == 0.0 and all(math.isnan(got[k]) for k in ("steal_pct", "busy_pct", "idle_pct",
+                                                                          "stolen_of_wanted_pct"))
+
+
+def test_an_idle_machine_had_nothing_stolen_from_what_it_wanted():
+    a = CpuTimes.parse(STAT.format(u=0, s=0, i=0, st=0))
+    assert CpuTimes.parse(STAT.format(u=0, s=0, i=100, st=0)).since(a)["stolen_of_wanted_pct"] == 0.0
 
 
 @pytest.mark.parametrize("text", ["", "intr 1 2 3\n", "cpu  1 2 3\n"])
