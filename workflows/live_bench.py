@@ -36,7 +36,10 @@ current nice value, beside it.
 Machine: every step, the floor and the whole run report ``machine``, the share of all CPUs'
 time that the hypervisor stole, that anything on this machine used, and that was idle, over
 that step (:mod:`streamosr.machine`). On a shared virtual machine a run whose steps had much
-stolen time measured the hypervisor as much as the worker.
+stolen time measured the hypervisor as much as the worker. Beside the workers' CPU, each step
+reports the CPU seconds of the others on the same cores: the publisher of the simulated robots
+(``publisher_cpu_s``, its publishing loop) and this process (``harness_cpu_s``: the router and
+the collector of the results).
 
 ``--json`` gives ``{"robots_sustained": N, "p50_ms": ..., "p99_ms": ..., ...}``.
 """
@@ -112,6 +115,7 @@ def _publisher(ep: str, robots: list[str], conn: Any, lead_s: float, stagger_s: 
     force_pub: dict[str, list[tuple[int, int]]] = {r: [] for r in robots}
     late = 0
     n = 0
+    cpu0 = time.process_time()
     for stamp, i, kind, data in plan:
         now = time.time_ns()
         if stamp > now:
@@ -127,7 +131,7 @@ def _publisher(ep: str, robots: list[str], conn: Any, lead_s: float, stagger_s: 
     for p in pubs:
         p.close()
     session.close()
-    conn.send({"start": start, "late_ms": late / 1e6, "messages": n,
+    conn.send({"cpu_s": time.process_time() - cpu0, "start": start, "late_ms": late / 1e6, "messages": n,
                "force_pub": {r: np.array(v, np.int64) for r, v in force_pub.items()}})
     conn.close()
 
@@ -232,6 +236,7 @@ def _step(ep: str, session: Any, n: int, tag: str, expect: dict[str, int], worke
     machine0 = read_cpu_times()
     proc.start()
     cpu0 = sum(_cpu_s(p) for p in pids)
+    own0 = time.process_time()
     res = rx.recv() if rx.poll(120) else None
     proc.join(10)
     if res is None:
@@ -249,6 +254,7 @@ def _step(ep: str, session: Any, n: int, tag: str, expect: dict[str, int], worke
         time.sleep(0.05)
     time.sleep(0.3)
     cpu = sum(_cpu_s(p) for p in pids) - cpu0
+    own = time.process_time() - own0
     machine = machine_share(machine0)
     ended_ns = time.time_ns()
 
@@ -327,6 +333,10 @@ def _step(ep: str, session: Any, n: int, tag: str, expect: dict[str, int], worke
         "latency_breakdown": _breakdown(docs, gcs),
         # the machine's CPUs over the step (streamosr.machine): the hypervisor's steal, how busy
         "machine": machine,
+        # who else used them: the simulated robots' publisher (its publishing loop), and this
+        # process (the router, the collector of the results)
+        "publisher_cpu_s": res.get("cpu_s"),
+        "harness_cpu_s": own,
     }
 
 
