@@ -141,10 +141,11 @@ class SensorDecoder(Operator):
         ),
         "coalesce": Param(
             bool, False,
-            doc="emit at most one SampleBatch per sensor run of a call (the messages handed over "
-            "together), however many batch_samples it covers: a live worker that fell behind "
-            "catches up with fewer, larger batches; the samples, trial ends and features are the "
-            "same, only where the batches (and running estimates) are cut depends on arrival",
+            doc="emit what is due once per call (the messages handed over together, and before "
+            "any event or marker among them) instead of at every batch_samples: a live worker "
+            "that fell behind catches up with fewer, larger batches; the samples, trial ends and "
+            "features are the same, only where the batches (and running estimates) are cut "
+            "depends on arrival",
         ),
         "lookback_ms": Param(
             float, 5000.0, interval=(0.0, None),
