@@ -260,21 +260,29 @@ def differences_from_replay(live: list[tuple[str, int, dict]], replayed: list[tu
     for topic in running:
         mine = [r for r in live if r[0] == topic]
         theirs = iter(r for r in replayed if r[0] == topic)
+        bad = False
         for t, lt, doc in mine:
             n = 0
             for _, rlt, rdoc in theirs:
                 if rdoc.get("trial_id") != doc.get("trial_id"):
-                    n = 0  # a trial the worker published no estimate of is not covered
+                    # a batch never spans two trials, and each trial's last one is published:
+                    # an estimate of another trial on the way is one the worker did not cover
+                    out.append(f"{t} at {rlt}: the replay's estimate of trial {rdoc.get('trial_id')!r} is not "
+                               f"covered by the worker's (next: {doc.get('trial_id')!r} at {lt})")
+                    bad = True
+                    break
                 n += int(rdoc.get("n") or 0)
                 if rlt == lt:
                     break
             else:
                 out.append(f"{t} at {lt}: {doc} has no replayed estimate at that time")
+                bad = True
+            if bad:
                 break
             strip = {k: v for k, v in doc.items() if k != "n"}
             if strip != {k: v for k, v in rdoc.items() if k != "n"} or n != doc.get("n"):
                 out.append(f"{t} at {lt}: {doc} where the replay has {rdoc} (n: {doc.get('n')} of {n})")
-        rest = sum(1 for _ in theirs)
-        if rest and not out:
+        rest = 0 if bad else sum(1 for _ in theirs)
+        if rest:
             out.append(f"{topic}: the replay has {rest} estimate(s) after the worker's last")
     return out

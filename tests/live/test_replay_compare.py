@@ -39,3 +39,13 @@ def test_an_estimate_that_counts_other_samples_or_has_no_replayed_twin_is_named(
     short = [REPLAYED[0], *REPLAYED[2:]]  # the worker's last estimate of trial a is missing
     assert differences_from_replay(short, REPLAYED) == [
         "/estimate/indent: the replay has 1 estimate(s) after the worker's last"]
+
+
+def test_a_trial_whose_estimates_the_worker_did_not_publish_is_named():
+    two = [est(10, 10, 1.0), est(20, 10, 2.0), est(40, 10, 4.0, "b"), est(50, 10, 5.0, "b")]
+    (got,) = differences_from_replay([est(40, 10, 4.0, "b"), est(50, 10, 5.0, "b")], two)
+    assert got == "/estimate/indent at 10: the replay's estimate of trial 'a' is not covered by the worker's " \
+                  "(next: 'b' at 40)"
+    # the last estimates of a trial missing: named as such, not counted into the next trial's
+    (got,) = differences_from_replay([est(10, 10, 1.0), est(50, 20, 5.0, "b")], two)
+    assert got.startswith("/estimate/indent at 20: the replay's estimate of trial 'a' is not covered")
