@@ -29,7 +29,7 @@ from streamosr.errors import UserError
 from streamosr.io.zenoh_config import open_session
 from streamosr.io.zenoh_hub import ZenohHub
 from streamosr.io.zenoh_keys import decode_attachment, encode_attachment, now_ns, output_key
-from streamosr.priority import set_nice
+from streamosr.priority import add_nice_option, set_nice
 
 __all__ = ["FloorWorker", "main"]
 
@@ -101,8 +101,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m streamosr_haptics.workflows.live_floor",
                                      description="bench live's transport floor (see the module doc)")
     parser.add_argument("endpoint", metavar="ENDPOINT", help="a router's tcp/HOST:PORT")
-    parser.add_argument("--nice", type=int, default=None, metavar="N",
-                        help="run at this nice value, as `streamosr live --nice`")
+    add_nice_option(parser, "the floor")
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # a usage error (argparse printed it): exit 2, returned for the tests
