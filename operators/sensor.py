@@ -145,7 +145,8 @@ class SensorDecoder(Operator):
             "any event or marker among them) instead of at every batch_samples: a live worker "
             "that fell behind catches up with fewer, larger batches; the samples, trial ends and "
             "features are the same, only where the batches (and running estimates) are cut "
-            "depends on arrival",
+            "depends on arrival; it never waits for messages (the zenoh source's `coalesce_ms` "
+            "does, and adds that latency)",
         ),
         "lookback_ms": Param(
             float, 5000.0, interval=(0.0, None),

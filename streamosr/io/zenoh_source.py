@@ -76,7 +76,8 @@ class ZenohSource(Source):
         "queue_size": Param(int, 4096, interval=(1, None), doc="bounded queue of samples per robot"),
         "chunk": Param(int, 256, interval=(1, None), doc="at most this many messages per chunk"),
         "coalesce_ms": Param(float, 0.0, interval=(0, 100), doc="after a first sample, wait this long "
-                             "for more before handing a chunk on (fewer, larger chunks; adds that latency)"),
+                             "for more before handing a chunk on (fewer, larger chunks; adds that latency; "
+                             "the decoder's `coalesce` merges what a chunk holds without waiting)"),
         "silence_s": Param(float, 3.0, interval=(0, None), doc="announce a robot silent after this long without data (0: never)"),
         "linger_s": Param(float, 0.5, interval=(0, None), doc="after a robot's liveliness token goes, wait this long for late data"),
         "end_when_done": Param(bool, False, doc="end the stream once every robot seen is gone or silent "
