@@ -21,6 +21,7 @@ from importlib.metadata import entry_points
 from typing import Any
 
 from streamosr import __version__
+from streamosr.cpu_latency import parse_cpu_latency
 from streamosr.errors import DataError, Interrupted, SpecError, StepError, UserError
 
 __all__ = [
@@ -367,6 +368,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--nice", type=int, default=None, metavar="N",
                    help="nice value of the processes a benchmark measures (live: the workers, default -10 "
                    "where this user may raise a priority, else the current one)")
+    p.add_argument("--cpu-latency-us", type=parse_cpu_latency, default=argparse.SUPPRESS, metavar="N",
+                   help="CPU wake-up latency request of the processes a benchmark measures (live: the workers, "
+                   "default 0, idle CPUs poll, where this user may make one; 'off': none; docs/LIVE.md, \"Waking up\")")
     add_common(p)
     p.set_defaults(func=_cmd_bench)
 

@@ -41,6 +41,7 @@ from pathlib import Path
 from typing import Any
 
 from streamosr.cli import add_common, emit_json, outputs_account
+from streamosr.cpu_latency import add_cpu_latency_option, apply_cpu_latency
 from streamosr.errors import Interrupted, UserError
 from streamosr.io.zenoh_config import (
     DEFAULT_WORKER_ENDPOINT,
@@ -94,6 +95,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="exit if no robot appears within this time (0: wait forever)")
     p.add_argument("--worker-id", default=None, help="id of this worker (liveliness tokens); default host-pid")
     add_nice_option(p, "the worker")
+    add_cpu_latency_option(p, "the worker")
     p.add_argument("--train-features", metavar="FEATURES.csv", default=None,
                    help="features CSV the recogniser is trained on (e.g. `streamosr estimate` output); "
                    "without it the worker runs the estimators only")
@@ -146,6 +148,7 @@ def _cmd(args: argparse.Namespace) -> int:
 
     view = view_option(args.foxglove)
     apply_nice(args)  # first: every thread started from here on inherits it
+    apply_cpu_latency(args)  # held until the worker exits
     kw = session_kwargs(args)
     if kw["listen"] == ["none"]:
         kw["listen"] = []

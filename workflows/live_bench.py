@@ -70,6 +70,8 @@ STAGGER_S = 3.0
 PHASE_SPREAD = True
 #: the workers' nice value (``streamosr live --nice``): ahead of the simulated robots and the router
 WORKER_NICE = -10
+#: the CPU wake-up latency the workers ask for (``streamosr live --cpu-latency-us``): idle CPUs poll
+WORKER_CPU_LATENCY_US = 0
 
 
 def _shift(kind: str, data: bytes, offset: int) -> bytes:
@@ -329,6 +331,9 @@ def _step(ep: str, session: Any, n: int, tag: str, expect: dict[str, int], worke
         "workers": len(pids),
         # the nice values the workers reported in their metrics (`streamosr live --nice`)
         "worker_nice": sorted({d["nice"] for d in docs.values() if d.get("nice") is not None}),
+        # the CPU wake-up latency requests they held (`streamosr live --cpu-latency-us`; none: [])
+        "worker_cpu_latency_us": sorted({d["cpu_latency_us"] for d in docs.values()
+                                         if d.get("cpu_latency_us") is not None}),
         # where the time goes, per force batch (the worker's own clocks; streamosr.latency)
         "latency_breakdown": _breakdown(docs, gcs),
         # the machine's CPUs over the step (streamosr.machine): the hypervisor's steal, how busy
@@ -340,12 +345,19 @@ def _step(ep: str, session: Any, n: int, tag: str, expect: dict[str, int], worke
     }
 
 
-def _start_worker(ep: str, robots: str, worker_id: str, train: str, nice: int | None = None) -> subprocess.Popen:
+def _host_args(nice: int | None, cpu_latency_us: int | None) -> list[str]:
+    """The host settings of a measured process: ``--nice``, ``--cpu-latency-us``."""
+    return [*(["--nice", str(nice)] if nice is not None else []),
+            *(["--cpu-latency-us", str(cpu_latency_us)] if cpu_latency_us is not None else [])]
+
+
+def _start_worker(ep: str, robots: str, worker_id: str, train: str, nice: int | None = None,
+                  cpu_latency_us: int | None = None) -> subprocess.Popen:
     env = {**os.environ, "STREAMOSR_NO_PROGRESS": "1"}
     return subprocess.Popen(
         [sys.executable, "-m", "streamosr", "live", "--robots", robots, "--mode", "client", "--connect", ep,
          "--listen", "none", "--json", "--worker-id", worker_id, "--train-features", train,
-         *(["--nice", str(nice)] if nice is not None else [])],
+         *_host_args(nice, cpu_latency_us)],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
@@ -378,12 +390,12 @@ def _ramp(ep: str, session: Any, ramp: list[int], expect: dict[str, int], pids: 
 
 
 def _floor(ep: str, session: Any, n: int, expect: dict[str, int], session_s: float,
-           steps: list[dict[str, Any]], nice: int | None = None) -> dict[str, Any]:
+           steps: list[dict[str, Any]], nice: int | None = None, cpu_latency_us: int | None = None) -> dict[str, Any]:
     """The ``n``-robot step against the transport floor (:mod:`.live_floor`: the worker's hub,
     queue and dispatcher, one put per force sample, no pipeline), beside the worker's step of
     ``n`` robots in ``steps`` (if the ramp reached it)."""
     proc = subprocess.Popen([sys.executable, "-m", "streamosr_haptics.workflows.live_floor", ep,
-                             *(["--nice", str(nice)] if nice is not None else [])],
+                             *_host_args(nice, cpu_latency_us)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         time.sleep(1.0)
@@ -399,6 +411,7 @@ def _floor(ep: str, session: Any, n: int, expect: dict[str, int], session_s: flo
                                  "latency_samples", "force_messages", "machine")}
     out["cpu_per_robot_s"] = r.get("worker_cpu_per_robot_s")
     out["nice"] = floor_nice
+    out["cpu_latency_us"] = cpu_latency_us
     # every force batch came back (a step whose publisher failed has neither count: not echoed)
     out["echoed_all"] = r.get("force_messages") is not None and r.get("latency_samples") == r["force_messages"]
     same = next((x for x in steps if x["robots"] == n), None)
@@ -432,6 +445,8 @@ def bench_live(args: argparse.Namespace) -> dict[str, Any]:
     import shutil
     import tempfile
 
+    from streamosr.cpu_latency import PM_QOS_PATH, may_request
+    from streamosr.errors import UserError
     from streamosr.io.zenoh_config import listening_locators, open_session
     from streamosr.machine import machine_share, read_cpu_times
     from streamosr.priority import check_nice, current_nice, may_set_nice, refused
@@ -455,6 +470,17 @@ def bench_live(args: argparse.Namespace) -> dict[str, Any]:
         nice_note = (f"nice {asked} not allowed for this user (needs root or CAP_SYS_NICE): "
                      f"the workers ran at the current nice value {current_nice()}")
         print(f"streamosr: warning: bench live: {nice_note}", file=sys.stderr)
+    given_lat = getattr(args, "cpu_latency_us", "default")
+    cpu_latency: int | None = WORKER_CPU_LATENCY_US if given_lat == "default" else given_lat
+    cpu_latency_note = None
+    if cpu_latency is not None and not may_request():
+        if given_lat != "default":  # asked for: not measured without it
+            raise UserError(f"--cpu-latency-us {cpu_latency}: this user may not request a CPU wake-up latency "
+                            f"({PM_QOS_PATH} is not there or needs root); give --cpu-latency-us off")
+        cpu_latency_note = (f"no CPU wake-up latency request ({PM_QOS_PATH} is not there or needs root): "
+                            "the workers ran without it")
+        print(f"streamosr: warning: bench live: {cpu_latency_note}", file=sys.stderr)
+        cpu_latency = None
     expect: dict[str, int] = {}
     start = 0
     stamps = []
@@ -474,7 +500,7 @@ def bench_live(args: argparse.Namespace) -> dict[str, Any]:
     tmp = tempfile.mkdtemp(prefix="streamosr-bench-live-")
     train = os.path.join(tmp, "train.csv")
     write_features_csv(true_features(20, 5, seed=100), train)
-    workers = [_start_worker(ep, "*", "bench", train, nice)]
+    workers = [_start_worker(ep, "*", "bench", train, nice, cpu_latency)]
     steps: list[dict[str, Any]] = []
     steps2: list[dict[str, Any]] = []
     steps0: list[dict[str, Any]] = []
@@ -496,16 +522,17 @@ def bench_live(args: argparse.Namespace) -> dict[str, Any]:
         _stop_workers(workers)
         workers = []
         # the machine's and zenoh's share: the same step with no pipeline behind the transport
-        floor = _floor(ep, session, 20 if 20 in ramp else ramp[-1], expect, session_s, steps, nice)
+        floor = _floor(ep, session, 20 if 20 in ramp else ramp[-1], expect, session_s, steps, nice, cpu_latency)
         # the same ramp on two worker processes (one per core), each serving half the robots
-        workers = [_start_worker(ep, f"w{k}-$*", f"bench-{k}", train, nice) for k in range(2)]
+        workers = [_start_worker(ep, f"w{k}-$*", f"bench-{k}", train, nice, cpu_latency) for k in range(2)]
         time.sleep(1.0)
         steps2 = _ramp(ep, session, ramp2, expect, [w.pid for w in workers], session_s, max_late_ms, max_p99_ms,
                        "two-")
         _stop_workers(workers)
         workers = []
-        if nice is not None and nice != current_nice():
-            # beside it: one worker at this process's own priority, as `streamosr live` runs by default
+        if (nice is not None and nice != current_nice()) or cpu_latency is not None:
+            # beside it: one worker without the host settings (this process's own priority, no
+            # wake-up latency request), as `streamosr live` runs by default
             workers = [_start_worker(ep, "*", "bench-default", train)]
             time.sleep(1.0)
             steps0 = _ramp(ep, session, ramp0, expect, [workers[0].pid], session_s, max_late_ms, max_p99_ms,
@@ -523,7 +550,10 @@ def bench_live(args: argparse.Namespace) -> dict[str, Any]:
         "two_workers": {**_summary(steps2), "ramp": steps2},
         "worker_nice": current_nice() if nice is None else nice,
         **({"worker_nice_note": nice_note} if nice_note else {}),
-        "default_priority": ({**_summary(steps0), "nice": current_nice(), "ramp": steps0} if steps0 else None),
+        "worker_cpu_latency_us": cpu_latency,
+        **({"worker_cpu_latency_note": cpu_latency_note} if cpu_latency_note else {}),
+        "default_priority": ({**_summary(steps0), "nice": current_nice(), "cpu_latency_us": None, "ramp": steps0}
+                             if steps0 else None),
         "floor": floor,
         "load_average": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
         # the whole run's CPUs (per step: each step's "machine"): a run with much stolen time

@@ -11,7 +11,8 @@ with the attachment and QoS ``zenoh-sink`` uses. Nothing is decoded or estimated
 What ``bench live`` measures against it (its ``floor`` entry) is what the machine, zenoh
 and the worker's own receive / queue / publish code cost and how late they are, without the
 per-robot pipeline: the worker's latency and CPU above the floor are the pipeline's.
-``--nice N`` runs it at that nice value (``bench live`` gives it the workers'). SIGTERM or
+``--nice N`` runs it at that nice value and ``--cpu-latency-us N`` holds that CPU wake-up latency
+request (``bench live`` gives it the workers'). SIGTERM or
 SIGINT ends it (exit 0).
 """
 
@@ -25,6 +26,7 @@ import sys
 import threading
 from typing import Any
 
+from streamosr.cpu_latency import add_cpu_latency_option, apply_cpu_latency
 from streamosr.errors import UserError
 from streamosr.io.zenoh_config import open_session
 from streamosr.io.zenoh_hub import ZenohHub
@@ -102,16 +104,18 @@ def main(argv: list[str] | None = None) -> int:
                                      description="bench live's transport floor (see the module doc)")
     parser.add_argument("endpoint", metavar="ENDPOINT", help="a router's tcp/HOST:PORT")
     add_nice_option(parser, "the floor")
+    add_cpu_latency_option(parser, "the floor")
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # a usage error (argparse printed it): exit 2, returned for the tests
         return int(exc.code or 0)
-    if args.nice is not None:
-        try:
+    try:
+        if args.nice is not None:
             set_nice(args.nice)
-        except UserError as exc:
-            print(f"live_floor: {exc}", file=sys.stderr)
-            return 2
+        apply_cpu_latency(args)
+    except UserError as exc:
+        print(f"live_floor: {exc}", file=sys.stderr)
+        return 2
     done = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: done.set())

@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from streamosr import __version__
+from streamosr.cpu_latency import held_us
 from streamosr.errors import UserError
 from streamosr.io.payload import to_jsonable
 from streamosr.io.zenoh_config import (
@@ -280,6 +281,7 @@ class Worker:
         self._metrics_sent: dict[str, tuple[dict[str, Any], float]] = {}  # robot -> (doc, when)
         self._gc = GcPauses(freeze_after_ms=GC_FREEZE_AFTER_MS)
         self._nice = current_nice()  # `live --nice` set it before the worker was made
+        self._cpu_latency = held_us()  # `live --cpu-latency-us`, held since before the worker was made
         self._epoch = secrets.randbits(63)
         self.recogniser = True
         self.warm_up_s = 0.0  # what warm_up() took at the start of run()
@@ -474,6 +476,7 @@ class Worker:
         m["latency"] = rr.latency.to_json()
         m["gc"] = self._gc.to_json()  # the worker process's, every robot's the same
         m["nice"] = self._nice
+        m["cpu_latency_us"] = self._cpu_latency
         return m
 
     def _publish_metrics(self, force: bool = False) -> None:
@@ -716,7 +719,8 @@ class Worker:
                                  for h in v.get("operator_stats", {}).get("hints", [])}),
             }
         out = {"worker": self.worker_id, "robots_expr": self.robots, "wall_s": wall_s,
-               "warm_up_s": round(self.warm_up_s, 3), "nice": self._nice, "robots": robots,
+               "warm_up_s": round(self.warm_up_s, 3), "nice": self._nice,
+               "cpu_latency_us": self._cpu_latency, "robots": robots,
                **({"foxglove": f"{self.foxglove[0]}:{self.foxglove[1]}"} if self.foxglove else {})}
         if self.rmw_zenoh and self._hub is not None and hasattr(self._hub, "discovery"):
             out["rmw_zenoh"] = self._hub.discovery()  # robots appeared / gone, topics not used

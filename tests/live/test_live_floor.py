@@ -67,3 +67,8 @@ def test_floor_that_cannot_connect_is_exit_2_one_line(capsys):
     assert main(["tcp/127.0.0.1:1"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("live_floor: cannot open a zenoh session") and "Traceback" not in err
+
+
+def test_floor_cpu_latency_out_of_range_is_exit_2_before_connecting(capsys):
+    assert main(["tcp/127.0.0.1:1", "--cpu-latency-us", "-2"]) == 2
+    assert "--cpu-latency-us: expected microseconds (0 or more) or 'off', got '-2'" in capsys.readouterr().err
