@@ -30,8 +30,11 @@ Priority: the worker processes (and the floor) run at nice ``--nice`` (default
 :data:`WORKER_NICE`, ``streamosr live --nice``), as docs/LIVE.md recommends for a host
 shared with other work: here the simulated robots and the router share the two cores with
 them. Where this user may not raise a priority they run at the current one, and the JSON says
-so (``worker_nice``). ``default_priority`` is the one-worker ramp (5, 10, 20) again at the
-current nice value, beside it.
+so (``worker_nice``). They also hold a CPU wake-up latency request (``--cpu-latency-us``,
+default :data:`WORKER_CPU_LATENCY_US`, ``streamosr live --cpu-latency-us``; idle CPUs poll
+instead of halting, :mod:`streamosr.cpu_latency`) where this user may make one
+(``worker_cpu_latency_us``). ``default_priority`` is the one-worker ramp (5, 10, 20) again at
+the current nice value and without the request, beside it.
 
 Machine: every step, the floor and the whole run report ``machine``, the share of all CPUs'
 time that the hypervisor stole, that anything on this machine used, and that was idle, over
