@@ -35,13 +35,11 @@ from __future__ import annotations
 import argparse
 import os
 import struct
-from pathlib import Path
-from typing import Any
 
 from streamosr.errors import UserError
 
-__all__ = ["PM_QOS_PATH", "CpuLatencyRequest", "add_cpu_latency_option", "apply_cpu_latency", "held_us", "idle_states",
-           "may_request", "parse_cpu_latency"]
+__all__ = ["PM_QOS_PATH", "CpuLatencyRequest", "add_cpu_latency_option", "apply_cpu_latency", "held_us", "may_request",
+           "parse_cpu_latency"]
 
 #: the PM QoS interface for the CPUs' wake-up latency (Documentation/power/pm_qos_interface.rst)
 PM_QOS_PATH = "/dev/cpu_dma_latency"
@@ -91,29 +89,6 @@ class CpuLatencyRequest:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-
-def idle_states(cpu: int = 0, root: str = "/sys/devices/system/cpu") -> list[dict[str, Any]]:
-    """The idle states of ``cpu`` (cpuidle's sysfs): name, exit latency (µs) and times entered;
-    empty where there is no cpuidle.
-
-    >>> isinstance(idle_states(), list)
-    True
-    """
-    states = []
-    base = Path(root) / f"cpu{cpu}" / "cpuidle"
-    try:
-        dirs = sorted(base.glob("state*"), key=lambda p: int(p.name[5:]))
-    except (OSError, ValueError):
-        return []
-    for d in dirs:
-        try:
-            states.append({"name": (d / "name").read_text().strip(),
-                           "latency_us": int((d / "latency").read_text()),
-                           "usage": int((d / "usage").read_text())})
-        except (OSError, ValueError):
-            continue
-    return states
 
 
 def parse_cpu_latency(value: str) -> int | None:

@@ -31,7 +31,7 @@ from streamosr.errors import UserError
 from streamosr.io.zenoh_config import open_session
 from streamosr.io.zenoh_hub import ZenohHub
 from streamosr.io.zenoh_keys import decode_attachment, encode_attachment, now_ns, output_key
-from streamosr.priority import add_nice_option, set_nice
+from streamosr.priority import add_nice_option, apply_nice
 
 __all__ = ["FloorWorker", "main"]
 
@@ -110,8 +110,7 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as exc:  # a usage error (argparse printed it): exit 2, returned for the tests
         return int(exc.code or 0)
     try:
-        if args.nice is not None:
-            set_nice(args.nice)
+        apply_nice(args)
         apply_cpu_latency(args)
     except UserError as exc:
         print(f"live_floor: {exc}", file=sys.stderr)
