@@ -1,4 +1,5 @@
-# streamosr: `make demo` runs the main job, `make test` runs lint and tests.
+# streamosr: `make demo` runs the main job, `make test` runs lint and the fast tests
+# (`make test-all` every test, `make test-kernels` the exact ones under every CPU/BLAS path).
 # Both create .venv (Python 3.11) if missing and install exactly the versions
 # pinned in requirements.lock (with hashes), then the project itself.
 PYTHON ?= python3.11
@@ -7,7 +8,7 @@ BIN     = $(VENV)/bin
 STAMP   = $(VENV)/.installed
 LATEST  = .venv-latest
 
-.PHONY: demo test lint bench clean venv lock test-latest
+.PHONY: demo test test-all test-kernels lint bench clean venv lock test-latest
 
 $(STAMP): pyproject.toml requirements.lock
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -30,8 +31,18 @@ lint: $(STAMP)
 # another (tests/conftest.py). TEST_JOBS=0 runs everything in this process.
 TEST_JOBS ?= 2
 
+# The fast tier, for every change: unit, contract, doctests and CLI tests; no real-time zenoh
+# session (marker `live`), no wheel install (marker `slow`).
 test: lint
+	$(BIN)/python -m pytest -n $(TEST_JOBS) --dist loadgroup -m "not live and not slow"
+
+# Every test: the fast tier, the live tests and the install tests.
+test-all: lint
 	$(BIN)/python -m pytest -n $(TEST_JOBS) --dist loadgroup
+
+# The tests marked `exact` under every CPU/BLAS arithmetic path (scripts/test_kernels.py).
+test-kernels: $(STAMP)
+	$(BIN)/python scripts/test_kernels.py --jobs $(TEST_JOBS)
 
 bench: $(STAMP)
 	$(BIN)/streamosr bench engine
@@ -53,7 +64,7 @@ test-latest:
 	$(LATEST)/bin/python -m pip install --quiet --upgrade --upgrade-strategy eager -e '.[dev]'
 	$(LATEST)/bin/python -m pip list --format=freeze > $(LATEST)/versions.txt
 	$(LATEST)/bin/ruff check .
-	$(LATEST)/bin/python -m pytest -n $(TEST_JOBS) --dist loadgroup
+	$(LATEST)/bin/python -m pytest -n $(TEST_JOBS) --dist loadgroup -m "not live and not slow"
 
 clean:
 	rm -rf build .pytest_cache

@@ -15,9 +15,15 @@ _HERE = Path(__file__).resolve().parent
 #: share the two cores and their bounded waits see the timing they were written for
 _LIVE = ("live",)
 _LIVE_FILES = ("test_rmw_zenoh_live.py",)
+#: the slow tier beside the live tests (``make test-all``): a wheel built and installed into a
+#: fresh virtual environment
+_SLOW_FILES = ("test_install.py",)
 
 
 def pytest_collection_modifyitems(config, items) -> None:
+    """Markers by place (README, "Tests"): ``live`` for the real-time zenoh tests (one xdist
+    worker runs them, one after another), ``slow`` for them and the install tests. ``make test``
+    deselects both; ``make test-all`` runs everything."""
     for item in items:
         path = Path(str(item.path)).resolve()
         try:
@@ -26,6 +32,26 @@ def pytest_collection_modifyitems(config, items) -> None:
             continue
         if rel.parts[0] in _LIVE or rel.name in _LIVE_FILES:
             item.add_marker(pytest.mark.xdist_group("live"))
+            item.add_marker(pytest.mark.live)
+        if rel.name in _SLOW_FILES:
+            item.add_marker(pytest.mark.slow)
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config) -> None:
+    """With ``STREAMOSR_NO_SKIPS=1`` (``.ci/run`` sets it) a skipped test fails the run: on CI
+    every test runs, none is skipped silently."""
+    skipped = terminalreporter.stats.get("skipped", [])
+    if os.environ.get("STREAMOSR_NO_SKIPS") == "1" and skipped:
+        names = ", ".join(sorted({r.nodeid for r in skipped}))[:2000]
+        terminalreporter.write_line(f"conftest: {len(skipped)} test(s) skipped, and "
+                                    f"STREAMOSR_NO_SKIPS=1 says none may be: {names}", red=True)
+        session = config._streamosr_session
+        if session.exitstatus == pytest.ExitCode.OK:
+            session.exitstatus = pytest.ExitCode.TESTS_FAILED
+
+
+def pytest_sessionstart(session) -> None:
+    session.config._streamosr_session = session
 
 
 @pytest.fixture(scope="session", autouse=True)

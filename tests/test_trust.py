@@ -54,6 +54,8 @@ def recording(tmp_path_factory) -> Path:
     return path
 
 
+# exact: the engine replays the same messages through the same operators; outputs are compared as bytes
+@pytest.mark.exact
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_estimate_stopped_then_resumed_writes_the_uninterrupted_csv(tmp_path, recording, sig):
     ref = tmp_path / "ref.csv"

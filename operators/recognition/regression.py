@@ -30,6 +30,7 @@ import numpy as np
 
 from streamosr.params import Configurable, Param
 from streamosr_haptics.operators.baselines._checks import check_fitted
+from streamosr_haptics.operators.recognition.exact_linalg import gram, matmul, solve
 
 __all__ = ["LAMBDAS", "REGRESSION_PARAMS", "ClusterRegression", "gram", "quadratic_features",
            "select_lambda"]
@@ -42,25 +43,6 @@ REGRESSION_PARAMS: dict[str, Param] = {
 }
 
 _IU = np.triu_indices(4)
-
-
-def gram(A: np.ndarray) -> np.ndarray:
-    """``A.T @ A``, the same to the last bit wherever ``A`` lies in memory.
-
-    numpy computes ``A.T @ A`` with BLAS's ``syrk``. With the OpenBLAS of numpy 2.4's wheels
-    (0.3.31) on an AVX-512 CPU its result changes in the last bits with the array's alignment
-    (measured: 1 400 of 1 400 shifted copies of a 30 x 14 array), so a recogniser restored from
-    a snapshot, whose arrays lie elsewhere, drifted from the uninterrupted run after its next
-    promotion. ``einsum`` (numpy's own loops, no BLAS) does not (0 of 1 400).
-
-    >>> A = np.arange(6.0).reshape(3, 2)
-    >>> gram(A).tolist()
-    [[20.0, 26.0], [26.0, 35.0]]
-    >>> shifted = np.empty(7)[1:].reshape(3, 2); shifted[:] = A
-    >>> bool(np.array_equal(gram(A), gram(shifted)))
-    True
-    """
-    return np.einsum("ki,kj->ij", A, A)
 
 
 def quadratic_features(X: np.ndarray) -> np.ndarray:
@@ -113,10 +95,12 @@ class ClusterRegression(Configurable):
     def _solve(self) -> None:
         # A T^T = sum_i a_i t_{y_i}^T = sum_y (sum_{i in y} a_i) t_y^T: the fit needs only sums
         eye = np.eye(self.gram_.shape[0])
-        # W = T A^T (G + lam I)^-1  <=>  (G + lam I) W^T = A T^T  (G symmetric)
-        self.W_mu_ = np.linalg.solve(self.gram_ + self.lambda_mu * eye, self.a_sum_.T @ self.class_mean_).T
-        self.W_sigma2_ = np.linalg.solve(self.gram_ + self.lambda_sigma2 * eye,
-                                         self.a_sum_.T @ self.class_var_).T
+        # W = T A^T (G + lam I)^-1  <=>  (G + lam I) W^T = A T^T  (G symmetric). Solved without
+        # BLAS or LAPACK and stored C-ordered, as a restored state holds it (exact_linalg says why)
+        self.W_mu_ = np.ascontiguousarray(
+            solve(self.gram_ + self.lambda_mu * eye, matmul(self.a_sum_.T, self.class_mean_)).T)
+        self.W_sigma2_ = np.ascontiguousarray(
+            solve(self.gram_ + self.lambda_sigma2 * eye, matmul(self.a_sum_.T, self.class_var_)).T)
 
     def add_class(self, X: np.ndarray, name: str) -> ClusterRegression:
         """Refit with samples of class ``name`` added (new or known), from the kept sums.
@@ -164,12 +148,12 @@ class ClusterRegression(Configurable):
     def predict_mean(self, X: np.ndarray) -> np.ndarray:
         """W_mu a for each row (eq. 6)."""
         check_fitted(self, "W_mu_")
-        return quadratic_features(X) @ self.W_mu_.T
+        return matmul(quadratic_features(X), self.W_mu_.T)
 
     def predict_var(self, X: np.ndarray) -> np.ndarray:
         """W_sigma2 a for each row (eq. 7); may be <= 0, callers keep it positive."""
         check_fitted(self, "W_sigma2_")
-        return quadratic_features(X) @ self.W_sigma2_.T
+        return matmul(quadratic_features(X), self.W_sigma2_.T)
 
     def snapshot(self) -> dict[str, Any]:
         check_fitted(self, "W_mu_")

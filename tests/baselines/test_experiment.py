@@ -58,6 +58,8 @@ def test_quick_all_writes_tables_figures_json_and_report(small_csv, tmp_path, ca
     assert all("ari_hindsight" in r for r in rows.values())
 
 
+# exact: each repetition is seeded from SeedSequence([seed, r]) and runs with one BLAS thread (threadpool_limits) in whichever process
+@pytest.mark.exact
 def test_results_do_not_depend_on_jobs(small_csv):
     names = ["clustering", "hyperparameters", "update-threshold"]
     a = run(names, features=small_csv, repetitions=2, quick=True, jobs=1, quiet=True)

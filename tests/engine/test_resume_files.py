@@ -67,6 +67,8 @@ def reference(tmp_path_factory) -> Path:
 CUTS = [32, 96, 160, 416, 704, 1024, 1312]
 
 
+# exact: the engine replays the same messages through the same operators; outputs are compared as bytes
+@pytest.mark.exact
 @pytest.mark.parametrize("cut", CUTS)
 def test_interrupt_then_resume_equals_an_uninterrupted_run(tmp_path, reference, cut):
     first = _run(tmp_path, cut=cut)

@@ -82,6 +82,8 @@ def test_skip_policy_counts_keeps_reason_and_dead_letters():
     assert res.to_json()["dead_letters"] == 2
 
 
+# exact: the engine replays the same messages through the same operators; outputs are compared as bytes
+@pytest.mark.exact
 def test_snapshot_restore_round_trip_gives_identical_outputs(tmp_path):
     def pipeline(start: int, count: int) -> Pipeline:
         p = Pipeline("snap")
@@ -187,6 +189,8 @@ def test_message_equality_and_repr():
     assert repr(Message("/a", 1, "x")) == "Message('/a', 1, 'x')"
 
 
+# exact: the engine replays the same messages through the same operators; outputs are compared as bytes
+@pytest.mark.exact
 def test_checkpoint_is_written_before_flush_and_resumes(tmp_path):
     ck = tmp_path / "ck.npz"
     p = Pipeline("ck").add("src", Numbers, count=5).add("sum", Summer, inputs=["src"])

@@ -70,6 +70,8 @@ KINDS = [("tap", {}), ("indent", {"method": "dual"}), ("indent", {"method": "dua
 KIND_IDS = ["tap", "indent-dual", "indent-dual-unsmoothed", "indent-cascade", "slide"]
 
 
+# exact tier: a stated tolerance (the fast path and filterpy are different arithmetic; see the test)
+@pytest.mark.exact
 @pytest.mark.parametrize("primitive,settings", KINDS, ids=KIND_IDS)
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_fast_equals_filterpy_on_random_trials(primitive, settings, seed):
@@ -80,6 +82,8 @@ def test_fast_equals_filterpy_on_random_trials(primitive, settings, seed):
     _compare(primitive, tr, cuts_fast, [n // 2], **settings)
 
 
+# exact tier: a stated tolerance (the fast path and filterpy are different arithmetic; see the test)
+@pytest.mark.exact
 @pytest.mark.parametrize("primitive,settings", KINDS, ids=KIND_IDS)
 def test_fast_equals_filterpy_on_a_simulated_trial(primitive, settings):
     from streamosr_haptics.simulator.session import simulate_trial

@@ -61,6 +61,8 @@ def test_both_methods_estimate_a_kelvin_voigt_trial(method):
     assert abs(np.mean(out.values["viscosity"][-2000:]) / 8.0 - 1) < 0.05
 
 
+# exact: the estimators' numba kernels are scalar loops in a fixed order, whatever the batching or the restore point
+@pytest.mark.exact
 @pytest.mark.parametrize("backend", ["fast", "filterpy"])
 @pytest.mark.parametrize("method", ["dual", "cascade"])
 def test_snapshot_mid_trial_continues_exactly(method, backend):

@@ -42,6 +42,8 @@ def test_accuracy_on_simulated_trials(obj, method):
                 assert abs(got - true) < 0.03, (obj, k, got, true)
 
 
+# exact: the estimators' numba kernels are scalar loops in a fixed order, whatever the batching or the restore point
+@pytest.mark.exact
 def test_batching_does_not_change_a_single_bit():
     tr = make_trial("indent", duration=3.0)
     whole = IndentEstimator().update(tr["t_ns"], tr["force_n"], tr["force_t"], tr["pos_n"], tr["pos_t"])
@@ -89,6 +91,8 @@ def test_settings_are_checked_with_the_step_named():
         IndentEstimator(sigma_force=-1)
 
 
+# exact: the estimators' numba kernels are scalar loops in a fixed order, whatever the batching or the restore point
+@pytest.mark.exact
 def test_estimator_snapshot_mid_trial_continues_exactly():
     tr = make_trial("tap", seed=4)
     ref = TapEstimator().update(tr["t_ns"], tr["force_n"], tr["force_t"], tr["pos_n"], tr["pos_t"])

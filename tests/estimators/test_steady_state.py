@@ -113,6 +113,8 @@ def test_settings_are_checked():
         SteadyState(windw_s=2.0)
 
 
+# exact: the estimators' numba kernels are scalar loops in a fixed order, whatever the batching or the restore point
+@pytest.mark.exact
 def test_operator_snapshot_mid_exploration_round_trips():
     msgs = []
     for prim in ("tap", "indent", "slide"):

@@ -79,6 +79,8 @@ def train_csv(tmp_path_factory) -> str:
     return str(path)
 
 
+# exact: live and replay run the same operators on the same samples in the same per-robot order
+@pytest.mark.exact
 def test_four_robots_two_workers_lossless_once_and_replay_equal(router, tmp_path, train_csv):
     """Acceptance: 4 robots at 1 kHz, 2 workers split by key expression through a router."""
     ep = router[0]

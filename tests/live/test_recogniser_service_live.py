@@ -30,6 +30,8 @@ def train_without_novel(tmp_path_factory) -> str:
     return train_without(tmp_path_factory.mktemp("train") / "train.csv", (NOVEL,))
 
 
+# exact: live and replay run the same operators on the same samples in the same per-robot order
+@pytest.mark.exact
 def test_two_robots_same_novel_object_same_cluster_and_replay_equal(router, tmp_path, train_without_novel, cli):  # noqa: F811
     ep = router[0]
     zc = ["--mode", "client", "--connect", ep]

@@ -85,6 +85,8 @@ def test_an_idle_robot_stops_holding_rows_back_after_idle_s():
     assert len(o.release(now=10.0)) == 1 and o.counts["idle_releases"] == 1
 
 
+# exact: live and replay run the same operators on the same samples in the same per-robot order
+@pytest.mark.exact
 @settings(max_examples=40, derandomize=True, deadline=None)
 @given(st.permutations(list(range(12))), st.integers(1, 5))
 def test_live_release_equals_the_replay_order_whatever_the_arrival_order(perm, step):
@@ -134,6 +136,8 @@ def test_the_order_state_round_trips_and_merges_a_standbys_view():
     assert [r.log_time for r in back.release()] == [4, 5]
 
 
+# exact: the restored run repeats the same element-wise operations in the same order on the bits the state kept (no BLAS in this code: operators/recognition/exact_linalg.py)
+@pytest.mark.exact
 def test_the_service_state_resumes_the_same_decisions(tmp_path):
     """Half the rows, save, a new service from the state file, the other half == one replay."""
     train = train_without(tmp_path / "train.csv", NOVEL)

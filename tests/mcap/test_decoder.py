@@ -235,6 +235,8 @@ def test_not_a_raw_record_is_skipped(fmt):
     assert dec.stats()["skipped"] == {"/x [no schema]: payload dict is not a raw MCAP/zenoh record": 1}
 
 
+# exact: the engine replays the same messages through the same operators; outputs are compared as bytes
+@pytest.mark.exact
 def test_snapshot_restore_mid_trial_gives_the_same_outputs(fmt, tmp_path):
     from streamosr.io.mcap_source import McapSource
 

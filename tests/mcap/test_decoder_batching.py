@@ -10,6 +10,7 @@ from __future__ import annotations
 import functools
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -93,6 +94,8 @@ def test_the_stream_straddles_every_start_event():
     assert len(ref) == 2 and ref[0][4] and all(r[4] or r[5].startswith("indent: viscosity unconverged") for r in ref)
 
 
+# exact: the estimators' numba kernels are scalar loops in a fixed order, whatever the batching or the restore point
+@pytest.mark.exact
 def test_features_do_not_depend_on_the_batch_size():
     for n in (1, 7, 100, 500):
         _check([n])

@@ -78,6 +78,8 @@ def test_calibration_is_seeded():
     assert NoveltyGate(seed=1).fit(X, y).tau_nov_ == NoveltyGate(seed=1).fit(X, y).tau_nov_
 
 
+# exact: the restored run repeats the same element-wise operations in the same order on the bits the state kept (no BLAS in this code: operators/recognition/exact_linalg.py)
+@pytest.mark.exact
 def test_snapshot_round_trip():
     X, y = _data()
     g = NoveltyGate().fit(X, y)

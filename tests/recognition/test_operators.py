@@ -50,6 +50,8 @@ def _pipeline(seed_gate=0, seed_cl=0, invalid_every=0):
     return p.build()
 
 
+# exact: both paths call the same model code on the same rows in the same order (no BLAS in the decision code: operators/recognition/exact_linalg.py)
+@pytest.mark.exact
 def test_pipeline_equals_the_protocol_run():
     split = split_at(TABLE.labels, repetition=2, known_classes=KNOWN, seed=3)
     built = _pipeline(split.seed, split.seed)
@@ -127,6 +129,8 @@ def _split_messages():
     return msgs
 
 
+# exact: the restored run repeats the same element-wise operations in the same order on the bits the state kept (no BLAS in this code: operators/recognition/exact_linalg.py)
+@pytest.mark.exact
 def test_interrupted_after_any_sample_and_restored_gives_the_same_decisions():
     msgs = _split_messages()
     want = _drive(_chain(), msgs)

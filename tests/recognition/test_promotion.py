@@ -103,6 +103,8 @@ def test_the_gate_and_classifier_promote_with_the_mean_weight_by_default():
                                rtol=1e-12)
 
 
+# exact tier: a stated tolerance (the fast path and filterpy are different arithmetic; see the test)
+@pytest.mark.exact
 def test_regression_refit_from_sums_equals_a_fit_on_all_classes():
     X, y = _union(np.random.default_rng(2))
     X = np.hstack([X, X[:, :1] ** 2])  # 4 features, as the paper's
@@ -258,6 +260,8 @@ def _restored(ops: dict) -> dict:
     return fresh
 
 
+# exact: the restored run repeats the same element-wise operations in the same order on the bits the state kept (no BLAS in this code: operators/recognition/exact_linalg.py)
+@pytest.mark.exact
 def test_same_stream_and_label_commands_give_the_same_decisions_and_resume_exactly():
     msgs = _stream()
     n_train = sum(m.topic == RT["train"] for m in msgs)

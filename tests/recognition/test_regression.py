@@ -1,6 +1,8 @@
 import numpy as np
 import pytest
 
+from streamosr.state import dumps_state, loads_state
+from streamosr_haptics.operators.recognition.exact_linalg import matmul, solve
 from streamosr_haptics.operators.recognition.regression import (
     ClusterRegression,
     class_moments,
@@ -60,13 +62,21 @@ def test_bad_lambda():
         ClusterRegression(lambda_mu=-1)
 
 
+# exact: the restored run repeats the same element-wise operations in the same order on the bits the state kept (no BLAS in this code: operators/recognition/exact_linalg.py)
+@pytest.mark.exact
 def test_snapshot():
     rng = np.random.default_rng(2)
     X = rng.normal(size=(30, 4))
     y = np.repeat(["a", "b", "c"], 10)
     r = ClusterRegression().fit(X, y)
-    s = ClusterRegression.from_snapshot(r.snapshot())
+    # through the bytes of a state file: its arrays come back C-ordered, at other addresses
+    s = ClusterRegression.from_snapshot(loads_state(dumps_state(r.snapshot())))
     np.testing.assert_array_equal(s.predict_var(X), r.predict_var(X))
+    np.testing.assert_array_equal(s.predict_mean(X), r.predict_mean(X))
+    Z = rng.normal(size=(7, 4))
+    r.add_class(Z, "d"), s.add_class(Z, "d")
+    np.testing.assert_array_equal(s.W_mu_, r.W_mu_)
+    np.testing.assert_array_equal(s.predict_mean(X), r.predict_mean(X))
 
 
 def _shifted(a: np.ndarray, offset: int) -> np.ndarray:
@@ -77,6 +87,8 @@ def _shifted(a: np.ndarray, offset: int) -> np.ndarray:
     return out
 
 
+# exact: the restored run repeats the same element-wise operations in the same order on the bits the state kept (no BLAS in this code: operators/recognition/exact_linalg.py)
+@pytest.mark.exact
 def test_gram_is_bitwise_the_same_at_every_alignment():
     # A.T @ A (BLAS syrk) differed in the last bits with the alignment on an AVX-512 machine: a
     # restored recogniser drifted from the uninterrupted one after a promotion
@@ -87,3 +99,31 @@ def test_gram_is_bitwise_the_same_at_every_alignment():
         np.testing.assert_allclose(ref, A.T @ A, rtol=1e-12, atol=1e-12)
         for offset in range(1, 8):
             assert np.array_equal(gram(_shifted(A, offset)), ref), (m, offset)
+
+
+# exact: matmul and solve use only element-wise ufuncs and fixed-order reductions
+@pytest.mark.exact
+def test_matmul_and_solve_do_not_depend_on_memory_order_or_alignment():
+    # numpy's a @ W.T with an F-ordered W and with its C-ordered copy (what a state restores)
+    # differed in the last bit for most random 1 x 14 by 14 x 4 products, under every OpenBLAS kernel
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        a, W = rng.normal(size=(3, 14)), np.asfortranarray(rng.normal(size=(4, 14)))
+        ref = matmul(a, W.T)
+        np.testing.assert_allclose(ref, a @ W.T, rtol=1e-12, atol=1e-12)
+        assert np.array_equal(matmul(a, np.ascontiguousarray(W).T), ref)
+        assert all(np.array_equal(matmul(_shifted(a, k), W.T), ref) for k in range(1, 8))
+        G = gram(rng.normal(size=(30, 14))) + np.eye(14)
+        B = rng.normal(size=(14, 4))
+        x = solve(G, B)
+        np.testing.assert_allclose(x, np.linalg.solve(G, B), rtol=1e-10, atol=1e-12)
+        assert np.array_equal(solve(np.asfortranarray(G), _shifted(B, 3)), x)
+
+
+def test_solve_names_a_singular_matrix_and_bad_shapes():
+    with pytest.raises(np.linalg.LinAlgError, match="singular matrix"):
+        solve(np.ones((3, 3)), np.ones((3, 1)))
+    with pytest.raises(ValueError, match=r"expected \(k, k\) and \(k, m\) arrays; got \(2, 3\)"):
+        solve(np.ones((2, 3)), np.ones((2, 1)))
+    with pytest.raises(ValueError, match="matmul: expected"):
+        matmul(np.ones((2, 3)), np.ones((2, 3)))

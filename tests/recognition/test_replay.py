@@ -40,6 +40,8 @@ def test_replay_writes_a_readable_results_mcap(replayed):
         s["metrics"]["known_accuracy"], nan_ok=True)
 
 
+# exact: both paths call the same model code on the same rows in the same order (no BLAS in the decision code: operators/recognition/exact_linalg.py)
+@pytest.mark.exact
 def test_replay_decides_as_the_protocol_on_its_features(replayed):
     s, out, feats = replayed
     table = prepare_table(read_features(feats)).valid_rows()
@@ -99,6 +101,8 @@ def _decisions(built):
             for m in built.operators["mem"].messages]
 
 
+# exact: the restored run repeats the same element-wise operations in the same order on the bits the state kept (no BLAS in this code: operators/recognition/exact_linalg.py)
+@pytest.mark.exact
 @pytest.mark.parametrize("cut", [1, 200, 700, 1200, 1201])
 def test_replay_checkpointed_mid_recording_resumes_to_the_same_decisions(tmp_path, cut):
     from streamosr.runner import Runner

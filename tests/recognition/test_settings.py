@@ -54,6 +54,8 @@ def test_bayesian_clusterer_keeps_its_fixed_rule_outside_the_table():
     assert b.get_params()["beta"] == 3.0 and b.get_params()["prior_strength"] == 2.0
 
 
+# exact: the restored run repeats the same element-wise operations in the same order on the bits the state kept (no BLAS in this code: operators/recognition/exact_linalg.py)
+@pytest.mark.exact
 def test_snapshots_round_trip_the_settings():
     rng = np.random.default_rng(0)
     X = rng.normal(size=(30, 4))
