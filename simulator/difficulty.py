@@ -2,10 +2,10 @@
 
 The difficulty is measured on features *estimated* from a simulated session
 and scaled as every method scales them
-(:class:`~streamosr_haptics.operators.recognition.scaling.FeatureScaler`: log stiffness and
+(:class:`~streamosr_haptics.operators.recogniser.scaling.FeatureScaler`: log stiffness and
 viscosity, standardised with the training split's statistics), under the
 experiments' protocol (``workflows/experiments/``): per repetition of
-:func:`streamosr_haptics.operators.recognition.protocol.splits` (12 known objects, 3/4 of their
+:func:`streamosr_haptics.operators.recogniser.protocol.splits` (12 known objects, 3/4 of their
 explorations train, 25 repetitions, seed 0):
 
 * **GaussianNB recognition**: scikit-learn's ``GaussianNB`` (defaults) fitted
@@ -74,8 +74,8 @@ def baseline_difficulty(X: np.ndarray, labels: np.ndarray, *, repetitions: int =
     from sklearn.naive_bayes import GaussianNB
 
     from streamosr_haptics.operators.baselines.clustering import DBSCANClusterer, KMeansClusterer
-    from streamosr_haptics.operators.recognition.protocol import splits
-    from streamosr_haptics.operators.recognition.scaling import FeatureScaler
+    from streamosr_haptics.operators.recogniser.protocol import splits
+    from streamosr_haptics.operators.recogniser.scaling import FeatureScaler
     from streamosr_haptics.workflows.experiments.methods import ours_gate
     from streamosr_haptics.workflows.experiments.tuning import (
         ari_all,

@@ -72,12 +72,12 @@ def test_operators_import_no_file_or_socket_layer():
 
 
 def test_the_recogniser_loads_no_baseline_it_does_not_use():
-    """The recogniser's modules share ``baselines._checks``; running the baselines package's
-    ``__init__`` must not import river, the SVM, the MLP or the VAE (a live worker's start-up)."""
+    """A live worker imports the recogniser's operators; neither they nor the baselines package's
+    ``__init__`` may import river, the SVM, the MLP or the VAE (its start-up)."""
     code = (
         "import sys;"
         "import streamosr_haptics.operators.recognition.operators;"
-        "from streamosr_haptics.operators.baselines import _checks;"
+        "import streamosr_haptics.operators.baselines;"
         "heavy = [m for m in ('river', 'sklearn.svm', 'sklearn.neural_network', "
         "'streamosr_haptics.operators.baselines.vae', 'streamosr_haptics.operators.baselines.clustering') "
         "if m in sys.modules];"
@@ -105,3 +105,107 @@ def test_the_fast_estimators_do_not_load_the_filterpy_reference():
         "print('filterpy' in sys.modules)"
     )
     assert _fresh_python(code) == "False True"
+
+
+#: what a plain model of the recogniser may not import: the engine's dataflow layer and operators
+_OPERATOR_LAYER = ("streamosr.operator", "streamosr.message", "streamosr.runner", "streamosr.pipeline",
+                   "streamosr.testing", "streamosr_haptics.operators.recognition",
+                   "streamosr_haptics.workflows")
+
+
+def _module_imports(path: Path) -> set[str]:
+    """Every absolute module an import statement in ``path`` names (``from a.b import c``: a.b and a.b.c)."""
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+        if isinstance(node, ast.Import):
+            found.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            found.add(node.module)
+            found.update(f"{node.module}.{a.name}" for a in node.names)
+    return found
+
+
+def test_the_recognisers_models_import_no_operator():
+    """operators/recogniser/ holds plain numpy models (fit, predict_one, learn_one, promote,
+    to_state): the pipeline's operators adapt them, never the other way round."""
+    offenders = {}
+    for path in (ROOT / "operators" / "recogniser").rglob("*.py"):
+        bad = sorted(m for m in _module_imports(path) if m.startswith(_OPERATOR_LAYER))
+        if bad:
+            offenders[path.name] = bad
+    assert offenders == {}
+
+
+def test_no_private_import_across_the_haptic_packages():
+    """A package uses another's public modules only (``baselines`` and ``recogniser`` share
+    ``recogniser.checks``, never a ``_private`` module of the other)."""
+    offenders = {}
+    for path in (ROOT / "operators").rglob("*.py"):
+        own = path.relative_to(ROOT / "operators").parts[0]
+        for m in _module_imports(path):
+            parts = m.split(".")
+            if parts[:2] == ["streamosr_haptics", "operators"] and len(parts) > 3 \
+                    and parts[2] != own and any(p.startswith("_") and p != "__init__" for p in parts[3:]):
+                offenders.setdefault(str(path.relative_to(ROOT)), []).append(m)
+    assert offenders == {}
+
+
+def _module_graph(root: Path, package: str) -> dict[str, set[str]]:
+    """Module-level import graph of the modules under ``root`` (installed as ``package``)."""
+    names = {package + "." + ".".join(p.relative_to(root).with_suffix("").parts).removesuffix(".__init__"): p
+             for p in root.rglob("*.py")}
+    graph: dict[str, set[str]] = {}
+    for name, path in names.items():
+        deps = set()
+        for node in ast.parse(path.read_text()).body:  # module level only: what runs on import
+            if isinstance(node, ast.Import):
+                mods = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                # ``from pkg import submodule`` needs the submodule, not the package's other names
+                mods = [f"{node.module}.{a.name}" if f"{node.module}.{a.name}" in names
+                        else node.module for a in node.names]
+            else:
+                mods = []
+            deps.update(m for m in mods if m in names and m != name)
+        graph[name] = deps
+    return graph
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The import cycles of ``graph`` (one per strongly connected component of 2+ modules)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    out: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in graph[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_the_operators_packages_have_no_import_cycle():
+    assert _cycles(_module_graph(ROOT / "operators", "streamosr_haptics.operators")) == []
+
+
+def test_the_cycle_finder_finds_a_cycle():
+    assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]

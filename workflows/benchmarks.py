@@ -20,7 +20,7 @@ _PATHS: dict[str, str] = {
     "baselines": "streamosr_haptics.operators.baselines.bench:bench",
     "estimators": "streamosr_haptics.workflows.bench_estimators:bench",
     "live": "streamosr_haptics.workflows.live_bench:bench_live",
-    "recogniser": "streamosr_haptics.operators.recognition.bench:bench",
+    "recogniser": "streamosr_haptics.operators.recogniser.bench:bench",
     "ros2": "streamosr_haptics.workflows.bench_ros2:bench",
     "source": "streamosr_haptics.workflows.bench_source:bench_source",
     "simulate": "streamosr_haptics.simulator.bench:run",

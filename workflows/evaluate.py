@@ -71,8 +71,8 @@ def add_recogniser_options(p: argparse.ArgumentParser) -> None:
 
 def recogniser_settings(args: argparse.Namespace) -> dict[str, Any]:
     """``OpenSetRecogniser`` keyword arguments from the options, validated."""
-    from streamosr_haptics.operators.recognition.clusterer import OnlineClusterer
-    from streamosr_haptics.operators.recognition.gate import NoveltyGate
+    from streamosr_haptics.operators.recogniser.clusterer import OnlineClusterer
+    from streamosr_haptics.operators.recogniser.gate import NoveltyGate
 
     gate = {"tau_nov": args.tau_nov, "target_novel_rate": args.target_novel_rate}
     clus = {"alpha": args.alpha, "beta": args.beta, "n_gen": args.n_gen,
@@ -89,8 +89,8 @@ def recogniser_settings(args: argparse.Namespace) -> dict[str, Any]:
 def run(path: str, *, repetitions: int, known_classes: int, seed: int,
         settings: dict[str, Any] | None = None, quiet: bool = False) -> dict[str, Any]:
     """Read ``path`` and run the protocol; the result of :func:`protocol.evaluate` plus the setup."""
-    from streamosr_haptics.operators.recognition.features_io import read_features
-    from streamosr_haptics.operators.recognition.protocol import evaluate
+    from streamosr_haptics.operators.recogniser.features_io import read_features
+    from streamosr_haptics.operators.recogniser.protocol import evaluate
 
     if repetitions < 1:
         raise UserError(f"--repetitions must be >= 1; got {repetitions}")
@@ -141,7 +141,7 @@ def training_warnings(path: str) -> list[str]:
     """
     from collections import Counter
 
-    from streamosr_haptics.operators.recognition.features_io import read_features
+    from streamosr_haptics.operators.recogniser.features_io import read_features
 
     table = read_features(path)
     counts = Counter(str(o) for o, v in zip(table.labels, table.valid) if v)

@@ -168,7 +168,7 @@ def run(names: list[str], *, features: str | None = None, repetitions: int = 25,
     ``tuning`` needs the tables (it compares tuners on their two best
     baselines), so asking for it runs Tables I-III as well.
     """
-    from streamosr_haptics.operators.recognition.protocol import splits
+    from streamosr_haptics.operators.recogniser.protocol import splits
     from streamosr_haptics.workflows.experiments.data import load_features
     from streamosr_haptics.workflows.experiments.report import aggregate
 

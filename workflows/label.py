@@ -77,12 +77,12 @@ def label_state(state: dict[str, Any], *, cluster: int | None = None, name: str 
                 auto: int = 0, max_spread: float = 1.0, path: str = "<state>"
                 ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """Promote in a pipeline state tree; returns the new tree and the promotion events."""
-    from streamosr_haptics.operators.recognition.promotion import (
+    from streamosr_haptics.operators.recogniser.promotion import (
         PROMOTED_TOPIC,
         AutoPromotion,
         LabelCommand,
-        apply_label,
     )
+    from streamosr_haptics.operators.recognition.labels import apply_label
 
     ops = _steps(state, path)
     if auto:
@@ -251,11 +251,8 @@ class LiveLabels:
         if q is None or q.empty():
             return 0
         from streamosr.message import Message
-        from streamosr_haptics.operators.recognition.promotion import (
-            LabelCommand,
-            apply_label,
-            recogniser_steps,
-        )
+        from streamosr_haptics.operators.recogniser.promotion import LabelCommand
+        from streamosr_haptics.operators.recognition.labels import apply_label, recogniser_steps
 
         n = 0
         while not q.empty():

@@ -102,7 +102,7 @@ def check_training(train_features: str, spec: str = DEFAULT_SPEC, overrides: lis
     for classes with too few rows to trust (see :func:`small_data_warnings`).
     """
     from streamosr.registry import resolve
-    from streamosr_haptics.operators.recognition.features_io import read_features
+    from streamosr_haptics.operators.recogniser.features_io import read_features
     from streamosr_haptics.workflows.outcome import small_data_warnings
 
     where = f"--train-features {train_features}"

@@ -93,8 +93,8 @@ def replay(
     itself needs the whole recording.
     """
     from streamosr.pipeline import Pipeline
-    from streamosr_haptics.operators.recognition.features_io import write_features
-    from streamosr_haptics.operators.recognition.protocol import split_seed
+    from streamosr_haptics.operators.recogniser.features_io import write_features
+    from streamosr_haptics.operators.recogniser.protocol import split_seed
     from streamosr_haptics.workflows.ros2_input import bag_paths, wire_input
 
     bags = bag_paths(recordings)

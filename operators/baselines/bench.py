@@ -14,7 +14,7 @@ from 9 classes, scored on 300 rows):
 - ``iforest_score_correlation``: Pearson correlation of the two backends'
   scores (1000 trees each: they agree in distribution, not bit for bit);
 - ``ari_us`` / ``sklearn_ari_us`` and ``ari_speedup``:
-  :func:`~streamosr_haptics.operators.recognition.ari.adjusted_rand` against
+  :func:`~streamosr_haptics.operators.recogniser.ari.adjusted_rand` against
   :func:`sklearn.metrics.adjusted_rand_score` on 200 labels (equal to the bit).
 """
 
@@ -52,7 +52,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
     from sklearn.metrics import adjusted_rand_score
 
     from streamosr_haptics.operators.baselines.iforest import IsolationTrees
-    from streamosr_haptics.operators.recognition.ari import adjusted_rand
+    from streamosr_haptics.operators.recogniser.ari import adjusted_rand
 
     quick = bool(getattr(args, "quick", False))
     repeats = max(1, int(getattr(args, "repeats", 3) or 3))

@@ -32,7 +32,7 @@ from sklearn.preprocessing import StandardScaler
 from sklearn.svm import SVC
 
 from streamosr.params import Configurable, Param
-from streamosr_haptics.operators.baselines._checks import check_fitted, check_labels, check_matrix
+from streamosr_haptics.operators.recogniser.checks import check_fitted, check_labels, check_matrix
 
 __all__ = ["MLPKnownClassifier", "NCMClassifier", "PolySVMClassifier"]
 

@@ -39,13 +39,13 @@ from sklearn.cluster import DBSCAN, KMeans
 
 from streamosr.errors import DataError
 from streamosr.params import REQUIRED, Configurable, Param
-from streamosr_haptics.operators.baselines._checks import check_matrix
 from streamosr_haptics.operators.baselines.denstream import (
     DENSTREAM_PARAMS,
     FixedDenStream,
     check_mu_beta,
 )
 from streamosr_haptics.operators.baselines.iokm import IncrementalOnlineKMeans
+from streamosr_haptics.operators.recogniser.checks import check_matrix
 
 __all__ = [
     "DBSCANClusterer",

@@ -34,7 +34,7 @@ import numpy as np
 from numba import njit
 
 from streamosr.params import REQUIRED, Configurable, Param
-from streamosr_haptics.operators.baselines._checks import check_fitted, check_matrix
+from streamosr_haptics.operators.recogniser.checks import check_fitted, check_matrix
 
 __all__ = ["IncrementalOnlineKMeans"]
 

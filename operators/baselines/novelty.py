@@ -37,8 +37,8 @@ from scipy.optimize import minimize
 from sklearn.mixture import GaussianMixture
 
 from streamosr.params import Configurable, Param
-from streamosr_haptics.operators.baselines._checks import check_fitted, check_labels, check_matrix
 from streamosr_haptics.operators.baselines.iforest import IsolationTrees
+from streamosr_haptics.operators.recogniser.checks import check_fitted, check_labels, check_matrix
 
 __all__ = ["GMMNovelty", "IsolationForestNovelty", "NearestNonOutlier", "NoveltyDetector"]
 

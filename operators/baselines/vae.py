@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from streamosr.params import Configurable, Param
-from streamosr_haptics.operators.baselines._checks import check_fitted, check_matrix
+from streamosr_haptics.operators.recogniser.checks import check_fitted, check_matrix
 
 __all__ = ["TinyVAE"]
 

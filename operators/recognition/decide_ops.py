@@ -9,8 +9,8 @@ import numpy as np
 from streamosr.errors import DataError
 from streamosr.message import Message
 from streamosr.operator import Emit, Param
-from streamosr_haptics.operators.recognition.clusterer import CLUSTERER_PARAMS, OnlineClusterer
-from streamosr_haptics.operators.recognition.gate import CLASSIFIER_PARAMS, NaiveBayesClassifier
+from streamosr_haptics.operators.recogniser.clusterer import CLUSTERER_PARAMS, OnlineClusterer
+from streamosr_haptics.operators.recogniser.gate import CLASSIFIER_PARAMS, NaiveBayesClassifier
 from streamosr_haptics.operators.recognition.rows import (
     LOG_COLUMNS,
     RT,
@@ -28,7 +28,7 @@ class ClassifierOperator(TrainedStep):
     """Classify rows the gate called known: argmax_y p(y|x) of a Gaussian NB."""
 
     name = "nb-classifier"
-    model_attr, own_model = "_clf", "NaiveBayesClassifier"
+    model_attr = "_clf"
     fit_before = "a row to classify"
     params = {
         **CLASSIFIER_PARAMS,
@@ -48,7 +48,6 @@ class ClassifierOperator(TrainedStep):
             return
         if msg.topic == RT["label"]:
             cmd = label_command(msg, self.step_name)
-            self._own_model("promotion")
             if not self._fitted:
                 self.fit()
             self._clf.promote(cmd.samples, cmd.name)
@@ -59,18 +58,10 @@ class ClassifierOperator(TrainedStep):
         if not self._fitted:
             self.fit()
         rr: RecognitionRow = msg.payload
-        if self._plugged:
-            label, prob = str(self._clf.predict(rr.z[None])[0]), float("nan")
-        else:
-            # argmax_y p(y|x) and its posterior from one joint log-likelihood (what predict_proba
-            # gives, without its logsumexp: this is the per-row hot path)
-            jll = self._clf.model_.joint_log_likelihood(rr.z[None])[0]
-            k = int(np.argmax(jll))
-            label, prob = str(self._clf.classes_[k]), float(1.0 / np.exp(jll - jll[k]).sum())
+        label, prob = self._clf.classify_one(rr.z)
         emit(Message(RT["decisions"], msg.log_time, decision(rr, label, -1, {"probability": prob})))
 
     def snapshot(self) -> dict[str, Any]:
-        self._own_model("snapshot")
         s = self._training_state()
         if self._fitted:
             s["clf"] = self._clf.snapshot()
@@ -93,7 +84,7 @@ class ClustererOperator(TrainedStep):
     """Cluster rows the gate called novel, online (paper eqs. 2-5, 10-11)."""
 
     name = "online-clusterer"
-    model_attr, own_model = "_cl", "OnlineClusterer"
+    model_attr = "_cl"
     fit_before = "a novel row"
     params = {
         **CLUSTERER_PARAMS,
@@ -119,7 +110,6 @@ class ClustererOperator(TrainedStep):
             return
         if msg.topic == RT["label"]:
             cmd = label_command(msg, self.step_name)
-            self._own_model("promotion")
             samples, indices = self.cluster_members(cmd.cluster)
             if tuple(indices) != tuple(cmd.indices or indices) or not np.array_equal(samples,
                                                                                       cmd.samples):
@@ -133,13 +123,8 @@ class ClustererOperator(TrainedStep):
         if not self._fitted:
             self.fit()
         rr: RecognitionRow = msg.payload
-        if self._plugged:
-            c = int(self._cl.learn_one(rr.z))
-            extra: dict[str, Any] = {"probability": float("nan")}
-        else:
-            probs = self._cl.probabilities(rr.z)
-            c = self._cl.learn_one(rr.z)
-            extra = {"probability": probs.get(c, 1.0), "n_clusters": len(self._cl.clusters_)}
+        c, prob = self._cl.assign_one(rr.z)
+        extra: dict[str, Any] = {"probability": prob, "n_clusters": len(self._cl.clusters_)}
         self._index.append(rr.index)
         self._rows.append(rr)
         self._last = max(self._last, msg.log_time)
@@ -155,7 +140,6 @@ class ClustererOperator(TrainedStep):
 
         ``ValueError`` names the live clusters when there is no such cluster.
         """
-        self._own_model("cluster_members()")
         if not self._fitted:
             raise ValueError(f"step {self.step_name!r}: no cluster {cluster}: nothing clustered yet")
         try:
@@ -166,16 +150,14 @@ class ClustererOperator(TrainedStep):
 
     def clusters(self) -> list[dict[str, Any]]:
         """The live clusters: id, size and the stream indices of their samples."""
-        self._own_model("clusters()")
         if not self._fitted:
             return []
         return [{"cluster": c.id, "n": c.n_real, "indices": [self._index[p] for p in c.members]}
                 for c in self._cl.clusters_]
 
     def remove_outliers(self) -> list[int]:
-        """Remove outlier clusters now; return the stream indices of their samples (none when a
-        plugged clusterer has no ``remove_outliers``)."""
-        if not self._fitted or not hasattr(self._cl, "remove_outliers"):
+        """Remove outlier clusters now; return the stream indices of their samples."""
+        if not self._fitted:
             return []
         return [self._index[p] for p in self._cl.remove_outliers()]
 
@@ -183,22 +165,21 @@ class ClustererOperator(TrainedStep):
         if self._done or not self._fitted or not self.remove_outliers_at_end:
             return
         self._done = True
-        positions = self._cl.remove_outliers() if hasattr(self._cl, "remove_outliers") else []
+        positions = self._cl.remove_outliers()
         emit(Message(RT["outliers"], self._last + 1, {
             "indices": [self._index[p] for p in positions],
             "objects": [self._rows[p].row.object for p in positions],
             "tau_out": self.tau_out,
-            "clusters_kept": len(getattr(self._cl, "clusters_", ())),
+            "clusters_kept": len(self._cl.clusters_),
         }))
 
     def stats(self) -> dict[str, Any]:
-        if not self._fitted or self._plugged:
+        if not self._fitted:
             return {"clustered": len(self._index)}
         return {"clustered": len(self._index), "clusters": len(self._cl.clusters_),
                 "outliers_removed": len(self._cl.removed_), "promoted": len(self._cl.promoted_)}
 
     def snapshot(self) -> dict[str, Any]:
-        self._own_model("snapshot")
         s = self._training_state()
         s.update({"index": list(self._index), "rows": [r.to_state() for r in self._rows],
                   "last": self._last, "done": self._done})

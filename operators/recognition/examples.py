@@ -18,8 +18,9 @@ import numpy as np
 
 from streamosr.message import Message
 from streamosr_haptics.operators.messages import FeatureRow
-from streamosr_haptics.operators.recognition.features_io import FeatureTable
-from streamosr_haptics.operators.recognition.promotion import LABEL_TOPIC, LabelCommand, resolve
+from streamosr_haptics.operators.recogniser.features_io import FeatureTable
+from streamosr_haptics.operators.recogniser.promotion import LABEL_TOPIC, LabelCommand
+from streamosr_haptics.operators.recognition.labels import resolve
 from streamosr_haptics.operators.recognition.rows import RT
 
 __all__ = ["decision_stream", "feature_stream", "gated_stream", "rows", "split_stream", "table",

@@ -9,7 +9,9 @@ import numpy as np
 from streamosr.errors import DataError
 from streamosr.message import Message
 from streamosr.operator import Emit, Param
-from streamosr_haptics.operators.recognition.gate import GATE_PARAMS, NoveltyGate
+from streamosr_haptics.operators.recogniser.gate import GATE_PARAMS, NoveltyGate
+from streamosr_haptics.operators.recogniser.open_set import gate_decide
+from streamosr_haptics.operators.recogniser.scaling import FeatureScaler
 from streamosr_haptics.operators.recognition.rows import (
     LOG_COLUMNS,
     RT,
@@ -19,7 +21,6 @@ from streamosr_haptics.operators.recognition.rows import (
     live_row,
     load_training,
 )
-from streamosr_haptics.operators.recognition.scaling import FeatureScaler
 
 __all__ = ["GateOperator"]
 
@@ -28,7 +29,7 @@ class GateOperator(TrainedStep):
     """Novelty gate: scale features, route each row to known or novel by ln p(x|Y) >= tau_nov."""
 
     name = "novelty-gate"
-    model_attr, own_model = "_gate", "NoveltyGate"
+    model_attr = "_gate"
     params = {
         **GATE_PARAMS,
         "log_columns": LOG_COLUMNS,
@@ -56,16 +57,6 @@ class GateOperator(TrainedStep):
     def scaler(self) -> FeatureScaler:
         """The feature scaler (fitted on the training rows with the gate)."""
         return self._scaler
-
-    def _decide(self, z: np.ndarray) -> tuple[bool, float]:
-        gate = self._gate
-        if hasattr(gate, "decide"):
-            k, sc = gate.decide(z[None])
-            return bool(k[0]), float(sc[0])
-        known = bool(gate.is_known(z[None])[0])
-        score = float(gate.score_samples(z[None])[0]) if hasattr(gate, "score_samples") \
-            else float("nan")
-        return known, score
 
     def fit(self, emit: Emit | None = None) -> None:
         """Fit the scaler and gate now; the scaled training rows go to ``emit`` (if given)."""
@@ -114,7 +105,7 @@ class GateOperator(TrainedStep):
             # ground truth of known-ness, for monitoring only: is the labelled object a trained class?
             rr.truth_known = bool(rr.row.object in set(self._gate.classes_.tolist()))
         z = self._scaler.transform(rr.row.x)
-        known, score = self._decide(z)
+        known, score = gate_decide(self._gate, z)
         self._counts["known" if known else "novel"] += 1
         emit(Message(RT["known"] if known else RT["novel"], msg.log_time,
                      RecognitionRow(rr.index, rr.role, rr.row, rr.truth_known, z, known, score)))
@@ -125,7 +116,6 @@ class GateOperator(TrainedStep):
         if not self._fitted:
             raise DataError(f"step {self.step_name!r}: label command for cluster {cmd.cluster} "
                             "before the gate was fitted (no cluster can exist yet)")
-        self._own_model("promotion")
         new_class = cmd.name not in set(self._gate.classes_.tolist())
         before = float(self._gate.tau_nov_)
         self._gate.promote(cmd.samples, cmd.name)
@@ -145,7 +135,6 @@ class GateOperator(TrainedStep):
                 "promotions": self._promotions}
 
     def snapshot(self) -> dict[str, Any]:
-        self._own_model("snapshot")
         s: dict[str, Any] = {"train": [r.to_state() for r in self._train], "train_t": self._train_t,
                              "fitted": self._fitted, "n_live": self._n_live, "counts": self._counts,
                              "promotions": self._promotions}

@@ -9,7 +9,7 @@ import numpy as np
 from streamosr.message import Message
 from streamosr.operator import Emit, Operator
 from streamosr_haptics.operators.messages import Decision
-from streamosr_haptics.operators.recognition.ari import RecognitionMonitor
+from streamosr_haptics.operators.recogniser.ari import RecognitionMonitor
 from streamosr_haptics.operators.recognition.rows import CURVE_KEYS, RT
 
 __all__ = ["MonitorOperator"]

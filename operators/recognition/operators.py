@@ -3,7 +3,7 @@
 The steps live in ``split_op`` (``open-set-split``), ``gate_op`` (``novelty-gate``),
 ``decide_ops`` (``nb-classifier``, ``online-clusterer``) and ``monitor_op``
 (``recognition-monitor``); what flows between them in ``rows``. This module
-gathers them. :class:`~streamosr_haptics.operators.recognition.recogniser.OpenSetRecogniser`
+gathers them. :class:`~streamosr_haptics.operators.recogniser.open_set.OpenSetRecogniser`
 chains the same steps in-process for the evaluation protocol, so replay, live
 and ``evaluate`` / ``experiment`` decide with the same code.
 
@@ -15,7 +15,7 @@ feature rows of a recording::
 
 - ``open-set-split`` buffers :class:`~streamosr_haptics.operators.messages.FeatureRow` messages; at
   end of stream it draws the known classes and the train / test rows exactly as
-  :func:`~streamosr_haptics.operators.recognition.protocol.splits` does (repetition ``repetition``
+  :func:`~streamosr_haptics.operators.recogniser.protocol.splits` does (repetition ``repetition``
   of ``seed``) and emits the training rows on ``/recognition/train`` then the test
   rows, in stream order, on ``/recognition/test``. Emitted rows carry *virtual*
   log times 1 µs apart after the last input (their exploration time stays in
@@ -36,10 +36,10 @@ For a live robot (no protocol split) set ``train_features`` of the gate, the
 classifier and the clusterer to a features CSV: they train on all its valid rows
 and decide every incoming ``/features`` row.
 
-A resolved :class:`~streamosr_haptics.operators.recognition.promotion.LabelCommand` on
+A resolved :class:`~streamosr_haptics.operators.recogniser.promotion.LabelCommand` on
 ``/recognition/label`` promotes a novel cluster to a known class: the gate learns
 it, forwards the command and emits ``/recognition/promoted``; the classifier and
-the clusterer apply the forwarded command (``promotion.apply_label`` resolves and
+the clusterer apply the forwarded command (``labels.apply_label`` resolves and
 applies one for a built pipeline).
 
 Everything these operators hold round-trips through ``snapshot()`` / ``restore()``.

@@ -19,16 +19,17 @@ from streamosr.errors import DataError
 from streamosr.message import Message
 from streamosr.operator import Operator
 from streamosr_haptics.operators.messages import TOPIC, Decision, FeatureRow
-from streamosr_haptics.operators.recognition.features_io import FeatureTable, read_features
-from streamosr_haptics.operators.recognition.gate import CLASSIFIER_PARAMS
-from streamosr_haptics.operators.recognition.promotion import (
+from streamosr_haptics.operators.recogniser.features_io import FeatureTable, read_features
+from streamosr_haptics.operators.recogniser.gate import CLASSIFIER_PARAMS
+from streamosr_haptics.operators.recogniser.open_set import novel_label
+from streamosr_haptics.operators.recogniser.promotion import (
     LABEL_TOPIC,
     PROMOTED_TOPIC,
     LabelCommand,
 )
-from streamosr_haptics.operators.recognition.scaling import LOG_COLUMNS as SCALER_LOG_COLUMNS
-from streamosr_haptics.operators.recognition.scaling import FeatureScaler
-from streamosr_haptics.operators.recognition.splits import prepare_table
+from streamosr_haptics.operators.recogniser.scaling import LOG_COLUMNS as SCALER_LOG_COLUMNS
+from streamosr_haptics.operators.recogniser.scaling import FeatureScaler
+from streamosr_haptics.operators.recogniser.splits import prepare_table
 
 __all__ = [
     "CURVE_KEYS", "LOG_COLUMNS", "PROMOTION_PRIOR", "RT", "STEP_NS", "RecognitionRow",
@@ -124,41 +125,24 @@ def with_reason(row: FeatureRow, reason: str) -> FeatureRow:
 
 
 class TrainedStep(Operator):
-    """Shared: collect ``/recognition/train`` rows (scaled ``z``) or train from a CSV, and
-    decide with the step's own model or one plugged in by :meth:`use_model`."""
+    """Shared: collect ``/recognition/train`` rows (scaled ``z``) or train from a CSV, then
+    decide with the step's model (an adapter over a plain model of
+    :mod:`~streamosr_haptics.operators.recogniser`)."""
 
-    #: the attribute holding the decision model, and what the step's own model is
+    #: the attribute holding the model
     model_attr: ClassVar[str] = "_model"
-    own_model: ClassVar[str] = "model"
     #: what arrived when no training row had (for the error)
     fit_before: ClassVar[str] = "a row"
-    _plugged = False
 
     def fit(self) -> None:
         """Fit the model now (from the collected training rows, else ``train_features``)."""
         self.model.fit(*self._training_matrix(self.fit_before))
         self._fitted = True
 
-    def use_model(self, model: Any) -> Any:
-        """Decide with ``model`` instead of the step's own (programmatic use, e.g. the baselines
-        of ``streamosr experiment``; call before fitting; the interface each step needs is in
-        :mod:`~streamosr_haptics.operators.recognition.recogniser`). A step with a plugged
-        model cannot snapshot or promote."""
-        if getattr(self, "_fitted", False):
-            raise ValueError(f"step {self.step_name or self.name!r}: use_model() after fitting")
-        setattr(self, self.model_attr, model)
-        self._plugged = True
-        return self
-
     @property
     def model(self) -> Any:
-        """The model deciding (the step's own unless :meth:`use_model` plugged another)."""
+        """The plain model this step decides with."""
         return getattr(self, self.model_attr)
-
-    def _own_model(self, what: str) -> None:
-        if self._plugged:
-            raise TypeError(f"step {self.step_name or self.name!r}: {what} needs the step's own "
-                            f"{self.own_model}; a plugged {type(self.model).__name__} has none")
 
     def _init_training(self) -> None:
         self._Z: list[np.ndarray] = []
@@ -224,7 +208,7 @@ def label_command(msg: Message, step: str) -> LabelCommand:
                         f"{type(cmd).__name__}")
     if not cmd.resolved:
         raise DataError(f"step {step!r}: label command for cluster {cmd.cluster} carries no samples: "
-                        "resolve it against the clusterer first (streamosr_haptics.operators.recognition.promotion."
+                        "resolve it against the clusterer first (streamosr_haptics.operators.recogniser.promotion."
                         "apply_label, `streamosr label`, the live worker's command topic)")
     return cmd
 
@@ -236,12 +220,3 @@ def decision(rr: RecognitionRow, label: str, cluster: int, extra: dict[str, Any]
         extra={"truth_known": rr.truth_known, "role": rr.role, "repetition": rr.row.repetition,
                "session": rr.row.session, **extra},
     )
-
-
-def novel_label(cluster: int) -> str:
-    """The label of novel cluster ``cluster`` (``"novel-<id>"``; -1 is ``"outlier"``).
-
-    >>> novel_label(3), novel_label(-1)
-    ('novel-3', 'outlier')
-    """
-    return "outlier" if cluster < 0 else f"novel-{cluster}"

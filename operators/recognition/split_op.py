@@ -10,7 +10,9 @@ from streamosr.errors import DataError
 from streamosr.message import Message
 from streamosr.operator import Emit, Operator, Param
 from streamosr_haptics.operators.messages import FeatureRow
-from streamosr_haptics.operators.recognition.features_io import FeatureTable
+from streamosr_haptics.operators.recogniser.features_io import FeatureTable
+from streamosr_haptics.operators.recogniser.scaling import FeatureScaler
+from streamosr_haptics.operators.recogniser.splits import prepare_table, split_at
 from streamosr_haptics.operators.recognition.rows import (
     LOG_COLUMNS,
     RT,
@@ -20,8 +22,6 @@ from streamosr_haptics.operators.recognition.rows import (
     row_to_state,
     with_reason,
 )
-from streamosr_haptics.operators.recognition.scaling import FeatureScaler
-from streamosr_haptics.operators.recognition.splits import prepare_table, split_at
 
 __all__ = ["SplitOperator", "auto_known_classes"]
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from streamosr_haptics.operators.recognition.clusterer import OnlineClusterer
+from streamosr_haptics.operators.recogniser.clusterer import OnlineClusterer
 from streamosr_haptics.workflows.experiments.labelling import align_newest, online_and_hindsight
 from streamosr_haptics.workflows.experiments.methods import GRIDS
 from streamosr_haptics.workflows.experiments.oracle import OracleClusterer

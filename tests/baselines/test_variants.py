@@ -7,7 +7,7 @@ import pytest
 from sklearn.metrics import adjusted_rand_score
 
 from streamosr_haptics.operators.baselines.vae import TinyVAE
-from streamosr_haptics.operators.recognition.clusterer import OnlineClusterer
+from streamosr_haptics.operators.recogniser.clusterer import OnlineClusterer
 from streamosr_haptics.workflows.experiments.methods import (
     RandomParamsClusterer,
     VAEParamsClusterer,

@@ -40,7 +40,7 @@ def test_estimate_the_sample_with_accuracy(tmp_path, capsys):
 
 
 def test_the_csv_is_what_the_evaluation_reads(tmp_path):
-    from streamosr_haptics.operators.recognition.features_io import read_features
+    from streamosr_haptics.operators.recogniser.features_io import read_features
 
     out = tmp_path / "f.csv"
     assert main(["estimate", str(SAMPLE), "--out", str(out)]) == 0

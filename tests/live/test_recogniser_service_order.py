@@ -136,7 +136,7 @@ def test_the_order_state_round_trips_and_merges_a_standbys_view():
     assert [r.log_time for r in back.release()] == [4, 5]
 
 
-# exact: the restored run repeats the same element-wise operations in the same order on the bits the state kept (no BLAS in this code: operators/recognition/exact_linalg.py)
+# exact: the restored run repeats the same element-wise operations in the same order on the bits the state kept (no BLAS in this code: operators/recogniser/exact_linalg.py)
 @pytest.mark.exact
 def test_the_service_state_resumes_the_same_decisions(tmp_path):
     """Half the rows, save, a new service from the state file, the other half == one replay."""

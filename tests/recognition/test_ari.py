@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 from sklearn.metrics import adjusted_rand_score
 
-from streamosr_haptics.operators.recognition.ari import OnlineARI, RecognitionMonitor
+from streamosr_haptics.operators.recogniser.ari import OnlineARI, RecognitionMonitor
 
 
 @pytest.mark.parametrize("seed", range(4))
@@ -75,7 +75,7 @@ def test_monitor_metrics_by_hand():
 
 
 def test_batch_adjusted_rand_equals_sklearn_to_the_bit():
-    from streamosr_haptics.operators.recognition.ari import adjusted_rand
+    from streamosr_haptics.operators.recogniser.ari import adjusted_rand
 
     rng = np.random.default_rng(5)
     for _ in range(500):

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from streamosr_haptics.operators.recognition.cluster_estimators import BayesianClusterer
-from streamosr_haptics.operators.recognition.regression import LAMBDAS, select_lambda
+from streamosr_haptics.operators.recogniser.cluster_estimators import BayesianClusterer
+from streamosr_haptics.operators.recogniser.regression import LAMBDAS, select_lambda
 
 
 def _train(seed=0):
@@ -30,7 +30,7 @@ def test_centre_is_the_mean_of_the_real_points_and_spread_the_posterior():
     assert c.eta == pytest.approx(chi2.ppf(40 / 41, 4))
 
 
-# exact: the restored run repeats the same element-wise operations in the same order on the bits the state kept (no BLAS in this code: operators/recognition/exact_linalg.py)
+# exact: the restored run repeats the same element-wise operations in the same order on the bits the state kept (no BLAS in this code: operators/recogniser/exact_linalg.py)
 @pytest.mark.exact
 def test_snapshot_restore_gives_the_same_labels_afterwards():
     X, y = _train()

@@ -3,7 +3,7 @@ import pytest
 from scipy.special import softmax
 
 from streamosr.state import dumps_state, loads_state
-from streamosr_haptics.operators.recognition.clusterer import OnlineClusterer, mahalanobis_sq
+from streamosr_haptics.operators.recogniser.clusterer import OnlineClusterer, mahalanobis_sq
 
 
 def _train(seed=0):
@@ -112,7 +112,7 @@ def _stream(seed=5):
     return np.vstack([rng.normal(m, 0.15, (15, 4)) for m in (-3.0, 3.0, 5.0)])[rng.permutation(45)]
 
 
-# exact: the restored run repeats the same element-wise operations in the same order on the bits the state kept (no BLAS in this code: operators/recognition/exact_linalg.py)
+# exact: the restored run repeats the same element-wise operations in the same order on the bits the state kept (no BLAS in this code: operators/recogniser/exact_linalg.py)
 @pytest.mark.exact
 def test_snapshot_restore_after_any_sample_gives_the_same_decisions():
     X, y = _train()

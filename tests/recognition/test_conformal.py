@@ -1,4 +1,4 @@
-"""Split-conformal and Mondrian novelty thresholds (operators/recognition/conformal.py, gate.py)."""
+"""Split-conformal and Mondrian novelty thresholds (operators/recogniser/conformal.py, gate.py)."""
 
 from __future__ import annotations
 
@@ -7,12 +7,12 @@ import pytest
 
 from streamosr.errors import ConfigError
 from streamosr.state import dumps_state, loads_state
-from streamosr_haptics.operators.recognition.conformal import (
+from streamosr_haptics.operators.recogniser.conformal import (
     conformal_rank,
     conformal_threshold,
     mondrian_thresholds,
 )
-from streamosr_haptics.operators.recognition.gate import NoveltyGate
+from streamosr_haptics.operators.recogniser.gate import NoveltyGate
 from streamosr_haptics.operators.recognition.operators import GateOperator
 
 

@@ -7,7 +7,7 @@ import json
 import pytest
 
 from streamosr.cli import main
-from streamosr_haptics.operators.recognition.features_io import write_features
+from streamosr_haptics.operators.recogniser.features_io import write_features
 from streamosr_haptics.workflows.experiments.sections import append_sections
 from tests.recognition import synthetic
 

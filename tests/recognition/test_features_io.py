@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from streamosr.errors import DataError
-from streamosr_haptics.operators.recognition.features_io import read_features, write_features
+from streamosr_haptics.operators.recogniser.features_io import read_features, write_features
 from tests.recognition import synthetic
 
 HEAD = "object,repetition,stiffness,viscosity,restitution,friction,valid,reason\n"

@@ -5,12 +5,12 @@ from scipy.stats import norm
 from sklearn.naive_bayes import GaussianNB
 
 from streamosr.errors import ConfigError
-from streamosr_haptics.operators.recognition.gate import (
+from streamosr_haptics.operators.recogniser.gate import (
     GaussianClasses,
     NaiveBayesClassifier,
     NoveltyGate,
 )
-from streamosr_haptics.operators.recognition.scaling import FeatureScaler
+from streamosr_haptics.operators.recogniser.scaling import FeatureScaler
 
 
 def _data(seed=0):
@@ -78,7 +78,7 @@ def test_calibration_is_seeded():
     assert NoveltyGate(seed=1).fit(X, y).tau_nov_ == NoveltyGate(seed=1).fit(X, y).tau_nov_
 
 
-# exact: the restored run repeats the same element-wise operations in the same order on the bits the state kept (no BLAS in this code: operators/recognition/exact_linalg.py)
+# exact: the restored run repeats the same element-wise operations in the same order on the bits the state kept (no BLAS in this code: operators/recogniser/exact_linalg.py)
 @pytest.mark.exact
 def test_snapshot_round_trip():
     X, y = _data()

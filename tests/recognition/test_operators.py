@@ -9,6 +9,7 @@ from streamosr.pipeline import Pipeline
 from streamosr.runner import Runner
 from streamosr.state import dumps_state, loads_state
 from streamosr_haptics.operators.messages import FeatureRow
+from streamosr_haptics.operators.recogniser.protocol import run_stream, split_at
 from streamosr_haptics.operators.recognition.operators import (
     RT,
     ClassifierOperator,
@@ -17,7 +18,6 @@ from streamosr_haptics.operators.recognition.operators import (
     MonitorOperator,
     SplitOperator,
 )
-from streamosr_haptics.operators.recognition.protocol import run_stream, split_at
 from tests.recognition import synthetic
 
 TABLE = synthetic.table(objects=10, trials=12, seed=0, spread=0.2)
@@ -50,7 +50,7 @@ def _pipeline(seed_gate=0, seed_cl=0, invalid_every=0):
     return p.build()
 
 
-# exact: both paths call the same model code on the same rows in the same order (no BLAS in the decision code: operators/recognition/exact_linalg.py)
+# exact: both paths call the same model code on the same rows in the same order (no BLAS in the decision code: operators/recogniser/exact_linalg.py)
 @pytest.mark.exact
 def test_pipeline_equals_the_protocol_run():
     split = split_at(TABLE.labels, repetition=2, known_classes=KNOWN, seed=3)
@@ -129,7 +129,7 @@ def _split_messages():
     return msgs
 
 
-# exact: the restored run repeats the same element-wise operations in the same order on the bits the state kept (no BLAS in this code: operators/recognition/exact_linalg.py)
+# exact: the restored run repeats the same element-wise operations in the same order on the bits the state kept (no BLAS in this code: operators/recogniser/exact_linalg.py)
 @pytest.mark.exact
 def test_interrupted_after_any_sample_and_restored_gives_the_same_decisions():
     msgs = _split_messages()
@@ -164,7 +164,7 @@ def test_split_is_the_protocol_split():
 
 
 def test_live_mode_trains_from_a_csv(tmp_path):
-    from streamosr_haptics.operators.recognition.features_io import write_features
+    from streamosr_haptics.operators.recogniser.features_io import write_features
 
     path = tmp_path / "train.csv"
     write_features(path, TABLE.subset(np.isin(TABLE.labels, ["obj00", "obj01", "obj02"])))

@@ -1,4 +1,4 @@
-"""Promotion of a novel cluster to a known class (operators/recognition/promotion.py)."""
+"""Promotion of a novel cluster to a known class (operators/recogniser/promotion.py)."""
 
 from __future__ import annotations
 
@@ -9,9 +9,14 @@ from sklearn.naive_bayes import GaussianNB
 from streamosr import Message
 from streamosr.errors import DataError
 from streamosr.state import dumps_state, loads_state
-from streamosr_haptics.operators.recognition.bayes import NaiveBayesClassifier
-from streamosr_haptics.operators.recognition.clusterer import OnlineClusterer
-from streamosr_haptics.operators.recognition.gate import GaussianClasses, NoveltyGate
+from streamosr_haptics.operators.recogniser.bayes import NaiveBayesClassifier
+from streamosr_haptics.operators.recogniser.clusterer import OnlineClusterer
+from streamosr_haptics.operators.recogniser.gate import GaussianClasses, NoveltyGate
+from streamosr_haptics.operators.recogniser.open_set import OpenSetRecogniser
+from streamosr_haptics.operators.recogniser.promotion import AutoPromotion, LabelCommand, promote
+from streamosr_haptics.operators.recogniser.protocol import prepare_table, run_stream, splits
+from streamosr_haptics.operators.recogniser.regression import ClusterRegression
+from streamosr_haptics.operators.recognition.labels import apply_label, recogniser_steps
 from streamosr_haptics.operators.recognition.operators import (
     RT,
     ClassifierOperator,
@@ -19,16 +24,6 @@ from streamosr_haptics.operators.recognition.operators import (
     GateOperator,
     SplitOperator,
 )
-from streamosr_haptics.operators.recognition.promotion import (
-    AutoPromotion,
-    LabelCommand,
-    apply_label,
-    promote,
-    recogniser_steps,
-)
-from streamosr_haptics.operators.recognition.protocol import prepare_table, run_stream, splits
-from streamosr_haptics.operators.recognition.recogniser import OpenSetRecogniser
-from streamosr_haptics.operators.recognition.regression import ClusterRegression
 from tests.recognition import synthetic
 
 _TABLE = synthetic.table(objects=12, trials=12, seed=2, spread=0.1)
@@ -260,7 +255,7 @@ def _restored(ops: dict) -> dict:
     return fresh
 
 
-# exact: the restored run repeats the same element-wise operations in the same order on the bits the state kept (no BLAS in this code: operators/recognition/exact_linalg.py)
+# exact: the restored run repeats the same element-wise operations in the same order on the bits the state kept (no BLAS in this code: operators/recogniser/exact_linalg.py)
 @pytest.mark.exact
 def test_same_stream_and_label_commands_give_the_same_decisions_and_resume_exactly():
     msgs = _stream()

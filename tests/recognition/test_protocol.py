@@ -5,9 +5,9 @@ import pytest
 from sklearn.metrics import adjusted_rand_score
 
 from streamosr.cli import main
-from streamosr_haptics.operators.recognition.features_io import write_features
-from streamosr_haptics.operators.recognition.protocol import evaluate, run_stream, split_at, splits
-from streamosr_haptics.operators.recognition.recogniser import OpenSetRecogniser, Step
+from streamosr_haptics.operators.recogniser.features_io import write_features
+from streamosr_haptics.operators.recogniser.open_set import OpenSetRecogniser, Step
+from streamosr_haptics.operators.recogniser.protocol import evaluate, run_stream, split_at, splits
 from tests.recognition import synthetic
 
 T = synthetic.table(objects=10, trials=12, seed=0, spread=0.2)
@@ -146,7 +146,7 @@ def test_evaluate_cli_missing_file(capsys):
 def test_bench_quick_reports_ratios():
     import argparse
 
-    from streamosr_haptics.operators.recognition.bench import bench
+    from streamosr_haptics.operators.recogniser.bench import bench
 
     r = bench(argparse.Namespace(quick=True, repeats=1))
     assert {"ari_growth_ratio", "ari_speedup_vs_sklearn", "decision_us_p50",
@@ -154,32 +154,31 @@ def test_bench_quick_reports_ratios():
     assert all(v > 0 for v in r.values())
 
 
-def test_the_recogniser_is_the_pipeline_steps():
-    """One implementation: OpenSetRecogniser drives the registered steps of the replay pipeline."""
+def test_the_pipeline_steps_are_adapters_over_the_recognisers_parts():
+    """One implementation: each registered step of the replay pipeline holds the same plain model
+    class as the recogniser's part in its role, and the recogniser routes as the gate does."""
     from streamosr.registry import resolve
 
     rec = OpenSetRecogniser(seed=0)
     for role, name in (("gate", "novelty-gate"), ("classifier", "nb-classifier"),
                        ("clusterer", "online-clusterer")):
-        assert type(rec.steps[role]) is resolve(name)
+        assert type(resolve(name).build(name, {}).model) is type(getattr(rec, role))
     s = split_at(T.labels, repetition=0, known_classes=7, seed=0)
     r = run_stream(T.X, T.labels, s, rec)
-    # the clusterer step saw exactly the rows the gate called novel, in stream order
+    # the clusterer saw exactly the rows the gate called novel, in stream order
     assert rec.routed_ == np.flatnonzero(~r.known).tolist()
 
 
-def test_plugged_models_cannot_snapshot_or_promote():
-    from streamosr_haptics.operators.recognition.promotion import promote
+def test_plugged_parts_cannot_be_saved_or_promote():
+    from streamosr_haptics.operators.recogniser.promotion import promote
 
     s = split_at(T.labels, repetition=0, known_classes=7, seed=0)
     rec = OpenSetRecogniser(gate=_AllNovel(), clusterer=_OneCluster())
     run_stream(T.X, T.labels, s, rec)
-    with pytest.raises(TypeError, match="plugged _AllNovel"):
-        rec.steps["gate"].snapshot()
-    with pytest.raises(TypeError, match="plugged _OneCluster"):
+    with pytest.raises(TypeError, match="the plugged gate _AllNovel has no state format"):
+        rec.to_state()
+    with pytest.raises(TypeError, match="clusterer _OneCluster cannot promote"):
         promote(rec, 0, "mug")
-    with pytest.raises(ValueError, match="use_model\\(\\) after fitting"):
-        rec.steps["gate"].use_model(_AllNovel())
 
 
 def test_fit_names_the_expected_shape():

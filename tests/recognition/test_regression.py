@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 
 from streamosr.state import dumps_state, loads_state
-from streamosr_haptics.operators.recognition.exact_linalg import matmul, solve
-from streamosr_haptics.operators.recognition.regression import (
+from streamosr_haptics.operators.recogniser.exact_linalg import matmul, solve
+from streamosr_haptics.operators.recogniser.regression import (
     ClusterRegression,
     class_moments,
     gram,
@@ -62,7 +62,7 @@ def test_bad_lambda():
         ClusterRegression(lambda_mu=-1)
 
 
-# exact: the restored run repeats the same element-wise operations in the same order on the bits the state kept (no BLAS in this code: operators/recognition/exact_linalg.py)
+# exact: the restored run repeats the same element-wise operations in the same order on the bits the state kept (no BLAS in this code: operators/recogniser/exact_linalg.py)
 @pytest.mark.exact
 def test_snapshot():
     rng = np.random.default_rng(2)
@@ -87,7 +87,7 @@ def _shifted(a: np.ndarray, offset: int) -> np.ndarray:
     return out
 
 
-# exact: the restored run repeats the same element-wise operations in the same order on the bits the state kept (no BLAS in this code: operators/recognition/exact_linalg.py)
+# exact: the restored run repeats the same element-wise operations in the same order on the bits the state kept (no BLAS in this code: operators/recogniser/exact_linalg.py)
 @pytest.mark.exact
 def test_gram_is_bitwise_the_same_at_every_alignment():
     # A.T @ A (BLAS syrk) differed in the last bits with the alignment on an AVX-512 machine: a

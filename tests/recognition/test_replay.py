@@ -8,8 +8,8 @@ import pytest
 from mcap.reader import make_reader
 
 from streamosr.cli import main
-from streamosr_haptics.operators.recognition.features_io import read_features
-from streamosr_haptics.operators.recognition.protocol import prepare_table, run_stream, split_at
+from streamosr_haptics.operators.recogniser.features_io import read_features
+from streamosr_haptics.operators.recogniser.protocol import prepare_table, run_stream, split_at
 from streamosr_haptics.workflows.replay import replay
 
 SAMPLE = Path(__file__).resolve().parents[2] / "recordings" / "sample.mcap"
@@ -40,7 +40,7 @@ def test_replay_writes_a_readable_results_mcap(replayed):
         s["metrics"]["known_accuracy"], nan_ok=True)
 
 
-# exact: both paths call the same model code on the same rows in the same order (no BLAS in the decision code: operators/recognition/exact_linalg.py)
+# exact: both paths call the same model code on the same rows in the same order (no BLAS in the decision code: operators/recogniser/exact_linalg.py)
 @pytest.mark.exact
 def test_replay_decides_as_the_protocol_on_its_features(replayed):
     s, out, feats = replayed
@@ -101,7 +101,7 @@ def _decisions(built):
             for m in built.operators["mem"].messages]
 
 
-# exact: the restored run repeats the same element-wise operations in the same order on the bits the state kept (no BLAS in this code: operators/recognition/exact_linalg.py)
+# exact: the restored run repeats the same element-wise operations in the same order on the bits the state kept (no BLAS in this code: operators/recogniser/exact_linalg.py)
 @pytest.mark.exact
 @pytest.mark.parametrize("cut", [1, 200, 700, 1200, 1201])
 def test_replay_checkpointed_mid_recording_resumes_to_the_same_decisions(tmp_path, cut):

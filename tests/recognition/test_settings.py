@@ -7,17 +7,17 @@ import numpy as np
 import pytest
 
 from streamosr.errors import NotFittedError
-from streamosr_haptics.operators.recognition.cluster_estimators import BayesianClusterer
-from streamosr_haptics.operators.recognition.clusterer import CLUSTERER_PARAMS, OnlineClusterer
-from streamosr_haptics.operators.recognition.gate import (
+from streamosr_haptics.operators.recogniser.cluster_estimators import BayesianClusterer
+from streamosr_haptics.operators.recogniser.clusterer import CLUSTERER_PARAMS, OnlineClusterer
+from streamosr_haptics.operators.recogniser.gate import (
     GATE_PARAMS,
     GaussianClasses,
     NaiveBayesClassifier,
     NoveltyGate,
 )
-from streamosr_haptics.operators.recognition.promotion import AutoPromotion
-from streamosr_haptics.operators.recognition.regression import ClusterRegression
-from streamosr_haptics.operators.recognition.scaling import FeatureScaler
+from streamosr_haptics.operators.recogniser.promotion import AutoPromotion
+from streamosr_haptics.operators.recogniser.regression import ClusterRegression
+from streamosr_haptics.operators.recogniser.scaling import FeatureScaler
 
 X1 = np.zeros((1, 4))
 
@@ -54,7 +54,7 @@ def test_bayesian_clusterer_keeps_its_fixed_rule_outside_the_table():
     assert b.get_params()["beta"] == 3.0 and b.get_params()["prior_strength"] == 2.0
 
 
-# exact: the restored run repeats the same element-wise operations in the same order on the bits the state kept (no BLAS in this code: operators/recognition/exact_linalg.py)
+# exact: the restored run repeats the same element-wise operations in the same order on the bits the state kept (no BLAS in this code: operators/recogniser/exact_linalg.py)
 @pytest.mark.exact
 def test_snapshots_round_trip_the_settings():
     rng = np.random.default_rng(0)

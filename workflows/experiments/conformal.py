@@ -42,8 +42,8 @@ VARIANTS: dict[str, dict[str, Any]] = {
 
 
 def _rep(split: Any, X: np.ndarray, labels: np.ndarray) -> dict[str, Any]:
-    from streamosr_haptics.operators.recognition.gate import NoveltyGate
-    from streamosr_haptics.operators.recognition.scaling import FeatureScaler
+    from streamosr_haptics.operators.recogniser.gate import NoveltyGate
+    from streamosr_haptics.operators.recogniser.scaling import FeatureScaler
 
     sc = FeatureScaler().fit(X[split.train])
     Ztr, ytr = sc.transform(X[split.train]), labels[split.train]
@@ -75,7 +75,7 @@ def _ms(v: list[float]) -> dict[str, Any]:
 def run(X: np.ndarray, labels: np.ndarray, *, repetitions: int = 25, seed: int = 0,
         quick: bool = False, jobs: int = 1) -> dict[str, Any]:
     """Every repetition, every variant and eps; aggregate with the promise check."""
-    from streamosr_haptics.operators.recognition.protocol import splits
+    from streamosr_haptics.operators.recogniser.protocol import splits
     from streamosr_haptics.workflows.experiments.sections import map_splits
 
     n_classes = len(np.unique(labels))

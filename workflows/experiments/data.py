@@ -1,6 +1,6 @@
 """The feature table an experiment runs on.
 
-``--features F.csv`` reads a user's table (:func:`streamosr_haptics.operators.recognition.features_io.read_features`;
+``--features F.csv`` reads a user's table (:func:`streamosr_haptics.operators.recogniser.features_io.read_features`;
 rows flagged invalid, or that the scaler cannot use, are excluded and counted).
 
 Without it, the default is the features *estimated* from the full simulated
@@ -25,8 +25,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from streamosr.errors import UserError
-from streamosr_haptics.operators.recognition.features_io import FeatureTable, read_features
-from streamosr_haptics.operators.recognition.protocol import prepare_table
+from streamosr_haptics.operators.recogniser.features_io import FeatureTable, read_features
+from streamosr_haptics.operators.recogniser.protocol import prepare_table
 from streamosr_haptics.workflows.demo import default_cache_dir
 
 __all__ = ["CACHE_DIR", "Features", "estimated_session_features", "load_features"]

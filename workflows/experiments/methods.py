@@ -1,11 +1,11 @@
 """The methods of the experiments, as parts that fit the recogniser's slots.
 
 Every method works on the same scaled features ``Z`` (the recogniser's
-:class:`~streamosr_haptics.operators.recognition.scaling.FeatureScaler`, fitted on the training
-split) and sees the same splits and stream order (:mod:`streamosr_haptics.operators.recognition.protocol`).
+:class:`~streamosr_haptics.operators.recogniser.scaling.FeatureScaler`, fitted on the training
+split) and sees the same splits and stream order (:mod:`streamosr_haptics.operators.recogniser.protocol`).
 
 * gates: :class:`DetectorGate` wraps a baseline novelty detector; ours is
-  :class:`~streamosr_haptics.operators.recognition.gate.NoveltyGate` (:func:`ours_gate`);
+  :class:`~streamosr_haptics.operators.recogniser.gate.NoveltyGate` (:func:`ours_gate`);
 * classifiers: the baselines' ``fit``/``predict`` fit the slot as they are;
   :class:`NNOClassifier` is the NNO's own metric NCM;
 * clusterers of routed samples: :data:`CLUSTERERS` builds each (batch or
@@ -42,9 +42,9 @@ from streamosr_haptics.operators.baselines.novelty import (
     NearestNonOutlier,
 )
 from streamosr_haptics.operators.baselines.vae import TinyVAE
-from streamosr_haptics.operators.recognition.cluster_estimators import BayesianClusterer
-from streamosr_haptics.operators.recognition.clusterer import OnlineClusterer
-from streamosr_haptics.operators.recognition.gate import NaiveBayesClassifier, NoveltyGate
+from streamosr_haptics.operators.recogniser.cluster_estimators import BayesianClusterer
+from streamosr_haptics.operators.recogniser.clusterer import OnlineClusterer
+from streamosr_haptics.operators.recogniser.gate import NaiveBayesClassifier, NoveltyGate
 from streamosr_haptics.workflows.experiments.search import BUDGET, grid
 
 __all__ = [

@@ -11,7 +11,7 @@ space), alpha and beta unchanged:
 * ``true mean and variance``: both; and both used directly (alpha 0, beta 1).
 
 Beside them, the founding sample as centre (alpha = 1) and "ours, improved" at
-its defaults (:class:`~streamosr_haptics.operators.recognition.cluster_estimators.BayesianClusterer`).
+its defaults (:class:`~streamosr_haptics.operators.recogniser.cluster_estimators.BayesianClusterer`).
 The diagnostics measure the estimate directly, for every routed sample of a
 novel class taken as a founder: the distance of the regression's centre
 ``W_mu a_x``, of the paper's mixed centre (alpha = 0.4) and of the sample itself
@@ -22,7 +22,7 @@ variance (median over features). The lambda check runs ours (paper values)
 with the ridge lambda of eqs. 8-9 at each of :data:`LAMBDA_CHECK` on the
 training split's inner folds (validation ARI) and on the test stream, and the
 lambda that leave-one-class-out regression error picks
-(:func:`~streamosr_haptics.operators.recognition.regression.select_lambda`).
+(:func:`~streamosr_haptics.operators.recogniser.regression.select_lambda`).
 """
 
 from __future__ import annotations
@@ -31,11 +31,11 @@ from typing import Any
 
 import numpy as np
 
-from streamosr_haptics.operators.recognition.cluster_estimators import BayesianClusterer
-from streamosr_haptics.operators.recognition.clusterer import OnlineClusterer
-from streamosr_haptics.operators.recognition.protocol import Split, run_stream
-from streamosr_haptics.operators.recognition.recogniser import OpenSetRecogniser
-from streamosr_haptics.operators.recognition.regression import class_moments, select_lambda
+from streamosr_haptics.operators.recogniser.cluster_estimators import BayesianClusterer
+from streamosr_haptics.operators.recogniser.clusterer import OnlineClusterer
+from streamosr_haptics.operators.recogniser.open_set import OpenSetRecogniser
+from streamosr_haptics.operators.recogniser.protocol import Split, run_stream
+from streamosr_haptics.operators.recogniser.regression import class_moments, select_lambda
 from streamosr_haptics.workflows.experiments.methods import PAPER_DEFAULTS, ours_gate
 from streamosr_haptics.workflows.experiments.tuning import ari_all, inner_splits, scale
 

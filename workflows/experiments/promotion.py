@@ -4,7 +4,7 @@ The paper's protocol (12 of 20 classes known, 3/4 of their rows train, the rest
 plus every novel row streamed in random order), run once without promotion and
 once per n in {3, 5, 10} with every cluster promoted as soon as it holds n
 samples, named by the majority true label of its samples (the label a user shown
-those samples would give; :func:`~streamosr_haptics.operators.recognition.protocol.run_stream`).
+those samples would give; :func:`~streamosr_haptics.operators.recogniser.protocol.run_stream`).
 Per repetition, on the same split and stream:
 
 - ``promoted_recognition``: samples of promoted novel objects arriving after the
@@ -73,7 +73,7 @@ def _ideal(split: Any, X: np.ndarray, labels: np.ndarray, n: int, fit_all: bool 
     ``fit_all``: from all of its stream samples, the scored ones included (a bound)."""
     import copy
 
-    from streamosr_haptics.operators.recognition.recogniser import OpenSetRecogniser
+    from streamosr_haptics.operators.recogniser.open_set import OpenSetRecogniser
 
     rec = OpenSetRecogniser(seed=split.seed).fit(X[split.train], labels[split.train])
     test = np.asarray(split.test)
@@ -94,8 +94,8 @@ def _ideal(split: Any, X: np.ndarray, labels: np.ndarray, n: int, fit_all: bool 
 
 
 def _rep(split: Any, X: np.ndarray, labels: np.ndarray, ns: tuple[int, ...]) -> dict[str, Any]:
-    from streamosr_haptics.operators.recognition.promotion import AutoPromotion
-    from streamosr_haptics.operators.recognition.protocol import run_stream
+    from streamosr_haptics.operators.recogniser.promotion import AutoPromotion
+    from streamosr_haptics.operators.recogniser.protocol import run_stream
 
     base = run_stream(X, labels, split)
     test = labels[split.test]
@@ -175,7 +175,7 @@ def _ms(values: list[float]) -> dict[str, Any]:
 def run(X: np.ndarray, labels: np.ndarray, *, repetitions: int = 25, seed: int = 0,
         quick: bool = False, jobs: int = 1) -> dict[str, Any]:
     """Every repetition of the protocol, without promotion and with n in ``NS``."""
-    from streamosr_haptics.operators.recognition.protocol import splits
+    from streamosr_haptics.operators.recogniser.protocol import splits
     from streamosr_haptics.workflows.experiments.sections import map_splits
 
     n_classes = len(np.unique(labels))

@@ -180,7 +180,7 @@ def write_results_doc(results: dict[str, Any], texts: dict[str, str], out: Path,
         f"Features: {setup['features']} ({setup['rows_used']} rows used of {setup['rows_total']}, "
         f"{setup['classes']} classes). Protocol: {setup['known_classes']} known classes drawn per "
         "repetition, 3/4 of their rows train, the rest plus every novel row are streamed in random "
-        "order (`operators/recognition/protocol.py`); mean ± std over "
+        "order (`operators/recogniser/protocol.py`); mean ± std over "
         f"{setup['repetitions']} repetitions.",
         "",
         "## Summary", "",
@@ -285,7 +285,7 @@ def _analysis(results: dict[str, Any]) -> list[str]:
                    f"{m('ours, but random (paper values)'):.3f} (ours "
                    f"{m('ours (paper values)'):.3f}).")
     if "ours, improved" in clu:
-        out.append(f"- **Ours, improved** (`operators/recognition/cluster_estimators.py`: the "
+        out.append(f"- **Ours, improved** (`operators/recogniser/cluster_estimators.py`: the "
                    "founding sample as centre, the mean of the real points after every point, "
                    "the regression only as the prior of a Bayesian spread): Table III "
                    f"{m('ours, improved'):.3f} against ours {m('ours'):.3f} "

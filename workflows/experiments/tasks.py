@@ -1,7 +1,7 @@
 """The work of one repetition of each experiment (runs in a worker process).
 
 Each function takes the feature matrix, the labels and one
-:class:`~streamosr_haptics.operators.recognition.protocol.Split` and returns plain data (floats,
+:class:`~streamosr_haptics.operators.recogniser.protocol.Split` and returns plain data (floats,
 lists, dicts), so results can be gathered from processes in any order: every
 random choice inside comes from ``split.seed``.
 """
@@ -14,10 +14,10 @@ from typing import Any
 import numpy as np
 
 from streamosr_haptics.operators.baselines.vae import TinyVAE
-from streamosr_haptics.operators.recognition.ari import OnlineARI
-from streamosr_haptics.operators.recognition.protocol import Split, run_stream
-from streamosr_haptics.operators.recognition.recogniser import OpenSetRecogniser
-from streamosr_haptics.operators.recognition.scaling import FeatureScaler
+from streamosr_haptics.operators.recogniser.ari import OnlineARI
+from streamosr_haptics.operators.recogniser.open_set import OpenSetRecogniser
+from streamosr_haptics.operators.recogniser.protocol import Split, run_stream
+from streamosr_haptics.operators.recogniser.scaling import FeatureScaler
 from streamosr_haptics.workflows.experiments.labelling import online_and_hindsight
 from streamosr_haptics.workflows.experiments.methods import (
     BUDGET,
@@ -223,7 +223,7 @@ def hyperparameter_task(X: np.ndarray, labels: np.ndarray, split: Split, *,
 def update_task(X: np.ndarray, labels: np.ndarray, split: Split, *,
                 taus: Sequence[int]) -> dict[str, Any]:
     """Fig. 5: online ARI after each routed sample, for each tau_update (others paper values)."""
-    from streamosr_haptics.operators.recognition.clusterer import OnlineClusterer
+    from streamosr_haptics.operators.recogniser.clusterer import OnlineClusterer
 
     rec, res = _ours_routing(X, labels, split)
     Zf, yf, Zr, yr, _ = _routed(X, labels, split, rec, res)

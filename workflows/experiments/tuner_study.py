@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from streamosr_haptics.operators.recognition.protocol import Split
+from streamosr_haptics.operators.recogniser.protocol import Split
 from streamosr_haptics.workflows.experiments.methods import (
     make_classifier,
     make_detector,

@@ -1,7 +1,7 @@
 """The one tuning rule every method gets (ours included).
 
 Within a repetition only the *training* split is used. It is split again by
-the same protocol (:func:`streamosr_haptics.operators.recognition.protocol.splits`) into
+the same protocol (:func:`streamosr_haptics.operators.recogniser.protocol.splits`) into
 ``folds`` inner splits: a share of the training classes equal to the test's
 novel share (at least one, leaving at least two) becomes *pseudo-novel*; 3/4 of
 each remaining class's rows fit, the rest plus every pseudo-novel row form the
@@ -35,9 +35,9 @@ import numpy as np
 
 from streamosr_haptics.operators.baselines.clustering import noise_as_singletons
 from streamosr_haptics.operators.baselines.vae import TinyVAE
-from streamosr_haptics.operators.recognition.ari import adjusted_rand
-from streamosr_haptics.operators.recognition.protocol import Split, splits
-from streamosr_haptics.operators.recognition.scaling import FeatureScaler
+from streamosr_haptics.operators.recogniser.ari import adjusted_rand
+from streamosr_haptics.operators.recogniser.protocol import Split, splits
+from streamosr_haptics.operators.recogniser.scaling import FeatureScaler
 from streamosr_haptics.workflows.experiments.methods import (
     BUDGET,
     CLUSTERERS,

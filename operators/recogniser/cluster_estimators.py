@@ -41,8 +41,8 @@ import numpy as np
 from scipy.special import gammaincinv
 
 from streamosr.params import Param
-from streamosr_haptics.operators.baselines._checks import check_fitted
-from streamosr_haptics.operators.recognition.clusterer import (
+from streamosr_haptics.operators.recogniser.checks import check_fitted
+from streamosr_haptics.operators.recogniser.clusterer import (
     CLUSTERER_PARAMS,
     Cluster,
     OnlineClusterer,
@@ -77,7 +77,7 @@ class BayesianClusterer(OnlineClusterer):
         Sets the boundary quantile ``N_gen / (N_gen + 1)`` (and the points drawn at
         creation, as in ours; they are not used in the estimate).
     tau_out, lambda_mu, lambda_sigma2, seed
-        As :class:`~streamosr_haptics.operators.recognition.clusterer.OnlineClusterer`.
+        As :class:`~streamosr_haptics.operators.recogniser.clusterer.OnlineClusterer`.
     """
 
     params = {

@@ -46,8 +46,8 @@ from typing import Any
 import numpy as np
 
 from streamosr.params import Configurable, Param
-from streamosr_haptics.operators.baselines._checks import check_fitted
-from streamosr_haptics.operators.recognition.regression import REGRESSION_PARAMS, ClusterRegression
+from streamosr_haptics.operators.recogniser.checks import check_fitted
+from streamosr_haptics.operators.recogniser.regression import REGRESSION_PARAMS, ClusterRegression
 
 __all__ = ["CLUSTERER_PARAMS", "Cluster", "OnlineClusterer", "mahalanobis_sq"]
 
@@ -218,6 +218,13 @@ class OnlineClusterer(Configurable):
                 self._refit(c)
         self.labels_.append(c.id)
         return c.id
+
+    def assign_one(self, x: np.ndarray) -> tuple[int, float]:
+        """:meth:`learn_one`, and the probability p(u | x) of the cluster x joined, computed
+        before it joined (1.0 for a cluster x founded)."""
+        probs = self.probabilities(x)
+        c = self.learn_one(x)
+        return c, probs.get(c, 1.0)
 
     def _refit(self, c: Cluster) -> None:
         c.mean = c.points.mean(axis=0)

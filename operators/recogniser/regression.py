@@ -29,8 +29,8 @@ from typing import Any
 import numpy as np
 
 from streamosr.params import Configurable, Param
-from streamosr_haptics.operators.baselines._checks import check_fitted
-from streamosr_haptics.operators.recognition.exact_linalg import gram, matmul, solve
+from streamosr_haptics.operators.recogniser.checks import check_fitted
+from streamosr_haptics.operators.recogniser.exact_linalg import gram, matmul, solve
 
 __all__ = ["LAMBDAS", "REGRESSION_PARAMS", "ClusterRegression", "gram", "quadratic_features",
            "select_lambda"]
@@ -119,7 +119,7 @@ class ClusterRegression(Configurable):
         if not hasattr(self, "gram_"):
             raise ValueError("add_class: this regression was saved without its sums (a state from "
                              "before promotion existed); refit it to promote")
-        from streamosr_haptics.operators.recognition.gate import check_samples
+        from streamosr_haptics.operators.recogniser.gate import check_samples
 
         X = check_samples(X, self.class_mean_.shape[1], "add_class")
         A = quadratic_features(X)

@@ -11,7 +11,7 @@ Reusable pieces (the baselines of ``streamosr experiment`` use them):
 
 - :func:`splits` yields :class:`Split` (train / test row indices, test in stream order);
 - :func:`run_stream` fits any recogniser with the
-  :class:`~streamosr_haptics.operators.recognition.recogniser.OpenSetRecogniser` interface on a split
+  :class:`~streamosr_haptics.operators.recogniser.open_set.OpenSetRecogniser` interface on a split
   and streams the test rows through it, returning a :class:`StreamResult`
   (decisions, per-step metrics, final metrics);
 - :func:`evaluate` runs all repetitions and summarises mean ± std.
@@ -23,7 +23,7 @@ keeps removed samples, each as its own cluster; ``ari_before_removal`` is the
 online value after the last sample; ``ari_truly_novel`` covers truly novel
 routed samples only (outliers excluded).
 
-The splits are :mod:`~streamosr_haptics.operators.recognition.splits`'s (re-exported here).
+The splits are :mod:`~streamosr_haptics.operators.recogniser.splits`'s (re-exported here).
 """
 
 from __future__ import annotations
@@ -34,11 +34,11 @@ from typing import Any
 
 import numpy as np
 
-from streamosr_haptics.operators.recognition.ari import RecognitionMonitor, adjusted_rand
-from streamosr_haptics.operators.recognition.features_io import FeatureTable
-from streamosr_haptics.operators.recognition.promotion import AutoPromotion, promote
-from streamosr_haptics.operators.recognition.recogniser import OpenSetRecogniser
-from streamosr_haptics.operators.recognition.splits import (
+from streamosr_haptics.operators.recogniser.ari import RecognitionMonitor, adjusted_rand
+from streamosr_haptics.operators.recogniser.features_io import FeatureTable
+from streamosr_haptics.operators.recogniser.open_set import OpenSetRecogniser
+from streamosr_haptics.operators.recogniser.promotion import AutoPromotion, promote
+from streamosr_haptics.operators.recogniser.splits import (
     Split,
     prepare_table,
     split_at,
@@ -106,7 +106,7 @@ def run_stream(
     :class:`OpenSetRecogniser`). ``on_step(k, step, metrics)`` is called after each
     decision. ``X`` are raw features, ``labels`` the true object labels.
 
-    Promotion mode (:mod:`~streamosr_haptics.operators.recognition.promotion`; our recogniser only):
+    Promotion mode (:mod:`~streamosr_haptics.operators.recogniser.promotion`; our recogniser only):
     ``promote_after = n > 0`` promotes a cluster as soon as it holds n samples, named
     by the majority true label of its samples (what a user shown them would say);
     ``auto_promotion`` applies that rule instead (names ``auto-<id>``). Each

@@ -14,18 +14,13 @@ Later samples of that object pass the gate and are classified with its name.
 If the name is already a known class, the samples join that class instead (a
 known object the gate had wrongly called novel).
 
-Messages. A :class:`LabelCommand` names ``cluster`` and ``name``. The recogniser
-steps are a DAG (gate -> classifier | clusterer), and only the clusterer knows a
-cluster's members, so a command is first **resolved** against the clusterer
-(:func:`resolve`: its samples and stream indices are attached); the resolved
-command then flows in stream order on ``/recognition/label`` through the gate,
-which updates itself and forwards it, to the classifier and the clusterer.
-:func:`apply_label` does both for a built pipeline (``streamosr label``, the
-live worker's command topic). Everything is deterministic: the same stream with
-the same commands at the same positions gives the same decisions.
+In a pipeline, a :class:`LabelCommand` names ``cluster`` and ``name``; it is resolved against
+the clusterer step and flows through the gate to the classifier and the clusterer
+(:mod:`~streamosr_haptics.operators.recognition.labels`). Everything is deterministic: the same
+stream with the same commands at the same positions gives the same decisions.
 
 >>> import numpy as np
->>> from streamosr_haptics.operators.recognition.recogniser import OpenSetRecogniser
+>>> from streamosr_haptics.operators.recogniser.open_set import OpenSetRecogniser
 >>> rng = np.random.default_rng(0)
 >>> X = np.vstack([rng.normal(m, 0.05 * m, (20, 4)) for m in (1.0, 2.0, 4.0)])
 >>> rec = OpenSetRecogniser(seed=0).fit(X, np.repeat(["a", "b", "c"], 20))
@@ -48,7 +43,7 @@ import numpy as np
 
 from streamosr.params import Configurable, Param
 
-__all__ = ["AutoPromotion", "LabelCommand", "Promotion", "apply_label", "promote", "resolve"]
+__all__ = ["LABEL_TOPIC", "PROMOTED_TOPIC", "AutoPromotion", "LabelCommand", "Promotion", "promote"]
 
 #: the topic of (resolved) label commands inside the recogniser
 LABEL_TOPIC = "/recognition/label"
@@ -127,15 +122,8 @@ class Promotion:
 
 
 def promote(recogniser: Any, cluster: int, name: str) -> Promotion:
-    """Promote cluster ``cluster`` of an :class:`OpenSetRecogniser` to known class ``name``.
-
-    The command is resolved and passed through the recogniser's steps as the stream
-    would pass it (:func:`apply_label`); steps with plugged models cannot promote.
-    """
-    out = apply_label(recogniser.steps, LabelCommand(int(cluster), str(name)))
-    e = next(m.payload for m in out if m.topic == PROMOTED_TOPIC)
-    return Promotion(int(e["cluster"]), str(e["name"]), int(e["n"]), bool(e["new_class"]),
-                     float(e["tau_nov_before"]), float(e["tau_nov_after"]), tuple(e["indices"]))
+    """Promote cluster ``cluster`` of a recogniser (``recogniser.promote``) to known class ``name``."""
+    return recogniser.promote(int(cluster), str(name))
 
 
 class AutoPromotion(Configurable):
@@ -179,50 +167,3 @@ class AutoPromotion(Configurable):
             if np.all(spread <= self.max_spread * widest):
                 out.append(c.id)
         return out
-
-
-def resolve(cmd: LabelCommand, clusterer_op: Any) -> LabelCommand:
-    """``cmd`` with the cluster's samples and stream indices from a clusterer step.
-
-    ``ValueError`` names the live clusters if the cluster does not exist.
-    """
-    samples, indices = clusterer_op.cluster_members(cmd.cluster)
-    return LabelCommand(cmd.cluster, cmd.name, samples, tuple(indices))
-
-
-def recogniser_steps(operators: dict[str, Any]) -> tuple[str, str, str]:
-    """The (gate, classifier, clusterer) step names of a built pipeline's operators."""
-    from streamosr_haptics.operators.recognition.operators import (
-        ClassifierOperator,
-        ClustererOperator,
-        GateOperator,
-    )
-
-    found = {}
-    for kind in (GateOperator, ClassifierOperator, ClustererOperator):
-        names = [n for n, op in operators.items() if isinstance(op, kind)]
-        if len(names) != 1:
-            raise ValueError(f"promotion needs exactly one {kind.name!r} step; the pipeline has "
-                             f"{len(names)} ({', '.join(names) or 'none'})")
-        found[kind] = names[0]
-    return found[GateOperator], found[ClassifierOperator], found[ClustererOperator]
-
-
-def apply_label(operators: dict[str, Any], cmd: LabelCommand, log_time: int = 0) -> list[Any]:
-    """Resolve ``cmd`` and pass it through the gate, classifier and clusterer steps of a
-    built pipeline (``BuiltPipeline.operators``), as the stream would.
-
-    Returns the messages the steps emitted (the forwarded command and the
-    ``/recognition/promoted`` event), for the caller to record or publish.
-    """
-    from streamosr.message import Message
-
-    g, c, k = recogniser_steps(operators)
-    resolved = cmd if cmd.resolved else resolve(cmd, operators[k])
-    out: list[Message] = []
-    operators[g].process(Message(LABEL_TOPIC, log_time, resolved), out.append)
-    for msg in list(out):
-        if msg.topic == LABEL_TOPIC:
-            operators[c].process(msg, out.append)
-            operators[k].process(msg, out.append)
-    return out

@@ -3,7 +3,7 @@
 :class:`GaussianClasses` is fitted by scikit-learn's GaussianNB and evaluated in numpy
 (one row per call is the live path; sklearn's per-call checks would dominate); classes can
 be added later by sums (:meth:`GaussianClasses.add_samples`). :class:`NaiveBayesClassifier`
-is argmax_y p(y | x) over them. The novelty gate (:mod:`~streamosr_haptics.operators.recognition.gate`)
+is argmax_y p(y | x) over them. The novelty gate (:mod:`~streamosr_haptics.operators.recogniser.gate`)
 scores samples under the same model.
 
 >>> import numpy as np
@@ -21,7 +21,7 @@ import numpy as np
 from scipy.special import logsumexp
 
 from streamosr.params import Configurable, Param
-from streamosr_haptics.operators.baselines._checks import check_fitted
+from streamosr_haptics.operators.recogniser.checks import check_fitted
 
 __all__ = ["CLASSIFIER_PARAMS", "PROMOTION_PRIOR", "PROMOTION_WEIGHT", "VAR_SMOOTHING", "GaussianClasses",
            "NaiveBayesClassifier", "check_samples", "check_xy"]
@@ -224,6 +224,20 @@ class NaiveBayesClassifier(Configurable):
 
     def predict_one(self, x: np.ndarray) -> str:
         return str(self.predict(np.asarray(x, float)[None])[0])
+
+    def classify_one(self, x: np.ndarray) -> tuple[str, float]:
+        """(argmax_y p(y|x), that posterior) of one row, from one joint log-likelihood (what
+        :meth:`predict_proba` gives, without its logsumexp: the per-row hot path).
+
+        >>> X = np.array([[0.0], [0.2], [5.0], [5.2]])
+        >>> label, p = NaiveBayesClassifier().fit(X, np.array(list("aabb"))).classify_one(np.array([0.1]))
+        >>> label, round(p, 6)
+        ('a', 1.0)
+        """
+        check_fitted(self, "model_")
+        jll = self.model_.joint_log_likelihood(np.asarray(x, float)[None])[0]
+        k = int(np.argmax(jll))
+        return str(self.classes_[k]), float(1.0 / np.exp(jll - jll[k]).sum())
 
     def promote(self, X: np.ndarray, name: str) -> NaiveBayesClassifier:
         """Add samples of class ``name`` (new or known) by sums (:meth:`GaussianClasses.add_samples`,

@@ -32,8 +32,8 @@ from typing import Any
 import numpy as np
 
 from streamosr.params import Configurable, Param
-from streamosr_haptics.operators.baselines._checks import check_fitted
 from streamosr_haptics.operators.messages import PROPERTIES
+from streamosr_haptics.operators.recogniser.checks import check_fitted
 
 __all__ = ["LOG_COLUMNS", "FeatureScaler"]
 

@@ -26,7 +26,7 @@ __all__ = ["bench"]
 
 
 def _ari_update_us(n_before: int, reps: int, rng: np.random.Generator) -> float:
-    from streamosr_haptics.operators.recognition.ari import OnlineARI
+    from streamosr_haptics.operators.recogniser.ari import OnlineARI
 
     a = OnlineARI()
     t = rng.integers(0, 20, n_before + reps)
@@ -45,7 +45,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
     from sklearn.metrics import adjusted_rand_score
     from sklearn.naive_bayes import GaussianNB
 
-    from streamosr_haptics.operators.recognition.recogniser import OpenSetRecogniser
+    from streamosr_haptics.operators.recogniser.open_set import OpenSetRecogniser
 
     quick = bool(getattr(args, "quick", False))
     repeats = max(1, int(getattr(args, "repeats", 3) or 3))

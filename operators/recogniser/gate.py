@@ -29,11 +29,11 @@ is what the rate is about. ``calibration="train"``
 uses the in-sample quantile instead (for comparison).
 
 ``threshold="conformal"`` replaces the quantile by the split-conformal rank for
-``epsilon`` (:mod:`~streamosr_haptics.operators.recognition.conformal`), exact with
+``epsilon`` (:mod:`~streamosr_haptics.operators.recogniser.conformal`), exact with
 ``calibration="split"`` (a held-out share of each class the model does not see);
 ``per_class=True`` calibrates one threshold per class (Mondrian). Classes can be
 added later by sums (:meth:`GaussianClasses.add_samples`, :meth:`NoveltyGate.promote`;
-:mod:`~streamosr_haptics.operators.recognition.promotion`).
+:mod:`~streamosr_haptics.operators.recogniser.promotion`).
 
 >>> import numpy as np
 >>> rng = np.random.default_rng(0)
@@ -55,8 +55,7 @@ from typing import Any
 import numpy as np
 
 from streamosr.params import Configurable, Param
-from streamosr_haptics.operators.baselines._checks import check_fitted
-from streamosr_haptics.operators.recognition.bayes import (
+from streamosr_haptics.operators.recogniser.bayes import (
     CLASSIFIER_PARAMS,
     PROMOTION_PRIOR,
     PROMOTION_WEIGHT,
@@ -66,7 +65,8 @@ from streamosr_haptics.operators.recognition.bayes import (
     check_samples,
     check_xy,
 )
-from streamosr_haptics.operators.recognition.conformal import conformal_threshold
+from streamosr_haptics.operators.recogniser.checks import check_fitted
+from streamosr_haptics.operators.recogniser.conformal import conformal_threshold
 
 __all__ = ["CLASSIFIER_PARAMS", "GATE_PARAMS", "GaussianClasses", "NaiveBayesClassifier",
            "NoveltyGate", "check_samples"]
@@ -110,7 +110,7 @@ class NoveltyGate(Configurable):
     threshold : {"quantile", "conformal"}
         How tau_nov is calibrated from held-out scores: their ``target_novel_rate``
         quantile (the paper's tables) or the split-conformal rank for ``epsilon``
-        (:mod:`~streamosr_haptics.operators.recognition.conformal`).
+        (:mod:`~streamosr_haptics.operators.recogniser.conformal`).
     target_novel_rate : float
         Quantile rule: the fraction of known samples the gate may call novel.
     epsilon : float in (0, 1)

@@ -20,8 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from streamosr_haptics.operators.recognition.features_io import FeatureTable
-from streamosr_haptics.operators.recognition.scaling import FeatureScaler
+from streamosr_haptics.operators.recogniser.features_io import FeatureTable
+from streamosr_haptics.operators.recogniser.scaling import FeatureScaler
 
 __all__ = ["Split", "prepare_table", "split_at", "split_seed", "splits"]
 
