@@ -48,9 +48,18 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--repetitions", type=int, default=25, help="random splits (default 25)")
     p.add_argument("--known-classes", type=int, default=12, help="known classes per split (default 12)")
     p.add_argument("--seed", type=int, default=0, help="seed of the splits and the recogniser")
+    p.add_argument("--method", default="paper", choices=_method_names(),
+                   help="the recognition method (default paper: the paper's gate, classifier and "
+                        "clusterer; the recogniser options below set it)")
     add_recogniser_options(p)
     add_common(p)
     p.set_defaults(func=_cmd)
+
+
+def _method_names() -> list[str]:
+    from streamosr_haptics.operators.recogniser.methods import METHODS
+
+    return sorted(METHODS)
 
 
 def add_recogniser_options(p: argparse.ArgumentParser) -> None:
@@ -86,9 +95,23 @@ def recogniser_settings(args: argparse.Namespace) -> dict[str, Any]:
             "log_columns": () if args.no_log else ("stiffness", "viscosity")}
 
 
+def method_settings(args: argparse.Namespace) -> dict[str, Any]:
+    """A method other than the paper's runs at its defaults: the paper's options are refused."""
+    add_recogniser_options(parser := argparse.ArgumentParser(add_help=False))
+    defaults = vars(parser.parse_args([]))
+    changed = sorted(k for k, v in defaults.items() if getattr(args, k, v) != v)
+    if changed:
+        raise UserError(f"--{changed[0].replace('_', '-')} sets the paper's recogniser; --method "
+                        f"{args.method} runs at its own defaults")
+    return {}
+
+
 def run(path: str, *, repetitions: int, known_classes: int, seed: int,
-        settings: dict[str, Any] | None = None, quiet: bool = False) -> dict[str, Any]:
-    """Read ``path`` and run the protocol; the result of :func:`protocol.evaluate` plus the setup."""
+        settings: dict[str, Any] | None = None, quiet: bool = False,
+        method: str = "paper") -> dict[str, Any]:
+    """Read ``path`` and run the protocol with ``method``'s model (``settings`` are its keyword
+    arguments); the result of :func:`protocol.evaluate` plus the setup."""
+    from streamosr_haptics.operators.recogniser import methods
     from streamosr_haptics.operators.recogniser.features_io import read_features
     from streamosr_haptics.operators.recogniser.protocol import evaluate
 
@@ -101,8 +124,10 @@ def run(path: str, *, repetitions: int, known_classes: int, seed: int,
                         f"object classes with valid rows); got {known_classes}")
     with make_progress("evaluate", repetitions, quiet=quiet) as bar:
         res = evaluate(table, repetitions=repetitions, known_classes=known_classes, seed=seed,
-                       settings=settings, progress=bar.update)
-    res["setup"] = {"features": str(path), "repetitions": repetitions,
+                       settings=settings, progress=bar.update,
+                       make_recogniser=lambda split: methods.make(method, seed=split.seed,
+                                                                  settings=settings))
+    res["setup"] = {"features": str(path), "repetitions": repetitions, "method": method,
                     "known_classes": known_classes, "seed": seed, "settings": settings or {}}
     return res
 
@@ -158,8 +183,9 @@ def training_warnings(path: str) -> list[str]:
 
 
 def _cmd(args: argparse.Namespace) -> int:
+    settings = recogniser_settings(args) if args.method == "paper" else method_settings(args)
     res = run(args.features, repetitions=args.repetitions, known_classes=args.known_classes,
-              seed=args.seed, settings=recogniser_settings(args), quiet=args.json)
+              seed=args.seed, settings=settings, quiet=args.json, method=args.method)
     warnings = training_warnings(args.features)
     res.setdefault("setup", {})["warnings"] = warnings
     for w in warnings:

@@ -195,8 +195,9 @@ def live_row(msg: Message, n: int) -> RecognitionRow:
     return RecognitionRow(n, "live", row, None)
 
 
-def label_command(msg: Message, step: str) -> LabelCommand:
-    """The resolved :class:`LabelCommand` of ``msg`` (a dict payload is parsed), else DataError."""
+def label_command(msg: Message, step: str, *, resolved: bool = True) -> LabelCommand:
+    """The :class:`LabelCommand` of ``msg`` (a dict payload is parsed), resolved unless
+    ``resolved=False`` (a step that resolves it itself), else DataError."""
     cmd = msg.payload
     try:
         if isinstance(cmd, dict):
@@ -206,9 +207,9 @@ def label_command(msg: Message, step: str) -> LabelCommand:
     if not isinstance(cmd, LabelCommand):
         raise DataError(f"step {step!r}: expected a label command on {msg.topic!r}; got "
                         f"{type(cmd).__name__}")
-    if not cmd.resolved:
+    if resolved and not cmd.resolved:
         raise DataError(f"step {step!r}: label command for cluster {cmd.cluster} carries no samples: "
-                        "resolve it against the clusterer first (streamosr_haptics.operators.recogniser.promotion."
+                        "resolve it against the clusterer first (streamosr_haptics.operators.recognition.labels."
                         "apply_label, `streamosr label`, the live worker's command topic)")
     return cmd
 

@@ -138,6 +138,28 @@ def test_evaluate_cli_errors(tmp_path, capsys, args, match):
     assert pytest.importorskip("re").search(match, err)
 
 
+def test_evaluate_method_paper_is_the_default_and_a_method_is_named(tmp_path, capsys, monkeypatch):
+    path = tmp_path / "f.csv"
+    write_features(path, T)
+    base = ["evaluate", str(path), "--repetitions", "2", "--known-classes", "7", "--json"]
+    assert main(base) == 0
+    default = json.loads(capsys.readouterr().out)
+    assert main([*base, "--method", "paper"]) == 0
+    paper = json.loads(capsys.readouterr().out)
+    assert paper["per_repetition"] == default["per_repetition"] and paper["setup"]["method"] == "paper"
+    with pytest.raises(SystemExit) as stop:  # argparse's own usage error
+        main([*base, "--method", "nope"])
+    assert stop.value.code == 2 and "invalid choice: 'nope'" in capsys.readouterr().err
+    # a method other than the paper's refuses the paper's options (a second method, as plugged in)
+    from streamosr_haptics.operators.recogniser import methods
+
+    monkeypatch.setitem(methods.METHODS, "other", methods.METHODS["paper"])
+    monkeypatch.setattr("streamosr_haptics.workflows.evaluate._method_names", lambda: sorted(methods.METHODS))
+    assert main([*base, "--method", "other", "--alpha", "0.5"]) == 2
+    assert "--alpha sets the paper's recogniser; --method other runs at its own defaults" in \
+        capsys.readouterr().err
+
+
 def test_evaluate_cli_missing_file(capsys):
     assert main(["evaluate", "/no/such.csv"]) == 2
     assert "features file not found" in capsys.readouterr().err

@@ -1,0 +1,187 @@
+"""``open-set-recogniser``: one step that decides every row with a recognition method's model.
+
+The three steps ``novelty-gate`` -> ``nb-classifier`` | ``online-clusterer`` compose the paper's
+method part by part; this step holds a whole model of any method of
+:mod:`~streamosr_haptics.operators.recogniser.methods` (``method = "paper"`` or another) and calls
+its verbs: it collects ``/recognition/train`` rows (or reads ``train_features``), fits the model
+at the first row to decide, then for each ``/recognition/test`` row (or live ``/features`` row)
+emits the model's :class:`~streamosr_haptics.operators.messages.Decision` on ``/decisions``. A
+label command on ``/recognition/label`` promotes a cluster (``model.promote``) and emits
+``/recognition/promoted``; at end of stream the model's outlier clusters are removed and their
+samples emitted on ``/recognition/outliers``. The model's state is the step's snapshot.
+
+Its decisions are those of the model run directly (the evaluation protocol's), and, with
+``method = "paper"``, those of the three steps (a test compares them).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from streamosr.errors import DataError
+from streamosr.message import Message
+from streamosr.operator import Emit, Operator, Param
+from streamosr_haptics.operators.recogniser import methods
+from streamosr_haptics.operators.recogniser.scaling import FeatureScaler
+from streamosr_haptics.operators.recognition.rows import (
+    LOG_COLUMNS,
+    RT,
+    RecognitionRow,
+    decision,
+    label_command,
+    live_row,
+    load_training,
+    row_from_state,
+    row_to_state,
+)
+
+__all__ = ["RecogniserOperator"]
+
+
+class RecogniserOperator(Operator):
+    """Decide every row with one model of a recognition method (fit on the training rows)."""
+
+    name = "open-set-recogniser"
+    params = {
+        "method": Param(str, "paper", choices=tuple(sorted(methods.METHODS)),
+                        doc="the recognition method (operators/recogniser/methods.py)"),
+        "settings": Param(dict, {}, doc="the method model's keyword arguments (paper: "
+                                        "gate_settings, clusterer_settings)"),
+        "seed": Param(int, 0, interval=(0, None), doc="seed of the model"),
+        "log_columns": LOG_COLUMNS,
+        "train_features": Param(str, "", doc="features CSV to train on (live use); empty: train "
+                                             "on /recognition/train rows"),
+        "remove_outliers_at_end": Param(bool, True, doc="remove outlier clusters at end of stream"),
+    }
+
+    def setup(self) -> None:
+        settings = {"log_columns": tuple(self.log_columns), **self.settings}
+        self._model = methods.make(self.method, seed=self.seed, settings=settings)
+        self._train: list[RecognitionRow] = []
+        self._fitted = False
+        self._classes: set[str] = set()
+        self._rows: list[RecognitionRow] = []  # the rows the model decided, in order
+        self._n_live = 0
+        self._last = 0
+        self._done = False
+        self._counts = {"known": 0, "novel": 0, "rejected": 0, "promotions": 0}
+
+    @property
+    def model(self) -> Any:
+        """The method's model (fitted at the first row to decide)."""
+        return self._model
+
+    def fit(self) -> None:
+        if self.train_features and not self._train:
+            table = load_training(self.train_features, self.step_name, tuple(self.log_columns))
+            X, y = table.X, table.labels
+        elif self._train:
+            X = np.array([r.row.x for r in self._train])
+            y = np.array([r.row.object for r in self._train])
+        else:
+            raise DataError(f"step {self.step_name!r}: a row to decide arrived before any training "
+                            "row (and no train_features is set)")
+        self._model.fit(X, y)
+        self._classes = set(np.asarray(y).astype(str).tolist())
+        self._fitted = True
+        self._train = []
+
+    def process(self, msg: Message, emit: Emit) -> None:
+        self._last = max(self._last, msg.log_time)
+        if msg.topic == RT["train"]:
+            if self._fitted:
+                raise DataError(f"step {self.step_name!r}: training row after the model was fitted")
+            self._train.append(msg.payload)
+            return
+        if msg.topic == RT["label"]:
+            self._label(msg, emit)
+            return
+        if msg.topic == RT["test"]:
+            rr: RecognitionRow = msg.payload
+        elif msg.topic == RT["features"]:
+            rr = live_row(msg, self._n_live)
+            self._n_live += 1
+            usable = FeatureScaler(log_columns=self.log_columns).usable(rr.row.x)[0]
+            if not usable or not rr.row.valid:
+                self._counts["rejected"] += 1
+                emit(Message(RT["rejected"], msg.log_time, rr))
+                return
+            if rr.row.object:
+                rr.truth_known = rr.row.object in self._classes if self._fitted else None
+        else:
+            return
+        if not self._fitted:
+            self.fit()
+            if rr.role == "live" and rr.row.object:
+                rr.truth_known = rr.row.object in self._classes
+        step = self._model.learn_one(rr.row.x)
+        self._counts["known" if step.known else "novel"] += 1
+        rr = RecognitionRow(rr.index, rr.role, rr.row, rr.truth_known, None, step.known, step.score)
+        self._rows.append(rr)
+        extra: dict[str, Any] = {"probability": step.probability}
+        if not step.known:
+            extra["n_clusters"] = len(getattr(self._model.clusterer, "clusters_", ()))
+        emit(Message(RT["decisions"], msg.log_time, decision(rr, step.label, step.cluster, extra)))
+
+    def _label(self, msg: Message, emit: Emit) -> None:
+        cmd = label_command(msg, self.step_name, resolved=False)
+        if not self._fitted:
+            raise DataError(f"step {self.step_name!r}: label command for cluster {cmd.cluster} "
+                            "before the model was fitted (no cluster can exist yet)")
+        try:
+            p = self._model.promote(cmd.cluster, cmd.name)
+        except KeyError as exc:
+            raise DataError(f"step {self.step_name!r}: {exc.args[0]}") from None
+        self._classes.add(cmd.name)
+        self._counts["promotions"] += 1
+        emit(Message(RT["promoted"], msg.log_time, {**p.to_json(),
+                                                    "classes": len(self._model.gate.classes_)}))
+
+    def flush(self, emit: Emit) -> None:
+        if self._done or not self._fitted or not self.remove_outliers_at_end:
+            return
+        self._done = True
+        removed = self._model.finish()
+        emit(Message(RT["outliers"], self._last + 1, {
+            "indices": [self._rows[p].index for p in removed],
+            "objects": [self._rows[p].row.object for p in removed],
+            "tau_out": getattr(self._model.clusterer, "tau_out", None),
+            "clusters_kept": len(getattr(self._model.clusterer, "clusters_", ())),
+        }))
+
+    def stats(self) -> dict[str, Any]:
+        return {**self._counts, "method": self.method,
+                "tau_nov": getattr(getattr(self._model, "gate", None), "tau_nov_", None)}
+
+    def snapshot(self) -> dict[str, Any]:
+        s: dict[str, Any] = {
+            "train": [r.to_state() for r in self._train], "fitted": self._fitted,
+            "classes": sorted(self._classes), "n_live": self._n_live, "last": self._last,
+            "done": self._done, "counts": dict(self._counts),
+            "rows": [{"index": r.index, "role": r.role, "row": row_to_state(r.row),
+                      "truth_known": r.truth_known} for r in self._rows]}
+        if self._fitted:
+            s["model"] = self._model.to_state()
+        return s
+
+    def restore(self, state: dict[str, Any]) -> None:
+        self._train = [RecognitionRow.from_state(r) for r in state["train"]]
+        self._fitted = bool(state["fitted"])
+        self._classes = {str(c) for c in state["classes"]}
+        self._n_live = int(state["n_live"])
+        self._last = int(state["last"])
+        self._done = bool(state["done"])
+        self._counts = {k: int(v) for k, v in state["counts"].items()}
+        self._rows = [RecognitionRow(int(r["index"]), r["role"], row_from_state(r["row"]),
+                                     r["truth_known"]) for r in state["rows"]]
+        if self._fitted:
+            self._model = methods.from_state(self.method, state["model"])
+
+    @classmethod
+    def contract_case(cls, tmp_path: Any) -> Any:
+        from streamosr.testing import Case
+        from streamosr_haptics.operators.recognition import examples
+
+        return Case({"settings": {"clusterer_settings": {"tau_out": 2}}}, examples.split_stream())
