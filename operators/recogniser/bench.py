@@ -11,7 +11,10 @@ Figures (all measured in the same run, best of ``--repeats``):
 - ``decision_us_p50`` / ``decision_us_p99``: one :meth:`OpenSetRecogniser.learn_one`
   (scale, gate, classify or cluster) on a synthetic 20-object stream, and
   ``sklearn_nb_predict_us``, one scikit-learn ``GaussianNB.predict`` of one row, the
-  floor a per-row sklearn call costs.
+  floor a per-row sklearn call costs;
+- for every other method of :mod:`~streamosr_haptics.operators.recogniser.methods`,
+  ``decision_us_p50_<method>`` / ``decision_us_p99_<method>``, one ``learn_one`` of its model
+  on the same stream, and ``decision_<method>_vs_paper``, its p50 over the paper's.
 """
 
 from __future__ import annotations
@@ -45,7 +48,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
     from sklearn.metrics import adjusted_rand_score
     from sklearn.naive_bayes import GaussianNB
 
-    from streamosr_haptics.operators.recogniser.open_set import OpenSetRecogniser
+    from streamosr_haptics.operators.recogniser import methods
 
     quick = bool(getattr(args, "quick", False))
     repeats = max(1, int(getattr(args, "repeats", 3) or 3))
@@ -77,14 +80,20 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
     known = np.isin(y, [f"o{i}" for i in range(12)])
     train = known & (rng.random(len(y)) < 0.75)
     stream = np.flatnonzero(~train)
-    times = []
-    for _ in range(repeats):
-        rec = OpenSetRecogniser(seed=0).fit(X[train], y[train])
-        for i in rng.permutation(stream):
-            t0 = time.perf_counter()
-            rec.learn_one(X[i])
-            times.append(time.perf_counter() - t0)
-    times_us = np.array(times) * 1e6
+    order = rng.permutation(stream)
+
+    def decision_us(method: str) -> np.ndarray:
+        times = []
+        for _ in range(repeats):
+            rec = methods.make(method, seed=0).fit(X[train], y[train])
+            for i in order:
+                t0 = time.perf_counter()
+                rec.learn_one(X[i])
+                times.append(time.perf_counter() - t0)
+        return np.array(times) * 1e6
+
+    per_method = {m: decision_us(m) for m in sorted(methods.METHODS)}
+    times_us = per_method["paper"]
     nb = GaussianNB().fit(X[train], y[train])
     row = X[stream[:1]]
     t0 = time.perf_counter()
@@ -102,4 +111,8 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         "decisions_per_s": float(1e6 / times_us.mean()),
         "sklearn_nb_predict_us": nb_us,
         "decision_vs_sklearn_nb_predict": float(np.percentile(times_us, 50)) / nb_us,
+        **{k: v for m, t in per_method.items() if m != "paper" for k, v in (
+            (f"decision_us_p50_{m}", float(np.percentile(t, 50))),
+            (f"decision_us_p99_{m}", float(np.percentile(t, 99))),
+            (f"decision_{m}_vs_paper", float(np.percentile(t, 50) / np.percentile(times_us, 50))))},
     }
