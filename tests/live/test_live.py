@@ -11,10 +11,12 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from streamosr.io.payload import to_jsonable
 from streamosr.io.zenoh_config import open_session
+from streamosr_haptics.operators.messages import PROPERTIES
 from streamosr_haptics.workflows.live import Worker, replay
 from streamosr_haptics.workflows.live_spec import differences_from_replay
 from streamosr_haptics.workflows.monitor import MonitorState, watch
@@ -120,11 +122,25 @@ def test_four_robots_two_workers_lossless_once_and_replay_equal(router, tmp_path
         # the recorded session replays to exactly the same results
         assert differences_from_replay(live, as_results(replay(str(tmp_path / f"raw-{robot}.mcap"),
                                                                train_features=train_csv))) == []
+        # and the recogniser's plain model (evaluate's path) decides its feature row alike
+        row = next(p for t, _, p in live if t == "/features")
+        step = _model(train_csv).learn_one(np.array([row[k] for k in PROPERTIES], float))
+        assert (step.known, step.label, step.score) == \
+            (decisions[0]["known"], decisions[0]["label"], decisions[0]["score"])
     snap = state.snapshot()
     assert all(snap[r]["trials"] == 3 and snap[r]["decisions"] == 1 for r in robots), snap
     for s in subs:
         s.undeclare()
     monitor_session.close()
+
+
+def _model(train_csv: str):
+    """The paper's recogniser fitted on the training CSV as a live worker fits it."""
+    from streamosr_haptics.operators.recogniser.open_set import OpenSetRecogniser
+    from streamosr_haptics.operators.recognition.rows import load_training
+
+    table = load_training(train_csv, "model", ("stiffness", "viscosity"))
+    return OpenSetRecogniser(seed=0).fit(table.X, table.labels)
 
 
 def test_four_rmw_zenoh_robots_two_workers_lossless_once_and_replay_equal(router, tmp_path, train_csv):

@@ -90,3 +90,25 @@ def _two_robots(cli, session, seen, zc, tmp_path, train_without_novel) -> None: 
     lines = [json.loads(x) for x in out.splitlines()]
     assert sorted(json.dumps([x["robot"], x["topic"], x["log_time"], x["payload"]]) for x in lines) == \
         sorted(map(json.dumps, as_live))
+    # and so does the recogniser's plain model, as evaluate runs it: fitted on the same training
+    # rows, fed the same rows in the service's order (its decision indices)
+    _the_model_decides_as_the_service(seen, files[1::2], train_without_novel)
+
+
+def _the_model_decides_as_the_service(seen, files, train) -> None:
+    import numpy as np
+
+    from streamosr_haptics.operators.messages import PROPERTIES
+    from streamosr_haptics.operators.recogniser.open_set import OpenSetRecogniser
+    from streamosr_haptics.operators.recognition.rows import load_training
+    from streamosr_haptics.workflows.service_rows import rows_from_results
+
+    rows = {(robot, t): row for robot, t, row in rows_from_results(files)}
+    table = load_training(train, "model", ("stiffness", "viscosity"))
+    model = OpenSetRecogniser(seed=0, clusterer_settings={"alpha": 1.0}).fit(table.X, table.labels)
+    decided = sorted(((p["index"], robot, t, p) for robot, topic, t, p in seen.got if topic == "/decisions"),
+                     key=lambda d: d[0])
+    assert decided
+    for _, robot, t, p in decided:
+        step = model.learn_one(np.array([rows[robot, t][k] for k in PROPERTIES], float))
+        assert (step.known, step.label, step.score) == (p["known"], p["label"], p["score"]), (robot, t)
