@@ -68,3 +68,24 @@ def test_experiment_all_runs_every_section(features, tmp_path):
     args = argparse.Namespace(features=features, seed=0, quick=True, jobs=1)
     texts = run_all(args, 1, {}, tmp_path)
     assert set(texts) == set(SECTIONS) and all(t.startswith("## ") for t in texts.values())
+
+
+def test_robustness_quick_runs_every_method_on_the_given_features(features, tmp_path, capsys,
+                                                                 monkeypatch):
+    from streamosr_haptics.operators.recogniser import methods
+
+    # a second method (the paper's model under another name): its pairs with the paper's are ties
+    monkeypatch.setitem(methods.METHODS, "twin", methods.METHODS["paper"])
+    out = tmp_path / "out"
+    assert main(["experiment", "robustness", "--features", features, "--repetitions", "2", "--quick",
+                 "--out", str(out), "--json"]) == 0
+    got = json.loads(capsys.readouterr().out)["robustness"]["aggregate"]
+    assert list(got) == ["the experiment's features"]
+    per = got["the experiment's features"]
+    assert set(per) == {"paper", "twin"} and per["paper"] == per["twin"]
+    assert 0 <= per["paper"]["overall_accuracy"]["mean"] <= 1
+    md = (out / "robustness.md").read_text()
+    assert "| the experiment's features | twin |" in md
+    assert ("twin against the paper's method on the experiment's features (wins/ties/losses per "
+            "repetition): overall accuracy 0/2/0, recognition rate 0/2/0, ARI 0/2/0; above it on all "
+            "three means: no.") in md

@@ -29,7 +29,7 @@ from streamosr_haptics.operators.recogniser.features_io import FeatureTable, rea
 from streamosr_haptics.operators.recogniser.protocol import prepare_table
 from streamosr_haptics.workflows.demo import default_cache_dir
 
-__all__ = ["CACHE_DIR", "Features", "estimated_session_features", "load_features"]
+__all__ = ["CACHE_DIR", "Features", "estimated_session_features", "load_features", "true_session_features"]
 
 #: where the default features are cached (``STREAMOSR_CACHE`` overrides)
 CACHE_DIR = default_cache_dir()
@@ -77,20 +77,36 @@ def estimator_digest() -> str:
     return h.hexdigest()[:10]
 
 
-def estimated_session_features(cache: Path = CACHE_DIR, *, quiet: bool = False) -> Path:
-    """The cached features CSV estimated from the full simulated session (made on first use;
-    its name carries :func:`estimator_digest`, so a changed estimator estimates afresh)."""
+def estimated_session_features(cache: Path = CACHE_DIR, *, quiet: bool = False, seed: int = 0,
+                               indent_method: str = "dual") -> Path:
+    """The cached features CSV estimated from the full simulated session of world ``seed`` (made
+    on first use; its name carries :func:`estimator_digest`, so a changed estimator estimates
+    afresh). ``indent_method="cascade"`` estimates indentation with the cascade instead of the
+    dual filter (``docs/ESTIMATORS.md``)."""
     from streamosr_haptics.workflows.demo import simulated_session
     from streamosr_haptics.workflows.estimate import estimate
 
     with _stdout_to_stderr():
-        rec = simulated_session(cache)
-        out = cache / f"experiment-features-{rec.stem}-est{estimator_digest()}.csv"
+        rec = simulated_session(cache, seed=seed)
+        kind = "" if indent_method == "dual" else f"-{indent_method}"
+        out = cache / f"experiment-features-{rec.stem}-est{estimator_digest()}{kind}.csv"
         if not out.is_file():
             tmp = out.with_name(out.name + ".tmp")
-            estimate([str(rec)], str(tmp), quiet=quiet)
+            estimate([str(rec)], str(tmp), quiet=quiet,
+                     overrides=[] if indent_method == "dual" else [f"indent.method={indent_method}"])
             os.replace(tmp, out)
     return out
+
+
+def true_session_features(cache: Path = CACHE_DIR) -> Path:
+    """The simulator's true properties of the 20 x 25 session as a features CSV (cached)."""
+    cache.mkdir(parents=True, exist_ok=True)
+    true = cache / "experiment-features-true.csv"
+    if not true.is_file():
+        from streamosr_haptics.simulator.truth import true_features, write_features_csv
+
+        write_features_csv(true_features(), true)
+    return true
 
 
 def _show(p: Path) -> str:
@@ -109,7 +125,6 @@ def load_features(path: str | None = None, *, quiet: bool = False) -> Features:
         table, kind, source = read_features(path), "user", str(path)
     else:
         CACHE_DIR.mkdir(parents=True, exist_ok=True)
-        true = CACHE_DIR / "experiment-features-true.csv"
         try:
             est: Path | None = estimated_session_features(CACHE_DIR, quiet=quiet)
             why = ""
@@ -119,10 +134,7 @@ def load_features(path: str | None = None, *, quiet: bool = False) -> Features:
             table, kind = read_features(est), "estimated"
             source = f"{_show(est)} (estimated from the full simulated session, 20 objects x 25)"
         else:
-            if not true.is_file():
-                from streamosr_haptics.simulator.truth import true_features, write_features_csv
-
-                write_features_csv(true_features(), true)
+            true = true_session_features(CACHE_DIR)
             table, kind = read_features(true), "true"
             source = (f"{_show(true)} (the simulator's true properties, 20 objects x 25; {why}; "
                       "pass --features for estimated ones)")

@@ -27,7 +27,8 @@ __all__ = ["SECTIONS", "append_sections", "map_splits", "pyplot", "run_section",
            "with_notes", "write_section"]
 
 #: experiment name -> module under streamosr_haptics.workflows.experiments
-SECTIONS: dict[str, str] = {"promotion": "promotion", "conformal": "conformal"}
+SECTIONS: dict[str, str] = {"promotion": "promotion", "conformal": "conformal",
+                            "robustness": "robustness"}
 
 
 def pyplot() -> Any:
