@@ -244,11 +244,9 @@ def recording_to_bag(recordings: list[str], out: str) -> dict[str, Any]:
 
 
 def _cmd(args: argparse.Namespace) -> int:
-    from streamosr.io.rosbag_meta import is_bag
+    from streamosr_haptics.workflows.inputs import resolve_inputs
 
-    if args.input != "-" and not Path(args.input).exists():
-        raise UserError(f"{args.input}: no such file or folder")
-    if is_bag(args.input):
+    if resolve_inputs([args.input]).bags is not None:
         if not args.output.endswith(".mcap"):
             raise UserError(f"{args.output}: a bag converts to a recording: give an output ending in .mcap")
         s = bag_to_recording([args.input], args.output, profile=args.profile, robot=args.robot,

@@ -29,7 +29,6 @@ from streamosr.errors import UserError
 from streamosr_haptics.pipelines import spec_path
 from streamosr_haptics.workflows.outcome import (
     add_resume_args,
-    check_recordings,
     nothing_reached,
     run_resumable,
     write_text,
@@ -119,11 +118,11 @@ def estimate(recordings: list[str], out: str, *, spec: str | Path = DEFAULT_SPEC
     when no sample reached the estimators.
     """
     from streamosr.pipeline import Pipeline
-    from streamosr_haptics.workflows.ros2_input import bag_has_ground_truth, bag_paths, wire_input
+    from streamosr_haptics.workflows.inputs import resolve_inputs
+    from streamosr_haptics.workflows.ros2_input import bag_has_ground_truth, wire_input
 
-    bags = bag_paths(recordings)
-    if bags is None:
-        check_recordings(recordings)
+    inputs = resolve_inputs(recordings)
+    recordings, bags = inputs.paths, inputs.bags
     check_outputs(("--out", out), ("--checkpoint", checkpoint))
     # standard input cannot be looked into beforehand: keep the truth columns (empty without truth)
     truth = bag_has_ground_truth(bags) if bags is not None else any(r == "-" or has_ground_truth(r) for r in recordings)
@@ -152,7 +151,7 @@ def estimate(recordings: list[str], out: str, *, spec: str | Path = DEFAULT_SPEC
     steady = built.operators["steady"].stats() if "steady" in built.operators else {}
     if samples == 0 or written == 0:
         raise UserError(nothing_reached(result, built, what="the estimators" if samples == 0 else
-                                        "the features CSV (no exploration ended)", inputs=recordings))
+                                        "the features CSV", inputs=recordings))
     reasons: dict[str, int] = {}
     rows = valid = 0
     if Path(out).is_file():

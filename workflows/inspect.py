@@ -25,7 +25,6 @@ from __future__ import annotations
 import argparse
 import sys
 from collections import defaultdict
-from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
@@ -41,6 +40,8 @@ from streamosr_haptics.operators.messages import PRIMITIVES, SampleBatch, TrialE
 __all__ = ["add_parser", "format_report", "inspect_recording"]
 
 _SENSORS = ("force", "position", "command")
+#: what inspect describes: recordings, bags, and any other MCAP file (results files included)
+INSPECTED = ("recording", "bag", "results", "mcap")
 
 
 class Collect(Sink):
@@ -72,11 +73,9 @@ def inspect_recording(
     progress: bool = False,
 ) -> dict[str, Any]:
     """Replay ``paths`` through source + decoder and describe what they hold."""
-    for p in paths:
-        if p != "-" and not Path(p).exists():
-            raise UserError(f"{p}: no such file")
-        if p != "-" and Path(p).is_dir():
-            raise UserError(f"{p}: is a folder, expected an MCAP file")
+    from streamosr_haptics.workflows.inputs import resolve_inputs
+
+    paths = resolve_inputs(paths, accept=INSPECTED).paths
     pipe = Pipeline("inspect")
     pipe.add("source", "mcap-source", paths=list(paths), on_damage="warn")
     pipe.add("decoder", "sensor-decoder", inputs=["source"], topics=dict(topics or {}), max_gap_ms=max_gap_ms)
@@ -284,11 +283,11 @@ def _parse_topic(text: str) -> tuple[str, str]:
 
 
 def _cmd(args: argparse.Namespace) -> int:
+    from streamosr_haptics.workflows.inputs import resolve_inputs
     from streamosr_haptics.workflows.inspect_bag import format_bag_report, inspect_bag
-    from streamosr_haptics.workflows.ros2_input import bag_paths
 
     topics = dict(_parse_topic(t) for t in args.topic)
-    bags = bag_paths(args.paths)
+    bags = resolve_inputs(args.paths, accept=INSPECTED).bags
     if bags is not None:  # ROS 2 bags: read through the robot profile (docs/ROS2.md)
         report = inspect_bag(bags, profile=args.profile, trials=args.trials, labels=args.labels,
                              max_gap_ms=args.max_gap_ms, progress=not args.json)

@@ -1,7 +1,6 @@
 """What the haptic commands share about a run's outcome.
 
-Resumable runs (``--checkpoint`` / ``--resume``), checks made before any work
-starts (recordings exist, outputs writable), the account of a run in which
+Resumable runs (``--checkpoint`` / ``--resume``), the account of a run in which
 nothing reached the estimators or the recogniser (naming the topics seen and
 skipped, so the user knows why), warnings for data too small to trust, and
 text outputs written atomically (a temporary name, then a rename: never a half
@@ -30,7 +29,7 @@ from streamosr.errors import DataError, UserError
 
 __all__ = [
     "add_resume_args",
-    "check_recordings",
+    "discard",
     "nothing_reached",
     "run_resumable",
     "small_data_warnings",
@@ -45,20 +44,6 @@ def add_resume_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--checkpoint-every", type=float, metavar="SECONDS", help="also save the state this often")
     p.add_argument("--resume", metavar="STATE.npz",
                    help="continue an interrupted run from its checkpoint (same recordings and outputs)")
-
-
-def check_recordings(paths: Sequence[str]) -> None:
-    """Every recording exists (``-`` is standard input), before any work starts."""
-    if not paths:
-        raise UserError("no recording given")
-    for r in paths:
-        if r == "-":
-            continue
-        p = Path(r)
-        if not p.exists():
-            raise UserError(f"{r}: recording not found")
-        if p.is_dir():
-            raise UserError(f"{r}: is a folder, expected an MCAP file")
 
 
 def run_resumable(built: Any, *, progress: Callable[[int], None] | None = None, checkpoint: str | None = None,
@@ -81,14 +66,19 @@ def run_resumable(built: Any, *, progress: Callable[[int], None] | None = None, 
     return runner.run()
 
 
-def _top(counts: dict[str, Any], n: int = 6) -> str:
+def _top(counts: dict[str, Any], n: int = 4) -> str:
     items = sorted(((str(k), int(v)) for k, v in counts.items()), key=lambda kv: -kv[1])
     text = ", ".join(f"{k} ({v:,})" for k, v in items[:n])
     return text + (f" and {len(items) - n} more" if len(items) > n else "")
 
 
 def nothing_reached(result: Any, built: Any, *, what: str, inputs: Sequence[str]) -> str:
-    """One line: nothing reached ``what``, with the topics the source saw and what was skipped."""
+    """At most two lines: nothing reached ``what`` from ``inputs``, why, and what was read.
+
+    The first line names the inputs and the reason (no messages; none of the topics is a
+    recording's, with the decoder's first hint; or no trial started); the second the topics
+    read, with their message counts.
+    """
     src: dict[str, Any] = {}
     dec: dict[str, Any] = {}
     for name in built.order:
@@ -98,16 +88,29 @@ def nothing_reached(result: Any, built: Any, *, what: str, inputs: Sequence[str]
             src = st
         if not dec and getattr(op, "name", "") == "sensor-decoder":
             dec = st
-    parts = [f"nothing reached {what} from {', '.join(inputs)}"]
+    head = f"nothing reached {what} from {', '.join(inputs)}"
     per_topic = src.get("per_topic") or {}
-    parts.append(f"topics read: {_top(per_topic)}" if per_topic else "the input held no messages")
-    if dec.get("skipped"):
-        parts.append(f"skipped by the decoder: {_top(dec['skipped'])}")
-    if dec.get("hints"):
-        parts.append("; ".join(str(h) for h in dec["hints"]))
-    if dec and not dec.get("trials"):
-        parts.append("no trial started (the decoder needs trial events; see recordings/FORMAT.md)")
-    return "; ".join(parts)
+    if not per_topic:
+        return f"{head}: the input held no messages"
+    skipped = dec.get("skipped") or {}
+    hints = [str(h) for h in dec.get("hints") or []]
+    if skipped and sum(int(v) for v in skipped.values()) >= sum(int(v) for v in per_topic.values()):
+        why = "none of its topics is a recording's (recordings/FORMAT.md)"
+        if hints:
+            why += f": {hints[0]}"
+    elif dec and not dec.get("trials"):
+        why = ("no trial started: no trial events (recordings/FORMAT.md); --trials auto finds the trials "
+               "from the signals")
+    else:
+        why = "no exploration ended" if dec else "nothing was decoded"
+    return f"{head}: {why}\n  topics read: {_top(per_topic)}"
+
+
+def discard(paths: Sequence[str | None]) -> None:
+    """Remove outputs a run wrote although it produced nothing (it failed as a user's mistake)."""
+    for path in paths:
+        if path and path != "-":
+            Path(path).unlink(missing_ok=True)
 
 
 def small_data_warnings(labels: Sequence[Any], *, minimum: int = 10) -> list[str]:

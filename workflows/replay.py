@@ -29,7 +29,7 @@ from streamosr_haptics.pipelines import spec_path
 from streamosr_haptics.workflows.curve_plot import save_plot, text_plot
 from streamosr_haptics.workflows.outcome import (
     add_resume_args,
-    check_recordings,
+    discard,
     nothing_reached,
     run_resumable,
 )
@@ -95,11 +95,11 @@ def replay(
     from streamosr.pipeline import Pipeline
     from streamosr_haptics.operators.recognition.features_io import write_features
     from streamosr_haptics.operators.recognition.protocol import split_seed
-    from streamosr_haptics.workflows.ros2_input import bag_paths, wire_input
+    from streamosr_haptics.workflows.inputs import resolve_inputs
+    from streamosr_haptics.workflows.ros2_input import wire_input
 
-    bags = bag_paths(recordings)
-    if bags is None:
-        check_recordings(recordings)
+    inputs = resolve_inputs(recordings)
+    recordings, bags = inputs.paths, inputs.bags
     check_outputs(("--out", out), ("--features-out", features_out), ("--checkpoint", checkpoint))
     if known_classes is not None and known_classes < 1:
         raise UserError(f"--known-classes must be >= 1; got {known_classes}")
@@ -144,8 +144,8 @@ def replay(
             msg += "; choose fewer with --known-classes"
         raise DataError(f"replay of {', '.join(recordings)} failed: {msg}{kept}")
     if len(table) == 0:
-        raise UserError(nothing_reached(result, built, what="the recogniser (no exploration ended)",
-                                        inputs=recordings))
+        discard([results])  # an empty results file must not look like a finished replay
+        raise UserError(nothing_reached(result, built, what="the recogniser", inputs=recordings))
     metrics = monitor.stats()
     curve = monitor.curve()
     summary = {
@@ -272,6 +272,9 @@ def replay_streaming(
     checkpoint: str | None = None,
     resume: str | None = None,
     checkpoint_every_s: float | None = None,
+    profile: str | None = None,
+    trials: str | None = None,
+    labels: str | None = None,
 ) -> dict[str, Any]:
     """The live pipeline over recordings: the recogniser trained on ``train_features`` up front.
 
@@ -279,17 +282,22 @@ def replay_streaming(
     log time is that of its feature row), exactly as a live worker decides it:
     the same spec (``pipelines/live.toml``), the same operators, fitted the same
     way; only the zenoh source and sink become ``mcap-source`` and ``mcap-sink``.
+    ROS 2 bags are read as :func:`replay` reads them (``profile``, ``trials``, ``labels``).
     """
+    from streamosr_haptics.workflows.inputs import resolve_inputs
     from streamosr_haptics.workflows.live import DEFAULT_SPEC as LIVE_SPEC
     from streamosr_haptics.workflows.live import check_training, fit_recogniser, live_to_recording
+    from streamosr_haptics.workflows.ros2_input import wire_input
 
-    check_recordings(recordings)
+    inputs = resolve_inputs(recordings)
+    recordings, bags = inputs.paths, inputs.bags
     check_outputs(("--out", out), ("--features-out", features_out), ("--checkpoint", checkpoint))
     if not Path(train_features).is_file():
         raise UserError(f"--train-features {train_features}: no such file")
     spec = spec or LIVE_SPEC
     warnings = check_training(train_features, spec, overrides)
     p = live_to_recording(spec, recordings, overrides=overrides, train_features=train_features, out=out)
+    wire_input(p, bags, profile=profile, trials=trials, labels=labels)
     if features_out:
         from streamosr_haptics.workflows.estimate import BASE_COLUMNS
 
@@ -312,8 +320,8 @@ def replay_streaming(
     if result.stopped == "error":
         raise DataError(f"replay of {', '.join(recordings)} failed: {result.error}")
     if rows == 0:
-        raise UserError(nothing_reached(result, built, what="the recogniser (no exploration ended)",
-                                        inputs=recordings))
+        discard([out, features_out])  # empty outputs must not look like a finished replay
+        raise UserError(nothing_reached(result, built, what="the recogniser", inputs=recordings))
     decisions = sum(int(ops[n].stats().get("decided", 0) or 0) for n in built.order)
     metrics = monitor.stats() if monitor is not None else {}
     curve = monitor.curve() if monitor is not None else {"n": [], "ari": []}
@@ -361,5 +369,6 @@ def _cmd_streaming(args: argparse.Namespace) -> int:
     s = replay_streaming(args.recordings, args.train_features, out=args.out, features_out=args.features_out,
                          spec=None if args.spec == str(DEFAULT_SPEC) else args.spec, overrides=args.set,
                          quiet=args.json, checkpoint=args.checkpoint, resume=args.resume,
-                         checkpoint_every_s=args.checkpoint_every)
+                         checkpoint_every_s=args.checkpoint_every, profile=args.profile, trials=args.trials,
+                         labels=args.labels)
     return _report(s, args, format_streaming, "streaming")

@@ -62,7 +62,8 @@ def test_user_errors_are_one_line(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "streamosr", "estimate", str(tmp_path / "nope.mcap")],
                           capture_output=True, text=True, cwd=ROOT)
     assert proc.returncode == 2
-    assert proc.stderr.strip() == f"streamosr: error: {tmp_path / 'nope.mcap'}: recording not found"
+    assert proc.stderr.strip() == (f"streamosr: error: {tmp_path / 'nope.mcap'}: no such file or folder; streamosr "
+                                   "reads a recording (.mcap) or a ROS 2 bag (folder, metadata.yaml or .mcap)")
     assert main(["estimate", str(SAMPLE), "--out", str(tmp_path / "f.csv"), "--set", "nostep.x=1"]) == 2
 
 
@@ -120,6 +121,6 @@ def test_a_recording_without_trials_is_an_error_naming_the_topics(tmp_path, caps
     _copy_without(SAMPLE, rec, {"/haptics/trial", "/haptics/ground_truth"})
     assert main(["estimate", str(rec), "--out", str(out)]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "nothing reached the estimators" in err
+    assert err.count("\n") == 2 and "nothing reached the estimators" in err
     assert "/haptics/force (432)" in err and "no trial started" in err
     assert not out.exists() and not (tmp_path / "f.csv.partial").exists()

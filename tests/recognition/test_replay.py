@@ -59,7 +59,7 @@ def test_replay_decides_as_the_protocol_on_its_features(replayed):
 
 def test_replay_cli_errors(capsys, tmp_path):
     assert main(["replay", str(tmp_path / "none.mcap")]) == 2
-    assert "none.mcap: recording not found" in capsys.readouterr().err
+    assert "none.mcap: no such file or folder; streamosr reads a recording" in capsys.readouterr().err
     assert main(["replay", str(SAMPLE), "--set", "nosuch.x=1", "--out", str(tmp_path / "r.mcap")]) == 2
     assert "no step 'nosuch'" in capsys.readouterr().err
 
