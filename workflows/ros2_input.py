@@ -1,7 +1,7 @@
 """ROS 2 bags as input of the haptic commands (``inspect``, ``estimate``, ``replay``, ``convert``).
 
-:func:`bag_paths` tells whether the recordings given are ROS 2 bags (a rosbag2
-folder, its ``metadata.yaml`` or an ``.mcap`` written by ROS 2); :func:`wire_bag`
+:mod:`streamosr_haptics.workflows.inputs` tells whether the recordings given are ROS 2
+bags (a rosbag2 folder, its ``metadata.yaml`` or an ``.mcap`` written by ROS 2); :func:`wire_bag`
 rewrites a recording pipeline (``source`` -> ``decode`` -> ...) for them:
 ``rosbag-source`` -> ``ros2-haptics`` (one per robot of the profile; it finds the
 trials from the signals when the robot has no trial topic, or with ``--trials
@@ -18,7 +18,7 @@ from typing import Any
 
 from streamosr.errors import UserError
 
-__all__ = ["add_bag_arguments", "bag_has_ground_truth", "bag_paths", "load_intervals", "load_profile",
+__all__ = ["add_bag_arguments", "bag_has_ground_truth", "load_intervals", "load_profile",
            "wire_bag", "wire_input"]
 
 
@@ -31,19 +31,6 @@ def add_bag_arguments(p: argparse.ArgumentParser) -> None:
                    "when there are, else from the signals")
     p.add_argument("--labels", metavar="INTERVALS.csv",
                    help="object/repetition labels of auto trials: a CSV of start_s,end_s,object[,repetition]")
-
-
-def bag_paths(recordings: list[str]) -> list[str] | None:
-    """The recordings when they are ROS 2 bags; None when none is; an error when they are mixed."""
-    from streamosr.io.rosbag_meta import is_bag
-
-    flags = [r != "-" and is_bag(r) for r in recordings]
-    if not any(flags):
-        return None
-    if not all(flags):
-        mixed = [r for r, f in zip(recordings, flags) if not f]
-        raise UserError(f"{mixed[0]}: not a ROS 2 bag, but other inputs are; give bags or recordings, not both")
-    return list(recordings)
 
 
 def bag_has_ground_truth(bags: list[str]) -> bool:
