@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -72,9 +73,13 @@ def test_estimate_stopped_then_resumed_writes_the_uninterrupted_csv(tmp_path, re
         partial = list(csv.DictReader(f))
     assert partial and all(r["valid"] == "True" for r in partial)  # the cut trial is not "invalid"
     p = streamosr("estimate", str(recording), "--out", str(out), "--resume", str(state))
-    _, err = p.communicate(timeout=120)
+    said, err = p.communicate(timeout=120)
     assert p.returncode == 0, err
     assert out.read_bytes() == ref.read_bytes()
+    # the samples of this run are told apart from those estimated before the stop
+    found = re.search(r"from ([\d,]+) samples \(([\d,]+) before the resume, ([\d,]+) in this run\)", said)
+    total, before, now = (int(x.replace(",", "")) for x in found.groups())
+    assert before > 0 and now > 0 and before + now == total
     assert not (tmp_path / "f.csv.partial").exists()
 
 

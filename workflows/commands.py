@@ -15,6 +15,7 @@ __all__ = ["COMMANDS", "register"]
 #: module names under ``workflows`` that provide ``add_parser(subparsers)``
 COMMANDS: list[str] = [
     "convert",
+    "decisions",
     "estimate",
     "evaluate",
     "experiment",

@@ -30,6 +30,7 @@ from streamosr_haptics.pipelines import spec_path
 from streamosr_haptics.workflows.outcome import (
     add_resume_args,
     nothing_reached,
+    reason_kinds,
     run_resumable,
     write_text,
 )
@@ -137,17 +138,23 @@ def estimate(recordings: list[str], out: str, *, spec: str | Path = DEFAULT_SPEC
     for ov in overrides or []:
         p.set(ov)
     built = p.build()
+
+    def samples_done() -> int:
+        return sum(int(built.operators[s].stats().get("samples", 0)) for s in built.order if s in ("tap", "indent", "slide"))
+
+    before = [0]  # samples the interrupted run had estimated (resumed)
     t0 = time.perf_counter()
     with make_progress("estimate", quiet=quiet) as bar:
         result = run_resumable(built, progress=bar.update, checkpoint=checkpoint, resume=resume,
-                               checkpoint_every_s=checkpoint_every_s)
+                               checkpoint_every_s=checkpoint_every_s,
+                               restored=lambda: before.__setitem__(0, samples_done()))
     wall = time.perf_counter() - t0
     if result.stopped == "error":
         raise UserError(f"estimate failed: {result.error} (rows completed before the failure: {out}.partial)")
     written = int(built.operators["out"].stats().get("rows", 0))
     check_complete(result, [out], checkpoint=checkpoint, rows=f"{written:,} feature rows written")
-    samples = sum(int(built.operators[s].stats().get("samples", 0))
-                  for s in built.order if s in ("tap", "indent", "slide"))
+    samples = samples_done()
+    now = samples - before[0]  # estimated by this run
     steady = built.operators["steady"].stats() if "steady" in built.operators else {}
     if samples == 0 or written == 0:
         raise UserError(nothing_reached(result, built, what="the estimators" if samples == 0 else
@@ -161,9 +168,8 @@ def estimate(recordings: list[str], out: str, *, spec: str | Path = DEFAULT_SPEC
                 if row.get("valid") == "True":
                     valid += 1
                 else:
-                    for r in (row.get("reason") or "unknown").split("; "):
-                        key = r.split(" (")[0]
-                        reasons[key] = reasons.get(key, 0) + 1
+                    key = row.get("reason") or "unknown"
+                    reasons[key] = reasons.get(key, 0) + 1
     return {
         "recordings": list(recordings),
         "out": out,
@@ -173,9 +179,10 @@ def estimate(recordings: list[str], out: str, *, spec: str | Path = DEFAULT_SPEC
         "invalid": rows - valid,
         "invalid_reasons": dict(sorted(reasons.items(), key=lambda kv: -kv[1])),
         "samples": samples,
+        "samples_resumed": before[0],
         "wall_s": wall,
-        "samples_per_s": samples / wall if wall > 0 else math.nan,
-        "real_time_factor": samples / 1000.0 / wall if wall > 0 else math.nan,
+        "samples_per_s": now / wall if wall > 0 else math.nan,
+        "real_time_factor": now / 1000.0 / wall if wall > 0 else math.nan,
         "steady_state": steady,
         "stopped": result.stopped,
         "warning": result.error,
@@ -262,11 +269,17 @@ def _cmd(args: argparse.Namespace) -> int:
     if args.json:
         emit_json(summary)
     else:
+        resumed = summary["samples_resumed"]
+        done = (f"{summary['samples']:,} samples ({resumed:,} before the resume, {summary['samples'] - resumed:,} "
+                "in this run)" if resumed else f"{summary['samples']:,} samples")
         print(f"{summary['out']}: {summary['rows']} rows ({summary['valid']} valid, {summary['invalid']} invalid) "
-              f"from {summary['samples']:,} samples in {summary['wall_s']:.2f} s "
+              f"from {done} in {summary['wall_s']:.2f} s "
               f"({summary['samples_per_s'] / 1e6:.2f} M samples/s, {summary['real_time_factor']:.0f}x real time)")
-        for reason, n in summary["invalid_reasons"].items():
+        kinds = reason_kinds(summary["invalid_reasons"])
+        for reason, n in kinds.items():
             print(f"  invalid: {n} x {reason}")
+        if kinds:
+            print(f"  (each row's reason, with its figures: the reason column of {summary['out']})")
         if args.accuracy:
             acc = summary["accuracy"]
             print(f"{args.accuracy}: worst-object median errors: " + ", ".join(

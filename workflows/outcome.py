@@ -30,6 +30,7 @@ from streamosr.errors import DataError, UserError
 __all__ = [
     "add_resume_args",
     "discard",
+    "reason_kinds",
     "nothing_reached",
     "run_resumable",
     "small_data_warnings",
@@ -47,8 +48,10 @@ def add_resume_args(p: argparse.ArgumentParser) -> None:
 
 
 def run_resumable(built: Any, *, progress: Callable[[int], None] | None = None, checkpoint: str | None = None,
-                  resume: str | None = None, checkpoint_every_s: float | None = None) -> Any:
-    """Run ``built`` with an optional checkpoint, restored from ``resume`` first."""
+                  resume: str | None = None, checkpoint_every_s: float | None = None,
+                  restored: Callable[[], None] | None = None) -> Any:
+    """Run ``built`` with an optional checkpoint, restored from ``resume`` first (then ``restored()``
+    is called: what the steps count at that point is what the interrupted run had done)."""
     from streamosr.runner import Runner
     from streamosr.state import load_state
 
@@ -63,6 +66,8 @@ def run_resumable(built: Any, *, progress: Callable[[int], None] | None = None, 
             raise
         except (ValueError, KeyError, TypeError) as exc:
             raise DataError(f"--resume {resume}: cannot resume this run from it: {exc}") from None
+        if restored is not None:
+            restored()
     return runner.run()
 
 
@@ -104,6 +109,29 @@ def nothing_reached(result: Any, built: Any, *, what: str, inputs: Sequence[str]
     else:
         why = "no exploration ended" if dec else "nothing was decoded"
     return f"{head}: {why}\n  topics read: {_top(per_topic)}"
+
+
+def reason_kinds(reasons: dict[str, int]) -> dict[str, int]:
+    """Invalid-row reasons counted by kind (the figures of each dropped), most frequent first.
+
+    >>> reason_kinds({"indent: viscosity unconverged: sd 26% of the estimate (limit 25%)": 2,
+    ...               "indent: viscosity unconverged: drifted 12.0% over the window (limit 10%); "
+    ...               "indent: non-physical viscosity -0.73": 1})
+    {'indent: viscosity unconverged': 3, 'indent: non-physical viscosity': 1}
+    """
+    import re
+
+    out: dict[str, int] = {}
+    for reason, n in reasons.items():
+        kinds = []
+        for part in str(reason).split("; "):
+            kind = ": ".join(part.split(": ")[:2])
+            kind = re.sub(r"\s*-?\d[\d.e%+-]*\s*$", "", kind).strip() or part
+            if kind not in kinds:
+                kinds.append(kind)
+        for kind in kinds:
+            out[kind] = out.get(kind, 0) + int(n)
+    return dict(sorted(out.items(), key=lambda kv: (-kv[1], kv[0])))
 
 
 def discard(paths: Sequence[str | None]) -> None:

@@ -20,6 +20,7 @@ import argparse
 import math
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +32,7 @@ from streamosr_haptics.workflows.outcome import (
     add_resume_args,
     discard,
     nothing_reached,
+    reason_kinds,
     run_resumable,
 )
 
@@ -161,6 +163,7 @@ def replay(
         "metrics": metrics,
         "curve": {"n": curve["n"].tolist(), "ari": curve["ari"].tolist()},
         "results": results,
+        "decided": decided(results),
         "features_csv": features_out,
         "wall_s": wall,
         "stopped": result.stopped,
@@ -176,8 +179,8 @@ def _warnings(split: Any, table: Any, asked: int | None) -> list[str]:
     used = getattr(split, "known_classes_used_", None)
     if asked is None and used is not None:
         n = len(set(map(str, table.labels)))
-        out.append(f"note: {used} of the recording's {n} objects drawn as known classes "
-                   "(60 %, as the paper's 12 of 20; --known-classes to choose)")
+        out.append(f"note: {used} of the recording's {n} objects drawn as known classes ({100 * used / n:.0f} %; "
+                   "by default 60 % of them, rounded, as the paper's 12 of 20; --known-classes to choose)")
     known = list(getattr(split, "known_", []))
     n_train = int(split.stats().get("train", 0))
     if known and n_train:
@@ -186,6 +189,38 @@ def _warnings(split: Any, table: Any, asked: int | None) -> list[str]:
             out.append(f"{per:.1f} training rows per known class (fewer than 10): tau_nov and the "
                        "class statistics are unreliable")
     return out
+
+
+#: a replay that decided at most this many explorations prints each of them
+TABLE_ROWS = 20
+
+
+def decided(results: str | None) -> dict[str, Any] | None:
+    """What the replay decided, read back from its results file (as ``streamosr decisions`` reads it):
+    the counts, the known labels, and the rows themselves."""
+    if not results or not Path(results).is_file():
+        return None
+    from streamosr_haptics.workflows.decisions import read_decisions, summary_line
+
+    rows = read_decisions(results)
+    return {"known": sum(r["decision"] == "known" for r in rows), "novel": sum(r["decision"] == "novel" for r in rows),
+            "rejected": sum(r["decision"] == "rejected" for r in rows),
+            "labels": dict(Counter(r["label"] for r in rows if r["label"])),
+            "ground_truth": any(r["object"] for r in rows), "summary": summary_line(rows), "rows": rows}
+
+
+def format_decided(d: dict[str, Any] | None, results: str | None) -> list[str]:
+    """The decisions part of a replay's text summary: one line, then each exploration (or where they are)."""
+    if d is None:
+        return []
+    from streamosr_haptics.workflows.decisions import format_table
+
+    lines = [f"decided: {d['summary']}"]
+    if len(d["rows"]) <= TABLE_ROWS:
+        lines += ["  " + line for line in format_table(d["rows"]).splitlines()]
+    else:
+        lines.append(f"  each exploration: streamosr decisions {results}")
+    return lines
 
 
 def _pct(v: float) -> str:
@@ -199,7 +234,7 @@ def format_summary(s: dict[str, Any]) -> str:
         f"replay of {', '.join(s['recordings'])}: {rows['explorations']} explorations, "
         f"{rows['valid']} valid, {rows['invalid']} invalid (excluded) in {s['wall_s']:.1f} s",
     ]
-    for reason, n in sorted(rows["invalid_reasons"].items()):
+    for reason, n in reason_kinds(rows["invalid_reasons"]).items():
         lines.append(f"  invalid: {n} x {reason}")
     lines += [
         f"split (seed {s['seed']}, repetition {s['repetition']}): {len(s['known_classes'])} known "
@@ -207,9 +242,10 @@ def format_summary(s: dict[str, Any]) -> str:
         f"  known: {', '.join(s['known_classes'])}",
         f"gate: tau_nov = {s['gate'].get('tau_nov') or float('nan'):.3f}; "
         f"{s['gate'].get('known', 0)} called known, {s['gate'].get('novel', 0)} novel",
+        *format_decided(s.get("decided"), s.get("results")),
         f"known accuracy   {_pct(m['known_accuracy'])}     novel accuracy   {_pct(m['novel_accuracy'])}",
         f"overall accuracy {_pct(m['overall_accuracy'])}     recognition rate {_pct(m['recognition_rate'])}",
-        f"ARI online {_num(_last(s['curve']['ari']))} over {m['n_routed']} samples routed to the clusterer "
+        f"ARI online {_num(_last(s['curve']['ari']))} over {_samples(m['n_routed'])} routed to the clusterer "
         f"(where the curve below ends); after removing {m['n_removed']} outliers at the end "
         f"{_num(m['ari'])} over {m['n_routed'] - m['n_removed']} ({s['clusterer'].get('clusters', 0)} clusters kept)",
     ]
@@ -219,6 +255,13 @@ def format_summary(s: dict[str, Any]) -> str:
     lines.append(text_plot(s["curve"]["n"], s["curve"]["ari"],
                            title="online ARI against the number of testing samples fed"))
     return "\n".join(lines)
+
+
+def _samples(n: int) -> str:
+    """>>> _samples(1), _samples(2)
+    ('1 sample', '2 samples')
+    """
+    return f"{n:,} sample{'' if n == 1 else 's'}"
 
 
 def _last(v: list[float]) -> float:
@@ -249,7 +292,8 @@ def _report(s: dict[str, Any], args: argparse.Namespace, fmt: Any, what: str) ->
         save_plot(s["curve"], args.plot, title=f"{', '.join(s['recordings'])}, {what}")
         s["plot"] = args.plot
     if args.json:
-        emit_json(s)
+        d = s.get("decided")  # each exploration: `streamosr decisions --json`
+        emit_json({**s, "decided": {k: v for k, v in d.items() if k != "rows"} if d else d})
     else:
         print(fmt(s))
         if args.plot:
@@ -322,7 +366,7 @@ def replay_streaming(
     if rows == 0:
         discard([out, features_out])  # empty outputs must not look like a finished replay
         raise UserError(nothing_reached(result, built, what="the recogniser", inputs=recordings))
-    decisions = sum(int(ops[n].stats().get("decided", 0) or 0) for n in built.order)
+    gate = next((ops[n].stats() for n in built.order if ops[n].name == "novelty-gate"), {})
     metrics = monitor.stats() if monitor is not None else {}
     curve = monitor.curve() if monitor is not None else {"n": [], "ari": []}
     return {
@@ -330,8 +374,11 @@ def replay_streaming(
         "mode": "streaming",
         "train_features": train_features,
         "explorations": rows,
-        "decisions": int(metrics.get("n", decisions)),
-        "gate": next((ops[n].stats() for n in built.order if ops[n].name == "novelty-gate"), {}),
+        "decisions": int(gate.get("known", 0)) + int(gate.get("novel", 0)),
+        "rejected": int(gate.get("rejected", 0)),
+        "with_ground_truth": int(metrics.get("n", 0)),
+        "decided": decided(out),
+        "gate": gate,
         "clusterer": next((ops[n].stats() for n in built.order if ops[n].name == "online-clusterer"), {}),
         "metrics": metrics,
         "curve": {"n": list(map(float, curve["n"])), "ari": list(map(float, curve["ari"]))},
@@ -346,17 +393,26 @@ def replay_streaming(
 
 
 def format_streaming(s: dict[str, Any]) -> str:
-    """The streaming replay's summary as text."""
+    """The streaming replay's summary as text: what was decided, then how well (with ground truth)."""
     m = s["metrics"]
     lines = [
         f"replay of {', '.join(s['recordings'])} with the recogniser trained on {s['train_features']}: "
-        f"{s['explorations']} explorations, {s['decisions']} decided as each ended, in {s['wall_s']:.1f} s",
+        f"{s['explorations']} explorations, {s['decisions']} decided as each ended"
+        + (f", {s['rejected']} rejected" if s.get("rejected") else "") + f", in {s['wall_s']:.1f} s",
         f"gate: tau_nov = {s['gate'].get('tau_nov') or float('nan'):.3f}; "
         f"{s['gate'].get('known', 0)} called known, {s['gate'].get('novel', 0)} novel",
+        *format_decided(s.get("decided"), s.get("results")),
+    ]
+    if not s.get("with_ground_truth"):
+        lines.append("no ground truth (the recording does not name its objects): no accuracy or ARI")
+        if s.get("results"):
+            lines.append(f"results: {s['results']}")
+        return "\n".join(lines)
+    lines += [
         f"known accuracy   {_pct(m.get('known_accuracy'))}     novel accuracy   {_pct(m.get('novel_accuracy'))}",
         f"overall accuracy {_pct(m.get('overall_accuracy'))}     recognition rate {_pct(m.get('recognition_rate'))}",
-        f"ARI online {_num(_last(s['curve']['ari']))} over {m.get('n_routed', 0)} samples routed to the clusterer "
-        "(where the curve below ends)",
+        f"ARI online {_num(_last(s['curve']['ari']))} over {_samples(m.get('n_routed', 0))} routed to the "
+        "clusterer (where the curve below ends)",
     ]
     if s.get("results"):
         lines.append(f"results: {s['results']}")
