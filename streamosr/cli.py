@@ -398,6 +398,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if threading.current_thread() is threading.main_thread():
         # SIGTERM like SIGINT: an exception that unwinds (finally blocks run, files are closed)
         signal.signal(signal.SIGTERM, _raise_interrupted)
+        # SIGINT too when it was ignored (a command started in the background by a shell script):
+        # Ctrl-C and `kill -INT` stop every command alike, exit 130
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         return int(args.func(args) or 0)
     except Interrupted as exc:

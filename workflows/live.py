@@ -37,6 +37,7 @@ import argparse
 import os
 import signal
 import sys
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -44,8 +45,9 @@ from streamosr.cli import add_common, emit_json, outputs_account
 from streamosr.cpu_latency import add_cpu_latency_option, apply_cpu_latency
 from streamosr.errors import Interrupted, UserError
 from streamosr.io.zenoh_config import (
-    DEFAULT_WORKER_ENDPOINT,
+    AUTO,
     add_zenoh_options,
+    describe_endpoints,
     session_kwargs,
 )
 from streamosr.priority import add_nice_option, apply_nice
@@ -113,7 +115,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="with --rmw-zenoh: the ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID, else 0)")
     p.add_argument("--profile", metavar="ROBOT.toml", default=None,
                    help="with --rmw-zenoh: the robot profile (topics, fields, several robots; docs/ROS2.md)")
-    add_zenoh_options(p, listen=[DEFAULT_WORKER_ENDPOINT])
+    p.add_argument("--quiet", action="store_true",
+                   help="say nothing on stderr while serving (by default one line when the worker is ready, "
+                   "per robot appeared or gone and per exploration decided)")
+    add_zenoh_options(p, listen=[AUTO])
     add_common(p)
     p.set_defaults(func=_cmd)
 
@@ -143,6 +148,17 @@ def _rmw_args(args: argparse.Namespace) -> dict[str, Any]:
     return {"rmw_zenoh": True, "domain": domain, "profile": profile}
 
 
+def _say(line: str) -> None:
+    print(f"streamosr live: {line}", file=sys.stderr, flush=True)
+
+
+def _say_ready(ready: threading.Event, worker: Worker, where: str) -> None:
+    """The worker's first line, once it is subscribed (after compiling the estimators on a fresh install)."""
+    if ready.wait(600) and not worker.stopped_by_user:
+        robots = ", ".join(repr(r) for r in worker.robots)
+        _say(f"worker {worker.worker_id} ready for robots {robots} ({where}); Ctrl-C stops it")
+
+
 def _cmd(args: argparse.Namespace) -> int:
     from streamosr_haptics.workflows.live_view import view_option
 
@@ -150,8 +166,6 @@ def _cmd(args: argparse.Namespace) -> int:
     apply_nice(args)  # first: every thread started from here on inherits it
     apply_cpu_latency(args)  # held until the worker exits
     kw = session_kwargs(args)
-    if kw["listen"] == ["none"]:
-        kw["listen"] = []
     from streamosr.io.outfile import check_writable
 
     for opt, path in (("--out", args.out), ("--record", args.record)):
@@ -164,7 +178,7 @@ def _cmd(args: argparse.Namespace) -> int:
         record=args.record, state_dir=args.state_dir, snapshot_every_s=args.snapshot_every_s,
         exit_when_done=args.exit_when_done, expect_robots=args.expect_robots, max_wait_s=args.max_wait_s,
         worker_id=args.worker_id, train_features=None if args.recogniser == "service" else args.train_features,
-        foxglove=view, **_rmw_args(args),
+        foxglove=view, log=None if args.quiet else _say, **_rmw_args(args),
     )
     if args.recogniser == "service":
         print("streamosr: note: --recogniser service: estimates and feature rows only; decisions come from "
@@ -182,7 +196,12 @@ def _cmd(args: argparse.Namespace) -> int:
 
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, stop)
-    summary = worker.run()
+    ready = threading.Event()
+    if not args.quiet:
+        where = describe_endpoints(kw, args.zenoh_auto)
+        what = "recognising" if worker.recogniser else "estimating"
+        threading.Thread(target=_say_ready, args=(ready, worker, f"{what}; {where}"), daemon=True).start()
+    summary = worker.run(ready=ready)
     if not summary["robots"] and not worker.stopped_by_user:
         where = f"ROS 2 domain {worker.domain} (rmw_zenoh)" if worker.rmw_zenoh else f"key root {worker.root!r}"
         raise UserError(f"no robot published anything within {summary['wall_s']:.1f} s: nothing reached the "

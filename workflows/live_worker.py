@@ -21,6 +21,7 @@ import signal
 import socket
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -46,9 +47,11 @@ from streamosr.pipeline import Pipeline
 from streamosr.priority import current_nice
 from streamosr.runner import Runner
 from streamosr.state import load_state, save_state
+from streamosr_haptics.workflows.live_log import LOG_STEP, appeared, lines, went
 from streamosr_haptics.workflows.live_spec import (
     DEFAULT_SPEC,
     PER_RUN,
+    TRAINED,
     check_training,
     fit_recogniser,
     live_recorder,
@@ -143,6 +146,9 @@ class _Pipe:
         self.runner.start(open_sources=False)  # the worker's dispatcher feeds the source's messages
         assert worker._hub is not None
         self.src.attach(worker._hub)  # type: ignore[attr-defined]
+        self.log = self.built.operators.get(LOG_STEP) if worker.log is not None else None
+        if worker.log is not None:
+            worker.log(appeared(rr.robot, self.run, state is not None))
         self.t0 = time.perf_counter()
         self.last_save = time.monotonic()
         self.saved_log: int | None = None  # log time of the data at the last save (or the first seen)
@@ -160,6 +166,7 @@ class _Pipe:
             self.runner.feed(self.src_name, msgs)
         except Exception as exc:  # a failing step ends this robot's run, not the worker
             self.error = exc
+        self._say()
         every = self.worker.snapshot_every_s
         if every:
             # every `every` seconds of wall clock or of the robot's data, whichever comes first (but
@@ -176,6 +183,14 @@ class _Pipe:
                 t0 = time.perf_counter_ns()
                 self.worker._save(self.runner, self.rr.robot, self.run)
                 self.rr.latency.snapshot.add_ns(time.perf_counter_ns() - t0)
+
+    def _say(self) -> None:
+        """The worker's lines for what the pipeline decided since the last batch (``live --quiet``: none)."""
+        if self.log is None or not self.log.messages:  # type: ignore[attr-defined]
+            return
+        for line in lines(self.rr.robot, self.log.messages):  # type: ignore[attr-defined]
+            self.worker.log(line)  # type: ignore[misc]
+        self.log.messages.clear()  # type: ignore[attr-defined]
 
     def feed(self, items: list[tuple]) -> None:
         self._pass(self.src.convert(items))  # type: ignore[attr-defined]
@@ -196,6 +211,11 @@ class _Pipe:
         self.rr.results.append(result.to_json())
         if err is not None:
             self.rr.errors.append(f"{type(err).__name__}: {err}")
+        self._say()  # what the final flush decided (the exploration open when the robot went)
+        if self.worker.log is not None and stopped != "signal":
+            st = self.src.stats()
+            self.worker.log(went(self.rr.robot, int(st.get("messages") or 0), int(st.get("gaps") or 0),
+                                 int(st.get("missing") or 0), self.rr.errors))
         try:  # after a final flush the next run writes new files; after a stop it continues these
             self.worker._save(r, self.rr.robot, self.run, final=stopped != "signal")
         except Exception as exc:
@@ -242,6 +262,7 @@ class Worker:
         rmw_zenoh: bool = False,
         domain: int = 0,
         profile: dict[str, Any] | None = None,
+        log: Callable[[str], None] | None = None,
     ):
         self.spec = spec
         self.robots = [check_robot_expr(r) for r in (robots or ["*"])]
@@ -264,6 +285,7 @@ class Worker:
         self.rmw_zenoh = rmw_zenoh  # ROS 2 robots on rmw_zenoh (docs/ROS2.md) instead of streamosr's layout
         self.domain = domain
         self.profile = dict(profile or {})
+        self.log = log  # the worker's lines (robot appeared / went, each exploration decided); None: silent
         self._model: Any = None  # npz bytes of the fitted recogniser steps; False: fit per robot
         self._model_error = ""
         self.train_features = train_features
@@ -345,6 +367,11 @@ class Worker:
                     s.settings.setdefault("ledger", str(Path(self.state_dir) / f"{robot}.published"))
         if not train_or_drop(p, self.train_features):
             self.recogniser = False  # no model: the recogniser cannot decide live; estimators only
+        if self.log is not None and robot not in ("check-robot", "model-template"):
+            said = [s.name for s in p.steps.values() if s.operator in TRAINED] or \
+                [s.name for s in p.steps.values() if s.operator == "steady-state"]
+            if said:
+                p.add(LOG_STEP, "memory-sink", inputs=said)
         if self.record:
             rec = live_recorder(robot_path(self.record, robot, run), robot)
             p.add("record", "mcap-sink", inputs=[recorded], **rec.get_params())

@@ -5,9 +5,12 @@ running estimates, decisions, recognition metrics, the worker's per-robot
 counters) and to the liveliness tokens of robots and pipelines. It never
 subscribes to the robots' 1 kHz inputs, so a slow terminal cannot slow a
 robot down. Per robot it shows: whether the robot and a pipeline are alive,
-the current trial and primitive, the latest estimates, the latest decision,
+the current trial and primitive, the latest estimates,
 online ARI and accuracies (from the recogniser's metrics), input message
-rate, sequence gaps and missing messages.
+rate, sequence gaps and missing messages, the last decisions (rejected
+explorations with their reason) and how many explorations were decided and
+rejected. When its output is not a terminal (a pipe, a file), it prints one
+line per decision or rejection instead of the table.
 
     streamosr monitor                      # until Ctrl-C
     streamosr monitor --duration-s 5 --json  # one snapshot, machine-readable
@@ -17,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import threading
 import time
 from typing import Any
@@ -24,9 +28,9 @@ from typing import Any
 from streamosr.cli import add_common, emit_json
 from streamosr.errors import Interrupted
 from streamosr.io.zenoh_config import (
-    DEFAULT_LISTEN,
-    DEFAULT_WORKER_ENDPOINT,
+    AUTO,
     add_zenoh_options,
+    describe_endpoints,
     session_kwargs,
 )
 from streamosr.io.zenoh_io import KEY_ROOT, check_robot_expr
@@ -46,19 +50,25 @@ class MonitorState:
     >>> m.on_output("streamosr/arm-1/out/decisions", b"not json")
     >>> m.snapshot()["arm-1"]["malformed"]
     1
+    >>> m.on_output("streamosr/arm-1/out/recognition/rejected", b'{"index": 1, "object": "mug", "reason": "indent: unconverged"}')
+    >>> r = m.snapshot()["arm-1"]
+    >>> r["decision"]["rejected"], r["rejected"], r["history"]
+    (True, 1, ['known: cup (score ?)', 'rejected: indent: unconverged (mug)'])
     """
 
     def __init__(self, root: str = KEY_ROOT):
         self.root = root
         self._lock = threading.Lock()
         self.robots: dict[str, dict[str, Any]] = {}
+        self.events: list[str] = []
 
     def _robot(self, robot: str) -> dict[str, Any]:
         r = self.robots.get(robot)
         if r is None:
             r = self.robots[robot] = {
                 "robot_alive": None, "pipelines": set(), "trial": "", "primitive": "", "estimates": {},
-                "decision": None, "decisions": 0, "metrics": {}, "trials": 0, "invalid_trials": 0,
+                "decision": None, "decisions": 0, "rejected": 0, "history": [], "metrics": {}, "trials": 0,
+                "invalid_trials": 0,
                 "rate_hz": 0.0, "messages": 0, "gaps": 0, "missing": 0, "malformed": 0, "worker": "",
                 "_rate": None, "last_update": 0.0,
             }
@@ -90,6 +100,11 @@ class MonitorState:
             elif topic == "decisions":
                 r["decision"] = doc
                 r["decisions"] += 1
+                self._said(robot, r, decision_text(doc))
+            elif topic == "recognition/rejected":
+                r["decision"] = {**doc, "rejected": True}
+                r["rejected"] += 1
+                self._said(robot, r, decision_text(r["decision"]))
             elif topic.startswith("metrics"):
                 r["metrics"].update({k: v for k, v in doc.items() if isinstance(v, (int, float, str))})
             elif topic == "trial/end":
@@ -113,6 +128,16 @@ class MonitorState:
             elif topic.startswith("streamosr/gap"):
                 r["gaps_seen"] = r.get("gaps_seen", 0) + 1
 
+    def _said(self, robot: str, r: dict[str, Any], text: str) -> None:
+        r["history"] = (r["history"] + [text])[-HISTORY:]
+        self.events.append(f"{robot}: exploration {r['decisions'] + r['rejected']} {text}")
+
+    def take_events(self) -> list[str]:
+        """The decisions and rejections seen since the last call, one line each (for a log)."""
+        with self._lock:
+            out, self.events = self.events, []
+        return out
+
     def on_token(self, key: str, alive: bool) -> None:
         """A liveliness change of ``<root>/<robot>/robot`` or ``<root>/<robot>/pipeline/<id>``."""
         parts = key.split("/")
@@ -131,6 +156,7 @@ class MonitorState:
             for robot, r in sorted(self.robots.items()):
                 d = {k: v for k, v in r.items() if not k.startswith("_")}
                 d["pipelines"] = sorted(r["pipelines"])
+                d["history"] = list(r["history"])
                 d["estimates"] = dict(r["estimates"])
                 d["metrics"] = dict(r["metrics"])
                 out[robot] = d
@@ -141,28 +167,55 @@ class MonitorState:
         from rich.table import Table
 
         t = Table(title=f"streamosr live — {time.strftime('%H:%M:%S')}", expand=True)
-        for col in ("robot", "alive", "trial / primitive", "estimates", "decision", "ARI / accuracy",
-                    "msg/s", "gaps (missing)", "trials (invalid)"):
+        for col in ("robot", "alive", "trial / primitive", "estimates", "last decisions", "ARI / accuracy",
+                    "msg/s", "gaps (missing)", "trials (invalid)", "explorations (rejected)"):
             t.add_column(col, overflow="fold")
         for robot, r in self.snapshot().items():
             alive = {True: "[green]robot[/]", False: "[red]gone[/]", None: "?"}[r["robot_alive"]]
             alive += " " + ("[green]pipeline[/]" if r["pipelines"] else "[yellow]no pipeline[/]")
             est = ", ".join(f"{k}={_fmt(v)}" for k, v in r["estimates"].items())
+            decision = "\n".join(rich_escape(h) for h in r["history"][-SHOWN:])
             dec = r["decision"] or {}
-            decision = ""
-            if dec:
-                mark = "" if not dec.get("true_label") else (
-                    " [green]✓[/]" if dec.get("label") == dec.get("true_label") else f" [red]✗ ({dec['true_label']})[/]")
-                decision = f"{'known' if dec.get('known') else 'novel'}: {dec.get('label', '?')}{mark}"
+            if dec.get("true_label") and not dec.get("rejected"):
+                decision += " [green]✓[/]" if dec.get("label") == dec.get("true_label") else \
+                    f" [red]✗ ({rich_escape(str(dec['true_label']))})[/]"
             met = r["metrics"]
             keys = [k for k in met if any(s in k.lower() for s in ("ari", "acc"))]
             metrics = ", ".join(f"{k}={_fmt(met[k])}" for k in keys[:4])
             gaps = f"{r['gaps']} ({r['missing']})"
             if r["gaps"]:
                 gaps = f"[red]{gaps}[/]"
+            rejected = f"[yellow]{r['rejected']}[/]" if r["rejected"] else "0"
             t.add_row(robot, alive, f"{r['trial']}\n{r['primitive']}", est, decision, metrics,
-                      f"{r['rate_hz']:.0f}", gaps, f"{r['trials']} ({r['invalid_trials']})")
+                      f"{r['rate_hz']:.0f}", gaps, f"{r['trials']} ({r['invalid_trials']})",
+                      f"{r['decisions'] + r['rejected']} ({rejected})")
         return t
+
+
+#: decisions and rejections a robot's row keeps, and how many the table shows
+HISTORY, SHOWN = 50, 3
+
+
+def rich_escape(text: str) -> str:
+    from rich.markup import escape
+
+    return escape(text)
+
+
+def decision_text(doc: dict[str, Any]) -> str:
+    """A decision or a rejection in words.
+
+    >>> decision_text({"known": False, "label": "novel-0", "cluster": 0, "score": -6.2})
+    'novel: novel-0 (cluster 0, score -6.20)'
+    """
+    if doc.get("rejected"):
+        named = f" ({doc['object']})" if doc.get("object") else ""
+        return f"rejected: {doc.get('reason') or 'a feature is missing'}{named}"
+    score = doc.get("score")
+    sc = f"score {score:.2f}" if isinstance(score, (int, float)) else "score ?"
+    if doc.get("known"):
+        return f"known: {doc.get('label', '?')} ({sc})"
+    return f"novel: {doc.get('label', '?')} (cluster {doc.get('cluster', '?')}, {sc})"
 
 
 def _fmt(v: Any) -> str:
@@ -196,7 +249,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="robots to show, as key expressions (default '*')")
     p.add_argument("--duration-s", type=float, default=0.0, help="exit after this long (0: until Ctrl-C)")
     p.add_argument("--refresh-hz", type=float, default=4.0, help="screen refreshes per second")
-    add_zenoh_options(p, listen=[DEFAULT_LISTEN], connect=[DEFAULT_WORKER_ENDPOINT])
+    add_zenoh_options(p, listen=[AUTO])
     add_common(p)
     p.set_defaults(func=_cmd)
 
@@ -211,10 +264,18 @@ def _cmd(args: argparse.Namespace) -> int:
     subs = watch(session, state, robots)
     end = time.monotonic() + args.duration_s if args.duration_s else None
     stopped = 0
+    log = not args.json and not sys.stdout.isatty()
     try:
         if args.json:
             while end is None or time.monotonic() < end:
                 time.sleep(0.05)
+        elif log:  # not a terminal: one line per decision or rejection, as they come
+            print(f"streamosr monitor: watching robots {', '.join(map(repr, robots))} "
+                  f"({describe_endpoints(kw, args.zenoh_auto)})", flush=True)
+            while end is None or time.monotonic() < end:
+                time.sleep(0.1)
+                for line in state.take_events():
+                    print(line, flush=True)
         else:
             from rich.live import Live
 
@@ -231,6 +292,9 @@ def _cmd(args: argparse.Namespace) -> int:
             except Exception:
                 pass
         session.close()
+        if log:
+            for line in state.take_events():
+                print(line, flush=True)
     if args.json:
         emit_json(state.snapshot())
     if stopped:

@@ -37,8 +37,7 @@ from typing import Any
 from streamosr.cli import add_common, emit_json
 from streamosr.errors import Interrupted
 from streamosr.io.zenoh_config import (
-    DEFAULT_LISTEN,
-    DEFAULT_WORKER_ENDPOINT,
+    AUTO,
     add_zenoh_options,
     session_kwargs,
 )
@@ -82,7 +81,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--replay", action="append", default=None, metavar="RESULTS.mcap",
                    help="no zenoh: decide the /features of these results files (of several robots) in the "
                    "service's order and print the results as JSON lines (robot, topic, log_time, payload)")
-    add_zenoh_options(p, listen=[DEFAULT_LISTEN], connect=[DEFAULT_WORKER_ENDPOINT])
+    add_zenoh_options(p, listen=[AUTO])
     add_common(p)
     p.set_defaults(func=_cmd)
 
@@ -99,8 +98,6 @@ def _cmd(args: argparse.Namespace) -> int:
         return 0
     apply_nice(args)  # before the session: zenoh's threads inherit it
     kw = session_kwargs(args)
-    if kw["listen"] == ["none"]:
-        kw["listen"] = []
     if args.state_dir:
         from streamosr.io.outfile import check_writable
 

@@ -30,8 +30,7 @@ import numpy as np
 from streamosr.cli import add_common, emit_json, make_progress
 from streamosr.errors import Interrupted, UserError
 from streamosr.io.zenoh_config import (
-    DEFAULT_LISTEN,
-    DEFAULT_WORKER_ENDPOINT,
+    AUTO,
     add_zenoh_options,
     session_kwargs,
 )
@@ -182,7 +181,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    f"missed some (default {CACHE_S:g}; at 1 kHz in batches of --batch)")
     p.add_argument("--wait-s", type=float, default=10.0,
                    help="wait this long for a subscriber before publishing (0: do not wait)")
-    add_zenoh_options(p, listen=[DEFAULT_LISTEN], connect=[DEFAULT_WORKER_ENDPOINT])
+    add_zenoh_options(p, listen=[AUTO])
     add_common(p)
     p.set_defaults(func=_cmd)
 

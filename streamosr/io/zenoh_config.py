@@ -39,9 +39,16 @@ from streamosr.io.zenoh_keys import KEY_ROOT
 from streamosr.params import Param
 
 __all__ = [
+    "AUTO",
     "DEFAULT_LISTEN",
     "DEFAULT_WORKER_ENDPOINT",
+    "ENDPOINT_ENV",
     "add_zenoh_options",
+    "describe_endpoints",
+    "listener_on",
+    "open_error",
+    "parse_endpoints",
+    "well_known_endpoint",
     "in_arrival_order",
     "session_kwargs",
     "MODES",
@@ -54,8 +61,76 @@ __all__ = [
 MODES = ("peer", "client", "router")
 #: where a session listens unless told otherwise: loopback, an ephemeral port
 DEFAULT_LISTEN = "tcp/127.0.0.1:0"
-#: the well-known endpoint ``streamosr live`` listens on and robots connect to by default
+#: the well-known endpoint: ``streamosr router`` listens on it; ``live``, ``sim-robot``, ``monitor``
+#: and ``recogniser-service`` connect to whatever listens there, or listen on it when nothing does
 DEFAULT_WORKER_ENDPOINT = "tcp/127.0.0.1:7447"
+#: environment variable that moves the well-known endpoint (another port for a second set-up on one host)
+ENDPOINT_ENV = "STREAMOSR_ENDPOINT"
+#: a command's default endpoints: connect to the well-known endpoint if something listens on it, else listen there
+AUTO = "auto"
+#: how endpoints are written on the command line
+SPELLINGS = "an endpoint such as tcp/127.0.0.1:7447 (or 127.0.0.1:7447), or none"
+
+
+def well_known_endpoint() -> str:
+    """The well-known endpoint: ``$STREAMOSR_ENDPOINT``, else :data:`DEFAULT_WORKER_ENDPOINT`."""
+    import os
+
+    value = os.environ.get(ENDPOINT_ENV, "").strip()
+    if not value:
+        return DEFAULT_WORKER_ENDPOINT
+    eps = parse_endpoints([value], ENDPOINT_ENV)
+    if len(eps) != 1:
+        raise UserError(f"{ENDPOINT_ENV}={value!r}: expected one endpoint such as tcp/127.0.0.1:7447")
+    return eps[0]
+
+
+def parse_endpoints(values: Sequence[str], option: str) -> list[str]:
+    """Endpoints as the command line spells them, as zenoh takes them; ``none`` is no endpoint.
+
+    Each value may hold several, separated by commas.
+
+    >>> parse_endpoints(["none"], "--listen"), parse_endpoints(["127.0.0.1:7447", "tls/h:1"], "--connect")
+    ([], ['tcp/127.0.0.1:7447', 'tls/h:1'])
+    >>> parse_endpoints(["7447"], "--connect")
+    Traceback (most recent call last):
+    ...
+    streamosr.errors.UserError: --connect '7447': expected an endpoint such as tcp/127.0.0.1:7447 (or 127.0.0.1:7447), or none
+    """
+    out: list[str] = []
+    for value in values:
+        for ep in (v.strip() for v in str(value).split(",")):
+            if ep.lower() in ("none", ""):
+                continue
+            if "/" not in ep:
+                host, sep, port = ep.rpartition(":")
+                if not sep or not host or not port.isdigit():
+                    raise UserError(f"{option} {ep!r}: expected {SPELLINGS}")
+                ep = f"tcp/{ep}"
+            proto, _, addr = ep.partition("/")
+            if not proto or not addr:
+                raise UserError(f"{option} {ep!r}: expected {SPELLINGS}")
+            out.append(ep)
+    return out
+
+
+def listener_on(endpoint: str, timeout_s: float = 0.3) -> bool:
+    """Whether something accepts TCP connections on ``endpoint`` (``tcp/HOST:PORT``; False for others).
+
+    >>> listener_on("tcp/127.0.0.1:1"), listener_on("udp/127.0.0.1:7447")
+    (False, False)
+    """
+    import socket
+
+    proto, _, addr = endpoint.partition("/")
+    host, _, port = addr.split("#")[0].rpartition(":")
+    if proto != "tcp" or not port.isdigit() or port == "0":
+        return False
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
+            return True
+    except OSError:
+        return False
 
 
 def _zenoh() -> Any:
@@ -143,11 +218,24 @@ def open_session(
     try:
         return zenoh.open(cfg)
     except Exception as exc:
-        where = f" (config {config_file})" if config_file else ""
-        eps = json.loads(cfg.get_json("listen/endpoints")), json.loads(cfg.get_json("connect/endpoints"))
-        raise UserError(
-            f"cannot open a zenoh session{where}: listen {eps[0]}, connect {eps[1]}: {exc}"
-        ) from None
+        raise UserError(open_error(cfg, exc, config_file)) from None
+
+
+def open_error(cfg: Any, exc: BaseException, config_file: str | Path | None = None) -> str:
+    """One line for a session zenoh could not open: the endpoints and what went wrong, in words.
+
+    zenoh's message ends with the Rust source location (``at .../tcp.rs:61.``): dropped.
+    """
+    import re
+
+    where = f" (config {config_file})" if config_file else ""
+    listen, connect = json.loads(cfg.get_json("listen/endpoints")), json.loads(cfg.get_json("connect/endpoints"))
+    text = re.sub(r"\s+at\s+\S+\.rs:\d+\.?", "", str(exc)).strip()
+    if "Address already in use" in text or "os error 98" in text:
+        busy = ", ".join(listen)
+        return (f"cannot listen on {busy}{where}: the address is in use (by a router, another streamosr command "
+                f"or another program); connect to it instead: --connect {busy} --listen none")
+    return f"cannot open a zenoh session{where}: listen {listen}, connect {connect}: {text}"
 
 
 _shared: dict[tuple, list[Any]] = {}
@@ -224,49 +312,98 @@ def listening_locators(session: Any, timeout_s: float = 2.0) -> list[str]:
 def add_zenoh_options(p: Any, *, listen: Sequence[str] = (), connect: Sequence[str] = ()) -> None:
     """Add ``--zenoh-config``, ``--mode``, ``--connect``, ``--listen`` to an argparse parser.
 
-    ``listen`` / ``connect`` are this command's defaults, used only when
-    neither a config file nor the option gives endpoints.
+    ``listen`` / ``connect`` are this command's defaults, used only when neither a config file
+    nor the options give endpoints; ``listen=[AUTO]``: connect to the well-known endpoint when
+    something listens on it (a router, another command), else listen on it.
     """
-    g = p.add_argument_group("zenoh")
+    auto = list(listen) == [AUTO]
+    known = DEFAULT_WORKER_ENDPOINT
+    g = p.add_argument_group("zenoh", f"endpoints: {SPELLINGS}; {ENDPOINT_ENV} moves the well-known "
+                             f"endpoint {known}")
     g.add_argument("--zenoh-config", metavar="FILE.json5", default=None,
                    help="zenoh JSON5 config (endpoints, mode, TLS/mTLS, access control)")
     g.add_argument("--mode", choices=MODES, default=None, help="zenoh mode (default: the config's, else peer)")
     g.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
-                   help=f"endpoint to connect to (repeatable; default {', '.join(connect) or 'none'})")
+                   help="endpoint to connect to (repeatable; default: "
+                   + (f"{known} when something listens there, else none)" if auto else f"{', '.join(connect) or 'none'})"))
     g.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
-                   help=f"endpoint to listen on (repeatable; default {', '.join(listen) or DEFAULT_LISTEN})")
+                   help="endpoint to listen on (repeatable; default: "
+                   + (f"{known}, or {DEFAULT_LISTEN} when something already listens there)" if auto
+                      else f"{', '.join(listen) or DEFAULT_LISTEN})"))
     p.set_defaults(_zenoh_default_listen=list(listen), _zenoh_default_connect=list(connect))
 
 
 def session_kwargs(args: Any) -> dict[str, Any]:
     """``config_file``, ``mode``, ``connect``, ``listen`` from :func:`add_zenoh_options` options.
 
-    A ``--mode client`` session listens on nothing unless ``--listen`` says so: a client
-    reaches the network through the router it connects to, and a command's default listener
-    (``streamosr live``: the well-known port 7447) would keep a second client on the same host
-    from starting.
+    Endpoints are parsed by :func:`parse_endpoints` (``none`` is an empty list); the
+    well-known endpoint in a command's defaults is :func:`well_known_endpoint`. A ``--mode
+    client`` session listens on nothing unless ``--listen`` says so: a client reaches the
+    network through the router it connects to. With the :data:`AUTO` default and no endpoint
+    given, the session connects to the well-known endpoint when something listens there and
+    listens on an ephemeral loopback port, else listens on the well-known endpoint; the choice
+    is kept in ``args.zenoh_auto`` (``"connected"``, ``"listening"`` or None) for the command to say.
 
     >>> import argparse
     >>> p = argparse.ArgumentParser()
-    >>> add_zenoh_options(p, listen=[DEFAULT_WORKER_ENDPOINT])
-    >>> session_kwargs(p.parse_args([]))["listen"]
+    >>> add_zenoh_options(p, listen=[DEFAULT_LISTEN], connect=[DEFAULT_WORKER_ENDPOINT])
+    >>> session_kwargs(p.parse_args([]))["connect"]
     ['tcp/127.0.0.1:7447']
-    >>> session_kwargs(p.parse_args(["--mode", "client", "--connect", "tcp/127.0.0.1:7000"]))["listen"]
+    >>> session_kwargs(p.parse_args(["--mode", "client", "--connect", "127.0.0.1:7000"]))["listen"]
     []
-    >>> session_kwargs(p.parse_args(["--mode", "client", "--listen", "tcp/127.0.0.1:0"]))["listen"]
-    ['tcp/127.0.0.1:0']
+    >>> session_kwargs(p.parse_args(["--listen", "none"]))["listen"]
+    []
     """
     cfg = getattr(args, "zenoh_config", None)
-    connect = args.connect
-    listen = args.listen
+    known = well_known_endpoint()
+    connect = None if args.connect is None else parse_endpoints(args.connect, "--connect")
+    listen = None if args.listen is None else parse_endpoints(args.listen, "--listen")
+    out: dict[str, Any] = {"config_file": cfg, "mode": args.mode}
+    args.zenoh_auto = None
     if cfg is None:
-        if connect is None and args._zenoh_default_connect:
-            connect = list(args._zenoh_default_connect)
+        dl = [known if e == DEFAULT_WORKER_ENDPOINT else e for e in args._zenoh_default_listen]
+        dc = [known if e == DEFAULT_WORKER_ENDPOINT else e for e in args._zenoh_default_connect]
+        if dl == [AUTO]:
+            if connect is None and listen is None:
+                if listener_on(known):
+                    connect, args.zenoh_auto = [known], "connected"
+                    dl = [DEFAULT_LISTEN]
+                else:
+                    listen, args.zenoh_auto = [known], "listening"
+            else:  # told where to connect (or listen): the well-known endpoint is not taken
+                dl = [DEFAULT_LISTEN]
+        if connect is None and dc:
+            connect = dc
         if listen is None and args.mode == "client":
             listen = []
-        elif listen is None and args._zenoh_default_listen:
-            listen = list(args._zenoh_default_listen)
-    return {"config_file": cfg, "mode": args.mode, "connect": connect, "listen": listen}
+        elif listen is None and dl:
+            listen = dl
+    out.update(connect=connect, listen=listen)
+    return out
+
+
+def describe_endpoints(kw: dict[str, Any], auto: str | None = None) -> str:
+    """Where a session of :func:`session_kwargs` listens and connects, in words (``auto``: its choice).
+
+    >>> describe_endpoints({"listen": ["tcp/127.0.0.1:7447"], "connect": []}, "listening")
+    'listening on tcp/127.0.0.1:7447 (nothing listened there yet)'
+    >>> describe_endpoints({"listen": [], "connect": ["tcp/127.0.0.1:7447"], "mode": "client"})
+    'client, listening on nothing, connecting to tcp/127.0.0.1:7447'
+    """
+    parts = [kw["mode"]] if kw.get("mode") else []
+    if kw.get("config_file"):
+        parts.append(f"config {kw['config_file']}")
+    listen, connect = kw.get("listen"), kw.get("connect")
+    if listen is not None:
+        parts.append(f"listening on {', '.join(listen) or 'nothing'}")
+    if connect:
+        parts.append(f"connecting to {', '.join(connect)}")
+    text = ", ".join(parts) or "zenoh defaults"
+    if auto == "listening":
+        text += " (nothing listened there yet)"
+    elif auto == "connected":
+        text += " (a router or another command listens there)"
+    return text
 
 
 #: the zenoh settings every zenoh operator takes (a session of its own, or the shared one)

@@ -206,8 +206,9 @@ def _worker(router, **kw) -> tuple[Worker, threading.Thread, dict]:
 
 def test_publisher_killed_mid_trial_then_next_session_processed(router, tmp_path):
     ep = router[0]
+    said: list[str] = []
     w, t, summary = _worker(router, robots=["kill-1"], out=str(tmp_path / "res.mcap"),
-                            state_dir=str(tmp_path / "state"), overrides=["source.silence_s=1.0"])
+                            state_dir=str(tmp_path / "state"), overrides=["source.silence_s=1.0"], log=said.append)
     s = open_session(mode="client", connect=router)
     starts: list[dict] = []
     sub = s.declare_subscriber("streamosr/kill-1/trial", lambda x: starts.append(json.loads(x.payload.to_bytes())))
@@ -232,6 +233,13 @@ def test_publisher_killed_mid_trial_then_next_session_processed(router, tmp_path
     ends2 = [p for tp, _, p in second if tp == "/trial/end"]
     assert [e["primitive"] for e in ends2] == ["tap", "indent", "slide"] and all(e["valid"] for e in ends2)
     assert summary["robots"]["kill-1"]["runs"] == 2 and summary["robots"]["kill-1"]["resumed"] == 1
+    # the worker's lines: the robot appeared, its cut exploration, gone; back (resumed), its exploration, gone
+    assert said[0] == "kill-1: robot appeared (pipeline run 1)"
+    assert said[1].startswith("kill-1: exploration (sponge) ended: ") and "(invalid: " in said[1]
+    assert said[2].startswith("kill-1: robot went (")
+    assert said[3] == "kill-1: robot resumed from its saved state (pipeline run 2)"
+    assert said[4].startswith("kill-1: exploration (sponge) ended: stiffness ") and said[4].endswith("(valid)")
+    assert said[5].startswith("kill-1: robot went (") and len(said) == 6, said
 
 
 def test_worker_restarted_resumes_from_its_snapshot(router, tmp_path):
