@@ -24,6 +24,7 @@ COMMANDS: list[str] = [
     "label",
     "live", "monitor", "recogniser_service", "router", "sim_robot",
     "simulate",
+    "split",
 ]
 
 
