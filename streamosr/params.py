@@ -55,7 +55,9 @@ class Param:
     ``open_high`` exclude an end), ``choices`` a set
     of allowed values, ``items`` the element kind of a list, ``check_fn`` a callable
     returning an error text or ``None``. ``nullable`` allows ``None`` (TOML has no
-    null: a setting left out keeps its default).
+    null: a setting left out keeps its default). ``path`` marks a file or folder path
+    (a string or a list of them): written in a spec file, a relative one is relative to
+    the spec (:class:`~streamosr.pipeline.Pipeline`).
     """
 
     kind: type
@@ -68,6 +70,7 @@ class Param:
     items: type | None = None
     nullable: bool = False
     check_fn: Callable[[Any], str | None] | None = field(default=None, compare=False)
+    path: bool = False
 
     def expected(self) -> str:
         base = _TYPE_NAMES.get(self.kind, self.kind.__name__)

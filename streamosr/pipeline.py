@@ -16,7 +16,10 @@ A spec names steps, their operator, their settings and their inputs::
     settings = { path = "out.jsonl" }
 
 ``inputs`` may name the virtual step ``dead_letter``: it carries every message a
-step under ``on_error = "skip"`` could not process.
+step under ``on_error = "skip"`` could not process. Relative file paths written in a spec
+(settings declared as paths: sources' ``paths``, sinks' ``path``, ``train_features``, ...) are
+relative to the spec's folder, or to ``base = "FOLDER"`` in its ``[pipeline]`` table (itself
+relative to the spec's folder); paths given in overrides (``--set``) are the user's, as typed.
 
 >>> p = Pipeline("demo")
 >>> _ = p.add("a", "passthrough", inputs=["b"])
@@ -109,6 +112,7 @@ class Pipeline:
         meta = spec.get("pipeline", {})
         name = meta.get("name", Path(source).stem if source else "pipeline") if isinstance(meta, dict) else "pipeline"
         p = cls(str(name), source=source)
+        base = _base(meta, source, p._spec_problems)
         unknown_top = sorted(set(spec) - {"pipeline", "steps"})
         for key in unknown_top:
             p._spec_problems.append(f"unknown top-level table {key!r} (expected 'pipeline' and 'steps')")
@@ -139,7 +143,8 @@ class Pipeline:
             if not isinstance(settings, dict):
                 p._spec_problems.append(f"step {sname!r}: 'settings' must be a table, got {settings!r}")
                 settings = {}
-            p.steps[sname] = Step(sname, op, dict(settings), list(inputs), body.get("on_error", "fail"))
+            p.steps[sname] = Step(sname, op, _relative_to(base, op, dict(settings)), list(inputs),
+                                  body.get("on_error", "fail"))
         return p
 
     @classmethod
@@ -220,6 +225,47 @@ class Pipeline:
         if problems:
             raise SpecError(problems, source=self.source)
         return BuiltPipeline(self.name, dict(self.steps), ops, order)
+
+
+def _base(meta: Any, source: str | None, problems: list[str]) -> Path | None:
+    """The folder a spec's relative paths start from: ``[pipeline] base`` (relative to the spec's
+    folder), else the spec's folder; None for a spec that is no file (nothing is resolved)."""
+    if source is None:
+        return None
+    here = Path(source).resolve().parent
+    base = meta.get("base") if isinstance(meta, dict) else None
+    if base is None:
+        return here
+    if not isinstance(base, str) or not base:
+        problems.append(f"[pipeline] base must be a folder (relative to the spec's folder); got {base!r}")
+        return here
+    return (here / base).resolve()
+
+
+def _relative_to(base: Path | None, operator: str, settings: dict[str, Any]) -> dict[str, Any]:
+    """``settings`` with their relative paths (settings declared ``Param(path=True)``) joined to ``base``.
+
+    >>> import os
+    >>> _relative_to(Path("/specs"), "mcap-source", {"paths": ["a.mcap", "/abs.mcap", "-"]})["paths"]
+    ['/specs/a.mcap', '/abs.mcap', '-']
+    """
+    if base is None:
+        return settings
+    try:
+        params = resolve(operator).params
+    except Exception:  # an unknown operator: reported when the pipeline is checked
+        return settings
+
+    def join(v: Any) -> Any:
+        if isinstance(v, str) and v not in ("", "-") and not Path(v).is_absolute():
+            return str(base / v)
+        return v
+
+    for key, value in settings.items():
+        par = params.get(key)
+        if par is not None and getattr(par, "path", False):
+            settings[key] = [join(v) for v in value] if isinstance(value, list) else join(value)
+    return settings
 
 
 def _toposort(steps: Mapping[str, Step]) -> tuple[list[str], list[str]]:

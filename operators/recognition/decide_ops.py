@@ -33,7 +33,7 @@ class ClassifierOperator(TrainedStep):
     params = {
         **CLASSIFIER_PARAMS,
         "log_columns": LOG_COLUMNS,
-        "train_features": Param(str, "", doc="features CSV to train on (live use)"),
+        "train_features": Param(str, "", path=True, doc="features CSV to train on (live use)"),
     }
 
     def setup(self) -> None:
@@ -99,7 +99,7 @@ class ClustererOperator(TrainedStep):
         **CLUSTERER_PARAMS,
         "remove_outliers_at_end": Param(bool, True, doc="remove outlier clusters at end of stream"),
         "log_columns": LOG_COLUMNS,
-        "train_features": Param(str, "", doc="features CSV to train on (live use)"),
+        "train_features": Param(str, "", path=True, doc="features CSV to train on (live use)"),
     }
 
     def setup(self) -> None:

@@ -32,7 +32,7 @@ class GateOperator(TrainedStep):
     params = {
         **GATE_PARAMS,
         "log_columns": LOG_COLUMNS,
-        "train_features": Param(str, "", doc="features CSV to train on (live use); empty: "
+        "train_features": Param(str, "", path=True, doc="features CSV to train on (live use); empty: "
                                              "train on /recognition/train rows"),
     }
 

@@ -150,7 +150,7 @@ class McapSink(Sink):
 
     name = "mcap-sink"
     params = {
-        "path": Param(str, doc="output MCAP file"),
+        "path": Param(str, path=True, doc="output MCAP file"),
         "topics": Param(list, [], items=str, doc="only these topics (empty: every topic)"),
         "compression": Param(str, "zstd", choices=tuple(_COMPRESSION), doc="chunk compression"),
         "chunk_size": Param(int, 1 << 20, interval=(1024, None), doc="uncompressed bytes per chunk"),

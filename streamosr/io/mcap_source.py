@@ -67,7 +67,7 @@ class McapSource(Source):
 
     name = "mcap-source"
     params = {
-        "paths": Param(list, items=str, doc="MCAP files to replay ('-' reads standard input)"),
+        "paths": Param(list, items=str, path=True, doc="MCAP files to replay ('-' reads standard input)"),
         "topics": Param(list, [], items=str, doc="only these topics (empty: every topic)"),
         "chunk": Param(int, 256, interval=(1, None), doc="messages per chunk handed to the pipeline"),
         "on_damage": Param(

@@ -149,7 +149,7 @@ class RosbagSource(Source):
 
     name = "rosbag-source"
     params = {
-        "paths": Param(list, items=str, doc="bag folders (or their metadata.yaml, or .mcap files), replayed in order"),
+        "paths": Param(list, items=str, path=True, doc="bag folders (or their metadata.yaml, or .mcap files), replayed in order"),
         "topics": Param(list, [], items=str, doc="only these topics (empty: every topic)"),
         "batch": Param(int, 4096, interval=(1, None), doc="most messages of one topic in one batch"),
         "chunk": Param(int, 64, interval=(1, None), doc="batches per chunk handed to the pipeline"),

@@ -98,7 +98,7 @@ class JsonlSink(_FileSink):
 
     name = "jsonl-sink"
     params = {
-        "path": Param(str, doc="output file ('-' for stdout); written as PATH.partial until the run completes"),
+        "path": Param(str, path=True, doc="output file ('-' for stdout); written as PATH.partial until the run completes"),
         "topics": Param(list, [], items=str, doc="only these topics (empty: all)"),
     }
 
@@ -126,7 +126,7 @@ class CsvSink(_FileSink):
 
     name = "csv-sink"
     params = {
-        "path": Param(str, doc="output CSV file; written as PATH.partial until the run completes"),
+        "path": Param(str, path=True, doc="output CSV file; written as PATH.partial until the run completes"),
         "columns": Param(list, [], items=str, doc="column order (empty: keys of the first row)"),
         "topics": Param(list, [], items=str, doc="only these topics (empty: all)"),
         "float_format": Param(str, ".9g", doc="format spec for floats"),

@@ -408,7 +408,7 @@ def describe_endpoints(kw: dict[str, Any], auto: str | None = None) -> str:
 
 #: the zenoh settings every zenoh operator takes (a session of its own, or the shared one)
 ZENOH_SETTINGS = {
-    "zenoh_config": Param(str, "", doc="zenoh JSON5 config file (endpoints, mode, TLS); empty: secure defaults"),
+    "zenoh_config": Param(str, "", path=True, doc="zenoh JSON5 config file (endpoints, mode, TLS); empty: secure defaults"),
     "mode": Param(str, "", choices=("", "peer", "client", "router"), doc="zenoh mode; empty: the config's"),
     "connect": Param(list, [], items=str, doc="endpoints to connect to, e.g. tcp/127.0.0.1:7447"),
     "listen": Param(list, [], items=str, doc="endpoints to listen on; empty: the config's (default tcp/127.0.0.1:0)"),

@@ -56,7 +56,7 @@ class ZenohSink(Sink):
         "lossless": Param(list, ["/decisions", "/metrics", "/trial", "/features"], items=str,
                           doc="topic prefixes published reliable + blocking; others may drop under congestion"),
         "hub": Param(str, "", doc="name of a ZenohHub of this process whose session to use"),
-        "ledger": Param(str, "", doc="file of what was published (lossless topics), so a pipeline "
+        "ledger": Param(str, "", path=True, doc="file of what was published (lossless topics), so a pipeline "
                         "restored from a snapshot does not publish it again; empty: none"),
         **ZENOH_SETTINGS,
     }

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import textwrap
+from pathlib import Path
 
 import pytest
 
@@ -127,3 +128,57 @@ def test_python_api_builds_same_graph():
     built = p.build()
     assert built.order == ["src", "out"]
     assert built.operators["src"].count == 2
+
+
+# -- paths written in a spec are relative to it --------------------------------------------
+def _spec(folder, body: str):
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "p.toml"
+    path.write_text(body)
+    return path
+
+
+_PATHS = """
+[pipeline]
+name = "paths"
+{base}
+[steps.source]
+operator = "mcap-source"
+settings = {{ paths = ["data/a.mcap", "/abs/b.mcap", "-"] }}
+[steps.out]
+operator = "jsonl-sink"
+inputs = ["source"]
+settings = {{ path = "out.jsonl" }}
+"""
+
+
+def test_spec_paths_are_relative_to_the_spec(tmp_path, monkeypatch):
+    spec = _spec(tmp_path / "app" / "pipelines", _PATHS.format(base=""))
+    monkeypatch.chdir(tmp_path)  # anywhere but the spec's folder
+    p = Pipeline.from_toml(spec)
+    here = spec.parent.resolve()
+    assert p.steps["source"].settings["paths"] == [str(here / "data/a.mcap"), "/abs/b.mcap", "-"]
+    assert p.steps["out"].settings["path"] == str(here / "out.jsonl")
+    # what the user types is theirs: relative to where they are
+    p = Pipeline.from_toml(spec, ["out.path=mine.jsonl", 'source.paths=["x.mcap"]'])
+    assert p.steps["out"].settings["path"] == "mine.jsonl" and p.steps["source"].settings["paths"] == ["x.mcap"]
+
+
+def test_a_declared_base(tmp_path):
+    spec = _spec(tmp_path / "app" / "pipelines", _PATHS.format(base='base = ".."'))
+    p = Pipeline.from_toml(spec)
+    assert p.steps["out"].settings["path"] == str((tmp_path / "app").resolve() / "out.jsonl")
+    bad = _spec(tmp_path / "bad", _PATHS.format(base="base = 3"))
+    with pytest.raises(SpecError, match=r"\[pipeline\] base must be a folder .*; got 3"):
+        Pipeline.from_toml(bad).build()
+
+
+def test_the_repository_example_runs_from_another_folder(tmp_path, monkeypatch):
+    from streamosr.runner import Runner
+
+    root = Path(__file__).resolve().parents[2]
+    monkeypatch.chdir(tmp_path)
+    out = tmp_path / "e.jsonl"
+    result = Runner(Pipeline.from_toml(root / "pipelines" / "example.toml", [f'out.path="{out}"']).build(),
+                    handle_signals=False).run()
+    assert result.stopped == "end" and out.stat().st_size > 0
