@@ -16,7 +16,7 @@ Samples are sensor samples (one time step of the force stream). The ratio
 ``source_to_mcap`` is the source's speed over the faster of the two plain
 mcap baselines. The recording is ``$STREAMOSR_BENCH_RECORDING`` if set, else
 the full simulated session (20 objects x 25 explorations, seed 0) generated
-once into ``$XDG_CACHE_HOME/streamosr/`` (``~/.cache/streamosr``); ``--quick``
+once into the cache folder (:mod:`streamosr.cache`); ``--quick``
 writes a small synthetic recording instead.
 """
 
@@ -26,7 +26,6 @@ import argparse
 import os
 import tempfile
 import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -97,16 +96,9 @@ def _recording(quick: bool) -> tuple[str, str]:
         path = os.path.join(tempfile.mkdtemp(prefix="streamosr-bench-"), "quick.mcap")
         synthetic_recording(path, explorations=50)
         return path, "synthetic (50 explorations)"
-    cache = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "streamosr"
-    cache.mkdir(parents=True, exist_ok=True)
-    path = cache / "session-20x25-seed0.mcap"
-    if not path.exists():
-        from streamosr_haptics.simulator.writer import write_session
+    from streamosr_haptics.workflows.demo import default_cache_dir, simulated_session
 
-        tmp = path.with_suffix(".tmp")
-        write_session(str(tmp), 20, 25, 0)
-        os.replace(tmp, path)
-    return str(path), "simulated session 20 objects x 25 (seed 0)"
+    return str(simulated_session(default_cache_dir())), "simulated session 20 objects x 25 (seed 0)"
 
 
 def _best(fn: Any, repeats: int) -> tuple[float, float, Any]:

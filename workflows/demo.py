@@ -1,12 +1,12 @@
 """``make demo``: the main job end to end on the full simulated session.
 
 1. Simulate the paper's session (20 objects x 25 explorations, seed 0) once and
-   cache it in ``cache/`` (outside git; the file name carries a hash of the
-   simulator's source, so a changed simulator regenerates it).
+   cache it in the user's cache folder (:mod:`streamosr.cache`; the file name carries a hash
+   of the simulator's source, so a changed simulator regenerates it).
 2. Replay it through ``pipelines/replay.toml`` (estimators -> steady state ->
    gate -> classifier / clusterer -> monitor -> results MCAP) with the protocol
    split of repetition 0, print the summary and the online ARI curve (text plot
-   and ``cache/demo-ari.png``).
+   and ``demo-ari.png`` in the cache folder).
 3. Run the paper's 25-repetition protocol on the feature rows the replay
    extracted and print the table beside the paper's figures.
 
@@ -29,8 +29,11 @@ __all__ = ["default_cache_dir", "main", "simulated_session"]
 
 
 def default_cache_dir() -> Path:
-    """Where the simulated session and its features are cached: ``$STREAMOSR_CACHE``, else ``./cache``."""
-    return Path(os.environ.get("STREAMOSR_CACHE") or Path.cwd() / "cache")
+    """Where the simulated session and its features are cached: :func:`streamosr.cache.cache_dir`."""
+    from streamosr.cache import cache_dir
+
+    return cache_dir()
+
 
 def _simulator_hash() -> str:
     import streamosr_haptics.simulator as simulator
@@ -44,13 +47,15 @@ def _simulator_hash() -> str:
 
 def simulated_session(cache: Path, *, objects: int = 20, trials: int = 25, seed: int = 0) -> Path:
     """The cached recording of a simulated session (simulated on first use)."""
+    from streamosr.cache import note, shown
+
     cache.mkdir(parents=True, exist_ok=True)
     path = cache / f"session-{objects}x{trials}-seed{seed}-{_simulator_hash()}.mcap"
     if path.is_file():
-        print(f"[demo] cached recording {path}")
+        note(f"using the simulated session cached in {shown(path)}")
         return path
     tmp = path.with_name(path.name + ".tmp")
-    print(f"[demo] simulating {objects} objects x {trials} explorations (seed {seed}) -> {path}")
+    note(f"simulating {objects} objects x {trials} explorations (seed {seed}) once, into {shown(path)}")
     cmd = [sys.executable, "-m", "streamosr", "simulate", "--out", str(tmp), "--objects",
            str(objects), "--trials", str(trials), "--seed", str(seed)]
     from streamosr.errors import Interrupted
@@ -81,7 +86,7 @@ def simulated_session(cache: Path, *, objects: int = 20, trials: int = 25, seed:
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m streamosr_haptics.workflows.demo", description=__doc__)
     ap.add_argument("--cache", default=str(default_cache_dir()),
-                    help="cache folder (default: $STREAMOSR_CACHE, else ./cache)")
+                    help="cache folder (default: $STREAMOSR_CACHE, else $XDG_CACHE_HOME/streamosr)")
     ap.add_argument("--objects", type=int, default=20)
     ap.add_argument("--trials", type=int, default=25)
     ap.add_argument("--seed", type=int, default=0)
@@ -113,7 +118,7 @@ def main(argv: Sequence[str] | None = None) -> int:
               f"replay estimated ({features}):")
         res = evaluate(str(features), repetitions=args.repetitions, known_classes=12,
                        seed=args.seed)
-        print(format_report(res))
+        print(format_report(res, excluded=False))  # the replay above listed the invalid rows
     except UserError as exc:
         print(f"streamosr: error: {exc}", file=sys.stderr)
         return 2

@@ -29,7 +29,7 @@ _ROWS = (
     ("overall_accuracy", "overall accuracy (gate)", True),
     ("recognition_rate", "recognition rate (known)", True),
     ("classifier_accuracy", "classifier accuracy (accepted)", True),
-    ("ari_outliers_as_singletons", "ARI (headline, see definitions)", False),
+    ("ari_outliers_as_singletons", "ARI (outliers as singletons)", False),
     ("ari", "ARI (assigned only)", False),
     ("ari_before_removal", "ARI (online, before removal)", False),
     ("ari_truly_novel", "ARI (truly novel only)", False),
@@ -46,7 +46,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("features", metavar="FEATURES.csv", help="features CSV (as `streamosr estimate` writes)")
     p.add_argument("--repetitions", type=int, default=25, help="random splits (default 25)")
-    p.add_argument("--known-classes", type=int, default=12, help="known classes per split (default 12)")
+    p.add_argument("--known-classes", type=int, default=None,
+                   help="known classes per split (default: 60 %% of the objects, rounded: the paper's 12 of 20)")
     p.add_argument("--seed", type=int, default=0, help="seed of the splits and the recogniser")
     add_recogniser_options(p)
     add_common(p)
@@ -86,16 +87,25 @@ def recogniser_settings(args: argparse.Namespace) -> dict[str, Any]:
             "log_columns": () if args.no_log else ("stiffness", "viscosity")}
 
 
-def run(path: str, *, repetitions: int, known_classes: int, seed: int,
+def run(path: str, *, repetitions: int, known_classes: int | None, seed: int,
         settings: dict[str, Any] | None = None, quiet: bool = False) -> dict[str, Any]:
-    """Read ``path`` and run the protocol; the result of :func:`protocol.evaluate` plus the setup."""
+    """Read ``path`` and run the protocol; the result of :func:`protocol.evaluate` plus the setup.
+
+    ``known_classes=None``: 60 % of the table's objects with valid rows, rounded (the paper's 12 of 20).
+    """
     from streamosr_haptics.operators.recognition.features_io import read_features
     from streamosr_haptics.operators.recognition.protocol import evaluate
+    from streamosr_haptics.operators.recognition.split_op import auto_known_classes
 
     if repetitions < 1:
         raise UserError(f"--repetitions must be >= 1; got {repetitions}")
     table = read_features(path)
     n_classes = len(set(table.labels[table.valid].tolist()))
+    if n_classes < 2:
+        raise UserError(f"{path}: {n_classes} object(s) with valid rows; the protocol needs at least 2 "
+                        "(one known, one novel)")
+    if known_classes is None:
+        known_classes = auto_known_classes(n_classes)
     if not 1 <= known_classes < max(n_classes, 2):
         raise UserError(f"--known-classes must be in [1, {n_classes - 1}] ({path} has {n_classes} "
                         f"object classes with valid rows); got {known_classes}")
@@ -107,8 +117,11 @@ def run(path: str, *, repetitions: int, known_classes: int, seed: int,
     return res
 
 
-def format_report(res: dict[str, Any], *, paper: bool = True) -> str:
-    """The summary table as text: metric, mean ± std (and the paper's figure)."""
+def format_report(res: dict[str, Any], *, paper: bool = True, excluded: bool = True) -> str:
+    """The summary table as text: metric, mean ± std (and the paper's figure), then where the
+    definitions are; ``excluded``: list the invalid rows left out, by kind."""
+    from streamosr_haptics.workflows.outcome import reason_kinds
+
     s = res["summary"]
     rows = res["rows"]
     setup = res.get("setup", {})
@@ -116,8 +129,9 @@ def format_report(res: dict[str, Any], *, paper: bool = True) -> str:
              f"({rows['invalid']} invalid excluded), {rows['classes']} classes; "
              f"{setup.get('repetitions', '?')} repetitions, {setup.get('known_classes', '?')} known "
              f"classes, seed {setup.get('seed', '?')}"]
-    for reason, n in sorted(rows["invalid_reasons"].items()):
-        lines.append(f"  excluded: {n} x {reason}")
+    if excluded:
+        for reason, n in reason_kinds(rows["invalid_reasons"]).items():
+            lines.append(f"  excluded: {n} x {reason}")
     lines.append(f"{'metric':<32} {'mean ± std':>18}   {'paper' if paper else ''}")
     for key, title, pct in _ROWS:
         if key not in s:
@@ -129,6 +143,7 @@ def format_report(res: dict[str, Any], *, paper: bool = True) -> str:
             pm, ps = PAPER[key]
             ref = f"{100 * pm:6.2f} ± {100 * ps:5.2f} %" if pct else f"{pm:.3f} ± {ps:.3f}"
         lines.append(f"{title:<32} {val:>18}   {ref}")
+    lines.append("(each metric's definition: `streamosr evaluate --json`, \"definitions\"; docs/RECOGNISER.md)")
     return "\n".join(lines)
 
 

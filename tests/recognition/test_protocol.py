@@ -124,6 +124,14 @@ def test_evaluate_cli_json(tmp_path, capsys):
     assert "recognition rate" in text and "95.58" in text
 
 
+def test_evaluate_draws_60_percent_of_the_objects_by_default(tmp_path, capsys):
+    path = tmp_path / "f.csv"
+    write_features(path, T)
+    n = len(set(T.labels[T.valid].tolist()))
+    assert main(["evaluate", str(path), "--repetitions", "1", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["setup"]["known_classes"] == round(0.6 * n)
+
+
 @pytest.mark.parametrize("args,match", [
     (["--known-classes", "10"], r"--known-classes must be in \[1, 9\]"),
     (["--repetitions", "0"], "--repetitions must be >= 1"),

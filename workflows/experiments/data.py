@@ -8,7 +8,8 @@ session (20 objects x 25 explorations): the session recording is the one
 ``make demo`` simulates and caches (:func:`streamosr_haptics.workflows.demo.simulated_session`,
 its name carries a hash of the simulator's source), the features come from
 :func:`streamosr_haptics.workflows.estimate.estimate` and are cached next to it under
-``cache/`` (outside git) as ``experiment-features-<recording>-est<digest>.csv`` (the digest of
+the user's cache folder (:mod:`streamosr.cache`, ``$CACHE`` in the results) as
+``experiment-features-<recording>-est<digest>.csv`` (the digest of
 the estimating code: :func:`estimator_digest`), so both
 are computed once. If simulation or estimation fails, the simulator's *true*
 properties (:func:`simulator.true_features`) are used and the source says so
@@ -31,7 +32,7 @@ from streamosr_haptics.workflows.demo import default_cache_dir
 
 __all__ = ["CACHE_DIR", "Features", "estimated_session_features", "load_features"]
 
-#: where the default features are cached (``STREAMOSR_CACHE`` overrides)
+#: where the default features are cached (:func:`streamosr.cache.cache_dir`)
 CACHE_DIR = default_cache_dir()
 
 
@@ -80,13 +81,17 @@ def estimator_digest() -> str:
 def estimated_session_features(cache: Path = CACHE_DIR, *, quiet: bool = False) -> Path:
     """The cached features CSV estimated from the full simulated session (made on first use;
     its name carries :func:`estimator_digest`, so a changed estimator estimates afresh)."""
+    from streamosr.cache import note, shown
     from streamosr_haptics.workflows.demo import simulated_session
     from streamosr_haptics.workflows.estimate import estimate
 
     with _stdout_to_stderr():
         rec = simulated_session(cache)
         out = cache / f"experiment-features-{rec.stem}-est{estimator_digest()}.csv"
-        if not out.is_file():
+        if out.is_file():
+            note(f"using the features cached in {shown(out)}")
+        else:
+            note(f"estimating the session's features once, into {shown(out)}")
             tmp = out.with_name(out.name + ".tmp")
             estimate([str(rec)], str(tmp), quiet=quiet)
             os.replace(tmp, out)
@@ -94,9 +99,9 @@ def estimated_session_features(cache: Path = CACHE_DIR, *, quiet: bool = False) 
 
 
 def _show(p: Path) -> str:
-    """``p`` relative to the working directory when inside it (shorter, and the same on every clone)."""
+    """``p`` as the results name it: a cached file by its name in the cache (the same on every machine)."""
     try:
-        return str(p.resolve().relative_to(Path.cwd().resolve()))
+        return str(Path("$CACHE") / p.resolve().relative_to(CACHE_DIR.resolve()))
     except ValueError:
         return str(p)
 
