@@ -76,15 +76,17 @@ def json_safe(obj: Any) -> Any:
 
 
 class _Progress:
-    """A rich progress bar on a terminal; nothing when stderr is not a TTY."""
+    """A rich progress bar on a terminal (done / total in ``unit``, elapsed, time left); nothing when
+    stderr is not a TTY. A total of ``None`` shows what is done so far and the time elapsed."""
 
-    def __init__(self, description: str, total: float | None, enabled: bool):
+    def __init__(self, description: str, total: float | None, enabled: bool, unit: str = ""):
         self._bar = None
+        self.unit = unit
         if enabled:
             from rich.progress import (
                 BarColumn,
-                MofNCompleteColumn,
                 Progress,
+                TaskProgressColumn,
                 TextColumn,
                 TimeElapsedColumn,
             )
@@ -92,21 +94,46 @@ class _Progress:
             self._bar = Progress(
                 TextColumn("[bold]{task.description}"),
                 BarColumn(),
-                MofNCompleteColumn(),
+                TaskProgressColumn(),
+                _Amount(unit),
                 TimeElapsedColumn(),
+                _TimeLeft(),
                 transient=True,
                 console=_stderr_console(),
             )
             self._bar.start()
             self._task = self._bar.add_task(description, total=total)
 
-    def update(self, completed: float) -> None:
+    def update(self, completed: float, total: float | None = None) -> None:
         if self._bar is not None:
-            self._bar.update(self._task, completed=completed)
+            if total is not None:
+                self._bar.update(self._task, completed=completed, total=total)
+            else:
+                self._bar.update(self._task, completed=completed)
 
     def advance(self, n: float = 1) -> None:
         if self._bar is not None:
             self._bar.advance(self._task, n)
+
+    def follow(self, built: Any) -> None:
+        """Show how far the sources of ``built`` have read their files (sources with ``on_progress``:
+        bytes read of the files' total), in MB."""
+        if self._bar is None:
+            return
+        srcs = [built.operators[s] for s in built.sources if hasattr(built.operators[s], "on_progress")]
+        seen: dict[int, tuple[int, int | None]] = {}
+
+        def callback(i: int) -> Callable[[int, int | None], None]:
+            def fn(done: int, total: int | None) -> None:
+                seen[i] = (done, total)
+                totals = [t for _, t in seen.values()]
+                whole = None if len(seen) < len(srcs) or None in totals else sum(t or 0 for t in totals)
+                self.update(sum(d for d, _ in seen.values()) / 1e6, None if whole is None else whole / 1e6)
+
+            return fn
+
+        for i, src in enumerate(srcs):
+            src.on_progress(callback(i))
 
     def close(self) -> None:
         if self._bar is not None:
@@ -120,16 +147,51 @@ class _Progress:
         self.close()
 
 
+def _amount(v: float) -> str:
+    return f"{v:,.0f}" if float(v).is_integer() or abs(v) >= 100 else f"{v:,.1f}"
+
+
+def _Amount(unit: str) -> Any:  # noqa: N802 - a rich column, made when rich is imported
+    from rich.progress import ProgressColumn
+    from rich.text import Text
+
+    class Amount(ProgressColumn):
+        """``done/total unit`` (``done unit`` while the total is unknown)."""
+
+        def render(self, task: Any) -> Text:
+            done = _amount(task.completed)
+            text = f"{done}/{_amount(task.total)}" if task.total is not None else done
+            return Text(f"{text} {unit}".rstrip(), style="progress.download")
+
+    return Amount()
+
+
+def _TimeLeft() -> Any:  # noqa: N802
+    from rich.progress import TimeRemainingColumn
+    from rich.text import Text
+
+    class TimeLeft(TimeRemainingColumn):
+        """``ETA 0:01:02`` once the total is known."""
+
+        def render(self, task: Any) -> Text:
+            if task.total is None:
+                return Text("")
+            return Text("ETA ") + super().render(task)
+
+    return TimeLeft()
+
+
 def _stderr_console() -> Any:
     from rich.console import Console
 
     return Console(stderr=True)
 
 
-def make_progress(description: str, total: float | None = None, *, quiet: bool = False) -> _Progress:
-    """A progress bar shown only when stderr is a terminal (and not ``quiet``)."""
+def make_progress(description: str, total: float | None = None, *, unit: str = "", quiet: bool = False) -> _Progress:
+    """A progress bar shown only when stderr is a terminal (and not ``quiet``); ``unit`` names what is
+    counted (``trials``, ``MB`` of input: :meth:`_Progress.follow`)."""
     enabled = not quiet and sys.stderr.isatty() and os.environ.get("STREAMOSR_NO_PROGRESS") is None
-    return _Progress(description, total, enabled)
+    return _Progress(description, total, enabled, unit)
 
 
 def outputs_account(paths: Sequence[str | None]) -> str:
@@ -200,8 +262,9 @@ def run_pipeline(
     from streamosr.state import load_state
 
     built = Pipeline.from_toml(spec, list(overrides)).build()
-    with make_progress(f"{built.name}", quiet=quiet or as_json) as bar:
-        runner = Runner(built, progress=bar.update, max_messages=max_messages, checkpoint=checkpoint,
+    with make_progress(f"{built.name}", unit="MB", quiet=quiet or as_json) as bar:
+        bar.follow(built)
+        runner = Runner(built, max_messages=max_messages, checkpoint=checkpoint,
                         checkpoint_every_s=checkpoint_every_s)
         if resume:
             try:

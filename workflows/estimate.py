@@ -144,8 +144,9 @@ def estimate(recordings: list[str], out: str, *, spec: str | Path = DEFAULT_SPEC
 
     before = [0]  # samples the interrupted run had estimated (resumed)
     t0 = time.perf_counter()
-    with make_progress("estimate", quiet=quiet) as bar:
-        result = run_resumable(built, progress=bar.update, checkpoint=checkpoint, resume=resume,
+    with make_progress("estimate", unit="MB", quiet=quiet) as bar:
+        bar.follow(built)
+        result = run_resumable(built, checkpoint=checkpoint, resume=resume,
                                checkpoint_every_s=checkpoint_every_s,
                                restored=lambda: before.__setitem__(0, samples_done()))
     wall = time.perf_counter() - t0

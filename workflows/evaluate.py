@@ -109,7 +109,7 @@ def run(path: str, *, repetitions: int, known_classes: int | None, seed: int,
     if not 1 <= known_classes < max(n_classes, 2):
         raise UserError(f"--known-classes must be in [1, {n_classes - 1}] ({path} has {n_classes} "
                         f"object classes with valid rows); got {known_classes}")
-    with make_progress("evaluate", repetitions, quiet=quiet) as bar:
+    with make_progress("evaluate", repetitions, unit="repetitions", quiet=quiet) as bar:
         res = evaluate(table, repetitions=repetitions, known_classes=known_classes, seed=seed,
                        settings=settings, progress=bar.update)
     res["setup"] = {"features": str(path), "repetitions": repetitions,

@@ -211,7 +211,7 @@ def run(names: list[str], *, features: str | None = None, repetitions: int = 25,
                                                    known_classes=k, seed=seed)]
     total = len(phase1) + len(frac_splits) + (len(std) if "tuning" in names else 0)
     results: dict[str, Any] = {}
-    with make_progress("experiment " + ",".join(names), total, quiet=quiet) as bar:
+    with make_progress("experiment " + ",".join(names), total, unit="tasks", quiet=quiet) as bar:
         done = [0]
 
         def advance() -> None:

@@ -84,8 +84,8 @@ def inspect_recording(
     src = built.operators["source"]
     dec = built.operators["decoder"]
     col: Collect = built.operators["collect"]  # type: ignore[assignment]
-    with make_progress("inspect", total=100.0, quiet=not progress) as bar:
-        src.on_progress(lambda done, total: bar.update(100.0 * done / total if total else 0))  # type: ignore[attr-defined]
+    with make_progress("inspect", unit="MB", quiet=not progress) as bar:
+        bar.follow(built)
         result = Runner(built, handle_signals=True).run()
     s = src.stats()
     d = dec.stats()

@@ -33,7 +33,8 @@ def inspect_bag(bags: list[str], *, profile: str | None = None, trials: str | No
     p.add("collect", Collect, inputs=["decode"])
     chosen = wire_input(p, list(bags), profile=profile, trials=trials, labels=labels)
     built = p.build()
-    with make_progress("inspect", quiet=not progress):
+    with make_progress("inspect", unit="MB", quiet=not progress) as bar:
+        bar.follow(built)
         result = Runner(built, handle_signals=True).run()
     src = built.operators["source"].stats()
     col = built.operators["collect"]

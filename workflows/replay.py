@@ -126,8 +126,9 @@ def replay(
         p.set(ov)
     built = p.build()
     t0 = time.perf_counter()
-    with make_progress("replay", quiet=quiet) as bar:
-        result = run_resumable(built, progress=bar.update, checkpoint=checkpoint, resume=resume,
+    with make_progress("replay", unit="MB", quiet=quiet) as bar:
+        bar.follow(built)
+        result = run_resumable(built, checkpoint=checkpoint, resume=resume,
                                checkpoint_every_s=checkpoint_every_s)
     wall = time.perf_counter() - t0
     ops = built.operators
@@ -351,8 +352,9 @@ def replay_streaming(
     if not resume:
         fit_recogniser(built)  # once, up front, as the worker fits it for a new robot
     t0 = time.perf_counter()
-    with make_progress("replay", quiet=quiet) as bar:
-        result = run_resumable(built, progress=bar.update, checkpoint=checkpoint, resume=resume,
+    with make_progress("replay", unit="MB", quiet=quiet) as bar:
+        bar.follow(built)
+        result = run_resumable(built, checkpoint=checkpoint, resume=resume,
                                checkpoint_every_s=checkpoint_every_s)
     wall = time.perf_counter() - t0
     ops = built.operators

@@ -219,7 +219,11 @@ def _cmd(args: argparse.Namespace) -> int:
     threads = [threading.Thread(target=run, args=(i, r), daemon=True) for i, r in enumerate(robots)]
     t0 = time.perf_counter()
     interrupted = 0
-    with make_progress("sim-robot samples", quiet=args.json) as bar:
+    from streamosr_haptics.simulator.session import session_plan
+
+    robot_kw = {"robot": _short_robot()} if args.short else {}
+    per_robot = sum(t.n_samples for t in session_plan(args.objects, args.trials, args.seed, **robot_kw))
+    with make_progress("sim-robot", per_robot * len(robots), unit="samples", quiet=args.json) as bar:
         for t in threads:
             t.start()
         try:

@@ -132,7 +132,7 @@ def _write(out: str, objects: int, trials: int, seed: int, jobs: int, *, quiet: 
 
     old = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        with make_progress("simulate", total, quiet=quiet) as bar:
+        with make_progress("simulate", total, unit="trials", quiet=quiet) as bar:
             stats = write_session(out, objects, trials, seed, jobs=jobs, progress=advance)
     except (KeyboardInterrupt, Interrupted) as exc:
         signum = exc.signum if isinstance(exc, Interrupted) else 2

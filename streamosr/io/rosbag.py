@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import functools
 import os
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import numpy as np
@@ -161,6 +161,8 @@ class RosbagSource(Source):
             raise ConfigError("paths", "a non-empty list of bag folders or .mcap files", self.paths)
 
     def setup(self) -> None:
+        self._progress_fn: Callable[[int, int | None], None] | None = None
+        self._total_bytes = self._done_bytes = 0
         self._allow = frozenset(self.topics) if self.topics else None
         self._skip_batches = 0
         self._reset()
@@ -183,6 +185,12 @@ class RosbagSource(Source):
             self._bags = [resolve(p) for p in self.paths]
         except UserError as exc:
             raise UserError(f"step {self.step_name or self.name!r}: {exc}") from None
+        self._total_bytes = sum(os.path.getsize(f) for b in self._bags for f in b.files if os.path.isfile(f))
+        self._done_bytes = 0
+
+    def on_progress(self, fn: Callable[[int, int | None], None] | None) -> None:
+        """Call ``fn(bytes_read, total_bytes)`` as the bags' files are read."""
+        self._progress_fn = fn
 
     def bags(self) -> list[BagInfo]:
         return list(self._bags)
@@ -230,6 +238,8 @@ class RosbagSource(Source):
                     if isinstance(rec, Chunk):
                         yield from flush_loose()
                         yield from self._chunk_batches(path, rec, schemas, channels, add_channel)
+                        if self._progress_fn is not None:
+                            self._progress_fn(self._done_bytes + f.tell(), self._total_bytes)
                     elif isinstance(rec, Schema):
                         schemas[rec.id] = rec
                     elif isinstance(rec, Channel):
@@ -245,6 +255,7 @@ class RosbagSource(Source):
                 self._damage.append(f"{path}: damaged at byte {at} of {os.path.getsize(path)} ({what}); reading "
                                     f"stopped after {self._messages - first} messages of this file")
             yield from flush_loose()
+            self._done_bytes += os.fstat(f.fileno()).st_size
 
     def _chunk_batches(self, path: str, rec: Chunk, schemas: dict[int, Schema],
                        channels: dict[int, ChannelInfo], add_channel: Any) -> Iterator[Ros2Batch]:
