@@ -13,8 +13,10 @@ interrupts; each is small, and every command imports them all.)
 from __future__ import annotations
 
 import argparse
+import difflib
 import json
 import os
+import re
 import sys
 from collections.abc import Callable, Sequence
 from importlib.metadata import entry_points
@@ -392,8 +394,83 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+#: inline markup, matched left to right, each once: what a literal holds stays as written
+_MARKUP = re.compile(
+    r"``(?P<literal>[^`]+)``"  # ``--json``
+    r"|:[a-z]+:`~?(?P<role>[^`]+)`"  # :func:`x`, :mod:`~a.b`
+    r"|(?<![\w`])`(?P<code>[^`]+)`(?![\w`])"  # `streamosr live` (Markdown)
+    r"|\*\*(?P<strong>[^*\n]+)\*\*"  # **state file**
+    r"|(?<![\w*])\*(?P<em>[A-Za-z][^*\n]*?)\*(?![\w*])"  # *emphasis*
+)
+
+
+def _unmark(m: re.Match[str]) -> str:
+    if m.group("code") is not None:
+        return f"'{m.group('code')}'"
+    return next(v for v in m.groups() if v is not None)
+
+
+def plain_text(text: str) -> str:
+    r"""Help text as a terminal shows it: reStructuredText and Markdown markup removed, examples dropped.
+
+    >>> plain_text("writes a **state file**; ``--json`` prints it (see :func:`~a.run`), `streamosr live`::")
+    "writes a state file; --json prints it (see a.run), 'streamosr live':"
+    >>> plain_text("Intro.\n\n>>> 1 + 1\n2\n\nMore.")
+    'Intro.\n\nMore.'
+    >>> plain_text("robots (``'*'``, ``'lab-$*'``) and *all* of them")
+    "robots ('*', 'lab-$*') and all of them"
+    """
+    paragraphs = [p for p in text.split("\n\n") if not p.lstrip().startswith(">>>")]
+    text = _MARKUP.sub(_unmark, "\n\n".join(paragraphs))
+    return re.sub(r"::$", ":", text, flags=re.M)  # a literal block's lead-in
+
+
+class PlainHelpFormatter(argparse.HelpFormatter):
+    """Help reflowed as argparse does, as plain text (:func:`plain_text`)."""
+
+    def _split_lines(self, text: str, width: int) -> list[str]:
+        return super()._split_lines(plain_text(text), width)
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        return super()._fill_text(plain_text(text), width, indent)
+
+
+class PlainRawDescriptionFormatter(argparse.RawDescriptionHelpFormatter):
+    """A description kept as written (its line breaks and examples), as plain text."""
+
+    def _split_lines(self, text: str, width: int) -> list[str]:
+        return super()._split_lines(plain_text(text), width)
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        return super()._fill_text(plain_text(text), width, indent)
+
+
+class _Parser(argparse.ArgumentParser):
+    """A parser whose mistakes name the command: an unknown option is reported with the usage of the
+    command it was given to (not the top-level one), and a close spelling is suggested."""
+
+    def parse_args(self, args: Sequence[str] | None = None, namespace: Any = None) -> argparse.Namespace:  # type: ignore[override]
+        ns, extra = self.parse_known_args(args, namespace)
+        if extra:
+            sub = getattr(self, "commands", {}).get(getattr(ns, "command", None), self)
+            options = [o for a in sub._actions for o in a.option_strings]
+            hint = ""
+            close = difflib.get_close_matches(extra[0].split("=")[0], options, n=1)
+            if close:
+                hint = f" (did you mean {close[0]}?)"
+            sub.error(f"unrecognized arguments: {' '.join(extra)}{hint}")
+        return ns
+
+
+def _plain(parser: argparse.ArgumentParser) -> None:
+    """Give ``parser`` and its commands the plain-text help formatters."""
+    for p in [parser, *getattr(parser, "commands", {}).values()]:
+        raw = issubclass(p.formatter_class, argparse.RawDescriptionHelpFormatter)
+        p.formatter_class = PlainRawDescriptionFormatter if raw else PlainHelpFormatter
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="streamosr",
         description="Streaming open-set haptic object recognition over MCAP logs and zenoh topics.",
     )
@@ -445,6 +522,8 @@ def build_parser() -> argparse.ArgumentParser:
                   file=sys.stderr)
             continue
         register(sub)
+    parser.commands = dict(sub.choices)  # type: ignore[attr-defined]
+    _plain(parser)
     return parser
 
 

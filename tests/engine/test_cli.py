@@ -40,6 +40,28 @@ def test_help_on_every_command():
         assert "usage:" in r.stdout
 
 
+def test_every_help_is_plain_text(capsys):
+    """No reStructuredText or Markdown markup in any command's help (the haptic commands' too)."""
+    import re
+
+    from streamosr.cli import build_parser
+
+    parser = build_parser()
+    for name, sub in [("streamosr", parser), *parser.commands.items()]:
+        text = sub.format_help()
+        for mark in ("``", ":func:", ":mod:", ":class:", ">>>"):
+            assert mark not in text, (name, mark)
+        assert not re.search(r"(?<!\w)`[^`]+`", text), name
+        assert not re.search(r"\*\*[A-Za-z][^*]*[A-Za-z]\*\*", text), name  # (key expressions keep their **)
+
+
+def test_a_mistyped_option_shows_its_commands_usage():
+    r = cli("run", "pipelines/example.toml", "--stast")
+    assert r.returncode == 2
+    assert r.stderr.startswith("usage: streamosr run ")
+    assert r.stderr.rstrip().endswith("streamosr run: error: unrecognized arguments: --stast (did you mean --stats?)")
+
+
 def test_run_json_and_stats(tmp_path):
     out_file = tmp_path / "out.jsonl"
     p = spec(tmp_path, f"""
