@@ -114,6 +114,9 @@ class ClustererOperator(TrainedStep):
         self._done = False
 
     def process(self, msg: Message, emit: Emit) -> None:
+        # the stream's time, from every row seen (known ones too): the end-of-stream outlier
+        # removal is stamped after it, even when no row was novel
+        self._last = max(self._last, msg.log_time)
         if msg.topic == RT["train"]:
             self._collect(msg.payload)
             return
@@ -142,7 +145,6 @@ class ClustererOperator(TrainedStep):
             extra = {"probability": probs.get(c, 1.0), "n_clusters": len(self._cl.clusters_)}
         self._index.append(rr.index)
         self._rows.append(rr)
-        self._last = max(self._last, msg.log_time)
         emit(Message(RT["decisions"], msg.log_time, decision(rr, novel_label(c), c, extra)))
 
     @property
