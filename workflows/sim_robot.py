@@ -46,10 +46,11 @@ _ENC = {"force": "cdr", "position": "cdr", "command": "cdr", "trial": "json", "g
 def _short_robot() -> Any:
     from streamosr_haptics.simulator.robot import HMAN
 
-    # 1.5 s tap, 8 s indent, 3.5 s slide: an exploration in 13 s of samples (16 s with the
-    # gaps); on the simulator's non-Kelvin-Voigt world the indentation's viscosity of hard objects
-    # converges (the steady-state extractor's last 2 s within 10 %) after ~8 s (at 4 s, 7 of 20 did not)
-    return dataclasses.replace(HMAN, indent_s=8.0, slide_move_s=3.0)
+    # 1.5 s tap, 12 s indent, 3.5 s slide: an exploration in 17 s of samples (20 s with the gaps);
+    # the shortest the estimators take on the simulated world (docs/results/motions.md: 12 s of
+    # indentation gave 95 % valid estimates against 90 % at 8 s, where the wooden block's viscosity
+    # did not converge; a slide needs more than 2 s of running estimate)
+    return dataclasses.replace(HMAN, indent_s=12.0, slide_move_s=3.0)
 
 
 #: the robot model of ``--short`` (built on first use)
@@ -175,12 +176,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                       help="publish as fast as subscribers take it")
     p.add_argument("--batch", type=int, default=10, metavar="N", help="samples per sensor message (default 10)")
     p.add_argument("--short", action="store_true",
-                   help="a shorter protocol (8 s indentation, 3 s slide) for demos and tests")
+                   help="a shorter protocol (12 s indentation, 3 s slide) for demos and tests")
     p.add_argument("--cache-s", type=float, default=CACHE_S,
                    help=f"seconds of data each key's publisher cache keeps for a worker that restarts or "
                    f"missed some (default {CACHE_S:g}; at 1 kHz in batches of --batch)")
-    p.add_argument("--wait-s", type=float, default=10.0,
-                   help="wait this long for a subscriber before publishing (0: do not wait)")
+    p.add_argument("--wait-s", type=float, default=60.0,
+                   help="wait this long for a subscriber before publishing (default 60 s: a worker starting on "
+                   "a fresh install first compiles its estimators; 0: do not wait)")
     add_zenoh_options(p, listen=[AUTO])
     add_common(p)
     p.set_defaults(func=_cmd)
