@@ -147,7 +147,8 @@ def clusters_in_results(path: str) -> dict[str, Any]:
 
 
 def _format(listing: dict[str, Any]) -> str:
-    lines = [f"{listing['file']} ({listing['kind']}): {len(listing['clusters'])} live clusters"]
+    n = len(listing["clusters"])
+    lines = [f"{listing['file']} ({listing['kind']}): {n} live cluster{'' if n == 1 else 's'}"]
     if listing["kind"] == "state":
         lines.append(f"known classes ({len(listing['known_classes'])}): "
                      + ", ".join(listing["known_classes"]) + f"; tau_nov {listing['tau_nov']:.3f}")
@@ -156,7 +157,7 @@ def _format(listing: dict[str, Any]) -> str:
                  if c.get("majority_true_label") else "")
         where = (f"indices {c['indices'][:8]}{' ...' if len(c['indices']) > 8 else ''}"
                  if "indices" in c else f"indices {c['first_index']}..{c['last_index']}")
-        lines.append(f"  cluster {c['cluster']}: {c['n']} samples, {where}{extra}")
+        lines.append(f"  cluster {c['cluster']}: {c['n']} sample{'' if c['n'] == 1 else 's'}, {where}{extra}")
     for p in listing["promoted"]:
         lines.append(f"  promoted: cluster {p['cluster']} -> {p['name']}")
     return "\n".join(lines)
