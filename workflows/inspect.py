@@ -176,8 +176,13 @@ def _account(r: dict[str, Any], sensor_topics: list[dict[str, Any]]) -> str:
             parts.append(f"{d['path']}: not an MCAP file{more}")
         else:
             parts.append(f"damaged: {d['path']}: {d['kind']} at byte {d['offset']} after {d['messages']} messages{more}")
+    results = any(m.get("metadata", {}).get("format") == "streamosr-results" for m in r["metadata"]) or \
+        "/decisions" in {t["topic"] for t in r["topics"]}
     if not r["messages"]:
         parts.append("no messages")
+    elif not sensor_topics and not r["trials"] and results:
+        paths = " ".join(r["paths"])
+        parts.append(f"a results file, not a recording: each exploration's decision with `streamosr decisions {paths}`")
     elif not sensor_topics and not r["trials"]:
         parts.append("no streamosr sensor topics")
     else:

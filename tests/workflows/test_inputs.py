@@ -105,6 +105,9 @@ def test_a_results_file_points_to_the_decisions_command(tmp_path, training, caps
     assert f"a results file (what `replay --out` and `live --out` write): `streamosr decisions {res}`" in \
         capsys.readouterr().err
     assert main(["inspect", str(res), "--json"]) == 0  # inspect describes any MCAP file
+    account = json.loads(capsys.readouterr().out)["account"]
+    assert account.startswith(f"a results file, not a recording: each exploration's decision with `streamosr "
+                              f"decisions {res}`")
 
 
 def test_bags_and_recordings_are_not_mixed(bag):
