@@ -96,8 +96,12 @@ def run(args: argparse.Namespace) -> int:
     if args.truth_csv is not None:
         from streamosr_haptics.simulator.truth import true_features, write_features_csv
 
-        write_features_csv(true_features(objects=objects, trials=trials, seed=seed, jobs=jobs), args.truth_csv)
+        rows = true_features(objects=objects, trials=trials, seed=seed, jobs=jobs)
+        write_features_csv(rows, args.truth_csv)
         result["truth_csv"] = args.truth_csv
+        if not args.json and args.truth_csv != "-":
+            print(f"{args.truth_csv}: the true features of {len(rows)} explorations ({objects} objects x {trials}, "
+                  f"seed {seed})", file=sys.stderr if to_stdout else sys.stdout)
     if args.out is not None:
         result.update(_write(args.out, objects, trials, seed, jobs, quiet=args.json, to_stdout=to_stdout))
     if args.difficulty:

@@ -45,6 +45,7 @@ def test_truth_csv_and_difficulty(tmp_path, capsys):
     assert main(["simulate", "--truth-csv", str(csv_path), "--objects", "3", "--trials", "2"]) == 0
     lines = csv_path.read_text().splitlines()
     assert lines[0] == "object,repetition,stiffness,viscosity,restitution,friction" and len(lines) == 7
+    assert capsys.readouterr().out == f"{csv_path}: the true features of 6 explorations (3 objects x 2, seed 0)\n"
     # --difficulty on a features CSV (the full session's is reported in docs/SIMULATOR.md)
     rng = np.random.default_rng(1)
     feats = tmp_path / "features.csv"
