@@ -13,8 +13,10 @@ interrupts; each is small, and every command imports them all.)
 from __future__ import annotations
 
 import argparse
+import difflib
 import json
 import os
+import re
 import sys
 from collections.abc import Callable, Sequence
 from importlib.metadata import entry_points
@@ -76,15 +78,17 @@ def json_safe(obj: Any) -> Any:
 
 
 class _Progress:
-    """A rich progress bar on a terminal; nothing when stderr is not a TTY."""
+    """A rich progress bar on a terminal (done / total in ``unit``, elapsed, time left); nothing when
+    stderr is not a TTY. A total of ``None`` shows what is done so far and the time elapsed."""
 
-    def __init__(self, description: str, total: float | None, enabled: bool):
+    def __init__(self, description: str, total: float | None, enabled: bool, unit: str = ""):
         self._bar = None
+        self.unit = unit
         if enabled:
             from rich.progress import (
                 BarColumn,
-                MofNCompleteColumn,
                 Progress,
+                TaskProgressColumn,
                 TextColumn,
                 TimeElapsedColumn,
             )
@@ -92,21 +96,46 @@ class _Progress:
             self._bar = Progress(
                 TextColumn("[bold]{task.description}"),
                 BarColumn(),
-                MofNCompleteColumn(),
+                TaskProgressColumn(),
+                _Amount(unit),
                 TimeElapsedColumn(),
+                _TimeLeft(),
                 transient=True,
                 console=_stderr_console(),
             )
             self._bar.start()
             self._task = self._bar.add_task(description, total=total)
 
-    def update(self, completed: float) -> None:
+    def update(self, completed: float, total: float | None = None) -> None:
         if self._bar is not None:
-            self._bar.update(self._task, completed=completed)
+            if total is not None:
+                self._bar.update(self._task, completed=completed, total=total)
+            else:
+                self._bar.update(self._task, completed=completed)
 
     def advance(self, n: float = 1) -> None:
         if self._bar is not None:
             self._bar.advance(self._task, n)
+
+    def follow(self, built: Any) -> None:
+        """Show how far the sources of ``built`` have read their files (sources with ``on_progress``:
+        bytes read of the files' total), in MB."""
+        if self._bar is None:
+            return
+        srcs = [built.operators[s] for s in built.sources if hasattr(built.operators[s], "on_progress")]
+        seen: dict[int, tuple[int, int | None]] = {}
+
+        def callback(i: int) -> Callable[[int, int | None], None]:
+            def fn(done: int, total: int | None) -> None:
+                seen[i] = (done, total)
+                totals = [t for _, t in seen.values()]
+                whole = None if len(seen) < len(srcs) or None in totals else sum(t or 0 for t in totals)
+                self.update(sum(d for d, _ in seen.values()) / 1e6, None if whole is None else whole / 1e6)
+
+            return fn
+
+        for i, src in enumerate(srcs):
+            src.on_progress(callback(i))
 
     def close(self) -> None:
         if self._bar is not None:
@@ -120,16 +149,51 @@ class _Progress:
         self.close()
 
 
+def _amount(v: float) -> str:
+    return f"{v:,.0f}" if float(v).is_integer() or abs(v) >= 100 else f"{v:,.1f}"
+
+
+def _Amount(unit: str) -> Any:  # noqa: N802 - a rich column, made when rich is imported
+    from rich.progress import ProgressColumn
+    from rich.text import Text
+
+    class Amount(ProgressColumn):
+        """``done/total unit`` (``done unit`` while the total is unknown)."""
+
+        def render(self, task: Any) -> Text:
+            done = _amount(task.completed)
+            text = f"{done}/{_amount(task.total)}" if task.total is not None else done
+            return Text(f"{text} {unit}".rstrip(), style="progress.download")
+
+    return Amount()
+
+
+def _TimeLeft() -> Any:  # noqa: N802
+    from rich.progress import TimeRemainingColumn
+    from rich.text import Text
+
+    class TimeLeft(TimeRemainingColumn):
+        """``ETA 0:01:02`` once the total is known."""
+
+        def render(self, task: Any) -> Text:
+            if task.total is None:
+                return Text("")
+            return Text("ETA ") + super().render(task)
+
+    return TimeLeft()
+
+
 def _stderr_console() -> Any:
     from rich.console import Console
 
     return Console(stderr=True)
 
 
-def make_progress(description: str, total: float | None = None, *, quiet: bool = False) -> _Progress:
-    """A progress bar shown only when stderr is a terminal (and not ``quiet``)."""
+def make_progress(description: str, total: float | None = None, *, unit: str = "", quiet: bool = False) -> _Progress:
+    """A progress bar shown only when stderr is a terminal (and not ``quiet``); ``unit`` names what is
+    counted (``trials``, ``MB`` of input: :meth:`_Progress.follow`)."""
     enabled = not quiet and sys.stderr.isatty() and os.environ.get("STREAMOSR_NO_PROGRESS") is None
-    return _Progress(description, total, enabled)
+    return _Progress(description, total, enabled, unit)
 
 
 def outputs_account(paths: Sequence[str | None]) -> str:
@@ -200,8 +264,9 @@ def run_pipeline(
     from streamosr.state import load_state
 
     built = Pipeline.from_toml(spec, list(overrides)).build()
-    with make_progress(f"{built.name}", quiet=quiet or as_json) as bar:
-        runner = Runner(built, progress=bar.update, max_messages=max_messages, checkpoint=checkpoint,
+    with make_progress(f"{built.name}", unit="MB", quiet=quiet or as_json) as bar:
+        bar.follow(built)
+        runner = Runner(built, max_messages=max_messages, checkpoint=checkpoint,
                         checkpoint_every_s=checkpoint_every_s)
         if resume:
             try:
@@ -329,8 +394,83 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+#: inline markup, matched left to right, each once: what a literal holds stays as written
+_MARKUP = re.compile(
+    r"``(?P<literal>[^`]+)``"  # ``--json``
+    r"|:[a-z]+:`~?(?P<role>[^`]+)`"  # :func:`x`, :mod:`~a.b`
+    r"|(?<![\w`])`(?P<code>[^`]+)`(?![\w`])"  # `streamosr live` (Markdown)
+    r"|\*\*(?P<strong>[^*\n]+)\*\*"  # **state file**
+    r"|(?<![\w*])\*(?P<em>[A-Za-z][^*\n]*?)\*(?![\w*])"  # *emphasis*
+)
+
+
+def _unmark(m: re.Match[str]) -> str:
+    if m.group("code") is not None:
+        return f"'{m.group('code')}'"
+    return next(v for v in m.groups() if v is not None)
+
+
+def plain_text(text: str) -> str:
+    r"""Help text as a terminal shows it: reStructuredText and Markdown markup removed, examples dropped.
+
+    >>> plain_text("writes a **state file**; ``--json`` prints it (see :func:`~a.run`), `streamosr live`::")
+    "writes a state file; --json prints it (see a.run), 'streamosr live':"
+    >>> plain_text("Intro.\n\n>>> 1 + 1\n2\n\nMore.")
+    'Intro.\n\nMore.'
+    >>> plain_text("robots (``'*'``, ``'lab-$*'``) and *all* of them")
+    "robots ('*', 'lab-$*') and all of them"
+    """
+    paragraphs = [p for p in text.split("\n\n") if not p.lstrip().startswith(">>>")]
+    text = _MARKUP.sub(_unmark, "\n\n".join(paragraphs))
+    return re.sub(r"::$", ":", text, flags=re.M)  # a literal block's lead-in
+
+
+class PlainHelpFormatter(argparse.HelpFormatter):
+    """Help reflowed as argparse does, as plain text (:func:`plain_text`)."""
+
+    def _split_lines(self, text: str, width: int) -> list[str]:
+        return super()._split_lines(plain_text(text), width)
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        return super()._fill_text(plain_text(text), width, indent)
+
+
+class PlainRawDescriptionFormatter(argparse.RawDescriptionHelpFormatter):
+    """A description kept as written (its line breaks and examples), as plain text."""
+
+    def _split_lines(self, text: str, width: int) -> list[str]:
+        return super()._split_lines(plain_text(text), width)
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        return super()._fill_text(plain_text(text), width, indent)
+
+
+class _Parser(argparse.ArgumentParser):
+    """A parser whose mistakes name the command: an unknown option is reported with the usage of the
+    command it was given to (not the top-level one), and a close spelling is suggested."""
+
+    def parse_args(self, args: Sequence[str] | None = None, namespace: Any = None) -> argparse.Namespace:  # type: ignore[override]
+        ns, extra = self.parse_known_args(args, namespace)
+        if extra:
+            sub = getattr(self, "commands", {}).get(getattr(ns, "command", None), self)
+            options = [o for a in sub._actions for o in a.option_strings]
+            hint = ""
+            close = difflib.get_close_matches(extra[0].split("=")[0], options, n=1)
+            if close:
+                hint = f" (did you mean {close[0]}?)"
+            sub.error(f"unrecognized arguments: {' '.join(extra)}{hint}")
+        return ns
+
+
+def _plain(parser: argparse.ArgumentParser) -> None:
+    """Give ``parser`` and its commands the plain-text help formatters."""
+    for p in [parser, *getattr(parser, "commands", {}).values()]:
+        raw = issubclass(p.formatter_class, argparse.RawDescriptionHelpFormatter)
+        p.formatter_class = PlainRawDescriptionFormatter if raw else PlainHelpFormatter
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="streamosr",
         description="Streaming open-set haptic object recognition over MCAP logs and zenoh topics.",
     )
@@ -382,6 +522,8 @@ def build_parser() -> argparse.ArgumentParser:
                   file=sys.stderr)
             continue
         register(sub)
+    parser.commands = dict(sub.choices)  # type: ignore[attr-defined]
+    _plain(parser)
     return parser
 
 
@@ -398,6 +540,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if threading.current_thread() is threading.main_thread():
         # SIGTERM like SIGINT: an exception that unwinds (finally blocks run, files are closed)
         signal.signal(signal.SIGTERM, _raise_interrupted)
+        # SIGINT too when it was ignored (a command started in the background by a shell script):
+        # Ctrl-C and `kill -INT` stop every command alike, exit 130
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         return int(args.func(args) or 0)
     except Interrupted as exc:

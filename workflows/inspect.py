@@ -25,7 +25,6 @@ from __future__ import annotations
 import argparse
 import sys
 from collections import defaultdict
-from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
@@ -41,6 +40,8 @@ from streamosr_haptics.operators.messages import PRIMITIVES, SampleBatch, TrialE
 __all__ = ["add_parser", "format_report", "inspect_recording"]
 
 _SENSORS = ("force", "position", "command")
+#: what inspect describes: recordings, bags, and any other MCAP file (results files included)
+INSPECTED = ("recording", "bag", "results", "mcap")
 
 
 class Collect(Sink):
@@ -72,11 +73,9 @@ def inspect_recording(
     progress: bool = False,
 ) -> dict[str, Any]:
     """Replay ``paths`` through source + decoder and describe what they hold."""
-    for p in paths:
-        if p != "-" and not Path(p).exists():
-            raise UserError(f"{p}: no such file")
-        if p != "-" and Path(p).is_dir():
-            raise UserError(f"{p}: is a folder, expected an MCAP file")
+    from streamosr_haptics.workflows.inputs import resolve_inputs
+
+    paths = resolve_inputs(paths, accept=INSPECTED).paths
     pipe = Pipeline("inspect")
     pipe.add("source", "mcap-source", paths=list(paths), on_damage="warn")
     pipe.add("decoder", "sensor-decoder", inputs=["source"], topics=dict(topics or {}), max_gap_ms=max_gap_ms)
@@ -85,8 +84,8 @@ def inspect_recording(
     src = built.operators["source"]
     dec = built.operators["decoder"]
     col: Collect = built.operators["collect"]  # type: ignore[assignment]
-    with make_progress("inspect", total=100.0, quiet=not progress) as bar:
-        src.on_progress(lambda done, total: bar.update(100.0 * done / total if total else 0))  # type: ignore[attr-defined]
+    with make_progress("inspect", unit="MB", quiet=not progress) as bar:
+        bar.follow(built)
         result = Runner(built, handle_signals=True).run()
     s = src.stats()
     d = dec.stats()
@@ -177,8 +176,13 @@ def _account(r: dict[str, Any], sensor_topics: list[dict[str, Any]]) -> str:
             parts.append(f"{d['path']}: not an MCAP file{more}")
         else:
             parts.append(f"damaged: {d['path']}: {d['kind']} at byte {d['offset']} after {d['messages']} messages{more}")
+    results = any(m.get("metadata", {}).get("format") == "streamosr-results" for m in r["metadata"]) or \
+        "/decisions" in {t["topic"] for t in r["topics"]}
     if not r["messages"]:
         parts.append("no messages")
+    elif not sensor_topics and not r["trials"] and results:
+        paths = " ".join(r["paths"])
+        parts.append(f"a results file, not a recording: each exploration's decision with `streamosr decisions {paths}`")
     elif not sensor_topics and not r["trials"]:
         parts.append("no streamosr sensor topics")
     else:
@@ -284,11 +288,11 @@ def _parse_topic(text: str) -> tuple[str, str]:
 
 
 def _cmd(args: argparse.Namespace) -> int:
+    from streamosr_haptics.workflows.inputs import resolve_inputs
     from streamosr_haptics.workflows.inspect_bag import format_bag_report, inspect_bag
-    from streamosr_haptics.workflows.ros2_input import bag_paths
 
     topics = dict(_parse_topic(t) for t in args.topic)
-    bags = bag_paths(args.paths)
+    bags = resolve_inputs(args.paths, accept=INSPECTED).bags
     if bags is not None:  # ROS 2 bags: read through the robot profile (docs/ROS2.md)
         report = inspect_bag(bags, profile=args.profile, trials=args.trials, labels=args.labels,
                              max_gap_ms=args.max_gap_ms, progress=not args.json)

@@ -18,9 +18,8 @@ from __future__ import annotations
 from importlib import import_module
 from typing import Any
 
-#: where each public name lives. Imported on first use (PEP 562): the recogniser imports
-#: ``baselines._checks``, which runs this file, and a live worker should not pay for river,
-#: the SVM, the MLP and the VAE it never uses (about 0.3 s of its start-up).
+#: where each public name lives. Imported on first use (PEP 562): a program that imports one
+#: baseline should not pay for river, the SVM, the MLP and the VAE it never uses.
 _WHERE = {
     "MLPKnownClassifier": "classifiers", "NCMClassifier": "classifiers",
     "PolySVMClassifier": "classifiers",

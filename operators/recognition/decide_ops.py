@@ -33,7 +33,7 @@ class ClassifierOperator(TrainedStep):
     params = {
         **CLASSIFIER_PARAMS,
         "log_columns": LOG_COLUMNS,
-        "train_features": Param(str, "", doc="features CSV to train on (live use)"),
+        "train_features": Param(str, "", path=True, doc="features CSV to train on (live use)"),
     }
 
     def setup(self) -> None:
@@ -90,7 +90,7 @@ class ClustererOperator(TrainedStep):
         **CLUSTERER_PARAMS,
         "remove_outliers_at_end": Param(bool, True, doc="remove outlier clusters at end of stream"),
         "log_columns": LOG_COLUMNS,
-        "train_features": Param(str, "", doc="features CSV to train on (live use)"),
+        "train_features": Param(str, "", path=True, doc="features CSV to train on (live use)"),
     }
 
     def setup(self) -> None:
@@ -105,6 +105,9 @@ class ClustererOperator(TrainedStep):
         self._done = False
 
     def process(self, msg: Message, emit: Emit) -> None:
+        # the stream's time, from every row seen (known ones too): the end-of-stream outlier
+        # removal is stamped after it, even when no row was novel
+        self._last = max(self._last, msg.log_time)
         if msg.topic == RT["train"]:
             self._collect(msg.payload)
             return
@@ -127,7 +130,6 @@ class ClustererOperator(TrainedStep):
         extra: dict[str, Any] = {"probability": prob, "n_clusters": len(self._cl.clusters_)}
         self._index.append(rr.index)
         self._rows.append(rr)
-        self._last = max(self._last, msg.log_time)
         emit(Message(RT["decisions"], msg.log_time, decision(rr, novel_label(c), c, extra)))
 
     @property

@@ -8,7 +8,8 @@ session (20 objects x 25 explorations): the session recording is the one
 ``make demo`` simulates and caches (:func:`streamosr_haptics.workflows.demo.simulated_session`,
 its name carries a hash of the simulator's source), the features come from
 :func:`streamosr_haptics.workflows.estimate.estimate` and are cached next to it under
-``cache/`` (outside git) as ``experiment-features-<recording>-est<digest>.csv`` (the digest of
+the user's cache folder (:mod:`streamosr.cache`, ``$CACHE`` in the results) as
+``experiment-features-<recording>-est<digest>.csv`` (the digest of
 the estimating code: :func:`estimator_digest`), so both
 are computed once. If simulation or estimation fails, the simulator's *true*
 properties (:func:`simulator.true_features`) are used and the source says so
@@ -31,7 +32,7 @@ from streamosr_haptics.workflows.demo import default_cache_dir
 
 __all__ = ["CACHE_DIR", "Features", "estimated_session_features", "load_features", "true_session_features"]
 
-#: where the default features are cached (``STREAMOSR_CACHE`` overrides)
+#: where the default features are cached (:func:`streamosr.cache.cache_dir`)
 CACHE_DIR = default_cache_dir()
 
 
@@ -83,6 +84,7 @@ def estimated_session_features(cache: Path = CACHE_DIR, *, quiet: bool = False, 
     on first use; its name carries :func:`estimator_digest`, so a changed estimator estimates
     afresh). ``indent_method="cascade"`` estimates indentation with the cascade instead of the
     dual filter (``docs/ESTIMATORS.md``)."""
+    from streamosr.cache import note, shown
     from streamosr_haptics.workflows.demo import simulated_session
     from streamosr_haptics.workflows.estimate import estimate
 
@@ -90,7 +92,10 @@ def estimated_session_features(cache: Path = CACHE_DIR, *, quiet: bool = False, 
         rec = simulated_session(cache, seed=seed)
         kind = "" if indent_method == "dual" else f"-{indent_method}"
         out = cache / f"experiment-features-{rec.stem}-est{estimator_digest()}{kind}.csv"
-        if not out.is_file():
+        if out.is_file():
+            note(f"using the features cached in {shown(out)}")
+        else:
+            note(f"estimating the session's features once, into {shown(out)}")
             tmp = out.with_name(out.name + ".tmp")
             estimate([str(rec)], str(tmp), quiet=quiet,
                      overrides=[] if indent_method == "dual" else [f"indent.method={indent_method}"])
@@ -110,9 +115,9 @@ def true_session_features(cache: Path = CACHE_DIR) -> Path:
 
 
 def _show(p: Path) -> str:
-    """``p`` relative to the working directory when inside it (shorter, and the same on every clone)."""
+    """``p`` as the results name it: a cached file by its name in the cache (the same on every machine)."""
     try:
-        return str(p.resolve().relative_to(Path.cwd().resolve()))
+        return str(Path("$CACHE") / p.resolve().relative_to(CACHE_DIR.resolve()))
     except ValueError:
         return str(p)
 
