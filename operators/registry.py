@@ -18,5 +18,5 @@ OPERATORS: dict[str, str] = {
     "nb-classifier": "streamosr_haptics.operators.recognition.decide_ops:ClassifierOperator",
     "online-clusterer": "streamosr_haptics.operators.recognition.decide_ops:ClustererOperator",
     "recognition-monitor": "streamosr_haptics.operators.recognition.monitor_op:MonitorOperator",
-    "open-set-recogniser": "streamosr_haptics.operators.recogniser.open_set_op:RecogniserOperator",
+    "open-set-recogniser": "streamosr_haptics.operators.recognition.recogniser_op:RecogniserOperator",
 }
