@@ -10,10 +10,10 @@ from streamosr.message import Message
 from streamosr.pipeline import Pipeline
 from streamosr.runner import Runner
 from streamosr.state import dumps_state, loads_state
-from streamosr_haptics.operators.recognition.recogniser_op import RecogniserOperator
 from streamosr_haptics.operators.recogniser.promotion import LabelCommand
 from streamosr_haptics.operators.recogniser.protocol import run_stream, split_at
 from streamosr_haptics.operators.recognition.operators import RT
+from streamosr_haptics.operators.recognition.recogniser_op import RecogniserOperator
 from tests.recognition.test_operators import KNOWN, TABLE, RowSource, _pipeline
 
 SETTINGS = {"clusterer_settings": {"tau_out": 2, "tau_update": 4}}
