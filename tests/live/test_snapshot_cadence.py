@@ -20,7 +20,7 @@ def _pipe(every: float, saves: list[float], clock: list[float]) -> _Pipe:
                              _save=lambda runner, robot, run: saves.append(clock[0]))
     pipe.worker, pipe.rr, pipe.run, pipe.src_name, pipe.error = worker, _RobotRun("arm-1"), 1, "src", None
     pipe.runner = SimpleNamespace(feed=lambda name, msgs: None)
-    pipe.last_save, pipe.saved_log = clock[0], None
+    pipe.last_save, pipe.saved_log, pipe.log = clock[0], None, None  # (no log step: live --quiet)
     return pipe
 
 
