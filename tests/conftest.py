@@ -15,7 +15,8 @@ _HERE = Path(__file__).resolve().parent
 #: share the two cores and their bounded waits see the timing they were written for
 _LIVE = ("live",)
 _LIVE_FILES = ("test_rmw_zenoh_live.py",)
-#: the slow tier beside the live tests (``make test-all``): a wheel built and installed into a
+#: the slow tier beside the live tests (``make test-all``; tests/test_documents.py marks its fresh-clone
+#: tests itself): a wheel built and installed into a
 #: fresh virtual environment
 _SLOW_FILES = ("test_install.py",)
 

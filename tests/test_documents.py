@@ -213,6 +213,8 @@ def _says(out: str, expected: str) -> bool:
     return False
 
 
+# slow: a fresh clone, and the README's commands on a full simulated session
+@pytest.mark.slow
 def test_the_usage_block_runs_as_written_in_a_fresh_clone(tmp_path):
     clone = _clone(tmp_path)
     block = blocks(section((clone / "README.md").read_text(), "Usage"), "sh")[0]
@@ -244,6 +246,8 @@ def tutorial_steps(text: str) -> list[tuple[str, list[str]]]:
     return steps
 
 
+# slow: a fresh clone, and the README's commands on a full simulated session
+@pytest.mark.slow
 def test_the_tutorial_runs_as_written_in_a_fresh_clone(tmp_path):
     clone = _clone(tmp_path)
     steps = tutorial_steps((clone / "docs" / "TUTORIAL.md").read_text())
