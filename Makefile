@@ -8,7 +8,7 @@ BIN     = $(VENV)/bin
 STAMP   = $(VENV)/.installed
 LATEST  = .venv-latest
 
-.PHONY: demo test test-all test-kernels lint bench clean venv lock test-latest
+.PHONY: demo test test-all test-kernels lint bench bench-records bench-record-live bench-summary clean venv lock test-latest
 
 $(STAMP): pyproject.toml requirements.lock
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -46,6 +46,28 @@ test-kernels: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/streamosr bench engine
+
+# Benchmark records (docs/bench/): each benchmark's `--json` result with what it was measured on,
+# and docs/bench/README.md, the summary table the guides link to (scripts/bench_records.py).
+# `make bench-records` runs BENCH_TARGETS in full (about 2 minutes on 2 cores, most of it
+# `simulate` and `source`, which generates the full simulated session once into
+# ~/.cache/streamosr/); QUICK=1 runs their --quick variants (under a minute). `bench live` takes
+# the machine for minutes (--quick: about 3, in full much longer) and measures latency, so it has
+# its own target: run it on a machine doing nothing else (LIVE_ARGS: more options for it, e.g.
+# "--nice 10 --cpu-latency-us off" on a shared machine). `make bench-summary` only re-renders
+# the table from the JSON files already there (offline).
+BENCH_TARGETS ?= engine source estimators recogniser ros2 baselines simulate
+BENCH_NICE    ?= 10
+LIVE_ARGS     ?=
+
+bench-records: $(STAMP)
+	nice -n $(BENCH_NICE) $(BIN)/python scripts/bench_records.py run $(BENCH_TARGETS) $(if $(QUICK),--quick)
+
+bench-record-live: $(STAMP)
+	$(BIN)/python scripts/bench_records.py run live $(if $(QUICK),--quick) --bench-args "$(LIVE_ARGS)"
+
+bench-summary:
+	$(PYTHON) scripts/bench_records.py render
 
 # Refresh requirements.lock to the newest releases the pyproject ranges allow
 # (run by a developer, then `make test`; commit both files together).
