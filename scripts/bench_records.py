@@ -172,7 +172,7 @@ def changed_files() -> list[str]:
 def host() -> dict[str, Any]:
     """What the figures were measured on (they are only comparable within one record)."""
     info: dict[str, Any] = {"cpus": os.cpu_count(), "python": platform.python_version(),
-                            "platform": platform.platform()}
+                            "platform": platform.platform(), "nice": os.nice(0)}
     try:
         info["load_average"] = [round(x, 2) for x in os.getloadavg()]
     except OSError:
@@ -284,7 +284,7 @@ def render(records: list[dict[str, Any]]) -> str:
         what = HEADLINES.get(name, ("(no description in scripts/bench_records.py)", []))[0]
         lines.append(f"- `{name}`: {what}.")
     lines += ["", "## The records", "",
-              "| file | command | generated | commit | wall time | host (CPUs, load average at start) |",
+              "| file | command | generated | commit | wall time | host (CPUs, load average at start, nice) |",
               "|---|---|---|---|---|---|"]
     for rec in records:
         h = rec.get("host", {})
@@ -293,7 +293,7 @@ def render(records: list[dict[str, Any]]) -> str:
         commit = (rec.get("commit") or "?") + (" (+ local changes to the code)" if code else "")
         lines.append(f"| [{rec['_file']}]({rec['_file']}) | `{rec['command']}` | "
                      f"{rec.get('generated_utc', '?')} | {commit} | {fmt(rec.get('wall_s'))} s | "
-                     f"{h.get('cpus', '?')}, {load or '?'} |")
+                     f"{h.get('cpus', '?')}, {load or '?'}, {h.get('nice', '?')} |")
     notes = [(rec["_file"], w) for rec in records for w in rec.get("warnings", [])]
     if notes:
         lines += ["", "Warnings the benchmarks printed:", ""]
