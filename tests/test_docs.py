@@ -379,6 +379,8 @@ def _tracked(*suffixes: str) -> list[Path]:
 def test_every_section_a_file_points_to_exists():
     bad = []
     for path in _tracked(".py", ".md", ".toml", ".json5", ".sh", ".service", ".conf"):
+        if path == Path(__file__).resolve():
+            continue  # its own examples of a dangling reference
         text = path.read_text(errors="replace")
         bad += [f"{path.relative_to(ROOT)} -> {r}" for r in unresolved(section_references(text))]
     assert bad == []
