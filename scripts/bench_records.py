@@ -30,6 +30,9 @@ from typing import Any
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_OUT = ROOT / "docs" / "bench"
 
+#: the baseline of ``bench source``: the faster of mcap's two readers in the same run
+_FASTER_MCAP = "max:mcap_seeking_samples_per_s,mcap_stream_crc_samples_per_s"
+
 #: per benchmark: what it measures, then its headline rows
 #: (figure, key, baseline measured in the same run, key, ratio key or None, what the ratio is).
 #: A ratio key of None computes figure / baseline. Keys are dotted paths into the result.
@@ -42,10 +45,10 @@ HEADLINES: dict[str, tuple[str, list[tuple[str, str, str, str, str | None, str]]
     "source": ("`mcap-source` (alone, under the runner, with `sensor-decoder`) against the plain "
                "`mcap` readers on the same file", [
                    ("`mcap-source`, samples/s", "source_samples_per_s",
-                    "`mcap` StreamReader with CRCs, samples/s", "mcap_stream_crc_samples_per_s",
+                    "the faster `mcap` reader, samples/s", _FASTER_MCAP,
                     "source_to_mcap", "speed, source / faster mcap reader"),
                    ("source + decoder, samples/s", "source_decoder_samples_per_s",
-                    "`mcap` StreamReader with CRCs, samples/s", "mcap_stream_crc_samples_per_s",
+                    "the faster `mcap` reader, samples/s", _FASTER_MCAP,
                     "source_decoder_to_mcap", "speed, source + decoder / faster mcap reader"),
                ]),
     "estimators": ("the three estimators and the steady state under the runner against the "
@@ -120,7 +123,11 @@ OUTCOMES: dict[str, list[tuple[str, str]]] = {
 
 
 def lookup(result: dict[str, Any], key: str) -> Any:
-    """The value at a dotted ``key`` of ``result``, or None."""
+    """The value at a dotted ``key`` of ``result`` (``max:k1,k2``: the larger), or None."""
+    if key.startswith("max:"):
+        values = [lookup(result, k) for k in key[4:].split(",")]
+        numbers = [v for v in values if isinstance(v, int | float)]
+        return max(numbers) if numbers else None
     value: Any = result
     for part in key.split("."):
         if not isinstance(value, dict) or part not in value:
@@ -274,6 +281,14 @@ def render(records: list[dict[str, Any]]) -> str:
         name = rec["benchmark"] + (" (quick)" if rec.get("quick") else "")
         for i, row in enumerate(rows(rec)):
             lines.append("| " + " | ".join([f"`{name}`" if i == 0 else "", *row]) + " |")
+    lines += ["", "`make bench-records` runs every benchmark but `live`. `bench live` takes the machine for",
+              "minutes (`--quick` about three, in full much longer) and measures latency, so it has its",
+              "own target, `make bench-record-live`, for a machine doing nothing else; on a shared",
+              "machine give it `LIVE_ARGS=\"--nice 10 --cpu-latency-us off\"` (the record's command says",
+              "what it ran with)."]
+    if not any(r["benchmark"] == "live" and not r.get("quick") for r in records):
+        lines += ["No full `live.json` record is here yet: make it with `make bench-record-live` on a",
+                  "quiet host (without `QUICK=1`)."]
     lines += ["", "## What each benchmark measures", ""]
     seen = set()
     for rec in records:
