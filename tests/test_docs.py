@@ -440,11 +440,11 @@ def test_howto_add_an_operator(tmp_path, monkeypatch):
     (ws / "census.py").write_text(_blocks("howto/add-an-operator.md", "python")[0])
     (ws / "census.toml").write_text(_blocks("howto/add-an-operator.md", "toml")[0])
     monkeypatch.syspath_prepend(str(ws))
-    from census import TopicCensus  # type: ignore[import-not-found]
+    import importlib
 
     from streamosr.testing import check_operator
 
-    check_operator(TopicCensus)
+    check_operator(importlib.import_module("census").TopicCensus)  # the how-to's module, written above
     r = _streamosr(["run", "census.toml", "--stats"], ws, ws)
     assert r.returncode == 0, r.stderr
     rows = [json.loads(ln)["payload"] for ln in (ws / "census.jsonl").read_text().splitlines()]
