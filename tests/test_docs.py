@@ -93,8 +93,9 @@ FEED = "streamosr_haptics.workflows.service_rows:FeatureFeed"
 #: (guide under docs/, pattern with one group per quoted value, the code's value(s)[, converter]).
 #: The converter turns the captured text into the code's units (default: a float per group).
 QUOTES: list[tuple[str, str, Callable[[], Any]] | tuple[str, str, Callable[[], Any], Callable[..., Any]]] = [
-    # the runner's rollback checkpoint (the README's "64 batches" is not a guide of docs/)
+    # the runner's rollback checkpoint, in the live guide and in the README
     ("LIVE.md", r"checkpoint is every (\d+) batches \(`ROLLBACK_EVERY`\)", lambda: constant(RUNNER, "ROLLBACK_EVERY")),
+    ("../README.md", r"last checkpoint \(taken every (\d+) batches\)", lambda: constant(RUNNER, "ROLLBACK_EVERY")),
     ("LIVE.md", r"or (\d+) messages\s+\(`ROLLBACK_MESSAGES`\)", lambda: constant(RUNNER, "ROLLBACK_MESSAGES")),
     # transport and worker
     ("LIVE.md", r"`RobotPublisher\(cache_s=\.\.\.\)`; default \*\*(\d+) s\*\*",
