@@ -10,6 +10,15 @@ from pathlib import Path
 import pytest
 
 _HERE = Path(__file__).resolve().parent
+
+#: One BLAS / OpenMP thread per test process unless the caller chose (``make test-kernels`` sets
+#: ``OPENBLAS_NUM_THREADS`` itself): xdist already runs a process per core, and a scikit-learn
+#: K-means whose OpenMP threads spin beside the other process's took 100 s instead of 2 s here.
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+_CHOSEN = any(v in os.environ for v in _THREAD_VARS)
+if not _CHOSEN:
+    for _v in _THREAD_VARS:
+        os.environ[_v] = "1"  # subprocesses (the CLI tests) inherit it
 #: tests that run a live zenoh session in real time (robots, routers, worker processes): under
 #: ``pytest -n 2`` they all go to one xdist worker, one after another, so two live sessions never
 #: share the two cores and their bounded waits see the timing they were written for
@@ -53,6 +62,18 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config) -> None:
 
 def pytest_sessionstart(session) -> None:
     session.config._streamosr_session = session
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _one_thread_per_process():
+    """The same limit for libraries this process loaded before this file set the variables."""
+    if _CHOSEN:
+        yield
+        return
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(1):
+        yield
 
 
 @pytest.fixture(scope="session", autouse=True)
