@@ -1,0 +1,71 @@
+"""Elementwise ``log`` and ``exp`` from IEEE-754 basic operations only (the same bits on any CPU).
+
+numpy's ``np.log`` / ``np.exp`` pick an implementation at run time (AVX-512, AVX2 or the C
+library's, itself chosen by the CPU's features), and these may differ in the last bit. A
+decision taken by comparing log densities is then not guaranteed to be the same on two
+machines, or for a model saved on one and restored on another. These two functions use
+only what IEEE 754 defines exactly -- ``+ - * /``, ``frexp``, ``ldexp``, ``rint`` and
+comparisons -- elementwise, so every CPU computes the same bits:
+
+* :func:`log`: ``x = m 2^e`` with ``m`` in ``[sqrt(1/2), sqrt(2))``, then
+  ``log m = 2 atanh(s)``, ``s = (m - 1) / (m + 1)``, by its series to ``s^19``
+  (``|s| <= 0.172``: truncation below 1e-16 relative), plus ``e ln 2`` in two parts;
+* :func:`exp`: ``x = n ln 2 + r`` (``|r| <= ln(2)/2``, ``ln 2`` in two parts), ``exp r``
+  by its Taylor series to ``r^13``, then ``ldexp``.
+
+Both agree with numpy's to a few units in the last place (doctest). Domain: :func:`log`
+takes positive finite values; :func:`exp` finite values (below about -745 it gives 0).
+
+>>> import numpy as np
+>>> x = np.geomspace(1e-300, 1e300, 20001)
+>>> bool(np.all(np.abs(log(x) - np.log(x)) <= 4e-16 * np.maximum(1.0, np.abs(np.log(x)))))
+True
+>>> y = np.linspace(-700.0, 700.0, 20001)
+>>> bool(np.all(np.abs(exp(y) / np.exp(y) - 1.0) <= 1e-15))
+True
+>>> float(log(np.array([1.0]))[0]), float(exp(np.array([0.0]))[0])
+(0.0, 1.0)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["exp", "log"]
+
+_SQRT_HALF = 0.70710678118654752440
+# ln 2 split so that n * _LN2_HI is exact for |n| < 2^20 (fdlibm's constants)
+_LN2_HI = 6.93147180369123816490e-01
+_LN2_LO = 1.90821492927058770002e-10
+_INV_LN2 = 1.44269504088896338700e+00
+# 2 / (2k + 1), k = 9 .. 0 (Horner order)
+_LOG_COEF = tuple(2.0 / (2 * k + 1) for k in range(9, -1, -1))
+# 1 / k!, k = 13 .. 0 (Horner order)
+_EXP_COEF = (1.0 / 6227020800.0, 1.0 / 479001600.0, 1.0 / 39916800.0, 1.0 / 3628800.0,
+             1.0 / 362880.0, 1.0 / 40320.0, 1.0 / 5040.0, 1.0 / 720.0, 1.0 / 120.0,
+             1.0 / 24.0, 1.0 / 6.0, 0.5, 1.0, 1.0)
+
+
+def log(x: np.ndarray) -> np.ndarray:
+    """Natural log of positive finite ``x``, elementwise, from basic IEEE operations."""
+    m, e = np.frexp(np.asarray(x, dtype=float))
+    small = m < _SQRT_HALF
+    m = np.where(small, m + m, m)
+    e = (e - small).astype(float)
+    s = (m - 1.0) / (m + 1.0)
+    s2 = s * s
+    p = np.full_like(s, _LOG_COEF[0])
+    for c in _LOG_COEF[1:]:
+        p = p * s2 + c
+    return e * _LN2_HI + (s * p + e * _LN2_LO)
+
+
+def exp(x: np.ndarray) -> np.ndarray:
+    """``e ** x`` of finite ``x``, elementwise, from basic IEEE operations."""
+    x = np.asarray(x, dtype=float)
+    n = np.rint(x * _INV_LN2)
+    r = (x - n * _LN2_HI) - n * _LN2_LO
+    p = np.full_like(r, _EXP_COEF[0])
+    for c in _EXP_COEF[1:]:
+        p = p * r + c
+    return np.ldexp(p, np.clip(n, -1100, 1100).astype(np.int64))
