@@ -29,9 +29,11 @@ True
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-__all__ = ["exp", "log"]
+__all__ = ["exp", "log", "log_scalar"]
 
 _SQRT_HALF = 0.70710678118654752440
 # ln 2 split so that n * _LN2_HI is exact for |n| < 2^20 (fdlibm's constants)
@@ -58,6 +60,26 @@ def log(x: np.ndarray) -> np.ndarray:
     for c in _LOG_COEF[1:]:
         p = p * s2 + c
     return e * _LN2_HI + (s * p + e * _LN2_LO)
+
+
+def log_scalar(x: float) -> float:
+    """:func:`log` of one Python float, with Python's float operations (the same bits,
+    without numpy's per-call cost).
+
+    >>> xs = np.geomspace(1e-200, 1e200, 5001)
+    >>> all(log_scalar(float(v)) == float(w) for v, w in zip(xs, log(xs)))
+    True
+    """
+    m, e = math.frexp(float(x))
+    if m < _SQRT_HALF:
+        m, e = m + m, e - 1
+    fe = float(e)
+    s = (m - 1.0) / (m + 1.0)
+    s2 = s * s
+    p = _LOG_COEF[0]
+    for c in _LOG_COEF[1:]:
+        p = p * s2 + c
+    return fe * _LN2_HI + (s * p + fe * _LN2_LO)
 
 
 def exp(x: np.ndarray) -> np.ndarray:
