@@ -963,7 +963,38 @@ class BayesOpenSet(Configurable):
         removed = sorted(p for i in rows for p in cb.members[i])
         cb.delete(rows)
         self.removed_.extend(removed)
+        self._counts()
         return removed
+
+    def promotion_candidates(self, min_samples: int, max_spread: float) -> list[int]:
+        """Ids of the live clusters with at least ``min_samples`` samples whose variance is, in
+        every feature, at most ``max_spread`` times the widest known class's (the rule of
+        :class:`~streamosr_haptics.operators.recognition.promotion.AutoPromotion`)."""
+        check_fitted(self, "known_")
+        kb, cb = self.known_, self.clusters_
+        if min_samples <= 0:
+            return []
+        diag = lambda b: np.array([np.diag(s) for s in b.scatter]).reshape(-1, b.d)  # noqa: E731
+        widest = (diag(kb) / kb.n[:, None]).max(axis=0)
+        out = []
+        for i in range(len(cb)):
+            if cb.kind[i] == NOVEL and cb.n[i] >= min_samples:
+                if np.all(diag(cb)[i] / cb.n[i] <= max_spread * widest):
+                    out.append(int(cb.cid[i]))
+        return out
+
+    def add_class(self, X: np.ndarray, name: str) -> None:
+        """Known class ``name`` learnt from raw samples ``X`` (a new class, or more samples of one)."""
+        check_fitted(self, "known_")
+        for x in np.atleast_2d(np.asarray(X, float)):
+            z = self._z(x)
+            hit = [(b, i) for b in (self.known_, self.clusters_) for i, v in enumerate(b.names)
+                   if v == str(name) and b.kind[i] != NOVEL]
+            if hit:
+                hit[0][0].observe(hit[0][1], z)
+            else:
+                self._new_row(z, PROMOTED, str(name), -1, [])
+        self._counts()
 
     def promote(self, cluster_id: int, name: str) -> Promotion:
         """Cluster ``cluster_id`` becomes known class ``name``, carrying its posterior.
@@ -995,6 +1026,7 @@ class BayesOpenSet(Configurable):
             cb.version += 1
             cb.names[i] = name
         self.promoted_.append((int(cluster_id), name))
+        self._counts()
         return Promotion(int(cluster_id), name, n, target is None, self.tau_nov_, self.tau_nov_,
                          tuple(members))
 

@@ -106,7 +106,8 @@ def run_stream(
     :class:`OpenSetRecogniser`). ``on_step(k, step, metrics)`` is called after each
     decision. ``X`` are raw features, ``labels`` the true object labels.
 
-    Promotion mode (:mod:`~streamosr_haptics.operators.recognition.promotion`; our recogniser only):
+    Promotion mode (:mod:`~streamosr_haptics.operators.recognition.promotion`; our recogniser, or
+    a model with the generic promotion interface, see :func:`_promotions_now`):
     ``promote_after = n > 0`` promotes a cluster as soon as it holds n samples, named
     by the majority true label of its samples (what a user shown them would say);
     ``auto_promotion`` applies that rule instead (names ``auto-<id>``). Each
@@ -161,8 +162,8 @@ def run_stream(
     metrics["n_clusters"] = len(set(cluster[kept].tolist()))
     metrics["n_novel_classes"] = len(set(labels[split.test][~truth_known].tolist()))
     metrics["outliers_removed"] = int(outlier.sum())
-    metrics["tau_nov"] = float(getattr(recogniser.gate, "tau_nov_", np.nan)) \
-        if hasattr(recogniser, "gate") else float("nan")
+    metrics["tau_nov"] = float(getattr(recogniser.gate, "tau_nov_", np.nan)
+                               if hasattr(recogniser, "gate") else getattr(recogniser, "tau_nov_", np.nan))
     label[outlier] = "outlier"
     return StreamResult(split, truth_known, known, score, label.astype(str), cluster, outlier,
                         metrics, curve, promotions)
@@ -170,15 +171,35 @@ def run_stream(
 
 def _promotions_now(rec: Any, cluster: int, k: int, split: Split, labels: np.ndarray, n: int,
                     auto: AutoPromotion | None) -> list[dict[str, Any]]:
-    """Promote what is due after stream position ``k`` (cluster ``cluster`` just grew)."""
-    cl = rec.clusterer
-    def truth(c: int) -> np.ndarray:  # true labels of the cluster's samples
-        return labels[split.test[np.asarray(rec.routed_)[cl.cluster(c).members]]]
+    """Promote what is due after stream position ``k`` (cluster ``cluster`` just grew).
+
+    Our recogniser is reached through its clusterer step; a plain model with the generic
+    interface (``cluster_members(c)`` -> stream positions, ``cluster_size(c)``,
+    ``promote(c, name)`` -> :class:`Promotion`, ``promotion_candidates(min_samples,
+    max_spread)``; :class:`~streamosr_haptics.operators.recognition.hierarchical.BayesOpenSet`)
+    through those methods.
+    """
+    if hasattr(rec, "cluster_members"):
+        def truth(c: int) -> np.ndarray:
+            return labels[split.test[np.asarray(rec.cluster_members(c), dtype=int)]]
+
+        size = rec.cluster_size
+        candidates = lambda: rec.promotion_candidates(auto.min_samples, auto.max_spread)  # noqa: E731
+        do_promote = rec.promote
+    else:
+        cl = rec.clusterer
+
+        def truth(c: int) -> np.ndarray:  # true labels of the cluster's samples
+            return labels[split.test[np.asarray(rec.routed_)[cl.cluster(c).members]]]
+
+        size = lambda c: cl.cluster(c).n_real  # noqa: E731
+        candidates = lambda: auto.candidates(cl)  # noqa: E731
+        do_promote = lambda c, name: promote(rec, c, name)  # noqa: E731
 
     if auto is not None:
-        due = [(c, f"{auto.prefix}{c}") for c in auto.candidates(cl)]
+        due = [(c, f"{auto.prefix}{c}") for c in candidates()]
     else:
-        if cl.cluster(cluster).n_real < n:
+        if size(cluster) < n:
             return []
         names, counts = np.unique(truth(cluster), return_counts=True)
         due = [(cluster, str(names[np.argmax(counts)]))]
@@ -186,7 +207,7 @@ def _promotions_now(rec: Any, cluster: int, k: int, split: Split, labels: np.nda
     for c, name in due:
         t = truth(c)
         names, counts = np.unique(t, return_counts=True)
-        p = promote(rec, c, name)
+        p = do_promote(c, name)
         out.append({"after": k, **p.to_json(), "majority": str(names[np.argmax(counts)]),
                     "purity": float(counts.max() / len(t))})
     return out
