@@ -40,7 +40,7 @@ import numpy as np
 from streamosr_haptics.operators.recognition import portable
 
 __all__ = ["ClassBank", "MixtureBank", "Prior", "class_stats", "cholesky", "fit_prior", "fit_shapes",
-           "gammaln_cached", "half_logdet", "plog", "pool", "sum_last"]
+           "gammaln_cached", "half_logdet", "plog", "pool", "row_logsumexp", "sum_last"]
 
 _LOG_PI = 1.1447298858494002  # log(pi)
 
@@ -257,6 +257,24 @@ def _predictive_diag(p: Prior, n: float, mean: np.ndarray, scatter: np.ndarray
     const = sum(gammaln_cached(float(a) + 0.5) - gammaln_cached(float(a)) for a in an) \
         - 0.5 * float(portable.log(np.pi * v * scale2).sum())
     return np.ascontiguousarray(loc), np.ascontiguousarray(w), np.ascontiguousarray(an + 0.5), const
+
+
+def row_logsumexp(blocks: list[np.ndarray]) -> list[np.ndarray]:
+    """log sum exp over the last axis of each 2-D block, with one portable exp and one log
+    for all blocks together (numpy's per-call cost dominates at these sizes)."""
+    tops = [b.max(axis=1) if b.shape[1] else np.full(len(b), -np.inf) for b in blocks]
+    flat = np.concatenate([(b - t[:, None]).ravel() for b, t in zip(blocks, tops)])
+    e = portable.exp(flat)
+    sums, at = [], 0
+    for b in blocks:
+        sums.append(e[at:at + b.size].reshape(b.shape).sum(axis=1))
+        at += b.size
+    logs = portable.log(np.concatenate(sums)) if sums else np.zeros(0)
+    out, at = [], 0
+    for t, sm in zip(tops, sums):
+        out.append(t + logs[at:at + len(sm)])
+        at += len(sm)
+    return out
 
 
 def sum_last(a: np.ndarray) -> np.ndarray:
@@ -533,18 +551,43 @@ class MixtureBank:
     def __len__(self) -> int:
         return len(self.n)
 
+    def _mgl(self, a: np.ndarray) -> np.ndarray:
+        """log Gamma_D(a) per component (cached scalar gammaln)."""
+        d = self.d
+        return np.array([d * (d - 1) / 4.0 * _LOG_PI
+                         + sum(gammaln_cached(float(x) + (1.0 - j) / 2.0) for j in range(1, d + 1))
+                         for x in a])
+
+    def _log_evidence(self, n: float, hld: np.ndarray) -> np.ndarray:
+        """log pi_j + log p(S | component j) up to terms common to every component: the
+        component weights' numerators (``hld``: half log|Psi_j + S|)."""
+        return (self.log_pi + self.nu * self.half_logdet_psi - (self.nu + n - 1.0) * hld
+                + self._mgl((self.nu + n - 1.0) / 2.0) - self._mgl(self.nu / 2.0))
+
+    def log_marginal(self, n: float, scatter: np.ndarray) -> float:
+        """log p(rows | mixture prior) with a flat (Lebesgue) prior on the mean: the rows'
+        marginal likelihood for n >= 1 samples with scatter S, up to the flat prior's constant.
+
+        ``-(n-1) D/2 log pi - D/2 log n + log sum_j pi_j p_j(S)``; one sample: 0.
+        """
+        L, _ = cholesky(self.psi + scatter[None])
+        ev = self._log_evidence(n, half_logdet(L))
+        d = self.d
+        lse = float(row_logsumexp([ev[None]])[0][0])
+        return -(n - 1.0) * d / 2.0 * _LOG_PI - d / 2.0 * plog(n) + lse
+
     def _predictive(self, n: float, scatter: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         d = self.d
         post = self.psi + scatter[None]
         L, inv = cholesky(post)
         hld = half_logdet(L)  # (J,) half log|Psi_j + S|
         v = self.nu + n - d  # (J,)
-        lw = self.log_pi + self.nu * self.half_logdet_psi - (self.nu + n - 1.0) * hld
-        top = lw.max()
-        lw = lw - (top + float(portable.log(np.array([sum_last(portable.exp(lw - top))]))[0]))
+        lw = self._log_evidence(n, hld)
+        lw = lw - float(row_logsumexp([lw[None]])[0][0])
         r = (n + 1.0) / (n * v)  # scale = post * r
         W = inv * (1.0 / np.sqrt(r * v))[:, None, None]
-        lg = np.array([gammaln_cached(float(a)) for a in (v + d) / 2.0]) - np.array([gammaln_cached(float(a)) for a in v / 2.0])
+        lg = (np.array([gammaln_cached(float(a)) for a in (v + d) / 2.0])
+              - np.array([gammaln_cached(float(a)) for a in v / 2.0]))
         const = lg - d / 2.0 * (portable.log(v) + _LOG_PI) - (hld + d / 2.0 * portable.log(r)) + lw
         return np.ascontiguousarray(W), np.ascontiguousarray(const), np.ascontiguousarray((v + d) / 2.0)
 
@@ -596,13 +639,15 @@ class MixtureBank:
         y = (self.W * diff[:, None, None, :]).sum(axis=-1)  # (L, J, D)
         return (y * y).sum(axis=-1)
 
+    def terms(self, lq: np.ndarray) -> np.ndarray:
+        """(L, J) log weight + log t of every component, from ``log(1 + quad(z))``."""
+        return self.const - self.half * lq
+
     def from_log1p(self, lq: np.ndarray) -> np.ndarray:
         """log p(z | class) (L,) from ``log(1 + quad(z))``: the log of the weighted mixture."""
         if not len(self.n):
             return np.zeros(0)
-        t = self.const - self.half * lq  # (L, J), weights included
-        top = t.max(axis=1)
-        return top + portable.log(portable.exp(t - top[:, None]).sum(axis=1))
+        return row_logsumexp([self.terms(lq)])[0]
 
     def log_predictive(self, z: np.ndarray) -> np.ndarray:
         """log p(z | class) for every row (L,), elementwise only."""

@@ -53,6 +53,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -65,10 +66,15 @@ from streamosr_haptics.operators.recognition.conjugate import (
     ClassBank,
     MixtureBank,
     Prior,
+    cholesky,
     class_stats,
     fit_prior,
     fit_shapes,
+    gammaln_cached,
+    half_logdet,
     plog,
+    pool,
+    row_logsumexp,
     sum_last,
 )
 from streamosr_haptics.operators.recognition.promotion import Promotion
@@ -100,6 +106,22 @@ BAYES_PARAMS: dict[str, Param] = {
     "vague_weight": Param(float, 0.0, interval=(0.0, None),
                           doc="shapes: weight of the single empirical-Bayes IW as one more component "
                               "(each known shape weighs 1; 0: none)"),
+    "mode_link": Param(float, 0.0, interval=(0.0, None),
+                       doc="rho: weight of a new mode within an object, where the known classes' "
+                           "own modes say a second mode lies (0: an object is one Gaussian)"),
+    "repair": Param(bool, False,
+                    doc="after each update of a novel cluster, merge it with the other novel cluster "
+                        "whose union the model prefers (Bayes factor > merge_threshold; shapes only); "
+                        "labels already given are kept"),
+    "merge_threshold": Param(float, 0.0, doc="repair: least log Bayes factor of a merge"),
+    "centre_density": Param(str, "prior", choices=("prior", "centres"),
+                            doc="repair: the prior of a cluster's centre: the new-class predictive "
+                                "(prior) or a Gaussian over the known class centres (centres)"),
+    "link_min": Param(int, 0, interval=(0, None),
+                      doc="link a novel cluster to another as a second mode of one object once it "
+                          "holds this many samples, when their shared covariance and displacement "
+                          "say so (shapes only; 0: off); labels already given are kept"),
+    "link_threshold": Param(float, 0.0, doc="linking: least log Bayes factor"),
     "crp_alpha": Param(float, 1.0, interval=(0.0, None), open_low=True,
                        doc="CRP concentration: weight of a new class against n_c of a cluster"),
     "tau_out": Param(int, 3, interval=(0, None), doc="clusters with fewer samples are outliers at finish()"),
@@ -115,6 +137,39 @@ def _bank_from_state(s: dict[str, Any]) -> ClassBank | MixtureBank:
     return MixtureBank.from_state(s) if s.get("type") == "mixture" else ClassBank.from_state(s)
 
 
+@dataclass(frozen=True)
+class _Links:
+    """Where a second mode of an object lies: displacements from its first (learnt from the
+    known classes' own modes) and the Gaussian kernel around each, ``N(delta_i, cov)``."""
+
+    delta: np.ndarray  # (M, D), symmetric: every delta and its opposite
+    W: np.ndarray  # (D, D) inverse Cholesky factor of cov
+    const: float  # log of the kernel's normaliser, minus log M
+
+    def to_state(self) -> dict[str, Any]:
+        return {"delta": self.delta, "W": self.W, "const": self.const}
+
+    @classmethod
+    def from_state(cls, s: dict[str, Any]) -> _Links:
+        f = lambda v: np.ascontiguousarray(np.asarray(v, float))  # noqa: E731
+        d = f(s["W"]).shape[0]
+        return cls(f(s["delta"]).reshape(-1, d), f(s["W"]), float(s["const"]))
+
+
+@dataclass
+class _View:
+    """What every decision needs of the banks' counts, rebuilt when a bank changes."""
+
+    log_known: np.ndarray  # (K,) log n of the known classes
+    row_prior: np.ndarray  # (L,) log weight of joining each cluster row (mode)
+    row_obj: np.ndarray  # (L,) object index of each row
+    obj_rows: list[int]  # (G,) a row of each object (its largest)
+    obj_kind: np.ndarray  # (G,)
+    link_prior: np.ndarray  # (G,) log weight of a new mode of each object
+    anchors: np.ndarray  # (G * M, D) where each object's second mode would lie
+    scored: np.ndarray  # (L,) rows the threshold score looks at (promoted)
+
+
 class BayesOpenSet(Configurable):
     """Hierarchical Bayesian open-set recogniser (a river-style plain model).
 
@@ -124,10 +179,11 @@ class BayesOpenSet(Configurable):
     The settings are :data:`BAYES_PARAMS`; the module docstring says what each does.
 
     Two banks of classes: ``known_`` (the training classes, NIW posteriors under the
-    empirical-Bayes prior) and ``clusters_`` (novel clusters, promoted clusters and classes
-    first met through a label; ``cluster_prior="shapes"``: a :class:`MixtureBank` over the
-    known classes' covariances, ``"single"``: a :class:`ClassBank` under the same prior
-    as the known classes). A new class's predictive is the empirical-Bayes prior's.
+    empirical-Bayes prior) and ``clusters_`` (the modes of novel and promoted objects, and
+    classes first met through a label; ``cluster_prior="shapes"``: a :class:`MixtureBank`
+    over the known classes' covariances, ``"single"``: a :class:`ClassBank` under the same
+    prior as the known classes). A row of ``clusters_`` is one Gaussian (a mode); its
+    ``cid`` is the object (cluster id) it belongs to.
     """
 
     params = BAYES_PARAMS
@@ -135,10 +191,12 @@ class BayesOpenSet(Configurable):
     def setup(self) -> None:
         self.known_: ClassBank | None = None
         self._log_alpha = plog(self.crp_alpha)
+        self._log_rho = plog(self.mode_link) if self.mode_link > 0 else -math.inf
 
     # -- fitting ---------------------------------------------------------------------------------
     def fit(self, X: np.ndarray, y: np.ndarray) -> BayesOpenSet:
-        """Scaler, empirical-Bayes prior, the known classes' posteriors and tau_nov, from training rows."""
+        """Scaler, empirical-Bayes prior, the known classes' posteriors, the mode links and
+        tau_nov, from training rows."""
         X = np.asarray(X, float)
         y = np.asarray(y).astype(str)
         if X.ndim != 2 or X.shape[1] != len(PROPERTIES) or len(y) != len(X):
@@ -151,23 +209,39 @@ class BayesOpenSet(Configurable):
         Z = self._scale(X)
         self.fitted_prior_ = fit_prior(Z, y, self.covariance)
         self.known_ = self._known_bank(Z, y, self.fitted_prior_)
+        self._shapes = None
         if self.cluster_prior == "shapes" and self.covariance == "full":
             psi, nu, _ = fit_shapes(Z, y)
             nus = np.full(len(psi), nu)
+            w = np.ones(len(psi))
             if self.vague_weight > 0:  # the single empirical-Bayes IW as one more component
                 p = self.fitted_prior_
                 psi, nus = np.concatenate([psi, p.psi0[None]]), np.append(nus, p.nu0)
-            w = np.append(np.full(len(psi) - (self.vague_weight > 0), 1.0), [self.vague_weight] if self.vague_weight > 0 else [])
-            self.clusters_: ClassBank | MixtureBank = MixtureBank(psi, nus, portable.log(w / w.sum()))
-        else:
-            self.clusters_ = ClassBank(self.fitted_prior_.scaled(self.prior_strength))
+                w = np.append(w, self.vague_weight)
+            self._shapes = (psi, nus, w)
+        self.clusters_ = self._empty_clusters()
+        self.links_ = self._fit_links(Z, y)
+        self.centres_ = self._fit_centres(Z, y)
+        self.merges_: list[tuple[int, int, int]] = []
+        self.links_made_: list[tuple[int, int, int]] = []
         self.tau_nov_ = self._calibrate(Z, y)
         self.next_id_ = 0
         self.n_seen_ = 0
         self.routed_: list[int] = []
         self.removed_: list[int] = []
         self.promoted_: list[tuple[int, str]] = []
+        self._counts()
         return self
+
+    def _empty_clusters(self, without: int | None = None) -> ClassBank | MixtureBank:
+        """An empty clusters bank (``without``: leave the shape of known class ``without`` out)."""
+        if self._shapes is None:
+            return ClassBank(self.fitted_prior_.scaled(self.prior_strength))
+        psi, nus, w = self._shapes
+        keep = np.ones(len(psi), bool)
+        if without is not None:
+            keep[without] = False
+        return MixtureBank(psi[keep], nus[keep], portable.log(w[keep] / w[keep].sum()))
 
     def _known_bank(self, Z: np.ndarray, y: np.ndarray, prior: Prior) -> ClassBank:
         bank = ClassBank(prior.scaled(self.prior_strength))
@@ -176,6 +250,142 @@ class BayesOpenSet(Configurable):
             bank.add(float(n[k]), mean[k], scatter[k], KNOWN, c, -1, [])
         return bank
 
+    def _fit_links(self, Z: np.ndarray, y: np.ndarray) -> _Links:
+        """Mode displacements learnt from the known classes (empirical Bayes, one level up).
+
+        Each known class's training rows are clustered as a stream of novel samples would
+        be (the same CRP rule, the class's own shape left out of the prior, a seeded
+        order); the displacements of its modes of >= 2 samples from its largest, with
+        their opposites, are the kernel centres; the kernel is the pooled within-mode
+        covariance plus Scott's bandwidth of the displacements. No links (``mode_link=0``,
+        or fewer than 2 displacements): an empty set.
+        """
+        d = Z.shape[1]
+        empty = _Links(np.zeros((0, d)), np.eye(d), -math.inf)
+        if self.mode_link <= 0 and self.link_min <= 0:
+            return empty
+        classes = sorted(set(y.tolist()))
+        rng = np.random.default_rng([self.seed, 7])
+        deltas, scat, dof = [], np.zeros((d, d)), 0.0
+        p0 = self.known_
+        for k, c in enumerate(classes):
+            Zc = Z[y == c][rng.permutation(int((y == c).sum()))]
+            bank = self._empty_clusters(without=k if self._shapes is not None else None)
+            for z in Zc:
+                lp = bank.log_predictive(z)
+                score = portable.log(np.maximum(bank.n, 1e-300)) + lp if len(bank) else np.zeros(0)
+                new = self._log_alpha + p0.prior_log_predictive(z)
+                if len(bank) and score.max() >= new:
+                    bank.observe(int(np.argmax(score)), z)
+                else:
+                    bank.add(1.0, z.copy(), np.zeros((d, d)), NOVEL, "", len(bank), [])
+            big = int(np.argmax(bank.n))
+            for i in range(len(bank)):
+                if bank.n[i] >= 2:
+                    scat = scat + bank.scatter[i]
+                    dof += bank.n[i] - 1.0
+                    if i != big:
+                        deltas += [bank.mean[i] - bank.mean[big], bank.mean[big] - bank.mean[i]]
+        if len(deltas) < 2 or dof <= 0:
+            return empty
+        delta = np.ascontiguousarray(np.array(deltas))
+        m = len(delta)
+        h = (delta[:, :, None] * delta[:, None, :]).sum(axis=0) / m * m ** (-2.0 / (d + 4))
+        L, inv = cholesky(h + scat / dof)
+        const = -d / 2.0 * plog(2.0 * math.pi) - float(half_logdet(L)) - plog(float(m))
+        return _Links(delta, np.ascontiguousarray(inv), const)
+
+    def _fit_centres(self, Z: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        """The density of class centres, N(m, C) over the known classes' means (the proper
+        prior of a cluster's mean in the repair's Bayes factor): (m, W = L^-1, const)."""
+        _, _, mean, _ = class_stats(Z, y)
+        m = mean.mean(axis=0)
+        dm = mean - m
+        d = Z.shape[1]
+        C = (dm[:, :, None] * dm[:, None, :]).sum(axis=0) / max(len(mean) - 1, 1) + np.eye(d) * 1e-6
+        L, inv = cholesky(C)
+        return (np.ascontiguousarray(m), np.ascontiguousarray(inv),
+                -d / 2.0 * plog(2.0 * math.pi) - float(half_logdet(L)))
+
+    def _log_centre(self, x: np.ndarray) -> float:
+        """log density of a cluster centre at ``x``: the new-class predictive (what founding a
+        cluster weighs against), so that a merge test agrees with the founding rule."""
+        if self.centre_density == "prior":
+            return self.known_.prior_log_predictive(x)
+        m, W, const = self.centres_
+        y = (W * (x - m)[None, :]).sum(axis=-1)
+        return const - 0.5 * float((y * y).sum())
+
+    def _repair(self, r: int) -> None:
+        """Bounded repair: merge novel row ``r`` with the other novel row (of the three most
+        probable at r's mean) whose union has the highest log Bayes factor, if above
+        ``merge_threshold``. The older cluster id stays; labels already given are kept."""
+        cb = self.clusters_
+        if not isinstance(cb, MixtureBank):
+            return
+        others = [i for i in range(len(cb)) if i != r and cb.kind[i] == NOVEL and cb.cid[i] != cb.cid[r]]
+        if not others:
+            return
+        lp = portable.log(cb.n) + cb.log_predictive(cb.mean[r])
+        near = sorted(others, key=lambda i: (-float(lp[i]), i))[:3]
+        na, ma, sa = float(cb.n[r]), cb.mean[r], cb.scatter[r]
+        la = cb.log_marginal(na, sa) + self._log_centre(ma)
+        best, best_bf = -1, -math.inf
+        for i in near:
+            nb, mb, sb = float(cb.n[i]), cb.mean[i], cb.scatter[i]
+            n, m, sc = pool(na, ma, sa, nb, mb, sb)
+            bf = (cb.log_marginal(n, sc) + self._log_centre(m) - la
+                  - cb.log_marginal(nb, sb) - self._log_centre(mb)
+                  + gammaln_cached(n) - gammaln_cached(na) - gammaln_cached(nb) - self._log_alpha)
+            if bf > best_bf:
+                best, best_bf = i, bf
+        if best >= 0 and best_bf > self.merge_threshold:
+            keep, drop = (r, best) if cb.cid[r] < cb.cid[best] else (best, r)
+            cb.merge_stats(keep, float(cb.n[drop]), cb.mean[drop].copy(), cb.scatter[drop].copy())
+            cb.members[keep] = sorted(cb.members[keep] + cb.members[drop])
+            self.merges_.append((self.n_seen_ - 1, int(cb.cid[keep]), int(cb.cid[drop])))
+            cb.delete([drop])
+
+    def _link_disp(self, delta: np.ndarray) -> float:
+        """log density of a displacement between two modes of one object (the links' kernel
+        mixture; a broad Gaussian of the class centres when the known classes showed none)."""
+        L = self.links_
+        if not len(L.delta):
+            m, W, const = self.centres_
+            y = (W * delta[None, :]).sum(axis=-1)
+            return const - 0.5 * float((y * y).sum())
+        y = (L.W[None] * (delta[None, :] - L.delta)[:, None, :]).sum(axis=-1)
+        return float(row_logsumexp([(L.const - 0.5 * (y * y).sum(axis=-1))[None]])[0][0])
+
+    def _link(self, r: int) -> None:
+        """Link novel row ``r`` (a cluster of one mode) to the novel object it is most likely a
+        second mode of: log Bayes factor = shared-covariance evidence (the two modes' scatter
+        under one covariance against each under its own) + the displacement's density
+        against the centre density + log(link prior), above ``link_threshold``. The row
+        takes that object's cluster id from now on; labels already given are kept."""
+        cb = self.clusters_
+        if not isinstance(cb, MixtureBank) or cb.n[r] < self.link_min:
+            return
+        cid = int(cb.cid[r])
+        if int((cb.cid == cid).sum()) > 1:
+            return  # already an object of several modes
+        nr, mr, sr = float(cb.n[r]), cb.mean[r], cb.scatter[r]
+        own = cb.log_marginal(nr, sr) + self._log_centre(mr)
+        best, best_bf = -1, -math.inf
+        for a in range(len(cb)):
+            if a == r or cb.kind[a] != NOVEL or cb.cid[a] == cid or cb.n[a] < self.link_min:
+                continue
+            na, sa = float(cb.n[a]), cb.scatter[a]
+            shared = cb.log_marginal(nr + na - 1.0, sr + sa) - cb.log_marginal(na, sa)
+            bf = shared + self._link_disp(mr - cb.mean[a]) - own
+            if bf > best_bf:
+                best, best_bf = a, bf
+        if best >= 0 and best_bf > self.link_threshold:
+            cb.cid[r] = cb.cid[best]
+            cb.names[r] = cb.names[best]
+            cb.version += 1
+            self.links_made_.append((self.n_seen_ - 1, int(cb.cid[best]), cid))
+
     def _known_score(self, n: np.ndarray, lp: np.ndarray) -> float:
         """The threshold score over known classes with counts ``n`` and log predictives ``lp``."""
         if not len(lp):
@@ -183,8 +393,7 @@ class BayesOpenSet(Configurable):
         if self.score == "max":
             return float(lp.max())
         w = portable.log(n / sum_last(n[None])[0]) + lp
-        top = w.max()
-        return float(top + portable.log(np.array([sum_last(portable.exp(w - top)[None])[0]]))[0])
+        return float(row_logsumexp([w[None]])[0][0])
 
     def _calibrate(self, Z: np.ndarray, y: np.ndarray) -> float:
         """The target_novel_rate quantile of out-of-fold known scores (prior refitted per fold)."""
@@ -207,54 +416,113 @@ class BayesOpenSet(Configurable):
         self.calibration_scores_ = scores
         return float(np.quantile(scores, self.target_novel_rate))
 
-    # -- deciding ---------------------------------------------------------------------------------
-    def _decide(self, z: np.ndarray) -> tuple[bool, int, float]:
-        """(known, row, score): a row of ``known_`` (r < len(known_)), of ``clusters_``
-        (r - len(known_)), or -1 for a new cluster."""
+    # -- the counts every decision uses -------------------------------------------------------------
+    def _counts(self) -> _View:
+        """The decision's view of the banks (log counts, objects, link anchors), cached until a
+        bank changes; rebuilt at update time so that a decision finds it ready."""
         kb, cb = self.known_, self.clusters_
+        key = (id(kb), kb.version, id(cb), cb.version)
+        if getattr(self, "_view_key", None) == key:
+            return self._view
+        cids = cb.cid.tolist()
+        objs: dict[int, list[int]] = {}
+        for r, c in enumerate(cids):
+            objs.setdefault(int(c), []).append(r)
+        groups = list(objs.values())
+        row_obj = np.zeros(len(cb), dtype=np.int64)
+        n_obj = np.zeros(len(groups))
+        refs = []
+        for g, rows in enumerate(groups):
+            row_obj[rows] = g
+            n_obj[g] = float(sum(cb.n[r] for r in rows))
+            refs.append(max(rows, key=lambda r: (cb.n[r], -r)))
+        log_row = portable.log(cb.n) if len(cb) else np.zeros(0)
+        if self.mode_link > 0 and len(groups):
+            lo = portable.log(n_obj)
+            lo_rho = portable.log(n_obj + self.mode_link)
+            row_prior = log_row + (lo - lo_rho)[row_obj]
+            link_prior = lo + self._log_rho - lo_rho
+        else:
+            row_prior = log_row
+            link_prior = np.full(len(groups), -math.inf)
+        links = self.links_
+        if self.mode_link > 0 and len(links.delta) and len(groups):
+            anchors = (cb.mean[refs][:, None, :] + links.delta[None]).reshape(-1, cb.d)
+        else:
+            anchors = np.zeros((0, cb.d))
+        self._view = _View(portable.log(kb.n), row_prior, row_obj, refs,
+                           cb.kind[refs] if refs else np.zeros(0, np.int64), link_prior,
+                           np.ascontiguousarray(anchors), cb.kind == PROMOTED)
+        self._view_key = key
+        return self._view
+
+    # -- deciding ---------------------------------------------------------------------------------
+    def _decide(self, z: np.ndarray) -> tuple[bool, str, int, float]:
+        """(known, action, index, score). Actions: ``"known"`` (row of ``known_``), ``"row"``
+        (a mode of ``clusters_``), ``"link"`` (a new mode of object index ``index``),
+        ``"new"`` (a new object)."""
+        kb, cb, v = self.known_, self.clusters_, self._counts()
         qk, qc = kb.quad(z), cb.quad(z)
         lq = portable.log(1.0 + np.concatenate([qk.ravel(), qc.ravel()]))
         lpk = kb.from_log1p(lq[:qk.size].reshape(qk.shape))
-        lp = np.concatenate([lpk[:-1], cb.from_log1p(lq[qk.size:].reshape(qc.shape))])
-        n, logn, known = self._counts()
-        score = self._known_score(n[known], lp[known])
-        post = logn + lp
-        best_known = int(np.flatnonzero(known)[np.argmax(post[known])])
-        new_score = self._log_alpha + float(lpk[-1])
-        best_novel, best_novel_score = -1, new_score
-        novel = ~known
-        if novel.any():
-            rows = np.flatnonzero(novel)
-            j = int(rows[np.argmax(post[novel])])
-            if post[j] >= new_score:
-                best_novel, best_novel_score = j, float(post[j])
+        lqc = lq[qk.size:].reshape(qc.shape)
+        blocks = []
+        if isinstance(cb, MixtureBank) and len(cb):
+            blocks.append(cb.terms(lqc))
+        n_links = len(v.anchors)
+        if n_links:
+            diff = z[None, :] - v.anchors
+            y = (self.links_.W[None] * diff[:, None, :]).sum(axis=-1)
+            blocks.append((self.links_.const - 0.5 * (y * y).sum(axis=-1)).reshape(len(v.obj_rows), -1))
+        lse = row_logsumexp(blocks) if blocks else []
+        if isinstance(cb, MixtureBank):
+            lpc = lse.pop(0) if len(cb) else np.zeros(0)
+        else:
+            lpc = cb.from_log1p(lqc)[:-1]
+        link = v.link_prior + lse.pop(0) if n_links else np.full(len(v.obj_rows), -math.inf)
+        lpk = lpk[:-1], float(lpk[-1])
+        known_lp = lpk[0]
+        score = self._known_score(np.concatenate([kb.n, cb.n[v.scored]]),
+                                  np.concatenate([known_lp, lpc[v.scored]]))
+        sk = v.log_known + known_lp
+        sr = v.row_prior + lpc
+        promoted_obj = v.obj_kind == PROMOTED
+        cands_known = [("known", sk, np.arange(len(sk))),
+                       ("row", sr[v.scored], np.flatnonzero(v.scored)),
+                       ("link", link[promoted_obj], np.flatnonzero(promoted_obj))]
+        novel_rows = cb.kind == NOVEL
+        cands_novel = [("row", sr[novel_rows], np.flatnonzero(novel_rows)),
+                       ("link", link[~promoted_obj], np.flatnonzero(~promoted_obj)),
+                       ("new", np.array([self._log_alpha + lpk[1]]), np.array([-1]))]
+        best_known = self._best(cands_known)
+        best_novel = self._best(cands_novel)
         by_threshold = score >= self.tau_nov_
-        by_posterior = float(post[best_known]) > best_novel_score
+        by_posterior = best_known[2] > best_novel[2]
         is_known = {"threshold": by_threshold, "posterior": by_posterior,
                     "either": by_threshold and by_posterior}[self.novelty]
-        return (True, best_known, score) if is_known else (False, best_novel, score)
+        action, index, _ = best_known if is_known else best_novel
+        return is_known, action, index, score
 
-    def _counts(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(n, log n, known mask) over both banks' rows, cached until a bank changes."""
-        kb, cb = self.known_, self.clusters_
-        key = (id(kb), kb.version, id(cb), cb.version)
-        if getattr(self, "_counts_key", None) != key:
-            n = np.concatenate([kb.n, cb.n])
-            self._counts_cache = (n, portable.log(n), np.concatenate([np.ones(len(kb), bool), cb.kind != NOVEL]))
-            self._counts_key = key
-        return self._counts_cache
+    @staticmethod
+    def _best(cands: list[tuple[str, np.ndarray, np.ndarray]]) -> tuple[str, int, float]:
+        """The highest-scoring candidate (ties: the first listed, then the lowest index)."""
+        best = ("none", -1, -math.inf)
+        for action, scores, index in cands:
+            if len(scores):
+                j = int(np.argmax(scores))
+                if float(scores[j]) > best[2]:
+                    best = (action, int(index[j]), float(scores[j]))
+        return best
 
-    def _bank_row(self, row: int) -> tuple[ClassBank | MixtureBank, int]:
-        k = len(self.known_)
-        return (self.known_, row) if row < k else (self.clusters_, row - k)
-
-    def _step(self, z: np.ndarray) -> tuple[Step, int]:
-        known, row, score = self._decide(z)
+    def _step(self, z: np.ndarray) -> tuple[Step, str, int]:
+        known, action, index, score = self._decide(z)
+        cb, v = self.clusters_, self._view
+        row = v.obj_rows[index] if action == "link" else index
         if known:
-            bank, i = self._bank_row(row)
-            return Step(True, bank.names[i], score, -1), row
-        cid = int(self.clusters_.cid[row - len(self.known_)]) if row >= 0 else self.next_id_
-        return Step(False, novel_label(cid), score, cid), row
+            name = self.known_.names[index] if action == "known" else cb.names[row]
+            return Step(True, name, score, -1), action, index
+        cid = int(cb.cid[row]) if action in ("row", "link") else self.next_id_
+        return Step(False, novel_label(cid), score, cid), action, index
 
     def _scaling(self) -> None:
         sc = self.scaler_
@@ -297,9 +565,10 @@ class BayesOpenSet(Configurable):
     def learn_one(self, x: np.ndarray, label: str | None = None) -> Step:
         """Decide raw sample ``x`` and update; ``label`` (if given) is the truth to learn from.
 
-        Returns the decision made before updating. Unlabelled: a novel sample joins (or
-        founds) its cluster; a known one updates its class if ``learn_known`` allows.
-        Labelled: the class ``label`` learns ``x`` (created as a known class if new).
+        Returns the decision made before updating. Unlabelled: a novel sample joins a mode
+        of a novel object, founds a new mode of one, or founds a new object; a known one
+        updates its class if ``learn_known`` allows. Labelled: the class ``label`` learns
+        ``x`` (created as a known class if new).
         """
         check_fitted(self, "known_")
         step = self._learn(self._z(x), label)
@@ -307,75 +576,107 @@ class BayesOpenSet(Configurable):
         return step
 
     def _learn(self, z: np.ndarray, label: str | None) -> Step:
-        step, row = self._step(z)
+        step, action, index = self._step(z)
         pos = self.n_seen_
         self.n_seen_ += 1
+        kb, cb = self.known_, self.clusters_
         if label is not None:
-            label = str(label)
-            for bank in (self.known_, self.clusters_):
-                hit = [i for i, v in enumerate(bank.names) if v == label and bank.kind[i] != NOVEL]
-                if hit:
-                    bank.observe(hit[0], z)
-                    return step
-            self._new_row(z, PROMOTED, label, -1, [])
+            self._add_labelled(z, str(label))
             return step
-        if step.known:
-            bank, i = self._bank_row(row)
-            if self.learn_known == "all" or (self.learn_known == "promoted" and bank.kind[i] == PROMOTED):
-                bank.observe(i, z)
-            return step
-        self.routed_.append(pos)
-        if row >= 0:
-            i = row - len(self.known_)
-            self.clusters_.observe(i, z)
-            self.clusters_.members[i].append(pos)
+        learns = self.learn_known != "none"
+        if action == "known":
+            if self.learn_known == "all":
+                kb.observe(index, z)
+        elif action == "row":
+            if cb.kind[index] == NOVEL:
+                cb.observe(index, z)
+                cb.members[index].append(pos)
+                if self.repair:
+                    self._repair(index)
+                if self.link_min > 0 and index < len(cb):
+                    self._link(index)
+            elif learns:
+                cb.observe(index, z)
+        elif action == "link":
+            ref = self._view.obj_rows[index]
+            novel = cb.kind[ref] == NOVEL
+            if novel or learns:
+                self._new_row(z, int(cb.kind[ref]), cb.names[ref], int(cb.cid[ref]),
+                              [pos] if novel else [])
         else:
-            self._new_row(z, NOVEL, novel_label(self.next_id_), self.next_id_, [pos])
+            r = self._new_row(z, NOVEL, novel_label(self.next_id_), self.next_id_, [pos])
             self.next_id_ += 1
+            if self.repair:
+                self._repair(r)
+        if not step.known:
+            self.routed_.append(pos)
         return step
 
-    # -- clusters -------------------------------------------------------------------------------
-    def _row_of(self, cluster_id: int) -> int:
-        """The row of live novel cluster ``cluster_id`` in ``clusters_``; KeyError names the live ones."""
+    def _add_labelled(self, z: np.ndarray, name: str) -> None:
+        for bank in (self.known_, self.clusters_):
+            hit = [i for i, v in enumerate(bank.names) if v == name and bank.kind[i] != NOVEL]
+            if hit:
+                bank.observe(hit[0], z)
+                return
+        self._new_row(z, PROMOTED, name, self._class_cid(name), [])
+
+    def _class_cid(self, name: str) -> int:
+        """The cluster id rows of promoted class ``name`` share (a fresh one for a new class)."""
         cb = self.clusters_
-        rows = np.flatnonzero((cb.kind == NOVEL) & (cb.cid == int(cluster_id)))
-        if not len(rows):
+        for i, v in enumerate(cb.names):
+            if v == name and cb.kind[i] == PROMOTED:
+                return int(cb.cid[i])
+        self.next_id_ += 1
+        return self.next_id_ - 1
+
+    # -- clusters -------------------------------------------------------------------------------
+    def _rows_of(self, cluster_id: int) -> list[int]:
+        """The rows (modes) of live novel cluster ``cluster_id``; KeyError names the live ones."""
+        cb = self.clusters_
+        rows = np.flatnonzero((cb.kind == NOVEL) & (cb.cid == int(cluster_id))).tolist()
+        if not rows:
             gone = ("promoted" if any(p == cluster_id for p, _ in self.promoted_) else
                     "removed as an outlier or never created")
             raise KeyError(f"no cluster {cluster_id} ({gone}); live clusters: {self.cluster_ids()}")
-        return int(rows[0])
+        return rows
 
     def cluster_ids(self) -> list[int]:
-        """Ids of the live novel clusters."""
+        """Ids of the live novel clusters (objects), in order of creation."""
         check_fitted(self, "known_")
-        return self.clusters_.cid[self.clusters_.kind == NOVEL].tolist()
+        cb = self.clusters_
+        return sorted(set(cb.cid[cb.kind == NOVEL].tolist()))
 
     def cluster_members(self, cluster_id: int) -> list[int]:
         """Stream positions (learn_one calls, from 0) of the samples in cluster ``cluster_id``."""
         check_fitted(self, "known_")
-        return list(self.clusters_.members[self._row_of(cluster_id)])
+        return sorted(p for r in self._rows_of(cluster_id) for p in self.clusters_.members[r])
 
     def cluster_size(self, cluster_id: int) -> int:
-        """Samples in live cluster ``cluster_id``."""
-        return int(self.clusters_.n[self._row_of(cluster_id)])
+        """Samples in live cluster ``cluster_id`` (all its modes)."""
+        return int(sum(self.clusters_.n[r] for r in self._rows_of(cluster_id)))
+
+    def cluster_modes(self, cluster_id: int) -> int:
+        """Modes (Gaussians) of live cluster ``cluster_id``."""
+        return len(self._rows_of(cluster_id))
 
     def hindsight_cluster(self, x: np.ndarray) -> int:
-        """The live cluster the final model gives raw sample ``x`` (highest CRP posterior), or -1."""
+        """The live cluster the final model gives raw sample ``x`` (its most probable mode), or -1."""
         check_fitted(self, "known_")
-        cb = self.clusters_
+        cb, v = self.clusters_, self._counts()
         novel = cb.kind == NOVEL
         if not novel.any():
             return -1
-        post = portable.log(cb.n) + cb.log_predictive(self._z(x))
+        post = v.row_prior + cb.log_predictive(self._z(x))
         rows = np.flatnonzero(novel)
         return int(cb.cid[rows[int(np.argmax(post[novel]))]])
 
     def finish(self) -> list[int]:
         """End of stream: remove clusters with fewer than ``tau_out`` samples; their stream positions."""
         check_fitted(self, "known_")
+        rows = [r for c in self.cluster_ids() if self.cluster_size(c) < self.tau_out
+                for r in self._rows_of(c)]
         cb = self.clusters_
-        rows = [i for i in range(len(cb)) if cb.kind[i] == NOVEL and cb.n[i] < self.tau_out]
-        removed = sorted(p for i in rows for p in cb.members[i])
+        removed = sorted(p for r in rows for p in cb.members[r])
         cb.delete(rows)
         self.removed_.extend(removed)
         self._counts()
@@ -386,64 +687,61 @@ class BayesOpenSet(Configurable):
         every feature, at most ``max_spread`` times the widest known class's (the rule of
         :class:`~streamosr_haptics.operators.recognition.promotion.AutoPromotion`)."""
         check_fitted(self, "known_")
-        kb, cb = self.known_, self.clusters_
+        kb = self.known_
         if min_samples <= 0:
             return []
-        diag = lambda b: np.array([np.diag(s) for s in b.scatter]).reshape(-1, b.d)  # noqa: E731
-        widest = (diag(kb) / kb.n[:, None]).max(axis=0)
+        widest = (np.diagonal(kb.scatter, axis1=1, axis2=2) / kb.n[:, None]).max(axis=0)
         out = []
-        for i in range(len(cb)):
-            if cb.kind[i] == NOVEL and cb.n[i] >= min_samples:
-                if np.all(diag(cb)[i] / cb.n[i] <= max_spread * widest):
-                    out.append(int(cb.cid[i]))
+        for c in self.cluster_ids():
+            n, mean, scatter = self._pooled(self._rows_of(c))
+            if n >= min_samples and np.all(np.diag(scatter) / n <= max_spread * widest):
+                out.append(c)
         return out
+
+    def _pooled(self, rows: list[int]) -> tuple[float, np.ndarray, np.ndarray]:
+        cb = self.clusters_
+        n, mean, scatter = float(cb.n[rows[0]]), cb.mean[rows[0]].copy(), cb.scatter[rows[0]].copy()
+        for r in rows[1:]:
+            n, mean, scatter = pool(n, mean, scatter, float(cb.n[r]), cb.mean[r], cb.scatter[r])
+        return n, mean, scatter
 
     def add_class(self, X: np.ndarray, name: str) -> None:
         """Known class ``name`` learnt from raw samples ``X`` (a new class, or more samples of one)."""
         check_fitted(self, "known_")
         for x in np.atleast_2d(np.asarray(X, float)):
-            z = self._z(x)
-            hit = [(b, i) for b in (self.known_, self.clusters_) for i, v in enumerate(b.names)
-                   if v == str(name) and b.kind[i] != NOVEL]
-            if hit:
-                hit[0][0].observe(hit[0][1], z)
-            else:
-                self._new_row(z, PROMOTED, str(name), -1, [])
+            self._add_labelled(self._z(x), str(name))
         self._counts()
 
     def promote(self, cluster_id: int, name: str) -> Promotion:
-        """Cluster ``cluster_id`` becomes known class ``name``, carrying its posterior.
+        """Cluster ``cluster_id`` becomes known class ``name``, carrying its posterior (its modes).
 
-        If ``name`` is already a known class, the cluster's statistics join it. The
-        class then learns from the samples it recognises (``learn_known``). tau_nov is
-        kept (the calibration is the original known classes').
+        If ``name`` is an original known class, the cluster's statistics are pooled into
+        it; if it is a promoted class, the cluster's modes join that class. The class then
+        learns from the samples it recognises (``learn_known``). tau_nov is kept (the
+        calibration is the original known classes').
         """
         check_fitted(self, "known_")
         name = str(name)
         if not name.strip() or name.startswith("novel-") or name == "outlier":
             raise ValueError(f"promote: name {name!r} must be a class name (not 'outlier' or novel-*)")
-        cb = self.clusters_
-        i = self._row_of(cluster_id)
-        n, members = int(cb.n[i]), list(cb.members[i])
-        target = None
-        for bank in (self.known_, cb):
-            hit = [j for j, v in enumerate(bank.names) if v == name and bank.kind[j] != NOVEL]
-            if hit:
-                target = (bank, hit[0])
-                break
-        if target is not None:
-            bank, j = target
-            bank.merge_stats(j, float(cb.n[i]), cb.mean[i].copy(), cb.scatter[i].copy())
-            bank.members[j] = sorted(bank.members[j] + members)
-            cb.delete([i])
+        kb, cb = self.known_, self.clusters_
+        rows = self._rows_of(cluster_id)
+        members = sorted(p for r in rows for p in cb.members[r])
+        n = int(sum(cb.n[r] for r in rows))
+        in_known = [j for j, v in enumerate(kb.names) if v == name]
+        in_promoted = [j for j, v in enumerate(cb.names) if v == name and cb.kind[j] == PROMOTED]
+        if in_known:
+            kb.merge_stats(in_known[0], *self._pooled(rows))
+            cb.delete(rows)
         else:
-            cb.kind[i] = PROMOTED
+            cid = int(cb.cid[in_promoted[0]]) if in_promoted else int(cluster_id)
+            for r in rows:
+                cb.kind[r], cb.names[r], cb.cid[r] = PROMOTED, name, cid
             cb.version += 1
-            cb.names[i] = name
         self.promoted_.append((int(cluster_id), name))
         self._counts()
-        return Promotion(int(cluster_id), name, n, target is None, self.tau_nov_, self.tau_nov_,
-                         tuple(members))
+        return Promotion(int(cluster_id), name, n, not (in_known or in_promoted), self.tau_nov_,
+                         self.tau_nov_, tuple(members))
 
     # -- state ------------------------------------------------------------------------------------
     def to_state(self) -> dict[str, Any]:
@@ -451,9 +749,12 @@ class BayesOpenSet(Configurable):
         check_fitted(self, "known_")
         return {"settings": self.get_params(), "scaler": self.scaler_.snapshot(),
                 "fitted_prior": self.fitted_prior_.to_state(), "known": self.known_.to_state(),
-                "clusters": self.clusters_.to_state(), "tau_nov": float(self.tau_nov_),
-                "calibration_scores": self.calibration_scores_, "next_id": self.next_id_,
-                "n_seen": self.n_seen_, "routed": list(self.routed_),
+                "clusters": self.clusters_.to_state(), "links": self.links_.to_state(),
+                "centres": list(self.centres_), "merges": [list(m) for m in self.merges_],
+                "links_made": [list(m) for m in self.links_made_],
+                "shapes": None if self._shapes is None else list(self._shapes),
+                "tau_nov": float(self.tau_nov_), "calibration_scores": self.calibration_scores_,
+                "next_id": self.next_id_, "n_seen": self.n_seen_, "routed": list(self.routed_),
                 "removed": list(self.removed_), "promoted": [[c, n] for c, n in self.promoted_]}
 
     @classmethod
@@ -465,6 +766,14 @@ class BayesOpenSet(Configurable):
         m.fitted_prior_ = Prior.from_state(s["fitted_prior"])
         m.known_ = ClassBank.from_state(s["known"])
         m.clusters_ = _bank_from_state(s["clusters"])
+        m.links_ = _Links.from_state(s["links"])
+        c = s["centres"]
+        m.centres_ = (np.ascontiguousarray(np.asarray(c[0], float)),
+                      np.ascontiguousarray(np.asarray(c[1], float)), float(c[2]))
+        m.merges_ = [(int(a), int(b), int(c)) for a, b, c in s["merges"]]
+        m.links_made_ = [(int(a), int(b), int(c)) for a, b, c in s["links_made"]]
+        sh = s.get("shapes")
+        m._shapes = None if sh is None else tuple(np.ascontiguousarray(np.asarray(a, float)) for a in sh)
         m.tau_nov_ = float(s["tau_nov"])
         m.calibration_scores_ = np.asarray(s["calibration_scores"], float)
         m.next_id_ = int(s["next_id"])
