@@ -106,9 +106,6 @@ BAYES_PARAMS: dict[str, Param] = {
     "vague_weight": Param(float, 0.0, interval=(0.0, None),
                           doc="shapes: weight of the single empirical-Bayes IW as one more component "
                               "(each known shape weighs 1; 0: none)"),
-    "mode_link": Param(float, 0.0, interval=(0.0, None),
-                       doc="rho: weight of a new mode within an object, where the known classes' "
-                           "own modes say a second mode lies (0: an object is one Gaussian)"),
     "repair": Param(bool, False,
                     doc="after each update of a novel cluster, merge it with the other novel cluster "
                         "whose union the model prefers (Bayes factor > merge_threshold; shapes only); "
@@ -117,11 +114,6 @@ BAYES_PARAMS: dict[str, Param] = {
     "centre_density": Param(str, "prior", choices=("prior", "centres"),
                             doc="repair: the prior of a cluster's centre: the new-class predictive "
                                 "(prior) or a Gaussian over the known class centres (centres)"),
-    "link_min": Param(int, 0, interval=(0, None),
-                      doc="link a novel cluster to another as a second mode of one object once it "
-                          "holds this many samples, when their shared covariance and displacement "
-                          "say so (shapes only; 0: off); labels already given are kept"),
-    "link_threshold": Param(float, 0.0, doc="linking: least log Bayes factor"),
     "crp_alpha": Param(float, 1.0, interval=(0.0, None), open_low=True,
                        doc="CRP concentration: weight of a new class against n_c of a cluster"),
     "tau_out": Param(int, 3, interval=(0, None), doc="clusters with fewer samples are outliers at finish()"),
@@ -137,37 +129,13 @@ def _bank_from_state(s: dict[str, Any]) -> ClassBank | MixtureBank:
     return MixtureBank.from_state(s) if s.get("type") == "mixture" else ClassBank.from_state(s)
 
 
-@dataclass(frozen=True)
-class _Links:
-    """Where a second mode of an object lies: displacements from its first (learnt from the
-    known classes' own modes) and the Gaussian kernel around each, ``N(delta_i, cov)``."""
-
-    delta: np.ndarray  # (M, D), symmetric: every delta and its opposite
-    W: np.ndarray  # (D, D) inverse Cholesky factor of cov
-    const: float  # log of the kernel's normaliser, minus log M
-
-    def to_state(self) -> dict[str, Any]:
-        return {"delta": self.delta, "W": self.W, "const": self.const}
-
-    @classmethod
-    def from_state(cls, s: dict[str, Any]) -> _Links:
-        f = lambda v: np.ascontiguousarray(np.asarray(v, float))  # noqa: E731
-        d = f(s["W"]).shape[0]
-        return cls(f(s["delta"]).reshape(-1, d), f(s["W"]), float(s["const"]))
-
-
 @dataclass
 class _View:
     """What every decision needs of the banks' counts, rebuilt when a bank changes."""
 
     log_known: np.ndarray  # (K,) log n of the known classes
-    row_prior: np.ndarray  # (L,) log weight of joining each cluster row (mode)
-    row_obj: np.ndarray  # (L,) object index of each row
-    obj_rows: list[int]  # (G,) a row of each object (its largest)
-    obj_kind: np.ndarray  # (G,)
-    link_prior: np.ndarray  # (G,) log weight of a new mode of each object
-    anchors: np.ndarray  # (G * M, D) where each object's second mode would lie
-    scored: np.ndarray  # (L,) rows the threshold score looks at (promoted)
+    log_rows: np.ndarray  # (L,) log n of the clusters' rows
+    scored: np.ndarray  # (L,) rows that are known classes (promoted)
 
 
 class BayesOpenSet(Configurable):
@@ -179,11 +147,12 @@ class BayesOpenSet(Configurable):
     The settings are :data:`BAYES_PARAMS`; the module docstring says what each does.
 
     Two banks of classes: ``known_`` (the training classes, NIW posteriors under the
-    empirical-Bayes prior) and ``clusters_`` (the modes of novel and promoted objects, and
-    classes first met through a label; ``cluster_prior="shapes"``: a :class:`MixtureBank`
-    over the known classes' covariances, ``"single"``: a :class:`ClassBank` under the same
-    prior as the known classes). A row of ``clusters_`` is one Gaussian (a mode); its
-    ``cid`` is the object (cluster id) it belongs to.
+    empirical-Bayes prior) and ``clusters_`` (novel clusters, promoted classes, and classes
+    first met through a label; ``cluster_prior="shapes"``: a :class:`MixtureBank` over the
+    known classes' covariances, ``"single"``: a :class:`ClassBank` under the same prior as
+    the known classes). A row of ``clusters_`` is one Gaussian; a novel cluster is one row,
+    a promoted class holds one row per cluster promoted under its name (an object seen as
+    two clusters, e.g. two surfaces, becomes a class of two Gaussians), all with its ``cid``.
     """
 
     params = BAYES_PARAMS
@@ -191,11 +160,10 @@ class BayesOpenSet(Configurable):
     def setup(self) -> None:
         self.known_: ClassBank | None = None
         self._log_alpha = plog(self.crp_alpha)
-        self._log_rho = plog(self.mode_link) if self.mode_link > 0 else -math.inf
 
     # -- fitting ---------------------------------------------------------------------------------
     def fit(self, X: np.ndarray, y: np.ndarray) -> BayesOpenSet:
-        """Scaler, empirical-Bayes prior, the known classes' posteriors, the mode links and
+        """Scaler, empirical-Bayes prior, the known classes' posteriors, the shapes prior and
         tau_nov, from training rows."""
         X = np.asarray(X, float)
         y = np.asarray(y).astype(str)
@@ -220,10 +188,8 @@ class BayesOpenSet(Configurable):
                 w = np.append(w, self.vague_weight)
             self._shapes = (psi, nus, w)
         self.clusters_ = self._empty_clusters()
-        self.links_ = self._fit_links(Z, y)
         self.centres_ = self._fit_centres(Z, y)
         self.merges_: list[tuple[int, int, int]] = []
-        self.links_made_: list[tuple[int, int, int]] = []
         self.tau_nov_ = self._calibrate(Z, y)
         self.next_id_ = 0
         self.n_seen_ = 0
@@ -233,15 +199,12 @@ class BayesOpenSet(Configurable):
         self._counts()
         return self
 
-    def _empty_clusters(self, without: int | None = None) -> ClassBank | MixtureBank:
-        """An empty clusters bank (``without``: leave the shape of known class ``without`` out)."""
+    def _empty_clusters(self) -> ClassBank | MixtureBank:
+        """An empty bank for the clusters (and the classes promoted from them)."""
         if self._shapes is None:
             return ClassBank(self.fitted_prior_.scaled(self.prior_strength))
         psi, nus, w = self._shapes
-        keep = np.ones(len(psi), bool)
-        if without is not None:
-            keep[without] = False
-        return MixtureBank(psi[keep], nus[keep], portable.log(w[keep] / w[keep].sum()))
+        return MixtureBank(psi, nus, portable.log(w / w.sum()))
 
     def _known_bank(self, Z: np.ndarray, y: np.ndarray, prior: Prior) -> ClassBank:
         bank = ClassBank(prior.scaled(self.prior_strength))
@@ -249,51 +212,6 @@ class BayesOpenSet(Configurable):
         for k, c in enumerate(classes):
             bank.add(float(n[k]), mean[k], scatter[k], KNOWN, c, -1, [])
         return bank
-
-    def _fit_links(self, Z: np.ndarray, y: np.ndarray) -> _Links:
-        """Mode displacements learnt from the known classes (empirical Bayes, one level up).
-
-        Each known class's training rows are clustered as a stream of novel samples would
-        be (the same CRP rule, the class's own shape left out of the prior, a seeded
-        order); the displacements of its modes of >= 2 samples from its largest, with
-        their opposites, are the kernel centres; the kernel is the pooled within-mode
-        covariance plus Scott's bandwidth of the displacements. No links (``mode_link=0``,
-        or fewer than 2 displacements): an empty set.
-        """
-        d = Z.shape[1]
-        empty = _Links(np.zeros((0, d)), np.eye(d), -math.inf)
-        if self.mode_link <= 0 and self.link_min <= 0:
-            return empty
-        classes = sorted(set(y.tolist()))
-        rng = np.random.default_rng([self.seed, 7])
-        deltas, scat, dof = [], np.zeros((d, d)), 0.0
-        p0 = self.known_
-        for k, c in enumerate(classes):
-            Zc = Z[y == c][rng.permutation(int((y == c).sum()))]
-            bank = self._empty_clusters(without=k if self._shapes is not None else None)
-            for z in Zc:
-                lp = bank.log_predictive(z)
-                score = portable.log(np.maximum(bank.n, 1e-300)) + lp if len(bank) else np.zeros(0)
-                new = self._log_alpha + p0.prior_log_predictive(z)
-                if len(bank) and score.max() >= new:
-                    bank.observe(int(np.argmax(score)), z)
-                else:
-                    bank.add(1.0, z.copy(), np.zeros((d, d)), NOVEL, "", len(bank), [])
-            big = int(np.argmax(bank.n))
-            for i in range(len(bank)):
-                if bank.n[i] >= 2:
-                    scat = scat + bank.scatter[i]
-                    dof += bank.n[i] - 1.0
-                    if i != big:
-                        deltas += [bank.mean[i] - bank.mean[big], bank.mean[big] - bank.mean[i]]
-        if len(deltas) < 2 or dof <= 0:
-            return empty
-        delta = np.ascontiguousarray(np.array(deltas))
-        m = len(delta)
-        h = (delta[:, :, None] * delta[:, None, :]).sum(axis=0) / m * m ** (-2.0 / (d + 4))
-        L, inv = cholesky(h + scat / dof)
-        const = -d / 2.0 * plog(2.0 * math.pi) - float(half_logdet(L)) - plog(float(m))
-        return _Links(delta, np.ascontiguousarray(inv), const)
 
     def _fit_centres(self, Z: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
         """The density of class centres, N(m, C) over the known classes' means (the proper
@@ -346,46 +264,6 @@ class BayesOpenSet(Configurable):
             self.merges_.append((self.n_seen_ - 1, int(cb.cid[keep]), int(cb.cid[drop])))
             cb.delete([drop])
 
-    def _link_disp(self, delta: np.ndarray) -> float:
-        """log density of a displacement between two modes of one object (the links' kernel
-        mixture; a broad Gaussian of the class centres when the known classes showed none)."""
-        L = self.links_
-        if not len(L.delta):
-            m, W, const = self.centres_
-            y = (W * delta[None, :]).sum(axis=-1)
-            return const - 0.5 * float((y * y).sum())
-        y = (L.W[None] * (delta[None, :] - L.delta)[:, None, :]).sum(axis=-1)
-        return float(row_logsumexp([(L.const - 0.5 * (y * y).sum(axis=-1))[None]])[0][0])
-
-    def _link(self, r: int) -> None:
-        """Link novel row ``r`` (a cluster of one mode) to the novel object it is most likely a
-        second mode of: log Bayes factor = shared-covariance evidence (the two modes' scatter
-        under one covariance against each under its own) + the displacement's density
-        against the centre density + log(link prior), above ``link_threshold``. The row
-        takes that object's cluster id from now on; labels already given are kept."""
-        cb = self.clusters_
-        if not isinstance(cb, MixtureBank) or cb.n[r] < self.link_min:
-            return
-        cid = int(cb.cid[r])
-        if int((cb.cid == cid).sum()) > 1:
-            return  # already an object of several modes
-        nr, mr, sr = float(cb.n[r]), cb.mean[r], cb.scatter[r]
-        own = cb.log_marginal(nr, sr) + self._log_centre(mr)
-        best, best_bf = -1, -math.inf
-        for a in range(len(cb)):
-            if a == r or cb.kind[a] != NOVEL or cb.cid[a] == cid or cb.n[a] < self.link_min:
-                continue
-            na, sa = float(cb.n[a]), cb.scatter[a]
-            shared = cb.log_marginal(nr + na - 1.0, sr + sa) - cb.log_marginal(na, sa)
-            bf = shared + self._link_disp(mr - cb.mean[a]) - own
-            if bf > best_bf:
-                best, best_bf = a, bf
-        if best >= 0 and best_bf > self.link_threshold:
-            cb.cid[r] = cb.cid[best]
-            cb.names[r] = cb.names[best]
-            cb.version += 1
-            self.links_made_.append((self.n_seen_ - 1, int(cb.cid[best]), cid))
-
     def _known_score(self, n: np.ndarray, lp: np.ndarray) -> float:
         """The threshold score over known classes with counts ``n`` and log predictives ``lp``."""
         if not len(lp):
@@ -418,84 +296,37 @@ class BayesOpenSet(Configurable):
 
     # -- the counts every decision uses -------------------------------------------------------------
     def _counts(self) -> _View:
-        """The decision's view of the banks (log counts, objects, link anchors), cached until a
-        bank changes; rebuilt at update time so that a decision finds it ready."""
+        """The decision's view of the banks' counts, cached until a bank changes; rebuilt at
+        update time so that a decision finds it ready."""
         kb, cb = self.known_, self.clusters_
         key = (id(kb), kb.version, id(cb), cb.version)
-        if getattr(self, "_view_key", None) == key:
-            return self._view
-        cids = cb.cid.tolist()
-        objs: dict[int, list[int]] = {}
-        for r, c in enumerate(cids):
-            objs.setdefault(int(c), []).append(r)
-        groups = list(objs.values())
-        row_obj = np.zeros(len(cb), dtype=np.int64)
-        n_obj = np.zeros(len(groups))
-        refs = []
-        for g, rows in enumerate(groups):
-            row_obj[rows] = g
-            n_obj[g] = float(sum(cb.n[r] for r in rows))
-            refs.append(max(rows, key=lambda r: (cb.n[r], -r)))
-        log_row = portable.log(cb.n) if len(cb) else np.zeros(0)
-        if self.mode_link > 0 and len(groups):
-            lo = portable.log(n_obj)
-            lo_rho = portable.log(n_obj + self.mode_link)
-            row_prior = log_row + (lo - lo_rho)[row_obj]
-            link_prior = lo + self._log_rho - lo_rho
-        else:
-            row_prior = log_row
-            link_prior = np.full(len(groups), -math.inf)
-        links = self.links_
-        if self.mode_link > 0 and len(links.delta) and len(groups):
-            anchors = (cb.mean[refs][:, None, :] + links.delta[None]).reshape(-1, cb.d)
-        else:
-            anchors = np.zeros((0, cb.d))
-        self._view = _View(portable.log(kb.n), row_prior, row_obj, refs,
-                           cb.kind[refs] if refs else np.zeros(0, np.int64), link_prior,
-                           np.ascontiguousarray(anchors), cb.kind == PROMOTED)
-        self._view_key = key
+        if getattr(self, "_view_key", None) != key:
+            self._view = _View(portable.log(kb.n), portable.log(cb.n) if len(cb) else np.zeros(0),
+                               cb.kind == PROMOTED)
+            self._view_key = key
         return self._view
 
     # -- deciding ---------------------------------------------------------------------------------
     def _decide(self, z: np.ndarray) -> tuple[bool, str, int, float]:
         """(known, action, index, score). Actions: ``"known"`` (row of ``known_``), ``"row"``
-        (a mode of ``clusters_``), ``"link"`` (a new mode of object index ``index``),
-        ``"new"`` (a new object)."""
+        (a row of ``clusters_``: a novel cluster or a promoted class), ``"new"`` (a new cluster)."""
         kb, cb, v = self.known_, self.clusters_, self._counts()
         qk, qc = kb.quad(z), cb.quad(z)
         lq = portable.log(1.0 + np.concatenate([qk.ravel(), qc.ravel()]))
         lpk = kb.from_log1p(lq[:qk.size].reshape(qk.shape))
-        lqc = lq[qk.size:].reshape(qc.shape)
-        blocks = []
-        if isinstance(cb, MixtureBank) and len(cb):
-            blocks.append(cb.terms(lqc))
-        n_links = len(v.anchors)
-        if n_links:
-            diff = z[None, :] - v.anchors
-            y = (self.links_.W[None] * diff[:, None, :]).sum(axis=-1)
-            blocks.append((self.links_.const - 0.5 * (y * y).sum(axis=-1)).reshape(len(v.obj_rows), -1))
-        lse = row_logsumexp(blocks) if blocks else []
-        if isinstance(cb, MixtureBank):
-            lpc = lse.pop(0) if len(cb) else np.zeros(0)
-        else:
-            lpc = cb.from_log1p(lqc)[:-1]
-        link = v.link_prior + lse.pop(0) if n_links else np.full(len(v.obj_rows), -math.inf)
-        lpk = lpk[:-1], float(lpk[-1])
-        known_lp = lpk[0]
+        lpc = cb.from_log1p(lq[qk.size:].reshape(qc.shape))
+        if isinstance(cb, ClassBank):
+            lpc = lpc[:-1]
+        known_lp, new_lp = lpk[:-1], float(lpk[-1])
         score = self._known_score(np.concatenate([kb.n, cb.n[v.scored]]),
                                   np.concatenate([known_lp, lpc[v.scored]]))
         sk = v.log_known + known_lp
-        sr = v.row_prior + lpc
-        promoted_obj = v.obj_kind == PROMOTED
-        cands_known = [("known", sk, np.arange(len(sk))),
-                       ("row", sr[v.scored], np.flatnonzero(v.scored)),
-                       ("link", link[promoted_obj], np.flatnonzero(promoted_obj))]
-        novel_rows = cb.kind == NOVEL
-        cands_novel = [("row", sr[novel_rows], np.flatnonzero(novel_rows)),
-                       ("link", link[~promoted_obj], np.flatnonzero(~promoted_obj)),
-                       ("new", np.array([self._log_alpha + lpk[1]]), np.array([-1]))]
-        best_known = self._best(cands_known)
-        best_novel = self._best(cands_novel)
+        sr = v.log_rows + lpc
+        novel = cb.kind == NOVEL
+        best_known = self._best([("known", sk, np.arange(len(sk))),
+                                 ("row", sr[v.scored], np.flatnonzero(v.scored))])
+        best_novel = self._best([("row", sr[novel], np.flatnonzero(novel)),
+                                 ("new", np.array([self._log_alpha + new_lp]), np.array([-1]))])
         by_threshold = score >= self.tau_nov_
         by_posterior = best_known[2] > best_novel[2]
         is_known = {"threshold": by_threshold, "posterior": by_posterior,
@@ -516,12 +347,11 @@ class BayesOpenSet(Configurable):
 
     def _step(self, z: np.ndarray) -> tuple[Step, str, int]:
         known, action, index, score = self._decide(z)
-        cb, v = self.clusters_, self._view
-        row = v.obj_rows[index] if action == "link" else index
+        cb = self.clusters_
         if known:
-            name = self.known_.names[index] if action == "known" else cb.names[row]
+            name = self.known_.names[index] if action == "known" else cb.names[index]
             return Step(True, name, score, -1), action, index
-        cid = int(cb.cid[row]) if action in ("row", "link") else self.next_id_
+        cid = int(cb.cid[index]) if action == "row" else self.next_id_
         return Step(False, novel_label(cid), score, cid), action, index
 
     def _scaling(self) -> None:
@@ -565,9 +395,8 @@ class BayesOpenSet(Configurable):
     def learn_one(self, x: np.ndarray, label: str | None = None) -> Step:
         """Decide raw sample ``x`` and update; ``label`` (if given) is the truth to learn from.
 
-        Returns the decision made before updating. Unlabelled: a novel sample joins a mode
-        of a novel object, founds a new mode of one, or founds a new object; a known one
-        updates its class if ``learn_known`` allows. Labelled: the class ``label`` learns
+        Returns the decision made before updating. Unlabelled: a novel sample joins (or
+        founds) its cluster; a known one updates its class if ``learn_known`` allows. Labelled: the class ``label`` learns
         ``x`` (created as a known class if new).
         """
         check_fitted(self, "known_")
@@ -593,16 +422,8 @@ class BayesOpenSet(Configurable):
                 cb.members[index].append(pos)
                 if self.repair:
                     self._repair(index)
-                if self.link_min > 0 and index < len(cb):
-                    self._link(index)
             elif learns:
                 cb.observe(index, z)
-        elif action == "link":
-            ref = self._view.obj_rows[index]
-            novel = cb.kind[ref] == NOVEL
-            if novel or learns:
-                self._new_row(z, int(cb.kind[ref]), cb.names[ref], int(cb.cid[ref]),
-                              [pos] if novel else [])
         else:
             r = self._new_row(z, NOVEL, novel_label(self.next_id_), self.next_id_, [pos])
             self.next_id_ += 1
@@ -631,7 +452,7 @@ class BayesOpenSet(Configurable):
 
     # -- clusters -------------------------------------------------------------------------------
     def _rows_of(self, cluster_id: int) -> list[int]:
-        """The rows (modes) of live novel cluster ``cluster_id``; KeyError names the live ones."""
+        """The rows of live novel cluster ``cluster_id``; KeyError names the live ones."""
         cb = self.clusters_
         rows = np.flatnonzero((cb.kind == NOVEL) & (cb.cid == int(cluster_id))).tolist()
         if not rows:
@@ -652,21 +473,17 @@ class BayesOpenSet(Configurable):
         return sorted(p for r in self._rows_of(cluster_id) for p in self.clusters_.members[r])
 
     def cluster_size(self, cluster_id: int) -> int:
-        """Samples in live cluster ``cluster_id`` (all its modes)."""
+        """Samples in live cluster ``cluster_id``."""
         return int(sum(self.clusters_.n[r] for r in self._rows_of(cluster_id)))
 
-    def cluster_modes(self, cluster_id: int) -> int:
-        """Modes (Gaussians) of live cluster ``cluster_id``."""
-        return len(self._rows_of(cluster_id))
-
     def hindsight_cluster(self, x: np.ndarray) -> int:
-        """The live cluster the final model gives raw sample ``x`` (its most probable mode), or -1."""
+        """The live cluster the final model gives raw sample ``x`` (highest CRP posterior), or -1."""
         check_fitted(self, "known_")
         cb, v = self.clusters_, self._counts()
         novel = cb.kind == NOVEL
         if not novel.any():
             return -1
-        post = v.row_prior + cb.log_predictive(self._z(x))
+        post = v.log_rows + cb.log_predictive(self._z(x))
         rows = np.flatnonzero(novel)
         return int(cb.cid[rows[int(np.argmax(post[novel]))]])
 
@@ -713,10 +530,10 @@ class BayesOpenSet(Configurable):
         self._counts()
 
     def promote(self, cluster_id: int, name: str) -> Promotion:
-        """Cluster ``cluster_id`` becomes known class ``name``, carrying its posterior (its modes).
+        """Cluster ``cluster_id`` becomes known class ``name``, carrying its posterior.
 
         If ``name`` is an original known class, the cluster's statistics are pooled into
-        it; if it is a promoted class, the cluster's modes join that class. The class then
+        it; if it is a promoted class, the cluster joins it as one more Gaussian. The class then
         learns from the samples it recognises (``learn_known``). tau_nov is kept (the
         calibration is the original known classes').
         """
@@ -749,9 +566,8 @@ class BayesOpenSet(Configurable):
         check_fitted(self, "known_")
         return {"settings": self.get_params(), "scaler": self.scaler_.snapshot(),
                 "fitted_prior": self.fitted_prior_.to_state(), "known": self.known_.to_state(),
-                "clusters": self.clusters_.to_state(), "links": self.links_.to_state(),
+                "clusters": self.clusters_.to_state(),
                 "centres": list(self.centres_), "merges": [list(m) for m in self.merges_],
-                "links_made": [list(m) for m in self.links_made_],
                 "shapes": None if self._shapes is None else list(self._shapes),
                 "tau_nov": float(self.tau_nov_), "calibration_scores": self.calibration_scores_,
                 "next_id": self.next_id_, "n_seen": self.n_seen_, "routed": list(self.routed_),
@@ -766,12 +582,10 @@ class BayesOpenSet(Configurable):
         m.fitted_prior_ = Prior.from_state(s["fitted_prior"])
         m.known_ = ClassBank.from_state(s["known"])
         m.clusters_ = _bank_from_state(s["clusters"])
-        m.links_ = _Links.from_state(s["links"])
         c = s["centres"]
         m.centres_ = (np.ascontiguousarray(np.asarray(c[0], float)),
                       np.ascontiguousarray(np.asarray(c[1], float)), float(c[2]))
         m.merges_ = [(int(a), int(b), int(c)) for a, b, c in s["merges"]]
-        m.links_made_ = [(int(a), int(b), int(c)) for a, b, c in s["links_made"]]
         sh = s.get("shapes")
         m._shapes = None if sh is None else tuple(np.ascontiguousarray(np.asarray(a, float)) for a in sh)
         m.tau_nov_ = float(s["tau_nov"])
