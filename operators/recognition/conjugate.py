@@ -87,7 +87,8 @@ class Prior:
     def from_state(cls, s: dict[str, Any]) -> Prior:
         f = lambda v: np.ascontiguousarray(np.asarray(v, float))  # noqa: E731
         if s["covariance"] == "full":
-            return cls("full", f(s["m0"]), f(s["k0"]), float(s["nu0"]), f(s["psi0"]))
+            k0 = np.asarray(float(np.ravel(np.asarray(s["k0"], float))[0]))  # a 0-d array, as fitted
+            return cls("full", f(s["m0"]), k0, float(s["nu0"]), f(s["psi0"]))
         return cls("diag", f(s["m0"]), f(s["k0"]), a0=f(s["a0"]), b0=f(s["b0"]))
 
 
