@@ -136,22 +136,23 @@ def fit_prior(Z: np.ndarray, y: np.ndarray, covariance: str = "full") -> Prior:
     if covariance == "full":
         pooled = np.maximum(np.array([np.diag(s) for s in scatter]).sum(axis=0) / n.sum(), 1e-12)
 
+        outer = dm[:, :, None] * dm[:, None, :]
+
         def nll(theta: np.ndarray) -> float:
             psi = np.exp(theta[:d])
             nu0 = d - 1.0 + np.exp(theta[d])
             k0 = np.exp(theta[d + 1])
             kn = k0 + n
             nun = nu0 + n
-            total = 0.0
-            for i in range(k):
-                P = np.diag(psi) + scatter[i] + (k0 * n[i] / kn[i]) * np.outer(dm[i], dm[i])
-                sign, logdet = np.linalg.slogdet(P)
-                if sign <= 0:
-                    return 1e300
-                total += (_multigammaln(nun[i] / 2.0, d) - _multigammaln(nu0 / 2.0, d)
-                          + nu0 / 2.0 * np.log(psi).sum() - nun[i] / 2.0 * logdet
-                          + d / 2.0 * np.log(k0 / kn[i]))
-            return -float(total)
+            P = np.diag(psi)[None] + scatter + (k0 * n / kn)[:, None, None] * outer
+            sign, logdet = np.linalg.slogdet(P)
+            if np.any(sign <= 0):
+                return 1e300
+            total = (float(_multigammaln(nun / 2.0, d).sum())
+                     - k * float(_multigammaln(np.array(nu0 / 2.0), d))
+                     + k * nu0 / 2.0 * float(np.log(psi).sum()) - float((nun / 2.0 * logdet).sum())
+                     + d / 2.0 * float(np.log(k0 / kn).sum()))
+            return -total
 
         start = np.concatenate([np.log(pooled * 3.0), [np.log(4.0), np.log(0.1)]])
         res = minimize(nll, start, method="Nelder-Mead",

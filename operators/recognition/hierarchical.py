@@ -92,18 +92,18 @@ BAYES_PARAMS: dict[str, Param] = {
                         doc="Normal-Inverse-Wishart (full) or Normal-Inverse-Gamma per feature (diag)"),
     "prior_strength": Param(float, 1.0, interval=(0.0, None), open_low=True,
                             doc="multiplies the empirical-Bayes prior's pseudo-counts (k0, nu0 - D + 1; diag k0, a0)"),
-    "novelty": Param(str, "threshold", choices=("threshold", "posterior", "either"),
+    "novelty": Param(str, "either", choices=("threshold", "posterior", "either"),
                      doc="known iff the calibrated score >= tau_nov (threshold), by the open-set "
                          "posterior (posterior), or both (either: novel when one says so)"),
     "score": Param(str, "max", choices=("max", "mixture"),
                    doc="threshold score: log predictive of the best known class, or of their mixture"),
-    "target_novel_rate": Param(float, 0.05, interval=(0.0, 1.0), open_high=True,
+    "target_novel_rate": Param(float, 0.01, interval=(0.0, 1.0), open_high=True,
                                doc="threshold: share of held-out known samples called novel"),
     "cv_folds": Param(int, 5, interval=(2, None), doc="folds of the out-of-fold calibration"),
     "cluster_prior": Param(str, "shapes", choices=("shapes", "single"),
                            doc="a new class's covariance prior: a mixture over the known classes' "
                                "covariances (shapes; full only) or the single empirical-Bayes NIW"),
-    "vague_weight": Param(float, 0.0, interval=(0.0, None),
+    "vague_weight": Param(float, 1.0, interval=(0.0, None),
                           doc="shapes: weight of the single empirical-Bayes IW as one more component "
                               "(each known shape weighs 1; 0: none)"),
     "repair": Param(bool, False,
@@ -114,7 +114,7 @@ BAYES_PARAMS: dict[str, Param] = {
     "centre_density": Param(str, "prior", choices=("prior", "centres"),
                             doc="repair: the prior of a cluster's centre: the new-class predictive "
                                 "(prior) or a Gaussian over the known class centres (centres)"),
-    "crp_alpha": Param(float, 1.0, interval=(0.0, None), open_low=True,
+    "crp_alpha": Param(float, 30.0, interval=(0.0, None), open_low=True,
                        doc="CRP concentration: weight of a new class against n_c of a cluster"),
     "tau_out": Param(int, 3, interval=(0, None), doc="clusters with fewer samples are outliers at finish()"),
     "learn_known": Param(str, "promoted", choices=("promoted", "all", "none"),
@@ -159,12 +159,15 @@ class BayesOpenSet(Configurable):
 
     def setup(self) -> None:
         self.known_: ClassBank | None = None
+        self._novel_only = False
         self._log_alpha = plog(self.crp_alpha)
 
     # -- fitting ---------------------------------------------------------------------------------
-    def fit(self, X: np.ndarray, y: np.ndarray) -> BayesOpenSet:
+    def fit(self, X: np.ndarray, y: np.ndarray, *, calibrate: bool = True) -> BayesOpenSet:
         """Scaler, empirical-Bayes prior, the known classes' posteriors, the shapes prior and
-        tau_nov, from training rows."""
+        tau_nov, from training rows. ``calibrate=False`` skips tau_nov (every sample is then
+        novel by the threshold: for :meth:`learn_novel` only, e.g. as a clusterer of samples
+        another gate routed)."""
         X = np.asarray(X, float)
         y = np.asarray(y).astype(str)
         if X.ndim != 2 or X.shape[1] != len(PROPERTIES) or len(y) != len(X):
@@ -190,7 +193,10 @@ class BayesOpenSet(Configurable):
         self.clusters_ = self._empty_clusters()
         self.centres_ = self._fit_centres(Z, y)
         self.merges_: list[tuple[int, int, int]] = []
-        self.tau_nov_ = self._calibrate(Z, y)
+        if calibrate:
+            self.tau_nov_ = self._calibrate(Z, y)
+        else:
+            self.tau_nov_, self.calibration_scores_ = math.inf, np.zeros(0)
         self.next_id_ = 0
         self.n_seen_ = 0
         self.routed_: list[int] = []
@@ -330,7 +336,7 @@ class BayesOpenSet(Configurable):
         by_threshold = score >= self.tau_nov_
         by_posterior = best_known[2] > best_novel[2]
         is_known = {"threshold": by_threshold, "posterior": by_posterior,
-                    "either": by_threshold and by_posterior}[self.novelty]
+                    "either": by_threshold and by_posterior}[self.novelty] and not self._novel_only
         action, index, _ = best_known if is_known else best_novel
         return is_known, action, index, score
 
@@ -403,6 +409,18 @@ class BayesOpenSet(Configurable):
         step = self._learn(self._z(x), label)
         self._counts()  # update-time work: the next decision finds the counts ready
         return step
+
+    def learn_novel(self, x: np.ndarray) -> int:
+        """Cluster raw sample ``x`` as novel (a gate elsewhere said so): it joins the novel
+        cluster of highest CRP posterior or founds one; returns the cluster id."""
+        check_fitted(self, "known_")
+        self._novel_only = True
+        try:
+            step = self._learn(self._z(x), None)
+        finally:
+            self._novel_only = False
+        self._counts()
+        return step.cluster
 
     def _learn(self, z: np.ndarray, label: str | None) -> Step:
         step, action, index = self._step(z)
@@ -559,6 +577,46 @@ class BayesOpenSet(Configurable):
         self._counts()
         return Promotion(int(cluster_id), name, n, not (in_known or in_promoted), self.tau_nov_,
                          self.tau_nov_, tuple(members))
+
+    #: settings :meth:`with_settings` changes without refitting
+    DECISION_SETTINGS = ("novelty", "target_novel_rate", "crp_alpha", "vague_weight", "tau_out",
+                         "learn_known", "repair", "merge_threshold", "centre_density")
+
+    def with_settings(self, **changes: Any) -> BayesOpenSet:
+        """A copy of this fitted model with decision-time ``changes`` (no refit: tau_nov is the
+        new rate's quantile of the same calibration scores; a new ``vague_weight`` reweighs
+        the vague shape, which needs one fitted with a positive weight and no cluster yet).
+        What the tuning of ``streamosr experiment`` uses to try settings on one fit.
+
+        >>> import numpy as np
+        >>> rng = np.random.default_rng(0)
+        >>> X = np.vstack([rng.normal(m, 0.05 * m, (20, 4)) for m in (1.0, 2.0, 4.0)])
+        >>> m = BayesOpenSet(seed=0).fit(X, np.repeat(["a", "b", "c"], 20))
+        >>> m2 = m.with_settings(target_novel_rate=0.2, crp_alpha=5.0)
+        >>> (m2.target_novel_rate, m2.crp_alpha, m2.tau_nov_ > m.tau_nov_, m.crp_alpha)
+        (0.2, 5.0, True, 30.0)
+        """
+        check_fitted(self, "known_")
+        bad = sorted(set(changes) - set(self.DECISION_SETTINGS))
+        if bad:
+            raise ValueError(f"with_settings: {bad[0]!r} needs a refit (these need none: "
+                             f"{', '.join(self.DECISION_SETTINGS)})")
+        state = self.to_state()
+        state["settings"] = {**state["settings"], **changes}
+        m = BayesOpenSet.from_state(state)  # checks the new settings
+        if "target_novel_rate" in changes:
+            m.tau_nov_ = float(np.quantile(m.calibration_scores_, m.target_novel_rate))
+        if "vague_weight" in changes and m._shapes is not None:
+            if (self.vague_weight > 0) != (m.vague_weight > 0) or len(m.clusters_):
+                raise ValueError("with_settings: vague_weight can change between positive values "
+                                 "of a model with no cluster yet (else refit)")
+            psi, nus, w = m._shapes
+            w = w.copy()
+            w[-1] = m.vague_weight
+            m._shapes = (psi, nus, w)
+            m.clusters_ = m._empty_clusters()
+            m._counts()
+        return m
 
     # -- state ------------------------------------------------------------------------------------
     def to_state(self) -> dict[str, Any]:
