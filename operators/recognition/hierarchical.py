@@ -114,6 +114,12 @@ BAYES_PARAMS: dict[str, Param] = {
     "centre_density": Param(str, "prior", choices=("prior", "centres"),
                             doc="repair: the prior of a cluster's centre: the new-class predictive "
                                 "(prior) or a Gaussian over the known class centres (centres)"),
+    "known_modes": Param(str, "single", choices=("single", "split"),
+                         doc="a known class is one Gaussian (single), or the Gaussians its training "
+                             "rows form under the same CRP rule as novel samples (split)"),
+    "shapes_from": Param(str, "classes", choices=("classes", "modes"),
+                         doc="shapes prior from the known classes' covariances, or from their "
+                             "modes' (with known_modes=split)"),
     "crp_alpha": Param(float, 30.0, interval=(0.0, None), open_low=True,
                        doc="CRP concentration: weight of a new class against n_c of a cluster"),
     "tau_out": Param(int, 3, interval=(0, None), doc="clusters with fewer samples are outliers at finish()"),
@@ -179,17 +185,10 @@ class BayesOpenSet(Configurable):
         self._scaling()
         Z = self._scale(X)
         self.fitted_prior_ = fit_prior(Z, y, self.covariance)
-        self.known_ = self._known_bank(Z, y, self.fitted_prior_)
-        self._shapes = None
-        if self.cluster_prior == "shapes" and self.covariance == "full":
-            psi, nu, _ = fit_shapes(Z, y)
-            nus = np.full(len(psi), nu)
-            w = np.ones(len(psi))
-            if self.vague_weight > 0:  # the single empirical-Bayes IW as one more component
-                p = self.fitted_prior_
-                psi, nus = np.concatenate([psi, p.psi0[None]]), np.append(nus, p.nu0)
-                w = np.append(w, self.vague_weight)
-            self._shapes = (psi, nus, w)
+        self._shapes = self._fit_shapes(Z, y, self.fitted_prior_)
+        self.known_ = self._known_bank(Z, y, self.fitted_prior_, self._shapes)
+        if self.shapes_from == "modes" and self._shapes is not None:
+            self._shapes = self._fit_shapes(Z, self._mode_labels_, self.fitted_prior_)
         self.clusters_ = self._empty_clusters()
         self.centres_ = self._fit_centres(Z, y)
         self.merges_: list[tuple[int, int, int]] = []
@@ -212,12 +211,84 @@ class BayesOpenSet(Configurable):
         psi, nus, w = self._shapes
         return MixtureBank(psi, nus, portable.log(w / w.sum()))
 
-    def _known_bank(self, Z: np.ndarray, y: np.ndarray, prior: Prior) -> ClassBank:
+    def _fit_shapes(self, Z: np.ndarray, y: np.ndarray, prior: Prior
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """(psi, nu, weight) of the shapes mixture from rows ``Z`` labelled ``y``, the vague
+        component last; None unless ``cluster_prior="shapes"`` with full covariances."""
+        if self.cluster_prior != "shapes" or self.covariance != "full":
+            return None
+        psi, nu, _ = fit_shapes(Z, y)
+        nus = np.full(len(psi), nu)
+        w = np.ones(len(psi))
+        if self.vague_weight > 0:  # the single empirical-Bayes IW as one more component
+            psi, nus = np.concatenate([psi, prior.psi0[None]]), np.append(nus, prior.nu0)
+            w = np.append(w, self.vague_weight)
+        return psi, nus, w
+
+    def _known_bank(self, Z: np.ndarray, y: np.ndarray, prior: Prior,
+                    shapes: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> ClassBank:
+        """The known classes' bank: one row per class, or per mode (``known_modes="split"``).
+        Sets ``_mode_labels_`` (each row's class and mode, as "class#mode")."""
         bank = ClassBank(prior.scaled(self.prior_strength))
-        classes, n, mean, scatter = class_stats(Z, y)
+        classes = sorted(set(y.tolist()))
+        mode_labels = np.empty(len(y), dtype=object)
         for k, c in enumerate(classes):
-            bank.add(float(n[k]), mean[k], scatter[k], KNOWN, c, -1, [])
+            idx = np.flatnonzero(y == c)
+            if self.known_modes == "split" and len(idx) >= 6:
+                keep = None
+                if shapes is not None:
+                    keep = np.ones(len(shapes[0]), bool)
+                    keep[k] = False  # the class's own shape left out, as a novel object's
+                parts = self._modes(Z[idx], prior, shapes, keep, c)
+            else:
+                parts = [np.arange(len(idx))]
+            for j, part in enumerate(parts):
+                Zm = Z[idx[part]]
+                m = Zm.mean(axis=0)
+                dev = Zm - m
+                bank.add(float(len(Zm)), m, (dev[:, :, None] * dev[:, None, :]).sum(axis=0),
+                         KNOWN, c, -1, [])
+                mode_labels[idx[part]] = f"{c}#{j}"
+        self._mode_labels_ = mode_labels.astype(str)
         return bank
+
+    def _modes(self, Zc: np.ndarray, prior: Prior, shapes: Any, keep: np.ndarray | None,
+               name: str, min_n: int = 3) -> list[np.ndarray]:
+        """Index sets of one known class's modes: its rows clustered in a seeded order by the
+        rule novel samples get (CRP with ``crp_alpha``, the prior predictive for a new mode);
+        modes of fewer than ``min_n`` rows are dissolved into the others."""
+        import zlib
+
+        if shapes is not None:
+            psi, nus, w = shapes
+            bank: ClassBank | MixtureBank = MixtureBank(psi[keep], nus[keep],
+                                                        portable.log(w[keep] / w[keep].sum()))
+        else:
+            bank = ClassBank(prior.scaled(self.prior_strength))
+        p0 = ClassBank(prior.scaled(self.prior_strength))
+        d = Zc.shape[1]
+        order = np.random.default_rng([self.seed, zlib.crc32(name.encode())]).permutation(len(Zc))
+        for i in order:
+            z = Zc[i]
+            new = self._log_alpha + p0.prior_log_predictive(z)
+            if len(bank):
+                score = portable.log(bank.n) + bank.log_predictive(z)
+                j = int(np.argmax(score))
+                if score[j] >= new:
+                    bank.observe(j, z)
+                    bank.members[j].append(int(i))
+                    continue
+            bank.add(1.0, z.copy(), np.zeros((d, d)), NOVEL, "", len(bank), [int(i)])
+        small = [r for r in range(len(bank)) if bank.n[r] < min_n]
+        if len(small) == len(bank):
+            return [np.arange(len(Zc))]
+        loose = sorted(i for r in small for i in bank.members[r])
+        bank.delete(small)
+        for i in loose:
+            j = int(np.argmax(portable.log(bank.n) + bank.log_predictive(Zc[i])))
+            bank.observe(j, Zc[i])
+            bank.members[j].append(i)
+        return [np.array(sorted(m)) for m in bank.members]
 
     def _fit_centres(self, Z: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
         """The density of class centres, N(m, C) over the known classes' means (the proper
@@ -294,7 +365,10 @@ class BayesOpenSet(Configurable):
             with warnings.catch_warnings():
                 warnings.filterwarnings("ignore", message="The least populated class")
                 for tr, te in cv.split(Z, y):
-                    bank = self._known_bank(Z[tr], y[tr], fit_prior(Z[tr], y[tr], self.covariance))
+                    prior = fit_prior(Z[tr], y[tr], self.covariance)
+                    shapes = (self._fit_shapes(Z[tr], y[tr], prior)
+                              if self.known_modes == "split" else None)
+                    bank = self._known_bank(Z[tr], y[tr], prior, shapes)
                     for i in te:
                         scores[i] = self._known_score(bank.n, bank.log_predictive(Z[i]))
         self.calibration_scores_ = scores
