@@ -4,14 +4,14 @@ Every method is a plain model with the same verbs (``fit``, ``predict_one``, ``l
 ``promote``, ``finish``, ``to_state`` / ``from_state``); ``streamosr evaluate --method``, the
 ``open-set-recogniser`` pipeline step and the experiments build them here.
 
->>> sorted(METHODS)[:1]
-['paper']
+>>> sorted(METHODS)
+['bayes', 'paper']
 >>> type(make("paper", seed=3)).__name__
 'OpenSetRecogniser'
 >>> make("nope")
 Traceback (most recent call last):
 ...
-ValueError: method 'nope': expected one of paper; got 'nope'
+ValueError: method 'nope': expected one of bayes, paper; got 'nope'
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ __all__ = ["METHODS", "from_state", "make", "method_class"]
 
 #: method name -> "module:class" of its model (imported on first use)
 METHODS: dict[str, str] = {
+    "bayes": "streamosr_haptics.operators.recogniser.hierarchical:BayesOpenSet",
     "paper": "streamosr_haptics.operators.recogniser.open_set:OpenSetRecogniser",
 }
 

@@ -122,7 +122,7 @@ class RecogniserOperator(Operator):
         self._rows.append(rr)
         extra: dict[str, Any] = {"probability": step.probability}
         if not step.known:
-            extra["n_clusters"] = len(getattr(self._model.clusterer, "clusters_", ()))
+            extra["n_clusters"] = self._n_clusters()
         emit(Message(RT["decisions"], msg.log_time, decision(rr, step.label, step.cluster, extra)))
 
     def _label(self, msg: Message, emit: Emit) -> None:
@@ -136,8 +136,13 @@ class RecogniserOperator(Operator):
             raise DataError(f"step {self.step_name!r}: {exc.args[0]}") from None
         self._classes.add(cmd.name)
         self._counts["promotions"] += 1
-        emit(Message(RT["promoted"], msg.log_time, {**p.to_json(),
-                                                    "classes": len(self._model.gate.classes_)}))
+        emit(Message(RT["promoted"], msg.log_time, {**p.to_json(), "classes": len(self._classes)}))
+
+    def _n_clusters(self) -> int:
+        """The model's live novel clusters (a model lists their ids, or the paper's clusterer holds them)."""
+        if hasattr(self._model, "cluster_ids"):
+            return len(self._model.cluster_ids())
+        return len(getattr(getattr(self._model, "clusterer", None), "clusters_", ()))
 
     def flush(self, emit: Emit) -> None:
         if self._done or not self._fitted or not self.remove_outliers_at_end:
@@ -147,13 +152,14 @@ class RecogniserOperator(Operator):
         emit(Message(RT["outliers"], self._last + 1, {
             "indices": [self._rows[p].index for p in removed],
             "objects": [self._rows[p].row.object for p in removed],
-            "tau_out": getattr(self._model.clusterer, "tau_out", None),
-            "clusters_kept": len(getattr(self._model.clusterer, "clusters_", ())),
+            "tau_out": getattr(self._model, "tau_out", getattr(getattr(self._model, "clusterer", None),
+                                                               "tau_out", None)),
+            "clusters_kept": self._n_clusters(),
         }))
 
     def stats(self) -> dict[str, Any]:
-        return {**self._counts, "method": self.method,
-                "tau_nov": getattr(getattr(self._model, "gate", None), "tau_nov_", None)}
+        gate = getattr(self._model, "gate", self._model)
+        return {**self._counts, "method": self.method, "tau_nov": getattr(gate, "tau_nov_", None)}
 
     def snapshot(self) -> dict[str, Any]:
         s: dict[str, Any] = {

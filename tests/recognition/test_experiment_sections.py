@@ -82,7 +82,7 @@ def test_robustness_quick_runs_every_method_on_the_given_features(features, tmp_
     got = json.loads(capsys.readouterr().out)["robustness"]["aggregate"]
     assert list(got) == ["the experiment's features"]
     per = got["the experiment's features"]
-    assert set(per) == {"paper", "twin"} and per["paper"] == per["twin"]
+    assert set(per) == {"bayes", "paper", "twin"} and per["paper"] == per["twin"]
     assert 0 <= per["paper"]["overall_accuracy"]["mean"] <= 1
     md = (out / "robustness.md").read_text()
     assert "| the experiment's features | twin |" in md

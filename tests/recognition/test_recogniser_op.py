@@ -117,7 +117,7 @@ def test_a_label_promotes_and_later_rows_are_known_by_that_name():
 
 
 def test_errors_name_the_step_and_what_came():
-    with pytest.raises(ConfigError, match="step 'rec': setting 'method' must be one of 'paper'; got 'nope'"):
+    with pytest.raises(ConfigError, match="step 'rec': setting 'method' must be one of 'bayes', 'paper'; got 'nope'"):
         RecogniserOperator.build("rec", {"method": "nope"})
     op = RecogniserOperator()
     with pytest.raises(DataError, match="before any training row"):
@@ -127,3 +127,35 @@ def test_errors_name_the_step_and_what_came():
     with pytest.raises(DataError, match="'cluster' must be an integer"):
         op.process(Message(RT["label"], 1, {"cluster": "a", "name": "x"}), lambda m: None)
     assert np.isfinite(TABLE.X).all()
+
+
+# exact: the step calls the model's own verbs on the same rows; its state is the model's to_state
+@pytest.mark.exact
+def test_the_bayes_method_in_the_step_decides_as_its_model_and_resumes_exactly():
+    from streamosr_haptics.operators.recogniser.hierarchical import BayesOpenSet
+
+    msgs = _rows()
+    train = [m.payload for m in msgs if m.topic == RT["train"]]
+    test = [m for m in msgs if m.topic == RT["test"]]
+    model = BayesOpenSet(seed=4).fit(np.array([r.row.x for r in train]),
+                                     np.array([r.row.object for r in train]))
+    want = [model.learn_one(m.payload.row.x) for m in test]
+
+    def run(cut=None):
+        op = RecogniserOperator(method="bayes", seed=4)
+        out: list = []
+        for k, m in enumerate(msgs):
+            if k == cut:
+                state = loads_state(dumps_state(op.snapshot()))
+                op = RecogniserOperator(method="bayes", seed=4)
+                op.restore(state)
+            op.process(m, out.append)
+        op.flush(out.append)
+        return out
+
+    out = run()
+    got = [m.payload for m in out if m.topic == RT["decisions"]]
+    assert [(d.known, d.label, d.score) for d in got] == [(s.known, s.label, s.score) for s in want]
+    assert any(not d.known for d in got) and any(d.known for d in got)
+    cut = len(train) + len(test) // 2
+    assert [(m.topic, repr(m.payload)) for m in run(cut)] == [(m.topic, repr(m.payload)) for m in out]
