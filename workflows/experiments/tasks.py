@@ -15,6 +15,7 @@ import numpy as np
 
 from streamosr_haptics.operators.baselines.vae import TinyVAE
 from streamosr_haptics.operators.recogniser.ari import OnlineARI
+from streamosr_haptics.operators.recogniser.methods import make as make_method
 from streamosr_haptics.operators.recogniser.open_set import OpenSetRecogniser
 from streamosr_haptics.operators.recogniser.protocol import Split, run_stream
 from streamosr_haptics.operators.recogniser.scaling import FeatureScaler
@@ -162,6 +163,17 @@ def tables_task(X: np.ndarray, labels: np.ndarray, split: Split, *, folds: int =
     res = run_stream(X, labels, split, rec)
     out["novelty"]["ours (defaults)"] = {k: res.metrics[k] for k in _GATE_KEYS[:3]}
     out["classification"]["ours (defaults)"] = {"recognition_rate": res.metrics["recognition_rate"]}
+    # the hierarchical Bayesian recogniser at its defaults (chosen on seed 0's training splits):
+    # one model, so its Table III row clusters the samples its own novelty decision routed
+    bayes = make_method("bayes", seed=seed)
+    res_b = run_stream(X, labels, split, bayes)
+    out["novelty"]["bayes (defaults)"] = {k: res_b.metrics[k] for k in _GATE_KEYS[:3]}
+    out["classification"]["bayes (defaults)"] = {"recognition_rate": res_b.metrics["recognition_rate"]}
+    routed_b = ~res_b.known
+    truth_b = labels[split.test][routed_b]
+    online_b = np.where(res_b.outlier[routed_b], -1, res_b.cluster[routed_b])
+    hind_b = np.array([bayes.hindsight_cluster(x) for x in X[split.test][routed_b]], dtype=np.int64)
+    out["bayes_clustering"] = _cluster_scores(truth_b, online_b, hind_b)
     # Table II: other classifiers behind our tuned gate
     assert ours_rec is not None and ours_res is not None
     for row in ("ours, but MLP", "ours, but SVM"):
@@ -182,6 +194,7 @@ def tables_task(X: np.ndarray, labels: np.ndarray, split: Split, *, folds: int =
         on, hind = online_and_hindsight(name, PAPER_DEFAULTS, Zf, yf, Zr, n_clusters=k,
                                         seed=seed, vae=vae)
         out["clustering"][f"{name} (paper values)"] = _cluster_scores(yr, on, hind)
+    out["clustering"]["bayes (defaults, its own routing)"] = out.pop("bayes_clustering")
     out["n_routed"] = int(len(yr))
     out["n_novel_classes"] = k
     return out
