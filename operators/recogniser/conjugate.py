@@ -287,7 +287,34 @@ def sum_last(a: np.ndarray) -> np.ndarray:
     return out
 
 
-class ClassBank:
+class _Stats:
+    """What both banks do to a row's sufficient statistics (count ``n``, ``mean``, ``scatter``);
+    each bank's ``_refresh(i)`` then recomputes that row's predictive."""
+
+    n: np.ndarray
+    mean: np.ndarray
+    scatter: np.ndarray
+
+    def _refresh(self, i: int) -> None:
+        raise NotImplementedError
+
+    def observe(self, i: int, z: np.ndarray) -> None:
+        """Row ``i`` learns sample ``z`` (Welford: count, mean, scatter), predictive refreshed."""
+        n = self.n[i] + 1.0
+        delta = z - self.mean[i]
+        self.mean[i] = self.mean[i] + delta / n
+        self.scatter[i] = self.scatter[i] + (delta[:, None] * delta[None, :]) * ((n - 1.0) / n)
+        self.n[i] = n
+        self._refresh(i)
+
+    def merge_stats(self, i: int, n: float, mean: np.ndarray, scatter: np.ndarray) -> None:
+        """Row ``i`` pooled with another sample's statistics."""
+        self.n[i], self.mean[i], self.scatter[i] = pool(float(self.n[i]), self.mean[i],
+                                                         self.scatter[i], n, mean, scatter)
+        self._refresh(i)
+
+
+class ClassBank(_Stats):
     """The classes' sufficient statistics and posterior predictives, one row per class.
 
     Rows hold ``n`` (K,), ``mean`` (K, D), ``scatter`` (K, D, D), the predictive
@@ -349,21 +376,6 @@ class ClassBank:
         self.loc[i], self.W[i], self.half[i], self.const[i] = loc, W, half, const
         self._stack = None
         self.version += 1
-
-    def observe(self, i: int, z: np.ndarray) -> None:
-        """Row ``i`` learns sample ``z`` (Welford: count, mean, scatter), predictive refreshed."""
-        n = self.n[i] + 1.0
-        delta = z - self.mean[i]
-        self.mean[i] = self.mean[i] + delta / n
-        self.scatter[i] = self.scatter[i] + (delta[:, None] * delta[None, :]) * ((n - 1.0) / n)
-        self.n[i] = n
-        self._refresh(i)
-
-    def merge_stats(self, i: int, n: float, mean: np.ndarray, scatter: np.ndarray) -> None:
-        """Row ``i`` pooled with another sample's statistics."""
-        self.n[i], self.mean[i], self.scatter[i] = pool(float(self.n[i]), self.mean[i],
-                                                         self.scatter[i], n, mean, scatter)
-        self._refresh(i)
 
     def absorb(self, into: int, other: int) -> None:
         """Row ``into`` takes row ``other``'s statistics (pooled; ``other`` is left as it is)."""
@@ -513,7 +525,7 @@ def fit_shapes(Z: np.ndarray, y: np.ndarray, grid: np.ndarray | None = None
     return np.ascontiguousarray((nu - d - 1.0) * cov), nu, scores
 
 
-class MixtureBank:
+class MixtureBank(_Stats):
     """Novel (and promoted) classes whose covariance prior is the known classes' shapes.
 
     Each class's posterior is a mixture over the J components of :func:`fit_shapes`:
@@ -612,19 +624,6 @@ class MixtureBank:
     def _refresh(self, i: int) -> None:
         self.W[i], self.const[i], self.half[i] = self._predictive(float(self.n[i]), self.scatter[i])
         self.version += 1
-
-    def observe(self, i: int, z: np.ndarray) -> None:
-        n = self.n[i] + 1.0
-        delta = z - self.mean[i]
-        self.mean[i] = self.mean[i] + delta / n
-        self.scatter[i] = self.scatter[i] + (delta[:, None] * delta[None, :]) * ((n - 1.0) / n)
-        self.n[i] = n
-        self._refresh(i)
-
-    def merge_stats(self, i: int, n: float, mean: np.ndarray, scatter: np.ndarray) -> None:
-        self.n[i], self.mean[i], self.scatter[i] = pool(float(self.n[i]), self.mean[i],
-                                                         self.scatter[i], n, mean, scatter)
-        self._refresh(i)
 
     def delete(self, rows: list[int]) -> None:
         keep = np.ones(len(self.n), bool)

@@ -59,6 +59,7 @@ class RecogniserOperator(Operator):
     def setup(self) -> None:
         settings = {"log_columns": tuple(self.log_columns), **self.settings}
         self._model = methods.make(self.method, seed=self.seed, settings=settings)
+        self._usable = FeatureScaler(log_columns=self.log_columns).usable  # can a live row be scaled
         self._train: list[RecognitionRow] = []
         self._fitted = False
         self._classes: set[str] = set()
@@ -103,8 +104,7 @@ class RecogniserOperator(Operator):
         elif msg.topic == RT["features"]:
             rr = live_row(msg, self._n_live)
             self._n_live += 1
-            usable = FeatureScaler(log_columns=self.log_columns).usable(rr.row.x)[0]
-            if not usable or not rr.row.valid:
+            if not self._usable(rr.row.x)[0] or not rr.row.valid:
                 self._counts["rejected"] += 1
                 emit(Message(RT["rejected"], msg.log_time, rr))
                 return
