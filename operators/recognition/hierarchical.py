@@ -542,13 +542,19 @@ class BayesOpenSet(Configurable):
             elif learns:
                 cb.observe(index, z)
         else:
-            r = self._new_row(z, NOVEL, novel_label(self.next_id_), self.next_id_, [pos])
-            self.next_id_ += 1
+            r = self._found(z, pos)
             if self.repair:
                 self._repair(r)
         if not step.known:
             self.routed_.append(pos)
         return step
+
+    def _found(self, z: np.ndarray, pos: int) -> int:
+        """A new novel cluster founded by ``z`` (stream position ``pos``); returns its row. (The
+        oracle experiment overrides it to found a cluster with its class's true statistics.)"""
+        r = self._new_row(z, NOVEL, novel_label(self.next_id_), self.next_id_, [pos])
+        self.next_id_ += 1
+        return r
 
     def _learn_latent(self, z: np.ndarray) -> None:
         """A sample the known classes took joins (or founds) a latent cluster by the CRP rule;

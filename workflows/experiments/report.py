@@ -326,7 +326,50 @@ def comments(name: str, agg: dict[str, Any]) -> list[str]:
         best = max(rows, key=lambda t: rows[t]["ari_all"]["mean"])
         lines.append(f"Best final ARI at tau_update = {best} ({rows[best]['ari_all']['mean']:.3f}); "
                      "paper: saturates at 0.71 from tau_update = 15.")
+    lines += _bayes_comments(name, rows)
     return lines
+
+
+#: the baselines each table's hierarchical Bayes rows are compared with (the paper's and ours)
+_BASELINES = {
+    "novelty": ("Isolation Forest", "GMM", "NNO", "ours", "ours (defaults)"),
+    "classification": ("Isolation Forest + NB", "GMM + NB", "NNO (its NCM)", "ours, but MLP",
+                       "ours, but SVM", "ours", "ours (defaults)"),
+    "clustering": ("K-means", "IOKM", "DBSCAN", "DenStream", "DBSTREAM", "ours, but random",
+                   "ours, but VAE", "ours, improved", "ours"),
+}
+
+
+def _bayes_comments(name: str, rows: dict[str, Any]) -> list[str]:
+    """The hierarchical Bayes rows against the best other row (mean), with paired counts."""
+    from streamosr_haptics.workflows.experiments.methods import BAYES
+
+    if name not in _BASELINES or not any(m.startswith(BAYES) for m in rows):
+        return []
+    key = {"novelty": "overall_accuracy", "classification": "recognition_rate",
+           "clustering": "ari_all"}[name]
+    what = {"novelty": "overall accuracy", "classification": "recognition rate",
+            "clustering": "online ARI"}[name]
+    others = [m for m in _BASELINES[name] if m in rows]
+    if not others:
+        return []
+    best = max(others, key=lambda m: rows[m][key]["mean"])
+    fmt = (lambda v: f"{100 * v:.1f} %") if name != "clustering" else (lambda v: f"{v:.3f}")
+    out = []
+    for m in (r for r in rows if r.startswith(BAYES)):
+        text = (f"{m} (an extra row): {what} {fmt(rows[m][key]['mean'])} against the best other "
+                f"row, {best} {fmt(rows[best][key]['mean'])}; per repetition "
+                f"{_paired(rows, m, best, key)}")
+        if name == "clustering" and "ari_hindsight" in rows[m]:
+            top_h = max(others, key=lambda o: rows[o].get("ari_hindsight", {"mean": -1})["mean"])
+            text += (f"; hindsight {rows[m]['ari_hindsight']['mean']:.3f} (best other: {top_h} "
+                     f"{rows[top_h]['ari_hindsight']['mean']:.3f})")
+        out.append(text + ".")
+    if name == "clustering":
+        out.append(f"{BAYES} runs on the samples ours (tuned) routed, as every clusterer here; "
+                   "the rows 'own gate' are its whole recogniser: the samples its own gate routed "
+                   "(fewer known samples among them), scored the same way.")
+    return out
 
 
 def figure(name: str, agg: dict[str, Any], path: str, title: str) -> None:

@@ -15,11 +15,13 @@ import numpy as np
 
 from streamosr_haptics.operators.baselines.vae import TinyVAE
 from streamosr_haptics.operators.recognition.ari import OnlineARI
+from streamosr_haptics.operators.recognition.hierarchical import BayesOpenSet
 from streamosr_haptics.operators.recognition.protocol import Split, run_stream
 from streamosr_haptics.operators.recognition.recogniser import OpenSetRecogniser
 from streamosr_haptics.operators.recognition.scaling import FeatureScaler
 from streamosr_haptics.workflows.experiments.labelling import online_and_hindsight
 from streamosr_haptics.workflows.experiments.methods import (
+    BAYES,
     BUDGET,
     CLASSIFIERS,
     CLUSTERERS,
@@ -36,6 +38,7 @@ from streamosr_haptics.workflows.experiments.tuning import (
     ari_kept,
     cluster_routed,
     inner_splits,
+    tune_bayes_novelty,
     tune_classifiers,
     tune_clusterers,
     tune_novelty,
@@ -137,6 +140,7 @@ def tables_task(X: np.ndarray, labels: np.ndarray, split: Split, *, folds: int =
     chosen = {"novelty": tune_novelty(Xtr, ytr, inner, seed, **kw),
               "classification": tune_classifiers(Xtr, ytr, inner, seed, **kw),
               "clustering": tune_clusterers(Xtr, ytr, inner, seed, vae_epochs=vae_epochs, **kw)}
+    chosen["novelty"][BAYES] = tune_bayes_novelty(Xtr, ytr, inner, seed, **kw)
     out: dict[str, Any] = {"repetition": split.repetition, "seed": seed,
                            "known": list(split.known), "novelty": {}, "classification": {},
                            "clustering": {}, "chosen": chosen}
@@ -182,9 +186,30 @@ def tables_task(X: np.ndarray, labels: np.ndarray, split: Split, *, folds: int =
         on, hind = online_and_hindsight(name, PAPER_DEFAULTS, Zf, yf, Zr, n_clusters=k,
                                         seed=seed, vae=vae)
         out["clustering"][f"{name} (paper values)"] = _cluster_scores(yr, on, hind)
+    on, hind = online_and_hindsight(BAYES, {}, Zf, yf, Zr, n_clusters=k, seed=seed)
+    out["clustering"][f"{BAYES} (defaults)"] = _cluster_scores(yr, on, hind)
+    # the hierarchical Bayes method end to end: its own gate, classifier and clustering
+    for row, cfg in ((BAYES, chosen["novelty"][BAYES]["config"]), (f"{BAYES} (defaults)", {})):
+        nov, cla, clu = _bayes_rows(X, labels, split, cfg)
+        out["novelty"][row], out["classification"][row] = nov, cla
+        out["clustering"][f"{row}, own gate"] = clu
     out["n_routed"] = int(len(yr))
     out["n_novel_classes"] = k
     return out
+
+
+def _bayes_rows(X: np.ndarray, labels: np.ndarray, split: Split, cfg: dict[str, Any]
+                ) -> tuple[dict[str, float], dict[str, float], dict[str, float]]:
+    """Tables I-II rows of the hierarchical Bayes method run end to end with ``cfg``, and its
+    Table III row on the samples its own gate routed (online and hindsight labels)."""
+    model = BayesOpenSet(seed=split.seed, **cfg)
+    res = run_stream(X, labels, split, model)
+    routed = ~res.known
+    online = np.where(res.outlier[routed], -1, res.cluster[routed]).astype(np.int64)
+    hind = np.array([model.hindsight_cluster(x) for x in X[split.test[routed]]], dtype=np.int64)
+    return ({k: res.metrics[k] for k in _GATE_KEYS[:3]},
+            {"recognition_rate": res.metrics["recognition_rate"]},
+            _cluster_scores(labels[split.test[routed]], online, hind))
 
 
 def _ours_routing(X: np.ndarray, labels: np.ndarray, split: Split):
