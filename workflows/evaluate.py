@@ -5,6 +5,8 @@ gate, the classifier and the regression; the other 1/4 and every novel row are
 streamed in random order. Prints known / novel / overall accuracy, recognition
 rate and ARI as mean ± std over the repetitions (``--json``: machine-readable).
 Rows with ``valid=False`` (or unusable values) are excluded and counted.
+``--method bayes`` evaluates the hierarchical Bayesian recogniser
+(``operators/recognition/hierarchical.py``) at its defaults instead of the paper's.
 """
 
 from __future__ import annotations
@@ -16,7 +18,10 @@ from typing import Any
 from streamosr.cli import add_common, emit_json, make_progress
 from streamosr.errors import UserError
 
-__all__ = ["add_parser", "format_report", "recogniser_settings", "run"]
+__all__ = ["METHODS", "add_parser", "format_report", "recogniser_settings", "run"]
+
+#: what ``--method`` chooses between
+METHODS = ("paper", "bayes")
 
 #: the paper's figures (Tables I-III) for comparison
 PAPER = {"known_accuracy": (0.9576, 0.0187), "novel_accuracy": (0.8921, 0.0476),
@@ -48,6 +53,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--repetitions", type=int, default=25, help="random splits (default 25)")
     p.add_argument("--known-classes", type=int, default=12, help="known classes per split (default 12)")
     p.add_argument("--seed", type=int, default=0, help="seed of the splits and the recogniser")
+    p.add_argument("--method", choices=METHODS, default="paper",
+                   help="the paper's recogniser (default), or the hierarchical Bayesian one "
+                        "(bayes: its own defaults; the recogniser options below are the paper's)")
     add_recogniser_options(p)
     add_common(p)
     p.set_defaults(func=_cmd)
@@ -87,8 +95,12 @@ def recogniser_settings(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def run(path: str, *, repetitions: int, known_classes: int, seed: int,
-        settings: dict[str, Any] | None = None, quiet: bool = False) -> dict[str, Any]:
-    """Read ``path`` and run the protocol; the result of :func:`protocol.evaluate` plus the setup."""
+        settings: dict[str, Any] | None = None, quiet: bool = False,
+        method: str = "paper") -> dict[str, Any]:
+    """Read ``path`` and run the protocol; the result of :func:`protocol.evaluate` plus the setup.
+
+    ``method="bayes"``: the hierarchical Bayesian recogniser at its defaults (``settings``
+    then only chooses the log columns)."""
     from streamosr_haptics.operators.recognition.features_io import read_features
     from streamosr_haptics.operators.recognition.protocol import evaluate
 
@@ -99,11 +111,21 @@ def run(path: str, *, repetitions: int, known_classes: int, seed: int,
     if not 1 <= known_classes < max(n_classes, 2):
         raise UserError(f"--known-classes must be in [1, {n_classes - 1}] ({path} has {n_classes} "
                         f"object classes with valid rows); got {known_classes}")
+    if method not in METHODS:
+        raise UserError(f"--method must be one of {', '.join(METHODS)}; got {method!r}")
+    make = None
+    if method == "bayes":
+        from streamosr_haptics.operators.recognition.hierarchical import BayesOpenSet
+
+        log_columns = list((settings or {}).get("log_columns", ("stiffness", "viscosity")))
+        make = lambda split: BayesOpenSet(seed=split.seed, log_columns=log_columns)  # noqa: E731
+        settings = {"log_columns": tuple(log_columns)}
     with make_progress("evaluate", repetitions, quiet=quiet) as bar:
         res = evaluate(table, repetitions=repetitions, known_classes=known_classes, seed=seed,
-                       settings=settings, progress=bar.update)
+                       settings=settings, make_recogniser=make, progress=bar.update)
     res["setup"] = {"features": str(path), "repetitions": repetitions,
-                    "known_classes": known_classes, "seed": seed, "settings": settings or {}}
+                    "known_classes": known_classes, "seed": seed, "method": method,
+                    "settings": settings or {}}
     return res
 
 
@@ -112,10 +134,11 @@ def format_report(res: dict[str, Any], *, paper: bool = True) -> str:
     s = res["summary"]
     rows = res["rows"]
     setup = res.get("setup", {})
+    method = {"bayes": "; method: hierarchical Bayes (defaults)"}.get(setup.get("method", ""), "")
     lines = [f"{setup.get('features', '')}: {rows['valid']} valid rows of {rows['total']} "
              f"({rows['invalid']} invalid excluded), {rows['classes']} classes; "
              f"{setup.get('repetitions', '?')} repetitions, {setup.get('known_classes', '?')} known "
-             f"classes, seed {setup.get('seed', '?')}"]
+             f"classes, seed {setup.get('seed', '?')}{method}"]
     for reason, n in sorted(rows["invalid_reasons"].items()):
         lines.append(f"  excluded: {n} x {reason}")
     lines.append(f"{'metric':<32} {'mean ± std':>18}   {'paper' if paper else ''}")
@@ -159,7 +182,8 @@ def training_warnings(path: str) -> list[str]:
 
 def _cmd(args: argparse.Namespace) -> int:
     res = run(args.features, repetitions=args.repetitions, known_classes=args.known_classes,
-              seed=args.seed, settings=recogniser_settings(args), quiet=args.json)
+              seed=args.seed, settings=recogniser_settings(args), quiet=args.json,
+              method=args.method)
     warnings = training_warnings(args.features)
     res.setdefault("setup", {})["warnings"] = warnings
     for w in warnings:

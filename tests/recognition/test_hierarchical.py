@@ -223,3 +223,21 @@ def test_protocol_runs_the_model_promotes_it_and_reads_its_threshold():
     out = evaluate(t, repetitions=2, known_classes=5,
                    make_recogniser=lambda s: BayesOpenSet(seed=s.seed))
     assert len(out["repetitions"]) == 2 and "ari" in out["summary"]
+
+
+def test_evaluate_cli_method_bayes(tmp_path, capsys):
+    import json
+
+    from streamosr.cli import main
+    from streamosr_haptics.operators.recognition.features_io import write_features
+
+    path = tmp_path / "f.csv"
+    write_features(path, table(objects=8, trials=12, seed=1, spread=0.08))
+    assert main(["evaluate", str(path), "--repetitions", "2", "--known-classes", "5",
+                 "--method", "bayes", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["setup"]["method"] == "bayes" and len(out["per_repetition"]) == 2
+    assert 0.0 <= out["ari"]["mean"] <= 1.0
+    assert main(["evaluate", str(path), "--repetitions", "2", "--known-classes", "5",
+                 "--method", "paper", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["setup"]["method"] == "paper"
