@@ -634,8 +634,9 @@ class BayesOpenSet(Configurable):
         return sorted(p for r in self._rows_of(cluster_id) for p in self.clusters_.members[r])
 
     def cluster_size(self, cluster_id: int) -> int:
-        """Samples in live cluster ``cluster_id``."""
-        return int(sum(self.clusters_.n[r] for r in self._rows_of(cluster_id)))
+        """Samples labelled with live cluster ``cluster_id`` (a cluster grown from a latent one
+        also holds, in its statistics, the earlier samples the known classes took)."""
+        return len(self.cluster_members(cluster_id))
 
     def hindsight_cluster(self, x: np.ndarray) -> int:
         """The live cluster the final model gives raw sample ``x`` (highest CRP posterior), or -1."""
@@ -649,7 +650,8 @@ class BayesOpenSet(Configurable):
         return int(cb.cid[rows[int(np.argmax(post[novel]))]])
 
     def finish(self) -> list[int]:
-        """End of stream: remove clusters with fewer than ``tau_out`` samples; their stream positions."""
+        """End of stream: remove clusters with fewer than ``tau_out`` samples labelled with them;
+        their stream positions."""
         check_fitted(self, "known_")
         rows = [r for c in self.cluster_ids() if self.cluster_size(c) < self.tau_out
                 for r in self._rows_of(c)]
@@ -672,7 +674,8 @@ class BayesOpenSet(Configurable):
         out = []
         for c in self.cluster_ids():
             n, mean, scatter = self._pooled(self._rows_of(c))
-            if n >= min_samples and np.all(np.diag(scatter) / n <= max_spread * widest):
+            if (self.cluster_size(c) >= min_samples
+                    and np.all(np.diag(scatter) / n <= max_spread * widest)):
                 out.append(c)
         return out
 
@@ -705,7 +708,7 @@ class BayesOpenSet(Configurable):
         kb, cb = self.known_, self.clusters_
         rows = self._rows_of(cluster_id)
         members = sorted(p for r in rows for p in cb.members[r])
-        n = int(sum(cb.n[r] for r in rows))
+        n = len(members)
         in_known = [j for j, v in enumerate(kb.names) if v == name]
         in_promoted = [j for j, v in enumerate(cb.names) if v == name and cb.kind[j] == PROMOTED]
         if in_known:

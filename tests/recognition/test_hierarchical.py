@@ -241,3 +241,29 @@ def test_evaluate_cli_method_bayes(tmp_path, capsys):
     assert main(["evaluate", str(path), "--repetitions", "2", "--known-classes", "5",
                  "--method", "paper", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["setup"]["method"] == "paper"
+
+
+def test_a_tight_object_inside_a_wide_known_class_becomes_a_novel_cluster():
+    rng = np.random.default_rng(7)
+    centres = np.array([[1e3, 10, 0.3, 0.5], [3e4, 30, 0.8, 0.2], [5e3, 20, 0.5, 0.9]])
+    spread = np.array([0.5, 0.04, 0.04])  # log-normal / absolute spreads: class 0 is wide
+    X, y = [], []
+    for k, (c, sd) in enumerate(zip(centres, spread)):
+        for _ in range(30):
+            X.append([c[0] * np.exp(rng.normal(0, sd)), c[1] * np.exp(rng.normal(0, sd)),
+                      c[2] + rng.normal(0, sd / 4), c[3] + rng.normal(0, sd / 4)])
+            y.append(f"k{k}")
+    tight = np.array([[1.6e3 * np.exp(rng.normal(0, 0.01)), 14 * np.exp(rng.normal(0, 0.01)),
+                       0.33 + rng.normal(0, 0.003), 0.52 + rng.normal(0, 0.003)] for _ in range(25)])
+    for latent in (False, True):
+        m = BayesOpenSet(seed=0, latent=latent, known_modes="single").fit(np.array(X), np.array(y))
+        steps = [m.learn_one(x) for x in tight]
+        if not latent:
+            assert sum(not s.known for s in steps) <= 5  # the wide class takes the tight object
+        else:
+            assert m.activated_, "a latent cluster must have become novel"
+            assert all(not s.known for s in steps[-10:])
+            c = steps[-1].cluster
+            labelled = m.cluster_size(c)
+            assert labelled == len(m.cluster_members(c)) < len(tight)  # the first went to k0
+            assert m.promote(c, "tight").n == labelled
