@@ -267,3 +267,28 @@ def test_a_tight_object_inside_a_wide_known_class_becomes_a_novel_cluster():
             labelled = m.cluster_size(c)
             assert labelled == len(m.cluster_members(c)) < len(tight)  # the first went to k0
             assert m.promote(c, "tight").n == labelled
+
+
+def _shifted(obj):
+    """Every float array of a state tree copied to memory 8 bytes off its usual alignment."""
+    if isinstance(obj, np.ndarray) and obj.dtype == np.float64 and obj.size:
+        buf = np.empty(obj.size + 1)[1:].reshape(obj.shape)
+        buf[...] = obj
+        return buf
+    if isinstance(obj, dict):
+        return {k: _shifted(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_shifted(v) for v in obj]
+    return obj
+
+
+def test_decisions_do_not_depend_on_where_the_arrays_lie():
+    Xtr, ytr, novel, _ = _objects(seed=4)
+    m = BayesOpenSet(seed=2).fit(Xtr[::2], ytr[::2])
+    stream = np.vstack([Xtr[1::2], *novel])[np.random.default_rng(1).permutation(len(Xtr[1::2]) + 48)]
+    for x in stream[:40]:
+        m.learn_one(x)
+    a = BayesOpenSet.from_state(m.to_state())
+    b = BayesOpenSet.from_state(_shifted(m.to_state()))
+    assert b.clusters_.W.ctypes.data % 16 == 8  # off the usual alignment indeed
+    assert [a.learn_one(x) for x in stream[40:]] == [b.learn_one(x) for x in stream[40:]]
