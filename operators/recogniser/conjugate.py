@@ -339,6 +339,7 @@ class ClassBank(_Stats):
         self.cid = np.zeros(0, dtype=np.int64)
         self.names: list[str] = []
         self.members: list[list[int]] = []
+        self.aux = np.zeros(0)  # one float per row for the caller (the recogniser's latent sums)
         self.prior_row = self._predictive(0.0, prior.m0.copy(), np.zeros((d, d)))
         self._stack: tuple[np.ndarray, ...] | None = None
         self.version = 0
@@ -367,6 +368,7 @@ class ClassBank(_Stats):
         self.cid = np.append(self.cid, cid)
         self.names.append(name)
         self.members.append(list(members))
+        self.aux = np.append(self.aux, 0.0)
         self._stack = None
         self.version += 1
         return len(self.n) - 1
@@ -392,7 +394,7 @@ class ClassBank(_Stats):
     def delete(self, rows: list[int]) -> None:
         keep = np.ones(len(self.n), bool)
         keep[rows] = False
-        for attr in ("n", "mean", "scatter", "loc", "W", "half", "const", "kind", "cid"):
+        for attr in ("n", "mean", "scatter", "loc", "W", "half", "const", "kind", "cid", "aux"):
             setattr(self, attr, np.ascontiguousarray(getattr(self, attr)[keep]))
         self.names = [v for v, k in zip(self.names, keep) if k]
         self.members = [v for v, k in zip(self.members, keep) if k]
@@ -436,7 +438,7 @@ class ClassBank(_Stats):
     def to_state(self) -> dict[str, Any]:
         return {"type": "single", "prior": self.prior.to_state(), "n": self.n, "mean": self.mean,
                 "scatter": self.scatter, "loc": self.loc, "W": self.W, "half": self.half,
-                "const": self.const, "kind": self.kind, "cid": self.cid, "names": list(self.names),
+                "const": self.const, "kind": self.kind, "cid": self.cid, "aux": self.aux, "names": list(self.names),
                 "members": [list(m) for m in self.members],
                 "prior_row": [self.prior_row[0], self.prior_row[1],
                               np.asarray(self.prior_row[2], float), float(self.prior_row[3])]}
@@ -458,6 +460,7 @@ class ClassBank(_Stats):
         b.half = b.half.reshape(-1) if b.full else b.half.reshape(-1, d)
         b.kind = np.ascontiguousarray(np.asarray(s["kind"], np.int64))
         b.cid = np.ascontiguousarray(np.asarray(s["cid"], np.int64))
+        b.aux = np.ascontiguousarray(np.asarray(s.get("aux", np.zeros(len(b.cid))), float))
         b.names = [str(v) for v in s["names"]]
         b.members = [[int(i) for i in m] for m in s["members"]]
         pr = s["prior_row"]
@@ -560,6 +563,7 @@ class MixtureBank(_Stats):
         self.cid = np.zeros(0, dtype=np.int64)
         self.names: list[str] = []
         self.members: list[list[int]] = []
+        self.aux = np.zeros(0)  # one float per row for the caller (the recogniser's latent sums)
         self.version = 0
 
     def __len__(self) -> int:
@@ -618,6 +622,7 @@ class MixtureBank(_Stats):
         self.cid = np.append(self.cid, cid)
         self.names.append(name)
         self.members.append(list(members))
+        self.aux = np.append(self.aux, 0.0)
         self.version += 1
         return len(self.n) - 1
 
@@ -628,7 +633,7 @@ class MixtureBank(_Stats):
     def delete(self, rows: list[int]) -> None:
         keep = np.ones(len(self.n), bool)
         keep[rows] = False
-        for attr in ("n", "mean", "scatter", "W", "const", "half", "kind", "cid"):
+        for attr in ("n", "mean", "scatter", "W", "const", "half", "kind", "cid", "aux"):
             setattr(self, attr, np.ascontiguousarray(getattr(self, attr)[keep]))
         self.names = [v for v, k in zip(self.names, keep) if k]
         self.members = [v for v, k in zip(self.members, keep) if k]
@@ -658,7 +663,7 @@ class MixtureBank(_Stats):
         return {"type": "mixture", "psi": self.psi, "nu": self.nu,
                 "half_logdet_psi": self.half_logdet_psi, "log_pi": self.log_pi, "n": self.n,
                 "mean": self.mean, "scatter": self.scatter, "W": self.W, "const": self.const,
-                "half": self.half, "kind": self.kind, "cid": self.cid, "names": list(self.names),
+                "half": self.half, "kind": self.kind, "cid": self.cid, "aux": self.aux, "names": list(self.names),
                 "members": [list(m) for m in self.members]}
 
     @classmethod
@@ -677,6 +682,7 @@ class MixtureBank(_Stats):
         b.half = f(s["half"]).reshape(-1, J)
         b.kind = np.ascontiguousarray(np.asarray(s["kind"], np.int64))
         b.cid = np.ascontiguousarray(np.asarray(s["cid"], np.int64))
+        b.aux = np.ascontiguousarray(np.asarray(s.get("aux", np.zeros(len(b.cid))), float))
         b.names = [str(v) for v in s["names"]]
         b.members = [[int(i) for i in m] for m in s["members"]]
         b.version = 0

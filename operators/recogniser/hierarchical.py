@@ -1,20 +1,27 @@
 """A hierarchical Bayesian open-set recogniser ("bayes"): one model for known classes and novel clusters.
 
-Every class -- a known object, a novel cluster, a promoted cluster -- is a Gaussian with
-unknown mean and covariance under a conjugate prior, and every decision uses its
-**posterior predictive** (a Student-t): a cluster of two samples is wide and
-heavy-tailed, one of fifty sharp. Features are the recogniser's
+Every class -- a known object, a novel cluster, a promoted cluster -- is made of Gaussians
+with unknown mean and covariance under conjugate priors, and every decision uses their
+**posterior predictives** (Student-t's): a cluster of two samples is wide and heavy-tailed,
+one of fifty sharp. Features are the recogniser's
 :class:`~streamosr_haptics.operators.recogniser.scaling.FeatureScaler` output (log stiffness
-and viscosity, standardised on the training rows).
+and viscosity, standardised on the training rows). The default of every setting below was
+chosen on seed 0's training splits (``docs/BAYES.md``, "How the defaults were chosen").
 
-* ``covariance="full"``: Normal-Inverse-Wishart, ``mu | S ~ N(m0, S / k0)``, ``S ~ IW(nu0, Psi0)``
-  (``Psi0`` diagonal); the predictive is a multivariate t with ``nu_n - D + 1`` degrees of
-  freedom. ``"diag"``: a Normal-Inverse-Gamma per feature (the predictive a product of t's).
+* **Known classes** (``covariance="full"``): Normal-Inverse-Wishart posteriors,
+  ``mu | S ~ N(m0, S / k0)``, ``S ~ IW(nu0, Psi0)`` (``Psi0`` diagonal), a multivariate-t
+  predictive with ``nu_n - D + 1`` degrees of freedom (``"diag"``: a Normal-Inverse-Gamma per
+  feature, a product of t's). ``known_modes="split"``: a class is the Gaussians its training
+  rows form under the same CRP rule as novel samples (objects with two surfaces are two
+  Gaussians, not one wide one covering the gap between them); ``"single"``: one Gaussian.
 * **The prior of a new class is learnt from the known ones** (empirical Bayes): ``m0`` is
-  the mean of the known class centres and ``(k0, nu0, Psi0)`` (diag: ``k0, a0, b0`` per
-  feature) maximise the known classes' marginal likelihood (type-II maximum likelihood):
-  the spread of their centres and of their covariances. ``prior_strength`` scales the
-  prior's pseudo-counts (``nu0 - D - 1`` and ``k0``; same mean covariance).
+  the mean of the known class centres and ``(k0, nu0, Psi0)`` maximise the known classes'
+  marginal likelihood (type-II maximum likelihood); its predictive is the density of a new
+  class's first sample. A new cluster's covariance prior (``cluster_prior="shapes"``) is a
+  mixture over the known classes' covariances, ``IW(nu, (nu - D - 1) C_j)``, ``nu`` by
+  leave-one-class-out marginal likelihood, plus the vague ``IW(nu0, Psi0)`` with weight
+  ``vague_weight``: a new object is shaped like one of the known ones, and its first
+  samples say which.
 * **Novelty** (``novelty``): ``"threshold"``: known iff the calibrated score -- the log
   predictive of the best known class (``score="max"``) or of their mixture -- is at least
   ``tau_nov_``, the ``target_novel_rate`` quantile of out-of-fold training scores (as
@@ -22,10 +29,15 @@ and viscosity, standardised on the training rows).
   open-set posterior of a Dirichlet-process mixture, known iff the best known class
   ``n_k p(x | k)`` beats both every novel cluster ``n_c p(x | c)`` and a new class
   ``crp_alpha p(x | prior)``; ``"either"``: novel when either says so.
-* **Known samples** get ``argmax_k pi_k p(x | k)`` over the known classes.
+* **Latent clusters** (``latent``): the samples the known classes take are clustered too,
+  without a label; a latent cluster whose samples a new class explains better than the
+  known classes (a Bayes factor with the CRP prior, ``latent_threshold``) becomes a novel
+  cluster, so that a tight novel object sitting inside a wide known class is noticed
+  once a few of its samples have piled up there (those samples' labels stay known).
+* **Known samples** get ``argmax_k pi_k p(x | k)`` over the known classes (and modes).
 * **Novel samples** join the cluster of highest CRP posterior ``n_c p(x | c)`` or found
   one (``crp_alpha p(x | prior)``); the label is fixed at arrival, and the cluster's
-  posterior is updated at once.
+  posterior is updated at once. ``repair`` (off) merges clusters by Bayes factor.
 * ``finish()`` removes clusters of fewer than ``tau_out`` samples (returns their
   stream positions); ``promote(c, name)`` turns cluster ``c`` into known class ``name``
   with its posterior, which keeps learning from the samples it recognises
@@ -83,7 +95,7 @@ from streamosr_haptics.operators.recogniser.scaling import LOG_COLUMNS, FeatureS
 
 __all__ = ["BAYES_PARAMS", "BayesOpenSet"]
 
-KNOWN, NOVEL, PROMOTED = 0, 1, 2
+KNOWN, NOVEL, PROMOTED, LATENT = 0, 1, 2, 3
 
 #: the method's settings (:class:`BayesOpenSet`)
 BAYES_PARAMS: dict[str, Param] = {
@@ -113,12 +125,18 @@ BAYES_PARAMS: dict[str, Param] = {
     "centre_density": Param(str, "prior", choices=("prior", "centres"),
                             doc="repair: the prior of a cluster's centre: the new-class predictive "
                                 "(prior) or a Gaussian over the known class centres (centres)"),
-    "known_modes": Param(str, "single", choices=("single", "split"),
+    "known_modes": Param(str, "split", choices=("single", "split"),
                          doc="a known class is one Gaussian (single), or the Gaussians its training "
                              "rows form under the same CRP rule as novel samples (split)"),
     "shapes_from": Param(str, "classes", choices=("classes", "modes"),
                          doc="shapes prior from the known classes' covariances, or from their "
                              "modes' (with known_modes=split)"),
+    "latent": Param(bool, True,
+                    doc="also cluster the samples the known classes take (latent clusters, no "
+                        "label); a latent cluster whose samples a new class explains better than "
+                        "the known classes (log Bayes factor > latent_threshold) becomes a novel "
+                        "cluster for the samples to come"),
+    "latent_threshold": Param(float, 5.0, doc="latent: least log Bayes factor to become novel"),
     "crp_alpha": Param(float, 30.0, interval=(0.0, None), open_low=True,
                        doc="CRP concentration: weight of a new class against n_c of a cluster"),
     "tau_out": Param(int, 3, interval=(0, None), doc="clusters with fewer samples are outliers at finish()"),
@@ -189,8 +207,12 @@ class BayesOpenSet(Configurable):
         if self.shapes_from == "modes" and self._shapes is not None:
             self._shapes = self._fit_shapes(Z, self._mode_labels_, self.fitted_prior_)
         self.clusters_ = self._empty_clusters()
+        # the latent clusters: samples the known classes took, clustered apart (update time only)
+        self.latent_ = (self._empty_clusters() if self.latent and self._shapes is not None
+                        else None)
         self.centres_ = self._fit_centres(Z, y)
         self.merges_: list[tuple[int, int, int]] = []
+        self.activated_: list[tuple[int, int, int]] = []
         if calibrate:
             self.tau_nov_ = self._calibrate(Z, y)
         else:
@@ -411,6 +433,7 @@ class BayesOpenSet(Configurable):
         is_known = {"threshold": by_threshold, "posterior": by_posterior,
                     "either": by_threshold and by_posterior}[self.novelty] and not self._novel_only
         action, index, _ = best_known if is_known else best_novel
+        self._last = (sk, sr, new_lp)  # for _learn_latent
         return is_known, action, index, score
 
     @staticmethod
@@ -507,6 +530,8 @@ class BayesOpenSet(Configurable):
         if action == "known":
             if self.learn_known == "all":
                 kb.observe(index, z)
+            if self.latent:
+                self._learn_latent(z)
         elif action == "row":
             if cb.kind[index] == NOVEL:
                 cb.observe(index, z)
@@ -516,13 +541,57 @@ class BayesOpenSet(Configurable):
             elif learns:
                 cb.observe(index, z)
         else:
-            r = self._new_row(z, NOVEL, novel_label(self.next_id_), self.next_id_, [pos])
-            self.next_id_ += 1
+            r = self._found(z, pos)
             if self.repair:
                 self._repair(r)
         if not step.known:
             self.routed_.append(pos)
         return step
+
+    def _found(self, z: np.ndarray, pos: int) -> int:
+        """A new novel cluster founded by ``z`` (stream position ``pos``); returns its row. (The
+        oracle experiment overrides it to found a cluster with its class's true statistics.)"""
+        r = self._new_row(z, NOVEL, novel_label(self.next_id_), self.next_id_, [pos])
+        self.next_id_ += 1
+        return r
+
+    def _learn_latent(self, z: np.ndarray) -> None:
+        """A sample the known classes took joins (or founds) a latent cluster by the CRP rule;
+        a latent cluster turns novel when a new class explains its samples better than the
+        known classes do: log Bayes factor
+
+            log p(rows | new class) + log alpha + log Gamma(n) - n log N - sum_i log p_known(x_i)
+
+        (the cluster's marginal likelihood under the shapes prior with the new-class predictive
+        at its mean; N the known classes' count; p_known the known classes' mixture) above
+        ``latent_threshold``. Labels already given stay known."""
+        lb = self.latent_
+        if lb is None:
+            return
+        sk, _, new_lp = self._last
+        kb = self.known_
+        n_known = float(kb.n.sum())
+        p_known = float(row_logsumexp([sk[None]])[0][0]) - plog(n_known)
+        score = (portable.log(lb.n) + lb.log_predictive(z)) if len(lb) else np.zeros(0)
+        new = self._log_alpha + new_lp
+        if len(score) and float(score.max()) >= new:
+            r = int(np.argmax(score))
+            lb.observe(r, z)
+        else:
+            r = lb.add(1.0, z.copy(), np.zeros((len(z), len(z))), LATENT, "", -1, [])
+        lb.aux[r] += p_known
+        n = float(lb.n[r])
+        if n < 2:
+            return
+        bf = (lb.log_marginal(n, lb.scatter[r]) + kb.prior_log_predictive(lb.mean[r])
+              + self._log_alpha + gammaln_cached(n) - n * plog(n_known) - float(lb.aux[r]))
+        if bf > self.latent_threshold:
+            cid = self.next_id_
+            self.clusters_.add(n, lb.mean[r].copy(), lb.scatter[r].copy(), NOVEL, novel_label(cid),
+                               cid, [])
+            lb.delete([r])
+            self.activated_.append((self.n_seen_ - 1, cid, int(n)))
+            self.next_id_ += 1
 
     def _add_labelled(self, z: np.ndarray, name: str) -> None:
         for bank in (self.known_, self.clusters_):
@@ -564,8 +633,9 @@ class BayesOpenSet(Configurable):
         return sorted(p for r in self._rows_of(cluster_id) for p in self.clusters_.members[r])
 
     def cluster_size(self, cluster_id: int) -> int:
-        """Samples in live cluster ``cluster_id``."""
-        return int(sum(self.clusters_.n[r] for r in self._rows_of(cluster_id)))
+        """Samples labelled with live cluster ``cluster_id`` (a cluster grown from a latent one
+        also holds, in its statistics, the earlier samples the known classes took)."""
+        return len(self.cluster_members(cluster_id))
 
     def hindsight_cluster(self, x: np.ndarray) -> int:
         """The live cluster the final model gives raw sample ``x`` (highest CRP posterior), or -1."""
@@ -579,7 +649,8 @@ class BayesOpenSet(Configurable):
         return int(cb.cid[rows[int(np.argmax(post[novel]))]])
 
     def finish(self) -> list[int]:
-        """End of stream: remove clusters with fewer than ``tau_out`` samples; their stream positions."""
+        """End of stream: remove clusters with fewer than ``tau_out`` samples labelled with them;
+        their stream positions."""
         check_fitted(self, "known_")
         rows = [r for c in self.cluster_ids() if self.cluster_size(c) < self.tau_out
                 for r in self._rows_of(c)]
@@ -602,7 +673,8 @@ class BayesOpenSet(Configurable):
         out = []
         for c in self.cluster_ids():
             n, mean, scatter = self._pooled(self._rows_of(c))
-            if n >= min_samples and np.all(np.diag(scatter) / n <= max_spread * widest):
+            if (self.cluster_size(c) >= min_samples
+                    and np.all(np.diag(scatter) / n <= max_spread * widest)):
                 out.append(c)
         return out
 
@@ -635,7 +707,7 @@ class BayesOpenSet(Configurable):
         kb, cb = self.known_, self.clusters_
         rows = self._rows_of(cluster_id)
         members = sorted(p for r in rows for p in cb.members[r])
-        n = int(sum(cb.n[r] for r in rows))
+        n = len(members)
         in_known = [j for j, v in enumerate(kb.names) if v == name]
         in_promoted = [j for j, v in enumerate(cb.names) if v == name and cb.kind[j] == PROMOTED]
         if in_known:
@@ -688,6 +760,11 @@ class BayesOpenSet(Configurable):
             w[-1] = m.vague_weight
             m._shapes = (psi, nus, w)
             m.clusters_ = m._empty_clusters()
+            if m.latent_ is not None:
+                if len(m.latent_):
+                    raise ValueError("with_settings: vague_weight needs a model with no latent "
+                                     "cluster yet (else refit)")
+                m.latent_ = m._empty_clusters()
             m._counts()
         return m
 
@@ -698,7 +775,9 @@ class BayesOpenSet(Configurable):
         return {"settings": self.get_params(), "scaler": self.scaler_.snapshot(),
                 "fitted_prior": self.fitted_prior_.to_state(), "known": self.known_.to_state(),
                 "clusters": self.clusters_.to_state(),
+                "latent": None if self.latent_ is None else self.latent_.to_state(),
                 "centres": list(self.centres_), "merges": [list(m) for m in self.merges_],
+                "activated": [list(a) for a in self.activated_],
                 "shapes": None if self._shapes is None else list(self._shapes),
                 "tau_nov": float(self.tau_nov_), "calibration_scores": self.calibration_scores_,
                 "next_id": self.next_id_, "n_seen": self.n_seen_, "routed": list(self.routed_),
@@ -713,10 +792,12 @@ class BayesOpenSet(Configurable):
         m.fitted_prior_ = Prior.from_state(s["fitted_prior"])
         m.known_ = ClassBank.from_state(s["known"])
         m.clusters_ = _bank_from_state(s["clusters"])
+        m.latent_ = None if s["latent"] is None else _bank_from_state(s["latent"])
         c = s["centres"]
         m.centres_ = (np.ascontiguousarray(np.asarray(c[0], float)),
                       np.ascontiguousarray(np.asarray(c[1], float)), float(c[2]))
         m.merges_ = [(int(a), int(b), int(c)) for a, b, c in s["merges"]]
+        m.activated_ = [(int(a), int(b), int(c)) for a, b, c in s["activated"]]
         sh = s.get("shapes")
         m._shapes = None if sh is None else tuple(np.ascontiguousarray(np.asarray(a, float)) for a in sh)
         m.tau_nov_ = float(s["tau_nov"])

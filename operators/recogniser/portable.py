@@ -49,17 +49,29 @@ _EXP_COEF = (1.0 / 6227020800.0, 1.0 / 479001600.0, 1.0 / 39916800.0, 1.0 / 3628
 
 
 def log(x: np.ndarray) -> np.ndarray:
-    """Natural log of positive finite ``x``, elementwise, from basic IEEE operations."""
-    m, e = np.frexp(np.asarray(x, dtype=float))
+    """Natural log of positive finite ``x``, elementwise, from basic IEEE operations.
+
+    (In-place steps: numpy's per-call cost is most of the time at these sizes.)
+    """
+    a = np.asarray(x, dtype=float)
+    m, e = np.frexp(a.reshape(-1))
     small = m < _SQRT_HALF
-    m = np.where(small, m + m, m)
-    e = (e - small).astype(float)
-    s = (m - 1.0) / (m + 1.0)
+    m[small] *= 2.0
+    e = e.astype(float)
+    e[small] -= 1.0
+    s = m - 1.0
+    np.divide(s, m + 1.0, out=s)
     s2 = s * s
-    p = np.full_like(s, _LOG_COEF[0])
-    for c in _LOG_COEF[1:]:
-        p = p * s2 + c
-    return e * _LN2_HI + (s * p + e * _LN2_LO)
+    p = s2 * _LOG_COEF[0]
+    p += _LOG_COEF[1]
+    for c in _LOG_COEF[2:]:
+        p *= s2
+        p += c
+    p *= s
+    p += e * _LN2_LO
+    e *= _LN2_HI
+    e += p
+    return e.reshape(a.shape)
 
 
 def log_scalar(x: float) -> float:
@@ -86,8 +98,11 @@ def exp(x: np.ndarray) -> np.ndarray:
     """``e ** x`` of finite ``x``, elementwise, from basic IEEE operations."""
     x = np.asarray(x, dtype=float)
     n = np.rint(x * _INV_LN2)
-    r = (x - n * _LN2_HI) - n * _LN2_LO
-    p = np.full_like(r, _EXP_COEF[0])
-    for c in _EXP_COEF[1:]:
-        p = p * r + c
+    r = x - n * _LN2_HI
+    r -= n * _LN2_LO
+    p = r * _EXP_COEF[0]
+    p += _EXP_COEF[1]
+    for c in _EXP_COEF[2:]:
+        p *= r
+        p += c
     return np.ldexp(p, np.clip(n, -1100, 1100).astype(np.int64))

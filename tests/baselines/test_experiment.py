@@ -39,7 +39,8 @@ def test_quick_all_writes_tables_figures_json_and_report(small_csv, tmp_path, ca
     report = (out / "RESULTS.md").read_text()
     assert "Table I" in report and "Fig. 5" in report and "](./update-threshold.png)" in report
     rows = res["novelty"]["aggregate"]["rows"]
-    assert set(rows) == {"Isolation Forest", "GMM", "NNO", "ours", "ours (defaults)", "bayes (defaults)"}
+    assert set(rows) == {"Isolation Forest", "GMM", "NNO", "ours", "ours (defaults)",
+                         "hierarchical Bayes", "hierarchical Bayes (defaults)"}
     for r in rows.values():
         assert 0.0 <= r["overall_accuracy"]["mean"] <= 1.0
     for r in res["clustering"]["aggregate"]["rows"].values():
@@ -55,7 +56,9 @@ def test_quick_all_writes_tables_figures_json_and_report(small_csv, tmp_path, ca
     assert tun["verdict"]["better"] in ("grid", "tpe")
     rows = res["clustering"]["aggregate"]["rows"]
     assert {"ours, improved", "ours, but random (paper values)", "ours (paper values)",
-            "bayes (defaults, its own routing)"} <= set(rows)
+            "hierarchical Bayes", "hierarchical Bayes (defaults)",
+            "hierarchical Bayes (defaults), own gate"} <= set(rows)
+    assert "hierarchical Bayes (defaults)" in res["oracle"]["aggregate"]["rows"]
     assert all("ari_hindsight" in r for r in rows.values())
 
 

@@ -30,7 +30,7 @@ def test_section_runs_writes_and_reports_json(name, features, tmp_path, capsys):
         assert (out / f"{name}.{ext}").stat().st_size > 0
     rows = got[name]["aggregate"]["rows"]
     if name == "promotion":
-        assert set(rows) == {"3", "5", "10", "auto"}
+        assert set(rows) == {"3", "5", "10", "auto", "bayes-3", "bayes-5", "bayes-10", "bayes-auto"}
         assert 0 <= rows["5"]["promoted_recognition"]["mean"] <= 1
         assert 0 <= rows["5"]["all_samples_recognition"]["mean"] <= 1
         assert "all_samples_recognition" not in rows["auto"]

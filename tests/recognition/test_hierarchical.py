@@ -223,3 +223,72 @@ def test_protocol_runs_the_model_promotes_it_and_reads_its_threshold():
     out = evaluate(t, repetitions=2, known_classes=5,
                    make_recogniser=lambda s: BayesOpenSet(seed=s.seed))
     assert len(out["repetitions"]) == 2 and "ari" in out["summary"]
+
+
+def test_evaluate_cli_method_bayes(tmp_path, capsys):
+    import json
+
+    from streamosr.cli import main
+    from streamosr_haptics.operators.recogniser.features_io import write_features
+
+    path = tmp_path / "f.csv"
+    write_features(path, table(objects=8, trials=12, seed=1, spread=0.08))
+    assert main(["evaluate", str(path), "--repetitions", "2", "--known-classes", "5",
+                 "--method", "bayes", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["setup"]["method"] == "bayes" and len(out["per_repetition"]) == 2
+    assert 0.0 <= out["ari"]["mean"] <= 1.0
+    assert main(["evaluate", str(path), "--repetitions", "2", "--known-classes", "5",
+                 "--method", "paper", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["setup"]["method"] == "paper"
+
+
+def test_a_tight_object_inside_a_wide_known_class_becomes_a_novel_cluster():
+    rng = np.random.default_rng(7)
+    centres = np.array([[1e3, 10, 0.3, 0.5], [3e4, 30, 0.8, 0.2], [5e3, 20, 0.5, 0.9]])
+    spread = np.array([0.5, 0.04, 0.04])  # log-normal / absolute spreads: class 0 is wide
+    X, y = [], []
+    for k, (c, sd) in enumerate(zip(centres, spread)):
+        for _ in range(30):
+            X.append([c[0] * np.exp(rng.normal(0, sd)), c[1] * np.exp(rng.normal(0, sd)),
+                      c[2] + rng.normal(0, sd / 4), c[3] + rng.normal(0, sd / 4)])
+            y.append(f"k{k}")
+    tight = np.array([[1.6e3 * np.exp(rng.normal(0, 0.01)), 14 * np.exp(rng.normal(0, 0.01)),
+                       0.33 + rng.normal(0, 0.003), 0.52 + rng.normal(0, 0.003)] for _ in range(25)])
+    for latent in (False, True):
+        m = BayesOpenSet(seed=0, latent=latent, known_modes="single").fit(np.array(X), np.array(y))
+        steps = [m.learn_one(x) for x in tight]
+        if not latent:
+            assert sum(not s.known for s in steps) <= 5  # the wide class takes the tight object
+        else:
+            assert m.activated_, "a latent cluster must have become novel"
+            assert all(not s.known for s in steps[-10:])
+            c = steps[-1].cluster
+            labelled = m.cluster_size(c)
+            assert labelled == len(m.cluster_members(c)) < len(tight)  # the first went to k0
+            assert m.promote(c, "tight").n == labelled
+
+
+def _shifted(obj):
+    """Every float array of a state tree copied to memory 8 bytes off its usual alignment."""
+    if isinstance(obj, np.ndarray) and obj.dtype == np.float64 and obj.size:
+        buf = np.empty(obj.size + 1)[1:].reshape(obj.shape)
+        buf[...] = obj
+        return buf
+    if isinstance(obj, dict):
+        return {k: _shifted(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_shifted(v) for v in obj]
+    return obj
+
+
+def test_decisions_do_not_depend_on_where_the_arrays_lie():
+    Xtr, ytr, novel, _ = _objects(seed=4)
+    m = BayesOpenSet(seed=2).fit(Xtr[::2], ytr[::2])
+    stream = np.vstack([Xtr[1::2], *novel])[np.random.default_rng(1).permutation(len(Xtr[1::2]) + 48)]
+    for x in stream[:40]:
+        m.learn_one(x)
+    a = BayesOpenSet.from_state(m.to_state())
+    b = BayesOpenSet.from_state(_shifted(m.to_state()))
+    assert b.clusters_.W.ctypes.data % 16 == 8  # off the usual alignment indeed
+    assert [a.learn_one(x) for x in stream[40:]] == [b.learn_one(x) for x in stream[40:]]

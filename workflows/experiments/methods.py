@@ -45,10 +45,14 @@ from streamosr_haptics.operators.baselines.vae import TinyVAE
 from streamosr_haptics.operators.recogniser.cluster_estimators import BayesianClusterer
 from streamosr_haptics.operators.recogniser.clusterer import OnlineClusterer
 from streamosr_haptics.operators.recogniser.gate import NaiveBayesClassifier, NoveltyGate
+from streamosr_haptics.operators.recogniser.hierarchical import BayesOpenSet
 from streamosr_haptics.workflows.experiments.search import BUDGET, grid
 
 __all__ = [
+    "BAYES",
+    "BAYES_NOVELTY_SPACE",
     "BUDGET",
+    "BayesClusterer",
     "CLASSIFIERS",
     "CLUSTERERS",
     "DetectorGate",
@@ -167,11 +171,14 @@ def make_classifier(name: str, config: dict[str, Any], seed: int) -> Any:
 
 
 # -- clusterers ------------------------------------------------------------------------------
+#: the hierarchical Bayes method's name in the tables
+#: (:class:`~streamosr_haptics.operators.recogniser.hierarchical.BayesOpenSet`)
+BAYES = "hierarchical Bayes"
 #: display names of the Table III rows, in order
 CLUSTERERS = ("K-means", "IOKM", "DBSCAN", "DenStream", "DBSTREAM",
-              "ours, but random", "ours, but VAE", "ours, improved", "ours")
+              "ours, but random", "ours, but VAE", "ours, improved", BAYES, "ours")
 #: the online ones that assign each sample as it arrives and keep cluster ids
-OURS_FAMILY = ("ours, but random", "ours, but VAE", "ours, improved", "ours")
+OURS_FAMILY = ("ours, but random", "ours, but VAE", "ours, improved", BAYES, "ours")
 #: batch methods: they need every routed sample before labelling any (IOKM makes
 #: passes x (K - 1) full sweeps over them)
 BATCH = ("K-means", "IOKM", "DBSCAN")
@@ -234,6 +241,33 @@ class VAEParamsClusterer(OnlineClusterer):
         return mean, np.maximum(self.beta * cloud.var(axis=0), self.var_floor_)
 
 
+class BayesClusterer:
+    """The hierarchical Bayes method's clustering in Table III's clusterer slot: the samples
+    another gate routed, each clustered as novel (:meth:`BayesOpenSet.learn_novel`), on the
+    scaled features the other clusterers get (its own scaler then only re-standardises).
+
+    ``fit(Z, y)`` learns the empirical-Bayes prior and the known classes' shapes (no tau_nov:
+    the gate is elsewhere); ``learn_one(z)`` -> cluster id; ``remove_outliers()`` -> positions
+    among the samples given; ``predict_one(z)`` -> the final model's cluster (hindsight).
+    """
+
+    def __init__(self, seed: int = 0, **settings: Any) -> None:
+        self.model = BayesOpenSet(seed=seed, log_columns=[], **settings)
+
+    def fit(self, Z: np.ndarray, y: np.ndarray) -> BayesClusterer:
+        self.model.fit(Z, y, calibrate=False)
+        return self
+
+    def learn_one(self, z: np.ndarray) -> int:
+        return self.model.learn_novel(z)
+
+    def remove_outliers(self) -> list[int]:
+        return self.model.finish()
+
+    def predict_one(self, z: np.ndarray) -> int:
+        return self.model.hindsight_cluster(z)
+
+
 def make_clusterer(name: str, config: dict[str, Any], *, n_clusters: int, seed: int,
                    fitted_vae: TinyVAE | None = None) -> Any:
     """A clusterer for a Table III row (``n_clusters`` = true number of novel classes)."""
@@ -252,6 +286,9 @@ def make_clusterer(name: str, config: dict[str, Any], *, n_clusters: int, seed: 
         return DBSTREAMClusterer(clustering_threshold=config["clustering_threshold"],
                                  minimum_weight=config["minimum_weight"], fading_factor=0.01,
                                  cleanup_interval=2, intersection_factor=0.3)
+    if name == BAYES:
+        return BayesClusterer(seed=seed, **{k: v for k, v in config.items()
+                                            if k in BayesOpenSet.params})
     lam = ({"lambda_mu": config["lambda"], "lambda_sigma2": config["lambda"]}
            if "lambda" in config else {})
     if name == "ours, improved":
@@ -307,9 +344,15 @@ SPACES: dict[str, dict[str, dict[str, tuple]]] = {
         "ours, improved": {"beta": ("float", 1.0, 4.0, False),
                            "prior_strength": ("float", 2.0, 30.0, True),
                            "lambda": _LAMBDA},
+        BAYES: {"crp_alpha": ("float", 3.0, 300.0, True), "vague_weight": ("cat", (0.25, 1.0))},
         "ours": {**_OURS_CLUSTER_SPACE, "lambda": _LAMBDA},
     },
 }
+
+#: the hierarchical Bayes method's novelty settings, tuned end to end on the inner splits by
+#: overall accuracy (Tables I-II; decision-time settings: one fit per inner split)
+BAYES_NOVELTY_SPACE: dict[str, tuple] = {"target_novel_rate": ("float", 0.005, 0.1, True),
+                                         "novelty": ("cat", ("either", "threshold", "posterior"))}
 
 #: every method's grid at the default budget (what the grid tuner evaluates)
 GRIDS: dict[str, dict[str, list[dict[str, Any]]]] = {

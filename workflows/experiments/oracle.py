@@ -10,8 +10,11 @@ space), alpha and beta unchanged:
 * ``true variance``: ``W_sigma2 a_x`` -> the class variance;
 * ``true mean and variance``: both; and both used directly (alpha 0, beta 1).
 
-Beside them, the founding sample as centre (alpha = 1) and "ours, improved" at
-its defaults (:class:`~streamosr_haptics.operators.recogniser.cluster_estimators.BayesianClusterer`).
+Beside them, the founding sample as centre (alpha = 1), "ours, improved" at
+its defaults (:class:`~streamosr_haptics.operators.recogniser.cluster_estimators.BayesianClusterer`),
+the hierarchical Bayes method's clustering at its defaults, and the same with every new
+cluster founded with its class's true statistics (count, mean, scatter of all its rows:
+its ceiling when the estimate is perfect; it still decides join or found by its rule).
 The diagnostics measure the estimate directly, for every routed sample of a
 novel class taken as a founder: the distance of the regression's centre
 ``W_mu a_x``, of the paper's mixed centre (alpha = 0.4) and of the sample itself
@@ -33,19 +36,61 @@ import numpy as np
 
 from streamosr_haptics.operators.recogniser.cluster_estimators import BayesianClusterer
 from streamosr_haptics.operators.recogniser.clusterer import OnlineClusterer
-from streamosr_haptics.operators.recogniser.open_set import OpenSetRecogniser
+from streamosr_haptics.operators.recogniser.hierarchical import BayesOpenSet
+from streamosr_haptics.operators.recogniser.open_set import OpenSetRecogniser, novel_label
 from streamosr_haptics.operators.recogniser.protocol import Split, run_stream
 from streamosr_haptics.operators.recogniser.regression import class_moments, select_lambda
-from streamosr_haptics.workflows.experiments.methods import PAPER_DEFAULTS, ours_gate
+from streamosr_haptics.workflows.experiments.methods import (
+    BAYES,
+    PAPER_DEFAULTS,
+    BayesClusterer,
+    ours_gate,
+)
 from streamosr_haptics.workflows.experiments.tuning import ari_all, inner_splits, scale
 
-__all__ = ["LAMBDA_CHECK", "ORACLE_ROWS", "OracleClusterer", "oracle_task"]
+__all__ = ["LAMBDA_CHECK", "ORACLE_ROWS", "BayesOracleClusterer", "OracleClusterer", "oracle_task"]
 
 #: the ridge lambdas checked (both eqs. 8 and 9)
 LAMBDA_CHECK = (0.01, 0.1, 1.0, 10.0, 100.0)
 ORACLE_ROWS = ("ours (regression centre and spread)", "true mean", "true variance",
                "true mean and variance", "true mean and variance, used directly (alpha 0, beta 1)",
-               "founding sample as centre (alpha = 1)", "ours, improved (defaults)")
+               "founding sample as centre (alpha = 1)", "ours, improved (defaults)",
+               f"{BAYES} (defaults)",
+               f"{BAYES}, a new cluster founded with its class's true statistics")
+
+
+class _TruthFounder(BayesOpenSet):
+    """The hierarchical Bayes model whose new cluster starts from the founder's class's true
+    statistics (every row of that class): count, mean and scatter in its scaled space."""
+
+    truth: dict[str, np.ndarray] = {}
+    label_: str | None = None
+
+    def _found(self, z: np.ndarray, pos: int) -> int:
+        rows = self._scale(self.truth[str(self.label_)])
+        m = rows.mean(axis=0)
+        dev = rows - m
+        r = self.clusters_.add(float(len(rows)), m, (dev[:, :, None] * dev[:, None, :]).sum(axis=0),
+                               1, novel_label(self.next_id_), self.next_id_, [pos])
+        self.next_id_ += 1
+        return r
+
+
+class BayesOracleClusterer(BayesClusterer):
+    """:class:`BayesClusterer` founding each new cluster with its class's true statistics
+    (``truth``: class -> its rows in the oracle's scaled space; set ``label_`` per sample)."""
+
+    def __init__(self, *, truth: dict[str, np.ndarray], seed: int = 0) -> None:
+        self.model = _TruthFounder(seed=seed, log_columns=[])
+        self.model.truth = truth
+
+    @property
+    def label_(self) -> str | None:
+        return self.model.label_
+
+    @label_.setter
+    def label_(self, v: str | None) -> None:
+        self.model.label_ = v
 
 
 class OracleClusterer(OnlineClusterer):
@@ -71,7 +116,7 @@ def _run(cl: Any, Zf: np.ndarray, yf: np.ndarray, Zr: np.ndarray, yr: np.ndarray
     cl.fit(Zf, yf)
     lab = []
     for z, t in zip(Zr, yr):
-        if isinstance(cl, OracleClusterer):
+        if isinstance(cl, (OracleClusterer, BayesOracleClusterer)):
             cl.label_ = str(t)
         lab.append(cl.learn_one(z))
     out = np.array(lab, dtype=np.int64)
@@ -95,6 +140,8 @@ def oracle_task(X: np.ndarray, labels: np.ndarray, split: Split, *, folds: int =
     Zr, yr = rec.scaler.transform(X[routed]), labels[routed]
     classes, mu, var = class_moments(rec.scaler.transform(X), labels)
     truth = {str(c): (mu[i], var[i]) for i, c in enumerate(classes)}
+    Zall = rec.scaler.transform(X)
+    rows_of = {str(c): Zall[labels == c] for c in classes}
     base = dict(PAPER_DEFAULTS, seed=seed)
     makers = {
         ORACLE_ROWS[0]: lambda: OnlineClusterer(**base),
@@ -105,6 +152,8 @@ def oracle_task(X: np.ndarray, labels: np.ndarray, split: Split, *, folds: int =
                                                 **dict(base, alpha=0.0, beta=1.0)),
         ORACLE_ROWS[5]: lambda: OnlineClusterer(**dict(base, alpha=1.0)),
         ORACLE_ROWS[6]: lambda: BayesianClusterer(seed=seed),
+        ORACLE_ROWS[7]: lambda: BayesClusterer(seed=seed),
+        ORACLE_ROWS[8]: lambda: BayesOracleClusterer(truth=rows_of, seed=seed),
     }
     out: dict[str, Any] = {"rows": {name: {"ari_all": ari_all(yr, _run(make(), Zf, yf, Zr, yr))}
                                     for name, make in makers.items()}}

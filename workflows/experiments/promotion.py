@@ -44,6 +44,8 @@ NS = (3, 5, 10)
 #: the automatic rule's row: AutoPromotion(min_samples=AUTO_MIN) (max_spread 1.0)
 AUTO_MIN = 5
 _BINS = 10
+#: the keys of the hierarchical Bayes method's rows: this prefix, then n (or "auto")
+BAYES_PREFIX = "bayes-"
 
 
 def _correct(res: Any, labels: np.ndarray, names: dict[str, set[str]],
@@ -93,7 +95,33 @@ def _ideal(split: Any, X: np.ndarray, labels: np.ndarray, n: int, fit_all: bool 
     return hits / total if total else float("nan")
 
 
+def _ideal_bayes(split: Any, X: np.ndarray, labels: np.ndarray, n: int,
+                 fit_all: bool = False) -> float:
+    """:func:`_ideal` for the hierarchical Bayes method: each novel object alone becomes a class
+    of the trained model from its first ``n`` stream samples (``fit_all``: all of them); its
+    later samples are streamed through a copy (the class learns from those it recognises, as
+    a promoted class does) and counted when called known with its name."""
+    from streamosr_haptics.operators.recogniser.hierarchical import BayesOpenSet
+
+    model = BayesOpenSet(seed=split.seed).fit(X[split.train], labels[split.train])
+    state = model.to_state()
+    test = np.asarray(split.test)
+    hits = total = 0
+    for obj in sorted(set(labels[test].tolist()) - set(split.known)):
+        rows = test[labels[test] == obj]
+        if len(rows) <= n:
+            continue
+        m = BayesOpenSet.from_state(state)
+        m.add_class(X[rows] if fit_all else X[rows[:n]], obj)
+        for i in rows[n:]:
+            s = m.predict_one(X[i]) if fit_all else m.learn_one(X[i])
+            hits += int(s.known and s.label == obj)
+            total += 1
+    return hits / total if total else float("nan")
+
+
 def _rep(split: Any, X: np.ndarray, labels: np.ndarray, ns: tuple[int, ...]) -> dict[str, Any]:
+    from streamosr_haptics.operators.recogniser.hierarchical import BayesOpenSet
     from streamosr_haptics.operators.recogniser.promotion import AutoPromotion
     from streamosr_haptics.operators.recogniser.protocol import run_stream
 
@@ -113,6 +141,18 @@ def _rep(split: Any, X: np.ndarray, labels: np.ndarray, ns: tuple[int, ...]) -> 
         if key != "auto":
             out[key]["ideal_recognition"] = _ideal(split, X, labels, int(key))
             out[key]["all_samples_recognition"] = _ideal(split, X, labels, int(key), fit_all=True)
+    # the same for the hierarchical Bayes method (its own recogniser, no promotion and with)
+    bayes = lambda: BayesOpenSet(seed=split.seed)  # noqa: E731
+    bbase = run_stream(X, labels, split, bayes())
+    out["bayes-base"] = {"overall": float(_correct(bbase, labels, {}, {}).mean()),
+                         "orig_known": float(bbase.known[orig].mean())}
+    for key, kw in modes:
+        bkey = f"{BAYES_PREFIX}{key}"
+        out[bkey] = _score(run_stream(X, labels, split, bayes(), **kw), bbase, labels, split)
+        if key != "auto":
+            out[bkey]["ideal_recognition"] = _ideal_bayes(split, X, labels, int(key))
+            out[bkey]["all_samples_recognition"] = _ideal_bayes(split, X, labels, int(key),
+                                                                fit_all=True)
     return out
 
 
@@ -184,10 +224,13 @@ def run(X: np.ndarray, labels: np.ndarray, *, repetitions: int = 25, seed: int =
                       jobs, X=X, labels=labels, ns=NS)
     keys = [k for k in reps[0][str(NS[0])] if not k.startswith("curve")]
     modes = [*map(str, NS), "auto"]
+    modes += [f"{BAYES_PREFIX}{m}" for m in modes if f"{BAYES_PREFIX}{m}" in reps[0]]
     agg: dict[str, Any] = {
         "rows": {m: {k: _ms([r[m][k] for r in reps]) for k in keys if k in reps[0][m]}
                  for m in modes},
         "base": {k: _ms([r["base"][k] for r in reps]) for k in ("overall", "orig_known")},
+        "bayes_base": ({k: _ms([r["bayes-base"][k] for r in reps]) for k in ("overall", "orig_known")}
+                       if "bayes-base" in reps[0] else {}),
         "curves": {m: {k: np.nanmean([r[m][k] for r in reps], axis=0).tolist()
                        for k in ("curve", "curve_without")} for m in modes},
         "n_novel_objects": _ms([r["n_novel_objects"] for r in reps]),
@@ -202,6 +245,10 @@ def _pm(m: dict[str, Any], scale: float = 100.0, digits: int = 1) -> str:
 
 
 def _mode(key: str) -> str:
+    if key.startswith(BAYES_PREFIX):
+        from streamosr_haptics.workflows.experiments.methods import BAYES
+
+        return f"{BAYES}: {_mode(key[len(BAYES_PREFIX):])}"
     return f"auto (>= {AUTO_MIN} samples, compact)" if key == "auto" else key
 
 
@@ -278,6 +325,20 @@ def markdown(result: dict[str, Any]) -> str:
             notes.append(f"{merged:.1f} promotions per repetition (n = 5) name a cluster after an "
                          "original known class (known samples the gate had called novel): they "
                          "join that class, which is why known accuracy can rise.")
+    b5 = rows.get(f"{BAYES_PREFIX}5")
+    if b5:
+        from streamosr_haptics.workflows.experiments.methods import BAYES
+
+        rec = 100 * b5["promoted_recognition"]["mean"]
+        d = round(100 * (b5["orig_known_after"]["mean"] - b5["orig_known_before"]["mean"]), 1) + 0.0
+        notes.append(f"{BAYES} (its rows, an extra method; its promoted classes keep learning from "
+                     f"the samples they recognise, tau_nov is not re-derived): at n = 5, {rec:.1f} % "
+                     "of the later samples of promoted objects are recognised with their name "
+                     f"(ceiling from a perfect cluster {100 * b5['ideal_recognition']['mean']:.1f} %, "
+                     f"bound {100 * b5['all_samples_recognition']['mean']:.1f} %); the original "
+                     f"classes' known accuracy moves by {d:+.1f} points; other novel objects' "
+                     f"samples still called novel: {_pm(b5['unpromoted_novel_before'])} → "
+                     f"{_pm(b5['unpromoted_novel_after'])}.")
     ra = rows.get("auto")
     if ra:
         notes.append(f"The automatic rule (a cluster of >= {AUTO_MIN} samples no wider than the widest "
@@ -305,7 +366,10 @@ def figure(result: dict[str, Any], path: str) -> None:
     fig, ax = plt.subplots(figsize=(6.5, 4))
     x = (np.arange(_BINS) + 0.5) * 100 / _BINS
     for n, c in curves.items():
-        what = "automatic rule" if n == "auto" else f"promoted after n = {n}"
+        if n.startswith(BAYES_PREFIX) and n != f"{BAYES_PREFIX}5":
+            continue  # the hierarchical Bayes method: its n = 5 row only (readability)
+        what = ("automatic rule" if n == "auto" else f"{_mode(n)}, promoted after n = 5"
+                if n.startswith(BAYES_PREFIX) else f"promoted after n = {n}")
         line = ax.plot(x, 100 * np.asarray(c["curve"]), marker="o", label=what)
         ax.plot(x, 100 * np.asarray(c["curve_without"]), "--", color=line[0].get_color(),
                 label=f"no promotion (same task as {'auto' if n == 'auto' else f'n = {n}'})")

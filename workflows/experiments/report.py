@@ -269,6 +269,7 @@ def comments(name: str, agg: dict[str, Any]) -> list[str]:
                 vs = "" if m == "ours" else \
                     f"; ours against it, per repetition: {_paired(rows, 'ours', m, 'recognition_rate')}"
                 lines.append(f"{m}: {d:+.1f} points against the paper{vs}.")
+        lines += _tuned_recognition(rows)
     elif name == "clustering":
         ranked = sorted((m for m in rows if m in PAPER["clustering"]),
                         key=lambda m: -rows[m]["ari_all"]["mean"])
@@ -326,7 +327,70 @@ def comments(name: str, agg: dict[str, Any]) -> list[str]:
         best = max(rows, key=lambda t: rows[t]["ari_all"]["mean"])
         lines.append(f"Best final ARI at tau_update = {best} ({rows[best]['ari_all']['mean']:.3f}); "
                      "paper: saturates at 0.71 from tau_update = 15.")
+    lines += _bayes_comments(name, rows)
     return lines
+
+
+def _tuned_recognition(rows: dict[str, Any]) -> list[str]:
+    """Why ours tuned can recognise fewer known samples than ours at its defaults (Table II)."""
+    t, d = rows.get("ours", {}), rows.get("ours (defaults)", {})
+    keys = ("recognition_rate", "known_accuracy", "classifier_accuracy")
+    if not all(k in t and k in d for k in keys):
+        return []
+    if t["recognition_rate"]["mean"] >= d["recognition_rate"]["mean"]:
+        return []
+    pc = lambda r, k: f"{100 * r[k]['mean']:.1f} %"  # noqa: E731
+    return [f"Why ours tuned ({pc(t, 'recognition_rate')}) recognises fewer known samples than ours "
+            f"at its defaults ({pc(d, 'recognition_rate')}): its gate, tuned by Table I's rule "
+            "(validation overall accuracy, where novel samples are most of the stream), calls "
+            f"{pc(t, 'known_accuracy')} of the known samples known against {pc(d, 'known_accuracy')} "
+            "at the default calibration, while the classifier is as accurate on the samples it gets "
+            f"({pc(t, 'classifier_accuracy')} against {pc(d, 'classifier_accuracy')}). The tuned "
+            "gate trades known samples for novel ones, which raises overall accuracy (Table I); "
+            "the recognition rate itself cannot be the gate's objective (calling every sample known "
+            "maximises it), so Table II keeps Table I's gate."]
+
+
+#: the baselines each table's hierarchical Bayes rows are compared with (the paper's and ours)
+_BASELINES = {
+    "novelty": ("Isolation Forest", "GMM", "NNO", "ours", "ours (defaults)"),
+    "classification": ("Isolation Forest + NB", "GMM + NB", "NNO (its NCM)", "ours, but MLP",
+                       "ours, but SVM", "ours", "ours (defaults)"),
+    "clustering": ("K-means", "IOKM", "DBSCAN", "DenStream", "DBSTREAM", "ours, but random",
+                   "ours, but VAE", "ours, improved", "ours"),
+}
+
+
+def _bayes_comments(name: str, rows: dict[str, Any]) -> list[str]:
+    """The hierarchical Bayes rows against the best other row (mean), with paired counts."""
+    from streamosr_haptics.workflows.experiments.methods import BAYES
+
+    if name not in _BASELINES or not any(m.startswith(BAYES) for m in rows):
+        return []
+    key = {"novelty": "overall_accuracy", "classification": "recognition_rate",
+           "clustering": "ari_all"}[name]
+    what = {"novelty": "overall accuracy", "classification": "recognition rate",
+            "clustering": "online ARI"}[name]
+    others = [m for m in _BASELINES[name] if m in rows]
+    if not others:
+        return []
+    best = max(others, key=lambda m: rows[m][key]["mean"])
+    fmt = (lambda v: f"{100 * v:.1f} %") if name != "clustering" else (lambda v: f"{v:.3f}")
+    out = []
+    for m in (r for r in rows if r.startswith(BAYES)):
+        text = (f"{m} (an extra row): {what} {fmt(rows[m][key]['mean'])} against the best other "
+                f"row, {best} {fmt(rows[best][key]['mean'])}; per repetition "
+                f"{_paired(rows, m, best, key)}")
+        if name == "clustering" and "ari_hindsight" in rows[m]:
+            top_h = max(others, key=lambda o: rows[o].get("ari_hindsight", {"mean": -1})["mean"])
+            text += (f"; hindsight {rows[m]['ari_hindsight']['mean']:.3f} (best other: {top_h} "
+                     f"{rows[top_h]['ari_hindsight']['mean']:.3f})")
+        out.append(text + ".")
+    if name == "clustering":
+        out.append(f"{BAYES} runs on the samples ours (tuned) routed, as every clusterer here; "
+                   "the rows 'own gate' are its whole recogniser: the samples its own gate routed "
+                   "(fewer known samples among them), scored the same way.")
+    return out
 
 
 def figure(name: str, agg: dict[str, Any], path: str, title: str) -> None:

@@ -42,6 +42,28 @@ _CAVEATS = """\
 """
 
 
+def _bayes_summary(rows: Any) -> list[str]:
+    """One bullet on the hierarchical Bayes method's rows (an extra method; absent: nothing)."""
+    from streamosr_haptics.workflows.experiments.methods import BAYES
+
+    nov, cla, clu = rows("novelty"), rows("classification"), rows("clustering")
+    if not nov or BAYES not in nov:
+        return []
+    d = f"{BAYES} (defaults)"
+    parts = [f"overall accuracy {100 * nov[BAYES]['overall_accuracy']['mean']:.1f} % tuned, "
+             f"{100 * nov[d]['overall_accuracy']['mean']:.1f} % at its defaults"]
+    if cla and BAYES in cla:
+        parts.append(f"recognition rate {100 * cla[BAYES]['recognition_rate']['mean']:.1f} % / "
+                     f"{100 * cla[d]['recognition_rate']['mean']:.1f} %")
+    if clu and BAYES in clu:
+        parts.append(f"online ARI {clu[BAYES]['ari_all']['mean']:.3f} tuned and "
+                     f"{clu[d]['ari_all']['mean']:.3f} at its defaults on the samples ours routed, "
+                     f"{clu[d + ', own gate']['ari_all']['mean']:.3f} on the samples its own gate "
+                     f"routed (hindsight {clu[d + ', own gate']['ari_hindsight']['mean']:.3f})")
+    return [f"- **{BAYES} (extra rows; `operators/recogniser/hierarchical.py`).** "
+            + "; ".join(parts) + ". The paper's method stays as published beside it."]
+
+
 def _summary(results: dict[str, Any]) -> list[str]:
     """The headline comparisons, computed from the aggregates (only for experiments that ran)."""
     out = []
@@ -101,6 +123,7 @@ def _summary(results: dict[str, Any]) -> list[str]:
                  f"0.120); the VAE estimator: {vae:.3f} tuned, {vp:.3f} at the paper's values "
                  "(paper 0.001).")
         out.append(text)
+    out += _bayes_summary(rows)
     tun = rows("tuning")
     if tun:
         v = results["tuning"]["aggregate"]["verdict"]

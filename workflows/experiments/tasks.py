@@ -15,12 +15,13 @@ import numpy as np
 
 from streamosr_haptics.operators.baselines.vae import TinyVAE
 from streamosr_haptics.operators.recogniser.ari import OnlineARI
-from streamosr_haptics.operators.recogniser.methods import make as make_method
+from streamosr_haptics.operators.recogniser.hierarchical import BayesOpenSet
 from streamosr_haptics.operators.recogniser.open_set import OpenSetRecogniser
 from streamosr_haptics.operators.recogniser.protocol import Split, run_stream
 from streamosr_haptics.operators.recogniser.scaling import FeatureScaler
 from streamosr_haptics.workflows.experiments.labelling import online_and_hindsight
 from streamosr_haptics.workflows.experiments.methods import (
+    BAYES,
     BUDGET,
     CLASSIFIERS,
     CLUSTERERS,
@@ -37,6 +38,7 @@ from streamosr_haptics.workflows.experiments.tuning import (
     ari_kept,
     cluster_routed,
     inner_splits,
+    tune_bayes_novelty,
     tune_classifiers,
     tune_clusterers,
     tune_novelty,
@@ -138,6 +140,7 @@ def tables_task(X: np.ndarray, labels: np.ndarray, split: Split, *, folds: int =
     chosen = {"novelty": tune_novelty(Xtr, ytr, inner, seed, **kw),
               "classification": tune_classifiers(Xtr, ytr, inner, seed, **kw),
               "clustering": tune_clusterers(Xtr, ytr, inner, seed, vae_epochs=vae_epochs, **kw)}
+    chosen["novelty"][BAYES] = tune_bayes_novelty(Xtr, ytr, inner, seed, **kw)
     out: dict[str, Any] = {"repetition": split.repetition, "seed": seed,
                            "known": list(split.known), "novelty": {}, "classification": {},
                            "clustering": {}, "chosen": chosen}
@@ -156,24 +159,13 @@ def tables_task(X: np.ndarray, labels: np.ndarray, split: Split, *, folds: int =
         out["novelty"][name] = {k: res.metrics[k] for k in _GATE_KEYS[:3]}
         row = next(r for r, g in CLASSIFIERS.items() if g == name and
                    (name != "ours" or r == "ours"))
-        out["classification"][row] = {"recognition_rate": res.metrics["recognition_rate"]}
+        out["classification"][row] = _recognition(res.metrics)
         if name == "ours":
             ours_rec, ours_res = rec, res
     rec = OpenSetRecogniser(seed=seed)  # ours with every default (calibrated tau_nov, paper values)
     res = run_stream(X, labels, split, rec)
     out["novelty"]["ours (defaults)"] = {k: res.metrics[k] for k in _GATE_KEYS[:3]}
-    out["classification"]["ours (defaults)"] = {"recognition_rate": res.metrics["recognition_rate"]}
-    # the hierarchical Bayesian recogniser at its defaults (chosen on seed 0's training splits):
-    # one model, so its Table III row clusters the samples its own novelty decision routed
-    bayes = make_method("bayes", seed=seed)
-    res_b = run_stream(X, labels, split, bayes)
-    out["novelty"]["bayes (defaults)"] = {k: res_b.metrics[k] for k in _GATE_KEYS[:3]}
-    out["classification"]["bayes (defaults)"] = {"recognition_rate": res_b.metrics["recognition_rate"]}
-    routed_b = ~res_b.known
-    truth_b = labels[split.test][routed_b]
-    online_b = np.where(res_b.outlier[routed_b], -1, res_b.cluster[routed_b])
-    hind_b = np.array([bayes.hindsight_cluster(x) for x in X[split.test][routed_b]], dtype=np.int64)
-    out["bayes_clustering"] = _cluster_scores(truth_b, online_b, hind_b)
+    out["classification"]["ours (defaults)"] = _recognition(res.metrics)
     # Table II: other classifiers behind our tuned gate
     assert ours_rec is not None and ours_res is not None
     for row in ("ours, but MLP", "ours, but SVM"):
@@ -194,10 +186,36 @@ def tables_task(X: np.ndarray, labels: np.ndarray, split: Split, *, folds: int =
         on, hind = online_and_hindsight(name, PAPER_DEFAULTS, Zf, yf, Zr, n_clusters=k,
                                         seed=seed, vae=vae)
         out["clustering"][f"{name} (paper values)"] = _cluster_scores(yr, on, hind)
-    out["clustering"]["bayes (defaults, its own routing)"] = out.pop("bayes_clustering")
+    on, hind = online_and_hindsight(BAYES, {}, Zf, yf, Zr, n_clusters=k, seed=seed)
+    out["clustering"][f"{BAYES} (defaults)"] = _cluster_scores(yr, on, hind)
+    # the hierarchical Bayes method end to end: its own gate, classifier and clustering
+    for row, cfg in ((BAYES, chosen["novelty"][BAYES]["config"]), (f"{BAYES} (defaults)", {})):
+        nov, cla, clu = _bayes_rows(X, labels, split, cfg)
+        out["novelty"][row], out["classification"][row] = nov, cla
+        out["clustering"][f"{row}, own gate"] = clu
     out["n_routed"] = int(len(yr))
     out["n_novel_classes"] = k
     return out
+
+
+def _recognition(metrics: dict[str, float]) -> dict[str, float]:
+    """A Table II row: the recognition rate, and what it is made of: the share of known samples
+    the gate called known, and the classifier's accuracy on those."""
+    return {k: metrics[k] for k in ("recognition_rate", "known_accuracy", "classifier_accuracy")}
+
+
+def _bayes_rows(X: np.ndarray, labels: np.ndarray, split: Split, cfg: dict[str, Any]
+                ) -> tuple[dict[str, float], dict[str, float], dict[str, float]]:
+    """Tables I-II rows of the hierarchical Bayes method run end to end with ``cfg``, and its
+    Table III row on the samples its own gate routed (online and hindsight labels)."""
+    model = BayesOpenSet(seed=split.seed, **cfg)
+    res = run_stream(X, labels, split, model)
+    routed = ~res.known
+    online = np.where(res.outlier[routed], -1, res.cluster[routed]).astype(np.int64)
+    hind = np.array([model.hindsight_cluster(x) for x in X[split.test[routed]]], dtype=np.int64)
+    return ({k: res.metrics[k] for k in _GATE_KEYS[:3]},
+            _recognition(res.metrics),
+            _cluster_scores(labels[split.test[routed]], online, hind))
 
 
 def _ours_routing(X: np.ndarray, labels: np.ndarray, split: Split):

@@ -39,6 +39,7 @@ from streamosr_haptics.operators.recogniser.ari import adjusted_rand
 from streamosr_haptics.operators.recogniser.protocol import Split, splits
 from streamosr_haptics.operators.recogniser.scaling import FeatureScaler
 from streamosr_haptics.workflows.experiments.methods import (
+    BAYES_NOVELTY_SPACE,
     BUDGET,
     CLUSTERERS,
     NOVELTY,
@@ -65,6 +66,8 @@ __all__ = [
     "cluster_routed",
     "inner_splits",
     "scale",
+    "bayes_novelty_objective",
+    "tune_bayes_novelty",
     "tune_classifiers",
     "tune_clusterers",
     "tune_novelty",
@@ -221,6 +224,35 @@ def clusterer_objectives(X: np.ndarray, y: np.ndarray, inner: list[Split], seed:
         return memoised(evaluate)
 
     return {name: objective(name) for name in methods}
+
+
+def bayes_novelty_objective(X: np.ndarray, y: np.ndarray, inner: list[Split], seed: int
+                            ) -> Objective:
+    """config -> mean validation overall accuracy of the hierarchical Bayes method run end to
+    end on each inner split (fitted once per split; the configs are decision-time settings,
+    :meth:`~streamosr_haptics.operators.recogniser.hierarchical.BayesOpenSet.with_settings`)."""
+    from streamosr_haptics.operators.recogniser.hierarchical import BayesOpenSet
+
+    fits = [(BayesOpenSet(seed=seed).fit(X[s.train], y[s.train]), s) for s in inner]
+
+    def evaluate(cfg: dict[str, Any]) -> float:
+        scores = []
+        for model, s in fits:
+            m = model.with_settings(**cfg)
+            known = np.array([m.learn_one(x).known for x in X[s.test]], dtype=bool)
+            scores.append(float(np.mean(known == np.isin(y[s.test], s.known))))
+        return _mean(scores)
+
+    return memoised(evaluate)
+
+
+def tune_bayes_novelty(X: np.ndarray, y: np.ndarray, inner: list[Split], seed: int, *,
+                       tuner: str = "grid", budget: int = BUDGET) -> dict[str, Any]:
+    """The hierarchical Bayes method's novelty settings (:data:`BAYES_NOVELTY_SPACE`) by the
+    novelty rule: best mean validation overall accuracy."""
+    cfg, val, hist = search(BAYES_NOVELTY_SPACE, budget, bayes_novelty_objective(X, y, inner, seed),
+                            tuner=tuner, seed=seed)
+    return {"config": cfg, "validation": val, "history": [[c, v] for c, v in hist]}
 
 
 def _tune(task: str, objectives: dict[str, Objective], seed: int, tuner: str,
