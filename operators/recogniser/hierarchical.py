@@ -108,7 +108,7 @@ BAYES_PARAMS: dict[str, Param] = {
                          "posterior (posterior), or both (either: novel when one says so)"),
     "score": Param(str, "max", choices=("max", "mixture"),
                    doc="threshold score: log predictive of the best known class, or of their mixture"),
-    "target_novel_rate": Param(float, 0.01, interval=(0.0, 1.0), open_high=True,
+    "target_novel_rate": Param(float, 0.035, interval=(0.0, 1.0), open_high=True,
                                doc="threshold: share of held-out known samples called novel"),
     "cv_folds": Param(int, 5, interval=(2, None), doc="folds of the out-of-fold calibration"),
     "cluster_prior": Param(str, "shapes", choices=("shapes", "single"),
@@ -125,7 +125,7 @@ BAYES_PARAMS: dict[str, Param] = {
     "centre_density": Param(str, "prior", choices=("prior", "centres"),
                             doc="repair: the prior of a cluster's centre: the new-class predictive "
                                 "(prior) or a Gaussian over the known class centres (centres)"),
-    "known_modes": Param(str, "split", choices=("single", "split"),
+    "known_modes": Param(str, "single", choices=("single", "split"),
                          doc="a known class is one Gaussian (single), or the Gaussians its training "
                              "rows form under the same CRP rule as novel samples (split)"),
     "shapes_from": Param(str, "classes", choices=("classes", "modes"),
