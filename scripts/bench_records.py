@@ -68,6 +68,12 @@ HEADLINES: dict[str, tuple[str, list[tuple[str, str, str, str, str | None, str]]
                        ("decision p50, µs", "decision_us_p50",
                         "one `GaussianNB.predict` call, µs", "sklearn_nb_predict_us",
                         "decision_vs_sklearn_nb_predict", "time, decision / predict"),
+                       ("bayes: learn_one (decide + update) p50, µs", "decision_us_p50_bayes",
+                        "paper: learn_one p50, µs", "decision_us_p50",
+                        "decision_bayes_vs_paper", "time, bayes / paper"),
+                       ("bayes: decide only (predict_one) p50, µs", "decide_only_us_p50_bayes",
+                        "paper: decide only p50, µs", "decide_only_us_p50",
+                        "decide_only_bayes_vs_paper", "time, bayes / paper"),
                    ]),
     "ros2": ("`rosbag-source` decoding a 1 kHz WrenchStamped bag to columns against rosbags", [
         ("file -> columns, messages/s", "messages_per_s", "rosbags `deserialize_cdr`, messages/s",

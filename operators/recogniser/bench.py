@@ -14,7 +14,10 @@ Figures (all measured in the same run, best of ``--repeats``):
   floor a per-row sklearn call costs;
 - for every other method of :mod:`~streamosr_haptics.operators.recogniser.methods`,
   ``decision_us_p50_<method>`` / ``decision_us_p99_<method>``, one ``learn_one`` of its model
-  on the same stream, and ``decision_<method>_vs_paper``, its p50 over the paper's.
+  on the same stream, and ``decision_<method>_vs_paper``, its p50 over the paper's;
+- ``decide_only_us_p50`` (and ``_<method>``): one ``predict_one`` of the same sample just before
+  its ``learn_one``: the decision alone, without the update that follows it (what a caller
+  waits for when it publishes the decision before updating), and its ratio to the paper's.
 """
 
 from __future__ import annotations
@@ -82,17 +85,22 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
     stream = np.flatnonzero(~train)
     order = rng.permutation(stream)
 
-    def decision_us(method: str) -> np.ndarray:
-        times = []
+    def decision_us(method: str) -> tuple[np.ndarray, np.ndarray]:
+        times, decide = [], []
         for _ in range(repeats):
             rec = methods.make(method, seed=0).fit(X[train], y[train])
             for i in order:
                 t0 = time.perf_counter()
+                rec.predict_one(X[i])
+                t1 = time.perf_counter()
                 rec.learn_one(X[i])
-                times.append(time.perf_counter() - t0)
-        return np.array(times) * 1e6
+                times.append(time.perf_counter() - t1)
+                decide.append(t1 - t0)
+        return np.array(times) * 1e6, np.array(decide) * 1e6
 
-    per_method = {m: decision_us(m) for m in sorted(methods.METHODS)}
+    both = {m: decision_us(m) for m in sorted(methods.METHODS)}
+    per_method = {m: t for m, (t, _) in both.items()}
+    decide = {m: d for m, (_, d) in both.items()}
     times_us = per_method["paper"]
     nb = GaussianNB().fit(X[train], y[train])
     row = X[stream[:1]]
@@ -111,8 +119,12 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         "decisions_per_s": float(1e6 / times_us.mean()),
         "sklearn_nb_predict_us": nb_us,
         "decision_vs_sklearn_nb_predict": float(np.percentile(times_us, 50)) / nb_us,
+        "decide_only_us_p50": float(np.percentile(decide["paper"], 50)),
         **{k: v for m, t in per_method.items() if m != "paper" for k, v in (
             (f"decision_us_p50_{m}", float(np.percentile(t, 50))),
             (f"decision_us_p99_{m}", float(np.percentile(t, 99))),
-            (f"decision_{m}_vs_paper", float(np.percentile(t, 50) / np.percentile(times_us, 50))))},
+            (f"decision_{m}_vs_paper", float(np.percentile(t, 50) / np.percentile(times_us, 50))),
+            (f"decide_only_us_p50_{m}", float(np.percentile(decide[m], 50))),
+            (f"decide_only_{m}_vs_paper",
+             float(np.percentile(decide[m], 50) / np.percentile(decide["paper"], 50))))},
     }

@@ -69,6 +69,14 @@ def _binned(ok: np.ndarray) -> list[float]:
     return [float(b.mean()) if len(b) else float("nan") for b in np.array_split(ok, _BINS)]
 
 
+def _novel_objects(split: Any, labels: np.ndarray, n: int) -> list[tuple[str, np.ndarray]]:
+    """Each novel object of the split's stream with more than ``n`` samples, and their stream
+    rows in order."""
+    test = np.asarray(split.test)
+    objs = sorted(set(labels[test].tolist()) - set(split.known))
+    return [(o, r) for o in objs if len(r := test[labels[test] == o]) > n]
+
+
 def _ideal(split: Any, X: np.ndarray, labels: np.ndarray, n: int, fit_all: bool = False) -> float:
     """Share of the later samples of novel objects called known with their name when each
     object alone is promoted from its first ``n`` stream samples (pooled over objects);
@@ -78,12 +86,8 @@ def _ideal(split: Any, X: np.ndarray, labels: np.ndarray, n: int, fit_all: bool 
     from streamosr_haptics.operators.recogniser.open_set import OpenSetRecogniser
 
     rec = OpenSetRecogniser(seed=split.seed).fit(X[split.train], labels[split.train])
-    test = np.asarray(split.test)
     hits = total = 0
-    for obj in sorted(set(labels[test].tolist()) - set(split.known)):
-        rows = test[labels[test] == obj]
-        if len(rows) <= n:
-            continue
+    for obj, rows in _novel_objects(split, labels, n):
         gate, clf = copy.deepcopy(rec.gate), copy.deepcopy(rec.classifier)
         Z = rec.scaler.transform(X[rows])
         fit = Z if fit_all else Z[:n]
@@ -105,12 +109,8 @@ def _ideal_bayes(split: Any, X: np.ndarray, labels: np.ndarray, n: int,
 
     model = BayesOpenSet(seed=split.seed).fit(X[split.train], labels[split.train])
     state = model.to_state()
-    test = np.asarray(split.test)
     hits = total = 0
-    for obj in sorted(set(labels[test].tolist()) - set(split.known)):
-        rows = test[labels[test] == obj]
-        if len(rows) <= n:
-            continue
+    for obj, rows in _novel_objects(split, labels, n):
         m = BayesOpenSet.from_state(state)
         m.add_class(X[rows] if fit_all else X[rows[:n]], obj)
         for i in rows[n:]:
