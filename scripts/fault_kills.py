@@ -39,7 +39,7 @@ def main() -> int:
     ap.add_argument("--life-s", type=float, default=4.0,
                     help="a worker is killed a uniform random time of up to this after it serves")
     args = ap.parse_args()
-    from streamosr.io.zenoh_config import listening_locators, open_session
+    from streamosr.io.zenoh.config import listening_locators, open_session
     from streamosr_haptics.simulator.truth import true_features, write_features_csv
 
     rng = random.Random(args.seed)

@@ -30,16 +30,16 @@ __all__ = ["available", "resolve", "BUILTINS"]
 BUILTINS: dict[str, str] = {
     "passthrough": "streamosr.builtins:PassThrough",
     "topic-filter": "streamosr.builtins:TopicFilter",
-    "mcap-source": "streamosr.io.mcap_source:McapSource",
-    "mcap-sink": "streamosr.io.mcap_sink:McapSink",
-    "rosbag-source": "streamosr.io.rosbag:RosbagSource",
+    "mcap-source": "streamosr.io.mcap.source:McapSource",
+    "mcap-sink": "streamosr.io.mcap.sink:McapSink",
+    "rosbag-source": "streamosr.io.rosbag.source:RosbagSource",
     "jsonl-sink": "streamosr.io.sinks:JsonlSink",
     "csv-sink": "streamosr.io.sinks:CsvSink",
     "memory-sink": "streamosr.io.sinks:MemorySink",
-    "zenoh-source": "streamosr.io.zenoh_source:ZenohSource",
-    "rmw-zenoh-source": "streamosr.io.rmw_zenoh_source:RmwZenohSource",
-    "zenoh-sink": "streamosr.io.zenoh_sink:ZenohSink",
-    "foxglove-sink": "streamosr.io.foxglove_sink:FoxgloveSink",
+    "zenoh-source": "streamosr.io.zenoh.source:ZenohSource",
+    "rmw-zenoh-source": "streamosr.io.rmw_zenoh.source:RmwZenohSource",
+    "zenoh-sink": "streamosr.io.zenoh.sink:ZenohSink",
+    "foxglove-sink": "streamosr.io.foxglove.sink:FoxgloveSink",
 }
 
 

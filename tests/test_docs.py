@@ -99,8 +99,8 @@ QUOTES: list[tuple[str, str, Callable[[], Any]] | tuple[str, str, Callable[[], A
     ("LIVE.md", r"or (\d+) messages\s+\(`ROLLBACK_MESSAGES`\)", lambda: constant(RUNNER, "ROLLBACK_MESSAGES")),
     # transport and worker
     ("LIVE.md", r"`RobotPublisher\(cache_s=\.\.\.\)`; default \*\*(\d+) s\*\*",
-     lambda: constant("streamosr.io.zenoh_publisher", "CACHE_S")),
-    ("LIVE.md", r"a heartbeat every ([\d.]+) s", lambda: constant("streamosr.io.zenoh_publisher", "HEARTBEAT_S")),
+     lambda: constant("streamosr.io.zenoh.publisher", "CACHE_S")),
+    ("LIVE.md", r"a heartbeat every ([\d.]+) s", lambda: constant("streamosr.io.zenoh.publisher", "HEARTBEAT_S")),
     ("LIVE.md", r"\(`queue_size`,\s+default (\d+) samples\)", lambda: param("zenoh-source", "queue_size")),
     ("LIVE.md", r"once when it ends, then every (\d+) s \|", lambda: constant(WORKER, "METRICS_REPEAT_S")),
     ("LIVE.md", r"once when a run ends, then every\s+(\d+) s\)", lambda: constant(WORKER, "METRICS_REPEAT_S")),
@@ -124,12 +124,12 @@ QUOTES: list[tuple[str, str, Callable[[], Any]] | tuple[str, str, Callable[[], A
     # crashes and restarts
     ("LIVE_RECOVERY.md", r"`--snapshot-every-s` \(default (\d+) s\)", lambda: cli_default("live", "snapshot_every_s")),
     ("LIVE_RECOVERY.md", r"at most every ([\d.]+) s while it catches up", lambda: constant(WORKER, "CATCH_UP_SAVE_S")),
-    ("LIVE_RECOVERY.md", r"asked\s+again (\d+) s later", lambda: constant("streamosr.io.zenoh_hub", "HISTORY_RETRY_S")),
+    ("LIVE_RECOVERY.md", r"asked\s+again (\d+) s later", lambda: constant("streamosr.io.zenoh.hub", "HISTORY_RETRY_S")),
     ("LIVE_RECOVERY.md", r"at most `reorder_s` \((\d+) s\)", lambda: param("zenoh-source", "reorder_s")),
     ("LIVE_RECOVERY.md", r"`silence_s` \((\d+) s in `live\.toml`\)", lambda: spec_setting("live.toml", "source", "silence_s")),
     ("LIVE_RECOVERY.md", r"after `linger_s` \(([\d.]+) s, for late data\)", lambda: param("zenoh-source", "linger_s")),
     ("LIVE_RECOVERY.md", r"With the defaults \((\d+) s cache, snapshots every (\d+) s\)",
-     lambda: (constant("streamosr.io.zenoh_publisher", "CACHE_S"), cli_default("live", "snapshot_every_s"))),
+     lambda: (constant("streamosr.io.zenoh.publisher", "CACHE_S"), cli_default("live", "snapshot_every_s"))),
     # the recogniser service
     ("RECOGNISER_SERVICE.md", r"`idle_s` \((\d+) s, `rows\.idle_s`", lambda: param(FEED, "idle_s")),
     ("RECOGNISER_SERVICE.md", r"`horizon_s` \((\d+) h, `rows\.horizon_s`\)", lambda: param(FEED, "horizon_s"),

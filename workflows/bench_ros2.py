@@ -59,7 +59,7 @@ def bench_ros2(*, samples: int = 1_000_000, repeats: int = 3, ref_messages: int 
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
-    from streamosr.io.rosbag import RosbagSource
+    from streamosr.io.rosbag.source import RosbagSource
 
     tmp = Path(tempfile.mkdtemp(prefix="streamosr-bench-ros2-"))
     try:
@@ -67,7 +67,7 @@ def bench_ros2(*, samples: int = 1_000_000, repeats: int = 3, ref_messages: int 
         t0 = time.perf_counter()
         msgs = write_wrench_bag(bag, samples)
         write_s = time.perf_counter() - t0
-        from streamosr.io.rosbag import warm_up
+        from streamosr.io.rosbag.source import warm_up
 
         warm_up()  # compile (or load from numba's cache) before timing
         best = float("inf")

@@ -118,7 +118,7 @@ def bench_source(args: argparse.Namespace) -> dict[str, Any]:
     from mcap.records import Message as McapMessage
     from mcap.stream_reader import StreamReader
 
-    from streamosr.io.mcap_source import McapSource
+    from streamosr.io.mcap.source import McapSource
     from streamosr.operator import Sink
     from streamosr.pipeline import Pipeline
     from streamosr.runner import Runner

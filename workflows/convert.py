@@ -71,7 +71,7 @@ def _recording_writer(f: Any, session: str, robot: str) -> tuple[Any, dict[str, 
 def bag_to_recording(bags: list[str], out: str, *, profile: str | None = None, robot: str = "",
                      trials: str | None = None, labels: str | None = None) -> dict[str, Any]:
     """Convert ROS 2 bags to one recording; returns counts."""
-    from streamosr.io.rosbag import RosbagSource, resolve
+    from streamosr.io.rosbag.source import RosbagSource, resolve
     from streamosr.message import Message
     from streamosr_haptics.operators.ros2_haptics import Ros2Haptics
     from streamosr_haptics.operators.ros2_profile import parse_profile, resolve_profile
@@ -154,8 +154,8 @@ def recording_to_bag(recordings: list[str], out: str) -> dict[str, Any]:
     """Convert recordings of ours to one ROS 2 bag folder ``out``; returns counts."""
     from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
 
-    from streamosr.io.mcap_source import McapSource
-    from streamosr.io.ros2_cdr import typestore_for
+    from streamosr.io.mcap.source import McapSource
+    from streamosr.io.rosbag.cdr import typestore_for
     from streamosr_haptics.operators.codec import (
         CHANNELS,
         SCHEMAS,

@@ -18,7 +18,7 @@ def inspect_bag(bags: list[str], *, profile: str | None = None, trials: str | No
                 labels: str | None = None, max_gap_ms: float = 1.5, progress: bool = False) -> dict[str, Any]:
     """Replay ``bags`` through source, adapters and decoders; describe what they hold."""
     from streamosr.cli import make_progress
-    from streamosr.io.rosbag import resolve
+    from streamosr.io.rosbag.source import resolve
     from streamosr.pipeline import Pipeline
     from streamosr.runner import Runner
     from streamosr_haptics.operators.messages import TrialEnd

@@ -232,7 +232,7 @@ class LiveLabels:
     """
 
     def __init__(self, session: Any, robots: list[str], root: str) -> None:
-        from streamosr.io.zenoh_keys import command_key
+        from streamosr.io.zenoh.keys import command_key
 
         self._pending: dict[str, queue.SimpleQueue] = {}
         self.received = 0

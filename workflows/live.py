@@ -44,7 +44,7 @@ from typing import Any
 from streamosr.cli import add_common, emit_json, outputs_account
 from streamosr.cpu_latency import add_cpu_latency_option, apply_cpu_latency
 from streamosr.errors import Interrupted, UserError
-from streamosr.io.zenoh_config import (
+from streamosr.io.zenoh.config import (
     AUTO,
     add_zenoh_options,
     describe_endpoints,

@@ -96,8 +96,8 @@ def _publisher(ep: str, robots: list[str], conn: Any, lead_s: float, stagger_s: 
     """Publisher process: the same short session for every robot, at 1 kHz, robot ``i``
     starting ``i * stagger_s / N`` later and, with ``spread``, ``i / N`` of a batch period
     more (without it, robots whose batches fall at the same instant: the worst case)."""
-    from streamosr.io.zenoh_config import open_session
-    from streamosr.io.zenoh_io import RobotPublisher
+    from streamosr.io.zenoh.config import open_session
+    from streamosr.io.zenoh.streams import RobotPublisher
     from streamosr_haptics.operators.codec import SCHEMAS
     from streamosr_haptics.workflows.sim_robot import session_messages
 
@@ -219,7 +219,7 @@ def _step(ep: str, session: Any, n: int, tag: str, expect: dict[str, int], worke
           spread: bool = PHASE_SPREAD, floor: bool = False) -> dict[str, Any]:
     """One step of ``n`` robots; ``floor``: against the transport floor (:mod:`.live_floor`),
     which publishes no trial ends and no metrics (not waited for; loss is not judged)."""
-    from streamosr.io.zenoh_io import decode_attachment
+    from streamosr.io.zenoh.streams import decode_attachment
     from streamosr.machine import machine_share, read_cpu_times
 
     robots = robots or [f"{tag}-{i}" for i in range(n)]
@@ -450,7 +450,7 @@ def bench_live(args: argparse.Namespace) -> dict[str, Any]:
 
     from streamosr.cpu_latency import PM_QOS_PATH, may_request
     from streamosr.errors import UserError
-    from streamosr.io.zenoh_config import listening_locators, open_session
+    from streamosr.io.zenoh.config import listening_locators, open_session
     from streamosr.machine import machine_share, read_cpu_times
     from streamosr.priority import check_nice, current_nice, may_set_nice, refused
     from streamosr_haptics.simulator.truth import true_features, write_features_csv

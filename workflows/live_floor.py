@@ -1,7 +1,7 @@
 """The transport floor of ``bench live``: a worker's zenoh path with no pipeline behind it.
 
 ``python -m streamosr_haptics.workflows.live_floor ENDPOINT`` connects to a router as a
-client, subscribes to every robot with the worker's own :class:`~streamosr.io.zenoh_hub.ZenohHub`
+client, subscribes to every robot with the worker's own :class:`~streamosr.io.zenoh.hub.ZenohHub`
 (zenoh's ``AdvancedSubscriber``, the Python callback, the merged queue), and drains the
 queue on one dispatcher thread, as ``streamosr live`` does. For each force sample it
 publishes, where the worker publishes the running estimate computed from that batch
@@ -28,9 +28,9 @@ from typing import Any
 
 from streamosr.cpu_latency import add_cpu_latency_option, apply_cpu_latency
 from streamosr.errors import UserError
-from streamosr.io.zenoh_config import open_session
-from streamosr.io.zenoh_hub import ZenohHub
-from streamosr.io.zenoh_keys import decode_attachment, encode_attachment, now_ns, output_key
+from streamosr.io.zenoh.config import open_session
+from streamosr.io.zenoh.hub import ZenohHub
+from streamosr.io.zenoh.keys import decode_attachment, encode_attachment, now_ns, output_key
 from streamosr.priority import add_nice_option, apply_nice
 
 __all__ = ["FloorWorker", "main"]

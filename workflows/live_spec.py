@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from streamosr.errors import UserError
-from streamosr.io.mcap_records import RawRecord
+from streamosr.io.mcap.records import RawRecord
 from streamosr.message import Message
 from streamosr.pipeline import Pipeline
 from streamosr.runner import Runner
@@ -62,7 +62,7 @@ def live_recorder(path: str, robot: str = "") -> Any:
     format schema gets the format's schema text), with the format's metadata; anything else
     (gap and silence markers) is counted as skipped. The decoder replays it as it saw it live.
     """
-    from streamosr.io.mcap_sink import McapSink
+    from streamosr.io.mcap.sink import McapSink
 
     return McapSink(path=path, raw="only", raw_schemas="streamosr_haptics.operators.codec:RAW_SCHEMA_TEXTS",
                     metadata=recording_metadata(robot, robot))
@@ -71,7 +71,7 @@ def live_recorder(path: str, robot: str = "") -> Any:
 def results_recorder(path: str, robot: str = "") -> Any:
     """``--out``: a robot's results as JSON messages, each results topic with its schema of
     :mod:`streamosr_haptics.operators.results_schemas` (the replay's), no raw records nor sample batches."""
-    from streamosr.io.mcap_sink import McapSink
+    from streamosr.io.mcap.sink import McapSink
 
     return McapSink(path=path, raw="skip", exclude=["/trial/samples", "/haptics/"],
                     schemas="streamosr_haptics.operators.results_schemas:RESULTS_SCHEMAS",

@@ -1,6 +1,6 @@
 """``--foxglove [HOST:PORT]``: the live view of ``streamosr live`` (and ``replay``) in Foxglove.
 
-The command opens one Foxglove WebSocket server (:mod:`streamosr.io.foxglove_server`;
+The command opens one Foxglove WebSocket server (:mod:`streamosr.io.foxglove.server`;
 loopback, port 8765 unless told otherwise, 0 = any free port) before anything
 else, so a port in use is a one-line error naming the option, and each robot's
 pipeline gets a ``foxglove-sink`` step sharing it: every topic under
@@ -24,7 +24,7 @@ import argparse
 from typing import Any
 
 from streamosr.errors import UserError
-from streamosr.io.foxglove_server import (
+from streamosr.io.foxglove.server import (
     DEFAULT_HOST,
     DEFAULT_PORT,
     FoxgloveServer,

@@ -29,10 +29,10 @@ from streamosr import __version__
 from streamosr.cpu_latency import held_us
 from streamosr.errors import UserError
 from streamosr.io.payload import to_jsonable
-from streamosr.io.zenoh_config import (
+from streamosr.io.zenoh.config import (
     open_session,
 )
-from streamosr.io.zenoh_io import (
+from streamosr.io.zenoh.streams import (
     KEY_ROOT,
     ZenohHub,
     attachment_pub_ns,
@@ -660,7 +660,7 @@ class Worker:
         self._dispatch_done = threading.Event()
         try:
             if self.rmw_zenoh:
-                from streamosr.io.rmw_zenoh_hub import RmwZenohHub
+                from streamosr.io.rmw_zenoh.hub import RmwZenohHub
                 from streamosr_haptics.workflows.ros2_input import rmw_route
 
                 self._hub = RmwZenohHub(self._session, self.robots, domain=self.domain,

@@ -27,13 +27,13 @@ from typing import Any
 
 from streamosr.cli import add_common, emit_json
 from streamosr.errors import Interrupted
-from streamosr.io.zenoh_config import (
+from streamosr.io.zenoh.config import (
     AUTO,
     add_zenoh_options,
     describe_endpoints,
     session_kwargs,
 )
-from streamosr.io.zenoh_io import KEY_ROOT, check_robot_expr
+from streamosr.io.zenoh.streams import KEY_ROOT, check_robot_expr
 
 __all__ = ["MonitorState", "add_parser"]
 
@@ -255,7 +255,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd(args: argparse.Namespace) -> int:
-    from streamosr.io.zenoh_config import open_session
+    from streamosr.io.zenoh.config import open_session
 
     robots = [check_robot_expr(r) for r in (args.robots or ["*"])]
     kw = session_kwargs(args)

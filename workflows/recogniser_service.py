@@ -36,7 +36,7 @@ from typing import Any
 
 from streamosr.cli import add_common, emit_json
 from streamosr.errors import Interrupted
-from streamosr.io.zenoh_config import (
+from streamosr.io.zenoh.config import (
     AUTO,
     add_zenoh_options,
     session_kwargs,

@@ -35,7 +35,7 @@ def add_bag_arguments(p: argparse.ArgumentParser) -> None:
 
 def bag_has_ground_truth(bags: list[str]) -> bool:
     """Whether a bag has a String topic named ``.../ground_truth`` (as ``convert`` writes it)."""
-    from streamosr.io.rosbag_meta import resolve
+    from streamosr.io.rosbag.meta import resolve
 
     return any(t.rsplit("/", 1)[-1] == "ground_truth" and ty == "std_msgs/msg/String"
                for b in bags for t, ty in resolve(b).topics.items())
@@ -102,7 +102,7 @@ def wire_bag(p: Any, bags: list[str], *, profile: dict[str, Any] | None = None, 
 
     Returns what was chosen per robot (topics, trial mode) for the command's report.
     """
-    from streamosr.io.rosbag_meta import resolve
+    from streamosr.io.rosbag.meta import resolve
     from streamosr_haptics.operators.ros2_profile import parse_profile, resolve_profile
 
     for step in ("source", "decode"):
@@ -174,7 +174,7 @@ def wire_input(p: Any, bags: list[str] | None, *, profile: str | None = None, tr
 def rmw_robot_ids(profile: dict[str, Any], default: str = "ros2") -> list[str]:
     """The robot ids of a profile for ``streamosr live --rmw-zenoh``: each ``[robots.NAME]``, else
     the profile's ``name``, else ``default``."""
-    from streamosr.io.zenoh_keys import check_robot_id
+    from streamosr.io.zenoh.keys import check_robot_id
     from streamosr_haptics.operators.ros2_profile import parse_profile
 
     robots = parse_profile(profile)
@@ -185,7 +185,7 @@ def rmw_robot_ids(profile: dict[str, Any], default: str = "ros2") -> list[str]:
 
 
 def rmw_route(profile: dict[str, Any], default: str = "ros2") -> Any:
-    """``route(topic, msgtype) -> robot id | None`` for an :class:`~streamosr.io.rmw_zenoh_hub.RmwZenohHub`:
+    """``route(topic, msgtype) -> robot id | None`` for an :class:`~streamosr.io.rmw_zenoh.hub.RmwZenohHub`:
     which robot of ``profile`` a discovered publisher's topic may serve (the topics it names, else
     every topic of the types it would choose among, as for a bag; String topics for the trials).
 

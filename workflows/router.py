@@ -17,7 +17,7 @@ import signal
 import threading
 
 from streamosr.cli import add_common, emit_json
-from streamosr.io.zenoh_config import (
+from streamosr.io.zenoh.config import (
     DEFAULT_WORKER_ENDPOINT,
     add_zenoh_options,
     open_session,
@@ -42,7 +42,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd(args: argparse.Namespace) -> int:
-    from streamosr.io.zenoh_config import listening_locators
+    from streamosr.io.zenoh.config import listening_locators
 
     nice = apply_nice(args)  # before the session: zenoh's threads inherit it
     kw = session_kwargs(args)

@@ -20,9 +20,9 @@ from pathlib import Path
 from typing import Any
 
 from streamosr.errors import DataError, UserError
-from streamosr.io.zenoh_config import in_arrival_order, session_args, shared_session
-from streamosr.io.zenoh_keys import KEY_ROOT, check_robot_expr, check_robot_id, decode_attachment
-from streamosr.io.zenoh_publisher import undeclare_all
+from streamosr.io.zenoh.config import in_arrival_order, session_args, shared_session
+from streamosr.io.zenoh.keys import KEY_ROOT, check_robot_expr, check_robot_id, decode_attachment
+from streamosr.io.zenoh.publisher import undeclare_all
 from streamosr.message import Message
 from streamosr.priority import current_nice
 from streamosr_haptics.workflows.service_core import RESULT_TOPICS, SERVICE_SPEC, ServiceCore

@@ -29,13 +29,13 @@ import numpy as np
 
 from streamosr.cli import add_common, emit_json, make_progress
 from streamosr.errors import Interrupted, UserError
-from streamosr.io.zenoh_config import (
+from streamosr.io.zenoh.config import (
     AUTO,
     add_zenoh_options,
     session_kwargs,
 )
-from streamosr.io.zenoh_io import RobotPublisher, check_robot_id
-from streamosr.io.zenoh_publisher import CACHE_S
+from streamosr.io.zenoh.publisher import CACHE_S
+from streamosr.io.zenoh.streams import RobotPublisher, check_robot_id
 from streamosr_haptics.operators.codec import SCHEMAS
 
 __all__ = ["SHORT_ROBOT", "add_parser", "publish_session", "session_messages"]
@@ -189,7 +189,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd(args: argparse.Namespace) -> int:
-    from streamosr.io.zenoh_config import open_session
+    from streamosr.io.zenoh.config import open_session
 
     robots = [check_robot_id(r, "--robot") for r in args.robot]
     if len(set(robots)) != len(robots):

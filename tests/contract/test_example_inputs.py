@@ -10,8 +10,8 @@ from __future__ import annotations
 
 from mcap.writer import Writer as McapWriter
 
-from streamosr.io.mcap_source import McapSource
-from streamosr.io.rosbag import resolve
+from streamosr.io.mcap.source import McapSource
+from streamosr.io.rosbag.source import resolve
 from streamosr.operator import collect
 from streamosr.testing import deep_equal
 from streamosr_haptics.operators.example_inputs import (

@@ -11,7 +11,7 @@ import pytest
 @pytest.fixture(scope="module")
 def router() -> Iterator[list[str]]:
     """A zenoh router in this process, listening on loopback; yields its endpoints."""
-    from streamosr.io.zenoh_config import listening_locators, open_session
+    from streamosr.io.zenoh.config import listening_locators, open_session
 
     session = open_session(mode="router", listen=["tcp/127.0.0.1:0"], adminspace=True)
     try:

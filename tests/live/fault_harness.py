@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from streamosr.io.payload import to_jsonable
-from streamosr.io.zenoh_config import open_session
+from streamosr.io.zenoh.config import open_session
 
 from .conftest import wait_for
 

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from streamosr.io.zenoh_keys import decode_attachment
+from streamosr.io.zenoh.keys import decode_attachment
 
 ROOT = Path(__file__).resolve().parents[2]
 ENV = {**os.environ, "STREAMOSR_NO_PROGRESS": "1", "PYTHONPATH": str(ROOT)}

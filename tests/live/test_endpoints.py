@@ -8,7 +8,7 @@ import socket
 import pytest
 
 from streamosr.errors import UserError
-from streamosr.io.zenoh_config import (
+from streamosr.io.zenoh.config import (
     AUTO,
     ENDPOINT_ENV,
     add_zenoh_options,

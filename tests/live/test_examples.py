@@ -93,8 +93,8 @@ def _localise(src: Path, dst: Path, certs: Path) -> Path:
 
 def test_mtls_example_configs(tmp_path):
     from streamosr.errors import UserError
-    from streamosr.io.zenoh_config import open_session
-    from streamosr.io.zenoh_io import RobotPublisher
+    from streamosr.io.zenoh.config import open_session
+    from streamosr.io.zenoh.streams import RobotPublisher
 
     certs = tmp_path / "certs"
     certs.mkdir()

@@ -3,8 +3,8 @@ order restored across keys."""
 
 from __future__ import annotations
 
-from streamosr.io.zenoh_io import GAP_TOPIC, RobotPublisher
-from streamosr.io.zenoh_order import Resequencer
+from streamosr.io.zenoh.order import Resequencer
+from streamosr.io.zenoh.streams import GAP_TOPIC, RobotPublisher
 from streamosr.message import Message
 
 from .conftest import wait_for

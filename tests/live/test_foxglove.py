@@ -17,7 +17,7 @@ import pytest
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
-from streamosr.io.foxglove_server import serve
+from streamosr.io.foxglove.server import serve
 from streamosr.io.payload import to_jsonable
 from streamosr.runner import Runner
 from streamosr_haptics.operators.results_schemas import LIVE_VIEW_SCHEMAS, RESULTS_SCHEMAS
@@ -191,7 +191,7 @@ def test_a_client_that_goes_away_does_not_stop_the_run(train_csv):  # noqa: F811
 def test_live_command_serves_a_robot(router, train_csv):  # noqa: F811
     """End to end: `streamosr live --foxglove 127.0.0.1:0` in its own process, a robot on zenoh,
     the protocol client subscribed to the channels the worker advertises for it."""
-    from streamosr.io.zenoh_config import open_session
+    from streamosr.io.zenoh.config import open_session
 
     p = subprocess.Popen([sys.executable, "-m", "streamosr", "live", "--robots", "fx-1", "--mode", "client",
                           "--connect", router[0], "--listen", "none", "--exit-when-done", "--json",
@@ -285,7 +285,7 @@ def test_layouts_plot_only_served_fields(name):
 
 @pytest.mark.parametrize("value", ["127.0.0.1:0", "[::1]:0"])
 def test_parse_hostport_accepts_addresses(value):
-    from streamosr.io.foxglove_server import parse_hostport
+    from streamosr.io.foxglove.server import parse_hostport
 
     host, port = parse_hostport(value, "--foxglove")
     assert port == 0 and host in ("127.0.0.1", "::1")
@@ -293,20 +293,20 @@ def test_parse_hostport_accepts_addresses(value):
 
 def test_sink_settings_errors():
     from streamosr.errors import ConfigError
-    from streamosr.io.foxglove_sink import FoxgloveSink
+    from streamosr.io.foxglove.sink import FoxgloveSink
 
     with pytest.raises(ConfigError, match="setting 'max_rate_hz' must be a table of topic -> messages per second"):
         FoxgloveSink(port=0, max_rate_hz={"/x": 0})
     with pytest.raises(ConfigError, match="setting 'prefix' must be empty or a topic prefix"):
         FoxgloveSink(port=0, prefix="arm-1")
     with pytest.raises(ConfigError, match="setting 'encoders' must be 'module:attribute'.*no 'nosuch'"):
-        FoxgloveSink(port=0, encoders="streamosr.io.foxglove_sink:nosuch")
+        FoxgloveSink(port=0, encoders="streamosr.io.foxglove.sink:nosuch")
     with pytest.raises(ConfigError, match="setting 'schemas' must be 'module:attribute'"):
         FoxgloveSink(port=0, schemas="nosuch_module:X")
 
 
 def test_rate_cap_counts_on_log_time():
-    from streamosr.io.foxglove_sink import FoxgloveSink
+    from streamosr.io.foxglove.sink import FoxgloveSink
     from streamosr.message import Message
     from streamosr.operator import collect
 
@@ -325,7 +325,7 @@ def test_a_port_in_use_is_a_user_error():
     busy = serve("127.0.0.1", 0)
     try:
         with pytest.raises(UserError, match=r"cannot serve Foxglove WebSocket on 127\.0\.0\.1:\d+: .*in use"):
-            from streamosr.io.foxglove_server import FoxgloveServer
+            from streamosr.io.foxglove.server import FoxgloveServer
 
             FoxgloveServer("127.0.0.1", busy.port)
     finally:
@@ -335,7 +335,7 @@ def test_a_port_in_use_is_a_user_error():
 
 def test_undeclared_topics_are_skipped_and_counted_and_a_topic_keeps_one_schema():
     from streamosr.errors import DataError
-    from streamosr.io.foxglove_sink import FoxgloveSink
+    from streamosr.io.foxglove.sink import FoxgloveSink
     from streamosr.message import Message
     from streamosr.operator import collect
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from streamosr.io.zenoh_keys import encode_attachment
+from streamosr.io.zenoh.keys import encode_attachment
 from streamosr.latency import BINS, StageHistogram, merge, percentile
 from streamosr_haptics.workflows.live_bench import _breakdown
 from streamosr_haptics.workflows.live_worker import _Stages

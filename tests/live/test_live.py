@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from streamosr.io.payload import to_jsonable
-from streamosr.io.zenoh_config import open_session
+from streamosr.io.zenoh.config import open_session
 from streamosr_haptics.operators.messages import PROPERTIES
 from streamosr_haptics.workflows.live import Worker, replay
 from streamosr_haptics.workflows.live_spec import differences_from_replay
@@ -293,7 +293,7 @@ def test_worker_restarted_resumes_from_its_snapshot(router, tmp_path):
 
 
 def test_malformed_payloads_counted_never_a_crash(router, tmp_path):
-    from streamosr.io.zenoh_io import RobotPublisher
+    from streamosr.io.zenoh.streams import RobotPublisher
     from streamosr_haptics.operators.codec import SCHEMAS
 
     w, t, summary = _worker(router, robots=["mal-1"], out=str(tmp_path / "res.mcap"))

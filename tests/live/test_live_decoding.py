@@ -15,8 +15,8 @@ import functools
 import numpy as np
 import pytest
 
-from streamosr.io.mcap_source import McapSource
-from streamosr.io.zenoh_io import ZenohSource, encode_attachment
+from streamosr.io.mcap.source import McapSource
+from streamosr.io.zenoh.streams import ZenohSource, encode_attachment
 from streamosr.operator import collect
 from streamosr.registry import resolve
 from streamosr_haptics.operators.codec import SCHEMAS

@@ -5,8 +5,8 @@ from __future__ import annotations
 import json
 import threading
 
-from streamosr.io.zenoh_config import open_session
-from streamosr.io.zenoh_io import RobotPublisher, decode_attachment
+from streamosr.io.zenoh.config import open_session
+from streamosr.io.zenoh.streams import RobotPublisher, decode_attachment
 from streamosr_haptics.workflows.live_floor import FloorWorker, main
 
 from .conftest import wait_for

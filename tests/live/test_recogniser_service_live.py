@@ -12,7 +12,7 @@ import json
 import pytest
 
 from streamosr.io.payload import to_jsonable
-from streamosr.io.zenoh_config import open_session
+from streamosr.io.zenoh.config import open_session
 from streamosr_haptics.workflows.service_core import replay_service
 
 from .conftest import wait_for

@@ -14,8 +14,8 @@ import os
 import signal
 
 from streamosr.io.payload import to_jsonable
-from streamosr.io.zenoh_config import open_session
-from streamosr.io.zenoh_keys import encode_attachment
+from streamosr.io.zenoh.config import open_session
+from streamosr.io.zenoh.keys import encode_attachment
 from streamosr_haptics.workflows.service_core import replay_service
 
 from .conftest import wait_for

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from streamosr.errors import ConfigError, UserError
-from streamosr.io.mcap_records import RawRecord
-from streamosr.io.zenoh_config import open_session, session_config
-from streamosr.io.zenoh_io import (
+from streamosr.io.mcap.records import RawRecord
+from streamosr.io.zenoh.config import open_session, session_config
+from streamosr.io.zenoh.streams import (
     GAP_TOPIC,
     SILENCE_TOPIC,
     RobotPublisher,

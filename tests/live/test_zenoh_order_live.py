@@ -3,7 +3,7 @@
 zenoh delivers one link's samples in order, but zenoh-python runs each subscriber's Python
 callback in a thread of its own by default, so callbacks of different keys interleave in any
 order. The recogniser service merges feature rows and progress marks (trial ends) of each
-worker and needs their order; :func:`streamosr.io.zenoh_config.in_arrival_order` keeps it.
+worker and needs their order; :func:`streamosr.io.zenoh.config.in_arrival_order` keeps it.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import time
 
 import zenoh
 
-from streamosr.io.zenoh_config import in_arrival_order, open_session
+from streamosr.io.zenoh.config import in_arrival_order, open_session
 
 from .conftest import wait_for
 

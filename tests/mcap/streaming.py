@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from streamosr.io.mcap_records import ChannelInfo, RawRecord
+from streamosr.io.mcap.records import ChannelInfo, RawRecord
 from streamosr.message import Message
 from streamosr_haptics.operators.codec import CHANNELS, SCHEMAS, encode_batch
 

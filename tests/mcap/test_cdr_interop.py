@@ -14,7 +14,7 @@ import functools
 import numpy as np
 import pytest
 
-from streamosr.io.mcap_records import ChannelInfo, RawRecord
+from streamosr.io.mcap.records import ChannelInfo, RawRecord
 from streamosr.message import Message
 from streamosr.operator import collect
 from streamosr.registry import resolve

@@ -18,8 +18,8 @@ from mcap.records import Chunk
 from mcap.records import Message as McapMessage
 from mcap.stream_reader import StreamReader, breakup_chunk
 
-from streamosr.io.mcap_records import decompress_chunk, split_chunk
-from streamosr.io.mcap_source import McapSource
+from streamosr.io.mcap.records import decompress_chunk, split_chunk
+from streamosr.io.mcap.source import McapSource
 from streamosr_haptics.workflows.inspect import format_report, inspect_recording
 
 ROOT = Path(__file__).resolve().parents[2].parent / "shared" / "mcap-conformance"

@@ -9,7 +9,7 @@ import pytest
 from mcap.writer import CompressionType
 
 from streamosr.errors import DataError
-from streamosr.io.mcap_source import McapSource
+from streamosr.io.mcap.source import McapSource
 from streamosr.pipeline import Pipeline
 from streamosr.runner import Runner
 from streamosr_haptics.operators.messages import TOPIC

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from streamosr.io.mcap_records import ChannelInfo, RawRecord
+from streamosr.io.mcap.records import ChannelInfo, RawRecord
 from streamosr.message import Message
 from streamosr.operator import collect
 from streamosr.registry import resolve
@@ -238,7 +238,7 @@ def test_not_a_raw_record_is_skipped(fmt):
 # exact: the engine replays the same messages through the same operators; outputs are compared as bytes
 @pytest.mark.exact
 def test_snapshot_restore_mid_trial_gives_the_same_outputs(fmt, tmp_path):
-    from streamosr.io.mcap_source import McapSource
+    from streamosr.io.mcap.source import McapSource
 
     w = fmt.write(tmp_path / "rec.mcap", fmt.session(1, 1, 900), batch=150)
     src = McapSource(paths=[str(w.path)])

@@ -137,7 +137,7 @@ def test_multi_file_merge_by_log_time(fmt, tmp_path):
     assert list(ends) == ["test/a/tap/0", "test/b/tap/0", "test/a/slide/0"]
     assert all(e.valid for e in ends.values())
     # the raw stream is in log-time order and says which file each record came from
-    from streamosr.io.mcap_source import McapSource
+    from streamosr.io.mcap.source import McapSource
 
     s = McapSource(paths=[str(a.path), str(b.path)])
     s.open()
@@ -166,14 +166,14 @@ def test_reading_from_a_pipe(fmt, tmp_path):
 
 def test_missing_file_is_a_user_error(tmp_path):
     from streamosr.errors import UserError
-    from streamosr.io.mcap_source import McapSource
+    from streamosr.io.mcap.source import McapSource
 
     with pytest.raises(UserError, match=r"nope\.mcap: no such file"):
         McapSource(paths=[str(tmp_path / "nope.mcap")]).open()
 
 
 def test_position_and_resume_after_a_log_time(fmt, tmp_path):
-    from streamosr.io.mcap_source import McapSource
+    from streamosr.io.mcap.source import McapSource
 
     w = fmt.write(tmp_path / "rec.mcap", fmt.session(1, 1, 900), batch=100)
     s = McapSource(paths=[str(w.path)], chunk=10)
@@ -191,7 +191,7 @@ def test_position_and_resume_after_a_log_time(fmt, tmp_path):
 
 
 def test_progress_reports_bytes(fmt, tmp_path):
-    from streamosr.io.mcap_source import McapSource
+    from streamosr.io.mcap.source import McapSource
 
     w = fmt.write(tmp_path / "rec.mcap", fmt.session(1, 1, 900), chunk_size=4000)
     seen = []

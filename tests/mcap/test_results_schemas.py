@@ -18,7 +18,7 @@ import pytest
 from mcap.reader import make_reader
 
 from streamosr.errors import ConfigError
-from streamosr.io.mcap_sink import McapSink
+from streamosr.io.mcap.sink import McapSink
 from streamosr.io.payload import to_jsonable
 from streamosr.message import Message
 from streamosr.operator import collect

@@ -62,7 +62,7 @@ def test_raw_records_are_copied_with_their_schema(fmt, tmp_path):
 
 
 def test_empty_run_and_interrupted_run_leave_valid_files(tmp_path):
-    from streamosr.io.mcap_sink import McapSink
+    from streamosr.io.mcap.sink import McapSink
 
     empty = tmp_path / "empty.mcap"
     s = McapSink(path=str(empty))
@@ -85,7 +85,7 @@ def test_empty_run_and_interrupted_run_leave_valid_files(tmp_path):
 
 def test_numpy_payload_and_bad_path(tmp_path):
     from streamosr.errors import UserError
-    from streamosr.io.mcap_sink import McapSink
+    from streamosr.io.mcap.sink import McapSink
 
     s = McapSink(path=str(tmp_path / "a.mcap"))
     collect(s, [Message("/arr", 1, np.arange(3))])
@@ -103,7 +103,7 @@ def test_a_run_committed_after_its_checkpoint_resumes_from_the_committed_file(tm
     """Killed between committing PATH and saving the state that says so: the state still says
     mid-run, PATH.partial is gone; the resumed run copies the checkpoint's messages from PATH,
     writes the rest again and commits the same messages as an uninterrupted run."""
-    from streamosr.io.mcap_sink import McapSink
+    from streamosr.io.mcap.sink import McapSink
 
     msgs = [Message("/n", i, {"i": i}) for i in range(10)]
 
@@ -132,7 +132,7 @@ def test_a_run_committed_after_its_checkpoint_resumes_from_the_committed_file(tm
 def test_a_state_saved_before_the_resumed_run_writes_counts_the_resumed_messages(tmp_path):
     """A restored sink saved again before its first message (a live worker restarted, killed
     again soon) says the resumed messages are written: the next resume copies them, none lost."""
-    from streamosr.io.mcap_sink import McapSink
+    from streamosr.io.mcap.sink import McapSink
 
     msgs = [Message("/n", i, {"i": i}) for i in range(6)]
     path = tmp_path / "r.mcap"
@@ -155,8 +155,8 @@ def test_the_interrupted_runs_file_goes_only_once_its_copy_is_in_the_new_file(tm
     """A resumed run killed right after copying (before its next state) must leave the copy on
     disk: the next resume moves that file aside and copies it again (it held nothing: 'holds 0
     messages, the checkpoint says N' in fault_kills)."""
-    from streamosr.io.mcap_reader import READ_ERRORS
-    from streamosr.io.mcap_sink import McapSink
+    from streamosr.io.mcap.reader import READ_ERRORS
+    from streamosr.io.mcap.sink import McapSink
 
     msgs = [Message("/n", i, {"i": i}) for i in range(6)]
     path = tmp_path / "r.mcap"

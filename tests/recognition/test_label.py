@@ -131,8 +131,8 @@ class _Runner:
 
 
 def test_live_label_topic_on_loopback():
-    from streamosr.io.zenoh_config import listening_locators, open_session
-    from streamosr.io.zenoh_keys import command_key
+    from streamosr.io.zenoh.config import listening_locators, open_session
+    from streamosr.io.zenoh.keys import command_key
 
     msgs = _stream()
     n_train = sum(m.topic == RT["train"] for m in msgs)

@@ -18,7 +18,7 @@ import numpy as np
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
-from streamosr.io.rosbag import RosbagSource
+from streamosr.io.rosbag.source import RosbagSource
 from streamosr.message import Message
 from streamosr_haptics.simulator.session import simulate_trial
 

@@ -11,8 +11,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from streamosr.errors import DataError, UserError
-from streamosr.io.ros2_cdr import MessageBatch, decode_columns
-from streamosr.io.rosbag import RosbagSource
+from streamosr.io.rosbag.cdr import MessageBatch, decode_columns
+from streamosr.io.rosbag.source import RosbagSource
 from streamosr_haptics.operators.ros2_profile import parse_profile, resolve_profile
 from tests.ros2.bagmaker import TS, T, joints, pose, wrench
 
@@ -158,8 +158,8 @@ def test_generic_messages_and_log_time_stamps(tmp_path):
 def test_warm_up_compiles_what_a_live_batch_needs():
     """After ``warm_up`` (a worker's, before it subscribes) neither a live source's read-only
     batch nor a writable one compiles anything at its first JointState."""
-    from streamosr.io import ros2_cdr
-    from streamosr.io.rmw_zenoh_source import RmwZenohSource
+    from streamosr.io.rmw_zenoh.source import RmwZenohSource
+    from streamosr.io.rosbag import cdr as ros2_cdr
 
     RmwZenohSource().warm_up()
     kernel = ros2_cdr._joint_kernel()

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from zenoh.ext import Int64, z_serialize
 
-from streamosr.io.rmw_zenoh import (
+from streamosr.io.rmw_zenoh.layout import (
     decode_attachment,
     expected_type_hash,
     parse_token,
@@ -18,8 +18,8 @@ from streamosr.io.rmw_zenoh import (
     publisher_token,
     topic_key,
 )
-from streamosr.io.rmw_zenoh_source import RmwZenohSource
-from streamosr.io.zenoh_keys import encode_attachment as streamosr_attachment
+from streamosr.io.rmw_zenoh.source import RmwZenohSource
+from streamosr.io.zenoh.keys import encode_attachment as streamosr_attachment
 from streamosr.message import StreamGap
 from tests.ros2.bagmaker import STRING, TS, WRENCH, string, wrench
 

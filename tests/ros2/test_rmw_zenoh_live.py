@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from streamosr.io.zenoh_config import listening_locators, open_session
+from streamosr.io.zenoh.config import listening_locators, open_session
 from streamosr_haptics.workflows.estimate import estimate
 from streamosr_haptics.workflows.live import Worker
 from tests.ros2.bagmaker import session, write_bag
@@ -130,8 +130,8 @@ def test_rmw_zenoh_source_on_its_own_takes_the_topics_it_is_given(sponge):
     when the robot goes (``end_when_done``)."""
     import numpy as np
 
-    from streamosr.io.rmw_zenoh_source import RmwZenohSource
-    from streamosr.io.rosbag import Ros2Batch
+    from streamosr.io.rmw_zenoh.source import RmwZenohSource
+    from streamosr.io.rosbag.source import Ros2Batch
 
     _, _, msgs = sponge
     robot_session = open_session(mode="peer", listen=["tcp/127.0.0.1:0"], adminspace=True)

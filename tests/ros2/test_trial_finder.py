@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from streamosr.errors import ConfigError
-from streamosr.io.rosbag import resolve
+from streamosr.io.rosbag.source import resolve
 from streamosr_haptics.operators.ros2_haptics import Ros2Haptics
 from streamosr_haptics.operators.trial_finder import TrialFinder
 from tests.contract.equality import deep_equal

@@ -5,7 +5,7 @@ samples until a missed one is recovered or given up), but not across keys: histo
 recovered samples come key by key from each key's cache. A robot's pipeline needs the robot's
 order across its keys (a trial's start event before its samples, its end event after them), so
 a robot's publisher numbers every put with one robot-wide counter (the attachment's ``order``,
-version 2, :func:`streamosr.io.zenoh_keys.attachment_order`) and :class:`Resequencer` releases
+version 2, :func:`streamosr.io.zenoh.keys.attachment_order`) and :class:`Resequencer` releases
 samples in that order: at once when a sample is the next one (the live case: no added latency),
 held while an earlier one is still on its way (from another key's cache), and given up after
 ``hold_s`` (the earlier ones are lost: the per-key sequence numbers then count them). A sample

@@ -1,4 +1,4 @@
-"""A :class:`~streamosr.io.zenoh_hub.ZenohHub` for ROS 2 robots running rmw_zenoh (:class:`RmwZenohHub`).
+"""A :class:`~streamosr.io.zenoh.hub.ZenohHub` for ROS 2 robots running rmw_zenoh (:class:`RmwZenohHub`).
 
 Discovery is rmw_zenoh's own: the hub subscribes to the liveliness tokens of one ROS domain
 (``@ros2_lv/<domain>/**``, with history, so publishers already up are seen at once). Each
@@ -22,9 +22,9 @@ import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from streamosr.io.rmw_zenoh import parse_token, token_subscription, topic_subscription
-from streamosr.io.zenoh_hub import ZenohHub
-from streamosr.io.zenoh_keys import KEY_ROOT, check_robot_expr, now_ns
+from streamosr.io.rmw_zenoh.layout import parse_token, token_subscription, topic_subscription
+from streamosr.io.zenoh.hub import ZenohHub
+from streamosr.io.zenoh.keys import KEY_ROOT, check_robot_expr, now_ns
 
 __all__ = ["RmwZenohHub", "Route"]
 

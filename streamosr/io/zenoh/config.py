@@ -35,7 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from streamosr.errors import ConfigError, UserError
-from streamosr.io.zenoh_keys import KEY_ROOT
+from streamosr.io.zenoh.keys import KEY_ROOT
 from streamosr.params import Param
 
 __all__ = [

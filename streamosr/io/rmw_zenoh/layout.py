@@ -14,7 +14,7 @@ Followed: ros2/rmw_zenoh ``docs/design.md`` (commit 2feea92b) and the code it na
   (LEB128 length ``0x10``, then 16 bytes): 33 bytes, little endian. Releases 0.2.0-0.2.3 put
   labels before each field (``"sequence_number"``, ...); those are read too.
 
-Nothing here knows what a message means; :mod:`streamosr.io.ros2_cdr` decodes the payloads.
+Nothing here knows what a message means; :mod:`streamosr.io.rosbag.cdr` decodes the payloads.
 
 >>> key = topic_key(0, "/ft/wrench", "geometry_msgs/msg/WrenchStamped", "RIHS01_ab")
 >>> key
@@ -248,12 +248,12 @@ def decode_attachment(data: bytes | None) -> RmwAttachment:
 @functools.cache
 def expected_type_hash(msgtype: str) -> str:
     """The RIHS01 hash (REP-2016) of ``msgtype`` as the decoder knows it (rosbags' typestore, the one
-    :mod:`streamosr.io.ros2_cdr` decodes with); ``""`` for a type it does not know.
+    :mod:`streamosr.io.rosbag.cdr` decodes with); ``""`` for a type it does not know.
 
     >>> expected_type_hash("std_msgs/msg/String")
     'RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18'
     """
-    from streamosr.io.ros2_cdr import default_store
+    from streamosr.io.rosbag.cdr import default_store
 
     ts = default_store()
     if msgtype not in ts.types:

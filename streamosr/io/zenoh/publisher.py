@@ -1,5 +1,5 @@
 """Publish one robot's messages over zenoh: reliable, blocking, sequence-numbered (the attachment of
-:mod:`streamosr.io.zenoh_keys`), through zenoh's ``AdvancedPublisher``: a cache of the last
+:mod:`streamosr.io.zenoh.keys`), through zenoh's ``AdvancedPublisher``: a cache of the last
 ``cache_s`` seconds of each key (a restarted worker's subscriber gets them back as history, a
 subscriber that missed some gets them back by recovery) and zenoh's sample-miss detection
 (sequenced samples and heartbeats) for what is beyond the cache.
@@ -21,7 +21,7 @@ import secrets
 from typing import Any
 
 from streamosr.errors import ConfigError
-from streamosr.io.zenoh_keys import (
+from streamosr.io.zenoh.keys import (
     KEY_ROOT,
     RESERVED_KINDS,
     check_robot_id,

@@ -1,6 +1,6 @@
 """ROS 2 bags (rosbag2, MCAP storage) as batches of CDR messages.
 
-What a bag path holds (its files and topics) is :func:`~streamosr.io.rosbag_meta.resolve`
+What a bag path holds (its files and topics) is :func:`~streamosr.io.rosbag.meta.resolve`
 (re-exported here).
 
 ``rosbag-source`` replays them. At 1 kHz a bag holds one message per sample, so
@@ -8,7 +8,7 @@ it never makes one Python object per message: each decompressed chunk is
 scanned by a compiled loop (numba) that finds every record, and the messages of
 one topic in a chunk become one :class:`Ros2Batch` (zero-copy slices of the
 chunk, at most ``batch`` messages) whose :meth:`Ros2Batch.columns` decodes them
-all at once (:mod:`streamosr.io.ros2_cdr`). Batches of one chunk are emitted in
+all at once (:mod:`streamosr.io.rosbag.cdr`). Batches of one chunk are emitted in
 the order of their last log time, which is the batch's log time; each batch's
 ``watermark`` is the log time up to which every message of the bag (any topic)
 has been emitted with it or before it (exact for a bag whose chunks do not
@@ -44,10 +44,10 @@ from mcap.records import Channel, Chunk, Schema
 from mcap.records import Message as McapMessage
 
 from streamosr.errors import ConfigError, DataError, UserError
-from streamosr.io.mcap_reader import READ_ERRORS, SkippingReader
-from streamosr.io.mcap_records import ChannelInfo, ChunkError, decompress_chunk, split_chunk
-from streamosr.io.ros2_cdr import MessageBatch, decode_columns, gather
-from streamosr.io.rosbag_meta import BagInfo, is_bag, resolve
+from streamosr.io.mcap.reader import READ_ERRORS, SkippingReader
+from streamosr.io.mcap.records import ChannelInfo, ChunkError, decompress_chunk, split_chunk
+from streamosr.io.rosbag.cdr import MessageBatch, decode_columns, gather
+from streamosr.io.rosbag.meta import BagInfo, is_bag, resolve
 from streamosr.message import Message
 from streamosr.operator import Param, Source
 
@@ -95,7 +95,7 @@ class Ros2Batch:
     """Consecutive messages of one channel: log times and the CDR bytes, decoded on demand.
 
     The payload of ``rosbag-source``; ``columns()`` gives numpy columns per field
-    (:func:`streamosr.io.ros2_cdr.decode_columns`, computed once).
+    (:func:`streamosr.io.rosbag.cdr.decode_columns`, computed once).
     """
 
     __slots__ = ("channel", "log_time", "messages", "watermark", "_cols")

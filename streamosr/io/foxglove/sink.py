@@ -21,7 +21,7 @@ A message on a channel no client subscribes to is not even encoded (counted
 
 The server (``host``, ``port``; loopback by default, port 0 = a free port) is
 shared by every sink of the process naming the same address
-(:mod:`streamosr.io.foxglove_server`); it is released at the end of the stream.
+(:mod:`streamosr.io.foxglove.server`); it is released at the end of the stream.
 A client that connects, subscribes or goes away changes nothing for the
 pipeline: the SDK buffers up to ``backlog`` messages per client and drops the
 oldest for a client that cannot keep up.
@@ -43,8 +43,8 @@ from collections.abc import Callable
 from typing import Any
 
 from streamosr.errors import ConfigError
-from streamosr.io.foxglove_server import DEFAULT_HOST, DEFAULT_PORT, FoxgloveServer, serve
-from streamosr.io.mcap_sink import declared_schemas, json_schema_of, named_mapping
+from streamosr.io.foxglove.server import DEFAULT_HOST, DEFAULT_PORT, FoxgloveServer, serve
+from streamosr.io.mcap.sink import declared_schemas, json_schema_of, named_mapping
 from streamosr.io.payload import to_jsonable
 from streamosr.message import Message
 from streamosr.operator import Emit, Param, Sink

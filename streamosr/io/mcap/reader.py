@@ -1,7 +1,7 @@
 """Reading one MCAP file as raw records with mcap's streaming reader, salvaging damage.
 
 :class:`FileReader` is the per-file part of ``mcap-source``
-(:mod:`streamosr.io.mcap_source` documents the damage rules); :class:`SkippingReader`
+(:mod:`streamosr.io.mcap.source` documents the damage rules); :class:`SkippingReader`
 is mcap's ``StreamReader`` skipping the index records a replay never uses.
 """
 
@@ -20,7 +20,7 @@ from mcap.records import Message as McapMessage
 from mcap.stream_reader import StreamReader
 
 from streamosr.errors import UserError
-from streamosr.io.mcap_records import (
+from streamosr.io.mcap.records import (
     ChannelInfo,
     ChunkError,
     RawRecord,
@@ -30,7 +30,7 @@ from streamosr.io.mcap_records import (
 from streamosr.message import Message
 
 if TYPE_CHECKING:
-    from streamosr.io.mcap_source import McapSource
+    from streamosr.io.mcap.source import McapSource
 
 __all__ = ["READ_ERRORS", "Damage", "FileReader", "SkippingReader", "kind_of"]
 
@@ -136,7 +136,7 @@ class FileReader:
             except FileNotFoundError:
                 raise UserError(f"step {self.src.step_name or 'mcap-source'!r}: {self.path}: no such file") from None
             except IsADirectoryError:
-                from streamosr.io.rosbag_meta import is_bag
+                from streamosr.io.rosbag.meta import is_bag
 
                 hint = (": a ROS 2 bag, read by rosbag-source + ros2-haptics (pipelines/ros2_estimate.toml, "
                         "docs/ROS2.md)" if is_bag(self.path) else "")

@@ -1,9 +1,9 @@
 """``zenoh-source``: live robot topics as the raw records ``mcap-source`` emits, with gaps and
-silences announced (see :mod:`streamosr.io.zenoh_io` for the key layout and losslessness).
+silences announced (see :mod:`streamosr.io.zenoh.streams` for the key layout and losslessness).
 
 (Why this module is over 400 lines: it is one class, whose pull path (``read``) and push path
 (the worker's dispatcher: ``convert``) share the per-key state, the resequencing and the gap
-and silence accounting; the pure parts are already apart in ``zenoh_order`` and ``zenoh_keys``.)
+and silence accounting; the pure parts are already apart in ``zenoh.order`` and ``zenoh.keys``.)
 """
 
 from __future__ import annotations
@@ -15,10 +15,10 @@ from collections.abc import Iterator, Sequence
 from typing import Any
 
 from streamosr.errors import ConfigError
-from streamosr.io.mcap_records import ChannelInfo, RawRecord
-from streamosr.io.zenoh_config import ZENOH_SETTINGS, session_args, shared_session
-from streamosr.io.zenoh_hub import HISTORY, MISS, HubItem, ZenohHub
-from streamosr.io.zenoh_keys import (
+from streamosr.io.mcap.records import ChannelInfo, RawRecord
+from streamosr.io.zenoh.config import ZENOH_SETTINGS, session_args, shared_session
+from streamosr.io.zenoh.hub import HISTORY, MISS, HubItem, ZenohHub
+from streamosr.io.zenoh.keys import (
     ROBOT_RE,
     Attachment,
     attachment_order,
@@ -28,8 +28,8 @@ from streamosr.io.zenoh_keys import (
     input_key,
     pipeline_token_key,
 )
-from streamosr.io.zenoh_order import Resequencer
-from streamosr.io.zenoh_publisher import undeclare_all
+from streamosr.io.zenoh.order import Resequencer
+from streamosr.io.zenoh.publisher import undeclare_all
 from streamosr.message import GAP_TOPIC, SILENCE_TOPIC, Message, StreamGap, StreamSilence
 from streamosr.operator import Param, Source
 

@@ -8,16 +8,16 @@ import secrets
 from typing import Any
 
 from streamosr.io.payload import to_jsonable
-from streamosr.io.zenoh_config import ZENOH_SETTINGS, session_args, shared_session
-from streamosr.io.zenoh_hub import ZenohHub
-from streamosr.io.zenoh_keys import (
+from streamosr.io.zenoh.config import ZENOH_SETTINGS, session_args, shared_session
+from streamosr.io.zenoh.hub import ZenohHub
+from streamosr.io.zenoh.keys import (
     ROBOT_RE,
     check_robot_id,
     encode_attachment,
     now_ns,
     output_key,
 )
-from streamosr.io.zenoh_publisher import undeclare_all
+from streamosr.io.zenoh.publisher import undeclare_all
 from streamosr.message import Message
 from streamosr.operator import Emit, Param, Sink
 

@@ -1,9 +1,9 @@
 """``rmw-zenoh-source``: a ROS 2 robot's rmw_zenoh topics as the batches ``rosbag-source`` emits.
 
-A :class:`~streamosr.io.zenoh_source.ZenohSource` over an :class:`~streamosr.io.rmw_zenoh_hub.RmwZenohHub`
-(the layout of :mod:`streamosr.io.rmw_zenoh`): the messages of one topic that arrive together
-become one :class:`~streamosr.io.rosbag.Ros2Batch` (log time = the attachment's source
-timestamp; CDR decoded on demand by :mod:`streamosr.io.ros2_cdr`, exactly as a bag's), so
+A :class:`~streamosr.io.zenoh.source.ZenohSource` over an :class:`~streamosr.io.rmw_zenoh.hub.RmwZenohHub`
+(the layout of :mod:`streamosr.io.rmw_zenoh.layout`): the messages of one topic that arrive together
+become one :class:`~streamosr.io.rosbag.source.Ros2Batch` (log time = the attachment's source
+timestamp; CDR decoded on demand by :mod:`streamosr.io.rosbag.cdr`, exactly as a bag's), so
 whatever reads a bag's batches (``ros2-haptics``) reads a live robot unchanged.
 
 Losses are accounted as for streamosr robots: per robot and topic, the attachment's sequence
@@ -29,16 +29,21 @@ from typing import Any
 import numpy as np
 
 from streamosr.errors import ConfigError
-from streamosr.io import ros2_cdr
-from streamosr.io.mcap_records import ChannelInfo
-from streamosr.io.rmw_zenoh import NO_HASH, decode_attachment, expected_type_hash, ros_type_name
-from streamosr.io.rmw_zenoh_hub import RmwZenohHub
-from streamosr.io.ros2_cdr import MessageBatch
-from streamosr.io.rosbag import Ros2Batch
-from streamosr.io.zenoh_config import session_args, shared_session
-from streamosr.io.zenoh_hub import HubItem
-from streamosr.io.zenoh_keys import default_id, pipeline_token_key
-from streamosr.io.zenoh_source import KeyState, ZenohSource
+from streamosr.io.mcap.records import ChannelInfo
+from streamosr.io.rmw_zenoh.hub import RmwZenohHub
+from streamosr.io.rmw_zenoh.layout import (
+    NO_HASH,
+    decode_attachment,
+    expected_type_hash,
+    ros_type_name,
+)
+from streamosr.io.rosbag import cdr as ros2_cdr
+from streamosr.io.rosbag.cdr import MessageBatch
+from streamosr.io.rosbag.source import Ros2Batch
+from streamosr.io.zenoh.config import session_args, shared_session
+from streamosr.io.zenoh.hub import HubItem
+from streamosr.io.zenoh.keys import default_id, pipeline_token_key
+from streamosr.io.zenoh.source import KeyState, ZenohSource
 from streamosr.message import GAP_TOPIC, Message, StreamGap
 from streamosr.operator import Param
 
@@ -85,7 +90,7 @@ class RmwZenohSource(ZenohSource):
 
     def warm_up(self) -> None:
         """Compile the JointState decoder its batches are decoded with (:func:`ros2_cdr.warm_up
-        <streamosr.io.ros2_cdr.warm_up>`): a worker does it before it subscribes."""
+        <streamosr.io.rosbag.cdr.warm_up>`): a worker does it before it subscribes."""
         ros2_cdr.warm_up()
 
     def _route(self, topic: str, msgtype: str) -> str | None:

@@ -13,7 +13,7 @@ source, restored from a snapshot or not) answers with :meth:`ZenohHub.request_hi
 positions, and the hub asks each key's cache (``<root>/<robot>/<kind>/@adv/**``, the queryable
 zenoh's ``AdvancedPublisher`` cache declares; the keys are listed from the caches' liveliness
 tokens) for the samples from the key's next sequence number on (``?_sn=<next>..``, zenoh's
-sample number, which a :class:`~streamosr.io.zenoh_publisher.RobotPublisher` key shares with
+sample number, which a :class:`~streamosr.io.zenoh.publisher.RobotPublisher` key shares with
 ours), or for all it holds when the consumer has no position of that key. A reply that shows the
 key's publisher is not the one of the position (another epoch), or that the numbers differ, asks
 that key's whole cache; a key whose query got no reply is asked again :data:`HISTORY_RETRY_S`
@@ -21,7 +21,7 @@ later (the query may have reached the robot before its cache's queryable was kno
 zenoh's own ``HistoryConfig`` is not used: zenoh-ext 1.10.2 drops a key's history when a live
 sample of it arrives first (measured: a subscriber joining three keys publishing at 100 Hz got
 the history of one key and only live samples of the other two), and a restarted worker needs all
-of it; the source orders and deduplicates the replies (:mod:`streamosr.io.zenoh_order`).
+of it; the source orders and deduplicates the replies (:mod:`streamosr.io.zenoh.order`).
 """
 
 from __future__ import annotations
@@ -35,8 +35,8 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from streamosr.errors import ConfigError
-from streamosr.io.zenoh_config import open_session
-from streamosr.io.zenoh_keys import (
+from streamosr.io.zenoh.config import open_session
+from streamosr.io.zenoh.keys import (
     KEY_ROOT,
     RESERVED_KINDS,
     check_robot_expr,

@@ -1,9 +1,9 @@
 """Live streams over zenoh: a source, a sink, a publisher, sequence numbers and gaps.
 
-This module is the package's front: the parts live in :mod:`~streamosr.io.zenoh_keys` (the key
-layout and the attachment), :mod:`~streamosr.io.zenoh_publisher` (a robot's publisher),
-:mod:`~streamosr.io.zenoh_hub` (one subscriber for many robots), :mod:`~streamosr.io.zenoh_source`
-(``zenoh-source``) and :mod:`~streamosr.io.zenoh_sink` (``zenoh-sink``); the gap and silence
+This module is the package's front: the parts live in :mod:`~streamosr.io.zenoh.keys` (the key
+layout and the attachment), :mod:`~streamosr.io.zenoh.publisher` (a robot's publisher),
+:mod:`~streamosr.io.zenoh.hub` (one subscriber for many robots), :mod:`~streamosr.io.zenoh.source`
+(``zenoh-source``) and :mod:`~streamosr.io.zenoh.sink` (``zenoh-sink``); the gap and silence
 markers are :class:`streamosr.message.StreamGap` and :class:`streamosr.message.StreamSilence`.
 
 Key-expression layout (one prefix per robot; ``root`` defaults to ``streamosr``)::
@@ -25,7 +25,7 @@ publisher session), sequence ``u64`` (per key, from 0), log time ``i64`` (ns)
 and publication wall-clock time ``i64`` (ns). The payload is exactly the
 message bytes a recording holds; its zenoh encoding names the schema
 (``application/cdr;streamosr_msgs/msg/ForceBatch``). So the source can hand
-the pipeline the same :class:`~streamosr.io.mcap_records.RawRecord` payloads
+the pipeline the same :class:`~streamosr.io.mcap.records.RawRecord` payloads
 the MCAP source emits, with the robot in the channel metadata (``robot``)
 and, optionally, in the topic (``topic_format``).
 
@@ -53,8 +53,8 @@ streamosr.errors.ConfigError: setting 'robot' must be one key chunk of letters, 
 
 from __future__ import annotations
 
-from streamosr.io.zenoh_hub import ZenohHub, open_hub
-from streamosr.io.zenoh_keys import (
+from streamosr.io.zenoh.hub import ZenohHub, open_hub
+from streamosr.io.zenoh.keys import (
     ATTACHMENT_SIZE,
     KEY_ROOT,
     Attachment,
@@ -69,9 +69,9 @@ from streamosr.io.zenoh_keys import (
     pipeline_token_key,
     robot_token_key,
 )
-from streamosr.io.zenoh_publisher import RobotPublisher
-from streamosr.io.zenoh_sink import ZenohSink
-from streamosr.io.zenoh_source import ZenohSource
+from streamosr.io.zenoh.publisher import RobotPublisher
+from streamosr.io.zenoh.sink import ZenohSink
+from streamosr.io.zenoh.source import ZenohSource
 from streamosr.message import GAP_TOPIC, SILENCE_TOPIC, StreamGap, StreamSilence
 
 __all__ = [

@@ -51,8 +51,8 @@ from collections.abc import Callable, Iterator
 from typing import Any
 
 from streamosr.errors import DataError
-from streamosr.io.mcap_reader import READ_ERRORS, Damage, FileReader
-from streamosr.io.mcap_records import (
+from streamosr.io.mcap.reader import READ_ERRORS, Damage, FileReader
+from streamosr.io.mcap.records import (
     ChannelInfo,
     RawRecord,
 )

@@ -1,0 +1,1 @@
+"""The Foxglove WebSocket live view: the shared server and the sink."""

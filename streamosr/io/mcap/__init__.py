@@ -1,0 +1,1 @@
+"""MCAP files: reading (damage-tolerant), the raw records, the source and the sink."""

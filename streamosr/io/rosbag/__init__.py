@@ -1,0 +1,1 @@
+"""ROS 2 bags (rosbag2, MCAP storage): the bag's metadata, CDR decoding and the source."""
