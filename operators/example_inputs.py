@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from streamosr.message import Message
+from streamosr.records import RawRecord
 from streamosr_haptics.operators.codec import TOPICS, encode_batch, encode_json
 from streamosr_haptics.operators.messages import (
     TOPIC,
@@ -41,7 +42,7 @@ from streamosr_haptics.operators.messages import (
     TrialEnd,
     TrialInfo,
 )
-from streamosr_haptics.operators.stamp_merge import Record, record_channel
+from streamosr_haptics.operators.stamp_merge import record_channel
 
 __all__ = ["ROS2_TOPICS", "ColumnBatch", "estimate_messages", "recording_messages", "ros2_messages",
            "trial_info", "trial_messages"]
@@ -123,7 +124,7 @@ def recording_messages(trials: int = 3, n: int = 120, batch: int = 40) -> list[M
         msgs.append(("ground_truth", end, encode_json({"trial_id": tid, "stiffness": 1.0 + k, "viscosity": 2.0,
                                                       "restitution": 0.5, "friction": 0.2})))
         for kind, lt, data in msgs:
-            out.append(Message(TOPICS[kind], lt, Record(channels[kind], data, lt)))
+            out.append(Message(TOPICS[kind], lt, RawRecord(channels[kind], data, lt)))
         t0 = end + 50_000_000
     return out
 

@@ -3,7 +3,8 @@
 Both ROS 2 adapters (``ros2-haptics``) and the trial finder (``trial-finder``)
 produce what ``sensor-decoder`` consumes (``recordings/FORMAT.md``): force,
 position (and command) batches as CDR and trial events as JSON, each wrapped
-in a raw record. :class:`StampMerger` holds samples per stream and events
+in the engine's raw record (:class:`streamosr.records.RawRecord`, as ``mcap-source`` would
+have read it from a file). :class:`StampMerger` holds samples per stream and events
 until every stream has passed an event's stamp, then emits, for each event in
 stamp order, the samples before it (``< start``; ``<= end``), then the event.
 So no emitted batch straddles a trial boundary. Samples are emitted in blocks
@@ -25,79 +26,27 @@ emitted depends only on the samples and events, never on how they were batched.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from streamosr.message import Message
 from streamosr.operator import Emit
+from streamosr.records import ChannelInfo, RawRecord
 from streamosr_haptics.operators.codec import ENCODINGS, SCHEMA_TEXT, SCHEMAS, TOPICS, encode_batch
 
-__all__ = ["Record", "RecordChannel", "StampMerger", "record_channel"]
+__all__ = ["StampMerger", "record_channel"]
 
 _ENC = {k: v[0] for k, v in ENCODINGS.items()}  # kind -> message encoding
 _SCHEMA_ENC = dict(ENCODINGS.values())  # message encoding -> schema encoding
 _INF = 2**63 - 1
 
 
-@dataclass(frozen=True)
-class RecordChannel:
-    """Topic, encodings and schema of synthesised records (what a raw record's channel offers)."""
-
-    topic: str
-    message_encoding: str
-    schema_name: str
-    schema_encoding: str
-    schema_data: bytes = b""
-    metadata: dict[str, str] = field(default_factory=dict)
-
-
-class Record:
-    """A record in the recording format, as ``mcap-source`` would have read it from a file.
-
-    Offers what ``sensor-decoder`` and ``mcap-sink`` read from a raw record: the channel
-    (schema name and encodings) and the message bytes.
-    """
-
-    __slots__ = ("channel", "data", "publish_time")
-
-    def __init__(self, channel: RecordChannel, data: bytes, publish_time: int = 0):
-        self.channel = channel
-        self.data = data
-        self.publish_time = publish_time
-
-    @property
-    def schema_name(self) -> str:
-        return self.channel.schema_name
-
-    @property
-    def schema_encoding(self) -> str:
-        return self.channel.schema_encoding
-
-    @property
-    def message_encoding(self) -> str:
-        return self.channel.message_encoding
-
-    def to_json(self) -> dict[str, object]:
-        return {"schema_name": self.schema_name, "message_encoding": self.message_encoding, "bytes": len(self.data)}
-
-    def __eq__(self, other: object) -> bool:
-        if not isinstance(other, Record):
-            return NotImplemented
-        return self.channel == other.channel and bytes(self.data) == bytes(other.data) and (
-            self.publish_time == other.publish_time)
-
-    __hash__ = None  # type: ignore[assignment]
-
-    def __repr__(self) -> str:
-        return f"Record({self.channel.topic!r}, {self.schema_name!r}, {len(self.data)} bytes)"
-
-
-def record_channel(kind: str, prefix: str = "") -> RecordChannel:
-    """The channel of a synthesised record of ``kind`` (topic ``prefix + TOPICS[kind]``)."""
+def record_channel(kind: str, prefix: str = "") -> ChannelInfo:
+    """The channel of a synthesised record of ``kind`` (topic ``prefix + TOPICS[kind]``; ids 0:
+    no file defines it)."""
     enc = _ENC[kind]
-    return RecordChannel(prefix + TOPICS[kind], enc, SCHEMAS[kind], _SCHEMA_ENC[enc], SCHEMA_TEXT[kind].encode())
+    return ChannelInfo(0, prefix + TOPICS[kind], enc, 0, SCHEMAS[kind], _SCHEMA_ENC[enc], SCHEMA_TEXT[kind].encode())
 
 
 class StampMerger:
@@ -179,7 +128,7 @@ class StampMerger:
                 self._lt = max(self._lt, int(t[-1]))
                 ch = self.channels[kind]
                 data = encode_batch(t, [c[lo:hi] for c in got[1]])
-                emit(Message(ch.topic, self._lt, Record(ch, data, self._lt)))
+                emit(Message(ch.topic, self._lt, RawRecord(ch, data, self._lt)))
                 self.emitted_samples[kind] += int(t.size)
 
     def drain(self, emit: Emit, *, until: int | None = None, final: bool = False) -> None:
@@ -194,7 +143,7 @@ class StampMerger:
                 self._emit_samples(emit, cut)
                 self._lt = max(self._lt, stamp)
                 lt = self._lt if self._lt > -_INF else 0
-                emit(Message(self.channels[kind].topic, lt, Record(self.channels[kind], data, lt)))
+                emit(Message(self.channels[kind].topic, lt, RawRecord(self.channels[kind], data, lt)))
                 self.emitted_events += 1
         # whole blocks only (a block is complete once a later stamp has arrived on every stream)
         self._emit_samples(emit, h if h == _INF else ((h + 1) // self.block) * self.block - 1)

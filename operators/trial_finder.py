@@ -26,13 +26,14 @@ emitted in stamp order with the events (:class:`~streamosr_haptics.operators.sta
 
 >>> import numpy as np
 >>> from streamosr_haptics.operators.codec import SCHEMAS, encode_batch
->>> from streamosr_haptics.operators.stamp_merge import Record, record_channel
+>>> from streamosr.records import RawRecord
+>>> from streamosr_haptics.operators.stamp_merge import record_channel
 >>> from streamosr.message import Message
 >>> from streamosr.operator import collect
 >>> t = np.arange(1, 3001, dtype=np.int64) * 1_000_000
 >>> fn = np.where((t > 1_000_000_000) & (t < 1_050_000_000), 2.0, 0.0)  # a 50 ms impact
 >>> z = np.zeros(t.size)
->>> msgs = [Message("/haptics/" + k, int(t[-1]), Record(record_channel(k), encode_batch(t, [fn, z] if k == "force" else [z, z])))
+>>> msgs = [Message("/haptics/" + k, int(t[-1]), RawRecord(record_channel(k), encode_batch(t, [fn, z] if k == "force" else [z, z])))
 ...         for k in ("force", "position")]
 >>> out = collect(TrialFinder(session="s", object="cup"), msgs)
 >>> [m.payload.data.decode()[:60] for m in out if m.topic == "/haptics/trial"][0]

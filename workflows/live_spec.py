@@ -11,9 +11,9 @@ from pathlib import Path
 from typing import Any
 
 from streamosr.errors import UserError
-from streamosr.io.mcap.records import RawRecord
 from streamosr.message import Message
 from streamosr.pipeline import Pipeline
+from streamosr.records import RawRecord
 from streamosr.runner import Runner
 from streamosr_haptics.pipelines import spec_path
 

@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 from streamosr.errors import ConfigError, UserError
-from streamosr.io.mcap.records import RawRecord
 from streamosr.io.zenoh.config import open_session, session_config
 from streamosr.io.zenoh.streams import (
     GAP_TOPIC,
@@ -25,6 +24,7 @@ from streamosr.io.zenoh.streams import (
     encode_attachment,
 )
 from streamosr.message import Message
+from streamosr.records import RawRecord
 
 from .conftest import wait_for
 

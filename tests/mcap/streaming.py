@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from streamosr.io.mcap.records import ChannelInfo, RawRecord
 from streamosr.message import Message
+from streamosr.records import ChannelInfo, RawRecord
 from streamosr_haptics.operators.codec import CHANNELS, SCHEMAS, encode_batch
 
 PERIOD = 1_000_000

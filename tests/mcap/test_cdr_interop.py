@@ -14,9 +14,9 @@ import functools
 import numpy as np
 import pytest
 
-from streamosr.io.mcap.records import ChannelInfo, RawRecord
 from streamosr.message import Message
 from streamosr.operator import collect
+from streamosr.records import ChannelInfo, RawRecord
 from streamosr.registry import resolve
 from streamosr_haptics.operators.codec import CdrError, decode_batch, encode_batch
 from streamosr_haptics.operators.messages import TOPIC

@@ -7,9 +7,9 @@ import json
 import numpy as np
 import pytest
 
-from streamosr.io.mcap.records import ChannelInfo, RawRecord
 from streamosr.message import Message
 from streamosr.operator import collect
+from streamosr.records import ChannelInfo, RawRecord
 from streamosr.registry import resolve
 from streamosr.state import dumps_state, loads_state
 from streamosr_haptics.operators.messages import TOPIC

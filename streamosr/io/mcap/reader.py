@@ -8,44 +8,24 @@ is mcap's ``StreamReader`` skipping the index records a replay never uses.
 from __future__ import annotations
 
 import os
-import struct
 import sys
-from collections.abc import Iterator
-from dataclasses import dataclass
-from typing import IO, TYPE_CHECKING, Any
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from itertools import count
+from typing import IO, Any
 
-from mcap.exceptions import EndOfFile, InvalidMagic, McapError, RecordLengthLimitExceeded
+from mcap.exceptions import EndOfFile, InvalidMagic, RecordLengthLimitExceeded
 from mcap.records import Channel, Chunk, DataEnd, Footer, Header, Metadata, Schema, Statistics
 from mcap.records import Message as McapMessage
 from mcap.stream_reader import StreamReader
 
 from streamosr.errors import UserError
-from streamosr.io.mcap.records import (
-    ChannelInfo,
-    ChunkError,
-    RawRecord,
-    decompress_chunk,
-    split_chunk,
-)
+from streamosr.io.mcap.records import READ_ERRORS, ChunkError, decompress_chunk, split_chunk
+from streamosr.io.rosbag.meta import is_bag
 from streamosr.message import Message
+from streamosr.records import ChannelInfo, RawRecord
 
-if TYPE_CHECKING:
-    from streamosr.io.mcap.source import McapSource
-
-__all__ = ["READ_ERRORS", "Damage", "FileReader", "SkippingReader", "kind_of"]
-
-#: what mcap (and the decompressors) raise on damaged input
-READ_ERRORS: tuple[type[BaseException], ...] = (
-    McapError,
-    struct.error,
-    ValueError,  # includes CRCValidationError and UnicodeDecodeError
-    OverflowError,
-    UnicodeDecodeError,
-    EOFError,
-    MemoryError,
-    KeyError,
-    IndexError,
-)
+__all__ = ["READ_ERRORS", "Damage", "FileReader", "ReadCounts", "SkippingReader", "kind_of"]
 
 _MAX_RECORD = 4 * 2**30
 #: message index, chunk index, attachment index, metadata index, summary offset
@@ -109,22 +89,70 @@ def kind_of(exc: BaseException) -> str:
     return "framing"
 
 
-class FileReader:
-    """Iterate one file's messages; keeps counters and the damage it met."""
+@dataclass
+class ReadCounts:
+    """What one :class:`FileReader` counted and found; ``mcap-source`` aggregates its files'.
 
-    def __init__(self, source: McapSource, index: int, path: str):
-        self.src = source
+    What is found in an order across files (channels, records, damage, the last emitted
+    message) carries a tick of the clock the files' readers share, so the source can merge
+    them in the order they were read.
+    """
+
+    messages: int = 0
+    emitted: int = 0
+    skipped_topic: int = 0
+    skipped_resume: int = 0
+    unknown_channel: int = 0
+    missing_schema: int = 0
+    regressions: int = 0
+    payload_bytes: int = 0
+    chunks: int = 0
+    chunks_skipped: int = 0
+    lt_min: int = 2**63
+    lt_max: int = -(2**63)
+    per_topic: dict[str, int] = field(default_factory=dict)
+    other_records: dict[str, int] = field(default_factory=dict)
+    #: topic -> (tick, its first channel)
+    channels: dict[str, tuple[int, ChannelInfo]] = field(default_factory=dict)
+    #: (tick, record): metadata records, statistics records, headers, damage
+    metadata: list[tuple[int, dict[str, Any]]] = field(default_factory=list)
+    file_stats: list[tuple[int, dict[str, Any]]] = field(default_factory=list)
+    headers: list[tuple[int, dict[str, Any]]] = field(default_factory=list)
+    damage: list[tuple[int, Damage]] = field(default_factory=list)
+    #: (tick, messages read, log time) of the last emitted message
+    last: tuple[int, int, int] = (-1, 0, -1)
+
+
+class FileReader:
+    """Iterate one file's messages; keeps its counters and the damage it met (:class:`ReadCounts`)."""
+
+    def __init__(self, index: int, path: str, *, validate_crcs: bool = True, topics: frozenset[str] | None = None,
+                 start_after_ns: int = -1, step_name: str = "", tick: Callable[[], int] | None = None,
+                 on_progress: Callable[[], None] | None = None):
         self.index = index
         self.path = path
         self.name = "<stdin>" if path == "-" else path
+        self.validate_crcs = validate_crcs
+        self.topics = topics
+        self.start_after_ns = start_after_ns
+        self.step_name = step_name
+        self.tick = tick if tick is not None else count().__next__
+        self.on_progress = on_progress
+        self.counts = ReadCounts()
         self.size: int | None = None
         self.stream: IO[bytes] | None = None
         self.reader: StreamReader | None = None
-        self.messages = 0
         self.last_log_time = -1
-        self.regressions = 0
         self.good = 0  # byte offset after the last complete record
         self.done = False
+
+    @property
+    def messages(self) -> int:
+        return self.counts.messages
+
+    def _progress(self) -> None:
+        if self.on_progress is not None:
+            self.on_progress()
 
     def open(self) -> None:
         if self.path == "-":
@@ -134,19 +162,17 @@ class FileReader:
                 self.stream = open(self.path, "rb")  # noqa: SIM115 - closed in close()
                 self.size = os.fstat(self.stream.fileno()).st_size
             except FileNotFoundError:
-                raise UserError(f"step {self.src.step_name or 'mcap-source'!r}: {self.path}: no such file") from None
+                raise UserError(f"step {self.step_name or 'mcap-source'!r}: {self.path}: no such file") from None
             except IsADirectoryError:
-                from streamosr.io.rosbag.meta import is_bag
-
                 hint = (": a ROS 2 bag, read by rosbag-source + ros2-haptics (pipelines/ros2_estimate.toml, "
                         "docs/ROS2.md)" if is_bag(self.path) else "")
-                raise UserError(f"step {self.src.step_name or 'mcap-source'!r}: {self.path}: is a folder, "
+                raise UserError(f"step {self.step_name or 'mcap-source'!r}: {self.path}: is a folder, "
                                 f"expected an MCAP file{hint}") from None
             except OSError as exc:
                 raise UserError(f"{self.path}: cannot read ({exc.strerror or exc})") from None
         limit = _MAX_RECORD if self.size is None else max(64, min(_MAX_RECORD, self.size))
         self.reader = SkippingReader(
-            self.stream, emit_chunks=True, validate_crcs=self.src.validate_crcs, record_size_limit=limit
+            self.stream, emit_chunks=True, validate_crcs=self.validate_crcs, record_size_limit=limit
         )
 
     def offset(self) -> int:
@@ -174,31 +200,33 @@ class FileReader:
             offset = self.good
         else:
             detail = f"{type(exc).__name__}: {exc}"
-        if kind is None and self.offset() <= 8 and not self.src.headers_of(self.name):
+        if kind is None and self.offset() <= 8 and not self.counts.headers:
             kind = "not an MCAP file"
             detail = f"no MCAP magic and header ({detail})"
         d = Damage(
             self.name,
             self.offset() if offset is None else offset,
             self.size,
-            self.messages,
+            self.counts.messages,
             kind or kind_of(exc),
             detail,
             fatal,
         )
-        self.src.damage_found.append(d)
+        self.counts.damage.append((self.tick(), d))
 
     def messages_iter(self) -> Iterator[Message]:
         """The file's messages (after topic filter and resume point)."""
-        src = self.src
         assert self.reader is not None
+        c = self.counts
+        tick = self.tick
         schemas: dict[int, Schema] = {}
         channels: dict[int, ChannelInfo] = {}
-        allow = src._allow
-        after = src.start_after_ns
-        counts = src._topic_counts
+        first = c.channels
+        allow = self.topics
+        after = self.start_after_ns
+        counts = c.per_topic
         idx = self.index
-        validate = src.validate_crcs
+        validate = self.validate_crcs
 
         def add_channel(rec: Channel) -> None:
             sch = schemas.get(rec.schema_id)
@@ -215,38 +243,38 @@ class FileReader:
             old = channels.get(rec.id)
             if old is None or old.topic != info.topic or old.schema_id != info.schema_id:
                 channels[rec.id] = info
-                src._channels.setdefault(info.topic, info)
+                if info.topic not in first:
+                    first[info.topic] = (tick(), info)
                 if rec.schema_id and sch is None:
-                    src._missing_schema += 1
+                    c.missing_schema += 1
 
         def one(cid: int, log_time: int, pub: int, seq: int, data: Any) -> Message | None:
             ch = channels.get(cid)
             if ch is None:
-                src._unknown_channel += 1
+                c.unknown_channel += 1
                 return None
             if log_time < self.last_log_time:
-                self.regressions += 1
-                src._regressions += 1
+                c.regressions += 1
             self.last_log_time = log_time
-            if log_time < src._lt_range[0]:
-                src._lt_range[0] = log_time
-            if log_time > src._lt_range[1]:
-                src._lt_range[1] = log_time
-            self.messages += 1
-            src._bytes_payload += len(data)
-            c = counts.get(ch.topic)
-            if c is None:
+            if log_time < c.lt_min:
+                c.lt_min = log_time
+            if log_time > c.lt_max:
+                c.lt_max = log_time
+            c.messages += 1
+            c.payload_bytes += len(data)
+            n = counts.get(ch.topic)
+            if n is None:
                 counts[ch.topic] = 1
             else:
-                counts[ch.topic] = c + 1
+                counts[ch.topic] = n + 1
             if allow is not None and ch.topic not in allow:
-                src._skipped_topic += 1
+                c.skipped_topic += 1
                 return None
             if log_time <= after:
-                src._skipped_resume += 1
+                c.skipped_resume += 1
                 return None
-            src._emitted += 1
-            src._pos = (idx, self.messages, log_time)
+            c.emitted += 1
+            c.last = (tick(), c.messages, log_time)
             return Message(ch.topic, log_time, RawRecord(ch, data, pub, seq, idx))
 
         try:
@@ -258,10 +286,10 @@ class FileReader:
                         data = decompress_chunk(rec, validate_crc=validate)
                         recs = list(split_chunk(data))
                     except (ChunkError, UnicodeDecodeError) as exc:
-                        src._chunks_skipped += 1
+                        c.chunks_skipped += 1
                         self.damage(exc, fatal=False, kind="damaged chunk", offset=start)
                         continue
-                    src._chunks += 1
+                    c.chunks += 1
                     for kind, r in recs:
                         if kind == "message":
                             m = one(r[0], r[2], r[3], r[1], r[4])
@@ -271,7 +299,7 @@ class FileReader:
                             add_channel(r)
                         else:
                             schemas[r.id] = r
-                    src._progress(self)
+                    self._progress()
                 elif isinstance(rec, McapMessage):
                     m = one(rec.channel_id, rec.log_time, rec.publish_time, rec.sequence, rec.data)
                     if m is not None:
@@ -281,18 +309,18 @@ class FileReader:
                 elif isinstance(rec, Schema):
                     schemas[rec.id] = rec
                 elif isinstance(rec, Metadata):
-                    src._metadata.append({"name": rec.name, "metadata": dict(rec.metadata)})
+                    c.metadata.append((tick(), {"name": rec.name, "metadata": dict(rec.metadata)}))
                 elif isinstance(rec, Statistics):
-                    src._file_stats.append({"path": self.name, "message_count": rec.message_count})
+                    c.file_stats.append((tick(), {"path": self.name, "message_count": rec.message_count}))
                 elif isinstance(rec, Header):
-                    src._headers.append({"path": self.name, "profile": rec.profile, "library": rec.library})
+                    c.headers.append((tick(), {"path": self.name, "profile": rec.profile, "library": rec.library}))
                 elif isinstance(rec, (DataEnd, Footer)):
                     pass
                 else:  # attachments, indexes, summary records
-                    src._other_records[type(rec).__name__] = src._other_records.get(type(rec).__name__, 0) + 1
+                    c.other_records[type(rec).__name__] = c.other_records.get(type(rec).__name__, 0) + 1
         except READ_ERRORS as exc:
             self.damage(exc, fatal=True)
         finally:
             self.done = True
-            src._progress(self)
+            self._progress()
             self.close()

@@ -1,4 +1,7 @@
-"""Record-level helpers for reading MCAP: raw message records and chunk parsing.
+"""Record-level helpers for reading MCAP: chunk decompression and parsing.
+
+The raw record a source emits (:class:`~streamosr.records.RawRecord`, with its
+:class:`~streamosr.records.ChannelInfo`) is the engine's, shared by every reader.
 
 The MCAP source reads the outer record stream with mcap's own
 :class:`mcap.stream_reader.StreamReader` (``emit_chunks=True``) and splits each
@@ -22,18 +25,25 @@ from __future__ import annotations
 import struct
 import zlib
 from collections.abc import Iterator
-from dataclasses import dataclass, field
 from typing import Any
 
+from mcap.exceptions import McapError
 from mcap.records import Channel, Chunk, Schema
 
-__all__ = [
-    "ChannelInfo",
-    "ChunkError",
-    "RawRecord",
-    "decompress_chunk",
-    "split_chunk",
-]
+__all__ = ["READ_ERRORS", "ChunkError", "decompress_chunk", "split_chunk"]
+
+#: what mcap (and the decompressors) raise on damaged input
+READ_ERRORS: tuple[type[BaseException], ...] = (
+    McapError,
+    struct.error,
+    ValueError,  # includes CRCValidationError and UnicodeDecodeError
+    OverflowError,
+    UnicodeDecodeError,
+    EOFError,
+    MemoryError,
+    KeyError,
+    IndexError,
+)
 
 _OP_SCHEMA = 0x03
 _OP_CHANNEL = 0x04
@@ -46,96 +56,6 @@ _U32 = struct.Struct("<I")
 
 class ChunkError(ValueError):
     """A chunk cannot be used (bad compression, CRC or record framing)."""
-
-
-@dataclass(frozen=True)
-class ChannelInfo:
-    """A channel as the source knows it: topic, encodings and its schema's name."""
-
-    id: int
-    topic: str
-    message_encoding: str
-    schema_id: int
-    schema_name: str = ""
-    schema_encoding: str = ""
-    schema_data: bytes = b""
-    metadata: dict[str, str] = field(default_factory=dict)
-
-    def to_json(self) -> dict[str, Any]:
-        return {
-            "id": self.id,
-            "topic": self.topic,
-            "message_encoding": self.message_encoding,
-            "schema_name": self.schema_name,
-            "schema_encoding": self.schema_encoding,
-        }
-
-
-class RawRecord:
-    """One MCAP message as read: its channel, its data bytes, where it came from.
-
-    The payload of every message of ``mcap-source``; decoding is the job of an
-    operator that knows the schema (``sensor-decoder`` for recordings).
-
-    >>> ch = ChannelInfo(1, "/a", "json", 1, "my.Schema", "jsonschema")
-    >>> r = RawRecord(ch, b"{}", 5, 0, 0)
-    >>> r.schema_name, r.message_encoding, r.to_json()["bytes"]
-    ('my.Schema', 'json', 2)
-    """
-
-    __slots__ = ("channel", "data", "publish_time", "sequence", "file_index")
-
-    def __init__(
-        self,
-        channel: ChannelInfo,
-        data: bytes | memoryview,
-        publish_time: int,
-        sequence: int,
-        file_index: int,
-    ):
-        self.channel = channel
-        self.data = data
-        self.publish_time = publish_time
-        self.sequence = sequence
-        self.file_index = file_index
-
-    @property
-    def schema_name(self) -> str:
-        return self.channel.schema_name
-
-    @property
-    def schema_encoding(self) -> str:
-        return self.channel.schema_encoding
-
-    @property
-    def message_encoding(self) -> str:
-        return self.channel.message_encoding
-
-    def to_json(self) -> dict[str, Any]:
-        return {
-            "schema_name": self.channel.schema_name,
-            "schema_encoding": self.channel.schema_encoding,
-            "message_encoding": self.channel.message_encoding,
-            "bytes": len(self.data),
-            "file_index": self.file_index,
-            "sequence": self.sequence,
-        }
-
-    def __eq__(self, other: object) -> bool:
-        if not isinstance(other, RawRecord):
-            return NotImplemented
-        return (
-            self.channel == other.channel
-            and bytes(self.data) == bytes(other.data)
-            and self.publish_time == other.publish_time
-            and self.sequence == other.sequence
-            and self.file_index == other.file_index
-        )
-
-    __hash__ = None  # type: ignore[assignment]
-
-    def __repr__(self) -> str:
-        return f"RawRecord({self.channel.topic!r}, {self.channel.schema_name!r}, {len(self.data)} bytes)"
 
 
 def decompress_chunk(chunk: Chunk, *, validate_crc: bool = True) -> bytes:

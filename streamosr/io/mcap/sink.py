@@ -383,7 +383,7 @@ class McapSink(Sink):
     def contract_case(cls, tmp_path: Any) -> Any:
         """Dict payloads (JSON channels) and raw records (copied as they came) into one file."""
         from streamosr.builtins import example_messages
-        from streamosr.io.mcap.records import ChannelInfo, RawRecord
+        from streamosr.records import ChannelInfo, RawRecord
         from streamosr.testing import Case
 
         ch = ChannelInfo(1, "/raw", "json", 1, "example.Raw", "jsonschema", b'{"type": "object"}')

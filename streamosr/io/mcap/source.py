@@ -48,16 +48,14 @@ from __future__ import annotations
 
 import heapq
 from collections.abc import Callable, Iterator
+from itertools import count
 from typing import Any
 
 from streamosr.errors import DataError
 from streamosr.io.mcap.reader import READ_ERRORS, Damage, FileReader
-from streamosr.io.mcap.records import (
-    ChannelInfo,
-    RawRecord,
-)
 from streamosr.message import Message
 from streamosr.operator import Param, Source
+from streamosr.records import ChannelInfo, RawRecord
 
 __all__ = ["Damage", "McapSource", "RawRecord", "ChannelInfo", "READ_ERRORS"]
 
@@ -97,25 +95,20 @@ class McapSource(Source):
 
     def _reset(self) -> None:
         self._readers: list[FileReader] = []
-        self.damage_found: list[Damage] = []
-        self._channels: dict[str, ChannelInfo] = {}
-        self._topic_counts: dict[str, int] = {}
-        self._metadata: list[dict[str, Any]] = []
-        self._headers: list[dict[str, Any]] = []
-        self._file_stats: list[dict[str, Any]] = []
-        self._other_records: dict[str, int] = {}
-        self._skipped_topic = 0
-        self._skipped_resume = 0
-        self._unknown_channel = 0
-        self._missing_schema = 0
-        self._regressions = 0
-        self._bytes_payload = 0
-        self._emitted = 0
-        self._chunks = 0
-        self._chunks_skipped = 0
-        self._pos: tuple[int, int, int] = (0, 0, -1)
+        self._skipped_resume = 0  # skipped here, at a restored resume point (the readers count theirs)
         self._emitted_at: tuple[int, int] = (-(2**63), 0)
-        self._lt_range = [2**63, -(2**63)]
+
+    # -- what the files' readers counted (each keeps its own ReadCounts) ---------
+    def _sum(self, name: str) -> int:
+        return sum(getattr(r.counts, name) for r in self._readers)
+
+    def _in_read_order(self, name: str) -> list[Any]:
+        return [x for _, x in sorted((t for r in self._readers for t in getattr(r.counts, name)), key=lambda t: t[0])]
+
+    @property
+    def damage_found(self) -> list[Damage]:
+        """Every damaged spot, in the order the files' readers met them."""
+        return self._in_read_order("damage")
 
     # -- progress ---------------------------------------------------------------
     def on_progress(self, fn: Callable[[int, int | None], None] | None) -> None:
@@ -129,14 +122,17 @@ class McapSource(Source):
     def bytes_read(self) -> int:
         return sum(r.offset() if r.reader is not None else 0 for r in self._readers)
 
-    def _progress(self, _reader: FileReader) -> None:
+    def _progress(self) -> None:
         if self._progress_fn is not None:
             self._progress_fn(self.bytes_read(), self.total_bytes())
 
     # -- source ----------------------------------------------------------------
     def open(self) -> None:
         self._reset()
-        readers = [FileReader(self, i, p) for i, p in enumerate(self.paths)]
+        tick = count().__next__  # one clock for every file: what each found merges in reading order
+        readers = [FileReader(i, p, validate_crcs=self.validate_crcs, topics=self._allow,
+                              start_after_ns=self.start_after_ns, step_name=self.step_name, tick=tick,
+                              on_progress=self._progress) for i, p in enumerate(self.paths)]
         try:
             for r in readers:
                 r.open()
@@ -186,7 +182,7 @@ class McapSource(Source):
         if buf:
             self._mark(buf)
             yield buf
-        if self.damage_found and self.on_damage == "error":
+        if self._any_damage() and self.on_damage == "error":
             raise DataError(self.damage_report())
 
     def _mark(self, buf: list[Message]) -> None:
@@ -219,18 +215,22 @@ class McapSource(Source):
             r.close()
 
     # -- reporting --------------------------------------------------------------
+    def _any_damage(self) -> bool:
+        return any(r.counts.damage for r in self._readers)
+
     def headers_of(self, name: str) -> bool:
-        return any(h["path"] == name for h in self._headers)
+        return any(h["path"] == name for h in self._in_read_order("headers"))
 
     def damage_report(self) -> str:
         """One line per damaged spot (empty when the input was intact)."""
-        if not self.damage_found:
+        found = self.damage_found
+        if not found:
             return ""
         head = (
-            f"damaged MCAP input ({len(self.damage_found)} problem{'s' if len(self.damage_found) > 1 else ''}; "
-            f"{self._emitted} messages before and around the damage were replayed and kept): "
+            f"damaged MCAP input ({len(found)} problem{'s' if len(found) > 1 else ''}; "
+            f"{self._sum('emitted')} messages before and around the damage were replayed and kept): "
         )
-        return head + "; ".join(d.describe() for d in self.damage_found)
+        return head + "; ".join(d.describe() for d in found)
 
     @property
     def damage(self) -> list[Damage]:
@@ -238,34 +238,58 @@ class McapSource(Source):
 
     def channels(self) -> dict[str, ChannelInfo]:
         """Every topic seen, with its schema (first channel of that topic)."""
-        return dict(self._channels)
+        first = sorted(((t, topic, info) for r in self._readers for topic, (t, info) in r.counts.channels.items()),
+                       key=lambda x: x[0])
+        out: dict[str, ChannelInfo] = {}
+        for _, topic, info in first:
+            out.setdefault(topic, info)
+        return out
 
     def metadata(self) -> list[dict[str, Any]]:
-        return list(self._metadata)
+        return self._in_read_order("metadata")
 
     def position(self) -> dict[str, Any]:
-        f, n, t = self._pos
+        last = max(((r.counts.last, r.index) for r in self._readers), default=((-1, 0, -1), 0))
+        (tick, n, t), f = last
+        if tick < 0:
+            f = 0
         return {"file_index": f, "path": self.paths[f] if self.paths else "", "messages": n, "log_time": t}
 
+    def _per_topic(self) -> dict[str, int]:
+        out: dict[str, int] = {}
+        for r in self._readers:
+            for topic, n in r.counts.per_topic.items():
+                out[topic] = out.get(topic, 0) + n
+        return out
+
+    def _other_records(self) -> dict[str, int]:
+        out: dict[str, int] = {}
+        for r in self._readers:
+            for kind, n in r.counts.other_records.items():
+                out[kind] = out.get(kind, 0) + n
+        return out
+
     def stats(self) -> dict[str, Any]:
+        lt_min = min((r.counts.lt_min for r in self._readers), default=2**63)
+        lt_max = max((r.counts.lt_max for r in self._readers), default=-(2**63))
         return {
             "files": len(self.paths),
-            "messages": sum(r.messages for r in self._readers),
-            "emitted": self._emitted,
-            "per_topic": dict(self._topic_counts),
-            "skipped_topic_filter": self._skipped_topic,
-            "skipped_before_resume": self._skipped_resume,
-            "unknown_channel": self._unknown_channel,
-            "channels_without_schema_record": self._missing_schema,
-            "log_time_regressions": self._regressions,
-            "payload_bytes": self._bytes_payload,
-            "log_time_range": list(self._lt_range) if self._lt_range[0] <= self._lt_range[1] else None,
+            "messages": self._sum("messages"),
+            "emitted": self._sum("emitted"),
+            "per_topic": self._per_topic(),
+            "skipped_topic_filter": self._sum("skipped_topic"),
+            "skipped_before_resume": self._skipped_resume + self._sum("skipped_resume"),
+            "unknown_channel": self._sum("unknown_channel"),
+            "channels_without_schema_record": self._sum("missing_schema"),
+            "log_time_regressions": self._sum("regressions"),
+            "payload_bytes": self._sum("payload_bytes"),
+            "log_time_range": [lt_min, lt_max] if lt_min <= lt_max else None,
             "bytes_read": self.bytes_read() if self._readers else 0,
             "total_bytes": self.total_bytes() if self._readers else None,
-            "chunks": self._chunks,
-            "chunks_skipped": self._chunks_skipped,
-            "metadata_records": len(self._metadata),
-            "headers": list(self._headers),
-            "other_records": dict(self._other_records),
+            "chunks": self._sum("chunks"),
+            "chunks_skipped": self._sum("chunks_skipped"),
+            "metadata_records": len(self.metadata()),
+            "headers": self._in_read_order("headers"),
+            "other_records": self._other_records(),
             "damage": [d.to_json() for d in self.damage_found],
         }

@@ -29,7 +29,6 @@ from typing import Any
 import numpy as np
 
 from streamosr.errors import ConfigError
-from streamosr.io.mcap.records import ChannelInfo
 from streamosr.io.rmw_zenoh.hub import RmwZenohHub
 from streamosr.io.rmw_zenoh.layout import (
     NO_HASH,
@@ -46,6 +45,7 @@ from streamosr.io.zenoh.keys import default_id, pipeline_token_key
 from streamosr.io.zenoh.source import KeyState, ZenohSource
 from streamosr.message import GAP_TOPIC, Message, StreamGap
 from streamosr.operator import Param
+from streamosr.records import ChannelInfo
 
 __all__ = ["RmwZenohSource"]
 

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from streamosr.errors import UserError
-from streamosr.io.mcap.source import READ_ERRORS
+from streamosr.io.mcap.records import READ_ERRORS
 
 __all__ = ["BagInfo", "is_bag", "resolve"]
 

@@ -45,11 +45,12 @@ from mcap.records import Message as McapMessage
 
 from streamosr.errors import ConfigError, DataError, UserError
 from streamosr.io.mcap.reader import READ_ERRORS, SkippingReader
-from streamosr.io.mcap.records import ChannelInfo, ChunkError, decompress_chunk, split_chunk
+from streamosr.io.mcap.records import ChunkError, decompress_chunk, split_chunk
 from streamosr.io.rosbag.cdr import MessageBatch, decode_columns, gather
 from streamosr.io.rosbag.meta import BagInfo, is_bag, resolve
 from streamosr.message import Message
 from streamosr.operator import Param, Source
+from streamosr.records import ChannelInfo
 
 __all__ = ["BagInfo", "Ros2Batch", "RosbagSource", "is_bag", "resolve", "warm_up"]
 

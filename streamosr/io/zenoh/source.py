@@ -15,7 +15,6 @@ from collections.abc import Iterator, Sequence
 from typing import Any
 
 from streamosr.errors import ConfigError
-from streamosr.io.mcap.records import ChannelInfo, RawRecord
 from streamosr.io.zenoh.config import ZENOH_SETTINGS, session_args, shared_session
 from streamosr.io.zenoh.hub import HISTORY, MISS, HubItem, ZenohHub
 from streamosr.io.zenoh.keys import (
@@ -32,6 +31,7 @@ from streamosr.io.zenoh.order import Resequencer
 from streamosr.io.zenoh.publisher import undeclare_all
 from streamosr.message import GAP_TOPIC, SILENCE_TOPIC, Message, StreamGap, StreamSilence
 from streamosr.operator import Param, Source
+from streamosr.records import ChannelInfo, RawRecord
 
 __all__ = ["ZenohSource"]
 

@@ -25,7 +25,7 @@ publisher session), sequence ``u64`` (per key, from 0), log time ``i64`` (ns)
 and publication wall-clock time ``i64`` (ns). The payload is exactly the
 message bytes a recording holds; its zenoh encoding names the schema
 (``application/cdr;streamosr_msgs/msg/ForceBatch``). So the source can hand
-the pipeline the same :class:`~streamosr.io.mcap.records.RawRecord` payloads
+the pipeline the same :class:`~streamosr.records.RawRecord` payloads
 the MCAP source emits, with the robot in the channel metadata (``robot``)
 and, optionally, in the topic (``topic_format``).
 
