@@ -8,12 +8,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from typing import Any
 
 from streamosr.message import Message
-from streamosr.operator import Emit, Operator, Param
+from streamosr.operator import Emit, Operator, Param, Source
 
-__all__ = ["PassThrough", "TopicFilter", "example_messages"]
+__all__ = ["ArraySource", "PassThrough", "TopicFilter", "example_messages"]
 
 
 def example_messages(n: int = 12) -> list[Message]:
@@ -58,3 +59,18 @@ class TopicFilter(Operator):
         from streamosr.testing import Case
 
         return Case({"topics": ["/a"]}, example_messages(), stateful=False)
+
+
+class ArraySource(Source):
+    """Replay pre-built messages (benchmarks and tests)."""
+
+    name = "array-source"
+    params = {
+        "messages": Param(list, [], doc="the messages to replay"),
+        "chunk": Param(int, 256, interval=(1, None), doc="messages per chunk"),
+    }
+
+    def chunks(self) -> Iterator[list[Message]]:
+        msgs, k = self.messages, self.chunk
+        for i in range(0, len(msgs), k):
+            yield msgs[i : i + k]

@@ -23,7 +23,6 @@ from importlib.metadata import entry_points
 from typing import Any
 
 from streamosr import __version__
-from streamosr.cpu_latency import parse_cpu_latency
 from streamosr.errors import DataError, Interrupted, SpecError, StepError, UserError
 
 __all__ = [
@@ -357,9 +356,20 @@ def _cmd_operators(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cpu_latency_arg(value: str) -> int | None:
+    """``bench --cpu-latency-us``: parsed by :mod:`streamosr.bench.cpu_latency`, loaded only when given."""
+    from streamosr.bench.cpu_latency import (
+        parse_cpu_latency,  # deferred: no command but bench loads streamosr.bench
+    )
+
+    return parse_cpu_latency(value)
+
+
 def _benchmarks() -> dict[str, Callable[[argparse.Namespace], dict[str, Any]]]:
     def engine(args: argparse.Namespace) -> dict[str, Any]:
-        from streamosr.bench import bench_engine
+        from streamosr.bench.engine import (
+            bench_engine,  # deferred: no command but bench loads streamosr.bench
+        )
 
         samples = args.samples or 10_000_000
         return bench_engine(samples=samples, batch=args.batch, repeats=args.repeats)
@@ -388,7 +398,9 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     if args.json:
         emit_json(result)
     else:
-        from streamosr.report import render
+        from streamosr.bench.report import (
+            render,  # deferred: no command but bench loads streamosr.bench
+        )
 
         print(render(result))
     return 0
@@ -508,7 +520,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--nice", type=int, default=None, metavar="N",
                    help="nice value of the processes a benchmark measures (live: the workers, default -10 "
                    "where this user may raise a priority, else the current one)")
-    p.add_argument("--cpu-latency-us", type=parse_cpu_latency, default=argparse.SUPPRESS, metavar="N",
+    p.add_argument("--cpu-latency-us", type=_cpu_latency_arg, default=argparse.SUPPRESS, metavar="N",
                    help="CPU wake-up latency request of the processes a benchmark measures (live: the workers, "
                    "default 0, idle CPUs poll, where this user may make one; 'off': none; docs/LIVE.md, \"Waking up\")")
     add_common(p)

@@ -322,7 +322,7 @@ class Runner:
         (:meth:`feed`), e.g. a live worker that receives them from a shared hub.
 
         >>> from streamosr.pipeline import Pipeline
-        >>> from streamosr.bench import ArraySource
+        >>> from streamosr.builtins import ArraySource
         >>> from streamosr.message import Message
         >>> p = Pipeline("push")
         >>> _ = p.add("src", ArraySource, messages=[])

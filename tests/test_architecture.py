@@ -209,3 +209,20 @@ def test_the_operators_packages_have_no_import_cycle():
 
 def test_the_cycle_finder_finds_a_cycle():
     assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+
+
+def test_the_everyday_commands_do_not_load_the_bench_package():
+    """Benchmarks and host tuning (``streamosr.bench``) stay out of the product: building the CLI,
+    importing every command module and ``streamosr estimate --help`` load none of it."""
+    code = (
+        "import contextlib, importlib, io, sys;"
+        "from streamosr.cli import main;"
+        "from streamosr_haptics.workflows.commands import COMMANDS, module_name;"
+        "[importlib.import_module(module_name(c)) for c in COMMANDS];"
+        "out = io.StringIO();"
+        "with_exit = contextlib.suppress(SystemExit);\n"
+        "with with_exit, contextlib.redirect_stdout(out): main(['estimate', '--help'])\n"
+        "assert 'usage' in out.getvalue();"
+        "print(sorted(m for m in sys.modules if m == 'streamosr.bench' or m.startswith('streamosr.bench.')))"
+    )
+    assert _fresh_python(code) == "[]"

@@ -526,5 +526,5 @@ def test_howto_deploy_has_a_unit_for_the_router_a_worker_and_the_service_and_a_t
                                        "streamosr-recogniser.service"}
     tuned = (DOCS / "howto" / "deploy" / "tuned" / "streamosr-worker" / "tuned.conf").read_text()
     assert "include=latency-performance" in tuned
-    # the same request as `streamosr live --cpu-latency-us 0`, the value bench live gives its workers
+    # the same request as `bench live --cpu-latency-us 0`, the value bench live gives its workers
     assert re.search(r"^force_latency=(\d+)$", tuned, re.M).group(1) == str(constant(BENCH, "WORKER_CPU_LATENCY_US"))

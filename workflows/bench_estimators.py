@@ -55,7 +55,7 @@ def _workload(objects: int, repetitions: int) -> tuple[list, dict[str, int], dic
 def bench_estimators(*, objects: int = 20, repetitions: int = 1, ref_samples: int = 2000,
                      repeats: int = 3) -> dict[str, Any]:
     """Best-of-``repeats`` engine timing of the fast path; the reference on a subset."""
-    from streamosr.bench import ArraySource
+    from streamosr.builtins import ArraySource
     from streamosr.pipeline import Pipeline
     from streamosr.runner import Runner
     from streamosr_haptics.operators.estimators import IndentEstimator, SlideEstimator, TapEstimator

@@ -10,7 +10,7 @@ import argparse
 import importlib
 import sys
 
-__all__ = ["COMMANDS", "register"]
+__all__ = ["COMMANDS", "module_name", "register"]
 
 #: module names under ``workflows`` that provide ``add_parser(subparsers)``
 COMMANDS: list[str] = [
@@ -28,12 +28,17 @@ COMMANDS: list[str] = [
 ]
 
 
+def module_name(name: str) -> str:
+    """The module of command module ``name`` of :data:`COMMANDS`."""
+    return f"streamosr_haptics.workflows.{name}"
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     for name in COMMANDS:
         try:
-            mod = importlib.import_module(f"streamosr_haptics.workflows.{name}")
+            mod = importlib.import_module(module_name(name))
         except Exception as exc:  # keep the rest of the CLI usable
-            print(f"streamosr: warning: command module streamosr_haptics.workflows.{name} failed to load: "
+            print(f"streamosr: warning: command module {module_name(name)} failed to load: "
                   f"{type(exc).__name__}: {exc}", file=sys.stderr)
             continue
         mod.add_parser(sub)

@@ -42,7 +42,6 @@ from pathlib import Path
 from typing import Any
 
 from streamosr.cli import add_common, emit_json, outputs_account
-from streamosr.cpu_latency import add_cpu_latency_option, apply_cpu_latency
 from streamosr.errors import Interrupted, UserError
 from streamosr.io.zenoh.config import (
     AUTO,
@@ -50,7 +49,6 @@ from streamosr.io.zenoh.config import (
     describe_endpoints,
     session_kwargs,
 )
-from streamosr.priority import add_nice_option, apply_nice
 from streamosr_haptics.workflows.live_spec import (
     DEFAULT_SPEC,
     check_training,
@@ -96,8 +94,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--max-wait-s", type=float, default=0.0,
                    help="exit if no robot appears within this time (0: wait forever)")
     p.add_argument("--worker-id", default=None, help="id of this worker (liveliness tokens); default host-pid")
-    add_nice_option(p, "the worker")
-    add_cpu_latency_option(p, "the worker")
     p.add_argument("--train-features", metavar="FEATURES.csv", default=None,
                    help="features CSV the recogniser is trained on (e.g. `streamosr estimate` output); "
                    "without it the worker runs the estimators only")
@@ -163,8 +159,6 @@ def _cmd(args: argparse.Namespace) -> int:
     from streamosr_haptics.workflows.live_view import view_option
 
     view = view_option(args.foxglove)
-    apply_nice(args)  # first: every thread started from here on inherits it
-    apply_cpu_latency(args)  # held until the worker exits
     kw = session_kwargs(args)
     from streamosr.io.outfile import check_writable
 

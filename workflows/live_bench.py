@@ -27,18 +27,18 @@ path with no pipeline (one put per force batch), with its CPU per robot-second a
 share of the worker's that is: what is left above it is the per-robot pipeline's.
 
 Priority: the worker processes (and the floor) run at nice ``--nice`` (default
-:data:`WORKER_NICE`, ``streamosr live --nice``), as docs/LIVE.md recommends for a host
-shared with other work: here the simulated robots and the router share the two cores with
+:data:`WORKER_NICE`; the workers are started through :mod:`streamosr.bench.host`), as the deploy
+guide (docs/howto/deploy-workers.md) sets it for a host shared with other work: here the simulated robots and the router share the two cores with
 them. Where this user may not raise a priority they run at the current one, and the JSON says
 so (``worker_nice``). They also hold a CPU wake-up latency request (``--cpu-latency-us``,
-default :data:`WORKER_CPU_LATENCY_US`, ``streamosr live --cpu-latency-us``; idle CPUs poll
-instead of halting, :mod:`streamosr.cpu_latency`) where this user may make one
+default :data:`WORKER_CPU_LATENCY_US`; idle CPUs poll
+instead of halting, :mod:`streamosr.bench.cpu_latency`) where this user may make one
 (``worker_cpu_latency_us``). ``default_priority`` is the one-worker ramp (5, 10, 20) again at
 the current nice value and without the request, beside it.
 
 Machine: every step, the floor and the whole run report ``machine``, the share of all CPUs'
 time that the hypervisor stole, that anything on this machine used, and that was idle, over
-that step (:mod:`streamosr.machine`). On a shared virtual machine a run whose steps had much
+that step (:mod:`streamosr.bench.machine`). On a shared virtual machine a run whose steps had much
 stolen time measured the hypervisor as much as the worker. Beside the workers' CPU, each step
 reports the CPU seconds of the others on the same cores: the publisher of the simulated robots
 (``publisher_cpu_s``, its publishing loop) and this process (``harness_cpu_s``: the router and
@@ -62,6 +62,8 @@ from typing import Any
 
 import numpy as np
 
+from streamosr.bench.host import host_args, setting_args
+
 __all__ = ["bench_live"]
 
 #: robots start spread over this many seconds (0: lockstep, every trial ends at the same instant)
@@ -71,9 +73,9 @@ STAGGER_S = 3.0
 #: 3 s / N is a whole number of periods for N = 5 ... 40 and every robot's batch arrives at the
 #: same instant; the benchmark also measures that worst case, ``lockstep``)
 PHASE_SPREAD = True
-#: the workers' nice value (``streamosr live --nice``): ahead of the simulated robots and the router
+#: the workers' nice value (``--nice`` of streamosr.bench.host): ahead of the simulated robots and the router
 WORKER_NICE = -10
-#: the CPU wake-up latency the workers ask for (``streamosr live --cpu-latency-us``): idle CPUs poll
+#: the CPU wake-up latency the workers ask for (``--cpu-latency-us`` of streamosr.bench.host): idle CPUs poll
 WORKER_CPU_LATENCY_US = 0
 
 
@@ -219,8 +221,8 @@ def _step(ep: str, session: Any, n: int, tag: str, expect: dict[str, int], worke
           spread: bool = PHASE_SPREAD, floor: bool = False) -> dict[str, Any]:
     """One step of ``n`` robots; ``floor``: against the transport floor (:mod:`.live_floor`),
     which publishes no trial ends and no metrics (not waited for; loss is not judged)."""
+    from streamosr.bench.machine import machine_share, read_cpu_times
     from streamosr.io.zenoh.streams import decode_attachment
-    from streamosr.machine import machine_share, read_cpu_times
 
     robots = robots or [f"{tag}-{i}" for i in range(n)]
     pids = worker_pid if isinstance(worker_pid, list) else [worker_pid]
@@ -332,14 +334,14 @@ def _step(ep: str, session: Any, n: int, tag: str, expect: dict[str, int], worke
         # one core, so 1 / this is the robots one otherwise idle core could serve
         "worker_cpu_per_robot_s": cpu / (n * session_s),
         "workers": len(pids),
-        # the nice values the workers reported in their metrics (`streamosr live --nice`)
+        # the nice values the workers reported in their metrics (as streamosr.bench.host set them)
         "worker_nice": sorted({d["nice"] for d in docs.values() if d.get("nice") is not None}),
-        # the CPU wake-up latency requests they held (`streamosr live --cpu-latency-us`; none: [])
+        # the CPU wake-up latency requests they held (streamosr.bench.host; none: [])
         "worker_cpu_latency_us": sorted({d["cpu_latency_us"] for d in docs.values()
                                          if d.get("cpu_latency_us") is not None}),
         # where the time goes, per force batch (the worker's own clocks; streamosr.latency)
         "latency_breakdown": _breakdown(docs, gcs),
-        # the machine's CPUs over the step (streamosr.machine): the hypervisor's steal, how busy
+        # the machine's CPUs over the step (streamosr.bench.machine): the hypervisor's steal, how busy
         "machine": machine,
         # who else used them: the simulated robots' publisher (its publishing loop), and this
         # process (the router, the collector of the results)
@@ -348,19 +350,13 @@ def _step(ep: str, session: Any, n: int, tag: str, expect: dict[str, int], worke
     }
 
 
-def _host_args(nice: int | None, cpu_latency_us: int | None) -> list[str]:
-    """The host settings of a measured process: ``--nice``, ``--cpu-latency-us``."""
-    return [*(["--nice", str(nice)] if nice is not None else []),
-            *(["--cpu-latency-us", str(cpu_latency_us)] if cpu_latency_us is not None else [])]
-
-
 def _start_worker(ep: str, robots: str, worker_id: str, train: str, nice: int | None = None,
                   cpu_latency_us: int | None = None) -> subprocess.Popen:
     env = {**os.environ, "STREAMOSR_NO_PROGRESS": "1"}
     return subprocess.Popen(
-        [sys.executable, "-m", "streamosr", "live", "--robots", robots, "--mode", "client", "--connect", ep,
-         "--listen", "none", "--json", "--worker-id", worker_id, "--train-features", train,
-         *_host_args(nice, cpu_latency_us)],
+        # the worker at the host settings asked for (streamosr.bench.host), then `streamosr live`
+        [*host_args(nice, cpu_latency_us), "live", "--robots", robots, "--mode", "client", "--connect", ep,
+         "--listen", "none", "--json", "--worker-id", worker_id, "--train-features", train],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
@@ -398,7 +394,7 @@ def _floor(ep: str, session: Any, n: int, expect: dict[str, int], session_s: flo
     queue and dispatcher, one put per force sample, no pipeline), beside the worker's step of
     ``n`` robots in ``steps`` (if the ramp reached it)."""
     proc = subprocess.Popen([sys.executable, "-m", "streamosr_haptics.workflows.live_floor", ep,
-                             *_host_args(nice, cpu_latency_us)],
+                             *setting_args(nice, cpu_latency_us)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         time.sleep(1.0)
@@ -448,11 +444,11 @@ def bench_live(args: argparse.Namespace) -> dict[str, Any]:
     import shutil
     import tempfile
 
-    from streamosr.cpu_latency import PM_QOS_PATH, may_request
+    from streamosr.bench.cpu_latency import PM_QOS_PATH, may_request
+    from streamosr.bench.machine import machine_share, read_cpu_times
+    from streamosr.bench.priority import check_nice, current_nice, may_set_nice, refused
     from streamosr.errors import UserError
     from streamosr.io.zenoh.config import listening_locators, open_session
-    from streamosr.machine import machine_share, read_cpu_times
-    from streamosr.priority import check_nice, current_nice, may_set_nice, refused
     from streamosr_haptics.simulator.truth import true_features, write_features_csv
     from streamosr_haptics.workflows.sim_robot import session_messages
 

@@ -26,12 +26,12 @@ import sys
 import threading
 from typing import Any
 
-from streamosr.cpu_latency import add_cpu_latency_option, apply_cpu_latency
+from streamosr.bench.cpu_latency import add_cpu_latency_option, apply_cpu_latency
+from streamosr.bench.priority import add_nice_option, apply_nice
 from streamosr.errors import UserError
 from streamosr.io.zenoh.config import open_session
 from streamosr.io.zenoh.hub import ZenohHub
 from streamosr.io.zenoh.keys import decode_attachment, encode_attachment, now_ns, output_key
-from streamosr.priority import add_nice_option, apply_nice
 
 __all__ = ["FloorWorker", "main"]
 

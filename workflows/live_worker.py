@@ -19,6 +19,7 @@ import re
 import secrets
 import signal
 import socket
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -26,7 +27,6 @@ from pathlib import Path
 from typing import Any
 
 from streamosr import __version__
-from streamosr.cpu_latency import held_us
 from streamosr.errors import UserError
 from streamosr.io.payload import to_jsonable
 from streamosr.io.zenoh.config import (
@@ -44,7 +44,6 @@ from streamosr.latency import GcPauses, StageHistogram
 from streamosr.message import Message
 from streamosr.operator import Source
 from streamosr.pipeline import Pipeline
-from streamosr.priority import current_nice
 from streamosr.runner import Runner
 from streamosr.state import load_state, save_state
 from streamosr_haptics.workflows.live_log import LOG_STEP, appeared, lines, went
@@ -223,6 +222,13 @@ class _Pipe:
         self.rr.running = False
 
 
+def _held_cpu_latency_us() -> int | None:
+    """The CPU wake-up latency request this process holds: one only when ``bench live`` started it
+    through :mod:`streamosr.bench.host` (a deployed host sets it outside the process)."""
+    held = sys.modules.get("streamosr.bench.cpu_latency")  # loaded only by the bench's launcher
+    return held.held_us() if held is not None else None
+
+
 class Worker:
     """Serve every robot matching ``robots``: one pipeline per robot, one zenoh session.
 
@@ -302,8 +308,8 @@ class Worker:
         self._metric_seq = 0
         self._metrics_sent: dict[str, tuple[dict[str, Any], float]] = {}  # robot -> (doc, when)
         self._gc = GcPauses(freeze_after_ms=GC_FREEZE_AFTER_MS)
-        self._nice = current_nice()  # `live --nice` set it before the worker was made
-        self._cpu_latency = held_us()  # `live --cpu-latency-us`, held since before the worker was made
+        self._nice = os.getpriority(os.PRIO_PROCESS, 0)  # the host's (systemd Nice=, or bench live's)
+        self._cpu_latency = _held_cpu_latency_us()
         self._epoch = secrets.randbits(63)
         self.recogniser = True
         self.warm_up_s = 0.0  # what warm_up() took at the start of run()

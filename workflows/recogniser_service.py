@@ -41,7 +41,6 @@ from streamosr.io.zenoh.config import (
     add_zenoh_options,
     session_kwargs,
 )
-from streamosr.priority import add_nice_option, apply_nice
 from streamosr_haptics.workflows.service_core import SERVICE_SPEC, replay_service
 from streamosr_haptics.workflows.service_live import RecogniserService
 
@@ -66,7 +65,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="override a step setting of the spec (repeatable)")
     p.add_argument("--state-dir", default=None, metavar="DIR",
                    help="save the state here after every change and resume from it (restarts, standby)")
-    add_nice_option(p, "the service")
     p.add_argument("--group", default="lab", help="services of one group: one active, the others standbys")
     p.add_argument("--service-id", default=None, help="id of this service (liveliness tokens); default host-pid")
     p.add_argument("--progress-topic", action="append", default=None, metavar="TOPIC",
@@ -96,7 +94,6 @@ def _cmd(args: argparse.Namespace) -> int:
             print(json.dumps({"robot": robot, "topic": topic, "log_time": log_time, "payload": to_jsonable(payload)},
                              separators=(",", ":")))
         return 0
-    apply_nice(args)  # before the session: zenoh's threads inherit it
     kw = session_kwargs(args)
     if args.state_dir:
         from streamosr.io.outfile import check_writable

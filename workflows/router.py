@@ -7,12 +7,15 @@ config (``--zenoh-config``) for other interfaces, TLS/mTLS and access control.
 
     streamosr router                                  # tcp/127.0.0.1:7447
     streamosr router --listen tcp/127.0.0.1:0 --json  # an ephemeral port, printed
-    streamosr router --nice -10                       # ahead of other work on a shared host
+
+Its scheduling priority is the host's (systemd ``Nice=``, docs/howto/deploy-workers.md); ``--json``
+reports the nice value it runs at.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import threading
 
@@ -23,7 +26,6 @@ from streamosr.io.zenoh.config import (
     open_session,
     session_kwargs,
 )
-from streamosr.priority import add_nice_option, apply_nice
 
 __all__ = ["add_parser"]
 
@@ -36,7 +38,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--duration-s", type=float, default=0.0, help="exit after this long (0: until Ctrl-C)")
     add_zenoh_options(p, listen=[DEFAULT_WORKER_ENDPOINT])
-    add_nice_option(p, "the router (its routing threads)")
     add_common(p)
     p.set_defaults(func=_cmd)
 
@@ -44,7 +45,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def _cmd(args: argparse.Namespace) -> int:
     from streamosr.io.zenoh.config import listening_locators
 
-    nice = apply_nice(args)  # before the session: zenoh's threads inherit it
+    nice = os.getpriority(os.PRIO_PROCESS, 0)  # the host's setting (systemd Nice=): zenoh's threads inherit it
     kw = session_kwargs(args)
     if kw["mode"] is None:
         kw["mode"] = "router"

@@ -24,7 +24,6 @@ from streamosr.io.zenoh.config import in_arrival_order, session_args, shared_ses
 from streamosr.io.zenoh.keys import KEY_ROOT, check_robot_expr, check_robot_id, decode_attachment
 from streamosr.io.zenoh.publisher import undeclare_all
 from streamosr.message import Message
-from streamosr.priority import current_nice
 from streamosr_haptics.workflows.service_core import RESULT_TOPICS, SERVICE_SPEC, ServiceCore
 from streamosr_haptics.workflows.service_rows import row_from_json
 
@@ -320,7 +319,7 @@ class RecogniserService:
     def summary(self, wall_s: float) -> dict[str, Any]:
         return {"service": self.service_id, "group": self.group, "role": self.role, "takeovers": self.takeovers,
                 "robots": sorted(self.seen), "published": self.published, "wall_s": wall_s,
-                "resumed": self.core.resumed, "nice": current_nice(), **self.core.stats()}
+                "resumed": self.core.resumed, "nice": os.getpriority(os.PRIO_PROCESS, 0), **self.core.stats()}
 
 
 def _att_bytes(sample: Any) -> bytes | None:

@@ -13,9 +13,15 @@ import struct
 
 import pytest
 
-from streamosr import cpu_latency
+from streamosr.bench import cpu_latency
+from streamosr.bench.cpu_latency import (
+    CpuLatencyRequest,
+    apply_cpu_latency,
+    held_us,
+    parse_cpu_latency,
+)
+from streamosr.bench.host import main as host_main
 from streamosr.cli import main
-from streamosr.cpu_latency import CpuLatencyRequest, apply_cpu_latency, held_us, parse_cpu_latency
 from streamosr.errors import UserError
 
 
@@ -80,24 +86,24 @@ def test_the_worker_reports_the_request_its_process_holds(qos_file):
     from streamosr_haptics.workflows.live_worker import Worker
 
     assert Worker(robots=["*"]).summary(0.0)["cpu_latency_us"] is None
-    apply_cpu_latency(argparse.Namespace(cpu_latency_us=0))  # as `live --cpu-latency-us 0` does first
+    apply_cpu_latency(argparse.Namespace(cpu_latency_us=0))  # as streamosr.bench.host does before `live`
     assert Worker(robots=["*"]).summary(0.0)["cpu_latency_us"] == 0
     assert struct.unpack("=i", qos_file.read_bytes()) == (0,)
 
 
-def test_live_errors_are_exit_2_one_line(tmp_path, monkeypatch, capsys):
+def test_host_errors_are_exit_2_one_line(tmp_path, monkeypatch, capsys):
     with pytest.raises(SystemExit) as exc:  # a usage error: argparse's exit 2
-        main(["live", "--cpu-latency-us", "fast", "--listen", "none", "--max-wait-s", "0.1"])
+        host_main(["--cpu-latency-us", "fast", "--", "live", "--listen", "none", "--max-wait-s", "0.1"])
     assert exc.value.code == 2
     assert "--cpu-latency-us: expected microseconds (0 or more) or 'off', got 'fast'" in capsys.readouterr().err
     monkeypatch.setattr(cpu_latency, "PM_QOS_PATH", str(tmp_path / "nope"))
-    assert main(["live", "--cpu-latency-us", "0", "--listen", "none", "--max-wait-s", "0.1"]) == 2
+    assert host_main(["--cpu-latency-us", "0", "--", "live", "--listen", "none", "--max-wait-s", "0.1"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--cpu-latency-us 0:" in err and "is not there" in err
 
 
 def test_bench_live_asked_for_a_request_it_may_not_make_stops_before_anything_starts(monkeypatch, capsys):
-    from streamosr import priority
+    from streamosr.bench import priority
 
     monkeypatch.setattr(priority, "may_set_nice", lambda _value: True)
     monkeypatch.setattr(cpu_latency, "may_request", lambda *_a: False)

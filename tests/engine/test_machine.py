@@ -1,4 +1,4 @@
-"""``streamosr.machine``: the machine's CPU accounting that benchmarks report beside their figures."""
+"""``streamosr.bench.machine``: the machine's CPU accounting that benchmarks report beside their figures."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from streamosr.machine import CpuTimes, machine_share, read_cpu_times
+from streamosr.bench.machine import CpuTimes, machine_share, read_cpu_times
 
 STAT = "cpu  {u} 0 {s} {i} 0 0 0 {st} 0 0\ncpu0 0 0 0 0 0 0 0 0 0 0\ncpu1 0 0 0 0 0 0 0 0 0 0\n"
 

@@ -1,4 +1,5 @@
-"""``--nice``: every thread of the process gets the nice value, and a refusal is the user's error."""
+"""``--nice`` of the benchmark's launcher (``streamosr.bench.host``): every thread of the process gets
+the nice value, and a refusal is the user's error. The everyday commands have no ``--nice``."""
 
 from __future__ import annotations
 
@@ -10,15 +11,17 @@ from pathlib import Path
 
 import pytest
 
+from streamosr.bench.host import host_args
+from streamosr.bench.host import main as host_main
+from streamosr.bench.priority import current_nice, may_set_nice, set_nice
 from streamosr.cli import main
 from streamosr.errors import UserError
-from streamosr.priority import current_nice, may_set_nice, set_nice
 
 ROOT = Path(__file__).resolve().parents[2]
 
 _CHILD = """
 import json, os, threading
-from streamosr.priority import current_nice, set_nice
+from streamosr.bench.priority import current_nice, set_nice
 
 started, go, recorded = threading.Event(), threading.Event(), threading.Event()
 seen = {}
@@ -70,8 +73,8 @@ def test_a_priority_this_user_may_not_set_is_a_user_error(monkeypatch):
         set_nice(-10)
 
 
-def test_live_nice_errors_are_exit_2_one_line(monkeypatch, capsys):
-    assert main(["live", "--nice", "40", "--listen", "none", "--max-wait-s", "0.1"]) == 2
+def test_host_nice_errors_are_exit_2_one_line(monkeypatch, capsys):
+    assert host_main(["--nice", "40", "--", "live", "--listen", "none", "--max-wait-s", "0.1"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--nice 40: expected a nice value from -20" in err
 
@@ -79,7 +82,7 @@ def test_live_nice_errors_are_exit_2_one_line(monkeypatch, capsys):
         raise PermissionError(13, "Permission denied")
 
     monkeypatch.setattr(os, "setpriority", refuse)
-    assert main(["live", "--nice", "-5", "--listen", "none", "--max-wait-s", "0.1"]) == 2
+    assert host_main(["--nice", "-5", "--", "live", "--listen", "none", "--max-wait-s", "0.1"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--nice -5: this user may not raise its scheduling priority" in err
 
@@ -98,7 +101,7 @@ def test_may_set_nice_is_false_when_the_child_is_refused(monkeypatch):
 
 
 def test_bench_live_nice_errors_come_before_anything_starts(monkeypatch, capsys):
-    from streamosr import priority
+    from streamosr.bench import priority
 
     assert main(["bench", "live", "--nice", "25"]) == 2
     assert "--nice 25: expected a nice value from -20" in capsys.readouterr().err
@@ -109,18 +112,21 @@ def test_bench_live_nice_errors_come_before_anything_starts(monkeypatch, capsys)
 
 
 @pytest.mark.parametrize("command", [["router", "--listen", "tcp/127.0.0.1:0", "--duration-s", "0.1"],
-                                     ["recogniser-service", "--listen", "none", "--max-wait-s", "0.1"]])
-def test_router_and_service_nice_errors_are_exit_2_one_line(command, capsys):
-    assert main([*command, "--nice", "-21"]) == 2
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "--nice -21: expected a nice value from -20" in err
+                                     ["recogniser-service", "--listen", "none", "--max-wait-s", "0.1"],
+                                     ["live", "--listen", "none", "--max-wait-s", "0.1"]])
+@pytest.mark.parametrize("option", [["--nice", "5"], ["--cpu-latency-us", "0"]])
+def test_the_everyday_commands_leave_host_settings_to_the_host(command, option, capsys):
+    """systemd ``Nice=`` and a tuned profile set them (docs/howto/deploy-workers.md)."""
+    with pytest.raises(SystemExit) as exc:
+        main([*command, *option])
+    assert exc.value.code == 2 and f"unrecognized arguments: {' '.join(option)}" in capsys.readouterr().err
 
 
 @pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="per-thread nice values are Linux's")
 def test_the_router_runs_every_thread_at_its_nice_value_and_says_so():
     nice = min(19, current_nice() + 2)
-    p = subprocess.Popen([sys.executable, "-m", "streamosr", "router", "--listen", "tcp/127.0.0.1:0",
-                          "--nice", str(nice), "--duration-s", "20", "--json"], cwd=ROOT,
+    p = subprocess.Popen([*host_args(nice), "router", "--listen", "tcp/127.0.0.1:0",
+                          "--duration-s", "20", "--json"], cwd=ROOT,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         text = ""

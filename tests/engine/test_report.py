@@ -1,8 +1,8 @@
-"""``streamosr.report.render``: a command's nested result as readable text."""
+"""``streamosr.bench.report.render``: a command's nested result as readable text."""
 
 from __future__ import annotations
 
-from streamosr.report import render
+from streamosr.bench.report import render
 
 
 def test_steps_become_columns_and_what_is_nested_deeper_is_named():

@@ -238,7 +238,7 @@ def test_skip_policy_on_a_batch_step_dead_letters_only_the_failing_message(chunk
     """Whatever the batching and the checkpoint period: the step is rolled back to its last
     checkpoint, the batches since are redone without output, the failing one message by message."""
     import streamosr.runner as runner_mod
-    from streamosr.bench import ArraySource
+    from streamosr.builtins import ArraySource
 
     monkeypatch.setattr(runner_mod, "ROLLBACK_EVERY", every)
     msgs = [Message("/n", i, p) for i, p in enumerate([1, 2, "bad", 4, 5, "bad", 7])]
@@ -275,7 +275,7 @@ class _BatchSink(Sink):
 
 
 def test_skip_policy_on_a_batch_sink_writes_the_good_messages_once():
-    from streamosr.bench import ArraySource
+    from streamosr.builtins import ArraySource
 
     msgs = [Message("/n", i, p) for i, p in enumerate([1, 2, "bad", 4, 5, "bad", 7])]
     p = Pipeline("sink-skip")

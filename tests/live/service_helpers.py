@@ -22,9 +22,11 @@ def cli():
     """Start ``streamosr ARGS`` processes; any still running at the end of the test is killed."""
     procs: list[subprocess.Popen] = []
 
-    def start(*args: str) -> subprocess.Popen:
+    def start(*args: str, nice: int | None = None) -> subprocess.Popen:
+        # nice: at that nice value, set by the host as systemd `Nice=` does
         p = subprocess.Popen([sys.executable, "-m", "streamosr", *args], cwd=ROOT, env=ENV,
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             preexec_fn=None if nice is None else lambda: os.setpriority(os.PRIO_PROCESS, 0, nice))
         procs.append(p)
         return p
 

@@ -28,9 +28,11 @@ ROOT = Path(__file__).resolve().parents[2]
 ENV = {**os.environ, "STREAMOSR_NO_PROGRESS": "1", "PYTHONPATH": str(ROOT)}
 
 
-def cli(*args: str) -> subprocess.Popen:
+def cli(*args: str, nice: int | None = None) -> subprocess.Popen:
+    """``streamosr ARGS``; ``nice``: at that nice value, set by the host as systemd ``Nice=`` does."""
     return subprocess.Popen([sys.executable, "-m", "streamosr", *args], cwd=ROOT, env=ENV,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=None if nice is None else lambda: os.setpriority(os.PRIO_PROCESS, 0, nice))
 
 
 def finish(p: subprocess.Popen, timeout: float = 90) -> dict:
@@ -93,7 +95,7 @@ def test_four_robots_two_workers_lossless_once_and_replay_equal(router, tmp_path
     wa = cli("live", "--robots", "a-$*", "--worker-id", "wa", *common)
     base_nice = os.getpriority(os.PRIO_PROCESS, 0)
     # wb at a lower priority (always allowed): its summary and metrics say so
-    wb = cli("live", "--robots", "b-$*", "--worker-id", "wb", "--nice", str(min(19, base_nice + 1)), *common)
+    wb = cli("live", "--robots", "b-$*", "--worker-id", "wb", *common, nice=min(19, base_nice + 1))
     monitor_session = open_session(mode="client", connect=router)
     state = MonitorState()
     subs = watch(monitor_session, state, ["*"])

@@ -69,9 +69,9 @@ def test_standby_takes_over_after_sigkill_nothing_lost_nor_duplicated(router, tm
     try:
         active = cli("recogniser-service", *common, "--service-id", "svc-a")
         assert wait_for(lambda: role("active", "svc-a"), timeout_s=30)
-        # the standby at a lower priority (`--nice`; raising a nice value needs no privilege)
+        # the standby at a lower priority (the host's nice value; raising one needs no privilege)
         standby_nice = min(19, os.getpriority(os.PRIO_PROCESS, 0) + 1)
-        standby = cli("recogniser-service", *common, "--service-id", "svc-b", "--nice", str(standby_nice))
+        standby = cli("recogniser-service", *common, "--service-id", "svc-b", nice=standby_nice)
         assert wait_for(lambda: role("standby", "svc-b") or standby.poll() is not None, timeout_s=30)
         assert standby.poll() is None, standby.communicate()[1][-3000:]
         assert role("standby", "svc-b") and not role("active", "svc-b")

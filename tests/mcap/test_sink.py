@@ -70,7 +70,7 @@ def test_empty_run_and_interrupted_run_leave_valid_files(tmp_path):
     s.close()
     assert not empty.exists() and not (tmp_path / "empty.mcap.partial").exists()  # nothing: no file
     # a run cut after N messages (as --max-messages does) finishes the file with what came
-    from streamosr.bench import ArraySource
+    from streamosr.builtins import ArraySource
 
     msgs = [Message("/x", i, {"i": i, "v": [1.0, float("nan")]}) for i in range(100)]
     path = tmp_path / "stopped.mcap"

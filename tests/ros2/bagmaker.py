@@ -153,7 +153,7 @@ def truth_rows(trials: list[dict[str, Any]]) -> dict[tuple[str, int], dict[str, 
 def reference_rows(trials: list[dict[str, Any]]) -> dict[tuple[str, int], dict[str, float]]:
     """What the estimators give on the same trials with no file format at all: each trial's
     samples handed to tap / indent / slide -> steady state in memory, as the decoder would."""
-    from streamosr.bench import ArraySource
+    from streamosr.builtins import ArraySource
     from streamosr.message import Message
     from streamosr.pipeline import Pipeline
     from streamosr.runner import Runner

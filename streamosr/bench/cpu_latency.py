@@ -1,4 +1,4 @@
-"""A CPU wake-up latency request (Linux PM QoS): ``--cpu-latency-us`` of the long-running commands.
+"""A CPU wake-up latency request (Linux PM QoS): ``--cpu-latency-us`` of what a benchmark launches.
 
 An idle CPU goes into the deepest idle state whose exit latency every open PM QoS request
 allows. On a virtual machine the deeper state is a halt: the vCPU gives its host CPU back, and when
@@ -132,7 +132,7 @@ def held_us() -> int | None:
 
 
 def add_cpu_latency_option(parser: argparse.ArgumentParser, what: str) -> None:
-    """The ``--cpu-latency-us N`` option of a long-running command; ``what`` names what it serves.
+    """The ``--cpu-latency-us N`` option of a launcher (:mod:`.host`); ``what`` names what it serves.
 
     >>> p = argparse.ArgumentParser()
     >>> add_cpu_latency_option(p, "the worker")

@@ -1,4 +1,4 @@
-"""Scheduling priority of this process: ``--nice`` of the long-running commands.
+"""Scheduling priority of this process: ``--nice`` of what a benchmark launches (:mod:`.host`).
 
 A live worker shares its host's cores with other work (on a test bench: the simulated robots and
 the router). Its latency then depends on how soon it gets a core back each time it wakes up, and
@@ -100,7 +100,7 @@ def may_set_nice(value: int) -> bool:
 
 
 def add_nice_option(parser: argparse.ArgumentParser, what: str) -> None:
-    """The ``--nice N`` option of a long-running command; ``what`` names what runs at it.
+    """The ``--nice N`` option of a launcher (:mod:`.host`); ``what`` names what runs at it.
 
     >>> p = argparse.ArgumentParser()
     >>> add_nice_option(p, "the router")

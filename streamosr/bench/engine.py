@@ -14,32 +14,17 @@ Other benchmarks register under the ``streamosr.benchmarks`` entry point group.
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
 
+from streamosr.builtins import ArraySource
 from streamosr.message import Message
-from streamosr.operator import Emit, Operator, Param, Source
+from streamosr.operator import Emit, Operator
 from streamosr.pipeline import Pipeline
 from streamosr.runner import Runner
 
-__all__ = ["ArraySource", "bench_engine"]
-
-
-class ArraySource(Source):
-    """Replay pre-built messages (benchmarks and tests)."""
-
-    name = "array-source"
-    params = {
-        "messages": Param(list, [], doc="the messages to replay"),
-        "chunk": Param(int, 256, interval=(1, None), doc="messages per chunk"),
-    }
-
-    def chunks(self) -> Iterator[list[Message]]:
-        msgs, k = self.messages, self.chunk
-        for i in range(0, len(msgs), k):
-            yield msgs[i : i + k]
+__all__ = ["bench_engine"]
 
 
 class _Pass(Operator):
