@@ -22,7 +22,7 @@ $(STAMP): pyproject.toml requirements.lock
 venv: $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/python -m streamosr_haptics.workflows.demo
+	$(BIN)/python -m streamosr_haptics.workflows.commands.demo
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

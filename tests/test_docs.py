@@ -86,9 +86,9 @@ def ints(text: str) -> list[int]:
 
 
 RUNNER = "streamosr.runner"
-WORKER = "streamosr_haptics.workflows.live_worker"
-BENCH = "streamosr_haptics.workflows.live_bench"
-FEED = "streamosr_haptics.workflows.service_rows:FeatureFeed"
+WORKER = "streamosr_haptics.workflows.live.worker"
+BENCH = "streamosr_haptics.workflows.bench.live"
+FEED = "streamosr_haptics.workflows.service.rows:FeatureFeed"
 
 #: (guide under docs/, pattern with one group per quoted value, the code's value(s)[, converter]).
 #: The converter turns the captured text into the code's units (default: a float per group).
@@ -110,13 +110,13 @@ QUOTES: list[tuple[str, str, Callable[[], Any]] | tuple[str, str, Callable[[], A
     ("LIVE.md", r"WebSocket protocol \(loopback, `127\.0\.0\.1:(\d+)` by default\)", lambda: param("foxglove-sink", "port")),
     # bench live
     ("LIVE.md", r"N ramping ([\d, ]+) \(`--quick`: ([\d, ]+)\) after a warm-up robot",
-     lambda: tuple(reversed(assigned("workflows/live_bench.py", "ramp"))), lambda a, b: (ints(a), ints(b))),
+     lambda: tuple(reversed(assigned("workflows/bench/live.py", "ramp"))), lambda a, b: (ints(a), ints(b))),
     ("LIVE.md", r"`two_workers`: the ramp ([\d, ]+) \(`--quick`: ([\d, ]+)\)",
-     lambda: tuple(reversed(assigned("workflows/live_bench.py", "ramp2"))), lambda a, b: (ints(a), ints(b))),
+     lambda: tuple(reversed(assigned("workflows/bench/live.py", "ramp2"))), lambda a, b: (ints(a), ints(b))),
     ("LIVE.md", r"`default_priority` is the one-worker ramp\s+([\d, ]+) \(`--quick`: ([\d, ]+)\)",
-     lambda: tuple(reversed(assigned("workflows/live_bench.py", "ramp0"))), lambda a, b: (ints(a), ints(b))),
+     lambda: tuple(reversed(assigned("workflows/bench/live.py", "ramp0"))), lambda a, b: (ints(a), ints(b))),
     ("LIVE.md", r"never fell more than (\d+) ms behind its schedule and the\s+p99 latency is under (\d+) ms",
-     lambda: (assigned("workflows/live_bench.py", "max_late_ms"), assigned("workflows/live_bench.py", "max_p99_ms"))),
+     lambda: (assigned("workflows/bench/live.py", "max_late_ms"), assigned("workflows/bench/live.py", "max_p99_ms"))),
     ("LIVE.md", r"run at nice `--nice` \(default (-\d+)\)", lambda: constant(BENCH, "WORKER_NICE")),
     ("LIVE.md", r"`--cpu-latency-us` \(default (\d+)\)", lambda: constant(BENCH, "WORKER_CPU_LATENCY_US")),
     ("LIVE.md", r"(-\d+) is the value `bench live`\s+uses", lambda: constant(BENCH, "WORKER_NICE")),
@@ -135,7 +135,7 @@ QUOTES: list[tuple[str, str, Callable[[], Any]] | tuple[str, str, Callable[[], A
     ("RECOGNISER_SERVICE.md", r"`horizon_s` \((\d+) h, `rows\.horizon_s`\)", lambda: param(FEED, "horizon_s"),
      lambda h: float(h) * 3600),
     ("RECOGNISER_SERVICE.md", r"listens for\s+`settle_s` \((\d+) s\)",
-     lambda: signature_default("streamosr_haptics.workflows.service_live", "RecogniserService", "settle_s")),
+     lambda: signature_default("streamosr_haptics.workflows.service.live", "RecogniserService", "settle_s")),
     ("RECOGNISER_SERVICE.md", r"60 % of the\s+way to the regression's prediction \(`alpha` ([\d.]+)\)",
      lambda: param("online-clusterer", "alpha")),
     # the live view
@@ -164,7 +164,7 @@ QUOTES: list[tuple[str, str, Callable[[], Any]] | tuple[str, str, Callable[[], A
     ("BASELINES.md", r"ours runs at the paper's values \(alpha ([\d.]+), beta ([\d.]+), N_gen (\d+),\s+tau_update (\d+)\)",
      lambda: tuple(param("online-clusterer", k) for k in ("alpha", "beta", "n_gen", "tau_update"))),
     ("BASELINES.md", r"so the default is the \*\*(\w+)\*\*",
-     lambda: constant("streamosr_haptics.workflows.experiment", "DEFAULT_TUNER"), str),
+     lambda: constant("streamosr_haptics.workflows.commands.experiment", "DEFAULT_TUNER"), str),
     # the estimators
     ("ESTIMATORS.md", r"\(`indent\.lag_samples`, default (\d+);", lambda: param("indent-estimator", "lag_samples")),
     ("ESTIMATORS.md", r"`accel_noise` ([\d.e-]+) against ([\d.e-]+)",

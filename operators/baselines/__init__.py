@@ -9,7 +9,7 @@ Plain classes with sklearn / river-like interfaces, usable on their own:
 * clusterers of novel samples (:mod:`streamosr_haptics.operators.baselines.clustering`):
   batch ``fit_predict(X)`` and, for the streaming ones, ``learn_predict_one(x)``.
 
-The experiment harness (:mod:`streamosr_haptics.workflows.experiment`) tunes every method with
+The experiment harness (:mod:`streamosr_haptics.workflows.commands.experiment`) tunes every method with
 the same budget and validation rule; see ``docs/BASELINES.md``.
 """
 

@@ -11,7 +11,7 @@ from streamosr.cli import main
 from streamosr.errors import UserError
 from streamosr_haptics.operators.recogniser.features_io import read_features
 from streamosr_haptics.operators.recogniser.protocol import splits
-from streamosr_haptics.workflows.experiment import EXPERIMENTS, run
+from streamosr_haptics.workflows.commands.experiment import EXPERIMENTS, run
 from streamosr_haptics.workflows.experiments.methods import BUDGET, GRIDS
 from streamosr_haptics.workflows.experiments.tasks import tables_task
 

@@ -108,7 +108,7 @@ def test_bench_baselines_reports_both_backends_and_their_ratio():
     """The benchmark runs and compares with scikit-learn in the same run (no timing asserted)."""
     import argparse
 
-    from streamosr_haptics.workflows.benchmarks import BENCHMARKS
+    from streamosr_haptics.workflows.bench import BENCHMARKS
 
     r = BENCHMARKS["baselines"](argparse.Namespace(quick=True, repeats=1))
     for k in ("iforest_fit", "iforest_score", "ari"):

@@ -83,7 +83,7 @@ def test_apply_holds_the_request_for_the_process_and_reports_it(qos_file):
 
 
 def test_the_worker_reports_the_request_its_process_holds(qos_file):
-    from streamosr_haptics.workflows.live_worker import Worker
+    from streamosr_haptics.workflows.live.worker import Worker
 
     assert Worker(robots=["*"]).summary(0.0)["cpu_latency_us"] is None
     apply_cpu_latency(argparse.Namespace(cpu_latency_us=0))  # as streamosr.bench.host does before `live`

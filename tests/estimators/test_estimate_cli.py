@@ -12,7 +12,7 @@ import pytest
 
 from streamosr.cli import main
 from streamosr.errors import UserError
-from streamosr_haptics.workflows.estimate import BASE_COLUMNS, TRUE_COLUMNS, accuracy
+from streamosr_haptics.workflows.commands.estimate import BASE_COLUMNS, TRUE_COLUMNS, accuracy
 
 ROOT = Path(__file__).resolve().parents[2]
 SAMPLE = ROOT / "recordings" / "sample.mcap"

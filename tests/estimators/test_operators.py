@@ -109,7 +109,7 @@ def test_estimator_snapshot_mid_trial_continues_exactly():
 
 
 def test_bench_reports_rates_and_the_reference_ratio():
-    from streamosr_haptics.workflows.bench_estimators import bench_estimators
+    from streamosr_haptics.workflows.bench.estimators import bench_estimators
 
     r = bench_estimators(objects=1, repetitions=1, ref_samples=200, repeats=1)
     assert r["samples"] == 27_000 and r["feature_rows"] == 1

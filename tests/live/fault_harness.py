@@ -81,7 +81,7 @@ class Heard:
 def write_recording(path: Path, robot: str, seed: int, start_ns: int, objects: int = 1, trials: int = 1) -> None:
     """The robot's session as a recording (``recordings/FORMAT.md``): what the robot published."""
     from streamosr_haptics.simulator.writer import RecordingWriter
-    from streamosr_haptics.workflows.sim_robot import session_messages
+    from streamosr_haptics.workflows.live.sim_robot import session_messages
 
     msgs = list(session_messages(objects, trials, seed, start_ns=start_ns, short=True, session=f"{robot}-s{seed}"))
     with open(path, "wb") as f, RecordingWriter(f, session=f"{robot}-s{seed}", robot=robot) as w:
@@ -90,7 +90,7 @@ def write_recording(path: Path, robot: str, seed: int, start_ns: int, objects: i
 
 def replayed(path: Path, train_csv: str) -> dict[str, list[dict]]:
     """The results a replay of the recording gives, per topic of :data:`DECIDED`."""
-    from streamosr_haptics.workflows.live import replay
+    from streamosr_haptics.workflows.live.command import replay
 
     out: dict[str, list[dict]] = {t: [] for t in DECIDED}
     for m in replay(str(path), train_features=train_csv):
@@ -103,7 +103,7 @@ class Robot:
     """A simulated robot publishing one session in a thread of this process (realtime, --short)."""
 
     def __init__(self, ep: str, robot: str, seed: int, *, cache_s: float = 20.0, objects: int = 1):
-        from streamosr_haptics.workflows.sim_robot import publish_session
+        from streamosr_haptics.workflows.live.sim_robot import publish_session
 
         self.robot, self.seed = robot, seed
         self.session = open_session(mode="client", connect=[ep], listen=[])

@@ -21,9 +21,9 @@ from streamosr.io.foxglove.server import serve
 from streamosr.io.payload import to_jsonable
 from streamosr.runner import Runner
 from streamosr_haptics.operators.results_schemas import LIVE_VIEW_SCHEMAS, RESULTS_SCHEMAS
-from streamosr_haptics.workflows.live import DEFAULT_SPEC, fit_recogniser, live_to_recording
-from streamosr_haptics.workflows.live_view import add_view
-from streamosr_haptics.workflows.sim_robot import publish_session
+from streamosr_haptics.workflows.live.command import DEFAULT_SPEC, fit_recogniser, live_to_recording
+from streamosr_haptics.workflows.live.sim_robot import publish_session
+from streamosr_haptics.workflows.live.view import add_view
 
 from .conftest import wait_for
 from .test_live import ENV, ROOT, train_csv  # noqa: F401  (a fixture)

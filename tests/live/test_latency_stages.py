@@ -6,8 +6,8 @@ import math
 
 from streamosr.io.zenoh.keys import encode_attachment
 from streamosr.latency import BINS, StageHistogram, merge, percentile
-from streamosr_haptics.workflows.live_bench import _breakdown
-from streamosr_haptics.workflows.live_worker import _Stages
+from streamosr_haptics.workflows.bench.live import _breakdown
+from streamosr_haptics.workflows.live.worker import _Stages
 
 MS = 1_000_000
 
@@ -69,7 +69,7 @@ def test_metrics_are_published_when_new_and_an_ended_runs_again_only_every_repea
     (the p99 of ``bench live`` grew with the robots of earlier steps)."""
     import types
 
-    from streamosr_haptics.workflows import live_worker as lw
+    from streamosr_haptics.workflows.live import worker as lw
 
     sent: list = []
     session = types.SimpleNamespace(declare_publisher=lambda key, **kw: _Pub(key, sent))

@@ -17,10 +17,10 @@ import pytest
 from streamosr.io.payload import to_jsonable
 from streamosr.io.zenoh.config import open_session
 from streamosr_haptics.operators.messages import PROPERTIES
-from streamosr_haptics.workflows.live import Worker, replay
-from streamosr_haptics.workflows.live_spec import differences_from_replay
-from streamosr_haptics.workflows.monitor import MonitorState, watch
-from streamosr_haptics.workflows.sim_robot import publish_session, session_messages
+from streamosr_haptics.workflows.commands.monitor import MonitorState, watch
+from streamosr_haptics.workflows.live.command import Worker, replay
+from streamosr_haptics.workflows.live.sim_robot import publish_session, session_messages
+from streamosr_haptics.workflows.live.spec import differences_from_replay
 
 from .conftest import wait_for
 

@@ -21,8 +21,8 @@ from streamosr.operator import collect
 from streamosr.registry import resolve
 from streamosr_haptics.operators.codec import SCHEMAS
 from streamosr_haptics.operators.messages import TOPIC
-from streamosr_haptics.workflows.inspect import inspect_recording
-from streamosr_haptics.workflows.live import live_recorder
+from streamosr_haptics.workflows.commands.inspect import inspect_recording
+from streamosr_haptics.workflows.live.command import live_recorder
 from tests.mcap import streaming
 
 ROBOT = "arm-1"

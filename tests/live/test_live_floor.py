@@ -7,7 +7,7 @@ import threading
 
 from streamosr.io.zenoh.config import open_session
 from streamosr.io.zenoh.streams import RobotPublisher, decode_attachment
-from streamosr_haptics.workflows.live_floor import FloorWorker, main
+from streamosr_haptics.workflows.bench.floor import FloorWorker, main
 
 from .conftest import wait_for
 from .test_transport import FORCE, cdr_batch

@@ -13,7 +13,7 @@ import pytest
 
 from streamosr.io.payload import to_jsonable
 from streamosr.io.zenoh.config import open_session
-from streamosr_haptics.workflows.service_core import replay_service
+from streamosr_haptics.workflows.service.core import replay_service
 
 from .conftest import wait_for
 from .service_helpers import Results, cli, train_without  # noqa: F401 - cli is a fixture
@@ -101,7 +101,7 @@ def _the_model_decides_as_the_service(seen, files, train) -> None:
     from streamosr_haptics.operators.messages import PROPERTIES
     from streamosr_haptics.operators.recogniser.open_set import OpenSetRecogniser
     from streamosr_haptics.operators.recognition.rows import load_training
-    from streamosr_haptics.workflows.service_rows import rows_from_results
+    from streamosr_haptics.workflows.service.rows import rows_from_results
 
     rows = {(robot, t): row for robot, t, row in rows_from_results(files)}
     table = load_training(train, "model", ("stiffness", "viscosity"))

@@ -9,9 +9,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from streamosr.errors import DataError, UserError
-from streamosr_haptics.workflows.service_core import ServiceCore, replay_service
-from streamosr_haptics.workflows.service_order import RowOrder
-from streamosr_haptics.workflows.service_rows import row_from_json
+from streamosr_haptics.workflows.service.core import ServiceCore, replay_service
+from streamosr_haptics.workflows.service.order import RowOrder
+from streamosr_haptics.workflows.service.rows import row_from_json
 
 from .service_helpers import train_without
 from .test_recogniser_service_standby import NOVEL, feature_rows

@@ -16,7 +16,7 @@ import signal
 from streamosr.io.payload import to_jsonable
 from streamosr.io.zenoh.config import open_session
 from streamosr.io.zenoh.keys import encode_attachment
-from streamosr_haptics.workflows.service_core import replay_service
+from streamosr_haptics.workflows.service.core import replay_service
 
 from .conftest import wait_for
 from .service_helpers import Results, cli, train_without  # noqa: F401 - cli is a fixture

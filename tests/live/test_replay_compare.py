@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from streamosr_haptics.workflows.live_spec import differences_from_replay
+from streamosr_haptics.workflows.live.spec import differences_from_replay
 
 
 def est(t: int, n: int, k: float, trial: str = "a", topic: str = "/estimate/indent") -> tuple[str, int, dict]:

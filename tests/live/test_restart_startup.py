@@ -3,7 +3,7 @@ state directory), not at every restart."""
 
 from __future__ import annotations
 
-import streamosr_haptics.workflows.live_worker as live_worker
+import streamosr_haptics.workflows.live.worker as live_worker
 from streamosr_haptics.simulator.truth import true_features, write_features_csv
 
 

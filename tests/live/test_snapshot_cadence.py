@@ -8,8 +8,8 @@ from types import SimpleNamespace
 import pytest
 
 from streamosr.message import Message
-from streamosr_haptics.workflows import live_worker
-from streamosr_haptics.workflows.live_worker import _Pipe, _RobotRun
+from streamosr_haptics.workflows.live import worker as live_worker
+from streamosr_haptics.workflows.live.worker import _Pipe, _RobotRun
 
 S = 1_000_000_000
 

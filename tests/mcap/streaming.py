@@ -43,7 +43,7 @@ def record(kind: str, log_time: int, data: bytes) -> Message:
 def stream(objects: int = 1, seed: int = 0, *, idle_ms: int = 137, pre_ms: int = 251) -> Stream:
     """Explorations of ``objects`` objects (1 repetition), ``idle_ms`` of rest between trials."""
     from streamosr_haptics.simulator.session import session_plan, simulate_trial
-    from streamosr_haptics.workflows.sim_robot import _short_robot
+    from streamosr_haptics.workflows.live.sim_robot import _short_robot
 
     robot = _short_robot()
     plan = session_plan(objects, 1, seed, robot=robot, start_ns=T0 + pre_ms * PERIOD)

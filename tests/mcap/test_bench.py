@@ -8,7 +8,7 @@ import argparse
 def test_bench_source_on_a_small_recording(fmt, tmp_path, monkeypatch):
     w = fmt.write(tmp_path / "rec.mcap", fmt.session(1, 1, 600))
     monkeypatch.setenv("STREAMOSR_BENCH_RECORDING", str(w.path))
-    from streamosr_haptics.workflows.bench_source import bench_source
+    from streamosr_haptics.workflows.bench.source import bench_source
 
     r = bench_source(argparse.Namespace(repeats=1, quick=False))
     assert r["samples"] == 3 * 600 and r["trials"] == 3
@@ -19,6 +19,6 @@ def test_bench_source_on_a_small_recording(fmt, tmp_path, monkeypatch):
 
 
 def test_bench_is_registered():
-    from streamosr_haptics.workflows.benchmarks import BENCHMARKS
+    from streamosr_haptics.workflows.bench import BENCHMARKS
 
     assert "source" in BENCHMARKS

@@ -20,7 +20,7 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 
 from streamosr.io.mcap.records import decompress_chunk, split_chunk
 from streamosr.io.mcap.source import McapSource
-from streamosr_haptics.workflows.inspect import format_report, inspect_recording
+from streamosr_haptics.workflows.commands.inspect import format_report, inspect_recording
 
 ROOT = Path(__file__).resolve().parents[2].parent / "shared" / "mcap-conformance"
 if not ROOT.exists():  # CI lays shared/ beside the clone

@@ -151,7 +151,7 @@ def test_reading_from_a_pipe(fmt, tmp_path):
     w = fmt.write(tmp_path / "rec.mcap", fmt.session(1, 1, 500))
     code = (
         "import json, sys\n"
-        "from streamosr_haptics.workflows.inspect import inspect_recording\n"
+        "from streamosr_haptics.workflows.commands.inspect import inspect_recording\n"
         "r = inspect_recording(['-'])\n"
         "print(json.dumps([r['trials'], r['valid_trials'], r['samples_emitted'], r['ok'], r['bytes']]))\n"
     )

@@ -31,7 +31,7 @@ SAMPLE = ROOT / "recordings" / "sample.mcap"
 
 @pytest.fixture(scope="module")
 def results(tmp_path_factory) -> Path:
-    from streamosr_haptics.workflows.replay import replay
+    from streamosr_haptics.workflows.commands.replay import replay
 
     out = tmp_path_factory.mktemp("results") / "results.mcap"
     replay([str(SAMPLE)], seed=1, known_classes=2, out=str(out), quiet=True)
@@ -142,7 +142,7 @@ def test_rosbags_refuses_a_json_mcap(results):
 
 
 def test_live_results_use_the_same_schemas(results, tmp_path):
-    from streamosr_haptics.workflows.live import results_recorder
+    from streamosr_haptics.workflows.live.command import results_recorder
 
     _, msgs = _read(results)
     rec = results_recorder(str(tmp_path / "live.mcap"), "arm-1")

@@ -11,7 +11,7 @@ from mcap.writer import Writer
 from streamosr.cli import main
 from streamosr.state import load_state, save_state
 from streamosr_haptics.operators.recognition.operators import RT
-from streamosr_haptics.workflows.label import LiveLabels, label_state
+from streamosr_haptics.workflows.commands.label import LiveLabels, label_state
 from tests.recognition.test_promotion import _feed, _ops, _stream
 
 

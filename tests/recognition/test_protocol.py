@@ -162,7 +162,7 @@ def test_evaluate_method_paper_is_the_default_and_a_method_is_named(tmp_path, ca
     from streamosr_haptics.operators.recogniser import methods
 
     monkeypatch.setitem(methods.METHODS, "other", methods.METHODS["paper"])
-    monkeypatch.setattr("streamosr_haptics.workflows.evaluate._method_names", lambda: sorted(methods.METHODS))
+    monkeypatch.setattr("streamosr_haptics.workflows.commands.evaluate._method_names", lambda: sorted(methods.METHODS))
     assert main([*base, "--method", "other", "--alpha", "0.5"]) == 2
     assert "--alpha sets the paper's recogniser; --method other runs at its own defaults" in \
         capsys.readouterr().err

@@ -10,7 +10,7 @@ from mcap.reader import make_reader
 from streamosr.cli import main
 from streamosr_haptics.operators.recogniser.features_io import read_features
 from streamosr_haptics.operators.recogniser.protocol import prepare_table, run_stream, split_at
-from streamosr_haptics.workflows.replay import replay
+from streamosr_haptics.workflows.commands.replay import replay
 
 SAMPLE = Path(__file__).resolve().parents[2] / "recordings" / "sample.mcap"
 
@@ -86,7 +86,7 @@ def test_replay_of_the_sample_chooses_feasible_known_classes_and_says_so(capsys,
 def _built(start_after_ns=-1):
     from streamosr.io.sinks import MemorySink
     from streamosr.pipeline import Pipeline
-    from streamosr_haptics.workflows.replay import DEFAULT_SPEC
+    from streamosr_haptics.workflows.commands.replay import DEFAULT_SPEC
 
     p = Pipeline.from_toml(DEFAULT_SPEC)
     p.steps["source"].settings.update(paths=[str(SAMPLE)], start_after_ns=start_after_ns)

@@ -46,7 +46,7 @@ def sim_messages(robot: str, seed: int, ns: str) -> Collect:
     """A simulated ``--short`` session (1 object, 1 exploration: what ``sim-robot`` publishes) as a ROS 2
     robot logs it: one WrenchStamped / PoseStamped per sample, the trial events as String."""
     from streamosr_haptics.operators.codec import decode_batch
-    from streamosr_haptics.workflows.sim_robot import session_messages
+    from streamosr_haptics.workflows.live.sim_robot import session_messages
 
     c = Collect()
     cf = c.add_connection(f"{ns}/ft_sensor/wrench", WRENCH)

@@ -7,7 +7,7 @@ import shutil
 import pytest
 
 from streamosr.errors import UserError
-from streamosr_haptics.workflows.estimate import estimate
+from streamosr_haptics.workflows.commands.estimate import estimate
 from tests.ros2.conftest import read_csv
 
 PROFILES = __import__("pathlib").Path(__file__).resolve().parents[2] / "examples" / "profiles"

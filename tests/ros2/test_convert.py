@@ -10,8 +10,8 @@ from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
 
 from streamosr.errors import UserError
-from streamosr_haptics.workflows.convert import bag_to_recording, recording_to_bag
-from streamosr_haptics.workflows.estimate import estimate
+from streamosr_haptics.workflows.commands.convert import bag_to_recording, recording_to_bag
+from streamosr_haptics.workflows.commands.estimate import estimate
 from tests.ros2.bagmaker import TS
 from tests.ros2.conftest import read_csv
 

@@ -14,8 +14,8 @@ from pathlib import Path
 import pytest
 
 from streamosr.io.zenoh.config import listening_locators, open_session
-from streamosr_haptics.workflows.estimate import estimate
-from streamosr_haptics.workflows.live import Worker
+from streamosr_haptics.workflows.commands.estimate import estimate
+from streamosr_haptics.workflows.live.command import Worker
 from tests.ros2.bagmaker import session, write_bag
 from tests.ros2.conftest import read_csv
 from tests.ros2.rmw_robot import FakeRmwRobot, bag_messages, indices_of

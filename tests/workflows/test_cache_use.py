@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from streamosr_haptics.workflows import demo
+from streamosr_haptics.workflows.commands import demo
 
 
 def test_a_cached_session_is_reused_and_named(tmp_path, monkeypatch, capsys):

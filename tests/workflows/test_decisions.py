@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from streamosr.cli import main
-from streamosr_haptics.workflows.decisions import COLUMNS, read_decisions
+from streamosr_haptics.workflows.commands.decisions import COLUMNS, read_decisions
 
 ROOT = Path(__file__).resolve().parents[2]
 SAMPLE = ROOT / "recordings" / "sample.mcap"
@@ -20,7 +20,7 @@ SAMPLE = ROOT / "recordings" / "sample.mcap"
 def replayed(tmp_path_factory):
     """A trained replay of the sample recording (with ground truth) and of its bag found without
     trial events (no ground truth: the objects are not named)."""
-    from streamosr_haptics.workflows.convert import recording_to_bag
+    from streamosr_haptics.workflows.commands.convert import recording_to_bag
 
     tmp = tmp_path_factory.mktemp("decisions")
     train = tmp / "features.csv"

@@ -20,7 +20,7 @@ SAMPLE = ROOT / "recordings" / "sample.mcap"
 
 @pytest.fixture(scope="module")
 def bag(tmp_path_factory):
-    from streamosr_haptics.workflows.convert import recording_to_bag
+    from streamosr_haptics.workflows.commands.convert import recording_to_bag
 
     out = tmp_path_factory.mktemp("bag") / "sample-bag"
     recording_to_bag([str(SAMPLE)], str(out))

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from streamosr_haptics.workflows.motions import GRID, measure, to_markdown
+from streamosr_haptics.workflows.experiments.motions import GRID, measure, to_markdown
 
 
 def test_a_slide_too_short_is_never_valid_and_the_robots_own_is():

@@ -28,7 +28,7 @@ from pathlib import Path
 from streamosr.errors import UserError
 from streamosr_haptics.operators.recogniser.features_io import FeatureTable, read_features
 from streamosr_haptics.operators.recogniser.protocol import prepare_table
-from streamosr_haptics.workflows.demo import default_cache_dir
+from streamosr_haptics.workflows.commands.demo import default_cache_dir
 
 __all__ = ["CACHE_DIR", "Features", "estimated_session_features", "load_features", "true_session_features"]
 
@@ -68,7 +68,7 @@ def estimator_digest() -> str:
     import hashlib
 
     from streamosr_haptics import operators
-    from streamosr_haptics.workflows.estimate import DEFAULT_SPEC
+    from streamosr_haptics.workflows.commands.estimate import DEFAULT_SPEC
 
     root = Path(operators.__file__).parent
     files = [Path(DEFAULT_SPEC), *sorted((root / "estimators").glob("*.py")), *sorted(root.glob("sensor*.py"))]
@@ -85,8 +85,8 @@ def estimated_session_features(cache: Path = CACHE_DIR, *, quiet: bool = False, 
     afresh). ``indent_method="cascade"`` estimates indentation with the cascade instead of the
     dual filter (``docs/ESTIMATORS.md``)."""
     from streamosr.cache import note, shown
-    from streamosr_haptics.workflows.demo import simulated_session
-    from streamosr_haptics.workflows.estimate import estimate
+    from streamosr_haptics.workflows.commands.demo import simulated_session
+    from streamosr_haptics.workflows.commands.estimate import estimate
 
     with _stdout_to_stderr():
         rec = simulated_session(cache, seed=seed)

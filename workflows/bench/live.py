@@ -22,7 +22,7 @@ of the decoder's sample batch (``/trial/samples``) for a pipeline without
 estimators. A warm-up robot runs first (JIT compilation, first model fits).
 Baseline, same run: the latency of a plain zenoh put -> subscriber callback of
 the same bytes through the same router. Floor, same run (``floor``): the 20-robot step
-(``--quick``: the last) against :mod:`.live_floor`, the worker's receive / queue / publish
+(``--quick``: the last) against :mod:`.floor`, the worker's receive / queue / publish
 path with no pipeline (one put per force batch), with its CPU per robot-second and the
 share of the worker's that is: what is left above it is the per-robot pipeline's.
 
@@ -101,7 +101,7 @@ def _publisher(ep: str, robots: list[str], conn: Any, lead_s: float, stagger_s: 
     from streamosr.io.zenoh.config import open_session
     from streamosr.io.zenoh.streams import RobotPublisher
     from streamosr_haptics.operators.codec import SCHEMAS
-    from streamosr_haptics.workflows.sim_robot import session_messages
+    from streamosr_haptics.workflows.live.sim_robot import session_messages
 
     start = time.time_ns() + int((lead_s + 2.0) * 1e9)
     base = list(session_messages(1, 1, 0, start_ns=start, short=True, session="bench"))
@@ -147,7 +147,7 @@ def _baseline(session_a: Any, session_b: Any, n: int = 2000) -> dict[str, float]
     """Latency of a plain put -> callback through the router, same payload size."""
     import zenoh
 
-    from streamosr_haptics.workflows.sim_robot import session_messages
+    from streamosr_haptics.workflows.live.sim_robot import session_messages
 
     data = next(d for k, _, d in session_messages(1, 1, 0, start_ns=0, short=True) if k == "force")
     lat: list[int] = []
@@ -219,7 +219,7 @@ def covered(force_pub: np.ndarray, first: int, last: int) -> np.ndarray:
 def _step(ep: str, session: Any, n: int, tag: str, expect: dict[str, int], worker_pid: int | list[int],
           session_s: float, stagger_s: float = STAGGER_S, robots: list[str] | None = None,
           spread: bool = PHASE_SPREAD, floor: bool = False) -> dict[str, Any]:
-    """One step of ``n`` robots; ``floor``: against the transport floor (:mod:`.live_floor`),
+    """One step of ``n`` robots; ``floor``: against the transport floor (:mod:`.floor`),
     which publishes no trial ends and no metrics (not waited for; loss is not judged)."""
     from streamosr.bench.machine import machine_share, read_cpu_times
     from streamosr.io.zenoh.streams import decode_attachment
@@ -390,10 +390,10 @@ def _ramp(ep: str, session: Any, ramp: list[int], expect: dict[str, int], pids: 
 
 def _floor(ep: str, session: Any, n: int, expect: dict[str, int], session_s: float,
            steps: list[dict[str, Any]], nice: int | None = None, cpu_latency_us: int | None = None) -> dict[str, Any]:
-    """The ``n``-robot step against the transport floor (:mod:`.live_floor`: the worker's hub,
+    """The ``n``-robot step against the transport floor (:mod:`.floor`: the worker's hub,
     queue and dispatcher, one put per force sample, no pipeline), beside the worker's step of
     ``n`` robots in ``steps`` (if the ramp reached it)."""
-    proc = subprocess.Popen([sys.executable, "-m", "streamosr_haptics.workflows.live_floor", ep,
+    proc = subprocess.Popen([sys.executable, "-m", "streamosr_haptics.workflows.bench.floor", ep,
                              *setting_args(nice, cpu_latency_us)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
@@ -450,7 +450,7 @@ def bench_live(args: argparse.Namespace) -> dict[str, Any]:
     from streamosr.errors import UserError
     from streamosr.io.zenoh.config import listening_locators, open_session
     from streamosr_haptics.simulator.truth import true_features, write_features_csv
-    from streamosr_haptics.workflows.sim_robot import session_messages
+    from streamosr_haptics.workflows.live.sim_robot import session_messages
 
     quick = bool(getattr(args, "quick", False))
     ramp = [2, 5] if quick else [5, 10, 20, 30, 40]

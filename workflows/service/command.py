@@ -5,7 +5,7 @@ run the decoder, the estimators and the steady state, and publish each explorati
 row on ``streamosr/<robot>/out/features``. This service subscribes every robot's rows
 (``--robots``), puts them in one deterministic order (by exploration end log time, robot,
 session, object, repetition; a row waits until every live robot has shown progress past it:
-:mod:`~streamosr_haptics.workflows.service_order`), passes them through one novelty gate,
+:mod:`~streamosr_haptics.workflows.service.order`), passes them through one novelty gate,
 classifier, online clusterer and monitor (``pipelines/recogniser.toml``, the same steps as the
 per-robot ``pipelines/live.toml``) and publishes each row's decision, metrics and gate routing
 back under the row's robot: ``streamosr/<robot>/out/decisions``, ``.../metrics``,
@@ -41,8 +41,8 @@ from streamosr.io.zenoh.config import (
     add_zenoh_options,
     session_kwargs,
 )
-from streamosr_haptics.workflows.service_core import SERVICE_SPEC, replay_service
-from streamosr_haptics.workflows.service_live import RecogniserService
+from streamosr_haptics.workflows.service.core import SERVICE_SPEC, replay_service
+from streamosr_haptics.workflows.service.live import RecogniserService
 
 __all__ = ["RecogniserService", "add_parser", "replay_service"]
 

@@ -10,7 +10,7 @@
 3. Run the paper's 25-repetition protocol on the feature rows the replay
    extracted and print the table beside the paper's figures.
 
-Run as ``python -m streamosr_haptics.workflows.demo [--repetitions N] [--cache DIR]``.
+Run as ``python -m streamosr_haptics.workflows.commands.demo [--repetitions N] [--cache DIR]``.
 """
 
 from __future__ import annotations
@@ -84,7 +84,7 @@ def simulated_session(cache: Path, *, objects: int = 20, trials: int = 25, seed:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m streamosr_haptics.workflows.demo", description=__doc__)
+    ap = argparse.ArgumentParser(prog="python -m streamosr_haptics.workflows.commands.demo", description=__doc__)
     ap.add_argument("--cache", default=str(default_cache_dir()),
                     help="cache folder (default: $STREAMOSR_CACHE, else $XDG_CACHE_HOME/streamosr)")
     ap.add_argument("--objects", type=int, default=20)
@@ -94,9 +94,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = ap.parse_args(argv)
 
     from streamosr.errors import UserError
-    from streamosr_haptics.workflows.evaluate import format_report
-    from streamosr_haptics.workflows.evaluate import run as evaluate
-    from streamosr_haptics.workflows.replay import format_summary, replay, save_plot
+    from streamosr_haptics.workflows.commands.evaluate import format_report
+    from streamosr_haptics.workflows.commands.evaluate import run as evaluate
+    from streamosr_haptics.workflows.commands.replay import format_summary, replay, save_plot
 
     t0 = time.perf_counter()
     cache = Path(args.cache)

@@ -27,7 +27,7 @@ from typing import Any
 from streamosr.cli import add_common, check_complete, check_outputs, emit_json, make_progress
 from streamosr.errors import DataError, UserError
 from streamosr_haptics.pipelines import spec_path
-from streamosr_haptics.workflows.curve_plot import save_plot, text_plot
+from streamosr_haptics.workflows.commands.curve_plot import save_plot, text_plot
 from streamosr_haptics.workflows.outcome import (
     add_resume_args,
     discard,
@@ -201,7 +201,7 @@ def decided(results: str | None) -> dict[str, Any] | None:
     the counts, the known labels, and the rows themselves."""
     if not results or not Path(results).is_file():
         return None
-    from streamosr_haptics.workflows.decisions import read_decisions, summary_line
+    from streamosr_haptics.workflows.commands.decisions import read_decisions, summary_line
 
     rows = read_decisions(results)
     return {"known": sum(r["decision"] == "known" for r in rows), "novel": sum(r["decision"] == "novel" for r in rows),
@@ -214,7 +214,7 @@ def format_decided(d: dict[str, Any] | None, results: str | None) -> list[str]:
     """The decisions part of a replay's text summary: one line, then each exploration (or where they are)."""
     if d is None:
         return []
-    from streamosr_haptics.workflows.decisions import format_table
+    from streamosr_haptics.workflows.commands.decisions import format_table
 
     lines = [f"decided: {d['summary']}"]
     if len(d["rows"]) <= TABLE_ROWS:
@@ -330,8 +330,12 @@ def replay_streaming(
     ROS 2 bags are read as :func:`replay` reads them (``profile``, ``trials``, ``labels``).
     """
     from streamosr_haptics.workflows.inputs import resolve_inputs
-    from streamosr_haptics.workflows.live import DEFAULT_SPEC as LIVE_SPEC
-    from streamosr_haptics.workflows.live import check_training, fit_recogniser, live_to_recording
+    from streamosr_haptics.workflows.live.command import DEFAULT_SPEC as LIVE_SPEC
+    from streamosr_haptics.workflows.live.command import (
+        check_training,
+        fit_recogniser,
+        live_to_recording,
+    )
     from streamosr_haptics.workflows.ros2_input import wire_input
 
     inputs = resolve_inputs(recordings)
@@ -344,7 +348,7 @@ def replay_streaming(
     p = live_to_recording(spec, recordings, overrides=overrides, train_features=train_features, out=out)
     wire_input(p, bags, profile=profile, trials=trials, labels=labels)
     if features_out:
-        from streamosr_haptics.workflows.estimate import BASE_COLUMNS
+        from streamosr_haptics.workflows.commands.estimate import BASE_COLUMNS
 
         p.add("features_csv", "csv-sink", inputs=["steady"], path=features_out, topics=["/features"],
               columns=BASE_COLUMNS + ["session"])

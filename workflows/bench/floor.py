@@ -1,6 +1,6 @@
 """The transport floor of ``bench live``: a worker's zenoh path with no pipeline behind it.
 
-``python -m streamosr_haptics.workflows.live_floor ENDPOINT`` connects to a router as a
+``python -m streamosr_haptics.workflows.bench.floor ENDPOINT`` connects to a router as a
 client, subscribes to every robot with the worker's own :class:`~streamosr.io.zenoh.hub.ZenohHub`
 (zenoh's ``AdvancedSubscriber``, the Python callback, the merged queue), and drains the
 queue on one dispatcher thread, as ``streamosr live`` does. For each force sample it
@@ -100,7 +100,7 @@ class FloorWorker:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m streamosr_haptics.workflows.live_floor",
+    parser = argparse.ArgumentParser(prog="python -m streamosr_haptics.workflows.bench.floor",
                                      description="bench live's transport floor (see the module doc)")
     parser.add_argument("endpoint", metavar="ENDPOINT", help="a router's tcp/HOST:PORT")
     add_nice_option(parser, "the floor")

@@ -2,7 +2,7 @@
 
 ``streamosr live`` builds every robot's pipeline from one spec (``pipelines/live.toml``);
 ``replay --train-features`` and :func:`replay` run that same spec over recordings, so live
-and replay decide alike. The worker is :mod:`streamosr_haptics.workflows.live_worker`.
+and replay decide alike. The worker is :mod:`streamosr_haptics.workflows.live.worker`.
 """
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
 """The recogniser service's live side: zenoh subscribers, the active / standby roles, publishing.
 
-The rules are in :mod:`streamosr_haptics.workflows.recogniser_service` (the command) and
-docs/LIVE.md; the order in :mod:`~streamosr_haptics.workflows.service_order`; the pipeline in
-:mod:`~streamosr_haptics.workflows.service_core`. Zenoh callbacks only queue what came; one thread
+The rules are in :mod:`streamosr_haptics.workflows.service.command` (the command) and
+docs/LIVE.md; the order in :mod:`~streamosr_haptics.workflows.service.order`; the pipeline in
+:mod:`~streamosr_haptics.workflows.service.core`. Zenoh callbacks only queue what came; one thread
 (the caller of :meth:`RecogniserService.run`) applies it, decides and publishes.
 """
 
@@ -24,8 +24,8 @@ from streamosr.io.zenoh.config import in_arrival_order, session_args, shared_ses
 from streamosr.io.zenoh.keys import KEY_ROOT, check_robot_expr, check_robot_id, decode_attachment
 from streamosr.io.zenoh.publisher import undeclare_all
 from streamosr.message import Message
-from streamosr_haptics.workflows.service_core import RESULT_TOPICS, SERVICE_SPEC, ServiceCore
-from streamosr_haptics.workflows.service_rows import row_from_json
+from streamosr_haptics.workflows.service.core import RESULT_TOPICS, SERVICE_SPEC, ServiceCore
+from streamosr_haptics.workflows.service.rows import row_from_json
 
 __all__ = ["RecogniserService"]
 
@@ -36,7 +36,7 @@ def _default_id() -> str:
 
 
 class RecogniserService:
-    """The lab-wide recogniser (see :mod:`streamosr_haptics.workflows.recogniser_service`).
+    """The lab-wide recogniser (see :mod:`streamosr_haptics.workflows.service.command`).
 
     Parameters
     ----------
@@ -169,7 +169,7 @@ class RecogniserService:
         """Label commands (``<root>/<robot>/cmd/label``, as the per-robot worker takes them) applied
         to the shared recogniser between rows; the outcome is published under that robot."""
         if self._labels is None:
-            from streamosr_haptics.workflows.label import LiveLabels
+            from streamosr_haptics.workflows.commands.label import LiveLabels
 
             self._labels = LiveLabels(self._session, self.robots, self.root)
         for robot in sorted(self.seen):

@@ -96,7 +96,7 @@ def _recording(quick: bool) -> tuple[str, str]:
         path = os.path.join(tempfile.mkdtemp(prefix="streamosr-bench-"), "quick.mcap")
         synthetic_recording(path, explorations=50)
         return path, "synthetic (50 explorations)"
-    from streamosr_haptics.workflows.demo import default_cache_dir, simulated_session
+    from streamosr_haptics.workflows.commands.demo import default_cache_dir, simulated_session
 
     return str(simulated_session(default_cache_dir())), "simulated session 20 objects x 25 (seed 0)"
 

@@ -1,8 +1,8 @@
 """The live worker: one pipeline per robot, fed from one zenoh hub, results published.
 
 The rules (what a robot's run is, resume, gaps, stops) are in
-:mod:`streamosr_haptics.workflows.live`; the spec each robot runs is built by
-:mod:`streamosr_haptics.workflows.live_spec`.
+:mod:`streamosr_haptics.workflows.live.command`; the spec each robot runs is built by
+:mod:`streamosr_haptics.workflows.live.spec`.
 
 (Why this module is over 400 lines: it is the worker's one class and the two small
 records it keeps per robot; its dispatcher thread, snapshots and metrics share the
@@ -46,8 +46,8 @@ from streamosr.operator import Source
 from streamosr.pipeline import Pipeline
 from streamosr.runner import Runner
 from streamosr.state import load_state, save_state
-from streamosr_haptics.workflows.live_log import LOG_STEP, appeared, lines, went
-from streamosr_haptics.workflows.live_spec import (
+from streamosr_haptics.workflows.live.log import LOG_STEP, appeared, lines, went
+from streamosr_haptics.workflows.live.spec import (
     DEFAULT_SPEC,
     PER_RUN,
     TRAINED,
@@ -303,7 +303,7 @@ class Worker:
         self._robots: dict[str, _RobotRun] = {}
         self._session: Any = None
         self._hub: ZenohHub | None = None
-        self._labels: Any = None  # streamosr_haptics.workflows.label.LiveLabels: the cmd/label topic
+        self._labels: Any = None  # streamosr_haptics.workflows.commands.label.LiveLabels: the cmd/label topic
         self._metric_pubs: dict[str, Any] = {}
         self._metric_seq = 0
         self._metrics_sent: dict[str, tuple[dict[str, Any], float]] = {}  # robot -> (doc, when)
@@ -386,7 +386,7 @@ class Worker:
             res = results_recorder(robot_path(self.out, robot, run), robot)
             p.add("results", "mcap-sink", inputs=producers, **res.get_params())
         if self.foxglove:
-            from streamosr_haptics.workflows.live_view import add_view
+            from streamosr_haptics.workflows.live.view import add_view
 
             add_view(p, robot, self.foxglove, result_steps(p, src.name), src.name)
         if robot == "check-robot":
@@ -636,7 +636,7 @@ class Worker:
     def open_view(self) -> str | None:
         """Start the ``--foxglove`` server now (:meth:`run` does, first, otherwise); its ws:// URL."""
         if self.foxglove and self._view is None:
-            from streamosr_haptics.workflows.live_view import open_view
+            from streamosr_haptics.workflows.live.view import open_view
 
             self._view = open_view(self.foxglove)
             self.foxglove = (self.foxglove[0], self._view.port)  # the bound port (asked 0: any free one)
@@ -674,7 +674,7 @@ class Worker:
             else:
                 self._hub = ZenohHub(self._session, self.robots, root=self.root)
             self._hub.register(self.hub_name)
-            from streamosr_haptics.workflows.label import LiveLabels
+            from streamosr_haptics.workflows.commands.label import LiveLabels
 
             self._labels = LiveLabels(self._session, self.robots, self.root)
             token = self._session.liveliness().declare_token(f"{self.root}/_workers/{self.worker_id}")

@@ -288,8 +288,8 @@ def _parse_topic(text: str) -> tuple[str, str]:
 
 
 def _cmd(args: argparse.Namespace) -> int:
+    from streamosr_haptics.workflows.commands.inspect_bag import format_bag_report, inspect_bag
     from streamosr_haptics.workflows.inputs import resolve_inputs
-    from streamosr_haptics.workflows.inspect_bag import format_bag_report, inspect_bag
 
     topics = dict(_parse_topic(t) for t in args.topic)
     bags = resolve_inputs(args.paths, accept=INSPECTED).bags

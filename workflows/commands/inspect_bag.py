@@ -23,7 +23,7 @@ def inspect_bag(bags: list[str], *, profile: str | None = None, trials: str | No
     from streamosr.runner import Runner
     from streamosr_haptics.operators.messages import TrialEnd
     from streamosr_haptics.simulator.session import PRIMITIVES
-    from streamosr_haptics.workflows.inspect import Collect
+    from streamosr_haptics.workflows.commands.inspect import Collect
     from streamosr_haptics.workflows.ros2_input import wire_input
 
     infos = [resolve(b) for b in bags]

@@ -12,19 +12,20 @@ import sys
 
 __all__ = ["COMMANDS", "module_name", "register"]
 
-#: module names under ``workflows`` that provide ``add_parser(subparsers)``
+#: modules under ``workflows`` that provide ``add_parser(subparsers)``: the commands on
+#: recordings and feature tables here (``commands/``), the live ones in ``live/`` and ``service/``
 COMMANDS: list[str] = [
-    "convert",
-    "decisions",
-    "estimate",
-    "evaluate",
-    "experiment",
-    "replay",
-    "inspect",
-    "label",
-    "live", "monitor", "recogniser_service", "router", "sim_robot",
-    "simulate",
-    "split",
+    "commands.convert",
+    "commands.decisions",
+    "commands.estimate",
+    "commands.evaluate",
+    "commands.experiment",
+    "commands.replay",
+    "commands.inspect",
+    "commands.label",
+    "live.command", "commands.monitor", "service.command", "live.router", "live.sim_robot",
+    "commands.simulate",
+    "commands.split",
 ]
 
 

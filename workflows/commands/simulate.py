@@ -167,7 +167,7 @@ def _difficulty(args: argparse.Namespace, objects: int, trials: int, seed: int, 
         features_from_rows,
         within_bands,
     )
-    from streamosr_haptics.workflows.estimate import estimate
+    from streamosr_haptics.workflows.commands.estimate import estimate
 
     with tempfile.TemporaryDirectory(prefix="streamosr-difficulty-") as tmp:
         features = args.features

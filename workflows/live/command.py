@@ -49,7 +49,7 @@ from streamosr.io.zenoh.config import (
     describe_endpoints,
     session_kwargs,
 )
-from streamosr_haptics.workflows.live_spec import (
+from streamosr_haptics.workflows.live.spec import (
     DEFAULT_SPEC,
     check_training,
     fit_recogniser,
@@ -60,7 +60,7 @@ from streamosr_haptics.workflows.live_spec import (
     results_recorder,
     robot_path,
 )
-from streamosr_haptics.workflows.live_worker import Worker
+from streamosr_haptics.workflows.live.worker import Worker
 
 __all__ = ["DEFAULT_SPEC", "Worker", "add_parser", "check_training", "fit_recogniser", "live_recorder",
            "live_to_recording", "replay", "replay_pipeline", "results_recorder", "robot_path"]
@@ -101,7 +101,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="per-robot (default): each robot's pipeline recognises on its own; service: the "
                    "workers publish feature rows only and one `streamosr recogniser-service` decides for "
                    "every robot (docs/LIVE.md)")
-    from streamosr_haptics.workflows.live_view import add_view_option
+    from streamosr_haptics.workflows.live.view import add_view_option
 
     add_view_option(p)
     p.add_argument("--rmw-zenoh", action="store_true",
@@ -156,7 +156,7 @@ def _say_ready(ready: threading.Event, worker: Worker, where: str) -> None:
 
 
 def _cmd(args: argparse.Namespace) -> int:
-    from streamosr_haptics.workflows.live_view import view_option
+    from streamosr_haptics.workflows.live.view import view_option
 
     view = view_option(args.foxglove)
     kw = session_kwargs(args)

@@ -18,11 +18,11 @@ __all__ = ["BENCHMARKS"]
 _PATHS: dict[str, str] = {
     # name: "module:function"
     "baselines": "streamosr_haptics.operators.baselines.bench:bench",
-    "estimators": "streamosr_haptics.workflows.bench_estimators:bench",
-    "live": "streamosr_haptics.workflows.live_bench:bench_live",
+    "estimators": "streamosr_haptics.workflows.bench.estimators:bench",
+    "live": "streamosr_haptics.workflows.bench.live:bench_live",
     "recogniser": "streamosr_haptics.operators.recogniser.bench:bench",
-    "ros2": "streamosr_haptics.workflows.bench_ros2:bench",
-    "source": "streamosr_haptics.workflows.bench_source:bench_source",
+    "ros2": "streamosr_haptics.workflows.bench.ros2:bench",
+    "source": "streamosr_haptics.workflows.bench.source:bench_source",
     "simulate": "streamosr_haptics.simulator.bench:run",
 }
 

@@ -27,7 +27,7 @@ from streamosr.errors import DataError
 from streamosr.message import Message
 from streamosr.operator import Param, Source
 from streamosr_haptics.operators.messages import PROPERTIES, TOPIC, FeatureRow
-from streamosr_haptics.workflows.service_order import OrderedRow, RowOrder
+from streamosr_haptics.workflows.service.order import OrderedRow, RowOrder
 
 __all__ = ["FeatureFeed", "row_from_json", "rows_from_results"]
 

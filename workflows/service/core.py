@@ -6,7 +6,7 @@ recognition-monitor) plus a ``collect`` memory-sink over every step, fits the re
 the training features (or restores a saved state) and starts the runner with
 ``open_sources=False``. :meth:`ServiceCore.decide` feeds released rows one at a time; what
 the steps emit for a row is that row's, published under its robot. The live service
-(:mod:`~streamosr_haptics.workflows.recogniser_service`) and :func:`replay_service` call the
+(:mod:`~streamosr_haptics.workflows.service.command`) and :func:`replay_service` call the
 same methods, so a replay of the same rows gives the same results.
 """
 
@@ -23,9 +23,9 @@ from streamosr.pipeline import Pipeline
 from streamosr.runner import Runner
 from streamosr.state import load_state, save_state
 from streamosr_haptics.pipelines import spec_path
-from streamosr_haptics.workflows.live_spec import fit_recogniser, train_or_drop
-from streamosr_haptics.workflows.service_order import OrderedRow
-from streamosr_haptics.workflows.service_rows import FeatureFeed, rows_from_results
+from streamosr_haptics.workflows.live.spec import fit_recogniser, train_or_drop
+from streamosr_haptics.workflows.service.order import OrderedRow
+from streamosr_haptics.workflows.service.rows import FeatureFeed, rows_from_results
 
 __all__ = ["SERVICE_SPEC", "ServiceCore", "replay_service"]
 
