@@ -331,6 +331,7 @@ class Ros2Haptics(Operator):
     @classmethod
     def contract_case(cls, tmp_path: Any) -> Any:
         """A tiny robot session (a tap inside a trial, then a press) as rosbag-source delivers it."""
+        # deferred: contract suite only; a run loads neither streamosr.testing nor example inputs
         from streamosr.testing import Case
         from streamosr_haptics.operators.example_inputs import ROS2_TOPICS, ros2_messages
 

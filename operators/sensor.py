@@ -404,6 +404,7 @@ class SensorDecoder(Operator):
     @classmethod
     def contract_case(cls, tmp_path: Any) -> Any:
         """Three short trials as mcap-source emits them (a NaN in one, no end event in another)."""
+        # deferred: contract suite only; a run loads neither streamosr.testing nor example inputs
         from streamosr.testing import Case
         from streamosr_haptics.operators.example_inputs import recording_messages
 

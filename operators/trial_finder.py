@@ -281,6 +281,7 @@ class TrialFinder(Operator):
     @classmethod
     def contract_case(cls, tmp_path: Any) -> Any:
         """ros2-haptics' records of a tiny robot session without trial events (a tap, a press)."""
+        # deferred: contract suite only; a run loads neither streamosr.testing nor example inputs
         from streamosr.operator import collect
         from streamosr.testing import Case
         from streamosr_haptics.operators.example_inputs import ROS2_TOPICS, ros2_messages

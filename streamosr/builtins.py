@@ -32,6 +32,7 @@ class PassThrough(Operator):
 
     @classmethod
     def contract_case(cls, tmp_path: Any) -> Any:
+        # deferred: contract suite only; a run loads neither streamosr.testing nor example inputs
         from streamosr.testing import Case
 
         return Case({}, example_messages(), stateful=False)
@@ -56,6 +57,7 @@ class TopicFilter(Operator):
 
     @classmethod
     def contract_case(cls, tmp_path: Any) -> Any:
+        # deferred: contract suite only; a run loads neither streamosr.testing nor example inputs
         from streamosr.testing import Case
 
         return Case({"topics": ["/a"]}, example_messages(), stateful=False)

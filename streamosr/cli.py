@@ -200,6 +200,7 @@ def outputs_account(paths: Sequence[str | None]) -> str:
 
     Looks for ``PATH.partial`` (what a stopped sink leaves) and ``PATH``.
     """
+    # deferred: start-up of every streamosr command; only this one needs it
     from streamosr.io.outfile import PARTIAL_SUFFIX
 
     parts = []
@@ -237,6 +238,7 @@ def check_complete(result: Any, outputs: Sequence[str | None] = (), *, checkpoin
 
 def check_outputs(*pairs: tuple[str, str | None]) -> None:
     """Check up front that every output path given can be written: ``("--out", path), ...``."""
+    # deferred: start-up of every streamosr command; only this one needs it
     from streamosr.io.outfile import check_writable
 
     for what, path in pairs:
@@ -257,6 +259,7 @@ def run_pipeline(
     resume: str | None = None,
 ) -> Any:
     """Build and run a spec file; returns the :class:`~streamosr.runner.RunResult`."""
+    # deferred: start-up of every streamosr command; only this one needs it
     from streamosr.errors import DataError
     from streamosr.pipeline import Pipeline
     from streamosr.runner import Runner
@@ -278,6 +281,7 @@ def run_pipeline(
 
 def _spec_outputs(spec: str, overrides: Sequence[str]) -> list[str]:
     """The ``path`` settings of a spec's sink steps (to check and report them)."""
+    # deferred: start-up of every streamosr command; only this one needs it
     from streamosr.operator import Sink
     from streamosr.pipeline import Pipeline
     from streamosr.registry import resolve
@@ -334,6 +338,7 @@ def _write_json(path: str, obj: Any) -> None:
 
 
 def _cmd_operators(args: argparse.Namespace) -> int:
+    # deferred: start-up of every streamosr command; only this one needs it
     from streamosr.registry import available, resolve
 
     rows = []
@@ -581,6 +586,7 @@ def _interrupted(exc: Interrupted, args: argparse.Namespace) -> int:
         text += " before it finished; its outputs are incomplete"
     print(f"streamosr: {text}", file=sys.stderr)
     if getattr(args, "json", False) and not exc.json_emitted:
+        # deferred: start-up of every streamosr command; only this one needs it
         from streamosr.errors import signal_name
 
         try:

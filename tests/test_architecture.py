@@ -226,3 +226,100 @@ def test_the_everyday_commands_do_not_load_the_bench_package():
         "print(sorted(m for m in sys.modules if m == 'streamosr.bench' or m.startswith('streamosr.bench.')))"
     )
     assert _fresh_python(code) == "[]"
+
+
+# -- import cycles ------------------------------------------------------------------------------
+#: the project's packages by folder: streamosr/ is the engine, the rest install as streamosr_haptics.*
+_PACKAGES = {"streamosr": "streamosr", "operators": "streamosr_haptics.operators",
+             "workflows": "streamosr_haptics.workflows", "simulator": "streamosr_haptics.simulator"}
+
+#: cycles left, each through a contract case (an operator's example input built by running the
+#: operator it feeds, or fed by): shrink only. operators/recognition's operators and examples.py
+#: are being reworked with the recogniser (#32 item 2 leaves them to that work); trial-finder's
+#: contract case runs ros2-haptics, which embeds a trial finder.
+_KNOWN_CYCLES = [
+    ["streamosr_haptics.operators.recognition.decide_ops", "streamosr_haptics.operators.recognition.examples",
+     "streamosr_haptics.operators.recognition.gate_op", "streamosr_haptics.operators.recognition.labels",
+     "streamosr_haptics.operators.recognition.split_op"],
+    ["streamosr_haptics.operators.ros2_haptics", "streamosr_haptics.operators.trial_finder"],
+]
+
+
+def _project_modules() -> dict[str, Path]:
+    mods = {}
+    for folder, pkg in _PACKAGES.items():
+        for path in (ROOT / folder).rglob("*.py"):
+            parts = list(path.relative_to(ROOT / folder).with_suffix("").parts)
+            if parts[-1] == "__init__":
+                parts = parts[:-1]
+            mods[".".join([pkg, *parts])] = path
+    return mods
+
+
+def _import_graph() -> tuple[dict[str, set[str]], list[tuple[str, int, bool]]]:
+    """Module -> the project modules it imports, at any depth (functions too; not under
+    ``TYPE_CHECKING``), and every import statement inside a function: (module, line, has a reason).
+
+    ``from a import b`` depends on module ``a.b`` when there is one (``a``'s ``__init__`` runs
+    first, as for every submodule: a package is not counted as depending on its parent), else on ``a``.
+    """
+    mods = _project_modules()
+    graph: dict[str, set[str]] = {m: set() for m in mods}
+    deferred: list[tuple[str, int, bool]] = []
+    for mod, path in mods.items():
+        text = path.read_text()
+        lines = text.splitlines()
+        tree = ast.parse(text, filename=str(path))
+        import_lines = {n for node in ast.walk(tree) if isinstance(node, (ast.Import, ast.ImportFrom))
+                        for n in range(node.lineno, node.end_lineno + 1)}
+        package = mod if path.name == "__init__.py" else mod.rpartition(".")[0]
+
+        def visit(node: ast.AST, in_function: bool, mod: str = mod, lines: list[str] = lines,
+                  package: str = package, import_lines: set[int] = import_lines) -> None:
+            for child in ast.iter_child_nodes(node):
+                if isinstance(child, ast.If) and "TYPE_CHECKING" in ast.unparse(child.test):
+                    continue
+                inner = in_function or isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef))
+                targets: set[str] = set()
+                if isinstance(child, ast.Import):
+                    targets = {a.name for a in child.names}
+                elif isinstance(child, ast.ImportFrom):
+                    base = child.module or ""
+                    if child.level:
+                        up = package.split(".")[: len(package.split(".")) - child.level + 1]
+                        base = ".".join(up + ([base] if base else []))
+                    targets = {f"{base}.{a.name}" if f"{base}.{a.name}" in mods else base for a in child.names}
+                hit = {t for t in targets if t in mods and t != mod}
+                graph[mod] |= hit
+                if hit and in_function:
+                    top = child.lineno - 1  # a block of imports shares the comment above its first
+                    while top in import_lines:
+                        top -= 1
+                    said = any("# deferred:" in x for x in lines[max(top - 1, 0): child.end_lineno])
+                    deferred.append((mod, child.lineno, said))
+                visit(child, inner)
+
+        visit(tree, False)
+    return graph, deferred
+
+
+def test_no_import_cycle_among_the_project_modules():
+    """streamosr/, operators/, simulator/ and workflows/ import each other without a cycle,
+    counting the imports inside functions (a cycle a function-level import hides is one still)."""
+    cycles = _cycles(_import_graph()[0])
+    new = [c for c in cycles if c not in _KNOWN_CYCLES]
+    assert new == [], f"import cycles: {new}"
+    assert len(cycles) <= len(_KNOWN_CYCLES)
+
+
+#: function-level imports of project modules still without a reason: shrink only (282 at main
+#: 8da855c, none explained). Left: the recogniser's and the experiments' (being reworked
+#: elsewhere), the bench harnesses' and the live and simulator helpers'.
+_UNEXPLAINED = 145
+
+
+def test_every_function_level_import_of_a_project_module_says_why():
+    """An import inside a function is for start-up cost (or an optional, heavy dependency) and
+    says so in a ``# deferred: <reason>`` comment on its line or the line above it."""
+    missing = [f"{m}:{line}" for m, line, why in _import_graph()[1] if not why]
+    assert len(missing) <= _UNEXPLAINED, missing

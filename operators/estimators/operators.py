@@ -139,6 +139,7 @@ class _EstimatorOp(Operator):
         """One seeded trial of the estimator's primitive (testsignals), as the decoder emits it."""
         import numpy as np
 
+        # deferred: contract suite only; a run loads neither streamosr.testing nor example inputs
         from streamosr.testing import Case
         from streamosr_haptics.operators.estimators.testsignals import trial
         from streamosr_haptics.operators.example_inputs import trial_info, trial_messages
@@ -211,6 +212,7 @@ class SteadyStateOp(Operator):
     @classmethod
     def contract_case(cls, tmp_path: Any) -> Any:
         """The estimators' outputs of two explorations, the second incomplete."""
+        # deferred: contract suite only; a run loads neither streamosr.testing nor example inputs
         from streamosr.testing import Case
         from streamosr_haptics.operators.example_inputs import estimate_messages
 

@@ -111,6 +111,7 @@ class JsonlSink(_FileSink):
 
     @classmethod
     def contract_case(cls, tmp_path: Any) -> Any:
+        # deferred: contract suite only; a run loads neither streamosr.testing nor example inputs
         from streamosr.builtins import example_messages
         from streamosr.testing import Case
 
@@ -174,6 +175,7 @@ class CsvSink(_FileSink):
 
     @classmethod
     def contract_case(cls, tmp_path: Any) -> Any:
+        # deferred: contract suite only; a run loads neither streamosr.testing nor example inputs
         from streamosr.builtins import example_messages
         from streamosr.testing import Case
 
@@ -196,6 +198,7 @@ class MemorySink(Sink):
 
     @classmethod
     def contract_case(cls, tmp_path: Any) -> Any:
+        # deferred: contract suite only; a run loads neither streamosr.testing nor example inputs
         from streamosr.builtins import example_messages
         from streamosr.testing import Case
 

@@ -26,6 +26,7 @@ import numpy as np
 
 from streamosr.cli import add_common, emit_json
 from streamosr.errors import UserError
+from streamosr_haptics.workflows.ros2_input import add_bag_arguments
 
 __all__ = ["add_parser", "bag_to_recording", "recording_to_bag"]
 
@@ -35,8 +36,6 @@ STRING = "std_msgs/msg/String"
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    from streamosr_haptics.workflows.ros2_input import add_bag_arguments
-
     p = sub.add_parser("convert", help="convert a ROS 2 bag to a recording, or a recording to a ROS 2 bag",
                        description=__doc__.split("\n\n", 1)[1] if __doc__ else None,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -52,6 +51,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def _recording_writer(f: Any, session: str, robot: str) -> tuple[Any, dict[str, int]]:
     from mcap.writer import CompressionType, Writer
 
+    # deferred: the CLI imports every command module to build its parser
     from streamosr import __version__
     from streamosr_haptics.operators.codec import SCHEMA_TEXT, SCHEMAS, TOPICS
 
@@ -71,6 +71,7 @@ def _recording_writer(f: Any, session: str, robot: str) -> tuple[Any, dict[str, 
 def bag_to_recording(bags: list[str], out: str, *, profile: str | None = None, robot: str = "",
                      trials: str | None = None, labels: str | None = None) -> dict[str, Any]:
     """Convert ROS 2 bags to one recording; returns counts."""
+    # deferred: the CLI imports every command module to build its parser
     from streamosr.io.rosbag.source import RosbagSource, resolve
     from streamosr.message import Message
     from streamosr_haptics.operators.ros2_haptics import Ros2Haptics
@@ -154,6 +155,7 @@ def recording_to_bag(recordings: list[str], out: str) -> dict[str, Any]:
     """Convert recordings of ours to one ROS 2 bag folder ``out``; returns counts."""
     from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
 
+    # deferred: the CLI imports every command module to build its parser
     from streamosr.io.mcap.source import McapSource
     from streamosr.io.rosbag.cdr import typestore_for
     from streamosr_haptics.operators.codec import (
@@ -244,6 +246,7 @@ def recording_to_bag(recordings: list[str], out: str) -> dict[str, Any]:
 
 
 def _cmd(args: argparse.Namespace) -> int:
+    # deferred: the CLI imports every command module to build its parser
     from streamosr_haptics.workflows.inputs import resolve_inputs
 
     if resolve_inputs([args.input]).bags is not None:

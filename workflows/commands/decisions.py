@@ -160,6 +160,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def _cmd(args: argparse.Namespace) -> int:
     if args.csv and args.json:
         raise UserError("--csv and --json: choose one")
+    # deferred: the CLI imports every command module to build its parser
     from streamosr_haptics.workflows.inputs import classify
 
     rows: list[dict[str, Any]] = []

@@ -34,6 +34,7 @@ from streamosr_haptics.workflows.outcome import (
     run_resumable,
     write_text,
 )
+from streamosr_haptics.workflows.ros2_input import add_bag_arguments
 
 __all__ = [
     "TARGETS",
@@ -68,8 +69,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--set", action="append", default=[], metavar="STEP.SETTING=VALUE",
                    help="override a step setting, e.g. indent.accel_noise=3e-4 (repeatable)")
     p.add_argument("--stats", action="store_true", help="print per-step counters on stderr")
-    from streamosr_haptics.workflows.ros2_input import add_bag_arguments
-
     add_bag_arguments(p)
     add_resume_args(p)
     add_common(p)
@@ -80,6 +79,7 @@ def has_ground_truth(path: str) -> bool:
     """Whether an MCAP file has a ground-truth channel (from its summary; else by scanning)."""
     from mcap.reader import make_reader
 
+    # deferred: the CLI imports every command module to build its parser
     from streamosr_haptics.operators.codec import SCHEMAS, TOPICS
 
     try:
@@ -118,6 +118,7 @@ def estimate(recordings: list[str], out: str, *, spec: str | Path = DEFAULT_SPEC
     rows completed before the stop are in ``OUT.partial``) and :class:`~streamosr.errors.UserError`
     when no sample reached the estimators.
     """
+    # deferred: the CLI imports every command module to build its parser
     from streamosr.pipeline import Pipeline
     from streamosr_haptics.workflows.inputs import resolve_inputs
     from streamosr_haptics.workflows.ros2_input import bag_has_ground_truth, wire_input

@@ -58,6 +58,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def _method_names() -> list[str]:
+    # deferred: the CLI imports every command module to build its parser
     from streamosr_haptics.operators.recogniser.methods import METHODS
 
     return sorted(METHODS)
@@ -81,6 +82,7 @@ def add_recogniser_options(p: argparse.ArgumentParser) -> None:
 
 def recogniser_settings(args: argparse.Namespace) -> dict[str, Any]:
     """``OpenSetRecogniser`` keyword arguments from the options, validated."""
+    # deferred: the CLI imports every command module to build its parser
     from streamosr_haptics.operators.recogniser.clusterer import OnlineClusterer
     from streamosr_haptics.operators.recogniser.gate import NoveltyGate
 
@@ -115,6 +117,7 @@ def run(path: str, *, repetitions: int, known_classes: int | None, seed: int,
 
     ``known_classes=None``: 60 % of the table's objects with valid rows, rounded (the paper's 12 of 20).
     """
+    # deferred: the CLI imports every command module to build its parser
     from streamosr_haptics.operators.recogniser import methods
     from streamosr_haptics.operators.recogniser.features_io import read_features
     from streamosr_haptics.operators.recogniser.protocol import evaluate
@@ -145,6 +148,7 @@ def run(path: str, *, repetitions: int, known_classes: int | None, seed: int,
 def format_report(res: dict[str, Any], *, paper: bool = True, excluded: bool = True) -> str:
     """The summary table as text: metric, mean ± std (and the paper's figure), then where the
     definitions are; ``excluded``: list the invalid rows left out, by kind."""
+    # deferred: the CLI imports every command module to build its parser
     from streamosr_haptics.workflows.outcome import reason_kinds
 
     s = res["summary"]
@@ -181,6 +185,7 @@ def training_warnings(path: str) -> list[str]:
     """
     from collections import Counter
 
+    # deferred: the CLI imports every command module to build its parser
     from streamosr_haptics.operators.recogniser.features_io import read_features
 
     table = read_features(path)

@@ -27,15 +27,20 @@ import numpy as np
 
 from streamosr.cli import add_common, emit_json, make_progress
 from streamosr.errors import Interrupted, UserError
-from streamosr_haptics.workflows.experiments.search import BUDGET, BUDGETS, QUICK_BUDGETS, TUNERS
+from streamosr_haptics.workflows.experiments.search import (
+    BUDGET,
+    BUDGETS,
+    DEFAULT_TUNER,
+    QUICK_BUDGETS,
+    TUNERS,
+)
+from streamosr_haptics.workflows.experiments.sections import SECTIONS
 
 __all__ = ["EXPERIMENTS", "Plan", "add_parser", "run"]
 
 EXPERIMENTS = ("novelty", "classification", "clustering", "oracle", "novel-fraction",
                "hyperparameters", "update-threshold", "tuning")
 _TABLES = ("novelty", "classification", "clustering")
-#: the tuner of the tables, measured the better at the default budget (docs/BASELINES.md)
-DEFAULT_TUNER = "grid"
 TITLES = {
     "novelty": "Table I: novelty detection (known / novel / overall accuracy)",
     "classification": "Table II: recognition rate of known objects",
@@ -74,6 +79,7 @@ _DATA: dict[str, np.ndarray] = {}
 def _init_worker(X: np.ndarray, labels: np.ndarray) -> None:
     from threadpoolctl import threadpool_limits
 
+    # deferred: the CLI imports every command module to build its parser
     from streamosr.errors import ignore_interrupts
 
     ignore_interrupts()  # the parent handles SIGINT / SIGTERM and terminates the pool
@@ -83,6 +89,7 @@ def _init_worker(X: np.ndarray, labels: np.ndarray) -> None:
 
 
 def _work(kind: str, split: Any, kwargs: dict[str, Any]) -> dict[str, Any]:
+    # deferred: the CLI imports every command module to build its parser
     from streamosr_haptics.workflows.experiments import tasks
     from streamosr_haptics.workflows.experiments.tuning import inner_splits, tune_clusterers
 
@@ -90,10 +97,12 @@ def _work(kind: str, split: Any, kwargs: dict[str, Any]) -> dict[str, Any]:
     if kind == "tables":
         return tasks.tables_task(X, labels, split, **kwargs)
     if kind == "oracle":
+        # deferred: the CLI imports every command module to build its parser
         from streamosr_haptics.workflows.experiments.oracle import oracle_task
 
         return oracle_task(X, labels, split, **kwargs)
     if kind == "tuning":
+        # deferred: the CLI imports every command module to build its parser
         from streamosr_haptics.workflows.experiments.tuner_study import tuning_task
 
         return tuning_task(X, labels, split, **kwargs)
@@ -168,6 +177,7 @@ def run(names: list[str], *, features: str | None = None, repetitions: int = 25,
     ``tuning`` needs the tables (it compares tuners on their two best
     baselines), so asking for it runs Tables I-III as well.
     """
+    # deferred: the CLI imports every command module to build its parser
     from streamosr_haptics.operators.recogniser.protocol import splits
     from streamosr_haptics.workflows.experiments.data import load_features
     from streamosr_haptics.workflows.experiments.report import aggregate
@@ -228,6 +238,7 @@ def run(names: list[str], *, features: str | None = None, repetitions: int = 25,
                            for r in by_kind["tables"][:plan.denstream_tuning_reps]]
             else:
                 ds_cfgs = [r["config"] for r in by_kind["denstream-tuning"]]
+            # deferred: the CLI imports every command module to build its parser
             from streamosr_haptics.workflows.experiments.report import mode_config
 
             mode, _ = mode_config(ds_cfgs)
@@ -237,6 +248,7 @@ def run(names: list[str], *, features: str | None = None, repetitions: int = 25,
             by_kind["novel-fraction"] = _map(jobs2, X, labels, jobs, advance)
             results["novel-fraction-denstream-config"] = ds_cfg
         if "tuning" in names:
+            # deferred: the CLI imports every command module to build its parser
             from streamosr_haptics.workflows.experiments.tuner_study import pick_methods
 
             methods = pick_methods({t: aggregate(t, by_kind["tables"])["rows"] for t in _TABLES})
@@ -269,6 +281,7 @@ def _header(name: str, setup: dict[str, Any]) -> str:
 
 def write_outputs(results: dict[str, Any], names: list[str], out: Path) -> dict[str, str]:
     """Write NAME.md / NAME.png / NAME.json for each experiment; returns the markdown texts."""
+    # deferred: the CLI imports every command module to build its parser
     from streamosr_haptics.workflows.experiments.report import comments, figure, markdown
 
     out.mkdir(parents=True, exist_ok=True)
@@ -286,6 +299,7 @@ def write_outputs(results: dict[str, Any], names: list[str], out: Path) -> dict[
         (out / f"{name}.md").write_text(md)
         figure(name, agg, str(out / f"{name}.png"), TITLES[name])
         with open(out / f"{name}.json", "w") as f:
+            # deferred: the CLI imports every command module to build its parser
             from streamosr.cli import json_safe
 
             extra = ({"denstream_config": results["novel-fraction-denstream-config"]}
@@ -300,8 +314,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("experiment", help="the paper's tables and figures, with the baselines",
                        description=__doc__.split("\n\n", 1)[1] if __doc__ else None,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
-    from streamosr_haptics.workflows.experiments.sections import SECTIONS
-
     p.add_argument("name", choices=(*EXPERIMENTS, *SECTIONS, "all"), metavar="NAME",
                    help="one of " + ", ".join((*EXPERIMENTS, *SECTIONS, "all")))
     p.add_argument("--features", metavar="F.csv", default=None,
@@ -325,17 +337,20 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd(args: argparse.Namespace) -> int:
+    # deferred: the CLI imports every command module to build its parser
     from streamosr_haptics.workflows.experiments.results_doc import write_results_doc
 
     if args.report and args.name != "all":
         raise UserError(f"--report is only for `experiment all` (the report covers every "
                         f"experiment); got NAME {args.name!r}")
+    # deferred: the CLI imports every command module to build its parser
     from streamosr_haptics.workflows.experiments import sections
 
     reps = args.repetitions if args.repetitions is not None else (3 if args.quick else 25)
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UserError(f"--out {out}: is a file, expected a folder")
+    # deferred: the CLI imports every command module to build its parser
     from streamosr.cli import check_outputs
 
     check_outputs(("--out", str(out / "RESULTS.md")), ("--report", args.report))

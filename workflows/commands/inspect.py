@@ -30,35 +30,18 @@ from typing import Any
 
 from streamosr.cli import add_common, check_complete, emit_json, make_progress
 from streamosr.errors import UserError
-from streamosr.message import Message
-from streamosr.operator import Emit, Sink
 from streamosr.pipeline import Pipeline
 from streamosr.runner import Runner
 from streamosr_haptics.operators.codec import SCHEMAS, TOPICS
-from streamosr_haptics.operators.messages import PRIMITIVES, SampleBatch, TrialEnd
+from streamosr_haptics.operators.messages import PRIMITIVES
+from streamosr_haptics.workflows.commands.inspect_bag import Collect, format_bag_report, inspect_bag
+from streamosr_haptics.workflows.ros2_input import add_bag_arguments
 
 __all__ = ["add_parser", "format_report", "inspect_recording"]
 
 _SENSORS = ("force", "position", "command")
 #: what inspect describes: recordings, bags, and any other MCAP file (results files included)
 INSPECTED = ("recording", "bag", "results", "mcap")
-
-
-class Collect(Sink):
-    """Keep every TrialEnd and count samples per trial (inspect only)."""
-
-    name = "inspect-collect"
-
-    def setup(self) -> None:
-        self.ends: list[TrialEnd] = []
-        self.batches = 0
-
-    def process(self, msg: Message, emit: Emit) -> None:
-        p = msg.payload
-        if isinstance(p, TrialEnd):
-            self.ends.append(p)
-        elif isinstance(p, SampleBatch):
-            self.batches += 1
 
 
 def _plural(n: int, word: str) -> str:
@@ -73,6 +56,7 @@ def inspect_recording(
     progress: bool = False,
 ) -> dict[str, Any]:
     """Replay ``paths`` through source + decoder and describe what they hold."""
+    # deferred: the CLI imports every command module to build its parser
     from streamosr_haptics.workflows.inputs import resolve_inputs
 
     paths = resolve_inputs(paths, accept=INSPECTED).paths
@@ -288,7 +272,7 @@ def _parse_topic(text: str) -> tuple[str, str]:
 
 
 def _cmd(args: argparse.Namespace) -> int:
-    from streamosr_haptics.workflows.commands.inspect_bag import format_bag_report, inspect_bag
+    # deferred: the CLI imports every command module to build its parser
     from streamosr_haptics.workflows.inputs import resolve_inputs
 
     topics = dict(_parse_topic(t) for t in args.topic)
@@ -325,8 +309,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--topic", action="append", default=[], metavar="KIND=TOPIC",
                    help=f"read KIND ({', '.join(TOPICS)}) from TOPIC (repeatable)")
     p.add_argument("--max-gap-ms", type=float, default=1.5, help="largest sample step that is not a gap (ms)")
-    from streamosr_haptics.workflows.ros2_input import add_bag_arguments
-
     add_bag_arguments(p)
     add_common(p)
     p.set_defaults(func=_cmd)

@@ -11,7 +11,28 @@ from __future__ import annotations
 from collections import defaultdict
 from typing import Any
 
-__all__ = ["format_bag_report", "inspect_bag"]
+from streamosr.message import Message
+from streamosr.operator import Emit, Sink
+from streamosr_haptics.operators.messages import SampleBatch, TrialEnd
+
+__all__ = ["Collect", "format_bag_report", "inspect_bag"]
+
+
+class Collect(Sink):
+    """Keep every TrialEnd and count samples per trial (both inspects: recordings and bags)."""
+
+    name = "inspect-collect"
+
+    def setup(self) -> None:
+        self.ends: list[TrialEnd] = []
+        self.batches = 0
+
+    def process(self, msg: Message, emit: Emit) -> None:
+        p = msg.payload
+        if isinstance(p, TrialEnd):
+            self.ends.append(p)
+        elif isinstance(p, SampleBatch):
+            self.batches += 1
 
 
 def inspect_bag(bags: list[str], *, profile: str | None = None, trials: str | None = None,
@@ -21,9 +42,7 @@ def inspect_bag(bags: list[str], *, profile: str | None = None, trials: str | No
     from streamosr.io.rosbag.source import resolve
     from streamosr.pipeline import Pipeline
     from streamosr.runner import Runner
-    from streamosr_haptics.operators.messages import TrialEnd
     from streamosr_haptics.simulator.session import PRIMITIVES
-    from streamosr_haptics.workflows.commands.inspect import Collect
     from streamosr_haptics.workflows.ros2_input import wire_input
 
     infos = [resolve(b) for b in bags]

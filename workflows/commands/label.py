@@ -48,6 +48,7 @@ REJECTED_TOPIC = "/recognition/label-rejected"
 
 def _steps(state: dict[str, Any], path: str) -> dict[str, Any]:
     """Operators of the recogniser steps in ``state`` (by the shape of their state), restored."""
+    # deferred: the CLI imports every command module to build its parser
     from streamosr_haptics.operators.recognition.operators import (
         ClassifierOperator,
         ClustererOperator,
@@ -77,6 +78,7 @@ def label_state(state: dict[str, Any], *, cluster: int | None = None, name: str 
                 auto: int = 0, max_spread: float = 1.0, path: str = "<state>"
                 ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """Promote in a pipeline state tree; returns the new tree and the promotion events."""
+    # deferred: the CLI imports every command module to build its parser
     from streamosr_haptics.operators.recogniser.promotion import (
         PROMOTED_TOPIC,
         AutoPromotion,
@@ -180,6 +182,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd(args: argparse.Namespace) -> int:
+    # deferred: the CLI imports every command module to build its parser
     from streamosr.state import load_state, save_state
 
     path = args.file
@@ -232,6 +235,7 @@ class LiveLabels:
     """
 
     def __init__(self, session: Any, robots: list[str], root: str) -> None:
+        # deferred: the CLI imports every command module to build its parser
         from streamosr.io.zenoh.keys import command_key
 
         self._pending: dict[str, queue.SimpleQueue] = {}
@@ -251,6 +255,7 @@ class LiveLabels:
         q = self._pending.get(robot)
         if q is None or q.empty():
             return 0
+        # deferred: the CLI imports every command module to build its parser
         from streamosr.message import Message
         from streamosr_haptics.operators.recogniser.promotion import LabelCommand
         from streamosr_haptics.operators.recognition.labels import apply_label, recogniser_steps

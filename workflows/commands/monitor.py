@@ -255,6 +255,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd(args: argparse.Namespace) -> int:
+    # deferred: the CLI imports every command module to build its parser
     from streamosr.io.zenoh.config import open_session
 
     robots = [check_robot_expr(r) for r in (args.robots or ["*"])]

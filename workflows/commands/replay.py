@@ -35,6 +35,7 @@ from streamosr_haptics.workflows.outcome import (
     reason_kinds,
     run_resumable,
 )
+from streamosr_haptics.workflows.ros2_input import add_bag_arguments
 
 __all__ = ["add_parser", "format_summary", "replay", "save_plot", "text_plot"]
 
@@ -59,8 +60,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--spec", default=str(DEFAULT_SPEC), help="pipeline spec (default pipelines/replay.toml)")
     p.add_argument("--set", action="append", default=[], metavar="STEP.SETTING=VALUE",
                    help="override a step setting, e.g. cluster.alpha=0.5 (repeatable)")
-    from streamosr_haptics.workflows.ros2_input import add_bag_arguments
-
     add_bag_arguments(p)
     add_resume_args(p)
     add_common(p)
@@ -94,6 +93,7 @@ def replay(
     feature rows completed so far are written (``features_out``); the protocol
     itself needs the whole recording.
     """
+    # deferred: the CLI imports every command module to build its parser
     from streamosr.pipeline import Pipeline
     from streamosr_haptics.operators.recogniser.features_io import write_features
     from streamosr_haptics.operators.recogniser.protocol import split_seed
@@ -201,6 +201,7 @@ def decided(results: str | None) -> dict[str, Any] | None:
     the counts, the known labels, and the rows themselves."""
     if not results or not Path(results).is_file():
         return None
+    # deferred: the CLI imports every command module to build its parser
     from streamosr_haptics.workflows.commands.decisions import read_decisions, summary_line
 
     rows = read_decisions(results)
@@ -214,6 +215,7 @@ def format_decided(d: dict[str, Any] | None, results: str | None) -> list[str]:
     """The decisions part of a replay's text summary: one line, then each exploration (or where they are)."""
     if d is None:
         return []
+    # deferred: the CLI imports every command module to build its parser
     from streamosr_haptics.workflows.commands.decisions import format_table
 
     lines = [f"decided: {d['summary']}"]
@@ -329,6 +331,7 @@ def replay_streaming(
     way; only the zenoh source and sink become ``mcap-source`` and ``mcap-sink``.
     ROS 2 bags are read as :func:`replay` reads them (``profile``, ``trials``, ``labels``).
     """
+    # deferred: the CLI imports every command module to build its parser
     from streamosr_haptics.workflows.inputs import resolve_inputs
     from streamosr_haptics.workflows.live.command import DEFAULT_SPEC as LIVE_SPEC
     from streamosr_haptics.workflows.live.command import (
@@ -348,6 +351,7 @@ def replay_streaming(
     p = live_to_recording(spec, recordings, overrides=overrides, train_features=train_features, out=out)
     wire_input(p, bags, profile=profile, trials=trials, labels=labels)
     if features_out:
+        # deferred: the CLI imports every command module to build its parser
         from streamosr_haptics.workflows.commands.estimate import BASE_COLUMNS
 
         p.add("features_csv", "csv-sink", inputs=["steady"], path=features_out, topics=["/features"],

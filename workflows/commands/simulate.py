@@ -65,6 +65,7 @@ def _int(name: str, value: Any, low: int, high: int | None = None) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
+    # deferred: the CLI imports every command module to build its parser
     from streamosr_haptics.simulator.objects import CATALOGUE
 
     objects = _int("objects", args.objects, 1, len(CATALOGUE))
@@ -94,6 +95,7 @@ def run(args: argparse.Namespace) -> int:
                 raise UserError(f"{opt} {path!r}: directory {parent!r} does not exist")
     result: dict[str, Any] = {}
     if args.truth_csv is not None:
+        # deferred: the CLI imports every command module to build its parser
         from streamosr_haptics.simulator.truth import true_features, write_features_csv
 
         rows = true_features(objects=objects, trials=trials, seed=seed, jobs=jobs)
@@ -114,6 +116,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _write(out: str, objects: int, trials: int, seed: int, jobs: int, *, quiet: bool,
            to_stdout: bool = False) -> dict[str, Any]:
+    # deferred: the CLI imports every command module to build its parser
     from streamosr_haptics.simulator.session import session_plan
     from streamosr_haptics.simulator.writer import write_session
 
@@ -161,6 +164,7 @@ def _difficulty(args: argparse.Namespace, objects: int, trials: int, seed: int, 
     import csv
     import tempfile
 
+    # deferred: the CLI imports every command module to build its parser
     from streamosr_haptics.simulator.difficulty import (
         PAPER,
         baseline_difficulty,

@@ -78,6 +78,7 @@ def split_features(path: str, *, hold_out: list[str] | None = None, known: list[
 
 
 def _write(path: str, columns: list[str], rows: list[dict[str, Any]]) -> None:
+    # deferred: the CLI imports every command module to build its parser
     from streamosr_haptics.workflows.outcome import write_text
 
     buf = io.StringIO()

@@ -153,7 +153,7 @@ def _summary(results: dict[str, Any]) -> list[str]:
 def write_results_doc(results: dict[str, Any], texts: dict[str, str], out: Path,
                       report: Path) -> None:
     """Write the report to ``report``, linking the figures in ``out``."""
-    from streamosr_haptics.workflows.commands.experiment import DEFAULT_TUNER
+    from streamosr_haptics.workflows.experiments.search import DEFAULT_TUNER
 
     setup = results["setup"]
     report.parent.mkdir(parents=True, exist_ok=True)

@@ -40,6 +40,8 @@ import numpy as np
 __all__ = ["BUDGET", "BUDGETS", "QUICK_BUDGETS", "TUNERS", "best_of_first", "grid", "search"]
 
 TUNERS = ("grid", "tpe")
+#: the tuner of the tables, measured the better at the default budget (docs/BASELINES.md)
+DEFAULT_TUNER = "grid"
 #: configurations each method may try per tuning (the same for every method)
 BUDGET = 12
 #: the budgets ``experiment tuning`` compares (full run / --quick)

@@ -60,6 +60,7 @@ from streamosr_haptics.workflows.live.spec import (
     results_recorder,
     robot_path,
 )
+from streamosr_haptics.workflows.live.view import add_view_option
 from streamosr_haptics.workflows.live.worker import Worker
 
 __all__ = ["DEFAULT_SPEC", "Worker", "add_parser", "check_training", "fit_recogniser", "live_recorder",
@@ -101,8 +102,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="per-robot (default): each robot's pipeline recognises on its own; service: the "
                    "workers publish feature rows only and one `streamosr recogniser-service` decides for "
                    "every robot (docs/LIVE.md)")
-    from streamosr_haptics.workflows.live.view import add_view_option
-
     add_view_option(p)
     p.add_argument("--rmw-zenoh", action="store_true",
                    help="serve ROS 2 robots running rmw_zenoh (their topics, liveliness tokens and attachments; "
@@ -126,6 +125,7 @@ def _rmw_args(args: argparse.Namespace) -> dict[str, Any]:
             if v is not None:
                 raise UserError(f"{opt} is for ROS 2 robots on rmw_zenoh: add --rmw-zenoh")
         return {}
+    # deferred: the CLI imports every command module to build its parser
     from streamosr_haptics.workflows.ros2_input import load_profile, rmw_robot_ids
 
     domain = args.domain
@@ -156,10 +156,12 @@ def _say_ready(ready: threading.Event, worker: Worker, where: str) -> None:
 
 
 def _cmd(args: argparse.Namespace) -> int:
+    # deferred: the CLI imports every command module to build its parser
     from streamosr_haptics.workflows.live.view import view_option
 
     view = view_option(args.foxglove)
     kw = session_kwargs(args)
+    # deferred: the CLI imports every command module to build its parser
     from streamosr.io.outfile import check_writable
 
     for opt, path in (("--out", args.out), ("--record", args.record)):

@@ -43,6 +43,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd(args: argparse.Namespace) -> int:
+    # deferred: the CLI imports every command module to build its parser
     from streamosr.io.zenoh.config import listening_locators
 
     nice = os.getpriority(os.PRIO_PROCESS, 0)  # the host's setting (systemd Nice=): zenoh's threads inherit it
@@ -76,6 +77,7 @@ def _cmd(args: argparse.Namespace) -> int:
         closer.start()
         closer.join(5.0)
     if got:
+        # deferred: the CLI imports every command module to build its parser
         from streamosr.errors import Interrupted
 
         raise Interrupted(got[0], "; the router stopped (it writes nothing)", json_emitted=args.json)

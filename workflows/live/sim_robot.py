@@ -44,6 +44,7 @@ _ENC = {"force": "cdr", "position": "cdr", "command": "cdr", "trial": "json", "g
 
 
 def _short_robot() -> Any:
+    # deferred: the CLI imports every command module to build its parser
     from streamosr_haptics.simulator.robot import HMAN
 
     # 1.5 s tap, 12 s indent, 3.5 s slide: an exploration in 17 s of samples (20 s with the gaps);
@@ -67,6 +68,7 @@ def session_messages(
     (start event, ground truth, batches, end event), with ``batch`` samples per
     sensor message and the timeline starting at ``start_ns``.
     """
+    # deferred: the CLI imports every command module to build its parser
     from streamosr_haptics.simulator.session import session_plan, simulate_trial
     from streamosr_haptics.simulator.writer import trial_messages
 
@@ -189,6 +191,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd(args: argparse.Namespace) -> int:
+    # deferred: the CLI imports every command module to build its parser
     from streamosr.io.zenoh.config import open_session
 
     robots = [check_robot_id(r, "--robot") for r in args.robot]
@@ -221,6 +224,7 @@ def _cmd(args: argparse.Namespace) -> int:
     threads = [threading.Thread(target=run, args=(i, r), daemon=True) for i, r in enumerate(robots)]
     t0 = time.perf_counter()
     interrupted = 0
+    # deferred: the CLI imports every command module to build its parser
     from streamosr_haptics.simulator.session import session_plan
 
     robot_kw = {"robot": _short_robot()} if args.short else {}

@@ -666,6 +666,7 @@ class Worker:
         self._dispatch_done = threading.Event()
         try:
             if self.rmw_zenoh:
+                # deferred: ROS 2 robots on rmw_zenoh only (--rmw-zenoh)
                 from streamosr.io.rmw_zenoh.hub import RmwZenohHub
                 from streamosr_haptics.workflows.ros2_input import rmw_route
 

@@ -85,6 +85,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd(args: argparse.Namespace) -> int:
+    # deferred: the CLI imports every command module to build its parser
     from streamosr.io.payload import to_jsonable
 
     if args.replay:
@@ -96,6 +97,7 @@ def _cmd(args: argparse.Namespace) -> int:
         return 0
     kw = session_kwargs(args)
     if args.state_dir:
+        # deferred: the CLI imports every command module to build its parser
         from streamosr.io.outfile import check_writable
 
         check_writable(Path(args.state_dir) / "recogniser.npz", "--state-dir")

@@ -214,6 +214,7 @@ class FoxgloveSink(Sink):
 
     @classmethod
     def contract_case(cls, tmp_path: Any) -> Any:
+        # deferred: contract suite only; a run loads neither streamosr.testing nor example inputs
         from streamosr.builtins import example_messages
         from streamosr.testing import Case
 

@@ -47,6 +47,7 @@ from mcap.writer import CompressionType, Writer
 
 from streamosr import __version__
 from streamosr.errors import ConfigError, DataError
+from streamosr.io.mcap.records import READ_ERRORS
 from streamosr.io.outfile import OutFile
 from streamosr.io.payload import to_jsonable
 from streamosr.message import Message
@@ -329,8 +330,6 @@ class McapSink(Sink):
         from mcap.records import Message as McapMessage
         from mcap.stream_reader import StreamReader
 
-        from streamosr.io.mcap.reader import READ_ERRORS
-
         out = self._outfile()
         prev = self._previous()
         w = self._w
@@ -382,6 +381,7 @@ class McapSink(Sink):
     @classmethod
     def contract_case(cls, tmp_path: Any) -> Any:
         """Dict payloads (JSON channels) and raw records (copied as they came) into one file."""
+        # deferred: contract suite only; a run loads neither streamosr.testing nor example inputs
         from streamosr.builtins import example_messages
         from streamosr.records import ChannelInfo, RawRecord
         from streamosr.testing import Case

@@ -51,7 +51,7 @@ from collections.abc import Callable, Iterator
 from itertools import count
 from typing import Any
 
-from streamosr.errors import DataError
+from streamosr.errors import ConfigError, DataError
 from streamosr.io.mcap.reader import READ_ERRORS, Damage, FileReader
 from streamosr.message import Message
 from streamosr.operator import Param, Source
@@ -79,12 +79,8 @@ class McapSource(Source):
 
     def validate(self) -> None:
         if not self.paths:
-            from streamosr.errors import ConfigError
-
             raise ConfigError("paths", "a non-empty list of MCAP files", self.paths)
         if self.paths.count("-") > 1:
-            from streamosr.errors import ConfigError
-
             raise ConfigError("paths", "at most one '-' (standard input)", self.paths)
 
     def setup(self) -> None:

@@ -210,6 +210,7 @@ class ZenohSink(Sink):
     @classmethod
     def contract_case(cls, tmp_path: Any) -> Any:
         """A session of its own on loopback (ephemeral port), connected to nothing: puts go nowhere."""
+        # deferred: contract suite only; a run loads neither streamosr.testing nor example inputs
         from streamosr.testing import Case
 
         msgs = [Message("/decisions" if i % 2 else "/estimate/tap", i * 1000, {"i": i, "x": i / 3}) for i in range(8)]
