@@ -45,7 +45,7 @@ from streamosr_haptics.operators.messages import (
 from streamosr_haptics.operators.stamp_merge import record_channel
 
 __all__ = ["ROS2_TOPICS", "ColumnBatch", "estimate_messages", "recording_messages", "ros2_messages",
-           "trial_info", "trial_messages"]
+           "trial_info", "trial_messages", "unmarked_records"]
 
 #: the topics of :func:`ros2_messages` and their message types (ros2-haptics' ``topics`` setting)
 ROS2_TOPICS = {"/ft": "geometry_msgs/msg/WrenchStamped", "/pose": "geometry_msgs/msg/PoseStamped",
@@ -148,13 +148,19 @@ class ColumnBatch:
         return int(self.log_time.size)
 
 
-def ros2_messages(*, events: bool = True, batch: int = 300) -> list[Message]:
-    """2.5 s at 1 kHz on :data:`ROS2_TOPICS`: a 60 ms tap at 1 s (inside a trial from 0.4 s to
-    1.6 s when ``events``), then a 0.5 s press at 1.9 s; blocks of ``batch`` ms per topic."""
+def _robot_signals() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Sample index, stamp, normal force and normal position of 2.5 s at 1 kHz: a 60 ms tap at 1 s,
+    then a 0.5 s press at 1.9 s."""
     k = np.arange(2500)
     t = _T0 + k * 1_000_000
     fz = np.where(((k >= 1000) & (k < 1060)) | ((k >= 1900) & (k < 2400)), 2.0, 0.0)
-    z = 0.001 * np.sin(k / 50.0)
+    return k, t, fz, 0.001 * np.sin(k / 50.0)
+
+
+def ros2_messages(*, events: bool = True, batch: int = 300) -> list[Message]:
+    """2.5 s at 1 kHz on :data:`ROS2_TOPICS`: a 60 ms tap at 1 s (inside a trial from 0.4 s to
+    1.6 s when ``events``), then a 0.5 s press at 1.9 s; blocks of ``batch`` ms per topic."""
+    k, t, fz, z = _robot_signals()
     ev = {"session": "c", "object": "cup", "primitive": "tap", "repetition": 0, "trial_id": "c/cup/tap/0"}
     marks = {400: "start", 1600: "end"} if events else {}
     out = []
@@ -172,4 +178,20 @@ def ros2_messages(*, events: bool = True, batch: int = 300) -> list[Message]:
         out.append(Message("/pose", w, ColumnBatch(ROS2_TOPICS["/pose"], lt, {
             "header.stamp": lt.copy(), "pose.position.z": z[s], "pose.position.x": np.zeros(len(lt))}, w)))
     out.sort(key=lambda m: m.log_time)
+    return out
+
+
+def unmarked_records(*, batch: int = 300) -> list[Message]:
+    """The signals of :func:`ros2_messages` as the decoder's input records without trial events,
+    in blocks of ``batch`` ms per stream: what ``trial-finder`` reads. (Made directly, not by
+    running ``ros2-haptics``, which embeds a trial finder.)"""
+    k, t, fz, z = _robot_signals()
+    channels = {kind: record_channel(kind) for kind in ("force", "position")}
+    out = []
+    for a in range(0, len(k), batch):
+        lt = t[a:a + batch]
+        w = int(lt[-1])
+        cols = {"force": [fz[a:a + batch], 0.1 * fz[a:a + batch]], "position": [z[a:a + batch], np.zeros(len(lt))]}
+        for kind, ch in channels.items():
+            out.append(Message(ch.topic, w, RawRecord(ch, encode_batch(lt, cols[kind]), w)))
     return out

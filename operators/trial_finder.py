@@ -280,12 +280,9 @@ class TrialFinder(Operator):
 
     @classmethod
     def contract_case(cls, tmp_path: Any) -> Any:
-        """ros2-haptics' records of a tiny robot session without trial events (a tap, a press)."""
+        """The records of a tiny robot session without trial events (a tap, a press)."""
         # deferred: contract suite only; a run loads neither streamosr.testing nor example inputs
-        from streamosr.operator import collect
         from streamosr.testing import Case
-        from streamosr_haptics.operators.example_inputs import ROS2_TOPICS, ros2_messages
-        from streamosr_haptics.operators.ros2_haptics import Ros2Haptics
+        from streamosr_haptics.operators.example_inputs import unmarked_records
 
-        records = collect(Ros2Haptics(topics=dict(ROS2_TOPICS)), ros2_messages(events=False))
-        return Case({"session": "c", "object": "cup"}, records)
+        return Case({"session": "c", "object": "cup"}, unmarked_records())

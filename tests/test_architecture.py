@@ -233,15 +233,13 @@ def test_the_everyday_commands_do_not_load_the_bench_package():
 _PACKAGES = {"streamosr": "streamosr", "operators": "streamosr_haptics.operators",
              "workflows": "streamosr_haptics.workflows", "simulator": "streamosr_haptics.simulator"}
 
-#: cycles left, each through a contract case (an operator's example input built by running the
-#: operator it feeds, or fed by): shrink only. operators/recognition's operators and examples.py
-#: are being reworked with the recogniser (#32 item 2 leaves them to that work); trial-finder's
-#: contract case runs ros2-haptics, which embeds a trial finder.
+#: the cycle left, through contract cases (each operator's example input is built by running the
+#: operators before it, in examples.py, which the operators' contract cases import): shrink only.
+#: operators/recognition is being reworked with the recogniser; #32 item 2 leaves it to that work.
 _KNOWN_CYCLES = [
     ["streamosr_haptics.operators.recognition.decide_ops", "streamosr_haptics.operators.recognition.examples",
      "streamosr_haptics.operators.recognition.gate_op", "streamosr_haptics.operators.recognition.labels",
      "streamosr_haptics.operators.recognition.split_op"],
-    ["streamosr_haptics.operators.ros2_haptics", "streamosr_haptics.operators.trial_finder"],
 ]
 
 
