@@ -26,13 +26,14 @@ emitted in stamp order with the events (:class:`~streamosr_haptics.operators.sta
 
 >>> import numpy as np
 >>> from streamosr_haptics.operators.codec import SCHEMAS, encode_batch
->>> from streamosr_haptics.operators.stamp_merge import Record, record_channel
+>>> from streamosr.records import RawRecord
+>>> from streamosr_haptics.operators.stamp_merge import record_channel
 >>> from streamosr.message import Message
 >>> from streamosr.operator import collect
 >>> t = np.arange(1, 3001, dtype=np.int64) * 1_000_000
 >>> fn = np.where((t > 1_000_000_000) & (t < 1_050_000_000), 2.0, 0.0)  # a 50 ms impact
 >>> z = np.zeros(t.size)
->>> msgs = [Message("/haptics/" + k, int(t[-1]), Record(record_channel(k), encode_batch(t, [fn, z] if k == "force" else [z, z])))
+>>> msgs = [Message("/haptics/" + k, int(t[-1]), RawRecord(record_channel(k), encode_batch(t, [fn, z] if k == "force" else [z, z])))
 ...         for k in ("force", "position")]
 >>> out = collect(TrialFinder(session="s", object="cup"), msgs)
 >>> [m.payload.data.decode()[:60] for m in out if m.topic == "/haptics/trial"][0]
@@ -279,11 +280,9 @@ class TrialFinder(Operator):
 
     @classmethod
     def contract_case(cls, tmp_path: Any) -> Any:
-        """ros2-haptics' records of a tiny robot session without trial events (a tap, a press)."""
-        from streamosr.operator import collect
+        """The records of a tiny robot session without trial events (a tap, a press)."""
+        # deferred: contract suite only; a run loads neither streamosr.testing nor example inputs
         from streamosr.testing import Case
-        from streamosr_haptics.operators.example_inputs import ROS2_TOPICS, ros2_messages
-        from streamosr_haptics.operators.ros2_haptics import Ros2Haptics
+        from streamosr_haptics.operators.example_inputs import unmarked_records
 
-        records = collect(Ros2Haptics(topics=dict(ROS2_TOPICS)), ros2_messages(events=False))
-        return Case({"session": "c", "object": "cup"}, records)
+        return Case({"session": "c", "object": "cup"}, unmarked_records())

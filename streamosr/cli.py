@@ -23,7 +23,6 @@ from importlib.metadata import entry_points
 from typing import Any
 
 from streamosr import __version__
-from streamosr.cpu_latency import parse_cpu_latency
 from streamosr.errors import DataError, Interrupted, SpecError, StepError, UserError
 
 __all__ = [
@@ -201,6 +200,7 @@ def outputs_account(paths: Sequence[str | None]) -> str:
 
     Looks for ``PATH.partial`` (what a stopped sink leaves) and ``PATH``.
     """
+    # deferred: start-up of every streamosr command; only this one needs it
     from streamosr.io.outfile import PARTIAL_SUFFIX
 
     parts = []
@@ -238,6 +238,7 @@ def check_complete(result: Any, outputs: Sequence[str | None] = (), *, checkpoin
 
 def check_outputs(*pairs: tuple[str, str | None]) -> None:
     """Check up front that every output path given can be written: ``("--out", path), ...``."""
+    # deferred: start-up of every streamosr command; only this one needs it
     from streamosr.io.outfile import check_writable
 
     for what, path in pairs:
@@ -258,6 +259,7 @@ def run_pipeline(
     resume: str | None = None,
 ) -> Any:
     """Build and run a spec file; returns the :class:`~streamosr.runner.RunResult`."""
+    # deferred: start-up of every streamosr command; only this one needs it
     from streamosr.errors import DataError
     from streamosr.pipeline import Pipeline
     from streamosr.runner import Runner
@@ -279,6 +281,7 @@ def run_pipeline(
 
 def _spec_outputs(spec: str, overrides: Sequence[str]) -> list[str]:
     """The ``path`` settings of a spec's sink steps (to check and report them)."""
+    # deferred: start-up of every streamosr command; only this one needs it
     from streamosr.operator import Sink
     from streamosr.pipeline import Pipeline
     from streamosr.registry import resolve
@@ -335,6 +338,7 @@ def _write_json(path: str, obj: Any) -> None:
 
 
 def _cmd_operators(args: argparse.Namespace) -> int:
+    # deferred: start-up of every streamosr command; only this one needs it
     from streamosr.registry import available, resolve
 
     rows = []
@@ -357,9 +361,20 @@ def _cmd_operators(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cpu_latency_arg(value: str) -> int | None:
+    """``bench --cpu-latency-us``: parsed by :mod:`streamosr.bench.cpu_latency`, loaded only when given."""
+    from streamosr.bench.cpu_latency import (
+        parse_cpu_latency,  # deferred: no command but bench loads streamosr.bench
+    )
+
+    return parse_cpu_latency(value)
+
+
 def _benchmarks() -> dict[str, Callable[[argparse.Namespace], dict[str, Any]]]:
     def engine(args: argparse.Namespace) -> dict[str, Any]:
-        from streamosr.bench import bench_engine
+        from streamosr.bench.engine import (
+            bench_engine,  # deferred: no command but bench loads streamosr.bench
+        )
 
         samples = args.samples or 10_000_000
         return bench_engine(samples=samples, batch=args.batch, repeats=args.repeats)
@@ -388,7 +403,9 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     if args.json:
         emit_json(result)
     else:
-        from streamosr.report import render
+        from streamosr.bench.report import (
+            render,  # deferred: no command but bench loads streamosr.bench
+        )
 
         print(render(result))
     return 0
@@ -508,7 +525,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--nice", type=int, default=None, metavar="N",
                    help="nice value of the processes a benchmark measures (live: the workers, default -10 "
                    "where this user may raise a priority, else the current one)")
-    p.add_argument("--cpu-latency-us", type=parse_cpu_latency, default=argparse.SUPPRESS, metavar="N",
+    p.add_argument("--cpu-latency-us", type=_cpu_latency_arg, default=argparse.SUPPRESS, metavar="N",
                    help="CPU wake-up latency request of the processes a benchmark measures (live: the workers, "
                    "default 0, idle CPUs poll, where this user may make one; 'off': none; docs/LIVE.md, \"Waking up\")")
     add_common(p)
@@ -569,6 +586,7 @@ def _interrupted(exc: Interrupted, args: argparse.Namespace) -> int:
         text += " before it finished; its outputs are incomplete"
     print(f"streamosr: {text}", file=sys.stderr)
     if getattr(args, "json", False) and not exc.json_emitted:
+        # deferred: start-up of every streamosr command; only this one needs it
         from streamosr.errors import signal_name
 
         try:

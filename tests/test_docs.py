@@ -86,9 +86,9 @@ def ints(text: str) -> list[int]:
 
 
 RUNNER = "streamosr.runner"
-WORKER = "streamosr_haptics.workflows.live_worker"
-BENCH = "streamosr_haptics.workflows.live_bench"
-FEED = "streamosr_haptics.workflows.service_rows:FeatureFeed"
+WORKER = "streamosr_haptics.workflows.live.worker"
+BENCH = "streamosr_haptics.workflows.bench.live"
+FEED = "streamosr_haptics.workflows.service.rows:FeatureFeed"
 
 #: (guide under docs/, pattern with one group per quoted value, the code's value(s)[, converter]).
 #: The converter turns the captured text into the code's units (default: a float per group).
@@ -99,8 +99,8 @@ QUOTES: list[tuple[str, str, Callable[[], Any]] | tuple[str, str, Callable[[], A
     ("LIVE.md", r"or (\d+) messages\s+\(`ROLLBACK_MESSAGES`\)", lambda: constant(RUNNER, "ROLLBACK_MESSAGES")),
     # transport and worker
     ("LIVE.md", r"`RobotPublisher\(cache_s=\.\.\.\)`; default \*\*(\d+) s\*\*",
-     lambda: constant("streamosr.io.zenoh_publisher", "CACHE_S")),
-    ("LIVE.md", r"a heartbeat every ([\d.]+) s", lambda: constant("streamosr.io.zenoh_publisher", "HEARTBEAT_S")),
+     lambda: constant("streamosr.io.zenoh.publisher", "CACHE_S")),
+    ("LIVE.md", r"a heartbeat every ([\d.]+) s", lambda: constant("streamosr.io.zenoh.publisher", "HEARTBEAT_S")),
     ("LIVE.md", r"\(`queue_size`,\s+default (\d+) samples\)", lambda: param("zenoh-source", "queue_size")),
     ("LIVE.md", r"once when it ends, then every (\d+) s \|", lambda: constant(WORKER, "METRICS_REPEAT_S")),
     ("LIVE.md", r"once when a run ends, then every\s+(\d+) s\)", lambda: constant(WORKER, "METRICS_REPEAT_S")),
@@ -110,13 +110,13 @@ QUOTES: list[tuple[str, str, Callable[[], Any]] | tuple[str, str, Callable[[], A
     ("LIVE.md", r"WebSocket protocol \(loopback, `127\.0\.0\.1:(\d+)` by default\)", lambda: param("foxglove-sink", "port")),
     # bench live
     ("LIVE.md", r"N ramping ([\d, ]+) \(`--quick`: ([\d, ]+)\) after a warm-up robot",
-     lambda: tuple(reversed(assigned("workflows/live_bench.py", "ramp"))), lambda a, b: (ints(a), ints(b))),
+     lambda: tuple(reversed(assigned("workflows/bench/live.py", "ramp"))), lambda a, b: (ints(a), ints(b))),
     ("LIVE.md", r"`two_workers`: the ramp ([\d, ]+) \(`--quick`: ([\d, ]+)\)",
-     lambda: tuple(reversed(assigned("workflows/live_bench.py", "ramp2"))), lambda a, b: (ints(a), ints(b))),
+     lambda: tuple(reversed(assigned("workflows/bench/live.py", "ramp2"))), lambda a, b: (ints(a), ints(b))),
     ("LIVE.md", r"`default_priority` is the one-worker ramp\s+([\d, ]+) \(`--quick`: ([\d, ]+)\)",
-     lambda: tuple(reversed(assigned("workflows/live_bench.py", "ramp0"))), lambda a, b: (ints(a), ints(b))),
+     lambda: tuple(reversed(assigned("workflows/bench/live.py", "ramp0"))), lambda a, b: (ints(a), ints(b))),
     ("LIVE.md", r"never fell more than (\d+) ms behind its schedule and the\s+p99 latency is under (\d+) ms",
-     lambda: (assigned("workflows/live_bench.py", "max_late_ms"), assigned("workflows/live_bench.py", "max_p99_ms"))),
+     lambda: (assigned("workflows/bench/live.py", "max_late_ms"), assigned("workflows/bench/live.py", "max_p99_ms"))),
     ("LIVE.md", r"run at nice `--nice` \(default (-\d+)\)", lambda: constant(BENCH, "WORKER_NICE")),
     ("LIVE.md", r"`--cpu-latency-us` \(default (\d+)\)", lambda: constant(BENCH, "WORKER_CPU_LATENCY_US")),
     ("LIVE.md", r"(-\d+) is the value `bench live`\s+uses", lambda: constant(BENCH, "WORKER_NICE")),
@@ -124,18 +124,18 @@ QUOTES: list[tuple[str, str, Callable[[], Any]] | tuple[str, str, Callable[[], A
     # crashes and restarts
     ("LIVE_RECOVERY.md", r"`--snapshot-every-s` \(default (\d+) s\)", lambda: cli_default("live", "snapshot_every_s")),
     ("LIVE_RECOVERY.md", r"at most every ([\d.]+) s while it catches up", lambda: constant(WORKER, "CATCH_UP_SAVE_S")),
-    ("LIVE_RECOVERY.md", r"asked\s+again (\d+) s later", lambda: constant("streamosr.io.zenoh_hub", "HISTORY_RETRY_S")),
+    ("LIVE_RECOVERY.md", r"asked\s+again (\d+) s later", lambda: constant("streamosr.io.zenoh.hub", "HISTORY_RETRY_S")),
     ("LIVE_RECOVERY.md", r"at most `reorder_s` \((\d+) s\)", lambda: param("zenoh-source", "reorder_s")),
     ("LIVE_RECOVERY.md", r"`silence_s` \((\d+) s in `live\.toml`\)", lambda: spec_setting("live.toml", "source", "silence_s")),
     ("LIVE_RECOVERY.md", r"after `linger_s` \(([\d.]+) s, for late data\)", lambda: param("zenoh-source", "linger_s")),
     ("LIVE_RECOVERY.md", r"With the defaults \((\d+) s cache, snapshots every (\d+) s\)",
-     lambda: (constant("streamosr.io.zenoh_publisher", "CACHE_S"), cli_default("live", "snapshot_every_s"))),
+     lambda: (constant("streamosr.io.zenoh.publisher", "CACHE_S"), cli_default("live", "snapshot_every_s"))),
     # the recogniser service
     ("RECOGNISER_SERVICE.md", r"`idle_s` \((\d+) s, `rows\.idle_s`", lambda: param(FEED, "idle_s")),
     ("RECOGNISER_SERVICE.md", r"`horizon_s` \((\d+) h, `rows\.horizon_s`\)", lambda: param(FEED, "horizon_s"),
      lambda h: float(h) * 3600),
     ("RECOGNISER_SERVICE.md", r"listens for\s+`settle_s` \((\d+) s\)",
-     lambda: signature_default("streamosr_haptics.workflows.service_live", "RecogniserService", "settle_s")),
+     lambda: signature_default("streamosr_haptics.workflows.service.live", "RecogniserService", "settle_s")),
     ("RECOGNISER_SERVICE.md", r"60 % of the\s+way to the regression's prediction \(`alpha` ([\d.]+)\)",
      lambda: param("online-clusterer", "alpha")),
     # the live view
@@ -164,7 +164,7 @@ QUOTES: list[tuple[str, str, Callable[[], Any]] | tuple[str, str, Callable[[], A
     ("BASELINES.md", r"ours runs at the paper's values \(alpha ([\d.]+), beta ([\d.]+), N_gen (\d+),\s+tau_update (\d+)\)",
      lambda: tuple(param("online-clusterer", k) for k in ("alpha", "beta", "n_gen", "tau_update"))),
     ("BASELINES.md", r"so the default is the \*\*(\w+)\*\*",
-     lambda: constant("streamosr_haptics.workflows.experiment", "DEFAULT_TUNER"), str),
+     lambda: constant("streamosr_haptics.workflows.commands.experiment", "DEFAULT_TUNER"), str),
     # the estimators
     ("ESTIMATORS.md", r"\(`indent\.lag_samples`, default (\d+);", lambda: param("indent-estimator", "lag_samples")),
     ("ESTIMATORS.md", r"`accel_noise` ([\d.e-]+) against ([\d.e-]+)",
@@ -526,5 +526,5 @@ def test_howto_deploy_has_a_unit_for_the_router_a_worker_and_the_service_and_a_t
                                        "streamosr-recogniser.service"}
     tuned = (DOCS / "howto" / "deploy" / "tuned" / "streamosr-worker" / "tuned.conf").read_text()
     assert "include=latency-performance" in tuned
-    # the same request as `streamosr live --cpu-latency-us 0`, the value bench live gives its workers
+    # the same request as `bench live --cpu-latency-us 0`, the value bench live gives its workers
     assert re.search(r"^force_latency=(\d+)$", tuned, re.M).group(1) == str(constant(BENCH, "WORKER_CPU_LATENCY_US"))

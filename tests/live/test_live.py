@@ -15,12 +15,12 @@ import numpy as np
 import pytest
 
 from streamosr.io.payload import to_jsonable
-from streamosr.io.zenoh_config import open_session
+from streamosr.io.zenoh.config import open_session
 from streamosr_haptics.operators.messages import PROPERTIES
-from streamosr_haptics.workflows.live import Worker, replay
-from streamosr_haptics.workflows.live_spec import differences_from_replay
-from streamosr_haptics.workflows.monitor import MonitorState, watch
-from streamosr_haptics.workflows.sim_robot import publish_session, session_messages
+from streamosr_haptics.workflows.commands.monitor import MonitorState, watch
+from streamosr_haptics.workflows.live.command import Worker, replay
+from streamosr_haptics.workflows.live.sim_robot import publish_session, session_messages
+from streamosr_haptics.workflows.live.spec import differences_from_replay
 
 from .conftest import wait_for
 
@@ -28,9 +28,11 @@ ROOT = Path(__file__).resolve().parents[2]
 ENV = {**os.environ, "STREAMOSR_NO_PROGRESS": "1", "PYTHONPATH": str(ROOT)}
 
 
-def cli(*args: str) -> subprocess.Popen:
+def cli(*args: str, nice: int | None = None) -> subprocess.Popen:
+    """``streamosr ARGS``; ``nice``: at that nice value, set by the host as systemd ``Nice=`` does."""
     return subprocess.Popen([sys.executable, "-m", "streamosr", *args], cwd=ROOT, env=ENV,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=None if nice is None else lambda: os.setpriority(os.PRIO_PROCESS, 0, nice))
 
 
 def finish(p: subprocess.Popen, timeout: float = 90) -> dict:
@@ -93,7 +95,7 @@ def test_four_robots_two_workers_lossless_once_and_replay_equal(router, tmp_path
     wa = cli("live", "--robots", "a-$*", "--worker-id", "wa", *common)
     base_nice = os.getpriority(os.PRIO_PROCESS, 0)
     # wb at a lower priority (always allowed): its summary and metrics say so
-    wb = cli("live", "--robots", "b-$*", "--worker-id", "wb", "--nice", str(min(19, base_nice + 1)), *common)
+    wb = cli("live", "--robots", "b-$*", "--worker-id", "wb", *common, nice=min(19, base_nice + 1))
     monitor_session = open_session(mode="client", connect=router)
     state = MonitorState()
     subs = watch(monitor_session, state, ["*"])
@@ -293,7 +295,7 @@ def test_worker_restarted_resumes_from_its_snapshot(router, tmp_path):
 
 
 def test_malformed_payloads_counted_never_a_crash(router, tmp_path):
-    from streamosr.io.zenoh_io import RobotPublisher
+    from streamosr.io.zenoh.streams import RobotPublisher
     from streamosr_haptics.operators.codec import SCHEMAS
 
     w, t, summary = _worker(router, robots=["mal-1"], out=str(tmp_path / "res.mcap"))

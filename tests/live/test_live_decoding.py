@@ -15,14 +15,14 @@ import functools
 import numpy as np
 import pytest
 
-from streamosr.io.mcap_source import McapSource
-from streamosr.io.zenoh_io import ZenohSource, encode_attachment
+from streamosr.io.mcap.source import McapSource
+from streamosr.io.zenoh.streams import ZenohSource, encode_attachment
 from streamosr.operator import collect
 from streamosr.registry import resolve
 from streamosr_haptics.operators.codec import SCHEMAS
 from streamosr_haptics.operators.messages import TOPIC
-from streamosr_haptics.workflows.inspect import inspect_recording
-from streamosr_haptics.workflows.live import live_recorder
+from streamosr_haptics.workflows.commands.inspect import inspect_recording
+from streamosr_haptics.workflows.live.command import live_recorder
 from tests.mcap import streaming
 
 ROBOT = "arm-1"

@@ -10,9 +10,8 @@ import numpy as np
 import pytest
 
 from streamosr.errors import ConfigError, UserError
-from streamosr.io.mcap_records import RawRecord
-from streamosr.io.zenoh_config import open_session, session_config
-from streamosr.io.zenoh_io import (
+from streamosr.io.zenoh.config import open_session, session_config
+from streamosr.io.zenoh.streams import (
     GAP_TOPIC,
     SILENCE_TOPIC,
     RobotPublisher,
@@ -25,6 +24,7 @@ from streamosr.io.zenoh_io import (
     encode_attachment,
 )
 from streamosr.message import Message
+from streamosr.records import RawRecord
 
 from .conftest import wait_for
 

@@ -18,7 +18,7 @@ import numpy as np
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
-from streamosr.io.rosbag import RosbagSource
+from streamosr.io.rosbag.source import RosbagSource
 from streamosr.message import Message
 from streamosr_haptics.simulator.session import simulate_trial
 
@@ -153,7 +153,7 @@ def truth_rows(trials: list[dict[str, Any]]) -> dict[tuple[str, int], dict[str, 
 def reference_rows(trials: list[dict[str, Any]]) -> dict[tuple[str, int], dict[str, float]]:
     """What the estimators give on the same trials with no file format at all: each trial's
     samples handed to tap / indent / slide -> steady state in memory, as the decoder would."""
-    from streamosr.bench import ArraySource
+    from streamosr.builtins import ArraySource
     from streamosr.message import Message
     from streamosr.pipeline import Pipeline
     from streamosr.runner import Runner

@@ -1,0 +1,488 @@
+"""One zenoh subscriber for many robots, feeding one bounded queue per robot (:class:`ZenohHub`).
+
+The subscriber is zenoh's ``AdvancedSubscriber``: it recovers samples missed in transit from
+the publisher's cache (heartbeats tell it a key's last sequence number), and its sample-miss
+listener reports what could not be recovered (older than the cache). A miss becomes a hub item
+of its own (:data:`MISS`) in the robot's queue, in order with its samples, for the source's gap
+accounting.
+
+History (what a robot published before this hub subscribed: a restarted worker) is asked of the
+publishers' caches by the hub itself, for what the robot's consumer lacks: each time a robot's
+liveliness token appears, the hub queues a :data:`HISTORY` item for the robot; its consumer (the
+source, restored from a snapshot or not) answers with :meth:`ZenohHub.request_history` and its
+positions, and the hub asks each key's cache (``<root>/<robot>/<kind>/@adv/**``, the queryable
+zenoh's ``AdvancedPublisher`` cache declares; the keys are listed from the caches' liveliness
+tokens) for the samples from the key's next sequence number on (``?_sn=<next>..``, zenoh's
+sample number, which a :class:`~streamosr.io.zenoh.publisher.RobotPublisher` key shares with
+ours), or for all it holds when the consumer has no position of that key. A reply that shows the
+key's publisher is not the one of the position (another epoch), or that the numbers differ, asks
+that key's whole cache; a key whose query got no reply is asked again :data:`HISTORY_RETRY_S`
+later (the query may have reached the robot before its cache's queryable was known here).
+zenoh's own ``HistoryConfig`` is not used: zenoh-ext 1.10.2 drops a key's history when a live
+sample of it arrives first (measured: a subscriber joining three keys publishing at 100 Hz got
+the history of one key and only live samples of the other two), and a restarted worker needs all
+of it; the source orders and deduplicates the replies (:mod:`streamosr.io.zenoh.order`).
+"""
+
+from __future__ import annotations
+
+import atexit
+import queue
+import threading
+import time
+import weakref
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from streamosr.errors import ConfigError
+from streamosr.io.zenoh.config import open_session
+from streamosr.io.zenoh.keys import (
+    KEY_ROOT,
+    RESERVED_KINDS,
+    check_robot_expr,
+    now_ns,
+)
+
+__all__ = ["HISTORY", "MISS", "HubItem", "MergedQueue", "ZenohHub", "open_hub"]
+
+
+HubItem = tuple  # (robot, kind, data, attachment bytes | None, encoding str, recv_ns[, from history])
+#: the ``encoding`` of a hub item that reports samples zenoh could not recover; ``data`` is their count
+MISS = "zenoh/sample-miss"
+#: the ``encoding`` of a hub item telling a robot's consumer that the robot appeared: its history
+#: can be asked (:meth:`ZenohHub.request_history`, with what the consumer already has)
+HISTORY = "zenoh/history"
+#: a key whose history query got no reply is asked again this many seconds later (the first
+#: query can reach the robot before its cache's queryable is known here; replies twice are
+#: dropped as duplicates by the source)
+HISTORY_RETRY_S = 1.0
+
+_LIVE_HUBS: weakref.WeakSet = weakref.WeakSet()
+
+
+class _HistoryQuery:
+    """One key's history query: the position it asked from, the replies it got."""
+
+    __slots__ = ("pos", "full", "replies")
+
+    def __init__(self, pos: tuple[int, int] | None):
+        self.pos = pos
+        self.full = pos is None
+        self.replies = 0
+
+    def matches(self, sample: Any) -> bool:
+        """Whether the first reply is of the position's publisher session and numbering (its
+        attachment's epoch, and a sequence number not past the position's)."""
+        att = sample.attachment
+        if att is None or self.pos is None:
+            return False
+        b = att.to_bytes()
+        if len(b) < 17:
+            return False
+        epoch, seq = int.from_bytes(b[1:9], "little"), int.from_bytes(b[9:17], "little")
+        return epoch == int(self.pos[0]) and seq <= int(self.pos[1])
+
+
+@atexit.register
+def _release_callbacks() -> None:
+    """At exit, unblock zenoh callbacks waiting on a full queue (else the exit hangs)."""
+    for hub in list(_LIVE_HUBS):
+        hub._closed.set()
+
+
+class MergedQueue(queue.Queue):
+    """The queue of a hub claimed for every robot (``claim(None)``): its robots' samples in the
+    order they came, with room for ``per_robot`` of them for each robot seen.
+
+    A merged queue the size of one robot's filled in 0.7 s of a 20-robot worker's data: a
+    dispatcher held up longer blocked zenoh's receive thread for every robot, and the router
+    closes a link blocked for ``wait_before_close`` (5 s). Each robot has the room a queue of
+    its own would have; a full queue still blocks the callback (back-pressure, nothing dropped).
+
+    >>> q = MergedQueue(2)
+    >>> q.maxsize, q.add_robot(), q.add_robot(), q.maxsize
+    (2, None, None, 4)
+    """
+
+    def __init__(self, per_robot: int):
+        super().__init__(per_robot)
+        self.per_robot = per_robot
+        self.robots = 0
+
+    def add_robot(self) -> None:
+        """One more robot's room (a robot's first sample, or a robot seen before the claim)."""
+        with self.mutex:
+            self.robots += 1
+            self.maxsize = self.per_robot * max(1, self.robots)
+            self.not_full.notify_all()
+
+
+class ZenohHub:
+    """One zenoh subscriber for many robots, feeding one bounded queue per robot.
+
+    A consumer *claims* a robot (its queue) or claims every robot (one merged
+    queue). Samples of a robot nobody has claimed yet wait in that robot's own
+    queue and ``on_robot`` listeners are told, so a worker can start a pipeline
+    for it without losing its first messages. When a queue is full the zenoh
+    callback blocks (backpressure to the publisher), in slices of 0.1 s so a
+    closing hub never hangs.
+    """
+
+    _registry: dict[str, ZenohHub] = {}
+    _registry_lock = threading.Lock()
+
+    def __init__(
+        self,
+        session: Any,
+        robots: Sequence[str] = ("*",),
+        *,
+        root: str = KEY_ROOT,
+        queue_size: int = 4096,
+        history: bool = True,
+    ):
+        self.session = session
+        self.root = root
+        self.robots = [check_robot_expr(r) for r in robots] or ["*"]
+        self.queue_size = queue_size
+        self._lock = threading.Lock()
+        self._queues: dict[str, queue.Queue] = {}
+        self._claimed: set[str] = set()
+        self._all: MergedQueue | None = None
+        self._listeners: list[Callable[[str], None]] = []
+        self._alive: dict[str, bool] = {}
+        self._gone_at: dict[str, float] = {}
+        self._closed = threading.Event()
+        _LIVE_HUBS.add(self)
+        self.received = 0
+        self.foreign = 0
+        self.blocked_s = 0.0
+        self.missed = 0  # samples zenoh's miss listener reported lost (not recoverable from a cache)
+        self.unattributed_misses = 0  # misses of a source the hub never had a sample of
+        self._sources: dict[tuple[int, str], tuple[str, str]] = {}  # zenoh source id -> (robot, kind)
+        self.history = history
+        self.history_replies = 0
+        self.history_queries = 0  # key caches asked
+        self.history_full = 0  # of which asked again for all they hold (a position of another publisher)
+        self._queried: set[str] = set()
+        self._subs: list[Any] = []
+        self._miss_listeners: list[Any] = []
+        self._live_subs: list[Any] = []
+        self._declare()
+
+    def _declare(self) -> None:
+        """Declare the subscribers (a hub of another key layout declares its own): an
+        ``AdvancedSubscriber`` per robot expression (recovery, sample-miss listener), and the
+        robots' liveliness tokens (whose appearance asks the publishers' caches for history)."""
+        from zenoh import ext
+
+        for r in self.robots:
+            sub = ext.declare_advanced_subscriber(
+                self.session, f"{self.root}/{r}/*", self._on_sample,
+                recovery=ext.RecoveryConfig(heartbeat=True),
+                subscriber_detection=True,
+            )
+            self._subs.append(sub)
+            self._miss_listeners.append(sub.sample_miss_listener(self._on_miss))
+        self._live_subs = [
+            self.session.liveliness().declare_subscriber(f"{self.root}/{r}/robot", self._on_token, history=True)
+            for r in self.robots
+        ]
+
+    # -- registry of named hubs (a worker shares one hub between its pipelines) --
+    def register(self, name: str) -> None:
+        with ZenohHub._registry_lock:
+            ZenohHub._registry[name] = self
+
+    @classmethod
+    def named(cls, name: str) -> ZenohHub:
+        with cls._registry_lock:
+            hub = cls._registry.get(name)
+        if hub is None:
+            raise ConfigError("hub", "the name of a hub opened in this process", name)
+        return hub
+
+    # -- callbacks (zenoh threads) ------------------------------------------------
+    def _on_sample(self, sample: Any, history: bool = False) -> None:
+        key = str(sample.key_expr)
+        rest = key[len(self.root) + 1:]
+        robot, _, kind = rest.partition("/")
+        if not robot or not kind or "/" in kind or kind in RESERVED_KINDS:
+            self.foreign += 1
+            return
+        att = sample.attachment
+        si = sample.source_info
+        if si is not None:  # who published it: a miss names its source only
+            sid = si.source_id
+            src = (sid.eid, str(sid.zid))
+            if src not in self._sources:
+                self._sources[src] = (robot, kind)
+        item = (robot, kind, sample.payload.to_bytes(), att.to_bytes() if att is not None else None,
+                str(sample.encoding), now_ns(), history)
+        self._put(robot, item)
+
+    def request_history(self, robot: str, since: dict[str, tuple[int, int]] | None = None) -> None:
+        """Ask ``robot``'s publisher caches for what a consumer lacks (replies come as samples).
+
+        ``since`` maps a kind to the consumer's position in it, ``(epoch, next seq)``: that key's
+        cache is asked from ``next seq`` on; every other key of the robot (listed from its caches'
+        liveliness tokens) for all it holds. Returns at once (the queries run in a thread)."""
+        if self._closed.is_set() or not self.history:
+            return
+        t = threading.Thread(target=self._history, args=(robot, dict(since or {})),
+                             name=f"history-{robot}", daemon=True)
+        t.start()
+
+    def _cached_kinds(self, robot: str) -> set[str]:
+        """The kinds of ``robot`` whose publisher has a cache (its liveliness token ``<key>/@adv/...``)."""
+        kinds: set[str] = set()
+        try:
+            for reply in self.session.liveliness().get(f"{self.root}/{robot}/*/@adv/**", timeout=2.0):
+                try:
+                    key = str(reply.ok.key_expr)
+                except Exception:
+                    continue
+                parts = key[len(self.root) + 1:].split("/")  # robot, kind, @adv, pub, zid, eid, ...
+                if (len(parts) > 3 and parts[2] == "@adv" and parts[3] == "pub"
+                        and parts[1] not in RESERVED_KINDS and "*" not in parts[1] and "$" not in parts[1]):
+                    kinds.add(parts[1])  # (not a subscriber's token, "@adv/sub")
+        except Exception:
+            pass  # a closing session: nothing to ask
+        return kinds
+
+    def _history(self, robot: str, since: dict[str, tuple[int, int]]) -> None:
+        queries = {kind: self._query_history(robot, kind, since.get(kind))
+                   for kind in sorted(self._cached_kinds(robot) | set(since))}
+        if self._closed.wait(HISTORY_RETRY_S):
+            return
+        for kind in sorted(self._cached_kinds(robot) - set(queries)):  # a key that appeared since
+            queries[kind] = self._query_history(robot, kind, None)
+        for kind, q in list(queries.items()):
+            if q is not None and not q.replies and not q.full:  # nothing came: ask again
+                self._query_history(robot, kind, since.get(kind))
+
+    def _query_history(self, robot: str, kind: str, pos: tuple[int, int] | None) -> _HistoryQuery | None:
+        """Ask ``robot``/``kind``'s cache for the samples from ``pos`` = (epoch, next seq) on
+        (``None``: all it holds)."""
+        import zenoh
+
+        if self._closed.is_set():
+            return None
+        if pos is not None and not 0 <= int(pos[1]) <= 0xFFFFFFFF:
+            pos = None  # past zenoh's 32-bit sample numbers: all the cache holds
+        q = _HistoryQuery(pos)
+        sel = f"{self.root}/{robot}/{kind}/@adv/**" + ("" if pos is None else f"?_sn={int(pos[1])}..")
+
+        def on_reply(reply: Any) -> None:
+            try:
+                sample = reply.ok
+            except Exception:
+                return  # an error reply: nothing to recover from it
+            if sample is None:
+                return
+            q.replies += 1
+            self.history_replies += 1
+            if q.replies == 1 and not q.full and not q.matches(sample):
+                # another publisher session than the position's, or other numbers: all it holds
+                self.history_full += 1
+                self._query_history(robot, kind, None)
+            self._on_sample(sample, history=True)
+
+        try:
+            self.session.get(sel, on_reply, target=zenoh.QueryTarget.ALL,
+                             consolidation=zenoh.ConsolidationMode.NONE, accept_replies=zenoh.ReplyKeyExpr.ANY)
+        except Exception:
+            return None  # a closing session: the robot's next appearance asks again
+        self.history_queries += 1
+        return q
+
+    def _on_miss(self, miss: Any) -> None:
+        """zenoh could not recover ``miss.nb`` samples of one publisher (older than its cache)."""
+        sid = miss.source
+        where = self._sources.get((sid.eid, str(sid.zid)))
+        self.missed += int(miss.nb)
+        if where is None:
+            self.unattributed_misses += int(miss.nb)
+            return
+        robot, kind = where
+        self._put(robot, (robot, kind, int(miss.nb), None, MISS, now_ns()))
+
+
+    def _put(self, robot: str, item: HubItem, count: bool = True) -> None:
+        """Queue ``item`` for ``robot``, blocking (in slices, so a closing hub never hangs) when full."""
+        q = self._queue_for(robot)
+        try:
+            q.put_nowait(item)
+        except queue.Full:
+            t0 = time.monotonic()
+            while not self._closed.is_set():
+                try:
+                    q.put(item, timeout=0.1)
+                    break
+                except queue.Full:
+                    continue
+            self.blocked_s += time.monotonic() - t0
+        if count:
+            self.received += 1
+
+    def _on_token(self, sample: Any) -> None:
+        key = str(sample.key_expr)
+        robot = key[len(self.root) + 1:].partition("/")[0]
+        import zenoh
+
+        alive = sample.kind == zenoh.SampleKind.PUT
+        with self._lock:
+            self._alive[robot] = alive
+            if alive:
+                self._gone_at.pop(robot, None)
+                ask = self.history and robot not in self._queried
+                self._queried.add(robot)
+            else:
+                self._gone_at[robot] = (time.monotonic(), now_ns())
+                self._queried.discard(robot)
+                ask = False
+        if alive:
+            self._queue_for(robot)
+            if ask:  # the robot's consumer asks its history, with what it has (request_history)
+                self._put(robot, (robot, "", None, None, HISTORY, now_ns()), count=False)
+
+    def _queue_for(self, robot: str) -> queue.Queue:
+        q = self._queues.get(robot)
+        if q is not None:
+            return q
+        new = False
+        with self._lock:
+            q = self._queues.get(robot)
+            if q is None:
+                if self._all is not None:
+                    q = self._all
+                    self._all.add_robot()
+                else:
+                    q = queue.Queue(self.queue_size)
+                self._queues[robot] = q
+                new = True
+        if new:
+            for fn in list(self._listeners):
+                try:
+                    fn(robot)
+                except Exception:
+                    pass
+        return q
+
+    # -- consumers ------------------------------------------------------------------
+    def on_robot(self, fn: Callable[[str], None]) -> None:
+        """Call ``fn(robot)`` (from a zenoh thread) for each robot seen from now on, and
+        at once for those already seen."""
+        with self._lock:
+            self._listeners.append(fn)
+            seen = list(self._queues)
+        for r in seen:
+            fn(r)
+
+    def claim(self, robot: str | None) -> queue.Queue:
+        """The queue of ``robot`` (``None``: every robot, merged); a robot is claimed once."""
+        with self._lock:
+            if robot is None:
+                if self._all is None:
+                    if self._claimed:
+                        raise ConfigError("robots", "robots not already claimed by another source", sorted(self._claimed))
+                    merged = MergedQueue(self.queue_size)
+                    # robots seen before the claim: move what waits into the merged queue
+                    for q in self._queues.values():
+                        merged.add_robot()
+                        while True:
+                            try:
+                                merged.put_nowait(q.get_nowait())
+                            except (queue.Empty, queue.Full):
+                                break
+                    for r in self._queues:
+                        self._queues[r] = merged
+                    self._all = merged
+                return self._all
+            if robot in self._claimed or self._all is not None:
+                raise ConfigError("robot", "a robot no other source of this hub has claimed", robot)
+            self._claimed.add(robot)
+            q = self._queues.get(robot)
+            if q is None:
+                q = queue.Queue(self.queue_size)
+                self._queues[robot] = q
+            return q
+
+    def release(self, robot: str | None) -> None:
+        """Give a claimed robot back.
+
+        An empty queue is dropped (the robot's next sample makes a new one and
+        tells the ``on_robot`` listeners again); a queue still holding samples
+        that came after its consumer stopped stays, unclaimed, and the listeners
+        are told at once, so nothing that arrived is lost.
+        """
+        pending: list[str] = []
+        with self._lock:
+            if robot is None:
+                merged, self._all = self._all, None
+                self._queues.clear()
+                if merged is not None and not merged.empty():
+                    while True:  # hand waiting samples back to per-robot queues
+                        try:
+                            item = merged.get_nowait()
+                        except queue.Empty:
+                            break
+                        self._queues.setdefault(item[0], queue.Queue()).put_nowait(item)
+                    pending = list(self._queues)
+            else:
+                self._claimed.discard(robot)
+                q = self._queues.get(robot)
+                if q is not None and q.empty():
+                    del self._queues[robot]
+                elif q is not None:
+                    pending = [robot]
+            listeners = list(self._listeners)
+        for r in pending:
+            for fn in listeners:
+                try:
+                    fn(r)
+                except Exception:
+                    pass
+
+    def robot_state(self, robot: str) -> tuple[bool | None, tuple[float, int] | None]:
+        """(alive per liveliness or ``None`` if never seen, (monotonic, wall ns) time it went away)."""
+        with self._lock:
+            return self._alive.get(robot), self._gone_at.get(robot)
+
+    def robots_seen(self) -> list[str]:
+        with self._lock:
+            return sorted(self._queues)
+
+    def close(self) -> None:
+        self._closed.set()
+        for s in self._miss_listeners + self._subs + self._live_subs:
+            try:
+                s.undeclare()
+            except Exception:
+                pass
+        self._subs, self._live_subs, self._miss_listeners = [], [], []
+        with ZenohHub._registry_lock:
+            for k in [k for k, v in ZenohHub._registry.items() if v is self]:
+                del ZenohHub._registry[k]
+
+
+def open_hub(
+    robots: Sequence[str] = ("*",),
+    *,
+    name: str | None = None,
+    zenoh_config: str | None = None,
+    mode: str | None = None,
+    connect: Sequence[str] | None = None,
+    listen: Sequence[str] | None = None,
+    root: str = KEY_ROOT,
+    queue_size: int = 4096,
+    history: bool = True,
+) -> tuple[ZenohHub, Any]:
+    """Open a session and a :class:`ZenohHub` on it (registered as ``name``).
+
+    Returns ``(hub, session)``; close the hub, then the session.
+    """
+    session = open_session(zenoh_config, mode=mode, connect=connect, listen=listen)
+    hub = ZenohHub(session, robots, root=root, queue_size=queue_size, history=history)
+    if name:
+        hub.register(name)
+    return hub, session

@@ -1,0 +1,440 @@
+"""``streamosr replay REC.mcap``: a recording through the whole recogniser, with results.
+
+Runs ``pipelines/replay.toml``: MCAP source -> sensor decoder -> per-primitive
+estimators -> steady state (one feature row per exploration) -> open-set split
+-> novelty gate -> classifier / online clusterer -> recognition monitor, and
+writes every estimate, feature row, decision and running metric to a results
+MCAP (JSON with jsonschema per topic: Foxglove-readable).
+
+The recogniser is trained and evaluated with the paper's protocol: the split
+step buffers the feature rows and, at the end of the recording, draws the known
+classes (repetition ``--repetition`` of ``--seed``, exactly as ``streamosr
+evaluate`` does), trains on 3/4 of their rows and streams the rest plus every
+novel row. The ARI curve (ARI against the number of samples fed, the paper's
+Fig. 5) is printed as a text plot and, with ``--plot``, saved as a PNG.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+from streamosr.cli import add_common, check_complete, check_outputs, emit_json, make_progress
+from streamosr.errors import DataError, UserError
+from streamosr_haptics.pipelines import spec_path
+from streamosr_haptics.workflows.commands.curve_plot import save_plot, text_plot
+from streamosr_haptics.workflows.outcome import (
+    add_resume_args,
+    discard,
+    nothing_reached,
+    reason_kinds,
+    run_resumable,
+)
+from streamosr_haptics.workflows.ros2_input import add_bag_arguments
+
+__all__ = ["add_parser", "format_summary", "replay", "save_plot", "text_plot"]
+
+DEFAULT_SPEC = spec_path("replay")
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("replay", help="replay a recording through estimators and the recogniser",
+                       description=__doc__.split("\n\n", 1)[1] if __doc__ else None)
+    p.add_argument("recordings", nargs="+", metavar="REC.mcap", help="recording(s) to replay")
+    p.add_argument("--train-features", metavar="FEATURES.csv", default=None,
+                   help="train the recogniser on these feature rows (as `streamosr live` does) and decide each "
+                   "exploration when it ends, writing the decision then; without it, the paper's protocol")
+    p.add_argument("--seed", type=int, default=0, help="protocol seed (as `evaluate --seed`)")
+    p.add_argument("--repetition", type=int, default=0,
+                   help="which repetition of the protocol's splits (default 0)")
+    p.add_argument("--known-classes", type=int, default=None,
+                   help="known classes drawn (default: 60 %% of the recording's objects, the paper's 12 of 20)")
+    p.add_argument("--out", default="results.mcap", help="results MCAP (default results.mcap)")
+    p.add_argument("--features-out", metavar="CSV", help="also write the feature rows as CSV")
+    p.add_argument("--plot", metavar="PNG", help="save the ARI curve as a PNG")
+    p.add_argument("--spec", default=str(DEFAULT_SPEC), help="pipeline spec (default pipelines/replay.toml)")
+    p.add_argument("--set", action="append", default=[], metavar="STEP.SETTING=VALUE",
+                   help="override a step setting, e.g. cluster.alpha=0.5 (repeatable)")
+    add_bag_arguments(p)
+    add_resume_args(p)
+    add_common(p)
+    p.set_defaults(func=_cmd)
+
+
+def replay(
+    recordings: list[str],
+    *,
+    seed: int = 0,
+    repetition: int = 0,
+    known_classes: int | None = None,
+    out: str | None = "results.mcap",
+    features_out: str | None = None,
+    spec: str | Path = DEFAULT_SPEC,
+    overrides: list[str] | None = None,
+    quiet: bool = False,
+    profile: str | None = None,
+    trials: str | None = None,
+    labels: str | None = None,
+    checkpoint: str | None = None,
+    resume: str | None = None,
+    checkpoint_every_s: float | None = None,
+) -> dict[str, Any]:
+    """Run the replay pipeline; returns the summary (metrics, counts, curve, timing).
+
+    ``known_classes=None`` draws 60 % of the recording's objects (the paper's
+    12 of 20). ROS 2 bags are read through ``profile`` (docs/ROS2.md);
+    ``trials``/``labels`` as for estimate. Raises
+    :class:`~streamosr.errors.Interrupted` after SIGINT / SIGTERM, once the
+    feature rows completed so far are written (``features_out``); the protocol
+    itself needs the whole recording.
+    """
+    # deferred: the CLI imports every command module to build its parser
+    from streamosr.pipeline import Pipeline
+    from streamosr_haptics.operators.recogniser.features_io import write_features
+    from streamosr_haptics.operators.recogniser.protocol import split_seed
+    from streamosr_haptics.workflows.inputs import resolve_inputs
+    from streamosr_haptics.workflows.ros2_input import wire_input
+
+    inputs = resolve_inputs(recordings)
+    recordings, bags = inputs.paths, inputs.bags
+    check_outputs(("--out", out), ("--features-out", features_out), ("--checkpoint", checkpoint))
+    if known_classes is not None and known_classes < 1:
+        raise UserError(f"--known-classes must be >= 1; got {known_classes}")
+    if seed < 0 or repetition < 0:
+        raise UserError(f"--seed and --repetition must be >= 0; got {seed} and {repetition}")
+    p = Pipeline.from_toml(spec)
+    for step in ("source", "split", "gate", "cluster", "monitor"):
+        if step not in p.steps:
+            raise UserError(f"{spec}: the replay spec needs a step named {step!r}")
+    rs = split_seed(seed, repetition)
+    p.steps["source"].settings["paths"] = list(recordings)
+    wire_input(p, bags, profile=profile, trials=trials, labels=labels)
+    p.steps["split"].settings.update(seed=seed, repetition=repetition, known_classes=known_classes or 0)
+    p.steps["gate"].settings["seed"] = rs
+    p.steps["cluster"].settings["seed"] = rs
+    if "results" in p.steps:
+        if out:
+            p.steps["results"].settings["path"] = out
+        else:
+            del p.steps["results"]
+    for ov in overrides or []:
+        p.set(ov)
+    built = p.build()
+    t0 = time.perf_counter()
+    with make_progress("replay", unit="MB", quiet=quiet) as bar:
+        bar.follow(built)
+        result = run_resumable(built, checkpoint=checkpoint, resume=resume,
+                               checkpoint_every_s=checkpoint_every_s)
+    wall = time.perf_counter() - t0
+    ops = built.operators
+    split, monitor = ops["split"], ops["monitor"]
+    table = split.table()
+    if features_out and len(table):  # the rows completed so far are kept, whatever happened next
+        write_features(features_out, table)
+    results = out if out and "results" in built.steps else None
+    check_complete(result, [results, features_out if len(table) else None], checkpoint=checkpoint,
+                   rows=f"{len(table):,} explorations completed (the protocol's decisions need the whole "
+                        "recording: none made)")
+    if result.stopped == "error" or result.error:
+        kept = f" (feature rows so far in {features_out})" if features_out and len(table) else ""
+        msg = str(result.error)
+        if "known_classes" in msg:
+            msg += "; choose fewer with --known-classes"
+        raise DataError(f"replay of {', '.join(recordings)} failed: {msg}{kept}")
+    if len(table) == 0:
+        discard([results])  # an empty results file must not look like a finished replay
+        raise UserError(nothing_reached(result, built, what="the recogniser", inputs=recordings))
+    metrics = monitor.stats()
+    curve = monitor.curve()
+    summary = {
+        "recordings": list(recordings),
+        "seed": seed,
+        "repetition": repetition,
+        "known_classes": list(getattr(split, "known_", [])),
+        "rows": {"explorations": len(table), "valid": int(table.valid.sum()),
+                 "invalid": int((~table.valid).sum()), "invalid_reasons": table.invalid_reasons()},
+        "split": split.stats(),
+        "gate": ops["gate"].stats(),
+        "clusterer": ops["cluster"].stats(),
+        "metrics": metrics,
+        "curve": {"n": curve["n"].tolist(), "ari": curve["ari"].tolist()},
+        "results": results,
+        "decided": decided(results),
+        "features_csv": features_out,
+        "wall_s": wall,
+        "stopped": result.stopped,
+        "warning": result.error,
+        "warnings": _warnings(split, table, known_classes),
+        "steps": {k: v.to_json() for k, v in result.stats.items()},
+    }
+    return summary
+
+
+def _warnings(split: Any, table: Any, asked: int | None) -> list[str]:
+    out = []
+    used = getattr(split, "known_classes_used_", None)
+    if asked is None and used is not None:
+        n = len(set(map(str, table.labels)))
+        out.append(f"note: {used} of the recording's {n} objects drawn as known classes ({100 * used / n:.0f} %; "
+                   "by default 60 % of them, rounded, as the paper's 12 of 20; --known-classes to choose)")
+    known = list(getattr(split, "known_", []))
+    n_train = int(split.stats().get("train", 0))
+    if known and n_train:
+        per = n_train / len(known)
+        if per < 10:
+            out.append(f"{per:.1f} training rows per known class (fewer than 10): tau_nov and the "
+                       "class statistics are unreliable")
+    return out
+
+
+#: a replay that decided at most this many explorations prints each of them
+TABLE_ROWS = 20
+
+
+def decided(results: str | None) -> dict[str, Any] | None:
+    """What the replay decided, read back from its results file (as ``streamosr decisions`` reads it):
+    the counts, the known labels, and the rows themselves."""
+    if not results or not Path(results).is_file():
+        return None
+    # deferred: the CLI imports every command module to build its parser
+    from streamosr_haptics.workflows.commands.decisions import read_decisions, summary_line
+
+    rows = read_decisions(results)
+    return {"known": sum(r["decision"] == "known" for r in rows), "novel": sum(r["decision"] == "novel" for r in rows),
+            "rejected": sum(r["decision"] == "rejected" for r in rows),
+            "labels": dict(Counter(r["label"] for r in rows if r["label"])),
+            "ground_truth": any(r["object"] for r in rows), "summary": summary_line(rows), "rows": rows}
+
+
+def format_decided(d: dict[str, Any] | None, results: str | None) -> list[str]:
+    """The decisions part of a replay's text summary: one line, then each exploration (or where they are)."""
+    if d is None:
+        return []
+    # deferred: the CLI imports every command module to build its parser
+    from streamosr_haptics.workflows.commands.decisions import format_table
+
+    lines = [f"decided: {d['summary']}"]
+    if len(d["rows"]) <= TABLE_ROWS:
+        lines += ["  " + line for line in format_table(d["rows"]).splitlines()]
+    else:
+        lines.append(f"  each exploration: streamosr decisions {results}")
+    return lines
+
+
+def _pct(v: float) -> str:
+    return "n/a" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{100 * v:6.2f} %"
+
+
+def format_summary(s: dict[str, Any]) -> str:
+    """The replay summary as text, with the ARI curve."""
+    m, rows, sp = s["metrics"], s["rows"], s["split"]
+    lines = [
+        f"replay of {', '.join(s['recordings'])}: {rows['explorations']} explorations, "
+        f"{rows['valid']} valid, {rows['invalid']} invalid (excluded) in {s['wall_s']:.1f} s",
+    ]
+    for reason, n in reason_kinds(rows["invalid_reasons"]).items():
+        lines.append(f"  invalid: {n} x {reason}")
+    lines += [
+        f"split (seed {s['seed']}, repetition {s['repetition']}): {len(s['known_classes'])} known "
+        f"classes, {sp.get('train', 0)} training rows, {sp.get('test', 0)} streamed",
+        f"  known: {', '.join(s['known_classes'])}",
+        f"gate: tau_nov = {s['gate'].get('tau_nov') or float('nan'):.3f}; "
+        f"{s['gate'].get('known', 0)} called known, {s['gate'].get('novel', 0)} novel",
+        *format_decided(s.get("decided"), s.get("results")),
+        f"known accuracy   {_pct(m['known_accuracy'])}     novel accuracy   {_pct(m['novel_accuracy'])}",
+        f"overall accuracy {_pct(m['overall_accuracy'])}     recognition rate {_pct(m['recognition_rate'])}",
+        f"ARI online {_num(_last(s['curve']['ari']))} over {_samples(m['n_routed'])} routed to the clusterer "
+        f"(where the curve below ends); after removing {m['n_removed']} outliers at the end "
+        f"{_num(m['ari'])} over {m['n_routed'] - m['n_removed']} ({s['clusterer'].get('clusters', 0)} clusters kept)",
+    ]
+    if s.get("results"):
+        lines.append(f"results: {s['results']}")
+    lines.append("")
+    lines.append(text_plot(s["curve"]["n"], s["curve"]["ari"],
+                           title="online ARI against the number of testing samples fed"))
+    return "\n".join(lines)
+
+
+def _samples(n: int) -> str:
+    """>>> _samples(1), _samples(2)
+    ('1 sample', '2 samples')
+    """
+    return f"{n:,} sample{'' if n == 1 else 's'}"
+
+
+def _last(v: list[float]) -> float:
+    return float(v[-1]) if len(v) else math.nan
+
+
+def _num(v: float) -> str:
+    return "n/a" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.3f}"
+
+
+def _cmd(args: argparse.Namespace) -> int:
+    check_outputs(("--plot", args.plot))
+    if args.train_features:
+        return _cmd_streaming(args)
+    s = replay(args.recordings, seed=args.seed, repetition=args.repetition,
+               known_classes=args.known_classes, out=args.out, features_out=args.features_out,
+               spec=args.spec, overrides=args.set, quiet=args.json, profile=args.profile,
+               trials=args.trials, labels=args.labels, checkpoint=args.checkpoint,
+               resume=args.resume, checkpoint_every_s=args.checkpoint_every)
+    return _report(s, args, format_summary, f"seed {s['seed']}")
+
+
+def _report(s: dict[str, Any], args: argparse.Namespace, fmt: Any, what: str) -> int:
+    """Warnings on stderr, the plot, then the summary (text or ``--json``)."""
+    for w in s.get("warnings", []):
+        print(f"streamosr: {'' if w.startswith('note:') else 'warning: '}{w}", file=sys.stderr)
+    if args.plot:
+        save_plot(s["curve"], args.plot, title=f"{', '.join(s['recordings'])}, {what}")
+        s["plot"] = args.plot
+    if args.json:
+        d = s.get("decided")  # each exploration: `streamosr decisions --json`
+        emit_json({**s, "decided": {k: v for k, v in d.items() if k != "rows"} if d else d})
+    else:
+        print(fmt(s))
+        if args.plot:
+            print(f"ARI curve: {args.plot}")
+    if s.get("warning"):
+        print(f"streamosr: warning: {s['warning']}", file=sys.stderr)
+    return 0
+
+
+# -- streaming replay: a trained model, each decision when its exploration ends, as live -------------
+def replay_streaming(
+    recordings: list[str],
+    train_features: str,
+    *,
+    out: str | None = "results.mcap",
+    features_out: str | None = None,
+    spec: str | None = None,
+    overrides: list[str] | None = None,
+    quiet: bool = False,
+    checkpoint: str | None = None,
+    resume: str | None = None,
+    checkpoint_every_s: float | None = None,
+    profile: str | None = None,
+    trials: str | None = None,
+    labels: str | None = None,
+) -> dict[str, Any]:
+    """The live pipeline over recordings: the recogniser trained on ``train_features`` up front.
+
+    Every exploration is decided the moment its last trial ends (its decision's
+    log time is that of its feature row), exactly as a live worker decides it:
+    the same spec (``pipelines/live.toml``), the same operators, fitted the same
+    way; only the zenoh source and sink become ``mcap-source`` and ``mcap-sink``.
+    ROS 2 bags are read as :func:`replay` reads them (``profile``, ``trials``, ``labels``).
+    """
+    # deferred: the CLI imports every command module to build its parser
+    from streamosr_haptics.workflows.inputs import resolve_inputs
+    from streamosr_haptics.workflows.live.command import DEFAULT_SPEC as LIVE_SPEC
+    from streamosr_haptics.workflows.live.command import (
+        check_training,
+        fit_recogniser,
+        live_to_recording,
+    )
+    from streamosr_haptics.workflows.ros2_input import wire_input
+
+    inputs = resolve_inputs(recordings)
+    recordings, bags = inputs.paths, inputs.bags
+    check_outputs(("--out", out), ("--features-out", features_out), ("--checkpoint", checkpoint))
+    if not Path(train_features).is_file():
+        raise UserError(f"--train-features {train_features}: no such file")
+    spec = spec or LIVE_SPEC
+    warnings = check_training(train_features, spec, overrides)
+    p = live_to_recording(spec, recordings, overrides=overrides, train_features=train_features, out=out)
+    wire_input(p, bags, profile=profile, trials=trials, labels=labels)
+    if features_out:
+        # deferred: the CLI imports every command module to build its parser
+        from streamosr_haptics.workflows.commands.estimate import BASE_COLUMNS
+
+        p.add("features_csv", "csv-sink", inputs=["steady"], path=features_out, topics=["/features"],
+              columns=BASE_COLUMNS + ["session"])
+    built = p.build()
+    if not resume:
+        fit_recogniser(built)  # once, up front, as the worker fits it for a new robot
+    t0 = time.perf_counter()
+    with make_progress("replay", unit="MB", quiet=quiet) as bar:
+        bar.follow(built)
+        result = run_resumable(built, checkpoint=checkpoint, resume=resume,
+                               checkpoint_every_s=checkpoint_every_s)
+    wall = time.perf_counter() - t0
+    ops = built.operators
+    monitor = next((ops[n] for n in built.order if ops[n].name == "recognition-monitor"), None)
+    steady = next((ops[n] for n in built.order if ops[n].name == "steady-state"), None)
+    rows = int(steady.stats().get("rows", 0)) if steady is not None else 0
+    check_complete(result, [out, features_out], checkpoint=checkpoint,
+                   rows=f"{rows:,} explorations decided")
+    if result.stopped == "error":
+        raise DataError(f"replay of {', '.join(recordings)} failed: {result.error}")
+    if rows == 0:
+        discard([out, features_out])  # empty outputs must not look like a finished replay
+        raise UserError(nothing_reached(result, built, what="the recogniser", inputs=recordings))
+    gate = next((ops[n].stats() for n in built.order if ops[n].name == "novelty-gate"), {})
+    metrics = monitor.stats() if monitor is not None else {}
+    curve = monitor.curve() if monitor is not None else {"n": [], "ari": []}
+    return {
+        "recordings": list(recordings),
+        "mode": "streaming",
+        "train_features": train_features,
+        "explorations": rows,
+        "decisions": int(gate.get("known", 0)) + int(gate.get("novel", 0)),
+        "rejected": int(gate.get("rejected", 0)),
+        "with_ground_truth": int(metrics.get("n", 0)),
+        "decided": decided(out),
+        "gate": gate,
+        "clusterer": next((ops[n].stats() for n in built.order if ops[n].name == "online-clusterer"), {}),
+        "metrics": metrics,
+        "curve": {"n": list(map(float, curve["n"])), "ari": list(map(float, curve["ari"]))},
+        "results": out,
+        "features_csv": features_out,
+        "wall_s": wall,
+        "stopped": result.stopped,
+        "warning": result.error,
+        "warnings": warnings,
+        "steps": {k: v.to_json() for k, v in result.stats.items()},
+    }
+
+
+def format_streaming(s: dict[str, Any]) -> str:
+    """The streaming replay's summary as text: what was decided, then how well (with ground truth)."""
+    m = s["metrics"]
+    lines = [
+        f"replay of {', '.join(s['recordings'])} with the recogniser trained on {s['train_features']}: "
+        f"{s['explorations']} explorations, {s['decisions']} decided as each ended"
+        + (f", {s['rejected']} rejected" if s.get("rejected") else "") + f", in {s['wall_s']:.1f} s",
+        f"gate: tau_nov = {s['gate'].get('tau_nov') or float('nan'):.3f}; "
+        f"{s['gate'].get('known', 0)} called known, {s['gate'].get('novel', 0)} novel",
+        *format_decided(s.get("decided"), s.get("results")),
+    ]
+    if not s.get("with_ground_truth"):
+        lines.append("no ground truth (the recording does not name its objects): no accuracy or ARI")
+        if s.get("results"):
+            lines.append(f"results: {s['results']}")
+        return "\n".join(lines)
+    lines += [
+        f"known accuracy   {_pct(m.get('known_accuracy'))}     novel accuracy   {_pct(m.get('novel_accuracy'))}",
+        f"overall accuracy {_pct(m.get('overall_accuracy'))}     recognition rate {_pct(m.get('recognition_rate'))}",
+        f"ARI online {_num(_last(s['curve']['ari']))} over {_samples(m.get('n_routed', 0))} routed to the "
+        "clusterer (where the curve below ends)",
+    ]
+    if s.get("results"):
+        lines.append(f"results: {s['results']}")
+    lines += ["", text_plot(s["curve"]["n"], s["curve"]["ari"],
+                            title="online ARI against the number of explorations decided")]
+    return "\n".join(lines)
+
+
+def _cmd_streaming(args: argparse.Namespace) -> int:
+    s = replay_streaming(args.recordings, args.train_features, out=args.out, features_out=args.features_out,
+                         spec=None if args.spec == str(DEFAULT_SPEC) else args.spec, overrides=args.set,
+                         quiet=args.json, checkpoint=args.checkpoint, resume=args.resume,
+                         checkpoint_every_s=args.checkpoint_every, profile=args.profile, trials=args.trials,
+                         labels=args.labels)
+    return _report(s, args, format_streaming, "streaming")
