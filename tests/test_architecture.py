@@ -311,9 +311,9 @@ def test_no_import_cycle_among_the_project_modules():
 
 
 #: function-level imports of project modules still without a reason: shrink only (282 at main
-#: 8da855c, none explained). Left: the recogniser's and the experiments' (being reworked
-#: elsewhere), the bench harnesses' and the live and simulator helpers'.
-_UNEXPLAINED = 145
+#: 8da855c, none explained). Left: the bench harnesses', the live and simulator helpers' and
+#: some of the experiments'.
+_UNEXPLAINED = 125
 
 
 def test_every_function_level_import_of_a_project_module_says_why():

@@ -25,7 +25,15 @@ from typing import Any
 
 import numpy as np
 
-from streamosr_haptics.workflows.experiments.sections import pyplot, save_figure, with_notes
+from streamosr_haptics.operators.recogniser.gate import NoveltyGate
+from streamosr_haptics.operators.recogniser.protocol import splits
+from streamosr_haptics.operators.recogniser.scaling import FeatureScaler
+from streamosr_haptics.workflows.experiments.sections import (
+    map_splits,
+    pyplot,
+    save_figure,
+    with_notes,
+)
 
 __all__ = ["TITLE", "figure", "markdown", "run"]
 
@@ -42,9 +50,6 @@ VARIANTS: dict[str, dict[str, Any]] = {
 
 
 def _rep(split: Any, X: np.ndarray, labels: np.ndarray) -> dict[str, Any]:
-    from streamosr_haptics.operators.recogniser.gate import NoveltyGate
-    from streamosr_haptics.operators.recogniser.scaling import FeatureScaler
-
     sc = FeatureScaler().fit(X[split.train])
     Ztr, ytr = sc.transform(X[split.train]), labels[split.train]
     Zte, yte = sc.transform(X[split.test]), labels[split.test]
@@ -75,9 +80,6 @@ def _ms(v: list[float]) -> dict[str, Any]:
 def run(X: np.ndarray, labels: np.ndarray, *, repetitions: int = 25, seed: int = 0,
         quick: bool = False, jobs: int = 1) -> dict[str, Any]:
     """Every repetition, every variant and eps; aggregate with the promise check."""
-    from streamosr_haptics.operators.recogniser.protocol import splits
-    from streamosr_haptics.workflows.experiments.sections import map_splits
-
     n_classes = len(np.unique(labels))
     known = int(round(0.6 * n_classes))
     reps = map_splits(_rep, splits(labels, repetitions=repetitions, known_classes=known, seed=seed),

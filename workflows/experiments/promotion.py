@@ -35,7 +35,17 @@ from typing import Any
 
 import numpy as np
 
-from streamosr_haptics.workflows.experiments.sections import pyplot, save_figure, with_notes
+from streamosr_haptics.operators.recogniser.hierarchical import BayesOpenSet
+from streamosr_haptics.operators.recogniser.open_set import OpenSetRecogniser
+from streamosr_haptics.operators.recogniser.promotion import AutoPromotion
+from streamosr_haptics.operators.recogniser.protocol import run_stream, splits
+from streamosr_haptics.workflows.experiments.methods import BAYES
+from streamosr_haptics.workflows.experiments.sections import (
+    map_splits,
+    pyplot,
+    save_figure,
+    with_notes,
+)
 
 __all__ = ["TITLE", "figure", "markdown", "run"]
 
@@ -83,8 +93,6 @@ def _ideal(split: Any, X: np.ndarray, labels: np.ndarray, n: int, fit_all: bool 
     ``fit_all``: from all of its stream samples, the scored ones included (a bound)."""
     import copy
 
-    from streamosr_haptics.operators.recogniser.open_set import OpenSetRecogniser
-
     rec = OpenSetRecogniser(seed=split.seed).fit(X[split.train], labels[split.train])
     hits = total = 0
     for obj, rows in _novel_objects(split, labels, n):
@@ -105,8 +113,6 @@ def _ideal_bayes(split: Any, X: np.ndarray, labels: np.ndarray, n: int,
     of the trained model from its first ``n`` stream samples (``fit_all``: all of them); its
     later samples are streamed through a copy (the class learns from those it recognises, as
     a promoted class does) and counted when called known with its name."""
-    from streamosr_haptics.operators.recogniser.hierarchical import BayesOpenSet
-
     model = BayesOpenSet(seed=split.seed).fit(X[split.train], labels[split.train])
     state = model.to_state()
     hits = total = 0
@@ -121,10 +127,6 @@ def _ideal_bayes(split: Any, X: np.ndarray, labels: np.ndarray, n: int,
 
 
 def _rep(split: Any, X: np.ndarray, labels: np.ndarray, ns: tuple[int, ...]) -> dict[str, Any]:
-    from streamosr_haptics.operators.recogniser.hierarchical import BayesOpenSet
-    from streamosr_haptics.operators.recogniser.promotion import AutoPromotion
-    from streamosr_haptics.operators.recogniser.protocol import run_stream
-
     base = run_stream(X, labels, split)
     test = labels[split.test]
     orig = base.truth_known
@@ -215,9 +217,6 @@ def _ms(values: list[float]) -> dict[str, Any]:
 def run(X: np.ndarray, labels: np.ndarray, *, repetitions: int = 25, seed: int = 0,
         quick: bool = False, jobs: int = 1) -> dict[str, Any]:
     """Every repetition of the protocol, without promotion and with n in ``NS``."""
-    from streamosr_haptics.operators.recogniser.protocol import splits
-    from streamosr_haptics.workflows.experiments.sections import map_splits
-
     n_classes = len(np.unique(labels))
     known = int(round(0.6 * n_classes))
     reps = map_splits(_rep, splits(labels, repetitions=repetitions, known_classes=known, seed=seed),
@@ -246,8 +245,6 @@ def _pm(m: dict[str, Any], scale: float = 100.0, digits: int = 1) -> str:
 
 def _mode(key: str) -> str:
     if key.startswith(BAYES_PREFIX):
-        from streamosr_haptics.workflows.experiments.methods import BAYES
-
         return f"{BAYES}: {_mode(key[len(BAYES_PREFIX):])}"
     return f"auto (>= {AUTO_MIN} samples, compact)" if key == "auto" else key
 
@@ -327,8 +324,6 @@ def markdown(result: dict[str, Any]) -> str:
                          "join that class, which is why known accuracy can rise.")
     b5 = rows.get(f"{BAYES_PREFIX}5")
     if b5:
-        from streamosr_haptics.workflows.experiments.methods import BAYES
-
         rec = 100 * b5["promoted_recognition"]["mean"]
         d = round(100 * (b5["orig_known_after"]["mean"] - b5["orig_known_before"]["mean"]), 1) + 0.0
         notes.append(f"{BAYES} (its rows, an extra method; its promoted classes keep learning from "

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from streamosr_haptics.workflows.experiments.methods import BATCH, BAYES
 from streamosr_haptics.workflows.experiments.report_study import (
     aggregate_study,
     comments_study,
@@ -161,8 +162,6 @@ def _cfg(c: dict[str, Any] | None) -> str:
 
 def _kind(method: str) -> str:
     """"batch" (needs all routed samples first) or "online", for the clustering tables."""
-    from streamosr_haptics.workflows.experiments.methods import BATCH
-
     if method == "IOKM":
         return "batch (passes x (K-1) sweeps)"
     return "batch" if method in BATCH else "online"
@@ -363,8 +362,6 @@ _BASELINES = {
 
 def _bayes_comments(name: str, rows: dict[str, Any]) -> list[str]:
     """The hierarchical Bayes rows against the best other row (mean), with paired counts."""
-    from streamosr_haptics.workflows.experiments.methods import BAYES
-
     if name not in _BASELINES or not any(m.startswith(BAYES) for m in rows):
         return []
     key = {"novelty": "overall_accuracy", "classification": "recognition_rate",

@@ -9,6 +9,10 @@ from typing import Any
 
 import numpy as np
 
+from streamosr_haptics.workflows.experiments.methods import BAYES
+from streamosr_haptics.workflows.experiments.report_study import paired
+from streamosr_haptics.workflows.experiments.search import DEFAULT_TUNER
+
 __all__ = ["write_results_doc"]
 
 _CAVEATS = """\
@@ -44,8 +48,6 @@ _CAVEATS = """\
 
 def _bayes_summary(rows: Any) -> list[str]:
     """One bullet on the hierarchical Bayes method's rows (an extra method; absent: nothing)."""
-    from streamosr_haptics.workflows.experiments.methods import BAYES
-
     nov, cla, clu = rows("novelty"), rows("classification"), rows("clustering")
     if not nov or BAYES not in nov:
         return []
@@ -176,8 +178,6 @@ def _summary(results: dict[str, Any]) -> list[str]:
 def write_results_doc(results: dict[str, Any], texts: dict[str, str], out: Path,
                       report: Path) -> None:
     """Write the report to ``report``, linking the figures in ``out``."""
-    from streamosr_haptics.workflows.experiments.search import DEFAULT_TUNER
-
     setup = results["setup"]
     report.parent.mkdir(parents=True, exist_ok=True)
     rel = os.path.relpath(out, report.parent)
@@ -227,8 +227,6 @@ def write_results_doc(results: dict[str, Any], texts: dict[str, str], out: Path,
 
 def _analysis(results: dict[str, Any]) -> list[str]:
     """"Where ours wins and loses": statements computed from Table III and the oracle experiment."""
-    from streamosr_haptics.workflows.experiments.report_study import paired
-
     if "clustering" not in results:
         return []
     clu = results["clustering"]["aggregate"]["rows"]

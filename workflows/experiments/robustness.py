@@ -26,6 +26,15 @@ from typing import Any
 
 import numpy as np
 
+from streamosr_haptics.operators.recogniser import methods
+from streamosr_haptics.operators.recogniser.features_io import FeatureTable, read_features
+from streamosr_haptics.operators.recogniser.protocol import evaluate
+from streamosr_haptics.operators.recogniser.splits import prepare_table
+from streamosr_haptics.workflows.experiments.data import (
+    CACHE_DIR,
+    estimated_session_features,
+    true_session_features,
+)
 from streamosr_haptics.workflows.experiments.sections import (
     map_splits,
     pyplot,
@@ -49,12 +58,6 @@ FEATURE_SETS: dict[str, dict[str, Any]] = {
 
 
 def _features(spec: dict[str, Any]) -> str:
-    from streamosr_haptics.workflows.experiments.data import (
-        CACHE_DIR,
-        estimated_session_features,
-        true_session_features,
-    )
-
     if spec.get("true"):
         return str(true_session_features(CACHE_DIR))
     return str(estimated_session_features(CACHE_DIR, quiet=True, seed=spec["seed"],
@@ -63,10 +66,6 @@ def _features(spec: dict[str, Any]) -> str:
 
 def _one(job: tuple[str, np.ndarray, np.ndarray, str, int, int]) -> dict[str, Any]:
     """One feature set x one method: the protocol's per-repetition headline metrics."""
-    from streamosr_haptics.operators.recogniser import methods
-    from streamosr_haptics.operators.recogniser.features_io import FeatureTable
-    from streamosr_haptics.operators.recogniser.protocol import evaluate
-
     name, X, labels, method, repetitions, seed = job
     n = len(X)
     known = int(round(0.6 * len(np.unique(labels))))  # the paper's 12 of 20
@@ -82,10 +81,6 @@ def run(X: np.ndarray, labels: np.ndarray, *, repetitions: int = 25, seed: int =
         quick: bool = False, jobs: int = 1) -> dict[str, Any]:
     """``X``/``labels``: the experiment's features; the other feature sets are read from the
     cache (simulated and estimated on first use; ``quick``: the experiment's features only)."""
-    from streamosr_haptics.operators.recogniser import methods
-    from streamosr_haptics.operators.recogniser.features_io import read_features
-    from streamosr_haptics.operators.recogniser.splits import prepare_table
-
     data = {"the experiment's features": (np.asarray(X, float), np.asarray(labels).astype(str))}
     paths = {"the experiment's features": "--features"}
     for name, spec in ({} if quick else FEATURE_SETS).items():

@@ -15,6 +15,7 @@ import numpy as np
 
 from streamosr_haptics.operators.baselines.vae import TinyVAE
 from streamosr_haptics.operators.recogniser.ari import OnlineARI
+from streamosr_haptics.operators.recogniser.clusterer import OnlineClusterer
 from streamosr_haptics.operators.recogniser.hierarchical import BayesOpenSet
 from streamosr_haptics.operators.recogniser.open_set import OpenSetRecogniser
 from streamosr_haptics.operators.recogniser.protocol import Split, run_stream
@@ -254,8 +255,6 @@ def hyperparameter_task(X: np.ndarray, labels: np.ndarray, split: Split, *,
 def update_task(X: np.ndarray, labels: np.ndarray, split: Split, *,
                 taus: Sequence[int]) -> dict[str, Any]:
     """Fig. 5: online ARI after each routed sample, for each tau_update (others paper values)."""
-    from streamosr_haptics.operators.recogniser.clusterer import OnlineClusterer
-
     rec, res = _ours_routing(X, labels, split)
     Zf, yf, Zr, yr, _ = _routed(X, labels, split, rec, res)
     out: dict[str, Any] = {}

@@ -36,6 +36,7 @@ import numpy as np
 from streamosr_haptics.operators.baselines.clustering import noise_as_singletons
 from streamosr_haptics.operators.baselines.vae import TinyVAE
 from streamosr_haptics.operators.recogniser.ari import adjusted_rand
+from streamosr_haptics.operators.recogniser.hierarchical import BayesOpenSet
 from streamosr_haptics.operators.recogniser.protocol import Split, splits
 from streamosr_haptics.operators.recogniser.scaling import FeatureScaler
 from streamosr_haptics.workflows.experiments.methods import (
@@ -231,8 +232,6 @@ def bayes_novelty_objective(X: np.ndarray, y: np.ndarray, inner: list[Split], se
     """config -> mean validation overall accuracy of the hierarchical Bayes method run end to
     end on each inner split (fitted once per split; the configs are decision-time settings,
     :meth:`~streamosr_haptics.operators.recogniser.hierarchical.BayesOpenSet.with_settings`)."""
-    from streamosr_haptics.operators.recogniser.hierarchical import BayesOpenSet
-
     fits = [(BayesOpenSet(seed=seed).fit(X[s.train], y[s.train]), s) for s in inner]
 
     def evaluate(cfg: dict[str, Any]) -> float:
