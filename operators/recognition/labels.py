@@ -1,6 +1,8 @@
-"""Label commands in a pipeline: resolve one against the clusterer step, pass it through the steps.
+"""Label commands in a pipeline: to the ``open-set-recogniser`` step, or through the paper's three steps.
 
-The recogniser's steps are a DAG (gate -> classifier | clusterer), and only the clusterer knows a
+A pipeline whose recogniser is one ``open-set-recogniser`` step (the shipped specs) gives the
+command to that step, which promotes the cluster in its model (any method). The paper's method
+composed part by part is a DAG (gate -> classifier | clusterer), and only the clusterer knows a
 cluster's members, so a :class:`~streamosr_haptics.operators.recogniser.promotion.LabelCommand` is
 first **resolved** against the clusterer (:func:`resolve`: its samples and stream indices are
 attached); the resolved command then flows in stream order on ``/recognition/label`` through the
@@ -17,8 +19,9 @@ from streamosr.message import Message
 from streamosr_haptics.operators.recogniser.promotion import LABEL_TOPIC, LabelCommand
 from streamosr_haptics.operators.recognition.decide_ops import ClassifierOperator, ClustererOperator
 from streamosr_haptics.operators.recognition.gate_op import GateOperator
+from streamosr_haptics.operators.recognition.recogniser_op import RecogniserOperator
 
-__all__ = ["apply_label", "recogniser_steps", "resolve"]
+__all__ = ["apply_label", "label_step", "recogniser_steps", "resolve"]
 
 
 def resolve(cmd: LabelCommand, clusterer_op: Any) -> LabelCommand:
@@ -42,16 +45,39 @@ def recogniser_steps(operators: dict[str, Any]) -> tuple[str, str, str]:
     return found[GateOperator], found[ClassifierOperator], found[ClustererOperator]
 
 
-def apply_label(operators: dict[str, Any], cmd: LabelCommand, log_time: int = 0) -> list[Any]:
-    """Resolve ``cmd`` and pass it through the gate, classifier and clusterer steps of a
-    built pipeline (``BuiltPipeline.operators``), as the stream would.
+def label_step(operators: dict[str, Any]) -> str:
+    """The step that takes label commands in a built pipeline, whose consumers get the outcome:
+    its one ``open-set-recogniser`` step, else the paper's gate step (``ValueError`` says what
+    the pipeline has when it has neither)."""
+    one = [n for n, op in operators.items() if isinstance(op, RecogniserOperator)]
+    if len(one) > 1:
+        raise ValueError(f"promotion needs one recogniser; the pipeline has {len(one)} "
+                         f"{RecogniserOperator.name!r} steps ({', '.join(one)})")
+    if one:
+        return one[0]
+    try:
+        return recogniser_steps(operators)[0]
+    except ValueError as exc:
+        raise ValueError(f"promotion needs one {RecogniserOperator.name!r} step or the paper's three "
+                         f"steps: {exc}") from None
 
-    Returns the messages the steps emitted (the forwarded command and the
-    ``/recognition/promoted`` event), for the caller to record or publish.
+
+def apply_label(operators: dict[str, Any], cmd: LabelCommand, log_time: int = 0) -> list[Any]:
+    """Apply ``cmd`` to the recogniser of a built pipeline (``BuiltPipeline.operators``), as the
+    stream would: the ``open-set-recogniser`` step promotes in its model; the paper's three steps
+    get it resolved against the clusterer, then through the gate to the classifier and clusterer.
+
+    Returns the messages the steps emitted (the ``/recognition/promoted`` event, and with three
+    steps the forwarded command), for the caller to record or publish.
     """
+    step = label_step(operators)
+    if isinstance(operators[step], RecogniserOperator):
+        out: list[Message] = []
+        operators[step].process(Message(LABEL_TOPIC, log_time, cmd), out.append)
+        return out
     g, c, k = recogniser_steps(operators)
     resolved = cmd if cmd.resolved else resolve(cmd, operators[k])
-    out: list[Message] = []
+    out = []
     operators[g].process(Message(LABEL_TOPIC, log_time, resolved), out.append)
     for msg in list(out):
         if msg.topic == LABEL_TOPIC:

@@ -5,10 +5,14 @@ method part by part; this step holds a whole model of any method of
 :mod:`~streamosr_haptics.operators.recogniser.methods` (``method = "paper"`` or another) and calls
 its verbs: it collects ``/recognition/train`` rows (or reads ``train_features``), fits the model
 at the first row to decide, then for each ``/recognition/test`` row (or live ``/features`` row)
-emits the model's :class:`~streamosr_haptics.operators.messages.Decision` on ``/decisions``. A
-label command on ``/recognition/label`` promotes a cluster (``model.promote``) and emits
-``/recognition/promoted``; at end of stream the model's outlier clusters are removed and their
-samples emitted on ``/recognition/outliers``. The model's state is the step's snapshot.
+emits the row as routed (``/recognition/known`` or ``/recognition/novel``, with its score: what
+``novelty-gate`` emits, for the live view) and the model's
+:class:`~streamosr_haptics.operators.messages.Decision` on ``/decisions``; a live row that cannot
+be decided goes to ``/recognition/rejected``. A label command on ``/recognition/label`` promotes
+a cluster (``model.promote``) and emits ``/recognition/promoted``; at end of stream the model's
+outlier clusters are removed and their samples emitted on ``/recognition/outliers``. The model's
+state (and its method) is the step's snapshot; :meth:`RecogniserOperator.stats` has the gate's and
+the clusterer's counts of the three steps, for every method.
 
 Its decisions are those of the model run directly (the evaluation protocol's), and, with
 ``method = "paper"``, those of the three steps (a test compares them).
@@ -37,7 +41,16 @@ from streamosr_haptics.operators.recognition.rows import (
     row_to_state,
 )
 
-__all__ = ["RecogniserOperator"]
+__all__ = ["RecogniserOperator", "state_method"]
+
+
+def state_method(state: dict[str, Any]) -> str:
+    """The method of an ``open-set-recogniser`` step's snapshot (a snapshot without one, of a fitted
+    model, by its model's shape: the paper's holds a gate, a Bayes model its known bank)."""
+    if state.get("method"):
+        return str(state["method"])
+    model = state.get("model") or {}
+    return "bayes" if "known" in model and "gate" not in model else "paper"
 
 
 class RecogniserOperator(Operator):
@@ -51,8 +64,8 @@ class RecogniserOperator(Operator):
                                         "gate_settings, clusterer_settings)"),
         "seed": Param(int, 0, interval=(0, None), doc="seed of the model"),
         "log_columns": LOG_COLUMNS,
-        "train_features": Param(str, "", doc="features CSV to train on (live use); empty: train "
-                                             "on /recognition/train rows"),
+        "train_features": Param(str, "", path=True, doc="features CSV to train on (live use); empty: "
+                                                        "train on /recognition/train rows"),
         "remove_outliers_at_end": Param(bool, True, doc="remove outlier clusters at end of stream"),
     }
 
@@ -90,7 +103,10 @@ class RecogniserOperator(Operator):
         self._train = []
 
     def process(self, msg: Message, emit: Emit) -> None:
-        self._last = max(self._last, msg.log_time)
+        # the end-of-stream outliers are stamped after the last training, label or decided row
+        # (what the paper's clusterer step sees), not after a rejected row or another topic
+        if msg.topic in (RT["train"], RT["label"]):
+            self._last = max(self._last, msg.log_time)
         if msg.topic == RT["train"]:
             if self._fitted:
                 raise DataError(f"step {self.step_name!r}: training row after the model was fitted")
@@ -116,10 +132,12 @@ class RecogniserOperator(Operator):
             self.fit()
             if rr.role == "live" and rr.row.object:
                 rr.truth_known = rr.row.object in self._classes
+        self._last = max(self._last, msg.log_time)
         step = self._model.learn_one(rr.row.x)
         self._counts["known" if step.known else "novel"] += 1
         rr = RecognitionRow(rr.index, rr.role, rr.row, rr.truth_known, None, step.known, step.score)
         self._rows.append(rr)
+        emit(Message(RT["known"] if step.known else RT["novel"], msg.log_time, rr))
         extra: dict[str, Any] = {"probability": step.probability}
         if not step.known:
             extra["n_clusters"] = self._n_clusters()
@@ -136,7 +154,8 @@ class RecogniserOperator(Operator):
             raise DataError(f"step {self.step_name!r}: {exc.args[0]}") from None
         self._classes.add(cmd.name)
         self._counts["promotions"] += 1
-        emit(Message(RT["promoted"], msg.log_time, {**p.to_json(), "classes": len(self._classes)}))
+        event = {**p.to_json(), "indices": [self._rows[q].index for q in p.indices]}  # stream indices
+        emit(Message(RT["promoted"], msg.log_time, {**event, "classes": len(self._classes)}))
 
     def _n_clusters(self) -> int:
         """The model's live novel clusters (a model lists their ids, or the paper's clusterer holds them)."""
@@ -145,6 +164,9 @@ class RecogniserOperator(Operator):
         return len(getattr(getattr(self._model, "clusterer", None), "clusters_", ()))
 
     def flush(self, emit: Emit) -> None:
+        if not self._fitted and self._train:  # training rows and nothing to decide: fitted all the same
+            self.fit()
+            self._done = True  # (no row was decided: no outliers, as the three steps)
         if self._done or not self._fitted or not self.remove_outliers_at_end:
             return
         self._done = True
@@ -158,12 +180,56 @@ class RecogniserOperator(Operator):
         }))
 
     def stats(self) -> dict[str, Any]:
+        """Counts of the rows decided (``known``, ``novel``, ``rejected``), ``promotions``, the method
+        and its ``tau_nov``; once fitted, the novel clusters as the clusterer step counts them:
+        ``clustered`` (rows routed to them), ``clusters`` (live), ``outliers_removed`` (samples),
+        ``promoted`` (clusters)."""
         gate = getattr(self._model, "gate", self._model)
-        return {**self._counts, "method": self.method, "tau_nov": getattr(gate, "tau_nov_", None)}
+        out = {**self._counts, "method": self.method, "tau_nov": getattr(gate, "tau_nov_", None),
+               "clustered": self._counts["novel"]}
+        if self._fitted:
+            model = getattr(self._model, "clusterer", self._model)
+            out.update(clusters=self._n_clusters(), outliers_removed=len(getattr(model, "removed_", ())),
+                       promoted=len(getattr(model, "promoted_", ())))
+        return out
+
+    # -- what `streamosr label` lists and promotes -------------------------------------------
+    def known_classes(self) -> list[str]:
+        """The classes the model knows (trained and promoted), sorted."""
+        return sorted(self._classes)
+
+    def clusters(self) -> list[dict[str, Any]]:
+        """The live novel clusters: id, size and the stream indices of their samples."""
+        if not self._fitted:
+            return []
+        m = self._model
+        if hasattr(m, "cluster_ids"):
+            members = {c: m.cluster_members(c) for c in m.cluster_ids()}
+        else:
+            members = {c.id: m.cluster_members(c.id)[1] for c in m.clusterer.clusters_}
+        return [{"cluster": int(c), "n": len(pos), "indices": [self._rows[p].index for p in pos]}
+                for c, pos in members.items()]
+
+    def promoted(self) -> list[tuple[int, str]]:
+        """(cluster, class name) of every promotion so far, in order."""
+        if not self._fitted:
+            return []
+        return list(getattr(getattr(self._model, "clusterer", self._model), "promoted_", ()))
+
+    def promotion_candidates(self, min_samples: int, max_spread: float) -> list[int]:
+        """The clusters the automatic rule (:class:`~streamosr_haptics.operators.recogniser.promotion.
+        AutoPromotion`) promotes now."""
+        if not self._fitted:
+            return []
+        if hasattr(self._model, "promotion_candidates"):
+            return list(self._model.promotion_candidates(min_samples, max_spread))
+        from streamosr_haptics.operators.recogniser.promotion import AutoPromotion
+
+        return AutoPromotion(min_samples=min_samples, max_spread=max_spread).candidates(self._model.clusterer)
 
     def snapshot(self) -> dict[str, Any]:
         s: dict[str, Any] = {
-            "train": [r.to_state() for r in self._train], "fitted": self._fitted,
+            "method": self.method, "train": [r.to_state() for r in self._train], "fitted": self._fitted,
             "classes": sorted(self._classes), "n_live": self._n_live, "last": self._last,
             "done": self._done, "counts": dict(self._counts),
             "rows": [{"index": r.index, "role": r.role, "row": row_to_state(r.row),
@@ -173,6 +239,11 @@ class RecogniserOperator(Operator):
         return s
 
     def restore(self, state: dict[str, Any]) -> None:
+        saved = state_method(state)
+        if saved != self.method:
+            raise DataError(f"step {self.step_name!r}: the state holds a model of method {saved!r}; this "
+                            f"step runs method {self.method!r} (resume with method {saved!r}, or start "
+                            "without the state)")
         self._train = [RecognitionRow.from_state(r) for r in state["train"]]
         self._fitted = bool(state["fitted"])
         self._classes = {str(c) for c in state["classes"]}
