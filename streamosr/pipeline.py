@@ -167,13 +167,32 @@ class Pipeline:
         return p
 
     def set(self, override: str) -> None:
-        """Apply one ``step.setting=value`` override (value parsed as TOML, else a string)."""
+        """Apply one ``step.setting=value`` override (value parsed as TOML, else a string).
+
+        A dotted setting sets a key inside a table setting (``step.table.key=value``; the
+        tables on the way are made if missing):
+
+        >>> p = Pipeline("x")
+        >>> _ = p.add("rec", "open-set-recogniser", inputs=["x"])
+        >>> p.set("rec.settings.clusterer_settings.alpha=1.0")
+        >>> p.steps["rec"].settings
+        {'settings': {'clusterer_settings': {'alpha': 1.0}}}
+        """
         step, setting, value = parse_override(override)
         if step not in self.steps:
             raise UserError(
                 f"--set {override!r}: no step {step!r} (steps: {', '.join(self.steps) or 'none'})"
             )
-        self.steps[step].settings[setting] = value
+        *tables, key = setting.split(".")
+        where = self.steps[step].settings
+        for i, name in enumerate(tables):
+            inner = where.setdefault(name, {})
+            if not isinstance(inner, dict):
+                raise UserError(f"--set {override!r}: {step}.{'.'.join(tables[:i + 1])} is not a table "
+                                f"(it is {inner!r})")
+            where[name] = inner = dict(inner)  # a copy: the spec's own table is not changed in place
+            where = inner
+        where[key] = value
 
     # -- validation -----------------------------------------------------------
     def problems(self) -> list[str]:
