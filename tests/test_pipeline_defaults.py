@@ -13,8 +13,12 @@ from streamosr.registry import resolve
 
 ROOT = Path(__file__).resolve().parents[1]
 SPECS = sorted((ROOT / "pipelines").glob("*.toml"))
-#: (spec, step, setting) -> why a spec repeats a default on purpose (none today)
-ALLOWED: dict[tuple[str, str, str], str] = {}
+#: (spec, step, setting) -> why a spec repeats a default on purpose
+ALLOWED: dict[tuple[str, str, str], str] = {
+    (spec, "recognise", "method"): "the method a user runs is said where the recogniser is (`--method` "
+                                   "changes it); a spec's default method is this one line"
+    for spec in ("replay.toml", "live.toml", "recogniser.toml")
+}
 
 
 def _repeated_defaults(spec: dict) -> list[tuple[str, str]]:

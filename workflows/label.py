@@ -46,27 +46,48 @@ __all__ = ["LiveLabels", "add_parser", "clusters_in_results", "label_state"]
 REJECTED_TOPIC = "/recognition/label-rejected"
 
 
-def _steps(state: dict[str, Any], path: str) -> dict[str, Any]:
-    """Operators of the recogniser steps in ``state`` (by the shape of their state), restored."""
+def _steps(state: dict[str, Any], path: str, method: str | None = None) -> dict[str, Any]:
+    """Operators of the recogniser in ``state`` (by the shape of their state), restored: its one
+    ``open-set-recogniser`` step (its method from the state; ``method``, if given, must be it),
+    else the paper's three steps."""
     from streamosr_haptics.operators.recognition.operators import (
         ClassifierOperator,
         ClustererOperator,
         GateOperator,
+    )
+    from streamosr_haptics.operators.recognition.recogniser_op import (
+        RecogniserOperator,
+        state_method,
     )
 
     steps = state.get("steps") if isinstance(state, dict) else None
     if not isinstance(steps, dict):
         raise DataError(f"{path}: not a pipeline state file (no 'steps'; expected what "
                         "`streamosr run --checkpoint` or a live worker's --state-dir writes)")
+    one = [n for n, s in steps.items() if isinstance(s, dict) and "classes" in s and "rows" in s]
+    if len(one) > 1 or (one and not steps[one[0]].get("fitted")):
+        raise DataError(f"{path}: expected one fitted recogniser step; found {len(one)} "
+                        f"({', '.join(one)}{'' if len(one) > 1 else ', not fitted'}); a recogniser is "
+                        "fitted at its first decided row")
+    if one:
+        saved = state_method(steps[one[0]])
+        if method is not None and method != saved:
+            raise UserError(f"--method {method}: {path} holds a recogniser of method {saved!r} "
+                            f"(step {one[0]!r}); promote it with --method {saved} or without --method")
+        op = RecogniserOperator.build(one[0], {"method": saved})
+        op.restore(steps[one[0]])
+        return {one[0]: op}
+    if method not in (None, "paper"):
+        raise UserError(f"--method {method}: {path} holds the paper's three recogniser steps (method 'paper')")
     kinds = {"gate": (GateOperator, "gate"), "clf": (ClassifierOperator, "classifier"),
              "clusterer": (ClustererOperator, "clusterer")}
     found: dict[str, Any] = {}
     for key, (cls, what) in kinds.items():
         names = [n for n, s in steps.items() if isinstance(s, dict) and key in s]
         if len(names) != 1:
-            raise DataError(f"{path}: expected one fitted {what} step ({cls.name}); found "
-                            f"{len(names)} (steps: {', '.join(steps) or 'none'}); a recogniser "
-                            "is fitted at its first decided row")
+            raise DataError(f"{path}: expected one fitted recogniser step (open-set-recogniser) or one "
+                            f"fitted {what} step ({cls.name}); found {len(names)} (steps: "
+                            f"{', '.join(steps) or 'none'}); a recogniser is fitted at its first decided row")
         op = cls()
         op.restore(steps[names[0]])
         found[names[0]] = op
@@ -74,9 +95,11 @@ def _steps(state: dict[str, Any], path: str) -> dict[str, Any]:
 
 
 def label_state(state: dict[str, Any], *, cluster: int | None = None, name: str | None = None,
-                auto: int = 0, max_spread: float = 1.0, path: str = "<state>"
+                auto: int = 0, max_spread: float = 1.0, path: str = "<state>", method: str | None = None
                 ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
-    """Promote in a pipeline state tree; returns the new tree and the promotion events."""
+    """Promote in a pipeline state tree; returns the new tree and the promotion events.
+
+    ``method`` (``--method``), if given, must be the method of the state's recogniser."""
     from streamosr_haptics.operators.recogniser.promotion import (
         PROMOTED_TOPIC,
         AutoPromotion,
@@ -84,11 +107,15 @@ def label_state(state: dict[str, Any], *, cluster: int | None = None, name: str 
     )
     from streamosr_haptics.operators.recognition.labels import apply_label
 
-    ops = _steps(state, path)
+    ops = _steps(state, path, method)
     if auto:
         rule = AutoPromotion(min_samples=auto, max_spread=max_spread)
-        clu = next(op for op in ops.values() if hasattr(op, "cluster_members"))
-        cmds = [LabelCommand(c, f"{rule.prefix}{c}") for c in rule.candidates(clu._cl)]
+        one = next((op for op in ops.values() if hasattr(op, "promotion_candidates")), None)
+        if one is not None:
+            ids = one.promotion_candidates(auto, max_spread)
+        else:
+            ids = rule.candidates(next(op for op in ops.values() if hasattr(op, "cluster_members"))._cl)
+        cmds = [LabelCommand(c, f"{rule.prefix}{c}") for c in ids]
     else:
         try:
             cmds = [LabelCommand.from_json({"cluster": cluster, "name": name})]
@@ -98,7 +125,7 @@ def label_state(state: dict[str, Any], *, cluster: int | None = None, name: str 
     for cmd in cmds:
         try:
             out = apply_label(ops, cmd)
-        except ValueError as exc:
+        except (ValueError, DataError) as exc:
             raise UserError(f"{path}: {exc}") from None
         events += [m.payload for m in out if m.topic == PROMOTED_TOPIC]
     new = dict(state)
@@ -106,11 +133,17 @@ def label_state(state: dict[str, Any], *, cluster: int | None = None, name: str 
     return new, events
 
 
-def _list_state(state: dict[str, Any], path: str) -> dict[str, Any]:
-    ops = _steps(state, path)
+def _list_state(state: dict[str, Any], path: str, method: str | None = None) -> dict[str, Any]:
+    ops = _steps(state, path, method)
+    one = next((op for op in ops.values() if hasattr(op, "known_classes")), None)
+    if one is not None:
+        st = one.stats()
+        return {"file": path, "kind": "state", "method": st["method"], "known_classes": one.known_classes(),
+                "tau_nov": st["tau_nov"], "promoted": [{"cluster": c, "name": n} for c, n in one.promoted()],
+                "clusters": one.clusters()}
     gate = next(op for op in ops.values() if hasattr(op, "_gate"))
     clu = next(op for op in ops.values() if hasattr(op, "cluster_members"))
-    return {"file": path, "kind": "state", "known_classes": gate._gate.classes_.tolist(),
+    return {"file": path, "kind": "state", "method": "paper", "known_classes": gate._gate.classes_.tolist(),
             "tau_nov": gate._gate.tau_nov_,
             "promoted": [{"cluster": c, "name": n} for c, n in clu._cl.promoted_],
             "clusters": clu.clusters()}
@@ -148,7 +181,8 @@ def clusters_in_results(path: str) -> dict[str, Any]:
 
 def _format(listing: dict[str, Any]) -> str:
     n = len(listing["clusters"])
-    lines = [f"{listing['file']} ({listing['kind']}): {n} live cluster{'' if n == 1 else 's'}"]
+    what = f"{listing['kind']}, method {listing['method']}" if listing.get("method") else listing["kind"]
+    lines = [f"{listing['file']} ({what}): {n} live cluster{'' if n == 1 else 's'}"]
     if listing["kind"] == "state":
         lines.append(f"known classes ({len(listing['known_classes'])}): "
                      + ", ".join(listing["known_classes"]) + f"; tau_nov {listing['tau_nov']:.3f}")
@@ -175,13 +209,18 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--max-spread", type=float, default=1.0,
                    help="automatic rule: spread limit relative to the widest known class (1.0)")
     p.add_argument("--out", metavar="STATE.npz", help="write the new state here (default: FILE)")
+    from streamosr_haptics.workflows.live_spec import add_method_option
+
+    add_method_option(p, "the method of the state's recogniser (default: the state's; another is refused)")
     add_common(p)
     p.set_defaults(func=_cmd)
 
 
 def _cmd(args: argparse.Namespace) -> int:
     from streamosr.state import load_state, save_state
+    from streamosr_haptics.workflows.live_spec import check_method
 
+    method = check_method(args.method)
     path = args.file
     if not Path(path).is_file():
         raise UserError(f"{path}: no such file")
@@ -200,11 +239,11 @@ def _cmd(args: argparse.Namespace) -> int:
         return 0
     state = load_state(path)
     if not act:
-        listing = _list_state(state, path)
+        listing = _list_state(state, path, method)
         emit_json(listing) if args.json else print(_format(listing))
         return 0
     new, events = label_state(state, cluster=args.cluster, name=args.name, auto=args.auto,
-                              max_spread=args.max_spread, path=path)
+                              max_spread=args.max_spread, path=path, method=method)
     out = Path(args.out or path)
     tmp = out.with_name(out.name + ".tmp.npz")
     save_state(tmp, new)
@@ -228,7 +267,8 @@ class LiveLabels:
     Commands are queued by the zenoh callback and applied by :meth:`apply` from the
     thread that drives the robot's pipeline, between two batches (so a command takes
     effect at one well-defined stream position). The outcome is passed on as the
-    gate step's output, so the pipeline's sinks publish or record it.
+    recogniser step's output (the gate's, with the paper's three steps), so the pipeline's sinks
+    publish or record it.
     """
 
     def __init__(self, session: Any, robots: list[str], root: str) -> None:
@@ -253,7 +293,7 @@ class LiveLabels:
             return 0
         from streamosr.message import Message
         from streamosr_haptics.operators.recogniser.promotion import LabelCommand
-        from streamosr_haptics.operators.recognition.labels import apply_label, recogniser_steps
+        from streamosr_haptics.operators.recognition.labels import apply_label, label_step
 
         n = 0
         while not q.empty():
@@ -261,7 +301,7 @@ class LiveLabels:
             n += 1
             ops = runner.p.operators
             try:
-                gate = recogniser_steps(ops)[0]
+                step = label_step(ops)
             except ValueError as exc:  # a worker running the estimators only
                 self.rejected.append(f"{robot}: {exc}")
                 continue
@@ -273,7 +313,7 @@ class LiveLabels:
                 self.rejected.append(f"{robot}: {reason}")
                 out = [Message(REJECTED_TOPIC, 0, {"command": raw.decode("utf-8", "replace"),
                                                    "reason": reason})]
-            runner.emit_from(gate, out)  # the gate's consumers ignore these topics; sinks keep them
+            runner.emit_from(step, out)  # the recogniser's consumers ignore these topics; sinks keep them
         return n
 
     def close(self) -> None:

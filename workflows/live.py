@@ -105,6 +105,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="per-robot (default): each robot's pipeline recognises on its own; service: the "
                    "workers publish feature rows only and one `streamosr recogniser-service` decides for "
                    "every robot (docs/LIVE.md)")
+    from streamosr_haptics.workflows.live_spec import add_method_option
+
+    add_method_option(p, "the recognition method of each robot's recogniser (default: the spec's setting; "
+                      "with --recogniser service, give it to `streamosr recogniser-service`)")
     from streamosr_haptics.workflows.live_view import add_view_option
 
     add_view_option(p)
@@ -160,9 +164,14 @@ def _say_ready(ready: threading.Event, worker: Worker, where: str) -> None:
 
 
 def _cmd(args: argparse.Namespace) -> int:
+    from streamosr_haptics.workflows.live_spec import check_method, method_overrides
     from streamosr_haptics.workflows.live_view import view_option
 
+    if check_method(args.method) and args.recogniser == "service":
+        raise UserError(f"--method {args.method}: with --recogniser service the workers run no recogniser; "
+                        "give --method to `streamosr recogniser-service`")
     view = view_option(args.foxglove)
+    overrides = method_overrides(args.spec, args.method, args.set)
     apply_nice(args)  # first: every thread started from here on inherits it
     apply_cpu_latency(args)  # held until the worker exits
     kw = session_kwargs(args)
@@ -174,7 +183,7 @@ def _cmd(args: argparse.Namespace) -> int:
     if args.state_dir:
         check_writable(Path(args.state_dir) / "robot.npz", "--state-dir")
     worker = Worker(
-        args.spec, robots=args.robots or ["*"], session=kw, overrides=args.set, out=args.out,
+        args.spec, robots=args.robots or ["*"], session=kw, overrides=overrides, out=args.out,
         record=args.record, state_dir=args.state_dir, snapshot_every_s=args.snapshot_every_s,
         exit_when_done=args.exit_when_done, expect_robots=args.expect_robots, max_wait_s=args.max_wait_s,
         worker_id=args.worker_id, train_features=None if args.recogniser == "service" else args.train_features,

@@ -17,12 +17,15 @@ from streamosr.pipeline import Pipeline
 from streamosr.runner import Runner
 from streamosr_haptics.pipelines import spec_path
 
-__all__ = ["DEFAULT_SPEC", "PER_RUN", "TRAINED", "check_training", "differences_from_replay", "fit_recogniser",
-           "live_recorder",
+__all__ = ["DEFAULT_SPEC", "PER_RUN", "RECOGNISER", "TRAINED", "add_method_option", "check_method",
+           "check_training", "differences_from_replay", "fit_recogniser", "live_recorder", "method_overrides",
            "live_to_recording", "recording_metadata", "replay", "replay_pipeline", "results_recorder",
            "result_steps", "robot_path", "train_or_drop"]
 
-TRAINED = ("novelty-gate", "nb-classifier", "online-clusterer")
+#: the step holding a whole recognition method's model (the shipped specs' ``recognise``)
+RECOGNISER = "open-set-recogniser"
+#: the steps trained from ``train_features``: that step, or the paper's method part by part
+TRAINED = (RECOGNISER, "novelty-gate", "nb-classifier", "online-clusterer")
 #: the steps the worker adds per run (``--record``, ``--out``): their files are the run's own
 PER_RUN = ("record", "results")
 DEFAULT_SPEC = str(spec_path("live"))
@@ -92,6 +95,51 @@ def fit_recogniser(built: Any) -> dict[str, Any]:
         op.fit()  # type: ignore[attr-defined]
         model[name] = op.snapshot()
     return model
+
+
+def add_method_option(p: Any, what: str | None = None) -> None:
+    """``--method {paper,bayes}``: the ``method`` setting of the spec's recogniser step."""
+    from streamosr_haptics.operators.recogniser.methods import METHODS
+
+    p.add_argument("--method", default=None, metavar="{" + ",".join(sorted(METHODS, key="paper".__ne__)) + "}",
+                   help=what or "the recognition method of the spec's open-set-recogniser step "
+                   "(default: the spec's setting; docs/RECOGNISER.md)")
+
+
+def check_method(method: str | None) -> str | None:
+    """``method`` if it is a recognition method (or None); else :class:`UserError` naming the choices.
+
+    >>> check_method("bayes"), check_method(None)
+    ('bayes', None)
+    >>> check_method("nope")
+    Traceback (most recent call last):
+    ...
+    streamosr.errors.UserError: --method 'nope': expected one of paper, bayes
+    """
+    from streamosr_haptics.operators.recogniser.methods import METHODS
+
+    if method is not None and method not in METHODS:
+        raise UserError(f"--method {method!r}: expected one of {', '.join(sorted(METHODS, key='paper'.__ne__))}")
+    return method
+
+
+def method_overrides(spec: str | Path, method: str | None, overrides: list[str] | None = None) -> list[str]:
+    """``overrides`` and, for ``method`` (``--method``), one ``STEP.method=...`` override per
+    ``open-set-recogniser`` step of ``spec``: what every command passes to ``Pipeline.from_toml``.
+
+    A spec composing the paper's method part by part (``novelty-gate``, ``nb-classifier``,
+    ``online-clusterer``) takes ``--method paper`` only; a spec without a recogniser takes any.
+    """
+    out = list(overrides or [])
+    if check_method(method) is None:
+        return out
+    p = Pipeline.from_toml(spec, out)
+    steps = [s.name for s in p.steps.values() if s.operator == RECOGNISER]
+    parts = [s.name for s in p.steps.values() if s.operator in TRAINED[1:]]
+    if not steps and parts and method != "paper":
+        raise UserError(f"--method {method}: {spec} composes the paper's method part by part (steps "
+                        f"{', '.join(parts)}); another method needs an {RECOGNISER!r} step")
+    return out + [f'{name}.method="{method}"' for name in steps]
 
 
 def check_training(train_features: str, spec: str = DEFAULT_SPEC, overrides: list[str] | None = None) -> list[str]:

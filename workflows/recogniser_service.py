@@ -66,6 +66,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="override a step setting of the spec (repeatable)")
     p.add_argument("--state-dir", default=None, metavar="DIR",
                    help="save the state here after every change and resume from it (restarts, standby)")
+    from streamosr_haptics.workflows.live_spec import add_method_option
+
+    add_method_option(p, "the recognition method of the service's recogniser (default: the spec's setting; "
+                      "a saved state of another method is refused)")
     add_nice_option(p, "the service")
     p.add_argument("--group", default="lab", help="services of one group: one active, the others standbys")
     p.add_argument("--service-id", default=None, help="id of this service (liveliness tokens); default host-pid")
@@ -88,10 +92,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def _cmd(args: argparse.Namespace) -> int:
     from streamosr.io.payload import to_jsonable
+    from streamosr_haptics.workflows.live_spec import method_overrides
 
+    overrides = method_overrides(args.spec, args.method, args.set)
     if args.replay:
         out = replay_service(list(args.replay), train_features=args.train_features, spec=args.spec,
-                             overrides=args.set)
+                             overrides=overrides)
         for robot, topic, log_time, payload in out:
             print(json.dumps({"robot": robot, "topic": topic, "log_time": log_time, "payload": to_jsonable(payload)},
                              separators=(",", ":")))
@@ -103,7 +109,7 @@ def _cmd(args: argparse.Namespace) -> int:
 
         check_writable(Path(args.state_dir) / "recogniser.npz", "--state-dir")
     svc = RecogniserService(
-        train_features=args.train_features, spec=args.spec, robots=args.robots, session=kw, overrides=args.set,
+        train_features=args.train_features, spec=args.spec, robots=args.robots, session=kw, overrides=overrides,
         state_dir=args.state_dir, group=args.group, service_id=args.service_id, progress=args.progress_topic,
         exit_when_done=args.exit_when_done, expect_robots=args.expect_robots, max_wait_s=args.max_wait_s)
 

@@ -2,9 +2,11 @@
 
 Runs ``pipelines/replay.toml``: MCAP source -> sensor decoder -> per-primitive
 estimators -> steady state (one feature row per exploration) -> open-set split
--> novelty gate -> classifier / online clusterer -> recognition monitor, and
-writes every estimate, feature row, decision and running metric to a results
-MCAP (JSON with jsonschema per topic: Foxglove-readable).
+-> open-set recogniser (``--method``: ``paper``, the paper's novelty gate,
+classifier and online clusterer; ``bayes``, the hierarchical Bayesian method;
+default: the spec's) -> recognition monitor, and writes every estimate, feature
+row, decision and running metric to a results MCAP (JSON with jsonschema per
+topic: Foxglove-readable).
 
 The recogniser is trained and evaluated with the paper's protocol: the split
 step buffers the feature rows and, at the end of the recording, draws the known
@@ -58,9 +60,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--plot", metavar="PNG", help="save the ARI curve as a PNG")
     p.add_argument("--spec", default=str(DEFAULT_SPEC), help="pipeline spec (default pipelines/replay.toml)")
     p.add_argument("--set", action="append", default=[], metavar="STEP.SETTING=VALUE",
-                   help="override a step setting, e.g. cluster.alpha=0.5 (repeatable)")
+                   help="override a step setting, e.g. recognise.settings.clusterer_settings.alpha=0.5 "
+                   "(repeatable)")
+    from streamosr_haptics.workflows.live_spec import add_method_option
     from streamosr_haptics.workflows.ros2_input import add_bag_arguments
 
+    add_method_option(p)
     add_bag_arguments(p)
     add_resume_args(p)
     add_common(p)
@@ -84,8 +89,11 @@ def replay(
     checkpoint: str | None = None,
     resume: str | None = None,
     checkpoint_every_s: float | None = None,
+    method: str | None = None,
 ) -> dict[str, Any]:
     """Run the replay pipeline; returns the summary (metrics, counts, curve, timing).
+
+    ``method`` (``paper``, ``bayes``) sets the recogniser step's method (None: the spec's).
 
     ``known_classes=None`` draws 60 % of the recording's objects (the paper's
     12 of 20). ROS 2 bags are read through ``profile`` (docs/ROS2.md);
@@ -98,8 +106,10 @@ def replay(
     from streamosr_haptics.operators.recogniser.features_io import write_features
     from streamosr_haptics.operators.recogniser.protocol import split_seed
     from streamosr_haptics.workflows.inputs import resolve_inputs
+    from streamosr_haptics.workflows.live_spec import method_overrides
     from streamosr_haptics.workflows.ros2_input import wire_input
 
+    overrides = method_overrides(spec, method, overrides)
     inputs = resolve_inputs(recordings)
     recordings, bags = inputs.paths, inputs.bags
     check_outputs(("--out", out), ("--features-out", features_out), ("--checkpoint", checkpoint))
@@ -108,15 +118,19 @@ def replay(
     if seed < 0 or repetition < 0:
         raise UserError(f"--seed and --repetition must be >= 0; got {seed} and {repetition}")
     p = Pipeline.from_toml(spec)
-    for step in ("source", "split", "gate", "cluster", "monitor"):
+    for step in ("source", "split", "monitor"):
         if step not in p.steps:
             raise UserError(f"{spec}: the replay spec needs a step named {step!r}")
+    seeded = [s for s in p.steps.values() if s.operator in SEEDED]
+    if not seeded:
+        raise UserError(f"{spec}: the replay spec needs a recogniser: an 'open-set-recogniser' step (or the "
+                        "paper's 'novelty-gate', 'nb-classifier' and 'online-clusterer')")
     rs = split_seed(seed, repetition)
     p.steps["source"].settings["paths"] = list(recordings)
     wire_input(p, bags, profile=profile, trials=trials, labels=labels)
     p.steps["split"].settings.update(seed=seed, repetition=repetition, known_classes=known_classes or 0)
-    p.steps["gate"].settings["seed"] = rs
-    p.steps["cluster"].settings["seed"] = rs
+    for s in seeded:  # the recogniser is seeded with the split's seed, as `streamosr evaluate` seeds it
+        s.settings["seed"] = rs
     if "results" in p.steps:
         if out:
             p.steps["results"].settings["path"] = out
@@ -151,16 +165,18 @@ def replay(
         raise UserError(nothing_reached(result, built, what="the recogniser", inputs=recordings))
     metrics = monitor.stats()
     curve = monitor.curve()
+    used, gate, clusterer = recogniser_stats(built)
     summary = {
         "recordings": list(recordings),
+        "method": used,
         "seed": seed,
         "repetition": repetition,
         "known_classes": list(getattr(split, "known_", [])),
         "rows": {"explorations": len(table), "valid": int(table.valid.sum()),
                  "invalid": int((~table.valid).sum()), "invalid_reasons": table.invalid_reasons()},
         "split": split.stats(),
-        "gate": ops["gate"].stats(),
-        "clusterer": ops["cluster"].stats(),
+        "gate": gate,
+        "clusterer": clusterer,
         "metrics": metrics,
         "curve": {"n": curve["n"].tolist(), "ari": curve["ari"].tolist()},
         "results": results,
@@ -173,6 +189,28 @@ def replay(
         "steps": {k: v.to_json() for k, v in result.stats.items()},
     }
     return summary
+
+
+#: the steps replay seeds with the protocol's seed (the recogniser, or the paper's seeded parts)
+SEEDED = ("open-set-recogniser", "novelty-gate", "online-clusterer")
+#: what the summary's "gate" and "clusterer" hold (the paper's steps' stats)
+GATE_STATS = ("known", "novel", "rejected", "tau_nov", "promotions")
+CLUSTERER_STATS = ("clustered", "clusters", "outliers_removed", "promoted")
+
+
+def recogniser_stats(built: Any) -> tuple[str | None, dict[str, Any], dict[str, Any]]:
+    """(method, the gate's stats, the clusterer's stats) of a built pipeline's recogniser: its
+    ``open-set-recogniser`` step's (any method), or the paper's ``novelty-gate`` and
+    ``online-clusterer`` steps' (method ``paper``); ``(None, {}, {})`` without a recogniser."""
+    ops = built.operators
+    for name in built.order:
+        if ops[name].name == "open-set-recogniser":
+            st = ops[name].stats()
+            return (st["method"], {k: st[k] for k in GATE_STATS if k in st},
+                    {k: st[k] for k in CLUSTERER_STATS if k in st})
+    gate = next((ops[n].stats() for n in built.order if ops[n].name == "novelty-gate"), None)
+    clusterer = next((ops[n].stats() for n in built.order if ops[n].name == "online-clusterer"), {})
+    return ("paper" if gate is not None else None), gate or {}, clusterer
 
 
 def _warnings(split: Any, table: Any, asked: int | None) -> list[str]:
@@ -241,7 +279,7 @@ def format_summary(s: dict[str, Any]) -> str:
         f"split (seed {s['seed']}, repetition {s['repetition']}): {len(s['known_classes'])} known "
         f"classes, {sp.get('train', 0)} training rows, {sp.get('test', 0)} streamed",
         f"  known: {', '.join(s['known_classes'])}",
-        f"gate: tau_nov = {s['gate'].get('tau_nov') or float('nan'):.3f}; "
+        f"method {s.get('method')}: tau_nov = {s['gate'].get('tau_nov') or float('nan'):.3f}; "
         f"{s['gate'].get('known', 0)} called known, {s['gate'].get('novel', 0)} novel",
         *format_decided(s.get("decided"), s.get("results")),
         f"known accuracy   {_pct(m['known_accuracy'])}     novel accuracy   {_pct(m['novel_accuracy'])}",
@@ -281,7 +319,7 @@ def _cmd(args: argparse.Namespace) -> int:
                known_classes=args.known_classes, out=args.out, features_out=args.features_out,
                spec=args.spec, overrides=args.set, quiet=args.json, profile=args.profile,
                trials=args.trials, labels=args.labels, checkpoint=args.checkpoint,
-               resume=args.resume, checkpoint_every_s=args.checkpoint_every)
+               resume=args.resume, checkpoint_every_s=args.checkpoint_every, method=args.method)
     return _report(s, args, format_summary, f"seed {s['seed']}")
 
 
@@ -320,6 +358,7 @@ def replay_streaming(
     profile: str | None = None,
     trials: str | None = None,
     labels: str | None = None,
+    method: str | None = None,
 ) -> dict[str, Any]:
     """The live pipeline over recordings: the recogniser trained on ``train_features`` up front.
 
@@ -327,19 +366,22 @@ def replay_streaming(
     log time is that of its feature row), exactly as a live worker decides it:
     the same spec (``pipelines/live.toml``), the same operators, fitted the same
     way; only the zenoh source and sink become ``mcap-source`` and ``mcap-sink``.
-    ROS 2 bags are read as :func:`replay` reads them (``profile``, ``trials``, ``labels``).
+    ROS 2 bags are read as :func:`replay` reads them (``profile``, ``trials``, ``labels``);
+    ``method`` as for :func:`replay`.
     """
     from streamosr_haptics.workflows.inputs import resolve_inputs
     from streamosr_haptics.workflows.live import DEFAULT_SPEC as LIVE_SPEC
     from streamosr_haptics.workflows.live import check_training, fit_recogniser, live_to_recording
+    from streamosr_haptics.workflows.live_spec import method_overrides
     from streamosr_haptics.workflows.ros2_input import wire_input
 
+    spec = spec or LIVE_SPEC
+    overrides = method_overrides(spec, method, overrides)
     inputs = resolve_inputs(recordings)
     recordings, bags = inputs.paths, inputs.bags
     check_outputs(("--out", out), ("--features-out", features_out), ("--checkpoint", checkpoint))
     if not Path(train_features).is_file():
         raise UserError(f"--train-features {train_features}: no such file")
-    spec = spec or LIVE_SPEC
     warnings = check_training(train_features, spec, overrides)
     p = live_to_recording(spec, recordings, overrides=overrides, train_features=train_features, out=out)
     wire_input(p, bags, profile=profile, trials=trials, labels=labels)
@@ -368,12 +410,13 @@ def replay_streaming(
     if rows == 0:
         discard([out, features_out])  # empty outputs must not look like a finished replay
         raise UserError(nothing_reached(result, built, what="the recogniser", inputs=recordings))
-    gate = next((ops[n].stats() for n in built.order if ops[n].name == "novelty-gate"), {})
+    used, gate, clusterer = recogniser_stats(built)
     metrics = monitor.stats() if monitor is not None else {}
     curve = monitor.curve() if monitor is not None else {"n": [], "ari": []}
     return {
         "recordings": list(recordings),
         "mode": "streaming",
+        "method": used,
         "train_features": train_features,
         "explorations": rows,
         "decisions": int(gate.get("known", 0)) + int(gate.get("novel", 0)),
@@ -381,7 +424,7 @@ def replay_streaming(
         "with_ground_truth": int(metrics.get("n", 0)),
         "decided": decided(out),
         "gate": gate,
-        "clusterer": next((ops[n].stats() for n in built.order if ops[n].name == "online-clusterer"), {}),
+        "clusterer": clusterer,
         "metrics": metrics,
         "curve": {"n": list(map(float, curve["n"])), "ari": list(map(float, curve["ari"]))},
         "results": out,
@@ -401,7 +444,7 @@ def format_streaming(s: dict[str, Any]) -> str:
         f"replay of {', '.join(s['recordings'])} with the recogniser trained on {s['train_features']}: "
         f"{s['explorations']} explorations, {s['decisions']} decided as each ended"
         + (f", {s['rejected']} rejected" if s.get("rejected") else "") + f", in {s['wall_s']:.1f} s",
-        f"gate: tau_nov = {s['gate'].get('tau_nov') or float('nan'):.3f}; "
+        f"method {s.get('method')}: tau_nov = {s['gate'].get('tau_nov') or float('nan'):.3f}; "
         f"{s['gate'].get('known', 0)} called known, {s['gate'].get('novel', 0)} novel",
         *format_decided(s.get("decided"), s.get("results")),
     ]
@@ -428,5 +471,5 @@ def _cmd_streaming(args: argparse.Namespace) -> int:
                          spec=None if args.spec == str(DEFAULT_SPEC) else args.spec, overrides=args.set,
                          quiet=args.json, checkpoint=args.checkpoint, resume=args.resume,
                          checkpoint_every_s=args.checkpoint_every, profile=args.profile, trials=args.trials,
-                         labels=args.labels)
+                         labels=args.labels, method=args.method)
     return _report(s, args, format_streaming, "streaming")

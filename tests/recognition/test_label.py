@@ -78,7 +78,7 @@ def test_label_errors_are_one_line(fed, tmp_path, capsys):
     bare = tmp_path / "bare.npz"
     save_state(bare, {"steps": {"source": {}}})
     assert main(["label", str(bare)]) == 2
-    assert "expected one fitted gate step" in capsys.readouterr().err
+    assert "expected one fitted recogniser step (open-set-recogniser) or one fitted gate step" in capsys.readouterr().err
     assert main(["label", str(tmp_path / "none.npz")]) == 2
     assert "no such file" in capsys.readouterr().err
 

@@ -83,16 +83,16 @@ def test_replay_of_the_sample_chooses_feasible_known_classes_and_says_so(capsys,
     assert "2 known classes" in cap.out and (tmp_path / "r.mcap").is_file()
 
 
-def _built(start_after_ns=-1):
+def _built(start_after_ns=-1, method="paper"):
     from streamosr.io.sinks import MemorySink
     from streamosr.pipeline import Pipeline
     from streamosr_haptics.workflows.replay import DEFAULT_SPEC
 
-    p = Pipeline.from_toml(DEFAULT_SPEC)
+    p = Pipeline.from_toml(DEFAULT_SPEC, [f"recognise.method={method}"])
     p.steps["source"].settings.update(paths=[str(SAMPLE)], start_after_ns=start_after_ns)
     p.steps["split"].settings.update(known_classes=2, seed=1)
     del p.steps["results"]
-    p.add("mem", MemorySink, inputs=["classify", "cluster", "monitor"])
+    p.add("mem", MemorySink, inputs=["recognise", "monitor"])
     return p.build()
 
 
@@ -103,20 +103,21 @@ def _decisions(built):
 
 # exact: the restored run repeats the same element-wise operations in the same order on the bits the state kept (no BLAS in this code: operators/recogniser/exact_linalg.py)
 @pytest.mark.exact
-@pytest.mark.parametrize("cut", [1, 200, 700, 1200, 1201])
-def test_replay_checkpointed_mid_recording_resumes_to_the_same_decisions(tmp_path, cut):
+@pytest.mark.parametrize("method,cut", [*(("paper", c) for c in (1, 200, 700, 1200, 1201)),
+                                        *(("bayes", c) for c in (700, 1201))])
+def test_replay_checkpointed_mid_recording_resumes_to_the_same_decisions(tmp_path, method, cut):
     from streamosr.runner import Runner
     from streamosr.state import load_state
 
-    ref = _built()
+    ref = _built(method=method)
     Runner(ref, handle_signals=False).run()
     want = _decisions(ref)
     assert any(t == "/decisions" for t, *_ in want)
-    first = _built()
+    first = _built(method=method)
     ckpt = tmp_path / "state.npz"
     Runner(first, handle_signals=False, max_messages=cut, checkpoint=str(ckpt)).run()
     state = load_state(ckpt)
-    second = _built()  # the source resumes from its own snapshot (log time + ties emitted)
+    second = _built(method=method)  # the source resumes from its own snapshot (log time + ties emitted)
     runner = Runner(second, handle_signals=False)
     runner.restore(state)
     runner.run()
