@@ -4,7 +4,7 @@
    cache it in the user's cache folder (:mod:`streamosr.cache`; the file name carries a hash
    of the simulator's source, so a changed simulator regenerates it).
 2. Replay it through ``pipelines/replay.toml`` (estimators -> steady state ->
-   gate -> classifier / clusterer -> monitor -> results MCAP) with the protocol
+   open-set recogniser -> monitor -> results MCAP) with the protocol
    split of repetition 0, print the summary and the online ARI curve (text plot
    and ``demo-ari.png`` in the cache folder).
 3. Run the paper's 25-repetition protocol on the feature rows the replay

@@ -49,7 +49,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--known-classes", type=int, default=None,
                    help="known classes per split (default: 60 %% of the objects, rounded: the paper's 12 of 20)")
     p.add_argument("--seed", type=int, default=0, help="seed of the splits and the recogniser")
-    p.add_argument("--method", default="paper", choices=_method_names(),
+    p.add_argument("--method", default="paper", metavar="{" + ",".join(_method_names()) + "}",
                    help="the recognition method (default paper: the paper's gate, classifier and "
                         "clusterer; the recogniser options below set it)")
     add_recogniser_options(p)
@@ -60,7 +60,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def _method_names() -> list[str]:
     from streamosr_haptics.operators.recogniser.methods import METHODS
 
-    return sorted(METHODS)
+    return sorted(METHODS, key="paper".__ne__)  # the paper's first
 
 
 def add_recogniser_options(p: argparse.ArgumentParser) -> None:
@@ -198,6 +198,9 @@ def training_warnings(path: str) -> list[str]:
 
 
 def _cmd(args: argparse.Namespace) -> int:
+    from streamosr_haptics.workflows.live_spec import check_method
+
+    check_method(args.method)  # an unknown one: one line naming --method and the choices
     settings = recogniser_settings(args) if args.method == "paper" else method_settings(args)
     res = run(args.features, repetitions=args.repetitions, known_classes=args.known_classes,
               seed=args.seed, settings=settings, quiet=args.json, method=args.method)

@@ -4,11 +4,13 @@ FILE is one of
 
 - a **state file** (``.npz``: a ``streamosr run --checkpoint`` file, or a live worker's
   ``--state-dir/<robot>.npz``). Without ``--cluster`` the live clusters are listed
-  (id, samples, their stream indices) with the known classes and past promotions.
+  (id, samples, their stream indices) with the known classes, past promotions and
+  the recogniser's method (the state's; ``--method`` another is refused).
   ``--cluster C --name NAME`` promotes cluster C to known class NAME
-  (``docs/RECOGNISER.md``, "Promotion"): the gate's and classifier's class
-  statistics gain the class, tau_nov is re-derived, the clusterer's regression
-  is refitted and cluster C leaves the clusterer. ``--auto N`` instead promotes
+  (``docs/RECOGNISER.md``, "Promotion"; the paper's method: the gate's and
+  classifier's class statistics gain the class, tau_nov is re-derived, the
+  clusterer's regression is refitted and cluster C leaves the clusterer; the
+  Bayesian one: the cluster's posterior becomes the class). ``--auto N`` instead promotes
   every cluster that the automatic rule accepts (>= N samples, no wider than the
   widest known class times ``--max-spread``), as ``auto-<id>``. The new state is
   written to ``--out`` (default: FILE itself, replaced atomically); resuming from

@@ -5,9 +5,9 @@ run the decoder, the estimators and the steady state, and publish each explorati
 row on ``streamosr/<robot>/out/features``. This service subscribes every robot's rows
 (``--robots``), puts them in one deterministic order (by exploration end log time, robot,
 session, object, repetition; a row waits until every live robot has shown progress past it:
-:mod:`~streamosr_haptics.workflows.service_order`), passes them through one novelty gate,
-classifier, online clusterer and monitor (``pipelines/recogniser.toml``, the same steps as the
-per-robot ``pipelines/live.toml``) and publishes each row's decision, metrics and gate routing
+:mod:`~streamosr_haptics.workflows.service_order`), passes them through one recogniser
+(``--method``: ``paper`` or ``bayes``; default the spec's) and monitor (``pipelines/recogniser.toml``,
+the same steps as the per-robot ``pipelines/live.toml``) and publishes each row's decision, metrics and gate routing
 back under the row's robot: ``streamosr/<robot>/out/decisions``, ``.../metrics``,
 ``.../recognition/...``, the topics and payloads of the per-robot mode (``streamosr monitor``
 works unchanged). A novel object clustered from arm-1's explorations is the same cluster

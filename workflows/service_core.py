@@ -1,7 +1,7 @@
 """The recogniser service's pipeline, driven through the Runner's push API: live and replay alike.
 
 :class:`ServiceCore` builds ``pipelines/recogniser.toml`` (the ``rows`` source, then the
-recogniser steps of ``pipelines/live.toml``: novelty-gate, nb-classifier, online-clusterer,
+recogniser step of ``pipelines/live.toml``: open-set-recogniser, of the ``--method`` given, and
 recognition-monitor) plus a ``collect`` memory-sink over every step, fits the recogniser from
 the training features (or restores a saved state) and starts the runner with
 ``open_sources=False``. :meth:`ServiceCore.decide` feeds released rows one at a time; what

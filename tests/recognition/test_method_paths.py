@@ -293,7 +293,7 @@ def _jsonable(payload: Any) -> Any:
 
 # -- the commands' --method -------------------------------------------------------------------------
 @pytest.mark.parametrize("command", [["replay", str(SAMPLE)], ["live"], ["recogniser-service"],
-                                     ["label", str(SAMPLE)]])
+                                     ["label", str(SAMPLE)], ["evaluate", "features.csv"]])
 def test_an_unknown_method_is_one_line_naming_the_option_and_the_choices(capsys, command):
     assert main([*command, "--method", "nope"]) == 2
     err = capsys.readouterr().err

@@ -155,9 +155,8 @@ def test_evaluate_method_paper_is_the_default_and_a_method_is_named(tmp_path, ca
     assert main([*base, "--method", "paper"]) == 0
     paper = json.loads(capsys.readouterr().out)
     assert paper["per_repetition"] == default["per_repetition"] and paper["setup"]["method"] == "paper"
-    with pytest.raises(SystemExit) as stop:  # argparse's own usage error
-        main([*base, "--method", "nope"])
-    assert stop.value.code == 2 and "invalid choice: 'nope'" in capsys.readouterr().err
+    assert main([*base, "--method", "nope"]) == 2  # one line naming the option and the choices
+    assert capsys.readouterr().err == "streamosr: error: --method 'nope': expected one of paper, bayes\n"
     # a method other than the paper's refuses the paper's options (a second method, as plugged in)
     from streamosr_haptics.operators.recogniser import methods
 
