@@ -75,6 +75,7 @@ class RecogniserOperator(Operator):
         self._usable = FeatureScaler(log_columns=self.log_columns).usable  # can a live row be scaled
         self._train: list[RecognitionRow] = []
         self._fitted = False
+        self._eager = False  # fitted by fit() before any row (a live worker's): clustering from the start
         self._classes: set[str] = set()
         self._rows: list[RecognitionRow] = []  # the rows the model decided, in order
         self._n_live = 0
@@ -88,6 +89,12 @@ class RecogniserOperator(Operator):
         return self._model
 
     def fit(self) -> None:
+        """Fit the model now (a live worker fits it before the first row; else the first row to
+        decide does)."""
+        self._fit()
+        self._eager = True
+
+    def _fit(self) -> None:
         if self.train_features and not self._train:
             table = load_training(self.train_features, self.step_name, tuple(self.log_columns))
             X, y = table.X, table.labels
@@ -129,7 +136,7 @@ class RecogniserOperator(Operator):
         else:
             return
         if not self._fitted:
-            self.fit()
+            self._fit()
             if rr.role == "live" and rr.row.object:
                 rr.truth_known = rr.row.object in self._classes
         self._last = max(self._last, msg.log_time)
@@ -157,6 +164,11 @@ class RecogniserOperator(Operator):
         event = {**p.to_json(), "indices": [self._rows[q].index for q in p.indices]}  # stream indices
         emit(Message(RT["promoted"], msg.log_time, {**event, "classes": len(self._classes)}))
 
+    def _clustering(self) -> bool:
+        """Whether the novel clusters are at work, as the paper's clusterer step is: fitted up front
+        (:meth:`fit`), else from the first novel row; before, it has no outliers nor cluster stats."""
+        return self._fitted and (self._eager or self._counts["novel"] > 0)
+
     def _n_clusters(self) -> int:
         """The model's live novel clusters (a model lists their ids, or the paper's clusterer holds them)."""
         if hasattr(self._model, "cluster_ids"):
@@ -165,9 +177,8 @@ class RecogniserOperator(Operator):
 
     def flush(self, emit: Emit) -> None:
         if not self._fitted and self._train:  # training rows and nothing to decide: fitted all the same
-            self.fit()
-            self._done = True  # (no row was decided: no outliers, as the three steps)
-        if self._done or not self._fitted or not self.remove_outliers_at_end:
+            self._fit()
+        if self._done or not self._clustering() or not self.remove_outliers_at_end:
             return
         self._done = True
         removed = self._model.finish()
@@ -181,13 +192,13 @@ class RecogniserOperator(Operator):
 
     def stats(self) -> dict[str, Any]:
         """Counts of the rows decided (``known``, ``novel``, ``rejected``), ``promotions``, the method
-        and its ``tau_nov``; once fitted, the novel clusters as the clusterer step counts them:
+        and its ``tau_nov``; once clustering (:meth:`_clustering`), as the clusterer step counts them:
         ``clustered`` (rows routed to them), ``clusters`` (live), ``outliers_removed`` (samples),
         ``promoted`` (clusters)."""
         gate = getattr(self._model, "gate", self._model)
         out = {**self._counts, "method": self.method, "tau_nov": getattr(gate, "tau_nov_", None),
                "clustered": self._counts["novel"]}
-        if self._fitted:
+        if self._clustering():
             model = getattr(self._model, "clusterer", self._model)
             out.update(clusters=self._n_clusters(), outliers_removed=len(getattr(model, "removed_", ())),
                        promoted=len(getattr(model, "promoted_", ())))
@@ -229,7 +240,7 @@ class RecogniserOperator(Operator):
 
     def snapshot(self) -> dict[str, Any]:
         s: dict[str, Any] = {
-            "method": self.method, "train": [r.to_state() for r in self._train], "fitted": self._fitted,
+            "method": self.method, "train": [r.to_state() for r in self._train], "fitted": self._fitted, "eager": self._eager,
             "classes": sorted(self._classes), "n_live": self._n_live, "last": self._last,
             "done": self._done, "counts": dict(self._counts),
             "rows": [{"index": r.index, "role": r.role, "row": row_to_state(r.row),
@@ -246,6 +257,7 @@ class RecogniserOperator(Operator):
                             "without the state)")
         self._train = [RecognitionRow.from_state(r) for r in state["train"]]
         self._fitted = bool(state["fitted"])
+        self._eager = bool(state.get("eager", self._fitted))  # (a state without it: as before, fitted)
         self._classes = {str(c) for c in state["classes"]}
         self._n_live = int(state["n_live"])
         self._last = int(state["last"])

@@ -88,12 +88,14 @@ def write_recording(path: Path, robot: str, seed: int, start_ns: int, objects: i
         w.write_messages(msgs, 0)
 
 
-def replayed(path: Path, train_csv: str) -> dict[str, list[dict]]:
-    """The results a replay of the recording gives, per topic of :data:`DECIDED`."""
-    from streamosr_haptics.workflows.live import replay
+def replayed(path: Path, train_csv: str, method: str | None = None) -> dict[str, list[dict]]:
+    """The results a replay of the recording gives, per topic of :data:`DECIDED` (``method``: as
+    ``live --method``)."""
+    from streamosr_haptics.workflows.live import DEFAULT_SPEC, replay
+    from streamosr_haptics.workflows.live_spec import method_overrides
 
     out: dict[str, list[dict]] = {t: [] for t in DECIDED}
-    for m in replay(str(path), train_features=train_csv):
+    for m in replay(str(path), train_features=train_csv, overrides=method_overrides(DEFAULT_SPEC, method)):
         if m.topic in out:
             out[m.topic].append(json.loads(json.dumps(to_jsonable(m.payload))))
     return out

@@ -35,10 +35,12 @@ def train_csv(tmp_path_factory) -> str:
 
 
 def run_with_kill(ep: str, tmp_path: Path, train_csv: str, robot_id: str, seed: int,
-                  moment: Callable[[Heard, Path], bool], *, snapshot_s: str = "0.5") -> None:
-    """One robot's session; the worker killed once at ``moment`` and restarted 1 s later."""
+                  moment: Callable[[Heard, Path], bool], *, snapshot_s: str = "0.5",
+                  method: str | None = None) -> None:
+    """One robot's session; the worker (``live --method``) killed once at ``moment`` and restarted 1 s later."""
     state = tmp_path / "state"
-    out = ["--out", str(tmp_path / "res-{robot}.mcap"), "--snapshot-every-s", snapshot_s]
+    out = ["--out", str(tmp_path / "res-{robot}.mcap"), "--snapshot-every-s", snapshot_s,
+           *(["--method", method] if method else [])]
     heard = Heard(ep, robot_id)
     w1 = w2 = worker(ep, robot_id, state, train_csv, *out)
     robot = Robot(ep, robot_id, seed=seed)
@@ -62,7 +64,7 @@ def run_with_kill(ep: str, tmp_path: Path, train_csv: str, robot_id: str, seed: 
     r = summary["robots"][robot_id]
     assert r["resumed"] == 1 and (r["gaps"], r["missing"], r["errors"]) == (0, 0, [])
     write_recording(tmp_path / "robot.mcap", robot_id, seed, robot.start_ns)
-    want = replayed(tmp_path / "robot.mcap", train_csv)
+    want = replayed(tmp_path / "robot.mcap", train_csv, method)
     assert [e["primitive"] for e in want["/trial/end"]] == ["tap", "indent", "slide"]
     assert all(e["valid"] for e in want["/trial/end"]) and len(want["/decisions"]) == 1
     written = mcap_results(tmp_path / f"res-{robot_id}.mcap")
@@ -79,11 +81,14 @@ def test_worker_sigkill_mid_indentation(router, tmp_path, train_csv):
     run_with_kill(router[0], tmp_path, train_csv, "wk-1", 3, mid_indentation)
 
 
-def test_worker_sigkill_mid_decision(router, tmp_path, train_csv):
-    def mid_decision(heard: Heard, _state: Path) -> bool:  # the feature row is out, the decision next
-        return bool(heard.of("wk-2", "/features"))
+@pytest.mark.parametrize("method", [None, "bayes"])
+def test_worker_sigkill_mid_decision(router, tmp_path, train_csv, method):
+    robot = "wk-2" if method is None else f"wk-2-{method}"
 
-    run_with_kill(router[0], tmp_path, train_csv, "wk-2", 4, mid_decision)
+    def mid_decision(heard: Heard, _state: Path) -> bool:  # the feature row is out, the decision next
+        return bool(heard.of(robot, "/features"))
+
+    run_with_kill(router[0], tmp_path, train_csv, robot, 4, mid_decision, method=method)
 
 
 def test_worker_sigkill_during_a_snapshot_write(router, tmp_path, train_csv):

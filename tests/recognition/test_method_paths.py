@@ -256,12 +256,17 @@ def test_paper_replay_in_one_step_writes_what_the_three_steps_wrote(tmp_path, se
         assert json.dumps(one[key]) == json.dumps(three[key]), key  # (NaN metrics compare as text)
 
 
-# exact: as above, over the live spec (replay --train-features) with promotions in the results
+# exact: as above, over the live spec (replay --train-features) with a promotion in the results,
+# and with rows all called known (the clusterer, fitted up front as live, removes no outlier)
 @pytest.mark.exact
-def test_paper_live_spec_in_one_step_publishes_what_the_three_steps_published(tmp_path, stream):
+@pytest.mark.parametrize("case", ["promotion", "known only"])
+def test_paper_live_spec_in_one_step_publishes_what_the_three_steps_published(tmp_path, stream, case):
     from streamosr_haptics.workflows.live_spec import replay_pipeline
 
     train, rows = stream
+    if case == "known only":
+        known = {i for i, k, *_ in _plain("paper", train, rows) if k}
+        rows = [r for i, r in enumerate(rows) if i in known][:20]
     three = _three_steps(Path(LIVE_SPEC), "steady", tmp_path / "three.toml")
     got = {}
     for name, spec in (("one", LIVE_SPEC), ("three", three)):
@@ -272,16 +277,21 @@ def test_paper_live_spec_in_one_step_publishes_what_the_three_steps_published(tm
         from streamosr_haptics.operators.recogniser.promotion import LabelCommand
         from streamosr_haptics.operators.recognition.labels import apply_label, label_step
 
-        out = [m for m in apply_label(built.operators, LabelCommand(0, "found")) if m.topic != "/recognition/label"]
-        runner.emit_from(label_step(built.operators), out)
+        if case == "promotion":
+            out = [m for m in apply_label(built.operators, LabelCommand(0, "found"))
+                   if m.topic != "/recognition/label"]
+            runner.emit_from(label_step(built.operators), out)
         for r in rows[20:]:
             runner.emit_from("steady", [Message("/features", r.t_ns, r)])
         runner.finish()
         got[name] = [(m.topic, m.log_time, json.dumps(_jsonable(m.payload), sort_keys=True))
                      for m in built.operators["collect"].messages]
     topics = {t for t, _, _ in got["one"]}
-    assert {"/decisions", "/recognition/known", "/recognition/novel", "/recognition/rejected",
-            "/recognition/promoted", "/recognition/outliers", "/metrics"} <= topics
+    if case == "promotion":
+        assert {"/decisions", "/recognition/known", "/recognition/novel", "/recognition/rejected",
+                "/recognition/promoted", "/recognition/outliers", "/metrics"} <= topics
+    else:
+        assert "/recognition/known" in topics and "/recognition/novel" not in topics
     assert got["one"] == got["three"]
 
 
