@@ -377,3 +377,30 @@ def replay_pipeline_for(method: str, train: str) -> Any:
                               train_features=train, collect=True).build()
     fit_recogniser(built)
     return built
+
+
+# the commands end to end: replay --train-features --method bayes, then the service over its results
+@pytest.mark.exact
+def test_replay_and_the_service_commands_decide_with_the_method_given(tmp_path, capsys, stream):
+    from streamosr_haptics.workflows.live_spec import results_recorder
+
+    train, _ = stream
+    res = tmp_path / "res.mcap"
+    assert main(["replay", str(SAMPLE), "--train-features", train, "--method", "bayes", "--out", str(res),
+                 "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert s["method"] == "bayes" and s["decisions"] == 8
+    decided = [d for t, _, d in _messages(res) if t == "/decisions"]
+    features = [(t, r) for topic, t, r in _messages(res) if topic == "/features"]
+    rows = [FeatureRow(r["session"], r["object"], int(r["repetition"]), *(float(r[k]) for k in PROPERTIES),
+                       t_ns=t) for t, r in features]
+    assert [_key(d) for d in decided] == _plain("bayes", train, rows)
+    robot = tmp_path / "res-arm-1.mcap"  # the rows as a worker's results file (`live --recogniser service`)
+    sink = results_recorder(str(robot), "arm-1")
+    for r in rows:
+        sink.process(Message("/features", r.t_ns, r), lambda m: None)
+    sink.flush(lambda m: None)  # the run ended: the file is complete
+    sink.close()
+    assert main(["recogniser-service", "--replay", str(robot), "--train-features", train, "--method", "bayes"]) == 0
+    lines = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
+    assert [_key(x["payload"]) for x in lines if x["topic"] == "/decisions"] == _plain("bayes", train, rows)
