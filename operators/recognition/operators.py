@@ -8,7 +8,10 @@ chains the same steps in-process for the evaluation protocol, so replay, live
 and ``evaluate`` / ``experiment`` decide with the same code.
 
 The replay pipeline (``pipelines/replay.toml``) runs the paper's protocol on the
-feature rows of a recording::
+feature rows of a recording, with one ``open-set-recogniser`` step holding a whole
+method's model (:mod:`~streamosr_haptics.operators.recognition.recogniser_op`; the
+shipped specs' ``recognise``). With ``method = "paper"`` that step emits what the
+paper's method part by part emits, the steps below::
 
     /features ─▶ open-set-split ─▶ novelty-gate ─┬▶ nb-classifier ──┬▶ recognition-monitor
                                                  └▶ online-clusterer ┘
