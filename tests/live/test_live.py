@@ -87,7 +87,7 @@ def test_four_robots_two_workers_lossless_once_and_replay_equal(router, tmp_path
     """Acceptance: 4 robots at 1 kHz, 2 workers split by key expression through a router."""
     ep = router[0]
     common = ["--mode", "client", "--connect", ep, "--listen", "none", "--exit-when-done",
-              "--train-features", train_csv,
+              "--train-features", train_csv, "--method", "paper",  # (compared with the paper's model below)
               "--expect-robots", "2", "--json", "--record", str(tmp_path / "raw-{robot}.mcap"),
               "--out", str(tmp_path / "res-{robot}.mcap")]
     wa = cli("live", "--robots", "a-$*", "--worker-id", "wa", *common)
@@ -121,7 +121,8 @@ def test_four_robots_two_workers_lossless_once_and_replay_equal(router, tmp_path
         assert [p["object"] for t, _, p in live if t == "/features"] == ["sponge"]
         # the recorded session replays to exactly the same results
         assert differences_from_replay(live, as_results(replay(str(tmp_path / f"raw-{robot}.mcap"),
-                                                               train_features=train_csv))) == []
+                                                               train_features=train_csv,
+                                                               overrides=['recognise.method="paper"']))) == []
         # and the recogniser's plain model (evaluate's path) decides its feature row alike
         row = next(p for t, _, p in live if t == "/features")
         step = _model(train_csv).learn_one(np.array([row[k] for k in PROPERTIES], float))

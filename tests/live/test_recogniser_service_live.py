@@ -25,6 +25,7 @@ from .test_live import finish
 NOVEL = "rubber_ball"
 #: the paper's clusterer with alpha = 1 (see below), in the service spec's recogniser step
 ALPHA = "recognise.settings.clusterer_settings.alpha=1.0"
+PAPER = 'recognise.method="paper"'  # (compared with the paper's model below)
 
 
 @pytest.fixture(scope="module")
@@ -49,7 +50,7 @@ def test_two_robots_same_novel_object_same_cluster_and_replay_equal(router, tmp_
 def _two_robots(cli, session, seen, zc, tmp_path, train_without_novel) -> None:  # noqa: F811
     # alpha = 1: a cluster founded by one sample is centred on it (the paper's 0.4 pulls the centre
     # 60 % towards the regression's prediction, so even an identical second sample may found its own)
-    service = cli("recogniser-service", "--train-features", train_without_novel, "--set", ALPHA,
+    service = cli("recogniser-service", "--train-features", train_without_novel, "--set", PAPER, "--set", ALPHA,
                   *zc, "--exit-when-done",
                   "--expect-robots", "2", "--json", "--state-dir", str(tmp_path / "state"), "--service-id", "svc-a")
     assert wait_for(lambda: any(r.ok is not None for r in session.liveliness().get(
@@ -80,13 +81,13 @@ def _two_robots(cli, session, seen, zc, tmp_path, train_without_novel) -> None: 
     assert indices == list(range(6))  # every row of both robots decided once, in one sequence
     # the same feature stream replayed through the service gives the same results
     replayed = replay_service([str(tmp_path / f"res-{r}.mcap") for r in ("arm-1", "arm-2")],
-                              train_features=train_without_novel, overrides=[ALPHA])
+                              train_features=train_without_novel, overrides=[PAPER, ALPHA])
     as_live = [[r, t, lt, to_jsonable(p)] for r, t, lt, p in replayed]
     assert len(as_live) == len(seen.got) >= 12
     assert sorted(map(json.dumps, as_live)) == sorted(json.dumps(list(g)) for g in seen.got)
     # and so does the command's replay path
     files = sum((["--replay", str(tmp_path / f"res-{r}.mcap")] for r in ("arm-1", "arm-2")), [])
-    p = cli("recogniser-service", *files, "--train-features", train_without_novel, "--set", ALPHA)
+    p = cli("recogniser-service", *files, "--train-features", train_without_novel, "--set", PAPER, "--set", ALPHA)
     out, err = p.communicate(timeout=60)
     assert p.returncode == 0, err[-2000:]
     lines = [json.loads(x) for x in out.splitlines()]

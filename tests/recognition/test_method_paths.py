@@ -270,7 +270,7 @@ def test_paper_live_spec_in_one_step_publishes_what_the_three_steps_published(tm
     three = _three_steps(Path(LIVE_SPEC), "steady", tmp_path / "three.toml")
     got = {}
     for name, spec in (("one", LIVE_SPEC), ("three", three)):
-        built = replay_pipeline(str(SAMPLE), spec, train_features=train)
+        built = replay_pipeline(str(SAMPLE), spec, method_overrides(spec, "paper"), train_features=train)
         fit_recogniser(built)
         runner = Runner(built, handle_signals=False)
         _feed(runner, "steady", rows[:20])

@@ -20,7 +20,7 @@ def replayed(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("replay")
     out, feats = tmp / "results.mcap", tmp / "features.csv"
     s = replay([str(SAMPLE)], seed=1, known_classes=2, out=str(out), features_out=str(feats),
-               quiet=True)
+               quiet=True, method="paper")  # (compared with the protocol's OpenSetRecogniser below)
     return s, out, feats
 
 
