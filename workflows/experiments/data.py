@@ -5,7 +5,7 @@ rows flagged invalid, or that the scaler cannot use, are excluded and counted).
 
 Without it, the default is the features *estimated* from the full simulated
 session (20 objects x 25 explorations): the session recording is the one
-``make demo`` simulates and caches (:func:`streamosr_haptics.workflows.demo.simulated_session`,
+``make demo`` simulates and caches (:func:`streamosr_haptics.workflows.commands.demo.simulated_session`,
 its name carries a hash of the simulator's source), the features come from
 :func:`streamosr_haptics.workflows.estimate.estimate` and are cached next to it under
 the user's cache folder (:mod:`streamosr.cache`, ``$CACHE`` in the results) as

@@ -51,6 +51,7 @@ from streamosr.io.zenoh.config import (
 )
 from streamosr_haptics.workflows.live.spec import (
     DEFAULT_SPEC,
+    add_method_option,
     check_training,
     fit_recogniser,
     live_recorder,
@@ -102,6 +103,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="per-robot (default): each robot's pipeline recognises on its own; service: the "
                    "workers publish feature rows only and one `streamosr recogniser-service` decides for "
                    "every robot (docs/LIVE.md)")
+    add_method_option(p, "the recognition method of each robot's recogniser (default: the spec's setting; "
+                      "with --recogniser service, give it to `streamosr recogniser-service`)")
     add_view_option(p)
     p.add_argument("--rmw-zenoh", action="store_true",
                    help="serve ROS 2 robots running rmw_zenoh (their topics, liveliness tokens and attachments; "
@@ -157,9 +160,14 @@ def _say_ready(ready: threading.Event, worker: Worker, where: str) -> None:
 
 def _cmd(args: argparse.Namespace) -> int:
     # deferred: the CLI imports every command module to build its parser
+    from streamosr_haptics.workflows.live.spec import check_method, method_overrides
     from streamosr_haptics.workflows.live.view import view_option
 
+    if check_method(args.method) and args.recogniser == "service":
+        raise UserError(f"--method {args.method}: with --recogniser service the workers run no recogniser; "
+                        "give --method to `streamosr recogniser-service`")
     view = view_option(args.foxglove)
+    overrides = method_overrides(args.spec, args.method, args.set)
     kw = session_kwargs(args)
     # deferred: the CLI imports every command module to build its parser
     from streamosr.io.outfile import check_writable
@@ -170,7 +178,7 @@ def _cmd(args: argparse.Namespace) -> int:
     if args.state_dir:
         check_writable(Path(args.state_dir) / "robot.npz", "--state-dir")
     worker = Worker(
-        args.spec, robots=args.robots or ["*"], session=kw, overrides=args.set, out=args.out,
+        args.spec, robots=args.robots or ["*"], session=kw, overrides=overrides, out=args.out,
         record=args.record, state_dir=args.state_dir, snapshot_every_s=args.snapshot_every_s,
         exit_when_done=args.exit_when_done, expect_robots=args.expect_robots, max_wait_s=args.max_wait_s,
         worker_id=args.worker_id, train_features=None if args.recogniser == "service" else args.train_features,

@@ -5,9 +5,9 @@ run the decoder, the estimators and the steady state, and publish each explorati
 row on ``streamosr/<robot>/out/features``. This service subscribes every robot's rows
 (``--robots``), puts them in one deterministic order (by exploration end log time, robot,
 session, object, repetition; a row waits until every live robot has shown progress past it:
-:mod:`~streamosr_haptics.workflows.service.order`), passes them through one novelty gate,
-classifier, online clusterer and monitor (``pipelines/recogniser.toml``, the same steps as the
-per-robot ``pipelines/live.toml``) and publishes each row's decision, metrics and gate routing
+:mod:`~streamosr_haptics.workflows.service.order`), passes them through one recogniser
+(``--method``: ``paper`` or ``bayes``; default the spec's) and monitor (``pipelines/recogniser.toml``,
+the same steps as the per-robot ``pipelines/live.toml``) and publishes each row's decision, metrics and gate routing
 back under the row's robot: ``streamosr/<robot>/out/decisions``, ``.../metrics``,
 ``.../recognition/...``, the topics and payloads of the per-robot mode (``streamosr monitor``
 works unchanged). A novel object clustered from arm-1's explorations is the same cluster
@@ -41,6 +41,7 @@ from streamosr.io.zenoh.config import (
     add_zenoh_options,
     session_kwargs,
 )
+from streamosr_haptics.workflows.live.spec import add_method_option
 from streamosr_haptics.workflows.service.core import SERVICE_SPEC, replay_service
 from streamosr_haptics.workflows.service.live import RecogniserService
 
@@ -65,6 +66,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="override a step setting of the spec (repeatable)")
     p.add_argument("--state-dir", default=None, metavar="DIR",
                    help="save the state here after every change and resume from it (restarts, standby)")
+    add_method_option(p, "the recognition method of the service's recogniser (default: the spec's setting; "
+                      "a saved state of another method is refused)")
     p.add_argument("--group", default="lab", help="services of one group: one active, the others standbys")
     p.add_argument("--service-id", default=None, help="id of this service (liveliness tokens); default host-pid")
     p.add_argument("--progress-topic", action="append", default=None, metavar="TOPIC",
@@ -87,10 +90,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def _cmd(args: argparse.Namespace) -> int:
     # deferred: the CLI imports every command module to build its parser
     from streamosr.io.payload import to_jsonable
+    from streamosr_haptics.workflows.live.spec import method_overrides
 
+    overrides = method_overrides(args.spec, args.method, args.set)
     if args.replay:
         out = replay_service(list(args.replay), train_features=args.train_features, spec=args.spec,
-                             overrides=args.set)
+                             overrides=overrides)
         for robot, topic, log_time, payload in out:
             print(json.dumps({"robot": robot, "topic": topic, "log_time": log_time, "payload": to_jsonable(payload)},
                              separators=(",", ":")))
@@ -102,7 +107,7 @@ def _cmd(args: argparse.Namespace) -> int:
 
         check_writable(Path(args.state_dir) / "recogniser.npz", "--state-dir")
     svc = RecogniserService(
-        train_features=args.train_features, spec=args.spec, robots=args.robots, session=kw, overrides=args.set,
+        train_features=args.train_features, spec=args.spec, robots=args.robots, session=kw, overrides=overrides,
         state_dir=args.state_dir, group=args.group, service_id=args.service_id, progress=args.progress_topic,
         exit_when_done=args.exit_when_done, expect_robots=args.expect_robots, max_wait_s=args.max_wait_s)
 
