@@ -233,16 +233,6 @@ def test_the_everyday_commands_do_not_load_the_bench_package():
 _PACKAGES = {"streamosr": "streamosr", "operators": "streamosr_haptics.operators",
              "workflows": "streamosr_haptics.workflows", "simulator": "streamosr_haptics.simulator"}
 
-#: the cycle left, through contract cases (each operator's example input is built by running the
-#: operators before it, in examples.py, which the operators' contract cases import): shrink only.
-#: operators/recognition is being reworked with the recogniser; #32 item 2 leaves it to that work.
-_KNOWN_CYCLES = [
-    ["streamosr_haptics.operators.recognition.decide_ops", "streamosr_haptics.operators.recognition.examples",
-     "streamosr_haptics.operators.recognition.gate_op", "streamosr_haptics.operators.recognition.labels",
-     "streamosr_haptics.operators.recognition.split_op"],
-]
-
-
 def _project_modules() -> dict[str, Path]:
     mods = {}
     for folder, pkg in _PACKAGES.items():
@@ -305,9 +295,7 @@ def test_no_import_cycle_among_the_project_modules():
     """streamosr/, operators/, simulator/ and workflows/ import each other without a cycle,
     counting the imports inside functions (a cycle a function-level import hides is one still)."""
     cycles = _cycles(_import_graph()[0])
-    new = [c for c in cycles if c not in _KNOWN_CYCLES]
-    assert new == [], f"import cycles: {new}"
-    assert len(cycles) <= len(_KNOWN_CYCLES)
+    assert cycles == [], f"import cycles: {cycles}"
 
 
 #: function-level imports of project modules still without a reason: shrink only (282 at main

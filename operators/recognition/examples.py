@@ -2,7 +2,8 @@
 
 A small synthetic feature table shaped like a simulated session (log-normal
 stiffness and viscosity, normal restitution and friction per object), and the
-messages each step of ``pipelines/replay.toml`` receives from the one before.
+messages each step of ``pipelines/replay.toml`` receives from the one before (each made by
+running the step before, looked up by its registered name, so this module imports no step).
 Package code, so a plugin author's contract run needs nothing from the test tree.
 
 >>> t = table(objects=3, trials=4, seed=0)
@@ -17,10 +18,10 @@ from __future__ import annotations
 import numpy as np
 
 from streamosr.message import Message
+from streamosr.registry import resolve as operator_class
 from streamosr_haptics.operators.messages import FeatureRow
 from streamosr_haptics.operators.recogniser.features_io import FeatureTable
 from streamosr_haptics.operators.recogniser.promotion import LABEL_TOPIC, LabelCommand
-from streamosr_haptics.operators.recognition.labels import resolve
 from streamosr_haptics.operators.recognition.rows import RT
 
 __all__ = ["decision_stream", "feature_stream", "gated_stream", "rows", "split_stream", "table",
@@ -61,9 +62,7 @@ def feature_stream() -> list[Message]:
 
 def split_stream() -> list[Message]:
     """``open-set-split``'s output on :func:`feature_stream` (4 known classes, seed 1)."""
-    from streamosr_haptics.operators.recognition.split_op import SplitOperator
-
-    op = SplitOperator(known_classes=4, seed=1)
+    op = operator_class("open-set-split")(known_classes=4, seed=1)
     for m in feature_stream():
         op.process(m, lambda _: None)
     out: list[Message] = []
@@ -73,9 +72,7 @@ def split_stream() -> list[Message]:
 
 def gated_stream() -> list[Message]:
     """``novelty-gate``'s output on :func:`split_stream`."""
-    from streamosr_haptics.operators.recognition.gate_op import GateOperator
-
-    op = GateOperator()
+    op = operator_class("novelty-gate")()
     out: list[Message] = []
     op.process_batch(split_stream(), out.append)
     op.flush(out.append)
@@ -85,25 +82,22 @@ def gated_stream() -> list[Message]:
 def with_label(msgs: list[Message], at: float = 0.7) -> list[Message]:
     """``msgs`` (gate output) with a resolved label command for the largest cluster at ``at``
     of the stream (resolved against a clusterer fed the messages before it)."""
-    from streamosr_haptics.operators.recognition.decide_ops import ClustererOperator
-
     cut = int(at * len(msgs))
-    clu = ClustererOperator(tau_out=2)
+    clu = operator_class("online-clusterer")(tau_out=2)
     for m in msgs[:cut]:
         clu.process(m, lambda _: None)
     big = max(clu.clusters(), key=lambda c: (c["n"], -c["cluster"]))
-    cmd = resolve(LabelCommand(big["cluster"], "promoted-obj"), clu)
+    samples, indices = clu.cluster_members(big["cluster"])
+    cmd = LabelCommand(big["cluster"], "promoted-obj", samples, tuple(indices))
     return [*msgs[:cut], Message(LABEL_TOPIC, msgs[cut - 1].log_time, cmd), *msgs[cut:]]
 
 
 def split_with_label() -> list[Message]:
     """:func:`split_stream` with a resolved label command the gate learns from."""
-    from streamosr_haptics.operators.recognition.gate_op import GateOperator
-
     msgs = split_stream()
     cut = int(0.8 * len(msgs))
     gated: list[Message] = []
-    GateOperator().process_batch(msgs[:cut], gated.append)
+    operator_class("novelty-gate")().process_batch(msgs[:cut], gated.append)
     z = np.array([m.payload.z for m in gated if m.topic == RT["novel"]][-3:])
     cmd = LabelCommand(0, "promoted-obj", z, (0, 1, 2))
     return [*msgs[:cut], Message(LABEL_TOPIC, msgs[cut - 1].log_time, cmd), *msgs[cut:]]
@@ -111,13 +105,8 @@ def split_with_label() -> list[Message]:
 
 def decision_stream() -> list[Message]:
     """The classifier's and the clusterer's decisions on :func:`gated_stream`, in time order."""
-    from streamosr_haptics.operators.recognition.decide_ops import (
-        ClassifierOperator,
-        ClustererOperator,
-    )
-
     out: list[Message] = []
-    clf, clu = ClassifierOperator(), ClustererOperator(tau_out=2)
+    clf, clu = operator_class("nb-classifier")(), operator_class("online-clusterer")(tau_out=2)
     for m in gated_stream():
         clf.process(m, out.append)
         clu.process(m, out.append)
