@@ -2,15 +2,19 @@
 
 ``inspect``, ``estimate``, ``replay`` (with or without ``--train-features``) and ``convert`` take
 a **recording** of ours (``recordings/FORMAT.md``), a **ROS 2 bag** (its folder, its
-``metadata.yaml`` or one of its ``.mcap`` files) or ``-`` (standard input, a recording).
+``metadata.yaml`` or one of its ``.mcap`` or ``.db3`` files), a **ROS 1 bag** (``.bag``) or
+``-`` (standard input, a recording). A file's kind comes from its first bytes
+(:mod:`streamosr.io.file_kind`), never from its name.
 :func:`resolve_inputs` looks at each path before any work starts (a file's first bytes and its
 MCAP channels, never the whole file) and either says which it is or raises one
 :class:`~streamosr.errors.UserError` line in a single style: the path, what was found there,
 and what is read::
 
     features.csv: a features CSV (what `streamosr estimate` writes: give it to --train-features
-    or `streamosr evaluate`); streamosr reads a recording (.mcap) or a ROS 2 bag (folder,
-    metadata.yaml or .mcap)
+    or `streamosr evaluate`); streamosr reads a recording (.mcap) or a bag (ROS 2: folder,
+    metadata.yaml, .mcap or .db3; ROS 1: .bag)
+
+A file of none of these kinds is named as such: ``not a bag or MCAP file: PATH starts with ...``.
 
 >>> import os, tempfile
 >>> d = tempfile.mkdtemp()
@@ -21,8 +25,8 @@ and what is read::
 >>> resolve_inputs([d])
 Traceback (most recent call last):
 ...
-streamosr.errors.UserError: ...: a folder with no metadata.yaml or .mcap file; streamosr reads a recording (.mcap) \
-or a ROS 2 bag (folder, metadata.yaml or .mcap)
+streamosr.errors.UserError: ...: a folder with no metadata.yaml, .mcap, .db3 or .bag file; streamosr reads a recording \
+(.mcap) or a bag (ROS 2: folder, metadata.yaml, .mcap or .db3; ROS 1: .bag)
 """
 
 from __future__ import annotations
@@ -36,9 +40,8 @@ from streamosr.errors import UserError
 __all__ = ["EXPECTED", "Inputs", "classify", "describe", "resolve_inputs"]
 
 #: what the commands that take a recording read (the second half of every refusal)
-EXPECTED = "streamosr reads a recording (.mcap) or a ROS 2 bag (folder, metadata.yaml or .mcap)"
+EXPECTED = "streamosr reads a recording (.mcap) or a bag (ROS 2: folder, metadata.yaml, .mcap or .db3; ROS 1: .bag)"
 
-_MCAP_MAGIC = b"\x89MCAP0\r\n"
 #: records looked at in a file without a summary (a truncated recording): its channels come first
 _SCAN_RECORDS = 256
 _RESULTS_TOPICS = ("/decisions", "/features", "/trial/end", "/recognition/summary")
@@ -116,17 +119,21 @@ def _file_kind(path: Path) -> tuple[str, str]:
             head = f.read(512)
     except OSError as exc:
         return "unreadable", f"cannot be read ({exc.strerror or exc})"
+    from streamosr.io.file_kind import describe_head, sniff_bytes
+
     if not head:
         return "empty", "an empty file"
-    if head.startswith(_MCAP_MAGIC[:5]):
+    kind = sniff_bytes(head)
+    if kind == "mcap":
         return _mcap_kind(str(path))
-    if head.startswith(b"SQLite format 3"):
-        return "sqlite", ("an SQLite file (a ROS 2 bag in sqlite3 storage? only MCAP storage is read: "
-                          "convert it with `ros2 bag convert` or rosbags-convert)")
+    if kind == "sqlite3":
+        return "bag", "a ROS 2 bag's sqlite3 storage file"
+    if kind == "ros1":
+        return "bag", "a ROS 1 bag"
     try:
         text = head.decode("utf-8")
     except UnicodeDecodeError:
-        return "binary", f"not an MCAP file (it starts with bytes {head[:4].hex(' ')})"
+        return "binary", f"not a bag or MCAP file: {path} starts with {describe_head(head)}"
     first = text.splitlines()[0] if text.splitlines() else ""
     if first.startswith("object,") or ",stiffness," in first:
         return "csv", ("a features CSV (what `streamosr estimate` writes: give it to --train-features or "
@@ -135,7 +142,7 @@ def _file_kind(path: Path) -> tuple[str, str]:
         return "csv", "a labels CSV (give it to --labels)"
     if first.count(",") >= 1:
         return "csv", f"a CSV file (columns {first[:60]})"
-    return "text", f"a text file (starting {first[:40]!r})"
+    return "text", f"not a bag or MCAP file: {path} starts with {describe_head(head)}"
 
 
 def classify(path: str) -> tuple[str, str]:
@@ -148,8 +155,10 @@ def classify(path: str) -> tuple[str, str]:
         if (p / "metadata.yaml").is_file():
             return "bag", "a ROS 2 bag folder"
         mcaps = sorted(p.glob("*.mcap"))
+        if not mcaps and (any(p.glob("*.db3")) or any(p.glob("*.bag"))):
+            return "bag", "a folder of bag files"
         if not mcaps:
-            return "none", "a folder with no metadata.yaml or .mcap file"
+            return "none", "a folder with no metadata.yaml, .mcap, .db3 or .bag file"
         kinds = {_mcap_kind(str(m))[0] for m in mcaps}
         if kinds == {"bag"}:
             return "bag", "a ROS 2 bag folder (no metadata.yaml)"
@@ -191,8 +200,8 @@ def resolve_inputs(paths: Sequence[str], *, accept: Sequence[str] = ("recording"
             out.append(path)
             kinds.append("recording" if kind in ("stdin", "mcap", "results") else kind)
             continue
-        raise UserError(f"{path}: {found}; {EXPECTED}")
+        raise UserError(f"{found if found.startswith('not a bag') else f'{path}: {found}'}; {EXPECTED}")
     if "bag" in kinds and set(kinds) != {"bag"}:
         other = next(p for p, k in zip(paths, kinds) if k != "bag")
-        raise UserError(f"{other}: a recording, but other inputs are ROS 2 bags; give bags or recordings, not both")
+        raise UserError(f"{other}: a recording, but other inputs are bags; give bags or recordings, not both")
     return Inputs(out, out if kinds and set(kinds) == {"bag"} else None)

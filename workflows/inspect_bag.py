@@ -1,6 +1,7 @@
-"""``streamosr inspect BAG``: what a ROS 2 bag holds and how the robot profile reads it.
+"""``streamosr inspect BAG``: what a bag (ROS 2 or ROS 1) holds and how the robot profile reads it.
 
-The bag's files and topics (type, messages), the topics the profile chose for
+The bag's storage, files and topics (type, messages, what each is used for: a robot's
+force, position or trials, not used, or not decodable and why), the topics the profile chose for
 each robot (force, position, trials or auto trials), then the trials as the
 decoder finds them (per object and primitive, invalid ones with the reasons),
 through the same pipeline ``estimate`` runs (``streamosr_haptics.workflows.ros2_input.wire_bag``).
@@ -12,6 +13,8 @@ from collections import defaultdict
 from typing import Any
 
 __all__ = ["format_bag_report", "inspect_bag"]
+
+_STORAGE = {"mcap": "ROS 2, MCAP storage", "sqlite3": "ROS 2, sqlite3 storage", "ros1": "ROS 1 bag"}
 
 
 def inspect_bag(bags: list[str], *, profile: str | None = None, trials: str | None = None,
@@ -49,12 +52,22 @@ def inspect_bag(bags: list[str], *, profile: str | None = None, trials: str | No
             invalid.append({"trial_id": e.trial.trial_id, "reasons": list(e.reasons)})
     decoders = {s: built.operators[s].stats() for s in built.order if s.startswith("decode")}
     adapters = {s: built.operators[s].stats() for s in built.order if s.startswith("adapt")}
+    uses: dict[str, list[str]] = defaultdict(list)
+    robots = chosen["robots"] if chosen else []
+    for rb in robots:
+        who = f"{rb['robot']} " if rb["robot"] and len(robots) > 1 else ""
+        for role in ("force", "position", "trials"):
+            if rb[role] and rb[role] != "auto":
+                uses[rb[role]].append(who + role)
     topics = {}
     for info in infos:
         for t, ty in info.topics.items():
-            topics[t] = {"type": ty, "messages": src["per_topic"].get(t, info.counts.get(t, 0))}
+            bad = info.undecodable.get(t, "")
+            use = ", ".join(uses[t]) if t in uses else (f"not decodable: {bad}" if bad else "not used")
+            topics[t] = {"type": ty, "messages": src["per_topic"].get(t, info.counts.get(t, 0)), "use": use}
     report = {
-        "kind": "ros2-bag",
+        "kind": "ros1-bag" if infos and infos[0].storage == "ros1" else "ros2-bag",
+        "storage": infos[0].storage if infos else "",
         "paths": list(bags),
         "files": [f for i in infos for f in i.files],
         "messages": src["messages"],
@@ -81,10 +94,11 @@ def inspect_bag(bags: list[str], *, profile: str | None = None, trials: str | No
 
 
 def format_bag_report(r: dict[str, Any]) -> str:
-    lines = [f"bag:        {', '.join(r['paths'])} ({len(r['files'])} MCAP file{'s' if len(r['files']) != 1 else ''})",
+    kind = _STORAGE.get(r.get("storage", ""), "bag")
+    lines = [f"bag:        {', '.join(r['paths'])} ({kind}, {len(r['files'])} file{'s' if len(r['files']) != 1 else ''})",
              f"messages:   {r['messages']:,}", "topics:"]
     for t, d in sorted(r["topics"].items()):
-        lines.append(f"  {t:<28} {d['messages']:>9,} msgs  {d['type']}")
+        lines.append(f"  {t:<28} {d['messages']:>9,} msgs  {d['type']:<34} {d.get('use', '')}")
     lines.append(f"profile:    {r['profile']}")
     for rb in r["robots"]:
         name = f"robot {rb['robot']!r}: " if rb["robot"] else ""

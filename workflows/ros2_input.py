@@ -92,6 +92,20 @@ def require_markers(robots: list[Any], trials: str | None) -> None:
                             "name it in the profile (trials.topic) or find trials from the signals (--trials auto)")
 
 
+def _require_decodable(robots: list[Any], bags: list[str]) -> None:
+    """A topic a robot reads whose messages cannot be decoded (a ROS 1 type the bag defines
+    incompletely) is an error naming it and why."""
+    from streamosr.io.rosbag_meta import resolve
+
+    bad: dict[str, str] = {}
+    for b in bags:
+        bad.update(resolve(b).undecodable)
+    for r in robots:
+        for role, topic in (("force", r.force.topic), ("position", r.position.topic), ("trials", r.trials)):
+            if topic in bad:
+                raise UserError(f"{role} topic {topic!r} cannot be decoded: {bad[topic]}")
+
+
 def _profile_source(profile: dict[str, Any], path: str | None) -> str:
     return path or "(default profile)"
 
@@ -118,6 +132,7 @@ def wire_bag(p: Any, bags: list[str], *, profile: dict[str, Any] | None = None, 
         where = f"{profile_path}: " if profile_path else ""
         raise UserError(f"{where}{exc}") from None
     require_markers(robots, trials)
+    _require_decodable(robots, bags)
     src = p.steps["source"]
     src.operator = "rosbag-source"
     src.settings = {"paths": list(bags)}

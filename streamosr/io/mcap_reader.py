@@ -144,6 +144,13 @@ class FileReader:
                                 f"expected an MCAP file{hint}") from None
             except OSError as exc:
                 raise UserError(f"{self.path}: cannot read ({exc.strerror or exc})") from None
+            from streamosr.io.file_kind import KIND_NAMES, sniff
+
+            if (kind := sniff(self.path)) in ("ros1", "sqlite3"):
+                self.close()
+                raise UserError(f"step {self.src.step_name or 'mcap-source'!r}: {self.path}: {KIND_NAMES[kind]}, "
+                                "expected an MCAP file: a bag is read by rosbag-source + ros2-haptics "
+                                "(pipelines/ros2_estimate.toml, docs/ROS2.md)")
         limit = _MAX_RECORD if self.size is None else max(64, min(_MAX_RECORD, self.size))
         self.reader = SkippingReader(
             self.stream, emit_chunks=True, validate_crcs=self.src.validate_crcs, record_size_limit=limit

@@ -1,4 +1,4 @@
-"""ROS 2 bags (rosbag2, MCAP storage) as batches of CDR messages.
+"""Bags (rosbag2 in MCAP or sqlite3 storage, ROS 1 bags) as batches of CDR messages.
 
 What a bag path holds (its files and topics) is :func:`~streamosr.io.rosbag_meta.resolve`
 (re-exported here).
@@ -257,6 +257,19 @@ class RosbagSource(Source):
             yield from flush_loose()
             self._done_bytes += os.fstat(f.fileno()).st_size
 
+    def _other_batches(self, storage: str, path: str) -> Iterator[Ros2Batch]:
+        """A sqlite3 storage file or a ROS 1 bag, read by rosbags (``bag_sqlite3``, ``bag_ros1``)."""
+        if storage == "sqlite3":
+            from streamosr.io.bag_sqlite3 import read_sqlite3 as read
+        else:
+            from streamosr.io.bag_ros1 import read_ros1 as read
+        for window in read(path, batch=self.batch, window=4 * self.batch, damage=self._damage,
+                           channels=self._channels):
+            yield from self._count(window)
+            if self._progress_fn is not None:
+                self._progress_fn(self._done_bytes, self._total_bytes)
+        self._done_bytes += os.path.getsize(path)
+
     def _chunk_batches(self, path: str, rec: Chunk, schemas: dict[int, Schema],
                        channels: dict[int, ChannelInfo], add_channel: Any) -> Iterator[Ros2Batch]:
         try:
@@ -322,7 +335,7 @@ class RosbagSource(Source):
         buf: list[Message] = []
         for bag in self._bags:
             for path in bag.files:
-                for b in self._file_batches(path):
+                for b in (self._file_batches(path) if bag.storage == "mcap" else self._other_batches(bag.storage, path)):
                     lt = int(b.log_time[-1])
                     self._batches += 1
                     if self._batches <= self._skip_batches:
@@ -337,7 +350,7 @@ class RosbagSource(Source):
         if buf:
             yield buf
         if self._damage:
-            raise DataError("damaged ROS 2 bag input (everything readable was replayed): " + "; ".join(self._damage))
+            raise DataError("damaged bag input (everything readable was replayed): " + "; ".join(self._damage))
 
     # -- state and reporting -------------------------------------------------------------
     def snapshot(self) -> dict[str, Any]:

@@ -1,10 +1,13 @@
-"""What a ROS 2 bag path holds: its MCAP files and topics.
+"""What a bag path holds: its storage, its files and topics.
 
 A rosbag2 bag is a folder: ``metadata.yaml`` (which storage, which files, which
 topics) and the storage files; with MCAP storage each file is a plain MCAP file
-(profile ``ros2``, schema encoding ``ros2msg``, message encoding ``cdr``).
-:func:`resolve` turns what a user passes (the folder, its ``metadata.yaml`` or
-one ``.mcap``) into the files to read and the topics they hold.
+(profile ``ros2``, schema encoding ``ros2msg``, message encoding ``cdr``), with
+sqlite3 storage an SQLite database (``.db3``). A ROS 1 bag is one ``.bag`` file.
+:func:`resolve` turns what a user passes (the folder, its ``metadata.yaml``, one
+``.mcap``, ``.db3`` or ``.bag``, or a folder of them) into the files to read and the
+topics they hold; a file's kind comes from its first bytes
+(:mod:`streamosr.io.file_kind`), never from its name.
 
 >>> resolve("/nonexistent")
 Traceback (most recent call last):
@@ -14,11 +17,13 @@ streamosr.errors.UserError: /nonexistent: no such file or folder
 
 from __future__ import annotations
 
+import functools
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from streamosr.errors import UserError
+from streamosr.io.file_kind import KIND_NAMES, require_bag_file, sniff
 from streamosr.io.mcap_source import READ_ERRORS
 
 __all__ = ["BagInfo", "is_bag", "resolve"]
@@ -26,28 +31,37 @@ __all__ = ["BagInfo", "is_bag", "resolve"]
 
 @dataclass
 class BagInfo:
-    """What a bag path resolves to: its MCAP files and its topics (topic -> message type)."""
+    """What a bag path resolves to: its files and its topics (topic -> message type).
+
+    ``storage`` is ``mcap``, ``sqlite3`` or ``ros1`` (every file of one bag has the same);
+    ``undecodable`` names the topics whose messages cannot be decoded, with the reason.
+    """
 
     path: str
     files: list[str]
     topics: dict[str, str] = field(default_factory=dict)
     counts: dict[str, int] = field(default_factory=dict)
     metadata: bool = False  # True when read from metadata.yaml
+    storage: str = "mcap"
+    undecodable: dict[str, str] = field(default_factory=dict)
 
 
 def is_bag(path: str) -> bool:
-    """Whether ``path`` is a rosbag2 folder, its metadata.yaml, or an MCAP file written by ROS 2.
+    """Whether ``path`` is a rosbag2 folder, its metadata.yaml, an MCAP file written by ROS 2,
+    a sqlite3 storage file or a ROS 1 bag.
 
     >>> is_bag("/nonexistent")
     False
     """
     p = Path(path)
     if p.is_dir():
-        return (p / "metadata.yaml").is_file() or any(p.glob("*.mcap"))
+        return (p / "metadata.yaml").is_file() or any(p.glob("*.mcap")) or any(p.glob("*.db3")) or any(
+            p.glob("*.bag"))
     if p.name == "metadata.yaml" and p.is_file():
         return True
-    if p.suffix == ".mcap" and p.is_file():
-        return _mcap_profile(str(p)) == "ros2"
+    if p.is_file():
+        kind = sniff(p)
+        return kind in ("sqlite3", "ros1") or (kind == "mcap" and _mcap_profile(str(p)) == "ros2")
     return False
 
 
@@ -84,8 +98,45 @@ def _summary_topics(path: str) -> tuple[dict[str, str], dict[str, int]]:
     return topics, counts
 
 
+def _file_topics(path: str, storage: str) -> tuple[dict[str, str], dict[str, int], dict[str, str]]:
+    """(topics, counts, undecodable topics) of one storage file of kind ``storage`` (copies: the
+    answer for a file unchanged since is remembered, as a command resolves its bags several times)."""
+    st = os.stat(path)
+    t, c, u = _file_topics_of(path, storage, st.st_size, st.st_mtime_ns)
+    return dict(t), dict(c), dict(u)
+
+
+@functools.lru_cache(maxsize=64)
+def _file_topics_of(path: str, storage: str, size: int, mtime_ns: int) -> tuple[dict[str, str], dict[str, int],
+                                                                               dict[str, str]]:
+    if storage == "sqlite3":
+        from streamosr.io.bag_sqlite3 import sqlite3_topics
+
+        return (*sqlite3_topics(path), {})
+    if storage == "ros1":
+        from streamosr.io.bag_ros1 import ros1_topics
+
+        return ros1_topics(path)
+    return (*_summary_topics(path), {})
+
+
+def _files(path: str, files: list[str], storage: str) -> BagInfo:
+    info = BagInfo(path, files, storage=storage)
+    for f in files:
+        kind = require_bag_file(f)
+        if kind != storage:
+            raise UserError(f"{f}: {KIND_NAMES[kind]}, but the bag's other files are {storage} files")
+        t, c, bad = _file_topics(f, storage)
+        info.topics.update(t)
+        info.undecodable.update(bad)
+        for k, v in c.items():
+            info.counts[k] = info.counts.get(k, 0) + v
+    return info
+
+
 def resolve(path: str) -> BagInfo:
-    """The MCAP files and topics of a bag folder, its ``metadata.yaml`` or one ``.mcap`` file.
+    """The files and topics of a bag folder, its ``metadata.yaml``, one ``.mcap``, ``.db3`` or
+    ``.bag`` file, or a folder of such files (taken in name order).
 
     Raises :class:`UserError` naming the path for anything that is not a readable bag.
     """
@@ -95,20 +146,14 @@ def resolve(path: str) -> BagInfo:
     if not p.exists():
         raise UserError(f"{path}: no such file or folder")
     if p.is_file():
-        topics, counts = _summary_topics(str(p))
-        return BagInfo(str(p), [str(p)], topics, counts)
+        return _files(str(p), [str(p)], require_bag_file(p))
     meta = p / "metadata.yaml"
     if not meta.is_file():
-        files = sorted(str(f) for f in p.glob("*.mcap"))
-        if not files:
-            raise UserError(f"{path}: a folder without metadata.yaml or .mcap files: not a ROS 2 bag")
-        info = BagInfo(str(p), files)
-        for f in files:
-            t, c = _summary_topics(f)
-            info.topics.update(t)
-            for k, v in c.items():
-                info.counts[k] = info.counts.get(k, 0) + v
-        return info
+        for ext, storage in ((".mcap", "mcap"), (".db3", "sqlite3"), (".bag", "ros1")):
+            files = sorted(str(f) for f in p.glob("*" + ext))
+            if files:
+                return _files(str(p), files, storage)
+        raise UserError(f"{path}: a folder without metadata.yaml or .mcap, .db3 or .bag files: not a bag")
     from ruamel.yaml import YAML
     from ruamel.yaml.error import YAMLError
 
@@ -119,9 +164,8 @@ def resolve(path: str) -> BagInfo:
         rel = [str(x) for x in md["relative_file_paths"]]
     except (YAMLError, KeyError, TypeError, AttributeError) as exc:
         raise UserError(f"{meta}: not a rosbag2 metadata file ({type(exc).__name__}: {exc})") from None
-    if storage != "mcap":
-        raise UserError(f"{meta}: storage {storage!r}; only MCAP storage is read (convert a sqlite3 bag with "
-                        "`ros2 bag convert` or rosbags-convert)")
+    if storage not in ("mcap", "sqlite3"):
+        raise UserError(f"{meta}: storage {storage!r} is not read (MCAP and sqlite3 storage are)")
     mode = str(md.get("compression_mode", "") or "").lower()
     if mode not in ("", "none"):
         raise UserError(f"{meta}: compression_mode {mode!r} is not read; MCAP chunk compression is "
@@ -130,7 +174,11 @@ def resolve(path: str) -> BagInfo:
     missing = [f for f in files if not os.path.isfile(f)]
     if missing:
         raise UserError(f"{meta}: listed file(s) missing: {', '.join(missing)}")
-    info = BagInfo(str(p), files, metadata=True)
+    for f in files:
+        kind = require_bag_file(f)
+        if kind != storage:
+            raise UserError(f"{f}: {KIND_NAMES[kind]}, but {meta} says storage {storage!r}")
+    info = BagInfo(str(p), files, metadata=True, storage=storage)
     for t in md.get("topics_with_message_count", []) or []:
         tm = t.get("topic_metadata", {})
         info.topics[str(tm.get("name"))] = str(tm.get("type"))

@@ -5,7 +5,8 @@ force.x), PoseStamped (position.z / position.x) at 1 kHz, stamped in the
 header, the sensor streaming between trials (idle, out of contact), and trial
 events as std_msgs/String carrying FORMAT.md's JSON. Variants: the trial topic
 left out, the position as a JointState, the force sensor upside down, two
-WrenchStamped topics.
+WrenchStamped topics; MCAP or sqlite3 storage, or a ROS 1 bag (rosbags' ROS 1 writer, the
+same messages in ROS 1's serialisation: rosbags' ``cdr_to_ros1``, ``seq`` 0).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from rosbags.rosbag1 import Writer as Writer1
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
@@ -23,6 +25,7 @@ from streamosr.message import Message
 from streamosr_haptics.simulator.session import simulate_trial
 
 TS = get_typestore(Stores.ROS2_HUMBLE)
+TS1 = get_typestore(Stores.ROS1_NOETIC)
 T = TS.types
 WRENCH = "geometry_msgs/msg/WrenchStamped"
 POSE = "geometry_msgs/msg/PoseStamped"
@@ -75,13 +78,47 @@ def session(objects: list[str], reps: int = 1, *, idle_s: float = 1.0, seed: int
     return out
 
 
+class Ros1Writer:
+    """rosbags' ROS 1 writer taking the CDR messages of this module (``add_connection``/``write``
+    as rosbag2's Writer): each is converted with rosbags' ``cdr_to_ros1`` (Header ``seq`` 0)."""
+
+    def __init__(self, path: Path, compression: str = ""):
+        self.w = Writer1(path)
+        if compression:
+            self.w.set_compression(Writer1.CompressionFormat[compression.upper()])
+
+    def __enter__(self) -> Ros1Writer:
+        self.w.open()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.w.close()
+
+    def add_connection(self, topic: str, msgtype: str, typestore: Any = None, **kw: Any) -> Any:
+        return self.w.add_connection(topic, msgtype, typestore=TS1, **kw)
+
+    def write(self, conn: Any, t: int, cdr: bytes) -> None:
+        self.w.write(conn, t, bytes(TS.cdr_to_ros1(cdr, conn.msgtype)))
+
+
+def bag_writer(path: Path, storage: str = "mcap", compression: str = "") -> Any:
+    """rosbags' writer of ``storage``: ``mcap`` or ``sqlite3`` (rosbag2, version 9), ``ros1`` (``.bag``;
+    ``compression`` ``bz2`` or ``lz4`` chunks)."""
+    if storage == "ros1":
+        return Ros1Writer(path, compression)
+    plugin = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}[storage]
+    return Writer(path, version=9, storage_plugin=plugin)
+
+
 def write_bag(path: str | Path, trials: list[dict[str, Any]], *, events: bool = True,
               position: str = "pose", upside_down: bool = False, second_wrench: bool = False,
-              idle_s: float = 1.0, drop_wrench: frozenset[int] = frozenset()) -> Path:
-    """Write ``trials`` (from :func:`session`) as a rosbag2 MCAP bag; returns its folder.
+              idle_s: float = 1.0, drop_wrench: frozenset[int] = frozenset(), storage: str = "mcap",
+              compression: str = "") -> Path:
+    """Write ``trials`` (from :func:`session`) as a rosbag2 bag (``storage`` ``mcap`` or ``sqlite3``;
+    returns its folder) or a ROS 1 bag (``ros1``: ``path`` is the ``.bag`` file).
     ``drop_wrench``: stamps whose WrenchStamped is left out (messages lost)."""
     path = Path(path)
-    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+    with bag_writer(path, storage, compression) as w:
         _robot(w, trials, "", events=events, position=position, upside_down=upside_down,
                second_wrench=second_wrench, idle_s=idle_s, drop_wrench=drop_wrench)
     return path
@@ -96,7 +133,7 @@ def write_robots_bag(path: str | Path, robots: dict[str, tuple[list[dict[str, An
     return path
 
 
-def _robot(w: Writer, trials: list[dict[str, Any]], ns: str, *, events: bool = True, position: str = "pose",
+def _robot(w: Any, trials: list[dict[str, Any]], ns: str, *, events: bool = True, position: str = "pose",
            upside_down: bool = False, second_wrench: bool = False, idle_s: float = 1.0,
            drop_wrench: frozenset[int] = frozenset()) -> None:
     cf = w.add_connection(f"{ns}/ft_sensor/wrench", WRENCH, typestore=TS)

@@ -101,9 +101,9 @@ def test_bad_profile_names_the_key(bags, tmp_path):
 def test_a_folder_that_is_not_a_bag(tmp_path):
     d = tmp_path / "empty"
     d.mkdir()
-    (d / "metadata.yaml").write_text("rosbag2_bagfile_information:\n  storage_identifier: sqlite3\n"
+    (d / "metadata.yaml").write_text("rosbag2_bagfile_information:\n  storage_identifier: chunky\n"
                                      "  relative_file_paths: [a.db3]\n")
-    with pytest.raises(UserError, match=r"storage 'sqlite3'; only MCAP storage is read"):
+    with pytest.raises(UserError, match=r"storage .chunky. is not read \(MCAP and sqlite3 storage are\)"):
         estimate([str(d)], str(tmp_path / "f.csv"), quiet=True)
     shutil.rmtree(d)
 

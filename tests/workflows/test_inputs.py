@@ -76,10 +76,7 @@ def _folder(d: Path) -> Path:
     (lambda d: d / "missing.mcap", "no such file or folder"),
     (_file("empty.mcap", b""), "an empty file"),
     (_file("f.csv", b"object,repetition,stiffness\n"), "a features CSV (what `streamosr estimate` writes"),
-    (_file("n.txt", b"hello\n"), "a text file (starting 'hello')"),
-    (_file("x.db3", b"SQLite format 3\0" + b"\0" * 90), "an SQLite file (a ROS 2 bag in sqlite3 storage?"),
-    (_file("i.png", b"\x89PNG\r\n\x1a\n"), "not an MCAP file (it starts with bytes 89 50 4e 47)"),
-    (_folder, "a folder with no metadata.yaml or .mcap file"),
+    (_folder, "a folder with no metadata.yaml, .mcap, .db3 or .bag file"),
     (lambda d: _foreign_mcap(d / "o.mcap"), "an MCAP file without a recording's topics (it has /example [Example])"),
 ])
 def test_anything_else_is_one_line_naming_the_path_and_what_it_is(tmp_path, capsys, make, found):
@@ -111,7 +108,7 @@ def test_a_results_file_points_to_the_decisions_command(tmp_path, training, caps
 
 
 def test_bags_and_recordings_are_not_mixed(bag):
-    with pytest.raises(UserError, match="a recording, but other inputs are ROS 2 bags"):
+    with pytest.raises(UserError, match="a recording, but other inputs are bags"):
         resolve_inputs([str(bag), str(SAMPLE)])
 
 

@@ -1,0 +1,234 @@
+"""ROS 1 bags (``.bag``, v2.0, chunks uncompressed, bz2 or lz4) as batches of CDR messages.
+
+The file is read by rosbags' ROS 1 reader (``rosbags.rosbag1.Reader``: it names message
+types as ROS 2 does, ``geometry_msgs/msg/WrenchStamped``); its messages, yielded one at a
+time in log-time order, are gathered per topic into :class:`Ros1Batch` windows
+(:mod:`streamosr.io.bag_windows`). A batch holds the ROS 1 payloads and converts them to
+CDR the first time they are used, with rosbags' ``ros1_to_cdr`` (byte-level, the
+converter ``rosbags-convert`` uses: the type's definition as the bag has it, with ROS 2's
+``std_msgs/Header``, which drops ROS 1's ``seq``), so the same column decoder and robot
+profiles apply as for a ROS 2 bag; a topic nobody uses is never converted.
+
+A type whose definition in the bag does not build a complete type (a custom message
+referring to a type the bag does not define) is listed by :func:`ros1_topics` as not
+decodable, with the reason; using it is a :class:`~streamosr.errors.DataError` naming
+the topic.
+
+**Damage**: rosbags reads a bag through its index (at the end of the file): a bag cut
+short has none and is refused when opened (reported, naming the file; reading such
+bags is issue #37). A damaged chunk further on stops the reading there: the messages
+before it are replayed and the damage is reported.
+
+>>> import os, tempfile
+>>> from rosbags.rosbag1 import Writer
+>>> from rosbags.typesys import Stores, get_typestore
+>>> ts = get_typestore(Stores.ROS1_NOETIC)
+>>> S = ts.types["std_msgs/msg/String"]
+>>> bag = os.path.join(tempfile.mkdtemp(), "a.bag")
+>>> with Writer(bag) as w:
+...     c = w.add_connection("/chatter", S.__msgtype__, typestore=ts)
+...     for k in range(3):
+...         w.write(c, 10 + k, ts.serialize_ros1(S(f"hi {k}"), S.__msgtype__))
+>>> ros1_topics(bag)
+({'/chatter': 'std_msgs/msg/String'}, {'/chatter': 3}, {})
+>>> [(b.topic, b.log_time.tolist(), b.columns()["data"]) for w in read_ros1(bag, batch=10, window=100, damage=[])
+...  for b in w]
+[('/chatter', [10, 11, 12], ['hi 0', 'hi 1', 'hi 2'])]
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import io
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from streamosr.errors import DataError
+from streamosr.io.bag_windows import gather_windows
+from streamosr.io.mcap_records import ChannelInfo
+from streamosr.io.ros2_cdr import MessageBatch
+from streamosr.io.rosbag import Ros2Batch
+
+__all__ = ["Ros1Batch", "converter", "read_ros1", "ros1_topics"]
+
+
+@functools.lru_cache(maxsize=256)
+def converter(msgtype: str, msgdef: str) -> tuple[Callable[[Any], Any] | None, str, str]:
+    """(ROS 1 bytes -> CDR bytes, the type's ROS 2 definition, '') for a type as a bag defines it,
+    or ``(None, '', reason)`` when the definition does not make a complete type.
+
+    >>> from rosbags.typesys import Stores, get_typestore
+    >>> fn, text, why = converter("lab_msgs/msg/Grip", "float64 width\\nlab_msgs/Motor motor\\n")
+    >>> fn, why
+    (None, "its definition in the bag refers to types it does not define: 'lab_msgs/msg/Motor'")
+    """
+    from rosbags.convert.converter import generate_message_converter
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    try:
+        typs = get_types_from_msg(msgdef, msgtype)
+    except Exception as exc:  # rosbags' parser raises several kinds
+        return None, "", f"its definition in the bag does not parse ({type(exc).__name__}: {exc})"
+    src = get_typestore(Stores.EMPTY)
+    dst = get_typestore(Stores.EMPTY)
+    try:
+        src.register(typs)
+        header = get_typestore(Stores.ROS2_HUMBLE).fielddefs["std_msgs/msg/Header"]
+        dst.register({**src.fielddefs, "std_msgs/msg/Header": header})
+    except Exception as exc:
+        return None, "", f"its definition in the bag does not register ({type(exc).__name__}: {exc})"
+    missing = sorted(_missing(src.fielddefs, msgtype))
+    if missing:
+        return None, "", f"its definition in the bag refers to types it does not define: {', '.join(map(repr, missing))}"
+    try:
+        text = dst.generate_msgdef(msgtype, ros_version=2)[0]
+        with contextlib.redirect_stdout(io.StringIO()):  # rosbags prints "Msgtype will be migrated"
+            fn = generate_message_converter(src, dst, msgtype, msgtype, {}, src_is2=False, dst_is2=True)
+    except Exception as exc:
+        return None, "", f"rosbags cannot convert it ({type(exc).__name__}: {exc})"
+    return fn, text, ""
+
+
+def _missing(fielddefs: dict[str, Any], msgtype: str) -> set[str]:
+    seen: set[str] = set()
+    missing: set[str] = set()
+    todo = [msgtype]
+    while todo:
+        t = todo.pop()
+        if t in seen:
+            continue
+        seen.add(t)
+        if t not in fielddefs:
+            missing.add(t)
+            continue
+        for _, desc in fielddefs[t][1]:
+            sub = desc[1][0] if desc[0] in (3, 4) else desc  # Nodetype.ARRAY / SEQUENCE
+            if sub[0] == 2:  # Nodetype.NAME
+                todo.append(sub[1])
+    return missing
+
+
+class Ros1Batch(Ros2Batch):
+    """A :class:`~streamosr.io.rosbag.Ros2Batch` of ROS 1 messages, converted to CDR on first use."""
+
+    __slots__ = ("_raw", "_cdr", "_convert", "_why")
+
+    def __init__(self, channel: ChannelInfo, log_time: np.ndarray, raw: MessageBatch,
+                 convert: Callable[[Any], Any] | None, why: str = "", watermark: int = -1):
+        self._convert = convert
+        self._why = why
+        self._cdr: MessageBatch | None = None
+        super().__init__(channel, log_time, raw, watermark)
+
+    @property  # type: ignore[override]
+    def messages(self) -> MessageBatch:
+        if self._cdr is None:
+            self._cdr = self._to_cdr()
+        return self._cdr
+
+    @messages.setter
+    def messages(self, raw: MessageBatch) -> None:
+        self._raw = raw
+        self._cdr = None
+
+    def _to_cdr(self) -> MessageBatch:
+        what = f"topic {self.topic!r} ({self.msgtype})"
+        if self._convert is None:
+            raise DataError(f"{what} of a ROS 1 bag cannot be decoded: {self._why}")
+        from rosbags.serde import SerdeError
+
+        raw = self._raw
+        mv = memoryview(raw.buf)
+        fn = self._convert
+        out = []
+        for i, (o, s) in enumerate(zip(raw.offsets.tolist(), raw.sizes.tolist())):
+            try:
+                out.append(fn(mv[o:o + s]))
+            except (SerdeError, ValueError, IndexError) as exc:
+                raise DataError(f"{what}: ROS 1 message {i} of a batch does not convert to CDR ({exc})") from None
+        return MessageBatch.from_list(out)
+
+
+def _open(path: str) -> Any:
+    from rosbags.rosbag1 import Reader, ReaderError
+
+    try:
+        r = Reader(Path(path))
+        r.open()
+    except (ReaderError, OSError, ValueError, AssertionError) as exc:
+        why = str(exc) or type(exc).__name__
+        hint = " (rosbags reads a bag through its index: `rosbag reindex` repairs a bag cut short)" if (
+            "index" in why.lower()) else ""
+        raise DataError(f"{path}: damaged ROS 1 bag: {why}{hint}; nothing of it was read") from None
+    return r
+
+
+def _channels(reader: Any) -> dict[int, tuple[ChannelInfo, Callable[[Any], Any] | None, str]]:
+    out = {}
+    for c in reader.connections:
+        fn, text, why = converter(c.msgtype, str(getattr(c.msgdef, "data", "") or ""))
+        meta = {"ros1_md5sum": str(c.digest or "")}
+        if why:
+            meta["undecodable"] = why
+        info = ChannelInfo(int(c.id), c.topic, "cdr", int(c.id), c.msgtype, "ros2msg" if text else "",
+                           text.encode(), meta)
+        out[int(c.id)] = (info, fn, why)
+    return out
+
+
+def ros1_topics(path: str) -> tuple[dict[str, str], dict[str, int], dict[str, str]]:
+    """(topic -> message type, topic -> messages, topic -> why it cannot be decoded) of one ``.bag``.
+
+    Raises :class:`~streamosr.errors.DataError` naming the file when rosbags cannot open it.
+    """
+    r = _open(path)
+    try:
+        topics, counts, bad = {}, {}, {}
+        for topic, info in r.topics.items():
+            topics[topic] = str(info.msgtype or "")
+            counts[topic] = int(info.msgcount)
+        for info, _, why in _channels(r).values():
+            if why:
+                bad[info.topic] = why
+        return topics, counts, bad
+    finally:
+        r.close()
+
+
+def read_ros1(path: str, *, batch: int, window: int, damage: list[str],
+              channels: dict[str, ChannelInfo] | None = None) -> Iterator[list[Ros1Batch]]:
+    """The messages of one ROS 1 bag as windows of :class:`Ros1Batch`.
+
+    Damage is appended to ``damage`` (one line naming the file); the windows read before it
+    are yielded first. ``channels`` (topic -> channel) is filled as topics are found.
+    """
+    try:
+        reader = _open(path)
+    except DataError as exc:
+        damage.append(str(exc))
+        return
+    read = 0
+    try:
+        chans = _channels(reader)
+        for info, _, _ in chans.values():
+            if channels is not None:
+                channels.setdefault(info.topic, info)
+        rows = ((c.id, t, d) for c, t, d in reader.messages())
+        try:
+            for win in gather_windows(rows, batch=batch, window=window):
+                out = []
+                for cid, lt, msgs in win:
+                    info, fn, why = chans[int(cid)]
+                    out.append(Ros1Batch(info, lt, msgs, fn, why))
+                    read += len(msgs)
+                yield out
+        except Exception as exc:  # rosbags' reader, bz2, lz4, struct: anything a damaged chunk raises
+            what = f"{type(exc).__name__}: {exc}" if str(exc) else (
+                "a message is not where the bag's index says: the index or a chunk is damaged")
+            damage.append(f"{path}: damaged ROS 1 bag after message {read} ({what}); reading stopped there")
+    finally:
+        reader.close()
