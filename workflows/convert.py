@@ -40,7 +40,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("convert", help="convert a ROS 2 bag to a recording, or a recording to a ROS 2 bag",
                        description=__doc__.split("\n\n", 1)[1] if __doc__ else None,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("input", metavar="IN", help="a ROS 2 bag (folder, metadata.yaml or .mcap) or a recording (.mcap)")
+    p.add_argument("input", metavar="IN", help="a bag (ROS 2: folder, metadata.yaml, .mcap or .db3; ROS 1: .bag) or a recording (.mcap)")
     p.add_argument("output", metavar="OUT", help="a recording (.mcap) for a bag; a new bag folder for a recording")
     p.add_argument("--robot", default="", help="which robot of a profile with several")
     add_bag_arguments(p)

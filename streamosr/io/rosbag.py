@@ -15,6 +15,12 @@ has been emitted with it or before it (exact for a bag whose chunks do not
 overlap in time, as ROS 2 and rosbags write them), so a consumer can put
 messages of several topics back in time order.
 
+A bag in sqlite3 storage and a ROS 1 bag are read through rosbags' readers
+(:mod:`streamosr.io.bag_sqlite3`, :mod:`streamosr.io.bag_ros1`) into the same
+batches: their messages, which those readers yield one at a time, are gathered
+per topic (one buffer and offsets, :mod:`streamosr.io.bag_windows`), and a ROS 1
+batch converts its payloads to CDR when it is first decoded.
+
 >>> import os, tempfile
 >>> from rosbags.rosbag2 import StoragePlugin, Writer
 >>> from rosbags.typesys import Stores, get_typestore
@@ -145,11 +151,11 @@ class Ros2Batch:
 
 
 class RosbagSource(Source):
-    """Replay ROS 2 bags (folders, metadata.yaml or .mcap) as :class:`Ros2Batch` messages."""
+    """Replay bags (rosbag2 folders, metadata.yaml, .mcap, .db3; ROS 1 .bag) as :class:`Ros2Batch` messages."""
 
     name = "rosbag-source"
     params = {
-        "paths": Param(list, items=str, path=True, doc="bag folders (or their metadata.yaml, or .mcap files), replayed in order"),
+        "paths": Param(list, items=str, path=True, doc="bag folders (or their metadata.yaml, or .mcap/.db3 files, or ROS 1 .bag files), replayed in order"),
         "topics": Param(list, [], items=str, doc="only these topics (empty: every topic)"),
         "batch": Param(int, 4096, interval=(1, None), doc="most messages of one topic in one batch"),
         "chunk": Param(int, 64, interval=(1, None), doc="batches per chunk handed to the pipeline"),

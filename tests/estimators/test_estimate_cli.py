@@ -63,7 +63,7 @@ def test_user_errors_are_one_line(tmp_path):
                           capture_output=True, text=True, cwd=ROOT)
     assert proc.returncode == 2
     assert proc.stderr.strip() == (f"streamosr: error: {tmp_path / 'nope.mcap'}: no such file or folder; streamosr "
-                                   "reads a recording (.mcap) or a ROS 2 bag (folder, metadata.yaml or .mcap)")
+                                   "reads a recording (.mcap) or a bag (ROS 2: folder, metadata.yaml, .mcap or .db3; ROS 1: .bag)")
     assert main(["estimate", str(SAMPLE), "--out", str(tmp_path / "f.csv"), "--set", "nostep.x=1"]) == 2
 
 
