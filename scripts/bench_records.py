@@ -69,11 +69,16 @@ HEADLINES: dict[str, tuple[str, list[tuple[str, str, str, str, str | None, str]]
                         "one `GaussianNB.predict` call, µs", "sklearn_nb_predict_us",
                         "decision_vs_sklearn_nb_predict", "time, decision / predict"),
                    ]),
-    "ros2": ("`rosbag-source` decoding a 1 kHz WrenchStamped bag to columns against rosbags", [
+    "ros2": ("`rosbag-source` decoding a 1 kHz WrenchStamped bag (MCAP, sqlite3, ROS 1) to columns against "
+             "rosbags", [
         ("file -> columns, messages/s", "messages_per_s", "rosbags `deserialize_cdr`, messages/s",
          "rosbags_deserialize_messages_per_s", "ratio_to_rosbags", "speed, ours / rosbags"),
         ("file -> columns, messages/s", "messages_per_s", "rosbags `AnyReader`, messages/s",
          "rosbags_reader_messages_per_s", "ratio_to_rosbags_reader", "speed, ours / rosbags"),
+        ("sqlite3 storage -> columns, messages/s", "sqlite3.messages_per_s", "MCAP storage -> columns, messages/s",
+         "messages_per_s", "sqlite3.ratio_to_mcap", "time, sqlite3 / MCAP"),
+        ("ROS 1 bag -> columns, messages/s", "ros1.messages_per_s", "MCAP storage -> columns, messages/s",
+         "messages_per_s", "ros1.ratio_to_mcap", "time, ROS 1 / MCAP"),
     ]),
     "baselines": ("the Isolation Forest's numpy backend and the experiments' ARI against "
                   "scikit-learn", [
@@ -119,6 +124,7 @@ OUTCOMES: dict[str, list[tuple[str, str]]] = {
                    ("real-time factor", "real_time_factor")],
     "recogniser": [("ARI update growth, 100 k / 1 k samples", "ari_growth_ratio")],
     "baselines": [("score correlation, numpy / scikit-learn", "iforest_score_correlation")],
+    "ros2": [("ROS 1 bag read into batches (not converted), messages/s", "ros1.read_only_messages_per_s")],
 }
 
 

@@ -10,12 +10,19 @@ patched in, so writing takes seconds), then in the same run:
 - rosbags' per-message ``deserialize_cdr`` over the same messages' bytes (already
   in memory, so the baseline leaves out reading the file: it favours rosbags);
   ``ratio_to_rosbags`` is the first rate over this one;
-- rosbags' own reader plus ``deserialize_cdr`` on a subset, for reference.
+- rosbags' own reader plus ``deserialize_cdr`` on a subset, for reference;
+- the same messages written as a rosbag2 bag in **sqlite3** storage and as a **ROS 1** bag
+  (uncompressed chunks; payloads made by rosbags' ``cdr_to_ros1``), read by ``rosbag-source``
+  through rosbags' readers and decoded the same way (``sqlite3``, ``ros1``: rate, best of
+  ``--repeats``, and ``ratio_to_mcap``, the time over MCAP's); for ROS 1 also the reading alone
+  (``read_only_messages_per_s``: batches made, payloads not yet converted to CDR), so the cost of
+  rosbags' reader and of its ``ros1_to_cdr`` show apart.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import shutil
 import tempfile
 import time
@@ -24,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["bench_ros2", "write_wrench_bag"]
+__all__ = ["bench_ros2", "write_other_bags", "write_wrench_bag"]
 
 WRENCH = "geometry_msgs/msg/WrenchStamped"
 
@@ -53,6 +60,49 @@ def write_wrench_bag(path: Path, n: int, *, t0: int = 1_700_000_000_000_000_000)
         for s, m in zip(stamps.tolist(), msgs):
             w.write(c, s, m)
     return msgs
+
+
+def write_other_bags(root: Path, msgs: list[bytes], *, t0: int = 1_700_000_000_000_000_000) -> dict[str, Path]:
+    """The messages of :func:`write_wrench_bag` (same stamps) as a sqlite3 rosbag2 bag and a ROS 1 bag."""
+    from rosbags.rosbag1 import Writer as Writer1
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    stamps = (t0 + np.arange(len(msgs), dtype=np.int64) * 1_000_000).tolist()
+    out = {"sqlite3": root / "sqlite3", "ros1": root / "bag.bag"}
+    with Writer(out["sqlite3"], version=9, storage_plugin=StoragePlugin.SQLITE3) as w:
+        c = w.add_connection("/ft_sensor/wrench", WRENCH, typestore=ts)
+        for s, m in zip(stamps, msgs):
+            w.write(c, s, m)
+    with Writer1(out["ros1"]) as w1:
+        c1 = w1.add_connection("/ft_sensor/wrench", WRENCH, typestore=get_typestore(Stores.ROS1_NOETIC))
+        for s, m in zip(stamps, msgs):
+            w1.write(c1, s, ts.cdr_to_ros1(m, WRENCH))
+    return out
+
+
+def _read(path: Path, repeats: int, *, decode: bool = True) -> tuple[float, int, float]:
+    """(best seconds, messages, sum of every force.z) of rosbag-source over ``path``, decoding to columns or not."""
+    from streamosr.io.rosbag import RosbagSource
+
+    best = float("inf")
+    total = 0
+    parts: list[np.ndarray] = []
+    for _ in range(repeats):
+        src = RosbagSource(paths=[str(path)])
+        t0 = time.perf_counter()
+        total, parts = 0, []
+        for chunk in src.chunks():
+            for m in chunk:
+                if decode:
+                    cols = m.payload.columns()
+                    total += cols["header.stamp"].size
+                    parts.append(cols["wrench.force.z"])
+                else:
+                    total += len(m.payload)
+        best = min(best, time.perf_counter() - t0)
+    return best, total, math.fsum(np.concatenate(parts)) if parts else 0.0
 
 
 def bench_ros2(*, samples: int = 1_000_000, repeats: int = 3, ref_messages: int = 100_000) -> dict[str, Any]:
@@ -101,6 +151,16 @@ def bench_ros2(*, samples: int = 1_000_000, repeats: int = 3, ref_messages: int 
                     break
         reader_rate = k / (time.perf_counter() - t0)
         rate = total / best
+        others = write_other_bags(tmp, msgs)
+        mcap_sum = _read(bag, 1)[2]  # what every path must decode (untimed)
+        other: dict[str, Any] = {}
+        for name, path in others.items():
+            secs, n, chk = _read(path, repeats)
+            other[name] = {"messages": n, "decode_s": secs, "messages_per_s": n / secs, "ratio_to_mcap": secs / best,
+                           "bag_bytes": sum(f.stat().st_size for f in ([path] if path.is_file() else path.glob("*.db3"))),
+                           "same_values_as_mcap": chk == mcap_sum}
+        secs, n, _ = _read(others["ros1"], repeats, decode=False)
+        other["ros1"]["read_only_messages_per_s"] = n / secs
         return {
             "messages": total,
             "bag_bytes": sum(f.stat().st_size for f in bag.glob("*.mcap")),
@@ -113,6 +173,7 @@ def bench_ros2(*, samples: int = 1_000_000, repeats: int = 3, ref_messages: int 
             "ratio_to_rosbags": rate / ref_rate,
             "ratio_to_rosbags_reader": rate / reader_rate,
             "checksum": checksum,
+            **other,
         }
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
