@@ -156,13 +156,11 @@ def read_sqlite3(path: str, *, batch: int, window: int, damage: list[str],
                 yield out
         if how:
             damage.append(f"{path}: damaged SQLite database{how}; every message was read ({read})")
-    except (sqlite3.Error, ReaderError, OSError, ValueError) as exc:
-        damage.append(f"{path}: damaged SQLite database at message {read + 1} ({type(exc).__name__}: {exc}){how}; "
-                      f"reading stopped after {read} messages of this file")
-    except Exception as exc:  # apsw's errors (rosbags' reader) are not sqlite3's
-        if type(exc).__module__ != "apsw":
+    except Exception as exc:
+        # rosbags' reader raises apsw's errors (apsw comes with rosbags, it is not ours to import)
+        if not isinstance(exc, (sqlite3.Error, ReaderError, OSError, ValueError)) and type(exc).__module__ != "apsw":
             raise
-        damage.append(f"{path}: damaged SQLite database at message {read + 1} ({type(exc).__name__}: {exc}); "
+        damage.append(f"{path}: damaged SQLite database at message {read + 1} ({type(exc).__name__}: {exc}){how}; "
                       f"reading stopped after {read} messages of this file")
     finally:
         if reader is not None:

@@ -22,6 +22,8 @@ from streamosr_haptics.workflows.estimate import estimate
 from tests.ros2.bagmaker import TS, TS1, pose, session, wrench, write_bag
 from tests.ros2.conftest import read_csv
 
+pytestmark = pytest.mark.xdist_group("bag-kinds")  # one worker writes the bags of the module fixture once
+
 KINDS = [("mcap", "", "mcap"), ("sqlite3", "", "sqlite3"), ("ros1", "", "ros1.bag"), ("ros1", "bz2", "bz2.bag"),
          ("ros1", "lz4", "lz4.bag")]
 
@@ -73,7 +75,8 @@ def test_inspect_replay_convert_and_run_read_every_kind(every, tmp_path, capsys)
     from tests.ros2.test_cli import ROOT
 
     decisions = {}
-    for name, bag in every.items():
+    for name in ("mcap", "sqlite3", "lz4.bag"):  # the other ROS 1 kinds differ only in chunk compression
+        bag = every[name]
         assert main(["inspect", str(bag), "--json"]) == 0
         rep = json.loads(capsys.readouterr().out)
         assert (rep["trials"], rep["valid_trials"], rep["messages"]) == (6, 6, 120_000), name
@@ -93,7 +96,7 @@ def test_inspect_replay_convert_and_run_read_every_kind(every, tmp_path, capsys)
         assert read_csv(tmp_path / f"{name}.run.csv") == read_csv(tmp_path / "mcap.run.csv"), name
     assert all(d == decisions["mcap"] for d in decisions.values())
     rows = {n: (tmp_path / f"{n}.csv", estimate([str(tmp_path / f"{n}.rec.mcap")], str(tmp_path / f"{n}.csv"),
-                                                quiet=True)) for n in every}
+                                                quiet=True)) for n in decisions}
     assert len({p.read_bytes() for p, _ in rows.values()}) == 1
 
 
