@@ -166,7 +166,8 @@ def _cmd(args: argparse.Namespace) -> int:
     for path in args.results:
         kind, found = classify(path)
         if kind != "results":
-            raise UserError(f"{path}: {found}; `streamosr decisions` reads a results file (what "
+            what = found if found.startswith("not a bag") else f"{path}: {found}"  # that one names the path
+            raise UserError(f"{what}; `streamosr decisions` reads a results file (what "
                             "`streamosr replay --out` or `streamosr live --out` writes)")
         rows += read_decisions(path)
     if args.json:

@@ -2,7 +2,7 @@
 
 rosbags' readers (sqlite3 storage, ROS 1 bags) yield ``(connection, log time, bytes)``
 one message at a time, in log-time order. :func:`gather_windows` collects them into
-**windows** of at most ``window`` messages; each window becomes one batch per topic
+**windows** of about ``window`` messages (cut only where the log time changes); each window becomes one batch per topic
 (at most ``batch`` messages each: the raw payloads concatenated into one buffer with
 offsets, :class:`~streamosr.io.ros2_cdr.MessageBatch`), sorted by their last log time
 as the batches of one MCAP chunk are. Downstream then sees numpy batches only, never a
@@ -41,14 +41,22 @@ def gather_windows(rows: Iterable[tuple[int, int, bytes]], *, batch: int,
                    window: int) -> Iterator[list[tuple[int, np.ndarray, MessageBatch]]]:
     """``(channel id, log time, payload)`` rows to windows of ``(channel id, log times, batch)``.
 
+    A window holds at least ``window`` messages (the last one fewer), and is never cut between two
+    messages of the same log time, so that a watermark at a window's end is exact: every message
+    up to its last log time has been read.
+
     Exceptions raised by ``rows`` propagate after the messages read before them are yielded
     (a damaged file keeps what came before the damage).
     """
     lts: dict[int, list[int]] = {}
     datas: dict[int, list[bytes]] = {}
     n = 0
+    last = None
     try:
         for cid, lt, data in rows:
+            if n >= window and lt != last:  # never between two messages of one log time
+                yield _batches(lts, datas, batch)
+                lts, datas, n = {}, {}, 0
             try:
                 lts[cid].append(lt)
                 datas[cid].append(data)
@@ -56,9 +64,7 @@ def gather_windows(rows: Iterable[tuple[int, int, bytes]], *, batch: int,
                 lts[cid] = [lt]
                 datas[cid] = [data]
             n += 1
-            if n >= window:
-                yield _batches(lts, datas, batch)
-                lts, datas, n = {}, {}, 0
+            last = lt
     except Exception:  # damage: what was read before it goes out first
         if n:
             yield _batches(lts, datas, batch)

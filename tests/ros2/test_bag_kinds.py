@@ -297,3 +297,32 @@ def test_a_folder_of_ros1_bags_is_one_bag_in_name_order(every, tmp_path):
     (d / "run_1.mcap").write_bytes(b"")
     with pytest.raises(UserError, match="not a bag or MCAP file"):
         resolve(str(d))
+
+
+# -- the source's contract, the same over every kind ---------------------------------------------
+@pytest.mark.parametrize("name", [k[2] for k in KINDS])
+def test_the_source_contract_holds_for_every_kind(every, name):
+    """Batches in log-time order, at most ``batch`` messages, each topic's stamps in order, watermarks
+    that never promise a message still to come, and a resumed run giving the rest exactly."""
+    path = str(every[name])
+    src = RosbagSource(paths=[path], batch=300)
+    batches = [m.payload for c in src.chunks() for m in c]
+    assert all(len(b) <= 300 for b in batches)
+    ends = [int(b.log_time[-1]) for b in batches]
+    assert ends == sorted(ends)
+    firsts = np.array([int(b.log_time[0]) for b in batches])
+    for i, b in enumerate(batches):  # nothing before a batch's watermark comes after it
+        assert b.watermark <= firsts[i + 1:].min(initial=2**62)
+        if name != "mcap":  # rosbags' readers: windows cut only where the log time changes, so exact
+            assert b.watermark < firsts[i + 1:].min(initial=2**62)
+    marks = [b.watermark for b in batches]
+    assert marks == sorted(marks) and marks[-1] == ends[-1]
+    per = src.stats()["per_topic"]
+    assert per == {"/ft_sensor/wrench": 59_994, "/tcp_pose": 59_994, "/trial_events": 12}
+    full = [(m.topic, m.log_time) for c in RosbagSource(paths=[path]).chunks() for m in c]
+    first = RosbagSource(paths=[path])
+    it = first.chunks()
+    head = [(m.topic, m.log_time) for m in next(it)]
+    again = RosbagSource(paths=[path])
+    again.restore(first.snapshot())
+    assert head + [(m.topic, m.log_time) for c in again.chunks() for m in c] == full
