@@ -157,7 +157,7 @@ def _lab_bag(path: Path, trials: list[dict]) -> Path:
 def test_a_lab_ros1_bag_inspect_lists_every_topic_and_estimate_maps_them(tmp_path, capsys):
     bag = _lab_bag(tmp_path / "lab_2019-03-07.bag", session(["sponge"], 1))
     prof = tmp_path / "netft.toml"
-    prof.write_text('name = "lab"\n[force]\ntopic = "/netft_data"\n[position]\ntopic = "/tip_pose"\n')
+    prof.write_text((Path(__file__).resolve().parents[2] / "examples" / "profiles" / "ros1_netft.toml").read_text())
     assert main(["inspect", str(bag), "--profile", str(prof), "--json"]) == 0
     rep = json.loads(capsys.readouterr().out)
     assert rep["kind"] == "ros1-bag" and rep["storage"] == "ros1"
@@ -167,7 +167,7 @@ def test_a_lab_ros1_bag_inspect_lists_every_topic_and_estimate_maps_them(tmp_pat
     assert uses["/annotations"].startswith("not decodable: its definition in the bag refers to types it does not "
                                            "define: 'lab_msgs/msg/Label'")
     assert rep["topics"]["/gripper/status"]["type"] == GRIPPER
-    assert rep["robots"] == [{"robot": "lab", "force": "/netft_data", "position": "/tip_pose", "trials": "auto"}]
+    assert rep["robots"] == [{"robot": "netft-lab", "force": "/netft_data", "position": "/tip_pose", "trials": "auto"}]
     assert main(["inspect", str(bag), "--profile", str(prof)]) == 0
     text = capsys.readouterr().out
     assert "(ROS 1 bag, 1 file)" in text and "/annotations" in text and "not decodable" in text
