@@ -179,7 +179,8 @@ CODE_PATHS = ("streamosr/", "operators/", "workflows/", "simulator/", "pipelines
 def changed_files() -> list[str]:
     """Tracked files changed since the commit (the figures are the commit's only without them)."""
     out = _git("status", "--porcelain", "--untracked-files=no")
-    return sorted(line[3:] for line in out.splitlines() if line[3:])
+    # "XY path" per line; _git strips the output, so the first line may have lost X's blank
+    return sorted(parts[1] for line in out.splitlines() if len(parts := line.split(maxsplit=1)) == 2)
 
 
 def host() -> dict[str, Any]:
