@@ -75,11 +75,16 @@ HEADLINES: dict[str, tuple[str, list[tuple[str, str, str, str, str | None, str]]
                         "paper: decide only p50, µs", "decide_only_us_p50",
                         "decide_only_bayes_vs_paper", "time, bayes / paper"),
                    ]),
-    "ros2": ("`rosbag-source` decoding a 1 kHz WrenchStamped bag to columns against rosbags", [
+    "ros2": ("`rosbag-source` decoding a 1 kHz WrenchStamped bag (MCAP, sqlite3, ROS 1) to columns against "
+             "rosbags", [
         ("file -> columns, messages/s", "messages_per_s", "rosbags `deserialize_cdr`, messages/s",
          "rosbags_deserialize_messages_per_s", "ratio_to_rosbags", "speed, ours / rosbags"),
         ("file -> columns, messages/s", "messages_per_s", "rosbags `AnyReader`, messages/s",
          "rosbags_reader_messages_per_s", "ratio_to_rosbags_reader", "speed, ours / rosbags"),
+        ("sqlite3 storage -> columns, messages/s", "sqlite3.messages_per_s", "MCAP storage -> columns, messages/s",
+         "messages_per_s", "sqlite3.ratio_to_mcap", "time, sqlite3 / MCAP"),
+        ("ROS 1 bag -> columns, messages/s", "ros1.messages_per_s", "MCAP storage -> columns, messages/s",
+         "messages_per_s", "ros1.ratio_to_mcap", "time, ROS 1 / MCAP"),
     ]),
     "baselines": ("the Isolation Forest's numpy backend and the experiments' ARI against "
                   "scikit-learn", [
@@ -125,6 +130,7 @@ OUTCOMES: dict[str, list[tuple[str, str]]] = {
                    ("real-time factor", "real_time_factor")],
     "recogniser": [("ARI update growth, 100 k / 1 k samples", "ari_growth_ratio")],
     "baselines": [("score correlation, numpy / scikit-learn", "iforest_score_correlation")],
+    "ros2": [("ROS 1 bag read into batches (not converted), messages/s", "ros1.read_only_messages_per_s")],
 }
 
 
@@ -179,7 +185,8 @@ CODE_PATHS = ("streamosr/", "operators/", "workflows/", "simulator/", "pipelines
 def changed_files() -> list[str]:
     """Tracked files changed since the commit (the figures are the commit's only without them)."""
     out = _git("status", "--porcelain", "--untracked-files=no")
-    return sorted(line[3:] for line in out.splitlines() if line[3:])
+    # "XY path" per line; _git strips the output, so the first line may have lost X's blank
+    return sorted(parts[1] for line in out.splitlines() if len(parts := line.split(maxsplit=1)) == 2)
 
 
 def host() -> dict[str, Any]:

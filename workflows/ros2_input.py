@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from streamosr.errors import UserError
+from streamosr.io.rosbag.meta import resolve
 
 __all__ = ["add_bag_arguments", "bag_has_ground_truth", "load_intervals", "load_profile",
            "wire_bag", "wire_input"]
@@ -35,7 +36,6 @@ def add_bag_arguments(p: argparse.ArgumentParser) -> None:
 
 def bag_has_ground_truth(bags: list[str]) -> bool:
     """Whether a bag has a String topic named ``.../ground_truth`` (as ``convert`` writes it)."""
-    from streamosr.io.rosbag.meta import resolve
 
     return any(t.rsplit("/", 1)[-1] == "ground_truth" and ty == "std_msgs/msg/String"
                for b in bags for t, ty in resolve(b).topics.items())
@@ -92,6 +92,19 @@ def require_markers(robots: list[Any], trials: str | None) -> None:
                             "name it in the profile (trials.topic) or find trials from the signals (--trials auto)")
 
 
+def _require_decodable(robots: list[Any], bags: list[str]) -> None:
+    """A topic a robot reads whose messages cannot be decoded (a ROS 1 type the bag defines
+    incompletely) is an error naming it and why."""
+
+    bad: dict[str, str] = {}
+    for b in bags:
+        bad.update(resolve(b).undecodable)
+    for r in robots:
+        for role, topic in (("force", r.force.topic), ("position", r.position.topic), ("trials", r.trials)):
+            if topic in bad:
+                raise UserError(f"{role} topic {topic!r} cannot be decoded: {bad[topic]}")
+
+
 def _profile_source(profile: dict[str, Any], path: str | None) -> str:
     return path or "(default profile)"
 
@@ -102,7 +115,6 @@ def wire_bag(p: Any, bags: list[str], *, profile: dict[str, Any] | None = None, 
 
     Returns what was chosen per robot (topics, trial mode) for the command's report.
     """
-    from streamosr.io.rosbag.meta import resolve
     from streamosr_haptics.operators.ros2_profile import parse_profile, resolve_profile
 
     for step in ("source", "decode"):
@@ -118,6 +130,7 @@ def wire_bag(p: Any, bags: list[str], *, profile: dict[str, Any] | None = None, 
         where = f"{profile_path}: " if profile_path else ""
         raise UserError(f"{where}{exc}") from None
     require_markers(robots, trials)
+    _require_decodable(robots, bags)
     src = p.steps["source"]
     src.operator = "rosbag-source"
     src.settings = {"paths": list(bags)}

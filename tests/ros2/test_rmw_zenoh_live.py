@@ -131,7 +131,7 @@ def test_rmw_zenoh_source_on_its_own_takes_the_topics_it_is_given(sponge):
     import numpy as np
 
     from streamosr.io.rmw_zenoh.source import RmwZenohSource
-    from streamosr.io.rosbag.source import Ros2Batch
+    from streamosr.io.rosbag.batch import Ros2Batch
 
     _, _, msgs = sponge
     robot_session = open_session(mode="peer", listen=["tcp/127.0.0.1:0"], adminspace=True)

@@ -37,8 +37,8 @@ from streamosr.io.rmw_zenoh.layout import (
     ros_type_name,
 )
 from streamosr.io.rosbag import cdr as ros2_cdr
+from streamosr.io.rosbag.batch import Ros2Batch
 from streamosr.io.rosbag.cdr import MessageBatch
-from streamosr.io.rosbag.source import Ros2Batch
 from streamosr.io.zenoh.config import session_args, shared_session
 from streamosr.io.zenoh.hub import HubItem
 from streamosr.io.zenoh.keys import default_id, pipeline_token_key

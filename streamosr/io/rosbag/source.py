@@ -1,4 +1,4 @@
-"""ROS 2 bags (rosbag2, MCAP storage) as batches of CDR messages.
+"""Bags (rosbag2 in MCAP or sqlite3 storage, ROS 1 bags) as batches of CDR messages.
 
 What a bag path holds (its files and topics) is :func:`~streamosr.io.rosbag.meta.resolve`
 (re-exported here).
@@ -14,6 +14,12 @@ the order of their last log time, which is the batch's log time; each batch's
 has been emitted with it or before it (exact for a bag whose chunks do not
 overlap in time, as ROS 2 and rosbags write them), so a consumer can put
 messages of several topics back in time order.
+
+A bag in sqlite3 storage and a ROS 1 bag are read through rosbags' readers
+(:mod:`streamosr.io.rosbag.db3`, :mod:`streamosr.io.rosbag.ros1`) into the same
+batches: their messages, which those readers yield one at a time, are gathered
+per topic (one buffer and offsets, :mod:`streamosr.io.rosbag.windows`), and a ROS 1
+batch converts its payloads to CDR when it is first decoded.
 
 >>> import os, tempfile
 >>> from rosbags.rosbag2 import StoragePlugin, Writer
@@ -46,8 +52,11 @@ from mcap.records import Message as McapMessage
 from streamosr.errors import ConfigError, DataError, UserError
 from streamosr.io.mcap.reader import READ_ERRORS, SkippingReader
 from streamosr.io.mcap.records import ChunkError, decompress_chunk, split_chunk
-from streamosr.io.rosbag.cdr import MessageBatch, decode_columns, gather
+from streamosr.io.rosbag.batch import Ros2Batch
+from streamosr.io.rosbag.cdr import MessageBatch, gather
+from streamosr.io.rosbag.db3 import read_sqlite3
 from streamosr.io.rosbag.meta import BagInfo, is_bag, resolve
+from streamosr.io.rosbag.ros1 import read_ros1
 from streamosr.message import Message
 from streamosr.operator import Param, Source
 from streamosr.records import ChannelInfo
@@ -92,65 +101,12 @@ def warm_up() -> None:
     _scanner()(np.zeros(16, np.uint8))
 
 
-class Ros2Batch:
-    """Consecutive messages of one channel: log times and the CDR bytes, decoded on demand.
-
-    The payload of ``rosbag-source``; ``columns()`` gives numpy columns per field
-    (:func:`streamosr.io.rosbag.cdr.decode_columns`, computed once).
-    """
-
-    __slots__ = ("channel", "log_time", "messages", "watermark", "_cols")
-
-    def __init__(self, channel: ChannelInfo, log_time: np.ndarray, messages: MessageBatch, watermark: int = -1):
-        self.channel = channel
-        self.log_time = log_time
-        self.messages = messages
-        self.watermark = watermark
-        self._cols: dict[str, Any] | None = None
-
-    @property
-    def msgtype(self) -> str:
-        return self.channel.schema_name
-
-    @property
-    def topic(self) -> str:
-        return self.channel.topic
-
-    def __len__(self) -> int:
-        return int(self.log_time.size)
-
-    def columns(self, *, fast: bool = True) -> dict[str, Any]:
-        if self._cols is None or not fast:
-            cols = decode_columns(self.msgtype, self.messages, schema_text=self.channel.schema_data.decode(
-                "utf-8", errors="replace"), what=f"topic {self.topic!r} ({self.msgtype})", fast=fast)
-            if not fast:
-                return cols
-            self._cols = cols
-        return self._cols
-
-    def to_json(self) -> dict[str, Any]:
-        return {"topic": self.topic, "msgtype": self.msgtype, "messages": len(self)}
-
-    def __eq__(self, other: object) -> bool:
-        """Same channel, log times, watermark and message bytes (the decoded cache is not compared)."""
-        if not isinstance(other, Ros2Batch):
-            return NotImplemented
-        return (self.channel == other.channel and self.watermark == other.watermark
-                and np.array_equal(self.log_time, other.log_time) and len(self) == len(other)
-                and all(self.messages.data(i) == other.messages.data(i) for i in range(len(self))))
-
-    __hash__ = None  # type: ignore[assignment]
-
-    def __repr__(self) -> str:
-        return f"Ros2Batch({self.topic!r}, {self.msgtype!r}, {len(self)} messages)"
-
-
 class RosbagSource(Source):
-    """Replay ROS 2 bags (folders, metadata.yaml or .mcap) as :class:`Ros2Batch` messages."""
+    """Replay bags (rosbag2 folders, metadata.yaml, .mcap, .db3; ROS 1 .bag) as :class:`Ros2Batch` messages."""
 
     name = "rosbag-source"
     params = {
-        "paths": Param(list, items=str, path=True, doc="bag folders (or their metadata.yaml, or .mcap files), replayed in order"),
+        "paths": Param(list, items=str, path=True, doc="bag folders (or their metadata.yaml, or .mcap/.db3 files, or ROS 1 .bag files), replayed in order"),
         "topics": Param(list, [], items=str, doc="only these topics (empty: every topic)"),
         "batch": Param(int, 4096, interval=(1, None), doc="most messages of one topic in one batch"),
         "chunk": Param(int, 64, interval=(1, None), doc="batches per chunk handed to the pipeline"),
@@ -258,6 +214,16 @@ class RosbagSource(Source):
             yield from flush_loose()
             self._done_bytes += os.fstat(f.fileno()).st_size
 
+    def _other_batches(self, storage: str, path: str) -> Iterator[Ros2Batch]:
+        """A sqlite3 storage file or a ROS 1 bag, read by rosbags (``bag_sqlite3``, ``bag_ros1``)."""
+        read = read_sqlite3 if storage == "sqlite3" else read_ros1
+        for window in read(path, batch=self.batch, window=4 * self.batch, damage=self._damage,
+                           channels=self._channels):
+            yield from self._count(window)
+            if self._progress_fn is not None:
+                self._progress_fn(self._done_bytes, self._total_bytes)
+        self._done_bytes += os.path.getsize(path)
+
     def _chunk_batches(self, path: str, rec: Chunk, schemas: dict[int, Schema],
                        channels: dict[int, ChannelInfo], add_channel: Any) -> Iterator[Ros2Batch]:
         try:
@@ -323,7 +289,7 @@ class RosbagSource(Source):
         buf: list[Message] = []
         for bag in self._bags:
             for path in bag.files:
-                for b in self._file_batches(path):
+                for b in (self._file_batches(path) if bag.storage == "mcap" else self._other_batches(bag.storage, path)):
                     lt = int(b.log_time[-1])
                     self._batches += 1
                     if self._batches <= self._skip_batches:
@@ -338,7 +304,7 @@ class RosbagSource(Source):
         if buf:
             yield buf
         if self._damage:
-            raise DataError("damaged ROS 2 bag input (everything readable was replayed): " + "; ".join(self._damage))
+            raise DataError("damaged bag input (everything readable was replayed): " + "; ".join(self._damage))
 
     # -- state and reporting -------------------------------------------------------------
     def snapshot(self) -> dict[str, Any]:
