@@ -8,6 +8,8 @@ was written on, so the tests marked ``exact`` run once per path below, each in a
 - OpenBLAS's kernel as this machine sets it, as OpenBLAS detects it (``OPENBLAS_CORETYPE``
   unset), and forced to ``Prescott``, ``Haswell``, ``Zen`` and ``SkylakeX``;
 - ``OPENBLAS_NUM_THREADS=1`` and ``=2``;
+- numba's kernels (the recogniser's portable ``log``/``exp``/Cholesky, the bag scanner) compiled
+  for a generic x86-64 instead of this CPU (``NUMBA_CPU_NAME=generic``);
 - numpy's dispatch narrowed with ``NPY_DISABLE_CPU_FEATURES``: without AVX-512, and down to its
   baseline. The names are read from the installed numpy (2.4 calls its targets ``X86_V3``,
   ``X86_V4``, ``AVX512_ICL`` ...; it ignores older names such as ``AVX512F`` with a warning, so a
@@ -86,7 +88,8 @@ def paths(python: str) -> list[tuple[str, dict[str, str | None], str]]:
                         ("SkylakeX", "avx512f")):
         out.append((f"OPENBLAS_CORETYPE={core}", {"OPENBLAS_CORETYPE": core}, needs))
     out += [("OPENBLAS_NUM_THREADS=1", {"OPENBLAS_NUM_THREADS": "1"}, ""),
-            ("OPENBLAS_NUM_THREADS=2", {"OPENBLAS_NUM_THREADS": "2"}, "")]
+            ("OPENBLAS_NUM_THREADS=2", {"OPENBLAS_NUM_THREADS": "2"}, ""),
+            ("numba for a generic x86-64 (NUMBA_CPU_NAME=generic)", {"NUMBA_CPU_NAME": "generic"}, "")]
     if wide:
         out.append((f"numpy without AVX-512 (NPY_DISABLE_CPU_FEATURES={' '.join(wide)})",
                     {"NPY_DISABLE_CPU_FEATURES": " ".join(wide)}, ""))

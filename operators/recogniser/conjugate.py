@@ -40,7 +40,7 @@ import numpy as np
 from streamosr_haptics.operators.recogniser import portable
 
 __all__ = ["ClassBank", "MixtureBank", "Prior", "class_stats", "cholesky", "fit_prior", "fit_shapes",
-           "gammaln_cached", "half_logdet", "plog", "pool", "row_logsumexp", "sum_last"]
+           "cholesky_reference", "gammaln_cached", "half_logdet", "plog", "pool", "row_logsumexp", "sum_last"]
 
 _LOG_PI = 1.1447298858494002  # log(pi)
 
@@ -187,11 +187,28 @@ def gammaln_cached(a: float) -> float:
     return float(gammaln(a))
 
 
+@lru_cache(maxsize=4096)
+def _mgl_scalar(d: int, x: float) -> float:
+    """log Gamma_D(x), the multivariate log gamma function, from cached scalar gammaln."""
+    return d * (d - 1) / 4.0 * _LOG_PI + sum(gammaln_cached(x + (1.0 - j) / 2.0) for j in range(1, d + 1))
+
+
 def plog(v: float) -> float:
     return float(portable.log(np.array([v]))[0])
 
 
 def cholesky(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Lower Cholesky factor ``L`` of SPD matrices ``A`` (..., D, D) and ``L^-1``, elementwise:
+    :func:`cholesky_reference`'s operations in the same order, as a compiled loop
+    (:func:`~streamosr_haptics.operators.recogniser.portable.cholesky_stack`; the same bits,
+    tested)."""
+    A = np.asarray(A, dtype=float)
+    d = A.shape[-1]
+    L, inv = portable.cholesky_stack(np.ascontiguousarray(A.reshape(-1, d, d)))
+    return L.reshape(A.shape), inv.reshape(A.shape)
+
+
+def cholesky_reference(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Lower Cholesky factor ``L`` of SPD matrices ``A`` (..., D, D) and ``L^-1``, elementwise.
 
     The loops run over the D x D entries; every step is an IEEE basic operation (and
@@ -570,11 +587,8 @@ class MixtureBank(_Stats):
         return len(self.n)
 
     def _mgl(self, a: np.ndarray) -> np.ndarray:
-        """log Gamma_D(a) per component (cached scalar gammaln)."""
-        d = self.d
-        return np.array([d * (d - 1) / 4.0 * _LOG_PI
-                         + sum(gammaln_cached(float(x) + (1.0 - j) / 2.0) for j in range(1, d + 1))
-                         for x in a])
+        """log Gamma_D(a) per component (cached)."""
+        return np.array([_mgl_scalar(self.d, float(x)) for x in a])
 
     def _log_evidence(self, n: float, hld: np.ndarray) -> np.ndarray:
         """log pi_j + log p(S | component j) up to terms common to every component: the
