@@ -257,15 +257,17 @@ def run_pipeline(
     checkpoint: str | None = None,
     checkpoint_every_s: float | None = None,
     resume: str | None = None,
+    params: dict[str, Any] | None = None,
 ) -> Any:
-    """Build and run a spec file; returns the :class:`~streamosr.runner.RunResult`."""
+    """Build and run a spec file (``params`` fill its ``[params]``); returns the
+    :class:`~streamosr.runner.RunResult`."""
     # deferred: start-up of every streamosr command; only this one needs it
     from streamosr.errors import DataError
     from streamosr.pipeline import Pipeline
     from streamosr.runner import Runner
     from streamosr.state import load_state
 
-    built = Pipeline.from_toml(spec, list(overrides)).build()
+    built = Pipeline.from_toml(spec, list(overrides), params=params).build()
     with make_progress(f"{built.name}", unit="MB", quiet=quiet or as_json) as bar:
         bar.follow(built)
         runner = Runner(built, max_messages=max_messages, checkpoint=checkpoint,
@@ -279,14 +281,14 @@ def run_pipeline(
     return result
 
 
-def _spec_outputs(spec: str, overrides: Sequence[str]) -> list[str]:
+def _spec_outputs(spec: str, overrides: Sequence[str], params: dict[str, Any] | None = None) -> list[str]:
     """The ``path`` settings of a spec's sink steps (to check and report them)."""
     # deferred: start-up of every streamosr command; only this one needs it
     from streamosr.operator import Sink
     from streamosr.pipeline import Pipeline
     from streamosr.registry import resolve
 
-    p = Pipeline.from_toml(spec, list(overrides))
+    p = Pipeline.from_toml(spec, list(overrides), params=params)
     out = []
     for step in p.steps.values():
         path = step.settings.get("path")
@@ -301,12 +303,39 @@ def _spec_outputs(spec: str, overrides: Sequence[str]) -> list[str]:
     return out
 
 
+def _spec_params(given: Sequence[str]) -> dict[str, Any]:
+    """``--param NAME=VALUE`` options as a dict (a name given twice: the last wins)."""
+    # deferred: start-up of every streamosr command; only this one needs it
+    from streamosr.pipeline import parse_param
+
+    return dict(parse_param(text) for text in given)
+
+
+def _print_params(spec: str) -> int:
+    """``run SPEC --help-params``: the spec's parameters, their defaults and docs."""
+    # deferred: start-up of every streamosr command; only this one needs it
+    from streamosr.pipeline import Pipeline
+
+    declared = Pipeline.declared(spec)
+    if not declared:
+        print(f"{spec}: no parameters ([params] table)")
+        return 0
+    print(f"{spec}: parameters (--param NAME=VALUE; the value is TOML, else a string)")
+    for par in declared.values():
+        default = "required" if par.required else f"default {json.dumps(par.default)}"
+        print(f"  {par.name:<16} {default}" + (f"\n  {'':<16} {par.doc}" if par.doc else ""))
+    return 0
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
-    outputs = _spec_outputs(args.spec, args.set)
+    if args.help_params:
+        return _print_params(args.spec)
+    params = _spec_params(args.param)
+    outputs = _spec_outputs(args.spec, args.set, params)
     check_outputs(*((f"output of {args.spec}", o) for o in outputs), ("--stats-json", args.stats_json),
                   ("--checkpoint", args.checkpoint))
     try:
-        result = run_pipeline(args.spec, args.set, stats=args.stats, as_json=args.json,
+        result = run_pipeline(args.spec, args.set, params=params, stats=args.stats, as_json=args.json,
                               max_messages=args.max_messages, checkpoint=args.checkpoint,
                               checkpoint_every_s=args.checkpoint_every, resume=args.resume)
     except DataError as exc:  # damaged input: say what was kept
@@ -497,6 +526,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("run", help="run a pipeline spec (TOML)", description="Run a pipeline spec.")
     p.add_argument("spec", help="pipeline spec, e.g. pipelines/example.toml")
+    p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                   help="fill in a parameter of the spec's [params] (value parsed as TOML; repeatable)")
+    p.add_argument("--help-params", action="store_true", help="list the spec's parameters and exit")
     p.add_argument("--set", action="append", default=[], metavar="STEP.SETTING=VALUE",
                    help="override a step setting (value parsed as TOML; repeatable)")
     p.add_argument("--stats", action="store_true", help="print per-step counters on stderr")

@@ -21,6 +21,23 @@ step under ``on_error = "skip"`` could not process. Relative file paths written 
 relative to the spec's folder, or to ``base = "FOLDER"`` in its ``[pipeline]`` table (itself
 relative to the spec's folder); paths given in overrides (``--set``) are the user's, as typed.
 
+A spec's ``[params]`` table declares parameters: a name with its default (``seed = 0``), or a
+table ``{ default = ..., doc = "..." }`` (no ``default``: the parameter is required). Step
+settings name them as ``"${name}"``: a whole value keeps the parameter's type, inside a longer
+string it is interpolated (``"$${"`` writes a literal ``${``). Values given when the spec is read
+(``--param name=value``, ``Pipeline.from_toml(spec, params={...})``) are the user's, as typed; a
+default naming a path is relative to the spec's folder, as every path written in it. A step with
+``enabled = false`` (usually ``enabled = "${flag}"``) is left out, and so is its name from other
+steps' inputs::
+
+    [params]
+    recording = { default = ["recordings/sample.mcap"], doc = "MCAP recordings to read" }
+    out = "out.jsonl"
+
+    [steps.source]
+    operator = "mcap-source"
+    settings = { paths = "${recording}" }
+
 >>> p = Pipeline("demo")
 >>> _ = p.add("a", "passthrough", inputs=["b"])
 >>> _ = p.add("b", "passthrough", inputs=["a"])
@@ -32,6 +49,7 @@ the pipeline has no source step
 
 from __future__ import annotations
 
+import re
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -42,10 +60,13 @@ from streamosr.errors import ConfigError, SpecError, UserError
 from streamosr.operator import Operator, Source
 from streamosr.registry import resolve
 
-__all__ = ["BuiltPipeline", "DEAD_LETTER", "Pipeline", "Step", "parse_override"]
+__all__ = ["BuiltPipeline", "DEAD_LETTER", "Pipeline", "SpecParam", "Step", "parse_override", "parse_param"]
 
 DEAD_LETTER = "dead_letter"
-_STEP_KEYS = {"operator", "inputs", "settings", "on_error", "description"}
+_STEP_KEYS = {"operator", "inputs", "settings", "on_error", "description", "enabled"}
+_PARAM_KEYS = {"default", "doc"}
+_REF = re.compile(r"\$\$\{|\$\{([^}]*)\}")
+_REQUIRED = object()
 _POLICIES = ("fail", "skip")
 
 
@@ -62,6 +83,19 @@ class Step:
     @property
     def operator_name(self) -> str:
         return self.operator if isinstance(self.operator, str) else self.operator.__name__
+
+
+@dataclass(frozen=True)
+class SpecParam:
+    """One parameter of a spec's ``[params]`` table: its default (none: required) and doc."""
+
+    name: str
+    default: Any = _REQUIRED
+    doc: str = ""
+
+    @property
+    def required(self) -> bool:
+        return self.default is _REQUIRED
 
 
 @dataclass
@@ -88,6 +122,8 @@ class Pipeline:
         self.name = name
         self.source = source
         self.steps: dict[str, Step] = {}
+        #: the spec's ``[params]``, as declared (the values given are in the steps' settings)
+        self.parameters: dict[str, SpecParam] = {}
         self._spec_problems: list[str] = []
 
     # -- construction -------------------------------------------------------
@@ -107,19 +143,26 @@ class Pipeline:
         return self
 
     @classmethod
-    def from_dict(cls, spec: Mapping[str, Any], *, source: str | None = None) -> Pipeline:
-        """Build from a parsed spec (the TOML document as a dict)."""
+    def from_dict(cls, spec: Mapping[str, Any], *, source: str | None = None,
+                  params: Mapping[str, Any] | None = None) -> Pipeline:
+        """Build from a parsed spec (the TOML document as a dict); ``params`` fill its ``[params]``.
+
+        An unknown or missing parameter is a :class:`UserError` naming the spec and the parameter.
+        """
         meta = spec.get("pipeline", {})
         name = meta.get("name", Path(source).stem if source else "pipeline") if isinstance(meta, dict) else "pipeline"
         p = cls(str(name), source=source)
         base = _base(meta, source, p._spec_problems)
-        unknown_top = sorted(set(spec) - {"pipeline", "steps"})
+        unknown_top = sorted(set(spec) - {"pipeline", "params", "steps"})
         for key in unknown_top:
-            p._spec_problems.append(f"unknown top-level table {key!r} (expected 'pipeline' and 'steps')")
+            p._spec_problems.append(f"unknown top-level table {key!r} (expected 'pipeline', 'params' and 'steps')")
+        p.parameters = _declared(spec.get("params", {}), p._spec_problems)
+        values = _values(p.parameters, dict(params or {}), source)
         steps = spec.get("steps")
         if not isinstance(steps, dict) or not steps:
             p._spec_problems.append("the spec has no steps (expected [steps.NAME] tables)")
             return p
+        disabled: set[str] = set()
         for sname, body in steps.items():
             if not isinstance(body, dict):
                 p._spec_problems.append(f"step {sname!r} must be a table, got {type(body).__name__}")
@@ -129,6 +172,12 @@ class Pipeline:
                     f"step {sname!r}: unknown key {key!r} (expected one of {', '.join(sorted(_STEP_KEYS))};"
                     " operator settings go under 'settings')"
                 )
+            enabled = _fill(body.get("enabled", True), values, f"step {sname!r}: enabled", source)[0]
+            if not isinstance(enabled, bool):
+                p._spec_problems.append(f"step {sname!r}: 'enabled' must be true or false, got {enabled!r}")
+            elif not enabled:
+                disabled.add(sname)
+                continue
             op = body.get("operator")
             if not isinstance(op, str) or not op:
                 p._spec_problems.append(f"step {sname!r}: 'operator' must be a name or module:Class path, got {op!r}")
@@ -143,28 +192,32 @@ class Pipeline:
             if not isinstance(settings, dict):
                 p._spec_problems.append(f"step {sname!r}: 'settings' must be a table, got {settings!r}")
                 settings = {}
-            p.steps[sname] = Step(sname, op, _relative_to(base, op, dict(settings)), list(inputs),
-                                  body.get("on_error", "fail"))
+            filled = _settings(base, op, settings, values, sname, source)
+            p.steps[sname] = Step(sname, op, filled, list(inputs), body.get("on_error", "fail"))
+        for s in p.steps.values():
+            s.inputs = [i for i in s.inputs if i not in disabled]
         return p
 
     @classmethod
-    def from_toml(cls, path: str | Path, overrides: list[str] | None = None) -> Pipeline:
-        """Read a TOML spec; ``overrides`` are ``step.setting=value`` strings."""
+    def from_toml(cls, path: str | Path, overrides: list[str] | None = None, *,
+                  params: Mapping[str, Any] | None = None) -> Pipeline:
+        """Read a TOML spec; ``params`` fill its ``[params]``; ``overrides`` are ``step.setting=value``
+        strings, applied after."""
         path = Path(path)
-        try:
-            text = path.read_text()
-        except FileNotFoundError:
-            raise UserError(f"{path}: pipeline spec not found") from None
-        except OSError as exc:
-            raise UserError(f"{path}: cannot read pipeline spec ({exc.strerror or exc})") from None
-        try:
-            spec = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as exc:
-            raise SpecError([f"invalid TOML: {exc}"], source=str(path)) from None
-        p = cls.from_dict(spec, source=str(path))
+        spec = _read(path)
+        p = cls.from_dict(spec, source=str(path), params=params)
         for ov in overrides or []:
             p.set(ov)
         return p
+
+    @staticmethod
+    def declared(path: str | Path) -> dict[str, SpecParam]:
+        """The ``[params]`` a spec file declares (``streamosr run SPEC --help-params``)."""
+        problems: list[str] = []
+        out = _declared(_read(Path(path)).get("params", {}), problems)
+        if problems:
+            raise SpecError(problems, source=str(path))
+        return out
 
     def set(self, override: str) -> None:
         """Apply one ``step.setting=value`` override (value parsed as TOML, else a string).
@@ -246,6 +299,149 @@ class Pipeline:
         return BuiltPipeline(self.name, dict(self.steps), ops, order)
 
 
+def _read(path: Path) -> dict[str, Any]:
+    """A spec file's TOML document; :class:`UserError` when it cannot be read or parsed."""
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise UserError(f"{path}: pipeline spec not found") from None
+    except OSError as exc:
+        raise UserError(f"{path}: cannot read pipeline spec ({exc.strerror or exc})") from None
+    try:
+        spec = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SpecError([f"invalid TOML: {exc}"], source=str(path)) from None
+    return spec
+
+
+def _declared(table: Any, problems: list[str]) -> dict[str, SpecParam]:
+    """The ``[params]`` table: ``name = default`` or ``name = { default = ..., doc = "..." }``."""
+    if not isinstance(table, dict):
+        problems.append(f"[params] must be a table of parameters, got {table!r}")
+        return {}
+    out: dict[str, SpecParam] = {}
+    for name, body in table.items():
+        if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_-]*", name):
+            problems.append(f"parameter {name!r}: a name is letters, digits, '_' and '-'")
+            continue
+        if isinstance(body, dict):
+            for key in sorted(set(body) - _PARAM_KEYS):
+                problems.append(f"parameter {name!r}: unknown key {key!r} (expected default, doc; "
+                                "a table default is written default = {{...}})")
+            doc = body.get("doc", "")
+            if not isinstance(doc, str):
+                problems.append(f"parameter {name!r}: 'doc' must be a string, got {doc!r}")
+                doc = ""
+            out[name] = SpecParam(name, body.get("default", _REQUIRED), doc)
+        else:
+            out[name] = SpecParam(name, body)
+    return out
+
+
+def _values(declared: Mapping[str, SpecParam], given: dict[str, Any], source: str | None) -> dict[str, tuple[Any, bool]]:
+    """Each parameter's value and whether it was given (else its default); one-line errors."""
+    where = f"{source}: " if source else ""
+    names = ", ".join(declared) or "none"
+    for name in given:
+        if name not in declared:
+            raise UserError(f"{where}parameter {name!r} is not declared (parameters: {names})")
+    out: dict[str, tuple[Any, bool]] = {}
+    for name, par in declared.items():
+        if name in given:
+            out[name] = (given[name], True)
+        elif par.required:
+            raise UserError(f"{where}parameter {name!r} has no default: give it (--param {name}=VALUE)"
+                            + (f"; {par.doc}" if par.doc else ""))
+        else:
+            out[name] = (par.default, False)
+    return out
+
+
+def _fill(value: Any, values: Mapping[str, tuple[Any, bool]], what: str, source: str | None) -> tuple[Any, bool]:
+    """``value`` with its ``${name}`` references filled in; and whether a given value went in.
+
+    >>> _fill("${n}", {"n": (3, True)}, "x", None)
+    (3, True)
+    >>> _fill("run-${n}.csv, $${n}", {"n": (3, False)}, "x", None)
+    ('run-3.csv, ${n}', False)
+    """
+    if isinstance(value, list):
+        parts = [_fill(v, values, what, source) for v in value]
+        return [v for v, _ in parts], any(g for _, g in parts)
+    if isinstance(value, dict):
+        items = {k: _fill(v, values, f"{what}.{k}", source) for k, v in value.items()}
+        return {k: v for k, (v, _) in items.items()}, any(g for _, g in items.values())
+    if not isinstance(value, str) or "${" not in value:
+        return value, False
+    given = False
+
+    def lookup(name: str) -> Any:
+        nonlocal given
+        if name not in values:
+            where = f"{source}: " if source else ""
+            raise UserError(f"{where}{what}: ${{{name}}} names no parameter "
+                            f"(parameters: {', '.join(values) or 'none; declare them in [params]'})")
+        v, g = values[name]
+        given = given or g
+        return v
+
+    whole = _REF.fullmatch(value)
+    if whole and whole.group(1) is not None:
+        return lookup(whole.group(1)), given
+
+    def text(m: re.Match[str]) -> str:
+        if m.group(1) is None:
+            return "${"
+        v = lookup(m.group(1))
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, (str, int, float)):
+            return str(v)
+        raise UserError(f"{f'{source}: ' if source else ''}{what}: ${{{m.group(1)}}} inside a longer string "
+                        f"must be a string or number; got {v!r}")
+
+    return _REF.sub(text, value), given
+
+
+def _settings(base: Path | None, operator: str, settings: dict[str, Any], values: Mapping[str, tuple[Any, bool]],
+              step: str, source: str | None) -> dict[str, Any]:
+    """A step's settings with parameters filled in and its relative paths (settings declared
+    ``Param(path=True)``) joined to ``base``: the spec's own paths and defaults, not given values.
+
+    >>> _settings(Path("/specs"), "mcap-source", {"paths": ["a.mcap", "/abs.mcap", "-"]}, {}, "s", None)["paths"]
+    ['/specs/a.mcap', '/abs.mcap', '-']
+    >>> _settings(Path("/specs"), "mcap-source", {"paths": "${r}"}, {"r": (["a.mcap"], True)}, "s", None)["paths"]
+    ['a.mcap']
+    """
+    out: dict[str, Any] = {}
+    paths = _path_settings(operator) if base is not None else set()
+    for key, raw in settings.items():
+        what = f"step {step!r}: setting {key!r}"
+        if key in paths and isinstance(raw, list):
+            parts = [_fill(v, values, what, source) for v in raw]
+            out[key] = [v if given else _join(base, v) for v, given in parts]
+            continue
+        value, given = _fill(raw, values, what, source)
+        if key in paths and not given:
+            value = [_join(base, v) for v in value] if isinstance(value, list) else _join(base, value)
+        out[key] = value
+    return out
+
+
+def _path_settings(operator: str) -> set[str]:
+    try:
+        params = resolve(operator).params
+    except Exception:  # an unknown operator: reported when the pipeline is checked
+        return set()
+    return {k for k, par in params.items() if getattr(par, "path", False)}
+
+
+def _join(base: Path | None, v: Any) -> Any:
+    if base is not None and isinstance(v, str) and v not in ("", "-") and not Path(v).is_absolute():
+        return str(base / v)
+    return v
+
+
 def _base(meta: Any, source: str | None, problems: list[str]) -> Path | None:
     """The folder a spec's relative paths start from: ``[pipeline] base`` (relative to the spec's
     folder), else the spec's folder; None for a spec that is no file (nothing is resolved)."""
@@ -259,32 +455,6 @@ def _base(meta: Any, source: str | None, problems: list[str]) -> Path | None:
         problems.append(f"[pipeline] base must be a folder (relative to the spec's folder); got {base!r}")
         return here
     return (here / base).resolve()
-
-
-def _relative_to(base: Path | None, operator: str, settings: dict[str, Any]) -> dict[str, Any]:
-    """``settings`` with their relative paths (settings declared ``Param(path=True)``) joined to ``base``.
-
-    >>> import os
-    >>> _relative_to(Path("/specs"), "mcap-source", {"paths": ["a.mcap", "/abs.mcap", "-"]})["paths"]
-    ['/specs/a.mcap', '/abs.mcap', '-']
-    """
-    if base is None:
-        return settings
-    try:
-        params = resolve(operator).params
-    except Exception:  # an unknown operator: reported when the pipeline is checked
-        return settings
-
-    def join(v: Any) -> Any:
-        if isinstance(v, str) and v not in ("", "-") and not Path(v).is_absolute():
-            return str(base / v)
-        return v
-
-    for key, value in settings.items():
-        par = params.get(key)
-        if par is not None and getattr(par, "path", False):
-            settings[key] = [join(v) for v in value] if isinstance(value, list) else join(value)
-    return settings
 
 
 def _toposort(steps: Mapping[str, Step]) -> tuple[list[str], list[str]]:
@@ -338,3 +508,20 @@ def parse_override(text: str) -> tuple[str, str, Any]:
     except tomllib.TOMLDecodeError:
         value = raw
     return step, setting, value
+
+
+def parse_param(text: str) -> tuple[str, Any]:
+    """Split ``name=value`` (``--param``); the value is TOML if it parses, else a string.
+
+    >>> parse_param("seed=3"), parse_param("out=r.mcap"), parse_param("paths=['a.mcap']")
+    (('seed', 3), ('out', 'r.mcap'), ('paths', ['a.mcap']))
+    """
+    name, sep, raw = text.partition("=")
+    name = name.strip()
+    if not sep or not name:
+        raise UserError(f"--param {text!r}: expected NAME=VALUE")
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw
+    return name, value

@@ -26,6 +26,8 @@ def _repeated_defaults(spec: dict) -> list[tuple[str, str]]:
     for step, body in spec["steps"].items():
         params = resolve(body["operator"]).params
         for key, value in body.get("settings", {}).items():
+            if isinstance(value, str) and "${" in value:
+                continue  # a spec parameter ([params]): what a command or --param fills in
             param = params[key]  # an unknown setting is the spec tests' business: fail loudly
             if param.check(key, value) == param.default:
                 out.append((step, key))
