@@ -13,7 +13,7 @@ group, or by a ``module:Class`` path.
 
 from streamosr.errors import ConfigError, SpecError, StepError, UserError
 from streamosr.message import DeadLetter, Message
-from streamosr.operator import Operator, Param, Sink, Source
+from streamosr.operator import Operator, Param, PushSource, Sink, Source
 from streamosr.pipeline import Pipeline, Step
 from streamosr.runner import Runner, RunResult
 
@@ -24,6 +24,7 @@ __all__ = [
     "Operator",
     "Param",
     "Pipeline",
+    "PushSource",
     "RunResult",
     "Runner",
     "Sink",

@@ -25,14 +25,14 @@ streamosr.errors.ConfigError: setting 'factor' must be a float >= 0; got -1 (int
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any, ClassVar
 
 from streamosr.errors import ConfigError
 from streamosr.message import Message
 from streamosr.params import Configurable, Param
 
-__all__ = ["Emit", "Operator", "Param", "Sink", "Source", "collect"]
+__all__ = ["Emit", "Operator", "Param", "PushSource", "Sink", "Source", "collect"]
 
 Emit = Callable[[Message], None]
 
@@ -151,6 +151,33 @@ class Source(Operator):
 
     def position(self) -> dict[str, Any]:
         return {}
+
+
+class PushSource(Source):
+    """A live source that can be fed from outside instead of pulled.
+
+    A dispatcher that owns the subscriptions (one thread serving many pipelines, e.g. the live
+    worker's zenoh hub) drives it: :meth:`attach` once, in place of :meth:`open`; then, for
+    what the subscriptions received, :meth:`convert` gives the messages to feed through the
+    runner (:meth:`streamosr.runner.Runner.feed`), and :meth:`tick`, called every few tens of
+    milliseconds, gives what its timers produce (silences, an item held too long) and whether
+    its stream is over. :meth:`chunks` stays the pull path of the same source (``streamosr run``).
+    Its state (positions, held items) is in :meth:`snapshot` / :meth:`restore` as any operator's,
+    and the contract suite checks the push path: give the case ``items`` (and ``feed``, what
+    :meth:`attach` gets).
+    """
+
+    def attach(self, feed: Any) -> None:
+        """Be fed by ``feed``'s owner (:meth:`convert`, :meth:`tick`) instead of opening
+        subscriptions of one's own. Default: nothing to attach to."""
+
+    def convert(self, items: Sequence[Any]) -> list[Message]:  # pragma: no cover - abstract
+        """The messages for ``items`` received by the dispatcher, in the order to feed them."""
+        raise NotImplementedError(f"{type(self).__name__}.convert")
+
+    def tick(self) -> tuple[list[Message], bool]:
+        """Timers: (the messages they produce now, whether the stream is over). Default: none."""
+        return [], False
 
 
 class Sink(Operator):

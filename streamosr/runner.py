@@ -51,7 +51,7 @@ from typing import Any
 from streamosr.errors import StepError
 from streamosr.feeds import live_chunks, replay_chunks
 from streamosr.message import DEAD_LETTER_TOPIC, DeadLetter, Message
-from streamosr.operator import Operator, Sink, Source
+from streamosr.operator import Operator, PushSource, Sink, Source
 from streamosr.pipeline import DEAD_LETTER, BuiltPipeline
 from streamosr.result import RunResult, StepStats
 
@@ -343,6 +343,19 @@ class Runner:
         if open_sources:
             for s in self.p.sources:
                 self.p.operators[s].open()  # type: ignore[attr-defined]
+
+    def attach(self, source: str, feed: Any) -> PushSource:
+        """Drive the :class:`~streamosr.operator.PushSource` step ``source`` from outside (after
+        ``start(open_sources=False)``): attach it to ``feed`` and return it; the caller then passes
+        ``convert(items)`` and ``tick()``'s messages to :meth:`feed`. :class:`TypeError` for a
+        step that is no push source."""
+        if source not in self._sources:
+            raise KeyError(f"{source!r} is not a source step of pipeline {self.p.name!r}")
+        op = self.p.operators[source]
+        if not isinstance(op, PushSource):
+            raise TypeError(f"step {source!r} ({type(op).__name__}) is not a push source: it cannot be fed from outside")
+        op.attach(feed)
+        return op
 
     def feed(self, source: str, messages: list[Message]) -> None:
         """Pass ``messages`` (in log-time order) through the pipeline as emitted by step ``source``.

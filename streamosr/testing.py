@@ -8,7 +8,10 @@ mutated; one batch or many give the same outputs; two fresh instances give the s
 and so does one after ``warm_up()``; an operator declaring ``snapshot_copies`` has snapshots
 that later processing leaves as they were; a snapshot
 taken at any cut, saved as npz bytes (never pickle) and restored into a fresh
-instance gives the outputs of an uninterrupted run; ``stats()`` is JSON-able.
+instance gives the outputs of an uninterrupted run; ``stats()`` is JSON-able. A
+:class:`~streamosr.operator.PushSource` is checked on its push path instead: the case's
+``items`` given to ``convert`` at once or one by one, by two fresh instances, and across a
+snapshot taken at any cut (restored into a fresh, attached instance) give the same messages.
 
 A plugin author runs the same suite on their own operator: give the class a
 ``contract_case`` (settings and the messages to feed it), or pass a :class:`Case`.
@@ -57,7 +60,7 @@ import numpy as np
 from streamosr.errors import ConfigError
 from streamosr.io.payload import to_jsonable
 from streamosr.message import Message
-from streamosr.operator import Operator
+from streamosr.operator import Operator, PushSource
 from streamosr.state import dumps_state, loads_state
 
 __all__ = ["Case", "check_operator", "deep_equal", "frozen_copy"]
@@ -73,6 +76,10 @@ class Case:
     sink: bool = False
     #: the operator has state worth the snapshot test
     stateful: bool = True
+    #: a push source's case: what its dispatcher hands :meth:`~streamosr.operator.PushSource.convert`
+    items: list[Any] = dataclasses.field(default_factory=list)
+    #: and what :meth:`~streamosr.operator.PushSource.attach` gets (None: attach is not called)
+    feed: Any = None
 
 
 def deep_equal(a: Any, b: Any) -> bool:
@@ -157,7 +164,10 @@ def check_operator(cls: type[Operator], case: Case | None = None, tmp_path: str 
         return out
 
     try:
-        _check(case, name, build, run)
+        if issubclass(cls, PushSource):
+            _check_push(case, name, build)
+        else:
+            _check(case, name, build, run)
     finally:  # what is still open (the interrupted runs of the snapshot cuts, or after a failure)
         for op in built:
             op.close()
@@ -200,6 +210,45 @@ def _check(case: Case, name: str, build: Callable[..., Operator], run: Callable[
         second.restore(loads_state(blob))
         out += run(second, msgs[cut:])
         _require(deep_equal(out, ref), f"{name}: snapshot/restore after {cut} messages changes the outputs")
+    _check_validate(op, name)
+
+
+def _check_push(case: Case, name: str, build: Callable[..., Operator]) -> None:
+    """The push path of a :class:`~streamosr.operator.PushSource`: ``convert`` over the case's items."""
+    _require(bool(case.items), f"{name}: a push source's case needs items (what its dispatcher hands convert)")
+
+    def attached(op: Operator) -> PushSource:
+        assert isinstance(op, PushSource)
+        if case.feed is not None:
+            op.attach(case.feed)
+        return op
+
+    def push(op: PushSource, items: list[Any], *, one_by_one: bool = False) -> list[Message]:
+        if not one_by_one:
+            return op.convert(list(items))
+        return [m for item in items for m in op.convert([item])]
+
+    op = build(f"contract-{name}")
+    _require(build("again", op.get_params()).get_params() == op.get_params(),
+             f"{name}: get_params does not round-trip")
+    items = case.items
+    before = copy.deepcopy(items)
+    ref = push(attached(build(f"contract-{name}")), items)
+    _require(deep_equal(items, before), f"{name}: items were mutated")
+    _require(bool(ref), f"{name}: convert gave no message for the case's items")
+    _require(deep_equal(push(attached(build(f"contract-{name}")), items, one_by_one=True), ref),
+             f"{name}: convert at once vs one by one give different messages")
+    first = attached(build(f"contract-{name}"))
+    _require(deep_equal(push(first, items), ref), f"{name}: two fresh instances differ")
+    json.dumps(to_jsonable(first.stats()))
+    for cut in sorted({0, 1, len(items) // 2, len(items) - 1, len(items)}):
+        first = attached(build(f"contract-{name}"))
+        out = push(first, items[:cut])
+        blob = dumps_state(first.snapshot())
+        second = build(f"contract-{name}")
+        second.restore(loads_state(blob))
+        out += push(attached(second), items[cut:])
+        _require(deep_equal(out, ref), f"{name}: snapshot/restore after {cut} items changes the messages")
     _check_validate(op, name)
 
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from streamosr import Operator, Source
+from streamosr import Operator, PushSource, Source
 from streamosr.builtins import example_messages
 from streamosr.registry import available, resolve
 from streamosr.testing import Case, check_operator
@@ -48,6 +48,51 @@ def test_contract(name, tmp_path):
 #: the sources' own tests feed them; here only that validate() builds nothing
 SOURCE_SETTINGS = {"mcap-source": {"paths": [str(ROOT / "recordings" / "sample.mcap")]},
                    "rosbag-source": {"paths": ["no-such-bag"]}, "zenoh-source": {}, "rmw-zenoh-source": {}}
+
+
+PUSH_SOURCES = [n for n in NAMES if issubclass(resolve(n), PushSource)]
+
+
+def test_the_push_sources_are_these():
+    assert PUSH_SOURCES == ["rmw-zenoh-source", "zenoh-source"]
+
+
+@pytest.mark.parametrize("name", [n for n in PUSH_SOURCES if resolve(n).contract_case(None) is not None])
+def test_push_source_contract(name, tmp_path):
+    check_operator(resolve(name), tmp_path=_folder(tmp_path, name))
+
+
+def test_a_push_source_that_forgets_its_state_breaks_the_contract(tmp_path):
+    from streamosr.message import Message
+
+    class Numbering(PushSource):
+        """Numbers what it is handed; a forgetful one keeps the count out of its snapshot."""
+
+        name = "example-numbering"
+
+        def setup(self) -> None:
+            self.n = 0
+
+        def convert(self, items):
+            out = []
+            for item in items:
+                self.n += 1
+                out.append(Message("/n", self.n, item))
+            return out
+
+        def snapshot(self):
+            return {"n": self.n}
+
+        def restore(self, state):
+            self.n = state["n"]
+
+    case = Case({}, items=["a", "b", "c"])
+    check_operator(Numbering, case, tmp_path)
+    Numbering.snapshot, Numbering.restore = PushSource.snapshot, lambda self, state: None
+    with pytest.raises(AssertionError, match="example-numbering: snapshot/restore after 1 items changes the messages"):
+        check_operator(Numbering, case, tmp_path)
+    with pytest.raises(AssertionError, match="a push source's case needs items"):
+        check_operator(Numbering, Case({}), tmp_path)
 
 
 def test_sources_validate_builds_nothing():

@@ -73,6 +73,12 @@ class RmwZenohSource(ZenohSource):
                                  "decoder's definition of their type"),
     }
 
+    @classmethod
+    def contract_case(cls, tmp_path: Any) -> Any:
+        """None: its items are rmw_zenoh samples (CDR, keys of a ROS graph), which
+        tests/ros2/test_rmw_zenoh.py builds; ``zenoh-source``'s case is not one of them."""
+        return None
+
     def validate(self) -> None:
         super().validate()
         if self.topics and any(not t.startswith("/") for t in self.topics):

@@ -24,13 +24,14 @@ from streamosr.io.zenoh.keys import (
     check_robot_expr,
     decode_attachment,
     default_id,
+    encode_attachment,
     input_key,
     pipeline_token_key,
 )
 from streamosr.io.zenoh.order import Resequencer
 from streamosr.io.zenoh.publisher import undeclare_all
 from streamosr.message import GAP_TOPIC, SILENCE_TOPIC, Message, StreamGap, StreamSilence
-from streamosr.operator import Param, Source
+from streamosr.operator import Param, PushSource
 from streamosr.records import ChannelInfo, RawRecord
 
 __all__ = ["ZenohSource"]
@@ -54,7 +55,7 @@ class KeyState:
         self.zenoh_missed = 0  # missing reported by zenoh's sample-miss listener
 
 
-class ZenohSource(Source):
+class ZenohSource(PushSource):
     """Live robot topics from zenoh as raw records (the payloads ``mcap-source`` emits).
 
     Subscribes to ``<root>/<robots>/<kind>`` for each robot expression in
@@ -139,9 +140,10 @@ class ZenohSource(Source):
         self._token = self._hub.session.liveliness().declare_token(pipeline_token_key(self._single, pid, self.root))
         self._opened_at = time.monotonic()
 
-    def attach(self, hub: ZenohHub) -> None:
-        """Be fed by a dispatcher that owns ``hub``'s queue (:meth:`convert`, :meth:`tick`)
-        instead of claiming a queue of its own: one thread then serves many sources."""
+    def attach(self, feed: Any) -> None:
+        """Be fed by a dispatcher that owns the queue of ``feed`` (a :class:`ZenohHub`; :meth:`convert`,
+        :meth:`tick`) instead of claiming a queue of its own: one thread then serves many sources."""
+        hub: ZenohHub = feed
         self._hub = hub
         self._own_hub = False
         self._attached = True
@@ -184,13 +186,13 @@ class ZenohSource(Source):
             self._session_ref = None
 
     # -- data --------------------------------------------------------------------
-    def _channel(self, robot: str, kind: str, encoding: str) -> ChannelInfo:
+    def _channel(self, robot: str, kind: str, encoding: str, *, restored: bool = False) -> ChannelInfo:
         key = (robot, kind, encoding)
         ch = self._channels.get(key)
         if ch is None:
             mime, _, schema = encoding.partition(";")
             msg_enc, schema_enc = _ENC_NAMES.get(mime, (mime, ""))
-            if mime not in _ENC_NAMES:
+            if mime not in _ENC_NAMES and not restored:
                 self._unknown_encoding += 1
             topic = self.topic_format.format(robot=robot, kind=kind)
             ch = ChannelInfo(
@@ -410,9 +412,14 @@ class ZenohSource(Source):
     def snapshot(self) -> dict[str, Any]:
         return {"keys": {f"{r}/{k}": [s.epoch if s.epoch is not None else -1, s.next_seq, s.received]
                          for (r, k), s in self._keys.items()},
-                "order": {r: rs.state() for r, rs in self._order.items()}}
+                "order": {r: rs.state() for r, rs in self._order.items()},
+                # the channels in the order they were made: a restored source numbers them alike
+                "channels": [list(key) for key in self._channels]}
 
     def restore(self, state: dict[str, Any]) -> None:
+        self._channels = {}
+        for robot, kind, encoding in (state or {}).get("channels", []):  # none in a state saved before
+            self._channel(str(robot), str(kind), str(encoding), restored=True)
         self._order = {}
         for robot, st in (state or {}).get("order", {}).items():
             rs = self._order[robot] = Resequencer(self.reorder_s)
@@ -452,6 +459,22 @@ class ZenohSource(Source):
             out["hub_blocked_s"] = round(self._hub.blocked_s, 3)
             out["foreign_keys"] = self._hub.foreign
         return out
+
+    @classmethod
+    def contract_case(cls, tmp_path: Any) -> Any:
+        """Two robots' samples on two kinds, as a hub hands them (one lost in transit, one
+        duplicate, one robot-wide order that holds a sample for an earlier one)."""
+        # deferred: the contract suite's module, loaded by tests only
+        from streamosr.testing import Case
+
+        def item(robot: str, kind: str, seq: int, t: int, order: int | None = None) -> tuple:
+            return (robot, kind, f'{{"v": {seq}}}'.encode(), encode_attachment(3, seq, t, t, order),
+                    "application/json;example", t)
+
+        items = [item("r1", "a", 0, 10), item("r1", "b", 0, 11), item("r2", "a", 0, 12), item("r1", "a", 1, 20),
+                 item("r1", "a", 3, 40), item("r1", "a", 3, 40), item("r1", "b", 1, 41),
+                 item("r2", "a", 2, 50, order=2), item("r2", "a", 1, 45, order=1), item("r2", "b", 0, 60, order=3)]
+        return Case({"robots": ["*"], "topic_format": "/{robot}/{kind}"}, items=items)
 
 
 # -- the sink --------------------------------------------------------------------
