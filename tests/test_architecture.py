@@ -309,3 +309,102 @@ def test_every_function_level_import_of_a_project_module_says_why():
     says so in a ``# deferred: <reason>`` comment on its line or the line above it."""
     missing = [f"{m}:{line}" for m, line, why in _import_graph()[1] if not why]
     assert len(missing) <= _UNEXPLAINED, missing
+
+
+# -- the declared pipeline is the one that runs ------------------------------------------------------
+_STEP_EDIT_MUTATORS = {"update", "setdefault", "pop", "clear", "popitem"}
+
+#: (module, function) of workflows/ that still edit a spec's steps in code, and why each cannot
+#: (yet) be a spec parameter: shrink only. Everything else fills in ``[params]``.
+_STEP_EDITS_ALLOWED = {
+    # the seed of every recogniser step (one, or the paper's parts of a spec composing them): a spec
+    # composing the parts declares no `${...}` for their seeds, and replay seeds them all alike
+    ("workflows/commands/replay.py", "replay"): "seeds each recogniser step of any spec",
+    # no --train-features: the recogniser and monitor steps go, whatever the spec calls them
+    ("workflows/live/spec.py", "train_or_drop"): "drops the untrained recogniser steps of any spec",
+    # replay of the live spec: its zenoh source becomes an mcap-source, its zenoh sinks go
+    ("workflows/live/spec.py", "live_to_recording"): "runs the live spec over recordings",
+    # ROS 2 inputs: one ros2-haptics adapter and decoder per robot the profile resolves in the bag (or
+    # the robot on rmw_zenoh), and a trial-finder before the decoder: the graph depends on the input
+    ("workflows/ros2_input.py", "wire_bag"): "one adapter and decoder per robot found in the bags",
+    ("workflows/ros2_input.py", "wire_input"): "a trial-finder before the decoder (--trials auto)",
+    ("workflows/ros2_input.py", "wire_rmw"): "the adapter of a robot on rmw_zenoh, its discovered topics",
+}
+
+
+def _step_edits(path: Path) -> list[tuple[str, int, str]]:
+    """Where ``path`` edits a spec's steps: ``X.steps[...] =`` / ``del``, ``X.settings[...] =`` / ``del``,
+    ``X.settings.update(...)`` (and the other mutators), ``X.settings =``, ``X.inputs =``, ``X.operator =``;
+    as (function, line, what)."""
+    found: list[tuple[str, int, str]] = []
+
+    def named(node: ast.AST, attrs: set[str]) -> bool:
+        return isinstance(node, ast.Attribute) and node.attr in attrs
+
+    class Visitor(ast.NodeVisitor):
+        def __init__(self) -> None:
+            self.where = ["<module>"]
+
+        def visit_FunctionDef(self, node: ast.FunctionDef | ast.AsyncFunctionDef) -> None:
+            self.where.append(node.name)
+            self.generic_visit(node)
+            self.where.pop()
+
+        visit_AsyncFunctionDef = visit_FunctionDef
+
+        def target(self, t: ast.AST, node: ast.stmt) -> None:
+            if isinstance(t, (ast.Tuple, ast.List)):
+                for e in t.elts:
+                    self.target(e, node)
+            elif (isinstance(t, ast.Subscript) and named(t.value, {"steps", "settings"})) or \
+                    named(t, {"settings", "inputs", "operator"}):
+                found.append((self.where[-1], node.lineno, ast.unparse(t)))
+
+        def visit_Assign(self, node: ast.Assign) -> None:
+            for t in node.targets:
+                self.target(t, node)
+            self.generic_visit(node)
+
+        def visit_AugAssign(self, node: ast.AugAssign) -> None:
+            self.target(node.target, node)
+            self.generic_visit(node)
+
+        def visit_AnnAssign(self, node: ast.AnnAssign) -> None:
+            self.target(node.target, node)
+            self.generic_visit(node)
+
+        def visit_Delete(self, node: ast.Delete) -> None:
+            for t in node.targets:
+                self.target(t, node)
+            self.generic_visit(node)
+
+        def visit_Call(self, node: ast.Call) -> None:
+            func = node.func
+            if isinstance(func, ast.Attribute) and func.attr in _STEP_EDIT_MUTATORS and \
+                    named(func.value, {"steps", "settings"}):
+                found.append((self.where[-1], node.lineno, ast.unparse(func)))
+            self.generic_visit(node)
+
+    Visitor().visit(ast.parse(path.read_text()))
+    return found
+
+
+def test_no_workflow_module_edits_a_specs_steps():
+    """Commands fill in a spec's ``[params]``; they do not assign into its steps (the allow-list
+    above says where they still do, and why)."""
+    edits = {}
+    for path in sorted((ROOT / "workflows").rglob("*.py")):
+        rel = path.relative_to(ROOT).as_posix()
+        for fn, line, what in _step_edits(path):
+            edits.setdefault((rel, fn), []).append(f"{rel}:{line} {what}")
+    unexpected = [e for key, es in edits.items() if key not in _STEP_EDITS_ALLOWED for e in es]
+    assert unexpected == [], "fill in spec parameters instead of editing steps: " + "; ".join(unexpected)
+    stale = sorted(set(_STEP_EDITS_ALLOWED) - set(edits))
+    assert stale == [], f"no longer edits steps: remove from the allow-list: {stale}"
+
+
+def test_the_step_edit_finder_finds_each_kind(tmp_path):
+    path = tmp_path / "m.py"
+    path.write_text("def f(p, s):\n    p.steps['a'].settings['x'] = 1\n    del p.steps['b']\n"
+                    "    s.settings.update(y=2)\n    s.inputs = []\n    p.steps['c'] = s\n    q = s.settings.get('z')\n")
+    assert [(fn, line) for fn, line, _ in _step_edits(path)] == [("f", 2), ("f", 3), ("f", 4), ("f", 5), ("f", 6)]

@@ -235,7 +235,7 @@ def rmw_route(profile: dict[str, Any], default: str = "ros2") -> Any:
 
 
 def wire_rmw(p: Any, profile: dict[str, Any], robot: str, topics: dict[str, str], *,
-             trials: str | None = None) -> str:
+             trials: str | None = None, domain: int = 0) -> str:
     """Rewrite a live pipeline (steps ``source``, a zenoh source, and ``decode``) for a ROS 2 robot on
     rmw_zenoh: ``rmw-zenoh-source`` -> ``ros2-haptics`` (step ``adapt``, ``robot`` of ``profile``,
     resolved against its discovered ``topics``) -> ``decode``. Returns the adapter's step name."""
@@ -246,6 +246,7 @@ def wire_rmw(p: Any, profile: dict[str, Any], robot: str, topics: dict[str, str]
     src.operator = "rmw-zenoh-source"
     for k in ("topic_format", "kinds"):
         src.settings.pop(k, None)
+    src.settings["domain"] = domain
     name = robot if robot in names else names[0]
     from streamosr_haptics.operators.ros2_profile import parse_profile
 

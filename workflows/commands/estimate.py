@@ -128,14 +128,12 @@ def estimate(recordings: list[str], out: str, *, spec: str | Path = DEFAULT_SPEC
     check_outputs(("--out", out), ("--checkpoint", checkpoint))
     # standard input cannot be looked into beforehand: keep the truth columns (empty without truth)
     truth = bag_has_ground_truth(bags) if bags is not None else any(r == "-" or has_ground_truth(r) for r in recordings)
-    p = Pipeline.from_toml(spec)
+    columns = BASE_COLUMNS + (TRUE_COLUMNS if truth else []) + ["session"]
+    p = Pipeline.from_toml(spec, params={"recordings": list(recordings), "out": out, "columns": columns})
     for step in ("source", "out"):
         if step not in p.steps:
             raise UserError(f"{spec}: the estimate spec needs a step named {step!r}")
-    p.steps["source"].settings["paths"] = list(recordings)
     wire_input(p, bags, profile=profile, trials=trials, labels=labels)
-    p.steps["out"].settings["path"] = out
-    p.steps["out"].settings["columns"] = BASE_COLUMNS + (TRUE_COLUMNS if truth else []) + ["session"]
     for ov in overrides or []:
         p.set(ov)
     built = p.build()

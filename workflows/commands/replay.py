@@ -117,7 +117,9 @@ def replay(
         raise UserError(f"--known-classes must be >= 1; got {known_classes}")
     if seed < 0 or repetition < 0:
         raise UserError(f"--seed and --repetition must be >= 0; got {seed} and {repetition}")
-    p = Pipeline.from_toml(spec)
+    p = Pipeline.from_toml(spec, params={"recordings": list(recordings), "out": out or "results.mcap",
+                                         "write_results": bool(out), "seed": seed, "repetition": repetition,
+                                         "known_classes": known_classes or 0})
     for step in ("source", "split", "monitor"):
         if step not in p.steps:
             raise UserError(f"{spec}: the replay spec needs a step named {step!r}")
@@ -126,16 +128,9 @@ def replay(
         raise UserError(f"{spec}: the replay spec needs a recogniser: an 'open-set-recogniser' step (or the "
                         "paper's 'novelty-gate', 'nb-classifier' and 'online-clusterer')")
     rs = split_seed(seed, repetition)
-    p.steps["source"].settings["paths"] = list(recordings)
     wire_input(p, bags, profile=profile, trials=trials, labels=labels)
-    p.steps["split"].settings.update(seed=seed, repetition=repetition, known_classes=known_classes or 0)
     for s in seeded:  # the recogniser is seeded with the split's seed, as `streamosr evaluate` seeds it
         s.settings["seed"] = rs
-    if "results" in p.steps:
-        if out:
-            p.steps["results"].settings["path"] = out
-        else:
-            del p.steps["results"]
     for ov in overrides or []:
         p.set(ov)
     built = p.build()

@@ -42,7 +42,7 @@ from streamosr.io.zenoh.streams import (
 )
 from streamosr.latency import GcPauses, StageHistogram
 from streamosr.message import Message
-from streamosr.operator import Source
+from streamosr.operator import PushSource, Source
 from streamosr.pipeline import Pipeline
 from streamosr.runner import Runner
 from streamosr.state import load_state, save_state
@@ -136,7 +136,6 @@ class _Pipe:
         self.built = worker.build(rr.robot, self.run)
         self.runner = Runner(self.built, handle_signals=False)
         self.src_name = self.built.sources[0]
-        self.src = self.built.operators[self.src_name]
         if state is not None:
             worker._restore(self.runner, state, per_run=continuing)
             rr.resumed += 1
@@ -144,7 +143,7 @@ class _Pipe:
             worker._restore_model(self.runner)
         self.runner.start(open_sources=False)  # the worker's dispatcher feeds the source's messages
         assert worker._hub is not None
-        self.src.attach(worker._hub)  # type: ignore[attr-defined]
+        self.src: PushSource = self.runner.attach(self.src_name, worker._hub)
         self.log = self.built.operators.get(LOG_STEP) if worker.log is not None else None
         if worker.log is not None:
             worker.log(appeared(rr.robot, self.run, state is not None))
@@ -192,11 +191,11 @@ class _Pipe:
         self.log.messages.clear()  # type: ignore[attr-defined]
 
     def feed(self, items: list[tuple]) -> None:
-        self._pass(self.src.convert(items))  # type: ignore[attr-defined]
+        self._pass(self.src.convert(items))
 
     def tick(self) -> bool:
         """Timers; True when the run is over (robot gone or silent, or a step failed)."""
-        msgs, done = self.src.tick()  # type: ignore[attr-defined]
+        msgs, done = self.src.tick()
         self._pass(msgs)
         return done or self.error is not None
 
@@ -351,26 +350,24 @@ class Worker:
     def build(self, robot: str, run: int = 1, *, warm: bool = False) -> Any:
         """The per-robot pipeline for ``robot`` (its ``run``-th run), built (raises :class:`SpecError`);
         for ``robot == "check-robot"`` only validated (``warm``: the pipeline, unbuilt, no hub)."""
-        p = Pipeline.from_toml(self.spec, self.overrides)
+        check = robot == "check-robot"  # the hub does not exist yet: only validate the spec
+        # what was published, so a restored pipeline publishes it once
+        ledger = str(Path(self.state_dir) / f"{robot}.published") if self.state_dir else ""
+        p = Pipeline.from_toml(self.spec, self.overrides, params={
+            "robots": [robot], "hub": "" if check else self.hub_name, "pipeline_id": self.worker_id,
+            "root": self.root, "robot": robot, "ledger": ledger})
         sources = [s for s in p.steps.values() if s.operator == "zenoh-source"]
         if len(sources) != 1:
             raise UserError(f"{self.spec}: a live pipeline needs exactly one 'zenoh-source' step; "
                             f"found {len(sources)}")
         src = sources[0]
-        src.settings.update(robots=[robot], hub=self.hub_name, pipeline_id=self.worker_id, root=self.root)
         recorded = src.name
         if self.rmw_zenoh:  # rmw-zenoh-source -> ros2-haptics -> decode; the recording is the adapter's output
             from streamosr_haptics.workflows.ros2_input import wire_rmw
 
             hub = self._hub
             topics = hub.topics(robot) if hub is not None and hasattr(hub, "topics") else {}
-            recorded = wire_rmw(p, self.profile, robot, topics)
-            src.settings["domain"] = self.domain
-        for s in p.steps.values():
-            if s.operator == "zenoh-sink":
-                s.settings.update(robot=robot, hub=self.hub_name, root=self.root)
-                if self.state_dir:  # what was published, so a restored pipeline publishes it once
-                    s.settings.setdefault("ledger", str(Path(self.state_dir) / f"{robot}.published"))
+            recorded = wire_rmw(p, self.profile, robot, topics, domain=self.domain)
         if not train_or_drop(p, self.train_features):
             self.recogniser = False  # no model: the recogniser cannot decide live; estimators only
         if self.log is not None and robot not in ("check-robot", "model-template"):
@@ -389,11 +386,7 @@ class Worker:
             from streamosr_haptics.workflows.live.view import add_view
 
             add_view(p, robot, self.foxglove, result_steps(p, src.name), src.name)
-        if robot == "check-robot":
-            # the hub does not exist yet: only validate the spec
-            for s in p.steps.values():
-                if s.operator in ("zenoh-source", "zenoh-sink"):
-                    s.settings.pop("hub", None)
+        if check:
             problems = [x for x in p.problems()]
             if problems:
                 from streamosr.errors import SpecError
