@@ -118,7 +118,6 @@ class Ros2Haptics(Operator):
         self._skipped: Counter = Counter()
         self._lag: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {"force": [], "position": []}
         self._safe = {"force": -_INF, "position": -_INF}
-        self._watermarked = False
         self._finder: TrialFinder | None = None
         self._markers: list[tuple[int, Message]] = []  # a live source's gap / silence markers, held until their stamp
 
@@ -180,7 +179,6 @@ class Ros2Haptics(Operator):
         if w is None or w < 0:
             self._merger.drain(self._out(emit))
             return
-        self._watermarked = True
         for role, lag in self._lag.items():
             if not lag:
                 continue

@@ -61,7 +61,6 @@ class Robot:
     indent_s: float = 20.0  # s
     # contact models
     stribeck_v: float = 0.01  # m/s, Stribeck velocity
-    friction_v: float = 1e-3  # m/s, regularisation of the friction sign
     viscous_friction: float = 0.05  # N s/m, viscous sliding term
     tap_v_nominal: float = 0.12  # m/s, nominal impact speed used to set the impact damping
     contact_ref_force: float = 2.0  # N, F_r: the catalogue stiffness is the secant stiffness at this force

@@ -72,10 +72,6 @@ ROLLBACK_EVERY = 32
 ROLLBACK_MESSAGES = 1024
 
 
-class _Stop(Exception):
-    pass
-
-
 class Runner:
     """Run a :class:`BuiltPipeline` to the end of its sources (or a stop).
 

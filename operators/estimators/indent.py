@@ -193,8 +193,3 @@ class IndentEstimator(Estimator):
             out.append(f"only {int(s[L.N_UPDATES])} contact samples (need {self.min_updates})")
         return out
 
-    @property
-    def surface_(self) -> float:
-        """Surface position (m): where contact was detected, corrected by the force offset."""
-        s = self.state_
-        return float(s[L.INDENT_XS] - s[L.INDENT_TH + 2] / s[L.INDENT_TH]) if s[L.N_UPDATES] else float("nan")

@@ -379,18 +379,6 @@ class ClassBank(_Stats):
         self._stack = None
         self.version += 1
 
-    def absorb(self, into: int, other: int) -> None:
-        """Row ``into`` takes row ``other``'s statistics (pooled; ``other`` is left as it is)."""
-        na, nb = self.n[into], self.n[other]
-        n = na + nb
-        delta = self.mean[other] - self.mean[into]
-        self.mean[into] = self.mean[into] + delta * (nb / n)
-        self.scatter[into] = (self.scatter[into] + self.scatter[other]
-                              + (delta[:, None] * delta[None, :]) * (na * nb / n))
-        self.n[into] = n
-        self.members[into] = sorted(self.members[into] + self.members[other])
-        self._refresh(into)
-
     def delete(self, rows: list[int]) -> None:
         keep = np.ones(len(self.n), bool)
         keep[rows] = False

@@ -305,9 +305,6 @@ class NoveltyGate(Configurable):
             return (ll >= self.class_tau_[None]).any(axis=1), s
         return s >= self.tau_nov_, s
 
-    def score_one(self, x: np.ndarray) -> float:
-        return float(self.score_samples(np.asarray(x, float)[None])[0])
-
     # -- state ---------------------------------------------------------------------------
     def snapshot(self) -> dict[str, Any]:
         check_fitted(self, "model_")

@@ -76,10 +76,6 @@ class OutFile:
         self._resume_at: int | None = None
         self.committed = False
 
-    @property
-    def is_open(self) -> bool:
-        return self._f is not None
-
     def _where(self) -> str:
         return f"step {self.step!r}: " if self.step else ""
 

@@ -11,7 +11,7 @@ __all__ = ["save_plot", "text_plot"]
 
 
 def text_plot(x: list[float], y: list[float], *, width: int = 64, height: int = 12,
-              title: str = "", ylabel: str = "ARI") -> str:
+              title: str = "") -> str:
     """A small terminal line plot of ``y`` against ``x`` (NaN points skipped).
 
     >>> print(text_plot([1, 2, 3, 4], [0.0, 0.5, 1.0, 1.0], width=8, height=3))

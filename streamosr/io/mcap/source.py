@@ -214,9 +214,6 @@ class McapSource(Source):
     def _any_damage(self) -> bool:
         return any(r.counts.damage for r in self._readers)
 
-    def headers_of(self, name: str) -> bool:
-        return any(h["path"] == name for h in self._in_read_order("headers"))
-
     def damage_report(self) -> str:
         """One line per damaged spot (empty when the input was intact)."""
         found = self.damage_found

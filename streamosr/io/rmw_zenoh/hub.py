@@ -57,7 +57,6 @@ class RmwZenohHub(ZenohHub):
         self.disappeared: dict[str, int] = {}
         self.bad_tokens = 0
         self.unused_topics: dict[str, str] = {}
-        self.nodes = 0
         import zenoh
 
         # before the subscribers are declared: tokens already up arrive at once
@@ -88,10 +87,7 @@ class RmwZenohHub(ZenohHub):
         except ValueError:
             self.bad_tokens += 1
             return
-        if e.kind == "NN":
-            self.nodes += 1 if alive else 0
-            return
-        if e.kind != "MP":
+        if e.kind != "MP":  # a node's token (NN) or another entity's
             return
         if not alive:
             self._publisher_gone(key)

@@ -118,7 +118,6 @@ class RmwZenohSource(ZenohSource):
         r["missing"] += 1
         ks.gaps += 1
         ks.missing += 1
-        self._gap_msgs += 1
         out.append(Message(GAP_TOPIC, r["log_time"], StreamGap(
             robot, topic, ks.next_seq, ks.next_seq, 1, r["log_time"], f"unusable message of {topic} dropped: {why}")))
 
@@ -191,7 +190,6 @@ class RmwZenohSource(ZenohSource):
                 ks.missing += missing
                 r["gaps"] += 1
                 r["missing"] += missing
-                self._gap_msgs += 1
                 when = "before this source subscribed" if not ks.received else "lost in transit"
                 out.append(Message(GAP_TOPIC, lt, StreamGap(
                     robot, topic, ks.next_seq, seq, missing, lt,

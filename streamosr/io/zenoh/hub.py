@@ -156,8 +156,6 @@ class ZenohHub:
         self.received = 0
         self.foreign = 0
         self.blocked_s = 0.0
-        self.missed = 0  # samples zenoh's miss listener reported lost (not recoverable from a cache)
-        self.unattributed_misses = 0  # misses of a source the hub never had a sample of
         self._sources: dict[tuple[int, str], tuple[str, str]] = {}  # zenoh source id -> (robot, kind)
         self.history = history
         self.history_replies = 0
@@ -299,10 +297,8 @@ class ZenohHub:
         """zenoh could not recover ``miss.nb`` samples of one publisher (older than its cache)."""
         sid = miss.source
         where = self._sources.get((sid.eid, str(sid.zid)))
-        self.missed += int(miss.nb)
         if where is None:
-            self.unattributed_misses += int(miss.nb)
-            return
+            return  # a source the hub never had a sample of
         robot, kind = where
         self._put(robot, (robot, kind, int(miss.nb), None, MISS, now_ns()))
 
@@ -447,10 +443,6 @@ class ZenohHub:
         """(alive per liveliness or ``None`` if never seen, (monotonic, wall ns) time it went away)."""
         with self._lock:
             return self._alive.get(robot), self._gone_at.get(robot)
-
-    def robots_seen(self) -> list[str]:
-        with self._lock:
-            return sorted(self._queues)
 
     def close(self) -> None:
         self._closed.set()

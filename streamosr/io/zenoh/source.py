@@ -121,7 +121,6 @@ class ZenohSource(Source):
         self._unknown_encoding = 0
         self._filtered = 0
         self._emitted = 0
-        self._gap_msgs = 0
         self._silence_msgs = 0
 
     # -- lifecycle ------------------------------------------------------------------
@@ -270,7 +269,6 @@ class ZenohSource(Source):
         ks.unconfirmed += missing
         r["gaps"] += 1
         r["missing"] += missing
-        self._gap_msgs += 1
         out.append(Message(GAP_TOPIC, log_time, StreamGap(
             robot, kind, ks.next_seq, got, missing, log_time,
             f"{missing} message(s) of {input_key(robot, kind, self.root)} {why} (seq {ks.next_seq}..{got - 1})")))
@@ -292,7 +290,6 @@ class ZenohSource(Source):
                 r["missing"] += 1
                 ks.gaps += 1
                 ks.missing += 1
-                self._gap_msgs += 1
                 out.append(Message(GAP_TOPIC, r["log_time"], StreamGap(
                     robot, kind, ks.next_seq, ks.next_seq, 1, r["log_time"], f"unusable sample dropped: {exc}")))
                 return
