@@ -291,7 +291,7 @@ class Ros2Haptics(Operator):
         for role, parts in self._lag.items():
             lag[f"lag_lt_{role}"] = np.concatenate([a for a, _ in parts]) if parts else np.zeros(0, np.int64)
             lag[f"lag_st_{role}"] = np.concatenate([b for _, b in parts]) if parts else np.zeros(0, np.int64)
-        return {"merger": self._merger.snapshot(), "seen": dict(self._seen), "counts": dict(self._c),
+        return {"merger": self._merger.to_state(), "seen": dict(self._seen), "counts": dict(self._c),
                 "resolved": self._robot is not None, "safe": dict(self._safe), **lag,
                 "finder": self._finder.snapshot() if self._finder is not None else {}}
 
@@ -302,7 +302,7 @@ class Ros2Haptics(Operator):
         self._seen = dict(state["seen"])
         if state["resolved"]:
             self._resolve(dict(self.topics) or self._seen)
-        self._merger.restore(state["merger"])
+        self._merger = StampMerger.from_state(state["merger"], ("force", "position"), prefix=self.prefix)
         self._c = Counter(state["counts"])
         self._safe = {k: int(v) for k, v in state["safe"].items()}
         if self._finder is not None and state["finder"]:

@@ -360,10 +360,10 @@ class SensorDecoder(Operator):
         st = self._st
         for s in st.streams.values():
             st.pack(s)
-        return st.snapshot()
+        return st.to_state()
 
     def restore(self, state: dict[str, Any]) -> None:
-        self._st = DecoderState.restore(state)
+        self._st = DecoderState.from_state(state)
         self._routes = {}
 
     def stats(self) -> dict[str, Any]:

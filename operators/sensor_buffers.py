@@ -177,10 +177,10 @@ class SensorStream:
         self.raw = []
         self.count = 0
 
-    def snapshot(self) -> dict[str, Any]:
+    def to_state(self) -> dict[str, Any]:
         """The buffered samples and bookkeeping (call :meth:`pack` first); ``layouts`` is a cache."""
         if self.raw:
-            raise RuntimeError("pack() before snapshot")
+            raise RuntimeError("pack() before to_state")
         return {
             "t": self.t.copy(),
             "ch": [np.asarray(c, np.float64) for c in self.ch],

@@ -13,7 +13,7 @@ live here too. :class:`DecoderConfig` is the validated settings as the hot path 
 >>> st.flag("gap", "a gap with no trial open")
 >>> st.counts["outside_trial_gap"]
 1
->>> back = DecoderState.restore(loads_state(dumps_state(st.snapshot())))
+>>> back = DecoderState.from_state(loads_state(dumps_state(st.to_state())))
 >>> back.counts == st.counts, back.max_lt == st.max_lt
 (True, True)
 """
@@ -69,7 +69,7 @@ class DecoderState:
     """The decoder's mutable state; every field is checkpointed."""
 
     streams: dict[str, SensorStream] = _field(
-        _new_streams, lambda v: {k: s.snapshot() for k, s in v.items()},
+        _new_streams, lambda v: {k: s.to_state() for k, s in v.items()},
         lambda v: {k: SensorStream.from_state(k, v[k]) for k in SENSORS})
     #: the open trial, if any
     trial: OpenTrial | None = _field(lambda: None, lambda v: _opt_trial(v, True), lambda v: _opt_trial(v, False))
@@ -103,13 +103,13 @@ class DecoderState:
     started: bool = _field(lambda: False, bool, bool)
 
     # -- checkpoint ------------------------------------------------------------------
-    def snapshot(self) -> dict[str, Any]:
+    def to_state(self) -> dict[str, Any]:
         """Every field as JSON values and numpy arrays (pack the streams first)."""
         return {f.name: f.metadata["dump"](getattr(self, f.name)) for f in dataclasses.fields(self)}
 
     @classmethod
-    def restore(cls, state: dict[str, Any]) -> DecoderState:
-        """A new state from what :meth:`snapshot` wrote; a field missing from it is an error."""
+    def from_state(cls, state: dict[str, Any]) -> DecoderState:
+        """A new state from what :meth:`to_state` wrote; a field missing from it is an error."""
         names = [f.name for f in dataclasses.fields(cls)]
         missing = [n for n in names if n not in state]
         if missing:

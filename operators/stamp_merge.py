@@ -149,7 +149,7 @@ class StampMerger:
         self._emit_samples(emit, h if h == _INF else ((h + 1) // self.block) * self.block - 1)
 
     # -- state -------------------------------------------------------------------------------
-    def snapshot(self) -> dict[str, Any]:
+    def to_state(self) -> dict[str, Any]:
         out: dict[str, Any] = {"last": dict(self.last), "seen": dict(self.seen), "lt": self._lt,
                                "order": self._order, "events": [[e[0], e[1], e[2], e[3].decode(), e[4]] for e in self._events],
                                "emitted_samples": dict(self.emitted_samples), "emitted_events": self.emitted_events}
@@ -164,17 +164,21 @@ class StampMerger:
                 out[f"v_{k}_{c}"] = a
         return out
 
-    def restore(self, st: dict[str, Any]) -> None:
-        self.last = {k: int(v) for k, v in st["last"].items()}
-        self.seen = {k: bool(v) for k, v in st["seen"].items()}
-        self._lt = int(st["lt"])
-        self._order = int(st["order"])
-        self._events = [(int(a), int(b), int(c), str(d).encode(), str(k)) for a, b, c, d, k in st["events"]]
-        self.emitted_samples = {k: int(v) for k, v in st["emitted_samples"].items()}
-        self.emitted_events = int(st["emitted_events"])
-        for k in self.streams:
+    @classmethod
+    def from_state(cls, st: dict[str, Any], streams: tuple[str, ...], **settings: Any) -> StampMerger:
+        """A merger of ``streams`` (and ``settings``) holding what :meth:`to_state` returned."""
+        mg = cls(streams, **settings)
+        mg.last = {k: int(v) for k, v in st["last"].items()}
+        mg.seen = {k: bool(v) for k, v in st["seen"].items()}
+        mg._lt = int(st["lt"])
+        mg._order = int(st["order"])
+        mg._events = [(int(a), int(b), int(c), str(d).encode(), str(k)) for a, b, c, d, k in st["events"]]
+        mg.emitted_samples = {k: int(v) for k, v in st["emitted_samples"].items()}
+        mg.emitted_events = int(st["emitted_events"])
+        for k in mg.streams:
             t = np.asarray(st[f"t_{k}"], np.int64)
             n = int(st[f"n_{k}"])
-            self._t[k] = [t] if t.size else []
-            self._v[k] = [[np.asarray(st[f"v_{k}_{c}"], np.float64) for c in range(n)]] if t.size else []
+            mg._t[k] = [t] if t.size else []
+            mg._v[k] = [[np.asarray(st[f"v_{k}_{c}"], np.float64) for c in range(n)]] if t.size else []
+        return mg
 

@@ -251,7 +251,7 @@ class TrialFinder(Operator):
     def snapshot(self) -> dict[str, Any]:
         pt = np.concatenate(self._pos_t) if self._pos_t else np.zeros(0, np.int64)
         pv = np.concatenate(self._pos_v, axis=1) if self._pos_v else np.zeros((2, 0))
-        return {"merger": self._merger.snapshot(), "pos_t": pt, "pos_v": pv,
+        return {"merger": self._merger.to_state(), "pos_t": pt, "pos_v": pv,
                 "scalars": [self._on, self._above, self._last, self._first, self._prev_end],
                 "ready": [list(r) for r in self._ready],
                 "explo": dict(self._explo), "reps": dict(self._reps), "counts": dict(self._c),
@@ -261,7 +261,7 @@ class TrialFinder(Operator):
         if not state:
             return
         self._reset()
-        self._merger.restore(state["merger"])
+        self._merger = StampMerger.from_state(state["merger"], _SENSORS, prefix=self.prefix)
         self._pos_t = [np.asarray(state["pos_t"], np.int64)]
         self._pos_v = [np.asarray(state["pos_v"], np.float64).reshape(2, -1)]
         self._on, self._above, self._last, self._first, self._prev_end = (int(x) for x in state["scalars"])

@@ -181,14 +181,17 @@ class Estimator(Configurable):
         return out
 
     # -- state ------------------------------------------------------------------------
-    def snapshot(self) -> dict[str, Any]:
+    def to_state(self) -> dict[str, Any]:
         """The whole state (a float vector and the time origin)."""
         return {"state": self.state_.copy(), "origin_ns": self.origin_ns_}
 
-    def restore(self, state: dict[str, Any]) -> None:
-        """Restore what :meth:`snapshot` returned."""
+    @classmethod
+    def from_state(cls, state: dict[str, Any], **settings: Any) -> Estimator:
+        """An estimator built from ``settings`` holding what :meth:`to_state` returned."""
+        est = cls(**settings)
         vec = np.asarray(state["state"], dtype=np.float64)
-        if vec.shape != self.state_.shape:
-            raise ValueError(f"{self.primitive} estimator state has {vec.size} values, expected {self.state_.size}")
-        self.state_ = vec.copy()
-        self.origin_ns_ = None if state.get("origin_ns") is None else int(state["origin_ns"])
+        if vec.shape != est.state_.shape:
+            raise ValueError(f"{est.primitive} estimator state has {vec.size} values, expected {est.state_.size}")
+        est.state_ = vec.copy()
+        est.origin_ns_ = None if state.get("origin_ns") is None else int(state["origin_ns"])
+        return est

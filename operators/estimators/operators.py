@@ -115,7 +115,7 @@ class _EstimatorOp(Operator):
 
     def snapshot(self) -> dict[str, Any]:
         return {
-            "open": [{"trial": info.to_json(), "estimator": est.snapshot()} for info, est in self._open.values()],
+            "open": [{"trial": info.to_json(), "estimator": est.to_state()} for info, est in self._open.values()],
             "counts": dict(self._counts),
             "reasons": dict(self._reasons),
         }
@@ -124,8 +124,7 @@ class _EstimatorOp(Operator):
         self._open = {}
         for item in state.get("open", []):
             info = _info(item["trial"])
-            est = self.estimator_cls(**self._settings)
-            est.restore(item["estimator"])
+            est = self.estimator_cls.from_state(item["estimator"], **self._settings)
             self._open[info.trial_id] = (info, est)
         self._counts = Counter(state.get("counts", {}))
         self._reasons = Counter(state.get("reasons", {}))
@@ -200,10 +199,10 @@ class SteadyStateOp(Operator):
         self._emit(self._ss.flush(), self._last_log, emit)
 
     def snapshot(self) -> dict[str, Any]:
-        return {"steady": self._ss.snapshot(), "last_log": self._last_log}
+        return {"steady": self._ss.to_state(), "last_log": self._last_log}
 
     def restore(self, state: dict[str, Any]) -> None:
-        self._ss.restore(state["steady"])
+        self._ss = SteadyState.from_state(state["steady"], **self.get_params())
         self._last_log = int(state.get("last_log", 0))
 
     def stats(self) -> dict[str, Any]:

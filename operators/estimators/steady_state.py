@@ -254,7 +254,7 @@ class SteadyState(Configurable):
         return row
 
     # -- state ------------------------------------------------------------------------
-    def snapshot(self) -> dict[str, Any]:
+    def to_state(self) -> dict[str, Any]:
         """Buffers and pending explorations as JSON values and arrays."""
         return {
             "buffers": {
@@ -266,9 +266,11 @@ class SteadyState(Configurable):
             "counts": dict(self._counts),
         }
 
-    def restore(self, state: dict[str, Any]) -> None:
-        """Restore what :meth:`snapshot` returned."""
-        self._buffers = {}
+    @classmethod
+    def from_state(cls, state: dict[str, Any], **settings: Any) -> SteadyState:
+        """An extractor built from ``settings`` holding what :meth:`to_state` returned."""
+        ss = cls(**settings)
+        ss._buffers = {}
         for tid, b in state.get("buffers", {}).items():
             buf = _Buffer()
             buf.chunks = [(np.asarray(c["t"], dtype=np.int64), dict(c["values"]), dict(c["variances"]))
@@ -276,10 +278,11 @@ class SteadyState(Configurable):
             buf.first_ns = None if b["first_ns"] is None else int(b["first_ns"])
             buf.last_value = {k: float(v) for k, v in b["last_value"].items()}
             buf.last_var = {k: float(v) for k, v in b["last_var"].items()}
-            self._buffers[tid] = buf
-        self._pending = {(str(p["key"][0]), str(p["key"][1]), int(p["key"][2])): p["parts"]
-                         for p in state.get("pending", [])}
-        self._counts = Counter(state.get("counts", {}))
+            ss._buffers[tid] = buf
+        ss._pending = {(str(p["key"][0]), str(p["key"][1]), int(p["key"][2])): p["parts"]
+                       for p in state.get("pending", [])}
+        ss._counts = Counter(state.get("counts", {}))
+        return ss
 
     def stats(self) -> dict[str, Any]:
         """Counters: trials, rows, invalid rows, duplicates, open explorations."""

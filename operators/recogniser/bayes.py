@@ -148,13 +148,13 @@ class GaussianClasses(Configurable):
         """ln p(y) + ln p(x | y) (equals ``GaussianNB.predict_joint_log_proba``)."""
         return self.class_log_likelihood(X) + self.log_prior_[None]
 
-    def snapshot(self) -> dict[str, Any]:
+    def to_state(self) -> dict[str, Any]:
         return {"var_smoothing": self.var_smoothing, "classes": self.classes_.tolist(),
                 "theta": self.theta_, "var": self.var_, "log_prior": self.log_prior_,
                 "class_count": self.class_count_, "weight": self.weight_, "epsilon": self.epsilon_}
 
     @classmethod
-    def from_snapshot(cls, s: dict[str, Any]) -> GaussianClasses:
+    def from_state(cls, s: dict[str, Any]) -> GaussianClasses:
         g = cls(var_smoothing=s["var_smoothing"])
         g.classes_ = np.array(s["classes"], dtype=str)
         g.theta_ = np.asarray(s["theta"], float)
@@ -249,13 +249,13 @@ class NaiveBayesClassifier(Configurable):
         self.classes_ = self.model_.classes_
         return self
 
-    def snapshot(self) -> dict[str, Any]:
+    def to_state(self) -> dict[str, Any]:
         check_fitted(self, "model_")
-        return {**self.get_params(), "model": self.model_.snapshot()}
+        return {**self.get_params(), "model": self.model_.to_state()}
 
     @classmethod
-    def from_snapshot(cls, s: dict[str, Any]) -> NaiveBayesClassifier:
+    def from_state(cls, s: dict[str, Any]) -> NaiveBayesClassifier:
         c = cls(**{k: s[k] for k in cls.params if k in s})  # older states: defaults
-        c.model_ = GaussianClasses.from_snapshot(s["model"])
+        c.model_ = GaussianClasses.from_state(s["model"])
         c.classes_ = c.model_.classes_
         return c

@@ -27,7 +27,7 @@ clusters of one or two samples, which on our data are stray mis-gated known
 samples or estimator glitches, while no real object explored >= 3 times is lost.
 
 Randomness (the generated points) comes from one ``numpy.random.Generator``
-seeded by ``seed``; its state is part of :meth:`snapshot`.
+seeded by ``seed``; its state is part of :meth:`to_state`.
 
 >>> import numpy as np
 >>> rng = np.random.default_rng(1)
@@ -282,11 +282,11 @@ class OnlineClusterer(Configurable):
         return Z
 
     # -- state -------------------------------------------------------------------
-    def snapshot(self) -> dict[str, Any]:
+    def to_state(self) -> dict[str, Any]:
         check_fitted(self, "regression_")
         return {
             "settings": self.get_params(),
-            "regression": self.regression_.snapshot(),
+            "regression": self.regression_.to_state(),
             "var_floor": self.var_floor_,
             "widest_var": self.widest_var_,
             "clusters": [c.to_state() for c in self.clusters_],
@@ -298,9 +298,9 @@ class OnlineClusterer(Configurable):
         }
 
     @classmethod
-    def from_snapshot(cls, s: dict[str, Any]) -> OnlineClusterer:
+    def from_state(cls, s: dict[str, Any]) -> OnlineClusterer:
         cl = cls(**s["settings"])
-        cl.regression_ = ClusterRegression.from_snapshot(s["regression"])
+        cl.regression_ = ClusterRegression.from_state(s["regression"])
         cl.var_floor_ = np.asarray(s["var_floor"], float)
         cl.widest_var_ = np.asarray(s.get("widest_var", cl.regression_.class_var_.max(axis=0)), float)
         cl.clusters_ = [Cluster.from_state(c) for c in s["clusters"]]

@@ -306,17 +306,17 @@ class NoveltyGate(Configurable):
         return s >= self.tau_nov_, s
 
     # -- state ---------------------------------------------------------------------------
-    def snapshot(self) -> dict[str, Any]:
+    def to_state(self) -> dict[str, Any]:
         check_fitted(self, "model_")
         return {**self.get_params(), "tau_nov_": self.tau_nov_, "class_tau": self.class_tau_,
                 "feasible": self.feasible_, "folds": self.folds_, "train_X": self.train_X_,
                 "train_y": self.train_y_.tolist(), "promoted": list(self.promoted_),
-                "model": self.model_.snapshot()}
+                "model": self.model_.to_state()}
 
     @classmethod
-    def from_snapshot(cls, s: dict[str, Any]) -> NoveltyGate:
+    def from_state(cls, s: dict[str, Any]) -> NoveltyGate:
         g = cls(**{k: s[k] for k in cls.params if k in s})  # older states: defaults
-        g.model_ = GaussianClasses.from_snapshot(s["model"])
+        g.model_ = GaussianClasses.from_state(s["model"])
         g.classes_ = g.model_.classes_
         g.tau_nov_ = float(s["tau_nov_"])
         g.class_tau_ = np.asarray(s.get("class_tau", np.full(len(g.classes_), -math.inf)), float)

@@ -772,7 +772,7 @@ class BayesOpenSet(Configurable):
     def to_state(self) -> dict[str, Any]:
         """Everything the model decides with (dicts, lists, floats and C-contiguous arrays)."""
         check_fitted(self, "known_")
-        return {"settings": self.get_params(), "scaler": self.scaler_.snapshot(),
+        return {"settings": self.get_params(), "scaler": self.scaler_.to_state(),
                 "fitted_prior": self.fitted_prior_.to_state(), "known": self.known_.to_state(),
                 "clusters": self.clusters_.to_state(),
                 "latent": None if self.latent_ is None else self.latent_.to_state(),
@@ -787,7 +787,7 @@ class BayesOpenSet(Configurable):
     def from_state(cls, s: dict[str, Any]) -> BayesOpenSet:
         """A model restored from :meth:`to_state` (also after ``dumps_state``/``loads_state``)."""
         m = cls(**s["settings"])
-        m.scaler_ = FeatureScaler.from_snapshot(s["scaler"])
+        m.scaler_ = FeatureScaler.from_state(s["scaler"])
         m._scaling()
         m.fitted_prior_ = Prior.from_state(s["fitted_prior"])
         m.known_ = ClassBank.from_state(s["known"])

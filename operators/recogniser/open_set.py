@@ -276,19 +276,19 @@ class OpenSetRecogniser:
                                 "has no state format; only the paper's parts are saved")
         return {"seed": self.seed, "gate_settings": dict(self.gate_settings),
                 "clusterer_settings": dict(self.clusterer_settings),
-                "log_columns": list(self.log_columns), "scaler": self.scaler.snapshot(),
-                "gate": self.gate.snapshot(), "classifier": self.classifier.snapshot(),
-                "clusterer": self.clusterer.snapshot(), "routed": list(self.routed_),
+                "log_columns": list(self.log_columns), "scaler": self.scaler.to_state(),
+                "gate": self.gate.to_state(), "classifier": self.classifier.to_state(),
+                "clusterer": self.clusterer.to_state(), "routed": list(self.routed_),
                 "n_seen": self.n_seen_}
 
     @classmethod
     def from_state(cls, s: dict[str, Any]) -> OpenSetRecogniser:
         rec = cls(seed=int(s["seed"]), gate_settings=s["gate_settings"],
                   clusterer_settings=s["clusterer_settings"], log_columns=tuple(s["log_columns"]))
-        rec.scaler = FeatureScaler.from_snapshot(s["scaler"])
-        rec.gate = NoveltyGate.from_snapshot(s["gate"])
-        rec.classifier = NaiveBayesClassifier.from_snapshot(s["classifier"])
-        rec.clusterer = OnlineClusterer.from_snapshot(s["clusterer"])
+        rec.scaler = FeatureScaler.from_state(s["scaler"])
+        rec.gate = NoveltyGate.from_state(s["gate"])
+        rec.classifier = NaiveBayesClassifier.from_state(s["classifier"])
+        rec.clusterer = OnlineClusterer.from_state(s["clusterer"])
         rec.routed_ = [int(v) for v in s["routed"]]
         rec.n_seen_ = int(s["n_seen"])
         return rec

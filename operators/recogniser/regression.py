@@ -155,14 +155,14 @@ class ClusterRegression(Configurable):
         check_fitted(self, "W_sigma2_")
         return matmul(quadratic_features(X), self.W_sigma2_.T)
 
-    def snapshot(self) -> dict[str, Any]:
+    def to_state(self) -> dict[str, Any]:
         check_fitted(self, "W_mu_")
         return {**self.get_params(), "W_mu": self.W_mu_, "W_sigma2": self.W_sigma2_, "classes": self.classes_.tolist(),
                 "class_mean": self.class_mean_, "class_var": self.class_var_,
                 "gram": self.gram_, "a_sum": self.a_sum_, "class_count": self.class_count_}
 
     @classmethod
-    def from_snapshot(cls, s: dict[str, Any]) -> ClusterRegression:
+    def from_state(cls, s: dict[str, Any]) -> ClusterRegression:
         r = cls(**{k: s[k] for k in cls.params})
         r.W_mu_ = np.asarray(s["W_mu"], float)
         r.W_sigma2_ = np.asarray(s["W_sigma2"], float)

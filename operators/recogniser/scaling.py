@@ -111,12 +111,12 @@ class FeatureScaler(Configurable):
             X[:, self._log] = np.exp(X[:, self._log])
         return X[0] if one else X
 
-    def snapshot(self) -> dict[str, Any]:
+    def to_state(self) -> dict[str, Any]:
         check_fitted(self, "mean_")
         return {"log_columns": list(self.log_columns), "mean": self.mean_, "scale": self.scale_}
 
     @classmethod
-    def from_snapshot(cls, state: dict[str, Any]) -> FeatureScaler:
+    def from_state(cls, state: dict[str, Any]) -> FeatureScaler:
         s = cls(log_columns=state["log_columns"])
         s.mean_ = np.asarray(state["mean"], float)
         s.scale_ = np.asarray(state["scale"], float)

@@ -64,13 +64,13 @@ class ClassifierOperator(TrainedStep):
     def snapshot(self) -> dict[str, Any]:
         s = self._training_state()
         if self._fitted:
-            s["clf"] = self._clf.snapshot()
+            s["clf"] = self._clf.to_state()
         return s
 
     def restore(self, state: dict[str, Any]) -> None:
         self._restore_training(state)
         if self._fitted:
-            self._clf = NaiveBayesClassifier.from_snapshot(state["clf"])
+            self._clf = NaiveBayesClassifier.from_state(state["clf"])
 
     @classmethod
     def contract_case(cls, tmp_path: Any) -> Any:
@@ -186,7 +186,7 @@ class ClustererOperator(TrainedStep):
         s.update({"index": list(self._index), "rows": [r.to_state() for r in self._rows],
                   "last": self._last, "done": self._done})
         if self._fitted:
-            s["clusterer"] = self._cl.snapshot()
+            s["clusterer"] = self._cl.to_state()
         return s
 
     def restore(self, state: dict[str, Any]) -> None:
@@ -196,7 +196,7 @@ class ClustererOperator(TrainedStep):
         self._last = int(state["last"])
         self._done = bool(state["done"])
         if self._fitted:
-            self._cl = OnlineClusterer.from_snapshot(state["clusterer"])
+            self._cl = OnlineClusterer.from_state(state["clusterer"])
 
     @classmethod
     def contract_case(cls, tmp_path: Any) -> Any:

@@ -139,8 +139,8 @@ class GateOperator(TrainedStep):
                              "fitted": self._fitted, "n_live": self._n_live, "counts": self._counts,
                              "promotions": self._promotions}
         if self._fitted:
-            s["scaler"] = self._scaler.snapshot()
-            s["gate"] = self._gate.snapshot()
+            s["scaler"] = self._scaler.to_state()
+            s["gate"] = self._gate.to_state()
         return s
 
     def restore(self, state: dict[str, Any]) -> None:
@@ -151,8 +151,8 @@ class GateOperator(TrainedStep):
         self._counts = {k: int(v) for k, v in state["counts"].items()}
         self._promotions = int(state.get("promotions", 0))
         if self._fitted:
-            self._scaler = FeatureScaler.from_snapshot(state["scaler"])
-            self._gate = NoveltyGate.from_snapshot(state["gate"])
+            self._scaler = FeatureScaler.from_state(state["scaler"])
+            self._gate = NoveltyGate.from_state(state["gate"])
 
     @classmethod
     def contract_case(cls, tmp_path: Any) -> Any:

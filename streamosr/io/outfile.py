@@ -151,5 +151,3 @@ class OutFile:
             if empty:
                 self.partial.unlink(missing_ok=True)
 
-    def state(self) -> dict[str, Any]:
-        return {"path": str(self.path), "bytes": self.position()}

@@ -72,8 +72,7 @@ def test_snapshot_mid_trial_continues_exactly(method, backend):
     for cut in (1, 499, 700, 1200):
         a = IndentEstimator(method=method, backend=backend)
         first = _fit(a, tr, 0, cut)
-        b = IndentEstimator(method=method, backend=backend)
-        b.restore(a.snapshot())
+        b = IndentEstimator.from_state(a.to_state(), method=method, backend=backend)
         rest = _fit(b, tr, cut)
         for k in ref.values:
             _same(np.concatenate([first.values[k], rest.values[k]]), ref.values[k], backend)

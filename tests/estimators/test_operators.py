@@ -99,13 +99,12 @@ def test_estimator_snapshot_mid_trial_continues_exactly():
     for cut in (100, 560, 580, 900):
         a = TapEstimator()
         first = a.update(tr["t_ns"][:cut], tr["force_n"][:cut], tr["force_t"][:cut], tr["pos_n"][:cut], tr["pos_t"][:cut])
-        b = TapEstimator()
-        b.restore(a.snapshot())
+        b = TapEstimator.from_state(a.to_state())
         rest = b.update(tr["t_ns"][cut:], tr["force_n"][cut:], tr["force_t"][cut:], tr["pos_n"][cut:], tr["pos_t"][cut:])
         got = np.concatenate([first.values["restitution"], rest.values["restitution"]])
         assert np.array_equal(got, ref.values["restitution"], equal_nan=True)
     with pytest.raises(ValueError, match="tap estimator state has 3 values"):
-        TapEstimator().restore({"state": np.zeros(3), "origin_ns": None})
+        TapEstimator.from_state({"state": np.zeros(3), "origin_ns": None})
 
 
 def test_bench_reports_rates_and_the_reference_ratio():

@@ -39,8 +39,7 @@ def test_beyond_the_cache_window_the_loss_is_counted_exactly(router):
 
 
 def test_resequencer_restores_the_robot_order_and_drops_what_a_snapshot_covers():
-    rs = Resequencer(hold_s=5.0)
-    rs.restore([9, 3])  # a snapshot: orders 0..2 of epoch 9 were processed
+    rs = Resequencer.from_state([9, 3], hold_s=5.0)  # a snapshot: orders 0..2 of epoch 9 were processed
     out = []
     for order in (4, 0, 1, 5, 3, 2, 6):  # history of two keys, key by key
         out += rs.push(9, order, order, now=0.0)

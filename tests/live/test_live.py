@@ -130,7 +130,7 @@ def test_four_robots_two_workers_lossless_once_and_replay_equal(router, tmp_path
         step = _model(train_csv).learn_one(np.array([row[k] for k in PROPERTIES], float))
         assert (step.known, step.label, step.score) == \
             (decisions[0]["known"], decisions[0]["label"], decisions[0]["score"])
-    snap = state.snapshot()
+    snap = state.to_json()
     assert all(snap[r]["trials"] == 3 and snap[r]["decisions"] == 1 for r in robots), snap
     for s in subs:
         s.undeclare()
@@ -208,7 +208,7 @@ def test_four_rmw_zenoh_robots_two_workers_lossless_once_and_replay_equal(router
         # what the decoder saw (the adapter's output, recorded) replays to exactly the same results
         assert differences_from_replay(live, as_results(replay(str(tmp_path / f"raw-{robot}.mcap"),
                                                                train_features=train_csv))) == []
-    snap = state.snapshot()
+    snap = state.to_json()
     assert all(snap[r]["trials"] == 3 and snap[r]["decisions"] == 1 for r in robots), snap
     for s in subs:
         s.undeclare()

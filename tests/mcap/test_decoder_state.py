@@ -58,9 +58,9 @@ def test_every_field_round_trips_through_a_checkpoint():
     names = [f.name for f in dataclasses.fields(DecoderState)]
     unchanged = [n for n in names if deep_equal(_plain(getattr(st, n)), _plain(getattr(fresh, n)))]
     assert unchanged == []  # a new field must be set in _populated, so its round trip is tested
-    state = st.snapshot()
+    state = st.to_state()
     assert list(state) == names
-    back = DecoderState.restore(loads_state(dumps_state(state)))
+    back = DecoderState.from_state(loads_state(dumps_state(state)))
     differ = [n for n in names if not deep_equal(_plain(getattr(back, n)), _plain(getattr(st, n)))]
     assert differ == []
     assert type(back.counts) is Counter and back.pending_flags[0] == (45, "force time backwards",
@@ -68,10 +68,10 @@ def test_every_field_round_trips_through_a_checkpoint():
 
 
 def test_a_state_missing_a_field_is_an_error():
-    state = DecoderState().snapshot()
+    state = DecoderState().to_state()
     del state["pending_flags"]
     with pytest.raises(ValueError, match="sensor-decoder state without pending_flags"):
-        DecoderState.restore(state)
+        DecoderState.from_state(state)
     trial = OpenTrial(TrialInfo("a", "s", "o", "tap", 0, 1)).to_state()
     del trial["emitted"]
     with pytest.raises(ValueError, match="trial state without emitted"):

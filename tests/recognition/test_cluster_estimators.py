@@ -39,7 +39,7 @@ def test_snapshot_restore_gives_the_same_labels_afterwards():
     a = BayesianClusterer(seed=1).fit(X, y)
     for z in stream[:7]:
         a.learn_one(z)
-    b = BayesianClusterer.from_snapshot(a.snapshot())
+    b = BayesianClusterer.from_state(a.to_state())
     assert isinstance(b, BayesianClusterer) and b.prior_strength == a.prior_strength
     assert [a.learn_one(z) for z in stream[7:]] == [b.learn_one(z) for z in stream[7:]]
 

@@ -74,10 +74,10 @@ def test_assignment_eqs_2_to_5():
 def test_predict_one_has_no_side_effects():
     cl = _hand(seed=1)
     cl.learn_one(np.ones(4))
-    before = dumps_state(cl.snapshot())
+    before = dumps_state(cl.to_state())
     cl.predict_one(np.ones(4) * 1.01)
     cl.probabilities(np.ones(4) * 50)
-    assert dumps_state(cl.snapshot()) == before
+    assert dumps_state(cl.to_state()) == before
 
 
 def test_refit_every_tau_update_points_including_generated():
@@ -124,7 +124,7 @@ def test_snapshot_restore_after_any_sample_gives_the_same_decisions():
     for cut in range(len(S) + 1):
         a = OnlineClusterer(tau_update=4, seed=11).fit(X, y)
         got = [a.learn_one(s) for s in S[:cut]]
-        b = OnlineClusterer.from_snapshot(loads_state(dumps_state(a.snapshot())))
+        b = OnlineClusterer.from_state(loads_state(dumps_state(a.to_state())))
         got += [b.learn_one(s) for s in S[cut:]]
         assert got == want, f"cut {cut}"
         assert b.remove_outliers() == want_removed

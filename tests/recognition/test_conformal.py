@@ -97,7 +97,7 @@ def test_per_class_thresholds_bound_each_class_and_decide_with_any_class():
     np.testing.assert_array_equal(g.is_known(X), (ll >= g.class_tau_[None]).any(axis=1))
     far = np.array([[40.0, 40, 40]])
     assert not g.is_known(far)[0]
-    back = NoveltyGate.from_snapshot(loads_state(dumps_state(g.snapshot())))
+    back = NoveltyGate.from_state(loads_state(dumps_state(g.to_state())))
     np.testing.assert_array_equal(back.is_known(X), g.is_known(X))
     np.testing.assert_array_equal(back.class_tau_, g.class_tau_)
 

@@ -83,7 +83,7 @@ def test_calibration_is_seeded():
 def test_snapshot_round_trip():
     X, y = _data()
     g = NoveltyGate().fit(X, y)
-    h = NoveltyGate.from_snapshot(g.snapshot())
+    h = NoveltyGate.from_state(g.to_state())
     assert h.tau_nov_ == g.tau_nov_
     np.testing.assert_array_equal(h.score_samples(X), g.score_samples(X))
 

@@ -51,25 +51,25 @@ def test_class_sums_give_what_a_refit_on_the_union_gives(name):
 def test_prior_count_widens_only_a_new_class_towards_the_widest_known_spread():
     X, y = _union(np.random.default_rng(1))
     base = GaussianClasses(var_smoothing=0.0).fit(X[:50], y[:50])
-    plain = GaussianClasses.from_snapshot(base.snapshot()).add_samples(X[50:], "c")
-    shrunk = GaussianClasses.from_snapshot(base.snapshot()).add_samples(X[50:], "c", prior_count=7)
+    plain = GaussianClasses.from_state(base.to_state()).add_samples(X[50:], "c")
+    shrunk = GaussianClasses.from_state(base.to_state()).add_samples(X[50:], "c", prior_count=7)
     widest = base.var_.max(axis=0)
     np.testing.assert_allclose(shrunk.var_[2], (7 * plain.var_[2] + 7 * widest) / 14)
-    merged = GaussianClasses.from_snapshot(base.snapshot()).add_samples(X[50:], "b", prior_count=7)
-    again = GaussianClasses.from_snapshot(base.snapshot()).add_samples(X[50:], "b")
+    merged = GaussianClasses.from_state(base.to_state()).add_samples(X[50:], "b", prior_count=7)
+    again = GaussianClasses.from_state(base.to_state()).add_samples(X[50:], "b")
     np.testing.assert_array_equal(merged.var_, again.var_)
 
 
 def test_a_promoted_class_gets_the_mean_weight_not_its_sample_count():
     X, y = _union(np.random.default_rng(4))
     base = GaussianClasses(var_smoothing=0.0).fit(X[:50], y[:50])  # a: 30, b: 20
-    g = GaussianClasses.from_snapshot(base.snapshot()).add_samples(X[50:], "c", weight="mean")
+    g = GaussianClasses.from_state(base.to_state()).add_samples(X[50:], "c", weight="mean")
     np.testing.assert_allclose(np.exp(g.log_prior_), [30 / 75, 20 / 75, 25 / 75], rtol=1e-12)
     # merged samples move the class's statistics, not its weight
     g.add_samples(X[50:52], "b", weight="mean")
     np.testing.assert_allclose(np.exp(g.log_prior_), [30 / 75, 20 / 75, 25 / 75], rtol=1e-12)
     assert g.class_count_.tolist() == [30.0, 22.0, 7.0]
-    back = GaussianClasses.from_snapshot(loads_state(dumps_state(g.snapshot())))
+    back = GaussianClasses.from_state(loads_state(dumps_state(g.to_state())))
     np.testing.assert_array_equal(back.log_prior_, g.log_prior_)
     back.add_samples(X[:1], "d", weight="mean")
     np.testing.assert_allclose(np.exp(back.log_prior_[-1]), 25 / 100, rtol=1e-12)
@@ -79,9 +79,9 @@ def test_a_promoted_class_gets_the_mean_weight_not_its_sample_count():
 
 def test_states_from_before_class_weights_weigh_by_counts():
     X, y = _union(np.random.default_rng(5))
-    s = GaussianClasses(var_smoothing=0.0).fit(X[:50], y[:50]).snapshot()
+    s = GaussianClasses(var_smoothing=0.0).fit(X[:50], y[:50]).to_state()
     del s["weight"]
-    g = GaussianClasses.from_snapshot(s).add_samples(X[50:], "c", weight="count")
+    g = GaussianClasses.from_state(s).add_samples(X[50:], "c", weight="count")
     ref = GaussianNB(var_smoothing=0.0).fit(X, y)
     np.testing.assert_allclose(np.exp(g.log_prior_), ref.class_prior_, rtol=1e-12)
 
@@ -108,20 +108,20 @@ def test_regression_refit_from_sums_equals_a_fit_on_all_classes():
     ref = ClusterRegression().fit(X, y)
     np.testing.assert_allclose(inc.W_mu_, ref.W_mu_, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(inc.W_sigma2_, ref.W_sigma2_, rtol=1e-9, atol=1e-12)
-    back = ClusterRegression.from_snapshot(loads_state(dumps_state(inc.snapshot())))
+    back = ClusterRegression.from_state(loads_state(dumps_state(inc.to_state())))
     np.testing.assert_array_equal(back.W_mu_, inc.W_mu_)
 
 
 def test_states_from_before_promotion_refuse_it_clearly():
     X, y = _union(np.random.default_rng(3))
-    s = GaussianClasses().fit(X, y).snapshot()
+    s = GaussianClasses().fit(X, y).to_state()
     del s["class_count"]
     with pytest.raises(ValueError, match="saved without class counts"):
-        GaussianClasses.from_snapshot(s).add_samples(X[:2], "d")
-    r = ClusterRegression().fit(np.hstack([X, X[:, :1]]), y).snapshot()
+        GaussianClasses.from_state(s).add_samples(X[:2], "d")
+    r = ClusterRegression().fit(np.hstack([X, X[:, :1]]), y).to_state()
     del r["gram"]
     with pytest.raises(ValueError, match="saved without its sums"):
-        ClusterRegression.from_snapshot(r).add_class(np.zeros((2, 4)), "d")
+        ClusterRegression.from_state(r).add_class(np.zeros((2, 4)), "d")
 
 
 def _split():
@@ -311,5 +311,5 @@ def test_clusterer_promote_refits_the_regression_and_keeps_the_floor():
     Z = cl.promote(c.id, "d")
     assert len(Z) == c.n_real and cl.regression_.classes_.tolist() == ["a", "b", "c", "d"]
     np.testing.assert_array_equal(cl.var_floor_, floor)
-    back = OnlineClusterer.from_snapshot(loads_state(dumps_state(cl.snapshot())))
+    back = OnlineClusterer.from_state(loads_state(dumps_state(cl.to_state())))
     assert back.promoted_ == [(c.id, "d")]

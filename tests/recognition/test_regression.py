@@ -64,13 +64,13 @@ def test_bad_lambda():
 
 # exact: the restored run repeats the same element-wise operations in the same order on the bits the state kept (no BLAS in this code: operators/recogniser/exact_linalg.py)
 @pytest.mark.exact
-def test_snapshot():
+def test_state_round_trip():
     rng = np.random.default_rng(2)
     X = rng.normal(size=(30, 4))
     y = np.repeat(["a", "b", "c"], 10)
     r = ClusterRegression().fit(X, y)
     # through the bytes of a state file: its arrays come back C-ordered, at other addresses
-    s = ClusterRegression.from_snapshot(loads_state(dumps_state(r.snapshot())))
+    s = ClusterRegression.from_state(loads_state(dumps_state(r.to_state())))
     np.testing.assert_array_equal(s.predict_var(X), r.predict_var(X))
     np.testing.assert_array_equal(s.predict_mean(X), r.predict_mean(X))
     Z = rng.normal(size=(7, 4))

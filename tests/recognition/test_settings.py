@@ -61,8 +61,8 @@ def test_snapshots_round_trip_the_settings():
     X = rng.normal(size=(30, 4))
     y = np.repeat(["a", "b", "c"], 10)
     gate = NoveltyGate(cv_folds=3, score="max").fit(X, y)
-    assert NoveltyGate.from_snapshot(gate.snapshot()).get_params() == gate.get_params()
+    assert NoveltyGate.from_state(gate.to_state()).get_params() == gate.get_params()
     b = BayesianClusterer(prior_strength=5).fit(X, y)
-    assert BayesianClusterer.from_snapshot(b.snapshot()).get_params() == b.get_params()
+    assert BayesianClusterer.from_state(b.to_state()).get_params() == b.get_params()
     clf = NaiveBayesClassifier(promotion_prior=3).fit(X, y)
-    assert NaiveBayesClassifier.from_snapshot(clf.snapshot()).promotion_prior == 3.0
+    assert NaiveBayesClassifier.from_state(clf.to_state()).promotion_prior == 3.0

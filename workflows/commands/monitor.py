@@ -44,14 +44,14 @@ class MonitorState:
     >>> m = MonitorState()
     >>> m.on_output("streamosr/arm-1/out/decisions", b'{"label": "cup", "known": true, "true_label": "cup"}')
     >>> m.on_output("streamosr/arm-1/out/estimate/tap", b'{"trial_id": "s/cup/tap/0", "primitive": "tap", "estimate": {"restitution": 0.4}}')
-    >>> r = m.snapshot()["arm-1"]
+    >>> r = m.to_json()["arm-1"]
     >>> r["decision"]["label"], r["trial"], r["primitive"], r["estimates"]["restitution"]
     ('cup', 's/cup/tap/0', 'tap', 0.4)
     >>> m.on_output("streamosr/arm-1/out/decisions", b"not json")
-    >>> m.snapshot()["arm-1"]["malformed"]
+    >>> m.to_json()["arm-1"]["malformed"]
     1
     >>> m.on_output("streamosr/arm-1/out/recognition/rejected", b'{"index": 1, "object": "mug", "reason": "indent: unconverged"}')
-    >>> r = m.snapshot()["arm-1"]
+    >>> r = m.to_json()["arm-1"]
     >>> r["decision"]["rejected"], r["rejected"], r["history"]
     (True, 1, ['known: cup (score ?)', 'rejected: indent: unconverged (mug)'])
     """
@@ -150,7 +150,7 @@ class MonitorState:
             elif parts[2] == "pipeline" and len(parts) >= 4:
                 (r["pipelines"].add if alive else r["pipelines"].discard)(parts[3])
 
-    def snapshot(self) -> dict[str, dict[str, Any]]:
+    def to_json(self) -> dict[str, dict[str, Any]]:
         with self._lock:
             out = {}
             for robot, r in sorted(self.robots.items()):
@@ -170,7 +170,7 @@ class MonitorState:
         for col in ("robot", "alive", "trial / primitive", "estimates", "last decisions", "ARI / accuracy",
                     "msg/s", "gaps (missing)", "trials (invalid)", "explorations (rejected)"):
             t.add_column(col, overflow="fold")
-        for robot, r in self.snapshot().items():
+        for robot, r in self.to_json().items():
             alive = {True: "[green]robot[/]", False: "[red]gone[/]", None: "?"}[r["robot_alive"]]
             alive += " " + ("[green]pipeline[/]" if r["pipelines"] else "[yellow]no pipeline[/]")
             est = ", ".join(f"{k}={_fmt(v)}" for k, v in r["estimates"].items())
@@ -297,7 +297,7 @@ def _cmd(args: argparse.Namespace) -> int:
             for line in state.take_events():
                 print(line, flush=True)
     if args.json:
-        emit_json(state.snapshot())
+        emit_json(state.to_json())
     if stopped:
         raise Interrupted(stopped, "; the monitor stopped (it writes nothing)", json_emitted=args.json)
     return 0

@@ -102,12 +102,15 @@ class Resequencer:
         self.next = first
         return self._run(now)
 
-    def state(self) -> list[int]:
+    def to_state(self) -> list[int]:
         """``[epoch, next]`` (``-1`` for none) for a snapshot: what was processed."""
         return [-1 if self.epoch is None else self.epoch, -1 if self.next is None else self.next]
 
-    def restore(self, state: list[int]) -> None:
+    @classmethod
+    def from_state(cls, state: list[int], hold_s: float = 1.0) -> Resequencer:
+        """A resequencer at the position :meth:`to_state` returned (nothing pending)."""
+        rs = cls(hold_s)
         epoch, nxt = (int(v) for v in state)
-        self.epoch = None if epoch == -1 else epoch
-        self.next = None if nxt == -1 else nxt
-        self.pending, self.hole_since = {}, None
+        rs.epoch = None if epoch == -1 else epoch
+        rs.next = None if nxt == -1 else nxt
+        return rs

@@ -407,13 +407,13 @@ class ZenohSource(Source):
     def snapshot(self) -> dict[str, Any]:
         return {"keys": {f"{r}/{k}": [s.epoch if s.epoch is not None else -1, s.next_seq, s.received]
                          for (r, k), s in self._keys.items()},
-                "order": {r: rs.state() for r, rs in self._order.items()}}
+                "order": {r: rs.to_state() for r, rs in self._order.items()}}
 
     def restore(self, state: dict[str, Any]) -> None:
         self._order = {}
         for robot, st in (state or {}).get("order", {}).items():
-            rs = self._order[robot] = Resequencer(self.reorder_s)
-            rs.restore(st)  # what the snapshot covers: samples before this order are dropped
+            # what the snapshot covers: samples before this order are dropped
+            self._order[robot] = Resequencer.from_state(st, self.reorder_s)
         self._keys = {}
         for key, (epoch, nxt, received) in (state or {}).get("keys", {}).items():
             robot, _, kind = key.partition("/")
