@@ -3,7 +3,7 @@
 Plain classes with sklearn / river-like interfaces, usable on their own:
 
 * novelty detectors (:mod:`streamosr_haptics.operators.baselines.novelty`): ``fit(X, y)``,
-  ``score(X)`` (higher = more known), ``predict_known(X) -> bool``;
+  ``score_samples(X)`` (higher = more known), ``predict_known(X) -> bool``;
 * known-object classifiers (:mod:`streamosr_haptics.operators.baselines.classifiers`):
   ``fit(X, y)`` / ``predict(X)``;
 * clusterers of novel samples (:mod:`streamosr_haptics.operators.baselines.clustering`):

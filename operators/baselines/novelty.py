@@ -92,13 +92,13 @@ class NoveltyDetector(Configurable):
         X = check_matrix(X, n_features=self.mean_.shape[0])
         return (X - self.mean_) / self.scale_
 
-    def score(self, X: Any) -> np.ndarray:
+    def score_samples(self, X: Any) -> np.ndarray:
         """Knownness score of each row (higher = more like the training data)."""
         return self._score_scaled(self._scaled(X))
 
     def predict_known(self, X: Any) -> np.ndarray:
         """``True`` where a row is judged to belong to a known class."""
-        return self.score(X) >= self.threshold_
+        return self.score_samples(X) >= self.threshold_
 
 
 class IsolationForestNovelty(NoveltyDetector):

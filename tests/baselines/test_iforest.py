@@ -100,7 +100,7 @@ def test_detector_backends_rank_the_same_rows_as_outliers(backend):
                                  random_state=0).fit(X, np.zeros(len(X), int))
     ref = IsolationForestNovelty(n_estimators=300, max_samples=0.6, backend="sklearn",
                                  random_state=1).fit(X, np.zeros(len(X), int))
-    assert np.corrcoef(det.score(Q), ref.score(Q))[0, 1] > 0.98
+    assert np.corrcoef(det.score_samples(Q), ref.score_samples(Q))[0, 1] > 0.98
     assert det.predict_known(X).mean() == pytest.approx(0.95, abs=0.01)
 
 

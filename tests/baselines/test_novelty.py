@@ -54,7 +54,7 @@ def test_nno_classifies_with_its_metric_ncm_and_tau_is_a_distance():
     assert (nno.predict(Xt) == yt).mean() == 1.0
     assert nno.tau_ > 0
     # admissible iff the distance to the nearest mean is at most tau
-    d = -nno.score(Xt)
+    d = -nno.score_samples(Xt)
     np.testing.assert_array_equal(nno.predict_known(Xt), d <= nno.tau_)
 
 

@@ -91,7 +91,7 @@ class DetectorGate:
         return self.detector.predict_known(Z)
 
     def score_samples(self, Z: np.ndarray) -> np.ndarray:
-        return self.detector.score(Z)
+        return self.detector.score_samples(Z)
 
     def set_rate(self, rate: float) -> None:
         self.detector.set_known_rate(rate)
