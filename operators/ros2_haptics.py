@@ -12,7 +12,7 @@ log time) has passed them, so an event logged in the same chunk as later
 samples still comes out before them.
 
 A robot with no trial topic (or ``trials = "auto"``) gets its trials from the
-signals: the output goes through a :class:`~streamosr_haptics.operators.trial_finder.TrialFinder`
+signals: the output goes through a :class:`~streamosr_haptics.operators.trial_finder.TrialFinderOperator`
 (settings in ``find_trials``) inside the adapter, so a plain pipeline
 (``pipelines/ros2_estimate.toml``) reads a bag without markers too.
 
@@ -31,7 +31,7 @@ made the choice ambiguous is an error.
 ...     def columns(self):
 ...         return {"header.stamp": np.array([1, 2]), "wrench.force.z": np.array([2.0, 2.5]),
 ...                 "wrench.force.x": np.array([0.5, 0.5])}
->>> op = Ros2Haptics(topics={"/ft": "geometry_msgs/msg/WrenchStamped", "/p": "geometry_msgs/msg/PoseStamped"})
+>>> op = Ros2HapticsOperator(topics={"/ft": "geometry_msgs/msg/WrenchStamped", "/p": "geometry_msgs/msg/PoseStamped"})
 >>> out = collect(op, [Message("/ft", 2, Batch())])
 >>> [(m.topic, m.payload.schema_name) for m in out]
 [('/haptics/force', 'streamosr_msgs/msg/ForceBatch')]
@@ -57,9 +57,9 @@ from streamosr_haptics.operators.ros2_profile import (
     resolve_profile,
 )
 from streamosr_haptics.operators.stamp_merge import StampMerger
-from streamosr_haptics.operators.trial_finder import TrialFinder
+from streamosr_haptics.operators.trial_finder import TrialFinderOperator
 
-__all__ = ["Ros2Haptics"]
+__all__ = ["Ros2HapticsOperator"]
 
 _INF = 2**63 - 1
 
@@ -70,7 +70,7 @@ def _check_topics(v: dict[str, Any]) -> str | None:
     return None
 
 
-class Ros2Haptics(Operator):
+class Ros2HapticsOperator(Operator):
     """Map one robot's ROS 2 force / position / trial topics to recording records."""
 
     name = "ros2-haptics"
@@ -118,7 +118,7 @@ class Ros2Haptics(Operator):
         self._skipped: Counter = Counter()
         self._lag: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {"force": [], "position": []}
         self._safe = {"force": -_INF, "position": -_INF}
-        self._finder: TrialFinder | None = None
+        self._finder: TrialFinderOperator | None = None
         self._markers: list[tuple[int, Message]] = []  # a live source's gap / silence markers, held until their stamp
 
     def _resolve(self, topics: dict[str, str]) -> None:
@@ -130,7 +130,7 @@ class Ros2Haptics(Operator):
             settings = {"prefix": self.prefix, "session": self._robot.session or self._robot.name or "auto",
                         "object": self._robot.object, **self.find_trials}
             try:
-                self._finder = TrialFinder(**settings)
+                self._finder = TrialFinderOperator(**settings)
             except ConfigError as exc:
                 raise ConfigError(f"find_trials.{exc.setting}", exc.expected, exc.got) from None
         self._roles: dict[str, list[str]] = {}

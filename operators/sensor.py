@@ -16,7 +16,7 @@ on the topic chosen for it in ``topics`` (defaults: the format's topics; a
 recording with other names replays with ``topics = {force = "/ati/wrench"}``);
 a channel there with no schema at all and the kind's message encoding (a zenoh
 robot whose encodings lack ``;<schema>``) is read as that kind, with a hint.
-Anything else is skipped and counted in :meth:`SensorDecoder.stats` (with a
+Anything else is skipped and counted in :meth:`SensorDecoderOperator.stats` (with a
 hint naming the topic when it was a chosen one). Empty batches are accepted in
 both CDR layouts (:func:`streamosr_haptics.operators.codec.empty_batch_problem`).
 
@@ -73,7 +73,7 @@ buffers, event parsing).
 ...     Message("/haptics/trial", int(t[-1]), rec("trial", "/haptics/trial", "json",
 ...             encode_json({**ev, "event": "end", "stamp_ns": int(t[-1])}))),
 ... ]
->>> out = collect(SensorDecoder(), msgs)
+>>> out = collect(SensorDecoderOperator(), msgs)
 >>> [(m.topic, len(m.payload) if m.topic == "/trial/samples" else m.payload.valid) for m in out]
 [('/trial/samples', 5), ('/trial/end', True)]
 """
@@ -100,13 +100,13 @@ from streamosr_haptics.operators.sensor_buffers import SENSORS, OpenTrial, parse
 from streamosr_haptics.operators.sensor_routes import Route, check_topics, route_of
 from streamosr_haptics.operators.sensor_state import DecoderConfig, DecoderState
 
-__all__ = ["SensorDecoder"]
+__all__ = ["SensorDecoderOperator"]
 
 _MAX_QUEUE = 64  # trials started while the open one still waits for its last samples
 _MSG_KEY = {k: f"messages_{k}" for k in ("force", "position", "command", "trial", "ground_truth")}
 
 
-class SensorDecoder(Operator):
+class SensorDecoderOperator(Operator):
     """Decode recording records (FORMAT.md) into per-trial SampleBatch / TrialEnd."""
 
     name = "sensor-decoder"

@@ -1,4 +1,4 @@
-"""Buffers and event parsing behind :class:`streamosr_haptics.operators.sensor.SensorDecoder`.
+"""Buffers and event parsing behind :class:`streamosr_haptics.operators.sensor.SensorDecoderOperator`.
 
 :class:`SensorStream` holds one sensor stream's undecoded batches and packs them
 into contiguous arrays; :class:`OpenTrial` is one trial's bookkeeping;

@@ -1,7 +1,7 @@
 """Which content kind a raw record's channel carries: the decoder's topic matching.
 
 A channel is read as a kind (force, position, command, trial, ground_truth) when
-it is on the topic chosen for that kind (``SensorDecoder``'s ``topics``) and its
+it is on the topic chosen for that kind (``SensorDecoderOperator``'s ``topics``) and its
 schema name and message encoding are the kind's (``recordings/FORMAT.md``); a
 channel there with no schema at all and the kind's message encoding is read as
 that kind, with a hint. Anything else is skipped under a key saying why; a

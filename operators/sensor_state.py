@@ -1,6 +1,6 @@
 """The sensor decoder's mutable state as one dataclass, and its settings in runtime form.
 
-:class:`DecoderState` is everything :class:`~streamosr_haptics.operators.sensor.SensorDecoder`
+:class:`DecoderState` is everything :class:`~streamosr_haptics.operators.sensor.SensorDecoderOperator`
 changes while it runs: a reset is a new instance, and :meth:`DecoderState.snapshot` /
 :meth:`DecoderState.restore` go over :func:`dataclasses.fields`, each field declaring how
 it is written (JSON values and numpy arrays, never pickle) and read back, so a field added
@@ -84,7 +84,7 @@ class DecoderState:
     finished: dict[str, None] = _field(dict, list, dict.fromkeys)
     #: the latest log time seen
     max_lt: int = _field(lambda: -INF, int, int)
-    #: problem and message counters by name (``SensorDecoder.counters``)
+    #: problem and message counters by name (``SensorDecoderOperator.counters``)
     counts: Counter = _counter()
     #: skipped messages by "topic [schema]: why"
     skipped: Counter = _counter()

@@ -35,7 +35,7 @@ emitted in stamp order with the events (:class:`~streamosr_haptics.operators.sta
 >>> z = np.zeros(t.size)
 >>> msgs = [Message("/haptics/" + k, int(t[-1]), RawRecord(record_channel(k), encode_batch(t, [fn, z] if k == "force" else [z, z])))
 ...         for k in ("force", "position")]
->>> out = collect(TrialFinder(session="s", object="cup"), msgs)
+>>> out = collect(TrialFinderOperator(session="s", object="cup"), msgs)
 >>> [m.payload.data.decode()[:60] for m in out if m.topic == "/haptics/trial"][0]
 '{"event":"start","stamp_ns":401000000,"session":"s","object"'
 """
@@ -52,7 +52,7 @@ from streamosr.operator import Emit, Operator, Param
 from streamosr_haptics.operators.codec import CHANNELS, TOPICS, CdrError, decode_batch, encode_json
 from streamosr_haptics.operators.stamp_merge import StampMerger
 
-__all__ = ["TrialFinder"]
+__all__ = ["TrialFinderOperator"]
 
 _SENSORS = ("force", "position", "command")
 _MS = 1_000_000
@@ -68,7 +68,7 @@ def _check_intervals(v: list[Any]) -> str | None:
     return None
 
 
-class TrialFinder(Operator):
+class TrialFinderOperator(Operator):
     """Find contacts and their primitive in the force/position streams; emit trial events."""
 
     name = "trial-finder"

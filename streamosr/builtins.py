@@ -2,7 +2,7 @@
 
 >>> from streamosr.operator import collect
 >>> from streamosr.message import Message
->>> [m.topic for m in collect(TopicFilter(topics=["/a"]), [Message("/a", 0, 1), Message("/b", 1, 2)])]
+>>> [m.topic for m in collect(TopicFilterOperator(topics=["/a"]), [Message("/a", 0, 1), Message("/b", 1, 2)])]
 ['/a']
 """
 
@@ -14,7 +14,7 @@ from typing import Any
 from streamosr.message import Message
 from streamosr.operator import Emit, Operator, Param, Source
 
-__all__ = ["ArraySource", "PassThrough", "TopicFilter", "example_messages"]
+__all__ = ["ArraySource", "PassThroughOperator", "TopicFilterOperator", "example_messages"]
 
 
 def example_messages(n: int = 12) -> list[Message]:
@@ -22,7 +22,7 @@ def example_messages(n: int = 12) -> list[Message]:
     return [Message("/a" if i % 3 else "/b", i * 1000, {"i": i, "x": float(i) / 3}) for i in range(n)]
 
 
-class PassThrough(Operator):
+class PassThroughOperator(Operator):
     """Emit every input unchanged (for wiring and benchmarks)."""
 
     name = "passthrough"
@@ -38,7 +38,7 @@ class PassThrough(Operator):
         return Case({}, example_messages(), stateful=False)
 
 
-class TopicFilter(Operator):
+class TopicFilterOperator(Operator):
     """Keep messages whose topic is in ``topics`` (or, with ``prefix``, starts with one)."""
 
     name = "topic-filter"

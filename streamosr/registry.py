@@ -7,8 +7,8 @@ entry point group: each entry point loads either an :class:`Operator` subclass
 editing the engine or installing anything.
 
 >>> resolve("passthrough").__name__
-'PassThrough'
->>> resolve("streamosr.builtins:PassThrough").name
+'PassThroughOperator'
+>>> resolve("streamosr.builtins:PassThroughOperator").name
 'passthrough'
 >>> resolve("no-such-op")
 Traceback (most recent call last):
@@ -28,8 +28,8 @@ from streamosr.operator import Operator
 __all__ = ["available", "resolve", "BUILTINS"]
 
 BUILTINS: dict[str, str] = {
-    "passthrough": "streamosr.builtins:PassThrough",
-    "topic-filter": "streamosr.builtins:TopicFilter",
+    "passthrough": "streamosr.builtins:PassThroughOperator",
+    "topic-filter": "streamosr.builtins:TopicFilterOperator",
     "mcap-source": "streamosr.io.mcap.source:McapSource",
     "mcap-sink": "streamosr.io.mcap.sink:McapSink",
     "rosbag-source": "streamosr.io.rosbag.source:RosbagSource",

@@ -21,7 +21,7 @@ False when there are any). Each trial gets a fresh estimator (reset per trial).
 >>> info = TrialInfo("s/o/slide/0", "s", "o", "slide", 0, int(tr["t_ns"][0]))
 >>> batch = SampleBatch(info, tr["t_ns"], tr["force_n"], tr["force_t"], tr["pos_n"], tr["pos_t"])
 >>> end = TrialEnd(info, int(tr["t_ns"][-1]), len(batch))
->>> out = collect(SlideEstimatorOp(), [Message("/trial/samples", 1, batch), Message("/trial/end", 2, end)])
+>>> out = collect(SlideEstimatorOperator(), [Message("/trial/samples", 1, batch), Message("/trial/end", 2, end)])
 >>> [m.topic for m in out], out[1].payload.valid
 (['/estimate/slide', '/trial/end'], True)
 """
@@ -48,7 +48,7 @@ from streamosr_haptics.operators.messages import (
     TrialInfo,
 )
 
-__all__ = ["IndentEstimatorOp", "SlideEstimatorOp", "SteadyStateOp", "TapEstimatorOp"]
+__all__ = ["IndentEstimatorOperator", "SlideEstimatorOperator", "SteadyStateOperator", "TapEstimatorOperator"]
 
 
 def _info(d: dict[str, Any]) -> TrialInfo:
@@ -56,7 +56,7 @@ def _info(d: dict[str, Any]) -> TrialInfo:
                      int(d["start_ns"]))
 
 
-class _EstimatorOp(Operator):
+class _EstimatorOperator(Operator):
     """Base: one estimator per open trial of :attr:`estimator_cls`'s primitive."""
 
     estimator_cls: ClassVar[type[Estimator]]
@@ -149,7 +149,7 @@ class _EstimatorOp(Operator):
         return Case({}, trial_messages(tr, trial_info(primitive), batch=batch))
 
 
-class TapEstimatorOp(_EstimatorOp):
+class TapEstimatorOperator(_EstimatorOperator):
     """Coefficient of restitution per tapping trial (see streamosr_haptics.operators.estimators.tap)."""
 
     name = "tap-estimator"
@@ -157,7 +157,7 @@ class TapEstimatorOp(_EstimatorOp):
     params = TapEstimator.params
 
 
-class IndentEstimatorOp(_EstimatorOp):
+class IndentEstimatorOperator(_EstimatorOperator):
     """Stiffness and viscosity per indentation trial: dual Kalman filter (streamosr_haptics.operators.estimators.indent)."""
 
     name = "indent-estimator"
@@ -165,7 +165,7 @@ class IndentEstimatorOp(_EstimatorOp):
     params = IndentEstimator.params
 
 
-class SlideEstimatorOp(_EstimatorOp):
+class SlideEstimatorOperator(_EstimatorOperator):
     """Friction coefficient per sliding trial (see streamosr_haptics.operators.estimators.slide)."""
 
     name = "slide-estimator"
@@ -173,7 +173,7 @@ class SlideEstimatorOp(_EstimatorOp):
     params = SlideEstimator.params
 
 
-class SteadyStateOp(Operator):
+class SteadyStateOperator(Operator):
     """One feature row per exploration from the three estimators (steady state of section V.B)."""
 
     name = "steady-state"

@@ -15,16 +15,16 @@ from streamosr_haptics.operators.recognition.rows import (
     LOG_COLUMNS,
     RT,
     RecognitionRow,
-    TrainedStep,
+    TrainedOperator,
     decision,
     label_command,
     novel_label,
 )
 
-__all__ = ["ClassifierOperator", "ClustererOperator"]
+__all__ = ["NBClassifierOperator", "OnlineClustererOperator"]
 
 
-class ClassifierOperator(TrainedStep):
+class NBClassifierOperator(TrainedOperator):
     """Classify rows the gate called known: argmax_y p(y|x) of a Gaussian NB."""
 
     name = "nb-classifier"
@@ -80,7 +80,7 @@ class ClassifierOperator(TrainedStep):
         return Case({}, examples.with_label(examples.gated_stream()))
 
 
-class ClustererOperator(TrainedStep):
+class OnlineClustererOperator(TrainedOperator):
     """Cluster rows the gate called novel, online (paper eqs. 2-5, 10-11)."""
 
     name = "online-clusterer"

@@ -16,16 +16,16 @@ from streamosr_haptics.operators.recognition.rows import (
     LOG_COLUMNS,
     RT,
     RecognitionRow,
-    TrainedStep,
+    TrainedOperator,
     label_command,
     live_row,
     load_training,
 )
 
-__all__ = ["GateOperator"]
+__all__ = ["NoveltyGateOperator"]
 
 
-class GateOperator(TrainedStep):
+class NoveltyGateOperator(TrainedOperator):
     """Novelty gate: scale features, route each row to known or novel by ln p(x|Y) >= tau_nov."""
 
     name = "novelty-gate"

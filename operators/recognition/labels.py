@@ -17,9 +17,12 @@ from typing import Any
 
 from streamosr.message import Message
 from streamosr_haptics.operators.recogniser.promotion import LABEL_TOPIC, LabelCommand
-from streamosr_haptics.operators.recognition.decide_ops import ClassifierOperator, ClustererOperator
-from streamosr_haptics.operators.recognition.gate_op import GateOperator
-from streamosr_haptics.operators.recognition.recogniser_op import RecogniserOperator
+from streamosr_haptics.operators.recognition.decide_ops import (
+    NBClassifierOperator,
+    OnlineClustererOperator,
+)
+from streamosr_haptics.operators.recognition.gate_op import NoveltyGateOperator
+from streamosr_haptics.operators.recognition.recogniser_op import OpenSetRecogniserOperator
 
 __all__ = ["apply_label", "label_step", "recogniser_steps", "resolve"]
 
@@ -36,29 +39,29 @@ def resolve(cmd: LabelCommand, clusterer_op: Any) -> LabelCommand:
 def recogniser_steps(operators: dict[str, Any]) -> tuple[str, str, str]:
     """The (gate, classifier, clusterer) step names of a built pipeline's operators."""
     found = {}
-    for kind in (GateOperator, ClassifierOperator, ClustererOperator):
+    for kind in (NoveltyGateOperator, NBClassifierOperator, OnlineClustererOperator):
         names = [n for n, op in operators.items() if isinstance(op, kind)]
         if len(names) != 1:
             raise ValueError(f"promotion needs exactly one {kind.name!r} step; the pipeline has "
                              f"{len(names)} ({', '.join(names) or 'none'})")
         found[kind] = names[0]
-    return found[GateOperator], found[ClassifierOperator], found[ClustererOperator]
+    return found[NoveltyGateOperator], found[NBClassifierOperator], found[OnlineClustererOperator]
 
 
 def label_step(operators: dict[str, Any]) -> str:
     """The step that takes label commands in a built pipeline, whose consumers get the outcome:
     its one ``open-set-recogniser`` step, else the paper's gate step (``ValueError`` says what
     the pipeline has when it has neither)."""
-    one = [n for n, op in operators.items() if isinstance(op, RecogniserOperator)]
+    one = [n for n, op in operators.items() if isinstance(op, OpenSetRecogniserOperator)]
     if len(one) > 1:
         raise ValueError(f"promotion needs one recogniser; the pipeline has {len(one)} "
-                         f"{RecogniserOperator.name!r} steps ({', '.join(one)})")
+                         f"{OpenSetRecogniserOperator.name!r} steps ({', '.join(one)})")
     if one:
         return one[0]
     try:
         return recogniser_steps(operators)[0]
     except ValueError as exc:
-        raise ValueError(f"promotion needs one {RecogniserOperator.name!r} step or the paper's three "
+        raise ValueError(f"promotion needs one {OpenSetRecogniserOperator.name!r} step or the paper's three "
                          f"steps: {exc}") from None
 
 
@@ -71,7 +74,7 @@ def apply_label(operators: dict[str, Any], cmd: LabelCommand, log_time: int = 0)
     steps the forwarded command), for the caller to record or publish.
     """
     step = label_step(operators)
-    if isinstance(operators[step], RecogniserOperator):
+    if isinstance(operators[step], OpenSetRecogniserOperator):
         out: list[Message] = []
         operators[step].process(Message(LABEL_TOPIC, log_time, cmd), out.append)
         return out

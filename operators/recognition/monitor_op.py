@@ -12,10 +12,10 @@ from streamosr_haptics.operators.messages import Decision
 from streamosr_haptics.operators.recogniser.ari import RecognitionMonitor
 from streamosr_haptics.operators.recognition.rows import CURVE_KEYS, RT
 
-__all__ = ["MonitorOperator"]
+__all__ = ["RecognitionMonitorOperator"]
 
 
-class MonitorOperator(Operator):
+class RecognitionMonitorOperator(Operator):
     """Running open-set metrics and online ARI after every decision (O(1) per update)."""
 
     name = "recognition-monitor"

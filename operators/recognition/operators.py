@@ -48,9 +48,12 @@ applies one for a built pipeline).
 Everything these operators hold round-trips through ``snapshot()`` / ``restore()``.
 """
 
-from streamosr_haptics.operators.recognition.decide_ops import ClassifierOperator, ClustererOperator
-from streamosr_haptics.operators.recognition.gate_op import GateOperator
-from streamosr_haptics.operators.recognition.monitor_op import MonitorOperator
+from streamosr_haptics.operators.recognition.decide_ops import (
+    NBClassifierOperator,
+    OnlineClustererOperator,
+)
+from streamosr_haptics.operators.recognition.gate_op import NoveltyGateOperator
+from streamosr_haptics.operators.recognition.monitor_op import RecognitionMonitorOperator
 from streamosr_haptics.operators.recognition.rows import (
     CURVE_KEYS,
     RT,
@@ -59,17 +62,20 @@ from streamosr_haptics.operators.recognition.rows import (
     row_from_state,
     row_to_state,
 )
-from streamosr_haptics.operators.recognition.split_op import SplitOperator, auto_known_classes
+from streamosr_haptics.operators.recognition.split_op import (
+    OpenSetSplitOperator,
+    auto_known_classes,
+)
 
 __all__ = [
     "CURVE_KEYS",
-    "ClassifierOperator",
-    "ClustererOperator",
-    "GateOperator",
-    "MonitorOperator",
+    "NBClassifierOperator",
+    "OnlineClustererOperator",
+    "NoveltyGateOperator",
+    "RecognitionMonitorOperator",
     "RT",
     "RecognitionRow",
-    "SplitOperator",
+    "OpenSetSplitOperator",
     "auto_known_classes",
     "novel_label",
     "row_from_state",

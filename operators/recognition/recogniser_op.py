@@ -11,7 +11,7 @@ emits the row as routed (``/recognition/known`` or ``/recognition/novel``, with 
 be decided goes to ``/recognition/rejected``. A label command on ``/recognition/label`` promotes
 a cluster (``model.promote``) and emits ``/recognition/promoted``; at end of stream the model's
 outlier clusters are removed and their samples emitted on ``/recognition/outliers``. The model's
-state (and its method) is the step's snapshot; :meth:`RecogniserOperator.stats` has the gate's and
+state (and its method) is the step's snapshot; :meth:`OpenSetRecogniserOperator.stats` has the gate's and
 the clusterer's counts of the three steps, for every method.
 
 Its decisions are those of the model run directly (the evaluation protocol's), and, with
@@ -41,7 +41,7 @@ from streamosr_haptics.operators.recognition.rows import (
     row_to_state,
 )
 
-__all__ = ["RecogniserOperator", "state_method"]
+__all__ = ["OpenSetRecogniserOperator", "state_method"]
 
 
 def state_method(state: dict[str, Any]) -> str:
@@ -53,7 +53,7 @@ def state_method(state: dict[str, Any]) -> str:
     return "bayes" if "known" in model and "gate" not in model else "paper"
 
 
-class RecogniserOperator(Operator):
+class OpenSetRecogniserOperator(Operator):
     """Decide every row with one model of a recognition method (fit on the training rows)."""
 
     name = "open-set-recogniser"

@@ -1,7 +1,7 @@
 """What flows between the recogniser's operators: topics, rows on their way, shared steps.
 
 :class:`RecognitionRow` carries one feature row through the gate to the
-classifier or the clusterer; :class:`TrainedStep` is the part the classifier and
+classifier or the clusterer; :class:`TrainedOperator` is the part the classifier and
 the clusterer share (collect the gate's scaled training rows, or train from a
 features CSV). The operators themselves are in ``split_op``, ``gate_op``,
 ``decide_ops`` and ``monitor_op``.
@@ -33,7 +33,7 @@ from streamosr_haptics.operators.recogniser.splits import prepare_table
 
 __all__ = [
     "CURVE_KEYS", "LOG_COLUMNS", "PROMOTION_PRIOR", "RT", "STEP_NS", "RecognitionRow",
-    "TrainedStep", "decision", "label_command", "live_row", "load_training",
+    "TrainedOperator", "decision", "label_command", "live_row", "load_training",
     "novel_label", "row_from_state", "row_to_state", "with_reason",
 ]
 
@@ -124,7 +124,7 @@ def with_reason(row: FeatureRow, reason: str) -> FeatureRow:
     return row_from_state(s)
 
 
-class TrainedStep(Operator):
+class TrainedOperator(Operator):
     """Shared: collect ``/recognition/train`` rows (scaled ``z``) or train from a CSV, then
     decide with the step's model (an adapter over a plain model of
     :mod:`~streamosr_haptics.operators.recogniser`)."""

@@ -23,7 +23,7 @@ from streamosr_haptics.operators.recognition.rows import (
     with_reason,
 )
 
-__all__ = ["SplitOperator", "auto_known_classes"]
+__all__ = ["OpenSetSplitOperator", "auto_known_classes"]
 
 
 def auto_known_classes(n_objects: int) -> int:
@@ -35,7 +35,7 @@ def auto_known_classes(n_objects: int) -> int:
     return int(min(max(round(0.6 * n_objects), 1), max(n_objects - 1, 1)))
 
 
-class SplitOperator(Operator):
+class OpenSetSplitOperator(Operator):
     """Buffer feature rows; at end of stream emit the protocol's train rows then test rows."""
 
     name = "open-set-split"

@@ -27,7 +27,7 @@ from streamosr.runner import Runner
 __all__ = ["bench_engine"]
 
 
-class _Pass(Operator):
+class _PassOperator(Operator):
     name = "bench-pass"
 
     def process(self, msg: Message, emit: Emit) -> None:
@@ -61,9 +61,9 @@ def bench_engine(*, samples: int = 10_000_000, batch: int = 100, repeats: int = 
     for _ in range(repeats):
         p = Pipeline("bench")
         p.add("src", ArraySource, messages=msgs, chunk=chunk_size)
-        p.add("a", _Pass, inputs=["src"])
-        p.add("b", _Pass, inputs=["a"])
-        p.add("c", _Pass, inputs=["b"])
+        p.add("a", _PassOperator, inputs=["src"])
+        p.add("b", _PassOperator, inputs=["a"])
+        p.add("c", _PassOperator, inputs=["b"])
         built = p.build()
         runner = Runner(built, chunk_size=chunk_size, handle_signals=False)
         t0 = time.perf_counter()

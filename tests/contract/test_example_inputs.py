@@ -19,8 +19,8 @@ from streamosr_haptics.operators.example_inputs import (
     recording_messages,
     ros2_messages,
 )
-from streamosr_haptics.operators.ros2_haptics import Ros2Haptics
-from streamosr_haptics.operators.sensor import SensorDecoder
+from streamosr_haptics.operators.ros2_haptics import Ros2HapticsOperator
+from streamosr_haptics.operators.sensor import SensorDecoderOperator
 from tests.ros2.bagmaker import bag_messages, tiny_bag
 
 
@@ -40,8 +40,8 @@ def test_recording_messages_decode_as_the_same_records_read_from_an_mcap_file(tm
         w.finish()
     read = [m for c in McapSource(paths=[str(path)]).chunks() for m in c]
     assert len(read) == len(msgs)
-    from_file = collect(SensorDecoder(batch_samples=50), read)
-    in_memory = collect(SensorDecoder(batch_samples=50), msgs)
+    from_file = collect(SensorDecoderOperator(batch_samples=50), read)
+    in_memory = collect(SensorDecoderOperator(batch_samples=50), msgs)
     assert len(in_memory) >= 6 and deep_equal(from_file, in_memory)
     ends = [m.payload for m in in_memory if m.topic == "/trial/end"]
     assert [e.valid for e in ends] == [True, False, False]  # a NaN in trial 1, no end event in trial 2
@@ -51,6 +51,6 @@ def test_ros2_messages_adapt_as_a_bag_written_by_rosbags(tmp_path):
     for events in (True, False):
         bag = tiny_bag(tmp_path / f"bag-{events}", events=events)
         assert resolve(str(bag)).topics == ROS2_TOPICS
-        real = collect(Ros2Haptics(topics=ROS2_TOPICS), bag_messages(bag))
-        example = collect(Ros2Haptics(topics=ROS2_TOPICS), ros2_messages(events=events))
+        real = collect(Ros2HapticsOperator(topics=ROS2_TOPICS), bag_messages(bag))
+        example = collect(Ros2HapticsOperator(topics=ROS2_TOPICS), ros2_messages(events=events))
         assert len(real) > 5 and deep_equal(example, real)

@@ -122,10 +122,10 @@ def test_restore_rejects_missing_steps():
 
 
 def test_stateless_operator_rejects_state():
-    from streamosr.builtins import PassThrough
+    from streamosr.builtins import PassThroughOperator
 
     with pytest.raises(ValueError, match="stateless"):
-        PassThrough().restore({"x": 1})
+        PassThroughOperator().restore({"x": 1})
 
 
 def test_live_source_stops_cleanly_and_flushes():

@@ -8,7 +8,7 @@ import pytest
 from streamosr import ConfigError
 from streamosr_haptics.operators.estimators import IndentEstimator
 from streamosr_haptics.operators.estimators import layout as L
-from streamosr_haptics.operators.estimators.operators import IndentEstimatorOp
+from streamosr_haptics.operators.estimators.operators import IndentEstimatorOperator
 from streamosr_haptics.operators.estimators.testsignals import indent_trial
 
 KINEMATIC = slice(L.X0, L.P11 + 1)  # the state filter's mean and covariance
@@ -33,7 +33,7 @@ def test_the_method_is_a_validated_setting_with_its_own_state_filter_default():
     with pytest.raises(ConfigError, match=r"setting 'method' must be one of 'dual', 'cascade'; got 'joint'"):
         IndentEstimator(method="joint")
     with pytest.raises(ConfigError, match=r"step 'indent': setting 'method' must be one of 'dual', 'cascade'"):
-        IndentEstimatorOp.build("indent", {"method": "ukf"})
+        IndentEstimatorOperator.build("indent", {"method": "ukf"})
     with pytest.raises(ConfigError, match=r"setting 'accel_noise' must be a float > 0.0 or null; got 0"):
         IndentEstimator(accel_noise=0)
 

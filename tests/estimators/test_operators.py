@@ -10,9 +10,9 @@ from hypothesis import strategies as st
 from streamosr import ConfigError
 from streamosr_haptics.operators.estimators import IndentEstimator, SlideEstimator, TapEstimator
 from streamosr_haptics.operators.estimators.operators import (
-    IndentEstimatorOp,
-    SlideEstimatorOp,
-    TapEstimatorOp,
+    IndentEstimatorOperator,
+    SlideEstimatorOperator,
+    TapEstimatorOperator,
 )
 from streamosr_haptics.operators.messages import TOPIC, EstimateBatch, TrialEnd, TrialInfo
 from tests.estimators.helpers import as_messages, info, make_trial, run_estimator
@@ -58,12 +58,12 @@ def test_each_trial_gets_a_fresh_estimator_and_other_primitives_are_ignored():
     a = make_trial("slide", seed=1, friction=0.3, duration=3.0)
     b = make_trial("slide", seed=2, friction=0.8, duration=3.0)
     other = make_trial("indent", seed=3, duration=1.0)
-    op = SlideEstimatorOp()
+    op = SlideEstimatorOperator()
     msgs = as_messages(a, info("slide", rep=0)) + as_messages(other, info("indent")) + \
         as_messages(b, info("slide", rep=1))
     out = []
     op.process_batch(msgs, out.append)
-    alone_b, _ = run_estimator(SlideEstimatorOp(), as_messages(b, info("slide", rep=1)))
+    alone_b, _ = run_estimator(SlideEstimatorOperator(), as_messages(b, info("slide", rep=1)))
     ests = [m.payload for m in out if isinstance(m.payload, EstimateBatch)]
     ends = [m.payload for m in out if isinstance(m.payload, TrialEnd)]
     assert [e.trial.repetition for e in ends] == [0, 1] and all(e.valid for e in ends)
@@ -76,17 +76,17 @@ def test_each_trial_gets_a_fresh_estimator_and_other_primitives_are_ignored():
 
 def test_an_end_without_samples_is_flagged():
     ti = info("tap")
-    _, end = run_estimator(TapEstimatorOp(), as_messages({"t_ns": np.zeros(0, dtype=np.int64)}, ti))
+    _, end = run_estimator(TapEstimatorOperator(), as_messages({"t_ns": np.zeros(0, dtype=np.int64)}, ti))
     assert not end.valid and end.reasons == ("no samples reached the estimator",)
 
 
 def test_settings_are_checked_with_the_step_named():
     with pytest.raises(ConfigError, match=r"step 'tap': setting 'release_force' must be <= contact_force"):
-        TapEstimatorOp.build("tap", {"contact_force": 0.2, "release_force": 0.3})
+        TapEstimatorOperator.build("tap", {"contact_force": 0.2, "release_force": 0.3})
     with pytest.raises(ConfigError, match=r"setting 'approach_window_s' must be at most 128 samples"):
         TapEstimator(approach_window_s=0.1, sample_rate_hz=2000.0)
     with pytest.raises(ConfigError, match=r"setting 'backend' must be one of 'fast', 'filterpy'"):
-        IndentEstimatorOp(backend="cuda")
+        IndentEstimatorOperator(backend="cuda")
     with pytest.raises(ConfigError, match=r"setting 'sigma_force' must be a float > 0.0; got -1"):
         IndentEstimator(sigma_force=-1)
 

@@ -15,9 +15,9 @@ from streamosr_haptics.operators.estimators import (
     TapEstimator,
 )
 from streamosr_haptics.operators.estimators.operators import (
-    IndentEstimatorOp,
-    SlideEstimatorOp,
-    TapEstimatorOp,
+    IndentEstimatorOperator,
+    SlideEstimatorOperator,
+    TapEstimatorOperator,
 )
 from streamosr_haptics.operators.estimators.testsignals import indent_trial, slide_trial, tap_trial
 from streamosr_haptics.operators.messages import EstimateBatch, TrialEnd
@@ -168,8 +168,8 @@ def test_a_trial_shorter_than_the_steady_state_window_gives_a_flagged_row():
     for prim, make in [("tap", lambda: tap_trial(np.random.default_rng(0))),
                        ("indent", lambda: indent_trial(np.random.default_rng(1), duration=1.5)),
                        ("slide", lambda: slide_trial(np.random.default_rng(2), duration=4.0))]:
-        op = {"tap": TapEstimatorOp, "indent": IndentEstimatorOp, "slide": SlideEstimatorOp}[prim](min_updates=1) \
-            if prim != "tap" else TapEstimatorOp()
+        op = {"tap": TapEstimatorOperator, "indent": IndentEstimatorOperator, "slide": SlideEstimatorOperator}[prim](min_updates=1) \
+            if prim != "tap" else TapEstimatorOperator()
         ests, end = run_estimator(op, as_messages(make(), info(prim)))
         for e in ests:
             ss.add(e)
@@ -183,7 +183,7 @@ def test_a_trial_shorter_than_the_steady_state_window_gives_a_flagged_row():
 def test_the_operator_flags_and_forwards_with_the_decoder_reasons():
     tr = _indent()
     tr["force_n"][:] = 0.0
-    ests, end = run_estimator(IndentEstimatorOp(), as_messages(tr, info("indent"), valid=False,
+    ests, end = run_estimator(IndentEstimatorOperator(), as_messages(tr, info("indent"), valid=False,
                                                                 reasons=("aborted: operator stop",)))
     assert isinstance(end, TrialEnd) and not end.valid
     assert end.reasons[0] == "aborted: operator stop" and end.reasons[1].startswith("no contact")

@@ -10,7 +10,7 @@ import pytest
 from streamosr import ConfigError, Message
 from streamosr.state import dumps_state, loads_state
 from streamosr_haptics.operators.estimators import SteadyState
-from streamosr_haptics.operators.estimators.operators import SteadyStateOp
+from streamosr_haptics.operators.estimators.operators import SteadyStateOperator
 from streamosr_haptics.operators.messages import TOPIC, EstimateBatch, FeatureRow, TrialEnd
 from tests.estimators.helpers import info
 
@@ -124,13 +124,13 @@ def test_operator_snapshot_mid_exploration_round_trips():
             msgs.append(Message(f"{TOPIC['estimate']}/{prim}", int(T[a + 999]), EstimateBatch(ti, T[a:a + 1000], vals)))
         msgs.append(Message(TOPIC["end"], int(T[-1]), TrialEnd(ti, int(T[-1]), 4000)))
     whole: list[Message] = []
-    op = SteadyStateOp()
+    op = SteadyStateOperator()
     op.process_batch(msgs, whole.append)
     for cut in (3, 7, 12):
-        first = SteadyStateOp()
+        first = SteadyStateOperator()
         out: list[Message] = []
         first.process_batch(msgs[:cut], out.append)
-        second = SteadyStateOp()
+        second = SteadyStateOperator()
         second.restore(loads_state(dumps_state(first.snapshot())))
         second.process_batch(msgs[cut:], out.append)
         second.flush(out.append)

@@ -36,7 +36,7 @@ def test_every_step_is_warmed_up_before_the_worker_subscribes(tmp_path, monkeypa
     from streamosr_haptics.operators.estimators import operators as est_ops
 
     said: list[str] = []
-    real = est_ops._EstimatorOp.warm_up
+    real = est_ops._EstimatorOperator.warm_up
 
     def warm(self):
         said.append(f"warm {self.step_name}")
@@ -49,7 +49,7 @@ def test_every_step_is_warmed_up_before_the_worker_subscribes(tmp_path, monkeypa
         said.append("session")
         raise Stop
 
-    monkeypatch.setattr(est_ops._EstimatorOp, "warm_up", warm)
+    monkeypatch.setattr(est_ops._EstimatorOperator, "warm_up", warm)
     monkeypatch.setattr(live_worker, "open_session", no_session)
     w = live_worker.Worker(session={"mode": "peer", "listen": [], "connect": []})
     try:

@@ -11,7 +11,7 @@ import pytest
 from streamosr.state import dumps_state, loads_state
 from streamosr.testing import deep_equal
 from streamosr_haptics.operators.messages import TrialInfo
-from streamosr_haptics.operators.sensor import SensorDecoder
+from streamosr_haptics.operators.sensor import SensorDecoderOperator
 from streamosr_haptics.operators.sensor_buffers import OpenTrial, SensorStream
 from streamosr_haptics.operators.sensor_state import DecoderState
 
@@ -79,9 +79,9 @@ def test_a_state_missing_a_field_is_an_error():
 
 
 def test_restore_replaces_the_whole_state():
-    a, b = SensorDecoder(), SensorDecoder()
+    a, b = SensorDecoderOperator(), SensorDecoderOperator()
     a._st = _populated()
     b.restore(loads_state(dumps_state(a.snapshot())))
     assert b.counters == a.counters and b.stats() == a.stats()
-    b.restore(SensorDecoder().snapshot())  # a fresh state: nothing carried over
-    assert b.counters == {} and b.stats() == SensorDecoder().stats()
+    b.restore(SensorDecoderOperator().snapshot())  # a fresh state: nothing carried over
+    assert b.counters == {} and b.stats() == SensorDecoderOperator().stats()

@@ -93,11 +93,11 @@ def test_every_message_validates_against_its_declared_schema(results):
 
 
 def test_rejected_rows_and_nan_values_validate_too(tmp_path):
-    from streamosr_haptics.operators.recognition.operators import SplitOperator
+    from streamosr_haptics.operators.recognition.operators import OpenSetSplitOperator
 
     row = FeatureRow("s", "cup", 0, 800.0, math.nan, 0.5, 0.3, valid=False, reason="indent: no contact",
                      truth={"stiffness": 810.0, "viscosity": 4.0, "restitution": 0.5, "friction": 0.3})
-    (rej,) = collect(SplitOperator(), [Message("/features", 5, row)], flush=False)
+    (rej,) = collect(OpenSetSplitOperator(), [Message("/features", 5, row)], flush=False)
     path = tmp_path / "r.mcap"
     sink = McapSink(path=str(path), schemas="streamosr_haptics.operators.results_schemas:RESULTS_SCHEMAS")
     collect(sink, [rej, Message("/features", 6, row)])

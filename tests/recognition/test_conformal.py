@@ -13,7 +13,7 @@ from streamosr_haptics.operators.recogniser.conformal import (
     mondrian_thresholds,
 )
 from streamosr_haptics.operators.recogniser.gate import NoveltyGate
-from streamosr_haptics.operators.recognition.operators import GateOperator
+from streamosr_haptics.operators.recognition.operators import NoveltyGateOperator
 
 
 @pytest.mark.parametrize(("n", "eps", "k"), [(99, 0.05, 5), (19, 0.05, 1), (18, 0.05, 0),
@@ -117,6 +117,6 @@ def test_bad_settings_are_named():
     with pytest.raises(ConfigError, match=r"setting 'epsilon' must be a float in \(0.0, 1.0\); got 1.0"):
         NoveltyGate(epsilon=1.0)
     with pytest.raises(ConfigError, match="epsilon"):
-        GateOperator(epsilon=1.0)
+        NoveltyGateOperator(epsilon=1.0)
     with pytest.raises(ConfigError, match="calibration"):
-        GateOperator(calibration="loo")
+        NoveltyGateOperator(calibration="loo")

@@ -196,14 +196,14 @@ def test_a_resumed_worker_pipeline_decides_as_an_uninterrupted_one(stream, metho
 
 def test_a_state_of_one_method_is_not_resumed_by_another(stream):
     from streamosr.errors import DataError
-    from streamosr_haptics.operators.recognition.recogniser_op import RecogniserOperator
+    from streamosr_haptics.operators.recognition.recogniser_op import OpenSetRecogniserOperator
 
     train, rows = stream
-    op = RecogniserOperator.build("recognise", {"method": "bayes", "train_features": train})
+    op = OpenSetRecogniserOperator.build("recognise", {"method": "bayes", "train_features": train})
     op.process(Message("/features", 1, rows[0]), lambda m: None)
     with pytest.raises(DataError, match="step 'recognise': the state holds a model of method 'bayes'; "
                                         "this step runs method 'paper'"):
-        RecogniserOperator.build("recognise", {"train_features": train}).restore(op.snapshot())
+        OpenSetRecogniserOperator.build("recognise", {"train_features": train}).restore(op.snapshot())
 
 
 # -- paper: the one step is the three steps --------------------------------------------------------

@@ -12,11 +12,11 @@ from streamosr_haptics.operators.messages import FeatureRow
 from streamosr_haptics.operators.recogniser.protocol import run_stream, split_at
 from streamosr_haptics.operators.recognition.operators import (
     RT,
-    ClassifierOperator,
-    ClustererOperator,
-    GateOperator,
-    MonitorOperator,
-    SplitOperator,
+    NBClassifierOperator,
+    NoveltyGateOperator,
+    OnlineClustererOperator,
+    OpenSetSplitOperator,
+    RecognitionMonitorOperator,
 )
 from tests.recognition import synthetic
 
@@ -91,8 +91,8 @@ def test_invalid_rows_are_rejected_and_counted_not_streamed():
 
 
 def _chain():
-    return [GateOperator(seed=1), ClassifierOperator(), ClustererOperator(seed=1, tau_update=4),
-            MonitorOperator()]
+    return [NoveltyGateOperator(seed=1), NBClassifierOperator(), OnlineClustererOperator(seed=1, tau_update=4),
+            RecognitionMonitorOperator()]
 
 
 def _drive(ops, msgs, flush=True):
@@ -121,7 +121,7 @@ def _drive(ops, msgs, flush=True):
 
 
 def _split_messages():
-    split = SplitOperator(known_classes=KNOWN, repetition=1, seed=2)
+    split = OpenSetSplitOperator(known_classes=KNOWN, repetition=1, seed=2)
     for r in synthetic.rows(TABLE):
         split.process(Message(RT["features"], r.t_ns, r), lambda m: None)
     msgs = []
@@ -168,8 +168,8 @@ def test_live_mode_trains_from_a_csv(tmp_path):
 
     path = tmp_path / "train.csv"
     write_features(path, TABLE.subset(np.isin(TABLE.labels, ["obj00", "obj01", "obj02"])))
-    ops = [GateOperator(train_features=str(path)), ClassifierOperator(train_features=str(path)),
-           ClustererOperator(train_features=str(path)), MonitorOperator()]
+    ops = [NoveltyGateOperator(train_features=str(path)), NBClassifierOperator(train_features=str(path)),
+           OnlineClustererOperator(train_features=str(path)), RecognitionMonitorOperator()]
     rows = synthetic.rows(TABLE)
     out = _drive(ops, [Message(RT["features"], r.t_ns, r) for r in rows])
     dec = [m.payload for m in out if m.topic == RT["decisions"]]
@@ -183,18 +183,18 @@ def test_live_mode_trains_from_a_csv(tmp_path):
 
 def test_errors():
     with pytest.raises(ConfigError, match=r"setting 'alpha' must be a float in \[0.0, 1.0\]; got 2"):
-        ClustererOperator(alpha=2)
+        OnlineClustererOperator(alpha=2)
     with pytest.raises(ConfigError, match="setting 'score' must be one of 'mixture', 'max'"):
-        GateOperator(score="mean")
-    gate = GateOperator()
+        NoveltyGateOperator(score="mean")
+    gate = NoveltyGateOperator()
     row = synthetic.rows(TABLE)[0]
     from streamosr_haptics.operators.recognition.operators import RecognitionRow
 
     with pytest.raises(DataError, match="a test row arrived before any training row"):
         gate.process(Message(RT["test"], 0, RecognitionRow(0, "test", row, True)), lambda m: None)
     with pytest.raises(TypeError, match="expected a FeatureRow on '/features'; got dict"):
-        SplitOperator().process(Message(RT["features"], 0, {"x": 1}), lambda m: None)
-    split = SplitOperator(known_classes=10)
+        OpenSetSplitOperator().process(Message(RT["features"], 0, {"x": 1}), lambda m: None)
+    split = OpenSetSplitOperator(known_classes=10)
     for r in synthetic.rows(TABLE):
         split.process(Message(RT["features"], r.t_ns, r), lambda m: None)
     with pytest.raises(DataError, match="needs more objects than known_classes=10"):

@@ -19,10 +19,10 @@ from streamosr_haptics.operators.recogniser.regression import ClusterRegression
 from streamosr_haptics.operators.recognition.labels import apply_label, recogniser_steps
 from streamosr_haptics.operators.recognition.operators import (
     RT,
-    ClassifierOperator,
-    ClustererOperator,
-    GateOperator,
-    SplitOperator,
+    NBClassifierOperator,
+    NoveltyGateOperator,
+    OnlineClustererOperator,
+    OpenSetSplitOperator,
 )
 from tests.recognition import synthetic
 
@@ -215,7 +215,7 @@ def test_label_command_parsing_errors_name_the_field():
 
 # -- the operators: a stream with label commands, snapshot / resume ------------------------------
 def _stream() -> list[Message]:
-    split = SplitOperator(known_classes=_KNOWN, seed=3)
+    split = OpenSetSplitOperator(known_classes=_KNOWN, seed=3)
     for r in synthetic.rows(_TABLE):
         split.process(Message(RT["features"], r.t_ns, r), lambda _: None)
     out: list[Message] = []
@@ -224,8 +224,8 @@ def _stream() -> list[Message]:
 
 
 def _ops() -> dict[str, object]:
-    return {"gate": GateOperator(), "classify": ClassifierOperator(),
-            "cluster": ClustererOperator(tau_out=2)}
+    return {"gate": NoveltyGateOperator(), "classify": NBClassifierOperator(),
+            "cluster": OnlineClustererOperator(tau_out=2)}
 
 
 def _feed(ops: dict, msgs: list[Message], labels: dict[int, str], out: list) -> None:

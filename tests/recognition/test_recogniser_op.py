@@ -13,7 +13,7 @@ from streamosr.state import dumps_state, loads_state
 from streamosr_haptics.operators.recogniser.promotion import LabelCommand
 from streamosr_haptics.operators.recogniser.protocol import run_stream, split_at
 from streamosr_haptics.operators.recognition.operators import RT
-from streamosr_haptics.operators.recognition.recogniser_op import RecogniserOperator
+from streamosr_haptics.operators.recognition.recogniser_op import OpenSetRecogniserOperator
 from tests.recognition.test_operators import KNOWN, TABLE, RowSource, _pipeline
 
 SETTINGS = {"clusterer_settings": {"tau_out": 2, "tau_update": 4}}
@@ -76,12 +76,12 @@ def test_snapshot_restore_then_label_gives_the_same_decisions(cut):
     cut = n_train + cut if n_train + cut < len(msgs) else len(msgs) - 1
 
     def run(ops_from=None):
-        op = RecogniserOperator(seed=1, settings=SETTINGS)
+        op = OpenSetRecogniserOperator(seed=1, settings=SETTINGS)
         out: list = []
         for k, m in enumerate(msgs):
             if ops_from is not None and k == cut:
                 state = loads_state(dumps_state(op.snapshot()))
-                op = RecogniserOperator(seed=1, settings=SETTINGS)
+                op = OpenSetRecogniserOperator(seed=1, settings=SETTINGS)
                 op.restore(state)
             if k == n_train + 30:
                 live = op.model.clusterer.clusters_
@@ -97,7 +97,7 @@ def test_snapshot_restore_then_label_gives_the_same_decisions(cut):
 
 def test_a_label_promotes_and_later_rows_are_known_by_that_name():
     msgs = _rows()
-    op = RecogniserOperator(seed=1, settings=SETTINGS)
+    op = OpenSetRecogniserOperator(seed=1, settings=SETTINGS)
     out: list = []
     n_train = sum(m.topic == RT["train"] for m in msgs)
     for m in msgs[: n_train + 30]:
@@ -118,8 +118,8 @@ def test_a_label_promotes_and_later_rows_are_known_by_that_name():
 
 def test_errors_name_the_step_and_what_came():
     with pytest.raises(ConfigError, match="step 'rec': setting 'method' must be one of 'bayes', 'paper'; got 'nope'"):
-        RecogniserOperator.build("rec", {"method": "nope"})
-    op = RecogniserOperator()
+        OpenSetRecogniserOperator.build("rec", {"method": "nope"})
+    op = OpenSetRecogniserOperator()
     with pytest.raises(DataError, match="before any training row"):
         op.process(_rows()[-1], lambda m: None)
     with pytest.raises(DataError, match="before the model was fitted"):
@@ -142,12 +142,12 @@ def test_the_bayes_method_in_the_step_decides_as_its_model_and_resumes_exactly()
     want = [model.learn_one(m.payload.row.x) for m in test]
 
     def run(cut=None):
-        op = RecogniserOperator(method="bayes", seed=4)
+        op = OpenSetRecogniserOperator(method="bayes", seed=4)
         out: list = []
         for k, m in enumerate(msgs):
             if k == cut:
                 state = loads_state(dumps_state(op.snapshot()))
-                op = RecogniserOperator(method="bayes", seed=4)
+                op = OpenSetRecogniserOperator(method="bayes", seed=4)
                 op.restore(state)
             op.process(m, out.append)
         op.flush(out.append)

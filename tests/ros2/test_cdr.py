@@ -127,7 +127,7 @@ def test_generic_messages_and_log_time_stamps(tmp_path):
     """A force from a non-stamped Twist (rosbags' typestore path), stamped by the log time."""
     from rosbags.rosbag2 import StoragePlugin, Writer
 
-    from streamosr_haptics.operators.ros2_haptics import Ros2Haptics
+    from streamosr_haptics.operators.ros2_haptics import Ros2HapticsOperator
 
     v = T["geometry_msgs/msg/Vector3"]
     with Writer(tmp_path / "b", version=9, storage_plugin=StoragePlugin.MCAP) as w:
@@ -138,7 +138,7 @@ def test_generic_messages_and_log_time_stamps(tmp_path):
     prof = {"stamp": "log", "force": {"topic": "/effort", "normal": {"field": "angular.z", "scale": 0.5},
                                       "tangential": {"field": "linear.x"}},
             "position": {"topic": "/effort", "normal": {"field": "linear.y"}, "tangential": {"field": "linear.z"}}}
-    op = Ros2Haptics(profile=prof, topics={"/effort": "geometry_msgs/msg/Twist"})
+    op = Ros2HapticsOperator(profile=prof, topics={"/effort": "geometry_msgs/msg/Twist"})
     out = []
     for chunk in RosbagSource(paths=[str(tmp_path / "b")]).chunks():
         op.process_batch(chunk, out.append)
@@ -149,7 +149,7 @@ def test_generic_messages_and_log_time_stamps(tmp_path):
     t, (n, tg) = decode_batch(force.payload.data, 2)
     assert t.tolist() == [100, 101, 102, 103, 104] and n.tolist() == [0, 1, 2, 3, 4] and tg.tolist() == [0, 1, 2, 3, 4]
     with pytest.raises(UserError, match=r"normal.field 'angular.q': topic '/effort' .* has no such field"):
-        bad = Ros2Haptics(profile={**prof, "force": {**prof["force"], "normal": {"field": "angular.q"}}},
+        bad = Ros2HapticsOperator(profile={**prof, "force": {**prof["force"], "normal": {"field": "angular.q"}}},
                           topics={"/effort": "geometry_msgs/msg/Twist"})
         for chunk in RosbagSource(paths=[str(tmp_path / "b")]).chunks():
             bad.process_batch(chunk, out.append)

@@ -11,8 +11,8 @@ from hypothesis import strategies as st
 
 from streamosr.errors import ConfigError
 from streamosr.io.rosbag.source import resolve
-from streamosr_haptics.operators.ros2_haptics import Ros2Haptics
-from streamosr_haptics.operators.trial_finder import TrialFinder
+from streamosr_haptics.operators.ros2_haptics import Ros2HapticsOperator
+from streamosr_haptics.operators.trial_finder import TrialFinderOperator
 from tests.contract.equality import deep_equal
 from tests.ros2.bagmaker import T0, bag_messages, tiny_bag
 
@@ -20,7 +20,7 @@ from tests.ros2.bagmaker import T0, bag_messages, tiny_bag
 @pytest.fixture(scope="module")
 def records(tmp_path_factory):
     bag = tiny_bag(tmp_path_factory.mktemp("tiny") / "bag", events=False)
-    op = Ros2Haptics(topics=resolve(str(bag)).topics)
+    op = Ros2HapticsOperator(topics=resolve(str(bag)).topics)
     out = []
     op.process_batch(bag_messages(bag), out.append)
     op.flush(out.append)
@@ -28,7 +28,7 @@ def records(tmp_path_factory):
 
 
 def _run(msgs, cuts=(), **kw):
-    op = TrialFinder(session="s", **kw)
+    op = TrialFinderOperator(session="s", **kw)
     out = []
     edges = [0, *sorted(set(cuts)), len(msgs)]
     for a, b in zip(edges, edges[1:]):
@@ -75,7 +75,7 @@ def test_labels_from_intervals(records):
 
 def test_bad_intervals_are_rejected_naming_the_setting():
     with pytest.raises(ConfigError, match=r"setting 'intervals' must be a list of tables with start_ns/end_ns"):
-        TrialFinder(intervals=[{"start": 1}])
+        TrialFinderOperator(intervals=[{"start": 1}])
 
 
 def test_no_contact_no_trial(records):

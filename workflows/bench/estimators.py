@@ -61,10 +61,10 @@ def bench_estimators(*, objects: int = 20, repetitions: int = 1, ref_samples: in
     from streamosr_haptics.operators.estimators import IndentEstimator, SlideEstimator, TapEstimator
     from streamosr_haptics.operators.estimators.fast import warm_up
     from streamosr_haptics.operators.estimators.operators import (
-        IndentEstimatorOp,
-        SlideEstimatorOp,
-        SteadyStateOp,
-        TapEstimatorOp,
+        IndentEstimatorOperator,
+        SlideEstimatorOperator,
+        SteadyStateOperator,
+        TapEstimatorOperator,
     )
 
     warm_up()
@@ -76,10 +76,10 @@ def bench_estimators(*, objects: int = 20, repetitions: int = 1, ref_samples: in
     for _ in range(repeats):
         p = Pipeline("bench-estimators")
         p.add("src", ArraySource, messages=msgs, chunk=256)
-        p.add("tap", TapEstimatorOp, inputs=["src"])
-        p.add("indent", IndentEstimatorOp, inputs=["src"])
-        p.add("slide", SlideEstimatorOp, inputs=["src"])
-        p.add("steady", SteadyStateOp, inputs=["tap", "indent", "slide"])
+        p.add("tap", TapEstimatorOperator, inputs=["src"])
+        p.add("indent", IndentEstimatorOperator, inputs=["src"])
+        p.add("slide", SlideEstimatorOperator, inputs=["src"])
+        p.add("steady", SteadyStateOperator, inputs=["tap", "indent", "slide"])
         built = p.build()
         t0 = time.perf_counter()
         res = Runner(built, handle_signals=False).run()

@@ -74,7 +74,7 @@ def bag_to_recording(bags: list[str], out: str, *, profile: str | None = None, r
     # deferred: the CLI imports every command module to build its parser
     from streamosr.io.rosbag.source import RosbagSource, resolve
     from streamosr.message import Message
-    from streamosr_haptics.operators.ros2_haptics import Ros2Haptics
+    from streamosr_haptics.operators.ros2_haptics import Ros2HapticsOperator
     from streamosr_haptics.operators.ros2_profile import parse_profile, resolve_profile
     from streamosr_haptics.workflows.ros2_input import load_intervals, load_profile, require_markers
 
@@ -98,7 +98,7 @@ def bag_to_recording(bags: list[str], out: str, *, profile: str | None = None, r
     find: dict[str, Any] = {"session": session}
     if labels:
         find["intervals"] = load_intervals(labels)
-    adapt = Ros2Haptics(profile=table, robot=robot if len(robots) > 1 else "", topics=topics,
+    adapt = Ros2HapticsOperator(profile=table, robot=robot if len(robots) > 1 else "", topics=topics,
                         trials="auto" if trials == "auto" else "profile", find_trials=find)
     counts = {"force": 0, "position": 0, "trial": 0, "ground_truth": 0}
     t0 = time.perf_counter()

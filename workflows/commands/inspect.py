@@ -34,7 +34,11 @@ from streamosr.pipeline import Pipeline
 from streamosr.runner import Runner
 from streamosr_haptics.operators.codec import SCHEMAS, TOPICS
 from streamosr_haptics.operators.messages import PRIMITIVES
-from streamosr_haptics.workflows.commands.inspect_bag import Collect, format_bag_report, inspect_bag
+from streamosr_haptics.workflows.commands.inspect_bag import (
+    CollectSink,
+    format_bag_report,
+    inspect_bag,
+)
 from streamosr_haptics.workflows.ros2_input import add_bag_arguments
 
 __all__ = ["add_parser", "format_report", "inspect_recording"]
@@ -63,11 +67,11 @@ def inspect_recording(
     pipe = Pipeline("inspect")
     pipe.add("source", "mcap-source", paths=list(paths), on_damage="warn")
     pipe.add("decoder", "sensor-decoder", inputs=["source"], topics=dict(topics or {}), max_gap_ms=max_gap_ms)
-    pipe.add("collect", Collect, inputs=["decoder"])
+    pipe.add("collect", CollectSink, inputs=["decoder"])
     built = pipe.build()
     src = built.operators["source"]
     dec = built.operators["decoder"]
-    col: Collect = built.operators["collect"]  # type: ignore[assignment]
+    col: CollectSink = built.operators["collect"]  # type: ignore[assignment]
     with make_progress("inspect", unit="MB", quiet=not progress) as bar:
         bar.follow(built)
         result = Runner(built, handle_signals=True).run()

@@ -16,10 +16,10 @@ from streamosr.message import Message
 from streamosr.operator import Emit, Sink
 from streamosr_haptics.operators.messages import SampleBatch, TrialEnd
 
-__all__ = ["Collect", "format_bag_report", "inspect_bag"]
+__all__ = ["CollectSink", "format_bag_report", "inspect_bag"]
 
 
-class Collect(Sink):
+class CollectSink(Sink):
     """Keep every TrialEnd and count samples per trial (both inspects: recordings and bags)."""
 
     name = "inspect-collect"
@@ -52,7 +52,7 @@ def inspect_bag(bags: list[str], *, profile: str | None = None, trials: str | No
     p = Pipeline("inspect-bag")
     p.add("source", "mcap-source", paths=["-"])
     p.add("decode", "sensor-decoder", inputs=["source"], max_gap_ms=max_gap_ms)
-    p.add("collect", Collect, inputs=["decode"])
+    p.add("collect", CollectSink, inputs=["decode"])
     chosen = wire_input(p, list(bags), profile=profile, trials=trials, labels=labels)
     built = p.build()
     with make_progress("inspect", unit="MB", quiet=not progress) as bar:

@@ -54,12 +54,12 @@ def _steps(state: dict[str, Any], path: str, method: str | None = None) -> dict[
     else the paper's three steps."""
     # deferred: the CLI imports every command module to build its parser
     from streamosr_haptics.operators.recognition.operators import (
-        ClassifierOperator,
-        ClustererOperator,
-        GateOperator,
+        NBClassifierOperator,
+        NoveltyGateOperator,
+        OnlineClustererOperator,
     )
     from streamosr_haptics.operators.recognition.recogniser_op import (
-        RecogniserOperator,
+        OpenSetRecogniserOperator,
         state_method,
     )
 
@@ -77,13 +77,13 @@ def _steps(state: dict[str, Any], path: str, method: str | None = None) -> dict[
         if method is not None and method != saved:
             raise UserError(f"--method {method}: {path} holds a recogniser of method {saved!r} "
                             f"(step {one[0]!r}); promote it with --method {saved} or without --method")
-        op = RecogniserOperator.build(one[0], {"method": saved})
+        op = OpenSetRecogniserOperator.build(one[0], {"method": saved})
         op.restore(steps[one[0]])
         return {one[0]: op}
     if method not in (None, "paper"):
         raise UserError(f"--method {method}: {path} holds the paper's three recogniser steps (method 'paper')")
-    kinds = {"gate": (GateOperator, "gate"), "clf": (ClassifierOperator, "classifier"),
-             "clusterer": (ClustererOperator, "clusterer")}
+    kinds = {"gate": (NoveltyGateOperator, "gate"), "clf": (NBClassifierOperator, "classifier"),
+             "clusterer": (OnlineClustererOperator, "clusterer")}
     found: dict[str, Any] = {}
     for key, (cls, what) in kinds.items():
         names = [n for n, s in steps.items() if isinstance(s, dict) and key in s]
