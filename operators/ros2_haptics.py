@@ -12,7 +12,7 @@ log time) has passed them, so an event logged in the same chunk as later
 samples still comes out before them.
 
 A robot with no trial topic (or ``trials = "auto"``) gets its trials from the
-signals: the output goes through a :class:`~streamosr_haptics.operators.trial_finder.TrialFinder`
+signals: the output goes through a :class:`~streamosr_haptics.operators.trial_finder.TrialFinderOperator`
 (settings in ``find_trials``) inside the adapter, so a plain pipeline
 (``pipelines/ros2_estimate.toml``) reads a bag without markers too.
 
@@ -31,7 +31,7 @@ made the choice ambiguous is an error.
 ...     def columns(self):
 ...         return {"header.stamp": np.array([1, 2]), "wrench.force.z": np.array([2.0, 2.5]),
 ...                 "wrench.force.x": np.array([0.5, 0.5])}
->>> op = Ros2Haptics(topics={"/ft": "geometry_msgs/msg/WrenchStamped", "/p": "geometry_msgs/msg/PoseStamped"})
+>>> op = Ros2HapticsOperator(topics={"/ft": "geometry_msgs/msg/WrenchStamped", "/p": "geometry_msgs/msg/PoseStamped"})
 >>> out = collect(op, [Message("/ft", 2, Batch())])
 >>> [(m.topic, m.payload.schema_name) for m in out]
 [('/haptics/force', 'streamosr_msgs/msg/ForceBatch')]
@@ -57,9 +57,9 @@ from streamosr_haptics.operators.ros2_profile import (
     resolve_profile,
 )
 from streamosr_haptics.operators.stamp_merge import StampMerger
-from streamosr_haptics.operators.trial_finder import TrialFinder
+from streamosr_haptics.operators.trial_finder import TrialFinderOperator
 
-__all__ = ["Ros2Haptics"]
+__all__ = ["Ros2HapticsOperator"]
 
 _INF = 2**63 - 1
 
@@ -70,7 +70,7 @@ def _check_topics(v: dict[str, Any]) -> str | None:
     return None
 
 
-class Ros2Haptics(Operator):
+class Ros2HapticsOperator(Operator):
     """Map one robot's ROS 2 force / position / trial topics to recording records."""
 
     name = "ros2-haptics"
@@ -118,8 +118,7 @@ class Ros2Haptics(Operator):
         self._skipped: Counter = Counter()
         self._lag: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {"force": [], "position": []}
         self._safe = {"force": -_INF, "position": -_INF}
-        self._watermarked = False
-        self._finder: TrialFinder | None = None
+        self._finder: TrialFinderOperator | None = None
         self._markers: list[tuple[int, Message]] = []  # a live source's gap / silence markers, held until their stamp
 
     def _resolve(self, topics: dict[str, str]) -> None:
@@ -131,7 +130,7 @@ class Ros2Haptics(Operator):
             settings = {"prefix": self.prefix, "session": self._robot.session or self._robot.name or "auto",
                         "object": self._robot.object, **self.find_trials}
             try:
-                self._finder = TrialFinder(**settings)
+                self._finder = TrialFinderOperator(**settings)
             except ConfigError as exc:
                 raise ConfigError(f"find_trials.{exc.setting}", exc.expected, exc.got) from None
         self._roles: dict[str, list[str]] = {}
@@ -180,7 +179,6 @@ class Ros2Haptics(Operator):
         if w is None or w < 0:
             self._merger.drain(self._out(emit))
             return
-        self._watermarked = True
         for role, lag in self._lag.items():
             if not lag:
                 continue
@@ -293,7 +291,7 @@ class Ros2Haptics(Operator):
         for role, parts in self._lag.items():
             lag[f"lag_lt_{role}"] = np.concatenate([a for a, _ in parts]) if parts else np.zeros(0, np.int64)
             lag[f"lag_st_{role}"] = np.concatenate([b for _, b in parts]) if parts else np.zeros(0, np.int64)
-        return {"merger": self._merger.snapshot(), "seen": dict(self._seen), "counts": dict(self._c),
+        return {"merger": self._merger.to_state(), "seen": dict(self._seen), "counts": dict(self._c),
                 "resolved": self._robot is not None, "safe": dict(self._safe), **lag,
                 "finder": self._finder.snapshot() if self._finder is not None else {}}
 
@@ -304,7 +302,7 @@ class Ros2Haptics(Operator):
         self._seen = dict(state["seen"])
         if state["resolved"]:
             self._resolve(dict(self.topics) or self._seen)
-        self._merger.restore(state["merger"])
+        self._merger = StampMerger.from_state(state["merger"], ("force", "position"), prefix=self.prefix)
         self._c = Counter(state["counts"])
         self._safe = {k: int(v) for k, v in state["safe"].items()}
         if self._finder is not None and state["finder"]:

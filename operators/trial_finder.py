@@ -35,7 +35,7 @@ emitted in stamp order with the events (:class:`~streamosr_haptics.operators.sta
 >>> z = np.zeros(t.size)
 >>> msgs = [Message("/haptics/" + k, int(t[-1]), RawRecord(record_channel(k), encode_batch(t, [fn, z] if k == "force" else [z, z])))
 ...         for k in ("force", "position")]
->>> out = collect(TrialFinder(session="s", object="cup"), msgs)
+>>> out = collect(TrialFinderOperator(session="s", object="cup"), msgs)
 >>> [m.payload.data.decode()[:60] for m in out if m.topic == "/haptics/trial"][0]
 '{"event":"start","stamp_ns":401000000,"session":"s","object"'
 """
@@ -52,7 +52,7 @@ from streamosr.operator import Emit, Operator, Param
 from streamosr_haptics.operators.codec import CHANNELS, TOPICS, CdrError, decode_batch, encode_json
 from streamosr_haptics.operators.stamp_merge import StampMerger
 
-__all__ = ["TrialFinder"]
+__all__ = ["TrialFinderOperator"]
 
 _SENSORS = ("force", "position", "command")
 _MS = 1_000_000
@@ -68,7 +68,7 @@ def _check_intervals(v: list[Any]) -> str | None:
     return None
 
 
-class TrialFinder(Operator):
+class TrialFinderOperator(Operator):
     """Find contacts and their primitive in the force/position streams; emit trial events."""
 
     name = "trial-finder"
@@ -251,7 +251,7 @@ class TrialFinder(Operator):
     def snapshot(self) -> dict[str, Any]:
         pt = np.concatenate(self._pos_t) if self._pos_t else np.zeros(0, np.int64)
         pv = np.concatenate(self._pos_v, axis=1) if self._pos_v else np.zeros((2, 0))
-        return {"merger": self._merger.snapshot(), "pos_t": pt, "pos_v": pv,
+        return {"merger": self._merger.to_state(), "pos_t": pt, "pos_v": pv,
                 "scalars": [self._on, self._above, self._last, self._first, self._prev_end],
                 "ready": [list(r) for r in self._ready],
                 "explo": dict(self._explo), "reps": dict(self._reps), "counts": dict(self._c),
@@ -261,7 +261,7 @@ class TrialFinder(Operator):
         if not state:
             return
         self._reset()
-        self._merger.restore(state["merger"])
+        self._merger = StampMerger.from_state(state["merger"], _SENSORS, prefix=self.prefix)
         self._pos_t = [np.asarray(state["pos_t"], np.int64)]
         self._pos_v = [np.asarray(state["pos_v"], np.float64).reshape(2, -1)]
         self._on, self._above, self._last, self._first, self._prev_end = (int(x) for x in state["scalars"])

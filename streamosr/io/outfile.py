@@ -76,10 +76,6 @@ class OutFile:
         self._resume_at: int | None = None
         self.committed = False
 
-    @property
-    def is_open(self) -> bool:
-        return self._f is not None
-
     def _where(self) -> str:
         return f"step {self.step!r}: " if self.step else ""
 
@@ -155,5 +151,3 @@ class OutFile:
             if empty:
                 self.partial.unlink(missing_ok=True)
 
-    def state(self) -> dict[str, Any]:
-        return {"path": str(self.path), "bytes": self.position()}

@@ -11,7 +11,7 @@ import pytest
 from streamosr.state import dumps_state, loads_state
 from streamosr.testing import deep_equal
 from streamosr_haptics.operators.messages import TrialInfo
-from streamosr_haptics.operators.sensor import SensorDecoder
+from streamosr_haptics.operators.sensor import SensorDecoderOperator
 from streamosr_haptics.operators.sensor_buffers import OpenTrial, SensorStream
 from streamosr_haptics.operators.sensor_state import DecoderState
 
@@ -58,9 +58,9 @@ def test_every_field_round_trips_through_a_checkpoint():
     names = [f.name for f in dataclasses.fields(DecoderState)]
     unchanged = [n for n in names if deep_equal(_plain(getattr(st, n)), _plain(getattr(fresh, n)))]
     assert unchanged == []  # a new field must be set in _populated, so its round trip is tested
-    state = st.snapshot()
+    state = st.to_state()
     assert list(state) == names
-    back = DecoderState.restore(loads_state(dumps_state(state)))
+    back = DecoderState.from_state(loads_state(dumps_state(state)))
     differ = [n for n in names if not deep_equal(_plain(getattr(back, n)), _plain(getattr(st, n)))]
     assert differ == []
     assert type(back.counts) is Counter and back.pending_flags[0] == (45, "force time backwards",
@@ -68,10 +68,10 @@ def test_every_field_round_trips_through_a_checkpoint():
 
 
 def test_a_state_missing_a_field_is_an_error():
-    state = DecoderState().snapshot()
+    state = DecoderState().to_state()
     del state["pending_flags"]
     with pytest.raises(ValueError, match="sensor-decoder state without pending_flags"):
-        DecoderState.restore(state)
+        DecoderState.from_state(state)
     trial = OpenTrial(TrialInfo("a", "s", "o", "tap", 0, 1)).to_state()
     del trial["emitted"]
     with pytest.raises(ValueError, match="trial state without emitted"):
@@ -79,9 +79,9 @@ def test_a_state_missing_a_field_is_an_error():
 
 
 def test_restore_replaces_the_whole_state():
-    a, b = SensorDecoder(), SensorDecoder()
+    a, b = SensorDecoderOperator(), SensorDecoderOperator()
     a._st = _populated()
     b.restore(loads_state(dumps_state(a.snapshot())))
     assert b.counters == a.counters and b.stats() == a.stats()
-    b.restore(SensorDecoder().snapshot())  # a fresh state: nothing carried over
-    assert b.counters == {} and b.stats() == SensorDecoder().stats()
+    b.restore(SensorDecoderOperator().snapshot())  # a fresh state: nothing carried over
+    assert b.counters == {} and b.stats() == SensorDecoderOperator().stats()

@@ -13,7 +13,7 @@ from streamosr_haptics.operators.recogniser.conformal import (
     mondrian_thresholds,
 )
 from streamosr_haptics.operators.recogniser.gate import NoveltyGate
-from streamosr_haptics.operators.recognition.operators import GateOperator
+from streamosr_haptics.operators.recognition.operators import NoveltyGateOperator
 
 
 @pytest.mark.parametrize(("n", "eps", "k"), [(99, 0.05, 5), (19, 0.05, 1), (18, 0.05, 0),
@@ -97,7 +97,7 @@ def test_per_class_thresholds_bound_each_class_and_decide_with_any_class():
     np.testing.assert_array_equal(g.is_known(X), (ll >= g.class_tau_[None]).any(axis=1))
     far = np.array([[40.0, 40, 40]])
     assert not g.is_known(far)[0]
-    back = NoveltyGate.from_snapshot(loads_state(dumps_state(g.snapshot())))
+    back = NoveltyGate.from_state(loads_state(dumps_state(g.to_state())))
     np.testing.assert_array_equal(back.is_known(X), g.is_known(X))
     np.testing.assert_array_equal(back.class_tau_, g.class_tau_)
 
@@ -117,6 +117,6 @@ def test_bad_settings_are_named():
     with pytest.raises(ConfigError, match=r"setting 'epsilon' must be a float in \(0.0, 1.0\); got 1.0"):
         NoveltyGate(epsilon=1.0)
     with pytest.raises(ConfigError, match="epsilon"):
-        GateOperator(epsilon=1.0)
+        NoveltyGateOperator(epsilon=1.0)
     with pytest.raises(ConfigError, match="calibration"):
-        GateOperator(calibration="loo")
+        NoveltyGateOperator(calibration="loo")

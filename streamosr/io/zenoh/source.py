@@ -122,7 +122,6 @@ class ZenohSource(PushSource):
         self._unknown_encoding = 0
         self._filtered = 0
         self._emitted = 0
-        self._gap_msgs = 0
         self._silence_msgs = 0
 
     # -- lifecycle ------------------------------------------------------------------
@@ -272,7 +271,6 @@ class ZenohSource(PushSource):
         ks.unconfirmed += missing
         r["gaps"] += 1
         r["missing"] += missing
-        self._gap_msgs += 1
         out.append(Message(GAP_TOPIC, log_time, StreamGap(
             robot, kind, ks.next_seq, got, missing, log_time,
             f"{missing} message(s) of {input_key(robot, kind, self.root)} {why} (seq {ks.next_seq}..{got - 1})")))
@@ -294,7 +292,6 @@ class ZenohSource(PushSource):
                 r["missing"] += 1
                 ks.gaps += 1
                 ks.missing += 1
-                self._gap_msgs += 1
                 out.append(Message(GAP_TOPIC, r["log_time"], StreamGap(
                     robot, kind, ks.next_seq, ks.next_seq, 1, r["log_time"], f"unusable sample dropped: {exc}")))
                 return
@@ -412,7 +409,7 @@ class ZenohSource(PushSource):
     def snapshot(self) -> dict[str, Any]:
         return {"keys": {f"{r}/{k}": [s.epoch if s.epoch is not None else -1, s.next_seq, s.received]
                          for (r, k), s in self._keys.items()},
-                "order": {r: rs.state() for r, rs in self._order.items()},
+                "order": {r: rs.to_state() for r, rs in self._order.items()},
                 # the channels in the order they were made: a restored source numbers them alike
                 "channels": [list(key) for key in self._channels]}
 
@@ -422,8 +419,8 @@ class ZenohSource(PushSource):
             self._channel(str(robot), str(kind), str(encoding), restored=True)
         self._order = {}
         for robot, st in (state or {}).get("order", {}).items():
-            rs = self._order[robot] = Resequencer(self.reorder_s)
-            rs.restore(st)  # what the snapshot covers: samples before this order are dropped
+            # what the snapshot covers: samples before this order are dropped
+            self._order[robot] = Resequencer.from_state(st, self.reorder_s)
         self._keys = {}
         for key, (epoch, nxt, received) in (state or {}).get("keys", {}).items():
             robot, _, kind = key.partition("/")
