@@ -315,8 +315,9 @@ def close(cfg: DecoderConfig, st: DecoderState, emit: Emit, next_start: int | No
     st.started = True
     emit_ready(cfg, st, emit, final=True, limit=limit)
     if tr.end_ns is None:
-        where = "at the next trial's start" if next_start is not None else "at the end of the stream"
-        tr.flag("no end event", f"no end event (closed {where})")
+        where = ("closed at the next trial's start" if next_start is not None
+                 else "the recording ends inside this trial")
+        tr.flag("no end event", f"no end event ({where})")
         end = max(tr.last_t or tr.info.start_ns, tr.info.start_ns)
     else:
         end = tr.end_ns

@@ -91,7 +91,7 @@ def test_trial_without_end_event_closed_at_end_of_stream(fmt, tmp_path):
     w = fmt.write(tmp_path / "rec.mcap", [fmt.Trial("obj0", "tap", 0, 800, no_end=True)])
     _, dec, msgs = fmt.replay([str(w.path)])
     (end,) = _ends(msgs).values()
-    assert not end.valid and end.reasons == ("no end event (closed at the end of the stream)",)
+    assert not end.valid and end.reasons == ("no end event (the recording ends inside this trial)",)
     assert end.end_ns == w.signals[end.trial.trial_id][0][-1]
 
 

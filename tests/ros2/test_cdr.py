@@ -116,8 +116,9 @@ def test_a_truncated_bag_replays_what_it_holds_then_names_the_damage(bags, tmp_p
     os.truncate(f, int(f.stat().st_size * 0.6))
     src = RosbagSource(paths=[str(bag)])
     got = 0
-    with pytest.raises(DataError, match=r"cut/markers\.mcap: damaged at byte \d+ of \d+ \(the file ends inside a record\); "
-                                        r"reading stopped after \d+ messages"):
+    with pytest.raises(DataError, match=r"cut/markers\.mcap: unfinished bag file .*: the last complete record ends at "
+                                        r"byte \d+ of \d+ \(the file ends inside a record\); \d+ complete messages "
+                                        r"read, the last at log time \d+ ns"):
         for chunk in src.chunks():
             got += sum(len(m.payload) for m in chunk)
     assert 0 < got == src.stats()["messages"]

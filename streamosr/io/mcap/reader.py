@@ -2,7 +2,8 @@
 
 :class:`FileReader` is the per-file part of ``mcap-source``
 (:mod:`streamosr.io.mcap.source` documents the damage rules); :class:`SkippingReader`
-is mcap's ``StreamReader`` skipping the index records a replay never uses.
+(:mod:`streamosr.io.mcap.records`, re-exported) is mcap's ``StreamReader`` skipping the index
+records a replay never uses.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from mcap.stream_reader import StreamReader
 
 from streamosr.errors import UserError
 from streamosr.io.file_kind import KIND_NAMES, sniff
-from streamosr.io.mcap.records import READ_ERRORS, ChunkError, decompress_chunk, split_chunk
+from streamosr.io.mcap.records import READ_ERRORS, ChunkError, SkippingReader, decompress_chunk, split_chunk
 from streamosr.io.rosbag.meta import is_bag
 from streamosr.message import Message
 from streamosr.records import ChannelInfo, RawRecord
@@ -29,23 +30,6 @@ from streamosr.records import ChannelInfo, RawRecord
 __all__ = ["READ_ERRORS", "Damage", "FileReader", "ReadCounts", "SkippingReader", "kind_of"]
 
 _MAX_RECORD = 4 * 2**30
-#: message index, chunk index, attachment index, metadata index, summary offset
-_SKIP_OPS = frozenset({0x07, 0x08, 0x0A, 0x0D, 0x0E})
-
-
-class SkippingReader(StreamReader):
-    """mcap's StreamReader, skipping the index and summary records a replay never uses.
-
-    Parsing every MessageIndex entry field by field took about a third of the
-    replay time of a large recording; the skipped bytes still pass through the
-    data-section CRC. Everything else is mcap's own reading code.
-    """
-
-    def _read_record(self, opcode: int, length: int) -> Any:
-        if opcode in _SKIP_OPS:
-            self._stream.read(length)
-            return None
-        return super()._read_record(opcode, length)
 
 
 @dataclass

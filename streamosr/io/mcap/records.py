@@ -29,8 +29,9 @@ from typing import Any
 
 from mcap.exceptions import McapError
 from mcap.records import Channel, Chunk, Schema
+from mcap.stream_reader import StreamReader
 
-__all__ = ["READ_ERRORS", "ChunkError", "decompress_chunk", "split_chunk"]
+__all__ = ["READ_ERRORS", "ChunkError", "SkippingReader", "decompress_chunk", "split_chunk"]
 
 #: what mcap (and the decompressors) raise on damaged input
 READ_ERRORS: tuple[type[BaseException], ...] = (
@@ -45,6 +46,8 @@ READ_ERRORS: tuple[type[BaseException], ...] = (
     IndexError,
 )
 
+#: message index, chunk index, attachment index, metadata index, summary offset
+_SKIP_OPS = frozenset({0x07, 0x08, 0x0A, 0x0D, 0x0E})
 _OP_SCHEMA = 0x03
 _OP_CHANNEL = 0x04
 _OP_MESSAGE = 0x05
@@ -165,3 +168,18 @@ def split_chunk(data: bytes | memoryview) -> Iterator[tuple[str, Any]]:
                 raise ChunkError(f"schema data at chunk offset {p} runs past the record end")
             yield "schema", Schema(id=sid, name=name, encoding=enc, data=bytes(mv[p : p + dlen]))
         off = end
+
+
+class SkippingReader(StreamReader):
+    """mcap's StreamReader, skipping the index and summary records a replay never uses.
+
+    Parsing every MessageIndex entry field by field took about a third of the
+    replay time of a large recording; the skipped bytes still pass through the
+    data-section CRC. Everything else is mcap's own reading code.
+    """
+
+    def _read_record(self, opcode: int, length: int) -> Any:
+        if opcode in _SKIP_OPS:
+            self._stream.read(length)
+            return None
+        return super()._read_record(opcode, length)

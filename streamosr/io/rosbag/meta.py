@@ -27,6 +27,7 @@ from streamosr.io.file_kind import KIND_NAMES, require_bag_file, sniff
 from streamosr.io.mcap.records import READ_ERRORS
 from streamosr.io.rosbag.db3 import sqlite3_topics
 from streamosr.io.rosbag.ros1 import ros1_topics
+from streamosr.io.rosbag.unfinished import scan_mcap
 
 __all__ = ["BagInfo", "is_bag", "resolve"]
 
@@ -36,7 +37,8 @@ class BagInfo:
     """What a bag path resolves to: its files and its topics (topic -> message type).
 
     ``storage`` is ``mcap``, ``sqlite3`` or ``ros1`` (every file of one bag has the same);
-    ``undecodable`` names the topics whose messages cannot be decoded, with the reason.
+    ``undecodable`` names the topics whose messages cannot be decoded, with the reason;
+    ``unfinished`` the MCAP files a recorder did not finish (topics from their records, read as a stream).
     """
 
     path: str
@@ -46,6 +48,8 @@ class BagInfo:
     metadata: bool = False  # True when read from metadata.yaml
     storage: str = "mcap"
     undecodable: dict[str, str] = field(default_factory=dict)
+    #: MCAP files the recorder did not finish (cut, no summary): one line each on where they end
+    unfinished: dict[str, str] = field(default_factory=dict)
 
 
 def is_bag(path: str) -> bool:
@@ -79,17 +83,34 @@ def _mcap_profile(path: str) -> str:
     return ""
 
 
-def _summary_topics(path: str) -> tuple[dict[str, str], dict[str, int]]:
-    """Topics of one MCAP file from its summary (empty when it has none)."""
-    from mcap.reader import make_reader
+_MAGIC = b"\x89MCAP0\r\n"
 
+
+def _ends_with_magic(path: str) -> bool:
     try:
         with open(path, "rb") as f:
-            s = make_reader(f).get_summary()
-    except READ_ERRORS:
-        return {}, {}
+            f.seek(max(0, os.fstat(f.fileno()).st_size - len(_MAGIC)))
+            return f.read() == _MAGIC
+    except OSError:
+        return False
+
+
+def _summary_topics(path: str) -> tuple[dict[str, str], dict[str, int], str]:
+    """Topics of one MCAP file from its summary; a file without one (cut by a crash, or never
+    closed) is read as a stream (:func:`~streamosr.io.rosbag.unfinished.scan_mcap`), and the third
+    value then says where it ends (empty for a finished file)."""
+    from mcap.reader import make_reader
+
+    s = None
+    if _ends_with_magic(path):
+        try:
+            with open(path, "rb") as f:
+                s = make_reader(f).get_summary()
+        except READ_ERRORS:
+            s = None
     if s is None:
-        return {}, {}
+        scan = scan_mcap(path)
+        return scan.topics, scan.counts, scan.describe()
     topics = {ch.topic: (s.schemas[ch.schema_id].name if ch.schema_id in s.schemas else "")
               for ch in s.channels.values()}
     counts: dict[str, int] = {}
@@ -97,25 +118,27 @@ def _summary_topics(path: str) -> tuple[dict[str, str], dict[str, int]]:
         for cid, n in s.statistics.channel_message_counts.items():
             if cid in s.channels:
                 counts[s.channels[cid].topic] = counts.get(s.channels[cid].topic, 0) + int(n)
-    return topics, counts
+    return topics, counts, ""
 
 
-def _file_topics(path: str, storage: str) -> tuple[dict[str, str], dict[str, int], dict[str, str]]:
-    """(topics, counts, undecodable topics) of one storage file of kind ``storage`` (copies: the
-    answer for a file unchanged since is remembered, as a command resolves its bags several times)."""
+def _file_topics(path: str, storage: str) -> tuple[dict[str, str], dict[str, int], dict[str, str], str]:
+    """(topics, counts, undecodable topics, where an unfinished file ends) of one storage file of kind
+    ``storage`` (copies: the answer for a file unchanged since is remembered, as a command resolves
+    its bags several times)."""
     st = os.stat(path)
-    t, c, u = _file_topics_of(path, storage, st.st_size, st.st_mtime_ns)
-    return dict(t), dict(c), dict(u)
+    t, c, u, end = _file_topics_of(path, storage, st.st_size, st.st_mtime_ns)
+    return dict(t), dict(c), dict(u), end
 
 
 @functools.lru_cache(maxsize=64)
 def _file_topics_of(path: str, storage: str, size: int, mtime_ns: int) -> tuple[dict[str, str], dict[str, int],
-                                                                               dict[str, str]]:
+                                                                               dict[str, str], str]:
     if storage == "sqlite3":
-        return (*sqlite3_topics(path), {})
+        return (*sqlite3_topics(path), {}, "")
     if storage == "ros1":
-        return ros1_topics(path)
-    return (*_summary_topics(path), {})
+        return (*ros1_topics(path), "")
+    t, c, end = _summary_topics(path)
+    return t, c, {}, end
 
 
 def _files(path: str, files: list[str], storage: str) -> BagInfo:
@@ -124,7 +147,9 @@ def _files(path: str, files: list[str], storage: str) -> BagInfo:
         kind = require_bag_file(f)
         if kind != storage:
             raise UserError(f"{f}: {KIND_NAMES[kind]}, but the bag's other files are {storage} files")
-        t, c, bad = _file_topics(f, storage)
+        t, c, bad, end = _file_topics(f, storage)
+        if end:
+            info.unfinished[f] = end
         info.topics.update(t)
         info.undecodable.update(bad)
         for k, v in c.items():
@@ -177,6 +202,10 @@ def resolve(path: str) -> BagInfo:
         if kind != storage:
             raise UserError(f"{f}: {KIND_NAMES[kind]}, but {meta} says storage {storage!r}")
     info = BagInfo(str(p), files, metadata=True, storage=storage)
+    if storage == "mcap":
+        for f in files:
+            if not _ends_with_magic(f) and (end := _file_topics(f, storage)[3]):
+                info.unfinished[f] = end
     for t in md.get("topics_with_message_count", []) or []:
         tm = t.get("topic_metadata", {})
         info.topics[str(tm.get("name"))] = str(tm.get("type"))

@@ -46,6 +46,7 @@ from collections.abc import Callable, Iterator
 from typing import Any
 
 import numpy as np
+from mcap.exceptions import EndOfFile, RecordLengthLimitExceeded
 from mcap.records import Channel, Chunk, Schema
 from mcap.records import Message as McapMessage
 
@@ -57,6 +58,7 @@ from streamosr.io.rosbag.cdr import MessageBatch, gather
 from streamosr.io.rosbag.db3 import read_sqlite3
 from streamosr.io.rosbag.meta import BagInfo, is_bag, resolve
 from streamosr.io.rosbag.ros1 import read_ros1
+from streamosr.io.rosbag.unfinished import describe_end
 from streamosr.message import Message
 from streamosr.operator import Param, Source
 from streamosr.records import ChannelInfo
@@ -111,6 +113,11 @@ class RosbagSource(Source):
         "batch": Param(int, 4096, interval=(1, None), doc="most messages of one topic in one batch"),
         "chunk": Param(int, 64, interval=(1, None), doc="batches per chunk handed to the pipeline"),
         "validate_crcs": Param(bool, True, doc="check chunk CRCs"),
+        "on_damage": Param(
+            str, "error", choices=("error", "warn"),
+            doc="damaged or unfinished bag: 'error' raises a DataError after emitting everything readable "
+            "(exit code 2); 'warn' only reports it in the stats",
+        ),
     }
 
     def validate(self) -> None:
@@ -135,6 +142,7 @@ class RosbagSource(Source):
         self._last_lt = -(2**63)
         self._watermark = -(2**63)
         self._damage: list[str] = []
+        self._unfinished: list[dict[str, Any]] = []
 
     def open(self) -> None:
         self._reset()
@@ -190,11 +198,16 @@ class RosbagSource(Source):
         with f:
             reader = SkippingReader(f, emit_chunks=True, validate_crcs=self.validate_crcs,
                              record_size_limit=max(64, os.fstat(f.fileno()).st_size))
+            good = 0  # byte offset after the last complete record
+            last_lt = [-1]  # the last log time emitted from this file
             try:
                 for rec in reader.records:
+                    good = int(getattr(getattr(reader, "_stream", None), "count", good))
                     if isinstance(rec, Chunk):
                         yield from flush_loose()
-                        yield from self._chunk_batches(path, rec, schemas, channels, add_channel)
+                        for b in self._chunk_batches(path, rec, schemas, channels, add_channel):
+                            last_lt[0] = max(last_lt[0], int(b.log_time[-1]))
+                            yield b
                         if self._progress_fn is not None:
                             self._progress_fn(self._done_bytes + f.tell(), self._total_bytes)
                     elif isinstance(rec, Schema):
@@ -202,17 +215,33 @@ class RosbagSource(Source):
                     elif isinstance(rec, Channel):
                         add_channel(rec)
                     elif isinstance(rec, McapMessage):
+                        last_lt[0] = max(last_lt[0], int(rec.log_time))
                         loose.append(rec)
                         if len(loose) >= self.batch:
                             yield from flush_loose()
             except READ_ERRORS as exc:
-                at = int(getattr(getattr(reader, "_stream", None), "count", 0))
-                what = "the file ends inside a record" if type(exc).__name__ in ("EndOfFile", "EOFError") else (
-                    f"{type(exc).__name__}: {exc}")
-                self._damage.append(f"{path}: damaged at byte {at} of {os.path.getsize(path)} ({what}); reading "
-                                    f"stopped after {self._messages - first} messages of this file")
+                stopped: BaseException | None = exc
+            else:
+                stopped = None
             yield from flush_loose()
+            if stopped is not None:
+                self._file_ended(path, stopped, good, first, last_lt)
             self._done_bytes += os.fstat(f.fileno()).st_size
+
+    def _file_ended(self, path: str, exc: BaseException, good: int, first: int, last_lt: list[int]) -> None:
+        """Reading an MCAP file stopped at ``exc``: a cut file (it ends inside a record, or a record
+        claims more bytes than are left) is unfinished, anything else damaged; both are named."""
+        size = os.path.getsize(path)
+        n = self._messages - first
+        if isinstance(exc, (EndOfFile, EOFError, RecordLengthLimitExceeded)):
+            problem = ("the file ends inside a record" if isinstance(exc, (EndOfFile, EOFError))
+                       else "a record claims more bytes than the file holds")
+            self._unfinished.append({"path": path, "offset": good, "size": size, "messages": n,
+                                     "log_time": last_lt[0], "detail": problem})
+            self._damage.append(describe_end(path, good, size, n, last_lt[0], problem))
+            return
+        self._damage.append(f"{path}: damaged at byte {good} of {size} ({type(exc).__name__}: {exc}); reading "
+                            f"stopped after {n} messages of this file")
 
     def _other_batches(self, storage: str, path: str) -> Iterator[Ros2Batch]:
         """A sqlite3 storage file or a ROS 1 bag, read by rosbags (``bag_sqlite3``, ``bag_ros1``)."""
@@ -303,8 +332,15 @@ class RosbagSource(Source):
                         buf = []
         if buf:
             yield buf
-        if self._damage:
-            raise DataError("damaged bag input (everything readable was replayed): " + "; ".join(self._damage))
+        if self._damage and self.on_damage == "error":
+            raise DataError(self.damage_report())
+
+    def damage_report(self) -> str:
+        """One line naming every unfinished or damaged file (empty when the bags were intact)."""
+        if not self._damage:
+            return ""
+        what = "unfinished bag" if len(self._unfinished) == len(self._damage) else "damaged bag input"
+        return f"{what} (everything readable was replayed): " + "; ".join(self._damage)
 
     # -- state and reporting -------------------------------------------------------------
     def snapshot(self) -> dict[str, Any]:
@@ -334,4 +370,5 @@ class RosbagSource(Source):
             "skipped_topic_filter": self._skipped_topic,
             "log_time_regressions": self._regressions,
             "damage": list(self._damage),
+            "unfinished": [dict(u) for u in self._unfinished],
         }
