@@ -12,6 +12,10 @@
   ``/haptics/trial`` and ``/haptics/ground_truth`` as ``std_msgs/msg/String`` with the JSON.
   ``ros2 bag play``, rosbags and Foxglove read it, and ``streamosr estimate`` reads it back with
   no profile. The command stream has no standard message: it is left out (counted).
+- **--repair BAG OUT**: a bag the recorder did not finish (cut by a crash: no MCAP summary or
+  index, often no ``metadata.yaml``) or a damaged one, rewritten as a finished bag (MCAP storage
+  with summary and index, and ``metadata.yaml``, by rosbags' Writer) from every complete message
+  it holds, so ROS tools open it again.
 """
 
 from __future__ import annotations
@@ -42,6 +46,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("input", metavar="IN", help="a bag (ROS 2: folder, metadata.yaml, .mcap or .db3; ROS 1: .bag) or a recording (.mcap)")
     p.add_argument("output", metavar="OUT", help="a recording (.mcap) for a bag; a new bag folder for a recording")
     p.add_argument("--robot", default="", help="which robot of a profile with several")
+    p.add_argument("--repair", action="store_true",
+                   help="IN is an unfinished or damaged ROS 2 bag: write a finished bag OUT (a new folder) "
+                   "from every complete message it holds")
     add_bag_arguments(p)
     add_common(p)
     p.set_defaults(func=_cmd)
@@ -249,6 +256,8 @@ def _cmd(args: argparse.Namespace) -> int:
     # deferred: the CLI imports every command module to build its parser
     from streamosr_haptics.workflows.inputs import resolve_inputs
 
+    if args.repair:
+        return _repair(args)
     if resolve_inputs([args.input]).bags is not None:
         if not args.output.endswith(".mcap"):
             raise UserError(f"{args.output}: a bag converts to a recording: give an output ending in .mcap")
@@ -265,3 +274,17 @@ def _cmd(args: argparse.Namespace) -> int:
               + f" messages in {s['wall_s']:.1f} s", file=sys.stdout)
     return 0
 
+
+def _repair(args: argparse.Namespace) -> int:
+    # deferred: rosbags' writer is loaded only for a repair
+    from streamosr.io.rosbag.repair import repair
+
+    s = repair(args.input, args.output)
+    if args.json:
+        emit_json(s)
+        return 0
+    print(f"{s['out']}: a finished bag (MCAP storage, metadata.yaml) of {s['messages']:,} messages "
+          f"({len(s['topics'])} topics) from {s['bag']}")
+    for line in s["damage"]:
+        print(f"  the input: {line}")
+    return 0

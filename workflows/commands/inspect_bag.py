@@ -12,6 +12,7 @@ from __future__ import annotations
 from collections import defaultdict
 from typing import Any
 
+from streamosr.io.rosbag.unfinished import reindex_hint
 from streamosr.message import Message
 from streamosr.operator import Emit, Sink
 from streamosr_haptics.operators.messages import SampleBatch, TrialEnd
@@ -55,6 +56,7 @@ def inspect_bag(bags: list[str], *, profile: str | None = None, trials: str | No
     p.add("collect", Collect, inputs=["decode"])
     chosen = wire_input(p, list(bags), profile=profile, trials=trials, labels=labels)
     built = p.build()
+    built.operators["source"].on_damage = "warn"  # the account is printed whole, the damage with it
     with make_progress("inspect", unit="MB", quiet=not progress) as bar:
         bar.follow(built)
         result = Runner(built, handle_signals=True).run()
@@ -104,7 +106,8 @@ def inspect_bag(bags: list[str], *, profile: str | None = None, trials: str | No
         "adapters": adapters,
         "source": src,
         "run_error": result.error,
-        "damage_report": "; ".join(src.get("damage", [])),
+        "damage_report": built.operators["source"].damage_report(),  # type: ignore[attr-defined]
+        "unfinished": {f: line for i in infos for f, line in i.unfinished.items()},
     }
     report["ok"] = not src.get("damage") and not result.error
     report.update(stopped=result.stopped, signal=result.signal, messages_read=result.messages_read,
@@ -133,7 +136,24 @@ def format_bag_report(r: dict[str, Any]) -> str:
                 f"{row[q]['valid']}/{row[q]['trials']}".rjust(w) for q, w in (("tap", 5), ("indent", 9), ("slide", 9))))
     for inv in r["invalid"][:20]:
         lines.append(f"  invalid {inv['trial_id']}: {'; '.join(inv['reasons'])}")
+    for u in r.get("source", {}).get("unfinished", []):
+        lines.append(f"unfinished: {u['path']}: ends at byte {u['offset']:,} of {u['size']:,} after "
+                     f"{u['messages']:,} complete messages (the last at log time {u['log_time']} ns): the "
+                     "recorder did not close it (no summary or index" + ("" if any(
+                         i for i in r["paths"] if _has_metadata(i)) else ", no metadata.yaml") + ")")
+    if r.get("source", {}).get("unfinished"):
+        lines.append("  " + reindex_hint(r["paths"][0]))
+    for d in r.get("source", {}).get("damage", []):
+        if not any(d.startswith(u["path"] + ": unfinished") for u in r["source"].get("unfinished", [])):
+            lines.append(f"damaged:    {d}")
     if r["run_error"]:
         lines.append(f"error:      {r['run_error']}")
     return "\n".join(lines)
+
+
+def _has_metadata(path: str) -> bool:
+    from pathlib import Path
+
+    p = Path(path)
+    return (p / "metadata.yaml").is_file() if p.is_dir() else p.name == "metadata.yaml"
 

@@ -81,10 +81,10 @@ def describe_end(path: str, end: int, size: int, messages: int, last_log_time: i
 
 def reindex_hint(path: str) -> str:
     """What ``ros2 bag reindex`` would need, and what streamosr does instead."""
-    return (f"`ros2 bag reindex {path}` rebuilds only metadata.yaml, from files it can open with a summary "
-            "(it needs the ROS 2 installation and the storage plugin of the recording, and a cut MCAP file "
-            f"stays cut); `streamosr convert --repair {path} OUT` writes a finished bag (MCAP with summary and "
-            "index, and metadata.yaml) from everything readable")
+    return (f"`ros2 bag reindex {path}` needs a ROS 2 installation with the recording's storage plugin and "
+            "rebuilds metadata.yaml only (the cut file keeps no summary or index); "
+            f"`streamosr convert --repair {path} OUT` writes a finished bag (MCAP with summary and index, "
+            "and metadata.yaml) from everything readable")
 
 
 def _problem(exc: BaseException) -> str:
