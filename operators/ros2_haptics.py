@@ -116,6 +116,7 @@ class Ros2Haptics(Operator):
         self._seen: dict[str, str] = {}
         self._c: Counter = Counter()
         self._skipped: Counter = Counter()
+        self._undecodable: dict[str, str] = {}  # topic -> why its first damaged message did not decode
         self._lag: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {"force": [], "position": []}
         self._safe = {"force": -_INF, "position": -_INF}
         self._watermarked = False
@@ -213,7 +214,18 @@ class Ros2Haptics(Operator):
                 self._check_late(m.topic, t)
             self._skipped[f"{m.topic} [{t}]"] += len(b) if hasattr(b, "__len__") else 1
             return
-        cols = b.columns()
+        try:
+            cols = b.columns()
+        except DataError:
+            if not hasattr(b, "decodable"):
+                raise
+            good, bad, why = b.decodable()  # a damaged payload: the others of the batch go on
+            if not len(good):
+                raise
+            self._c["undecodable_messages"] += bad
+            self._undecodable.setdefault(m.topic, why)
+            m, b = Message(m.topic, m.log_time, good), good
+            cols = b.columns()
         for role in roles:
             self._c[f"messages_{role}"] += len(b)
             if role == "trial":
@@ -325,6 +337,7 @@ class Ros2Haptics(Operator):
             "samples_out": dict(self._merger.emitted_samples),
             "events_out": self._merger.emitted_events,
             "skipped": dict(self._skipped),
+            "undecodable": dict(self._undecodable),
             **({"trial_finder": self._finder.stats()} if self._finder is not None else {}),
         }
 

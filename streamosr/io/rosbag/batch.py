@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from streamosr.errors import DataError
 from streamosr.io.rosbag.cdr import MessageBatch, decode_columns
 from streamosr.records import ChannelInfo
 
@@ -51,6 +52,29 @@ class Ros2Batch:
                 return cols
             self._cols = cols
         return self._cols
+
+    def select(self, keep: np.ndarray) -> Ros2Batch:
+        """The messages at indices ``keep`` (same channel and watermark)."""
+        m = self.messages
+        return Ros2Batch(self.channel, self.log_time[keep], MessageBatch(m.buf, m.offsets[keep], m.sizes[keep]),
+                         self.watermark)
+
+    def decodable(self) -> tuple[Ros2Batch, int, str]:
+        """This batch without the messages that do not decode (a damaged payload: a bit flip the
+        storage did not catch), how many were left out and why the first of them failed.
+
+        Each message is decoded alone, so it is for a batch whose :meth:`columns` raised. (A batch
+        whose bytes are converted when decoded, a ROS 1 one, keeps none: its damage stays an error.)"""
+        keep: list[int] = []
+        why = ""
+        for i in range(len(self) if type(self) is Ros2Batch else 0):
+            try:
+                self.select(np.array([i])).columns(fast=False)
+            except DataError as exc:
+                why = why or str(exc)
+                continue
+            keep.append(i)
+        return self.select(np.array(keep, np.int64)), len(self) - len(keep), why
 
     def to_json(self) -> dict[str, Any]:
         return {"topic": self.topic, "msgtype": self.msgtype, "messages": len(self)}
