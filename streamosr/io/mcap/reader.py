@@ -22,7 +22,13 @@ from mcap.stream_reader import StreamReader
 
 from streamosr.errors import UserError
 from streamosr.io.file_kind import KIND_NAMES, sniff
-from streamosr.io.mcap.records import READ_ERRORS, ChunkError, SkippingReader, decompress_chunk, split_chunk
+from streamosr.io.mcap.records import (
+    READ_ERRORS,
+    ChunkError,
+    SkippingReader,
+    decompress_chunk,
+    split_chunk,
+)
 from streamosr.io.rosbag.meta import is_bag
 from streamosr.message import Message
 from streamosr.records import ChannelInfo, RawRecord

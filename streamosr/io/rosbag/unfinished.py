@@ -35,7 +35,13 @@ from mcap.records import Channel, Chunk, Footer, Schema
 from mcap.records import Message as McapMessage
 
 from streamosr.errors import UserError
-from streamosr.io.mcap.records import READ_ERRORS, ChunkError, SkippingReader, decompress_chunk, split_chunk
+from streamosr.io.mcap.records import (
+    READ_ERRORS,
+    ChunkError,
+    SkippingReader,
+    decompress_chunk,
+    split_chunk,
+)
 
 __all__ = ["McapScan", "describe_end", "reindex_hint", "scan_mcap"]
 
