@@ -155,3 +155,17 @@ def test_repair_rewrites_a_sqlite3_bag_as_mcap_with_the_same_rows(tmp_path, caps
     for b in (bag, tmp_path / "fixed"):
         assert main(["estimate", str(b), "--out", str(tmp_path / f"{b.name}.csv")]) == 0
     assert read_csv(tmp_path / "sq.csv") == read_csv(tmp_path / "fixed.csv")
+
+
+def test_a_damaged_schema_record_skips_its_chunk_not_the_file(whole, tmp_path, capsys):
+    bag, _, _ = whole
+    (f,) = bag.glob("*.mcap")
+    data = bytearray(f.read_bytes())
+    at = data.index(b"geometry_msgs/msg/WrenchStamped")  # the first, in the first chunk's schema record
+    data[at - 4:at] = b"\xff\xff\xff\x7f"  # its name's length runs past the record
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    assert main(["estimate", str(bad), "--out", str(tmp_path / "f.csv")]) == 2
+    err = capsys.readouterr().err
+    assert f"{bad}: a damaged schema or channel record in a chunk" in err and err.count("\n") == 1
+    assert "reading stopped" not in err

@@ -166,10 +166,14 @@ class RosbagSource(Source):
         channels: dict[int, ChannelInfo] = {}
         loose: list[McapMessage] = []
 
+        types = {t: ty for b in self._bags for t, ty in b.topics.items()}
+
         def add_channel(rec: Channel) -> None:
             sch = schemas.get(rec.schema_id)
+            # a schema record lost to damage: the type the bag's summary or metadata.yaml gives
+            name = sch.name if sch else types.get(rec.topic, "")
             info = ChannelInfo(rec.id, rec.topic, rec.message_encoding, rec.schema_id,
-                               sch.name if sch else "", sch.encoding if sch else "",
+                               name, sch.encoding if sch else ("ros2msg" if name else ""),
                                bytes(sch.data) if sch else b"", dict(rec.metadata))
             channels[rec.id] = info
             self._channels.setdefault(rec.topic, info)
@@ -267,7 +271,12 @@ class RosbagSource(Source):
                                 "(the rest of the chunk skipped)")
         for k in np.flatnonzero((ops == 0x03) | (ops == 0x04)):
             s, ln = int(starts[k]), int(lens[k])
-            for kind, r in split_chunk(data[s - 9:s + ln]):
+            try:
+                recs = list(split_chunk(data[s - 9:s + ln]))
+            except (ChunkError, UnicodeDecodeError) as exc:
+                self._damage.append(f"{path}: a damaged schema or channel record in a chunk ({exc}; skipped)")
+                continue
+            for kind, r in recs:
                 if kind == "schema":
                     schemas[r.id] = r
                 elif kind == "channel":
