@@ -38,8 +38,12 @@ def late():  # one started after: inherits it
     seen["late"] = current_nice()
 
 t2 = threading.Thread(target=late); t2.start(); t2.join(); t.join()
-tasks = [int(open(f"/proc/self/task/{k}/stat").read().rsplit(")", 1)[1].split()[16])
-         for k in os.listdir("/proc/self/task")]
+tasks = []
+for k in os.listdir("/proc/self/task"):
+    try:  # a joined thread's OS thread may still be listed, then gone, for an instant
+        tasks.append(int(open(f"/proc/self/task/{k}/stat").read().rsplit(")", 1)[1].split()[16]))
+    except (FileNotFoundError, ProcessLookupError):
+        pass
 print(json.dumps({"base": base, "before": before, "main": current_nice(), "tasks": tasks, **seen}))
 """
 
@@ -48,7 +52,8 @@ print(json.dumps({"base": base, "before": before, "main": current_nice(), "tasks
 def test_set_nice_reaches_the_threads_already_running_and_those_started_after():
     # in a child: a raised nice value cannot be undone without privileges
     out = subprocess.run([sys.executable, "-c", _CHILD], capture_output=True, text=True, timeout=60,
-                         cwd=ROOT, check=True)
+                         cwd=ROOT)
+    assert out.returncode == 0, out.stderr
     got = json.loads(out.stdout)
     want = got["base"] + 3
     assert got["before"] == got["base"]
