@@ -19,7 +19,9 @@ def features(tmp_path_factory) -> str:
     return str(path)
 
 
-@pytest.mark.parametrize("name", ["promotion", "conformal"])
+# promotion runs both methods' promotion rows and their bounds (about a minute on 2 cores): the
+# full tier (marker slow), so that the fast tier stays under 3 minutes
+@pytest.mark.parametrize("name", [pytest.param("promotion", marks=pytest.mark.slow), "conformal"])
 def test_section_runs_writes_and_reports_json(name, features, tmp_path, capsys):
     out = tmp_path / "out"
     assert main(["experiment", name, "--features", features, "--repetitions", "2", "--out", str(out),
