@@ -49,9 +49,9 @@ _KEYS = ("known_accuracy", "novel_accuracy", "overall_accuracy", "recognition_ra
          "ari_outliers_as_singletons")
 
 
-def _validation(args: tuple[np.ndarray, np.ndarray, int, int]) -> list[dict[str, float]]:
+def _validation(args: tuple[np.ndarray, np.ndarray, int]) -> list[dict[str, float]]:
     """Every candidate's metrics on the inner splits of one repetition's training split."""
-    X, y, rep_seed, _ = args
+    X, y, rep_seed = args
     inner = inner_splits(y, seed=rep_seed, folds=3, novel_share=0.4)
     out = []
     for values in itertools.product(*GRID.values()):
@@ -81,7 +81,7 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     table = prepare_table(read_features(a.features)).valid_rows()
     X, labels = table.X, table.labels
-    work = [(X[s.train], labels[s.train], s.seed, s.repetition)
+    work = [(X[s.train], labels[s.train], s.seed)
             for s in splits(labels, repetitions=a.repetitions, known_classes=12, seed=0)]
     with ProcessPoolExecutor(a.jobs) as pool:
         per_rep = list(pool.map(_validation, work))
