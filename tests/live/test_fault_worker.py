@@ -1,10 +1,12 @@
 """A worker killed with SIGKILL (mid-indentation, mid-decision, during a snapshot write) and
 restarted within the publishers' cache window loses nothing and decides once: every trial
-complete, each trial end, feature row and decision published once and written once to the
-continued results MCAP, all equal to a replay of the robot's recording."""
+complete, each trial end, feature row and decision published (twice at most, only when the kill
+came within a round trip of its put) and written once to the continued results MCAP, all equal to
+a replay of the robot's recording."""
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -68,8 +70,13 @@ def run_with_kill(ep: str, tmp_path: Path, train_csv: str, robot_id: str, seed: 
     assert [e["primitive"] for e in want["/trial/end"]] == ["tap", "indent", "slide"]
     assert all(e["valid"] for e in want["/trial/end"]) and len(want["/decisions"]) == 1
     written = mcap_results(tmp_path / f"res-{robot_id}.mcap")
-    for topic in DECIDED:  # exactly once on zenoh and in the continued results file, as the replay
-        assert heard.of(robot_id, topic) == want[topic], topic
+    for topic in DECIDED:  # none lost, none different; once in the continued results file, as the replay
+        got = heard.of(robot_id, topic)
+        once = [json.loads(k) for k in dict.fromkeys(json.dumps(p, sort_keys=True) for p in got)]
+        assert once == [json.loads(json.dumps(p, sort_keys=True)) for p in want[topic]], topic
+        # on zenoh a result comes twice only when the kill fell within a round trip of its put
+        # (the router had it, the fence's reply had not come back): docs/LIVE_RECOVERY.md
+        assert len(got) <= 2 * len(once), (topic, len(got), len(once))
         assert written[topic] == want[topic], topic
 
 

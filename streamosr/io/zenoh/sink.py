@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import secrets
 from typing import Any
 
@@ -17,6 +16,7 @@ from streamosr.io.zenoh.keys import (
     now_ns,
     output_key,
 )
+from streamosr.io.zenoh.ledger import FENCE_TIMEOUT_S, Ledger, fence_key
 from streamosr.io.zenoh.publisher import undeclare_all
 from streamosr.message import Message
 from streamosr.operator import Emit, Param, Sink
@@ -39,14 +39,17 @@ class ZenohSink(Sink):
     empty, the robot is the first chunk of each topic (``/arm-3/decisions``).
 
     Exactly once across crashes: with ``ledger`` set, every lossless message
-    is appended (topic, log time) to that file right after its put (one
-    unbuffered write: a killed process loses none), and the sink's snapshot
-    holds the ledger's length. A pipeline restored from that snapshot
+    is recorded (topic, log time) in that file once the router has it: a
+    fence (a query after the puts, same link and priority) confirms what was
+    put before it (:mod:`streamosr.io.zenoh.ledger`), after each batch and,
+    waiting for it, at each snapshot; the snapshot holds the ledger's length
+    and what no fence confirmed. A pipeline restored from that snapshot
     regenerates what came after it; the sink skips (and counts as
-    ``deduplicated``) each message the ledger says was already published
-    after the snapshot. A message is published twice only if the process dies
-    between the put and the ledger write; it then carries the same topic and
-    log time (the consumer's idempotency key, with the robot and trial id).
+    ``deduplicated``) each message the ledger says the router had, and
+    publishes the unconfirmed ones again. None is lost; one is published twice
+    only if the process dies within a round trip of its put, with the same
+    topic and log time (the consumer's idempotency key, with the robot and
+    trial id).
     """
 
     name = "zenoh-sink"
@@ -74,22 +77,12 @@ class ZenohSink(Sink):
         self._published = 0
         self._skipped = 0
         self._no_robot = 0
-        self._ledger_fd: int | None = None
-        self._ledger_bytes = 0
-        self._ledger_from: int | None = None  # restored: continue the file from here
+        self._ledger = Ledger(self.ledger) if self.ledger else None
+        self._again: list[list[Any]] = []  # unconfirmed before the restored snapshot: published again
         self._already: dict[tuple[str, int], int] = {}  # published after the snapshot, before the crash
         self._deduplicated = 0
+        self._republished = 0
         self._routes: dict[str, tuple[int, str, str, bool]] = {}
-
-    def _ledger_write(self, line: bytes) -> None:
-        if self._ledger_fd is None:
-            os.makedirs(os.path.dirname(os.path.abspath(self.ledger)), exist_ok=True)
-            self._ledger_fd = os.open(self.ledger, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
-            if self._ledger_from is None:  # a fresh pipeline: nothing of an older ledger applies
-                os.ftruncate(self._ledger_fd, 0)
-                self._ledger_bytes = 0
-        os.write(self._ledger_fd, line)
-        self._ledger_bytes += len(line)
 
     def _open(self) -> Any:
         if self._session is None:
@@ -139,6 +132,15 @@ class ZenohSink(Sink):
             self._routes[topic] = r
         return r
 
+    def process_batch(self, msgs: list[Message], emit: Emit) -> None:
+        if self._again:
+            self._publish_again()
+        process = self.process
+        for m in msgs:
+            process(m, emit)
+        if self._ledger is not None and self._session is not None:
+            self._ledger.fence_async(self._session, fence_key(self.root, self._epoch))
+
     def process(self, msg: Message, emit: Emit) -> None:
         what, key, topic, lossless = self._route(msg.topic)
         if what:
@@ -157,26 +159,54 @@ class ZenohSink(Sink):
                     self._already[k] = left - 1
                 self._deduplicated += 1
                 return
-        pub = self._publisher(key, topic)
-        n = self._seq[key]
-        self._seq[key] = n + 1
         payload = msg.payload
         fast = getattr(payload, "to_json_bytes", None)  # a payload's own encoding of to_json()
         data = fast() if fast is not None else _to_json(to_jsonable(payload))
-        pub.put(data, attachment=encode_attachment(self._epoch, n, int(msg.log_time), now_ns()))
+        self._put(key, topic, msg.topic, int(msg.log_time), data, lossless)
+
+    def _put(self, key: str, topic: str, full_topic: str, log_time: int, data: bytes | str, lossless: bool) -> None:
+        pub = self._publisher(key, topic)
+        n = self._seq[key]
+        self._seq[key] = n + 1
+        pub.put(data, attachment=encode_attachment(self._epoch, n, log_time, now_ns()))
         self._published += 1
-        if lossless:
-            self._ledger_write(f"{int(msg.log_time)}\t{msg.topic}\n".encode())
+        if lossless and self._ledger is not None:
+            text = data.decode() if isinstance(data, bytes) else data
+            self._ledger.put(log_time, full_topic, [key, topic, full_topic, log_time, text])
+
+    def _publish_again(self) -> None:
+        """Publish what the restored snapshot held unconfirmed (the crashed run's router may not have had it)."""
+        again, self._again = self._again, []
+        for key, topic, full_topic, log_time, text in again:
+            self._put(str(key), str(topic), str(full_topic), int(log_time), str(text), True)
+            self._republished += 1
+
+    def _fence(self) -> None:
+        """Wait (bounded) for the router to confirm what was published (a snapshot, the close)."""
+        if self._ledger is not None and self._session is not None:
+            try:
+                self._ledger.fence(self._session, fence_key(self.root, self._epoch), FENCE_TIMEOUT_S)
+            except Exception:  # a closed session: what is pending stays so, in the snapshot
+                pass
 
     # -- state: where the ledger was at the snapshot ----------------------------------
     def snapshot(self) -> dict[str, Any]:
-        return {"ledger_bytes": self._ledger_bytes} if self.ledger else {}
+        if self._ledger is None:
+            return {}
+        self._fence()
+        state: dict[str, Any] = {"ledger_bytes": self._ledger.size}
+        unconfirmed = self._again + self._ledger.unconfirmed()
+        if unconfirmed:
+            state["unconfirmed"] = unconfirmed
+        return state
 
     def restore(self, state: dict[str, Any]) -> None:
-        if not self.ledger or not state:
+        if self._ledger is None or not state:
             return
         at = int(state.get("ledger_bytes", 0))
-        self._ledger_from = self._ledger_bytes = at
+        self._ledger.continued = True
+        self._ledger.size = at
+        self._again = [list(x) for x in state.get("unconfirmed", [])]
         self._already = {}
         try:
             with open(self.ledger, "rb") as f:
@@ -189,13 +219,18 @@ class ZenohSink(Sink):
             if topic and t.lstrip("-").isdigit():
                 k = (topic, int(t))
                 self._already[k] = self._already.get(k, 0) + 1
-        # the ledger goes on after the snapshot's part plus what the crashed run published
-        self._ledger_bytes = at + len(tail)
+        # the ledger goes on after the snapshot's part plus what the crashed run's router had
+        self._ledger.size = at + len(tail)
 
     def close(self) -> None:
-        if self._ledger_fd is not None:
-            os.close(self._ledger_fd)
-            self._ledger_fd = None
+        if self._again:
+            try:
+                self._publish_again()
+            except Exception:  # no session to publish on: they stay unconfirmed, in the next snapshot
+                pass
+        self._fence()
+        if self._ledger is not None:
+            self._ledger.close()
         undeclare_all(self._pubs.values())
         self._pubs.clear()
         if self._session_ref is not None:
@@ -205,7 +240,8 @@ class ZenohSink(Sink):
 
     def stats(self) -> dict[str, Any]:
         return {"published": self._published, "skipped": self._skipped, "no_robot": self._no_robot,
-                "keys": len(self._pubs), "deduplicated": self._deduplicated}
+                "keys": len(self._pubs), "deduplicated": self._deduplicated, "republished": self._republished,
+                "unconfirmed": self._ledger.pending if self._ledger is not None else 0}
 
     @classmethod
     def contract_case(cls, tmp_path: Any) -> Any:
