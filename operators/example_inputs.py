@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from streamosr.io.table import TableBatch
 from streamosr.message import Message
 from streamosr.records import RawRecord
 from streamosr_haptics.operators.codec import TOPICS, encode_batch, encode_json
@@ -44,8 +45,8 @@ from streamosr_haptics.operators.messages import (
 )
 from streamosr_haptics.operators.stamp_merge import record_channel
 
-__all__ = ["ROS2_TOPICS", "ColumnBatch", "estimate_messages", "recording_messages", "ros2_messages",
-           "trial_info", "trial_messages", "unmarked_records"]
+__all__ = ["ROS2_TOPICS", "TABLE_PROFILE", "ColumnBatch", "estimate_messages", "recording_messages",
+           "ros2_messages", "table_messages", "trial_info", "trial_messages", "unmarked_records"]
 
 #: the topics of :func:`ros2_messages` and their message types (ros2-haptics' ``topics`` setting)
 ROS2_TOPICS = {"/ft": "geometry_msgs/msg/WrenchStamped", "/pose": "geometry_msgs/msg/PoseStamped",
@@ -194,4 +195,30 @@ def unmarked_records(*, batch: int = 300) -> list[Message]:
         cols = {"force": [fz[a:a + batch], 0.1 * fz[a:a + batch]], "position": [z[a:a + batch], np.zeros(len(lt))]}
         for kind, ch in channels.items():
             out.append(Message(ch.topic, w, RawRecord(ch, encode_batch(lt, cols[kind]), w)))
+    return out
+
+
+#: the table profile of :func:`table_messages` (columns in mN and mm, time in ms)
+TABLE_PROFILE: dict[str, Any] = {
+    "table": {"time": {"column": "t_ms", "unit": "ms"}},
+    "force": {"normal": {"column": "fz_mN", "unit": "mN"}, "tangential": {"column": "fx_mN", "unit": "mN"}},
+    "position": {"normal": {"column": "z_mm", "unit": "mm"}, "tangential": {"column": "x_mm", "unit": "mm"}},
+    "trials": {"session": "c"},
+}
+
+
+def table_messages(*, batch: int = 300) -> list[Message]:
+    """The signals of :func:`ros2_messages` as ``table-source`` delivers two files: a tap trial
+    (0.4 s to 1.6 s) and a press (1.9 s to 2.5 s), labelled by their names, ``batch`` rows each."""
+    k, t, fz, z = _robot_signals()
+    files = [("cup_tap_0.csv", "tap", slice(400, 1600)), ("cup_indent_0.csv", "indent", slice(1900, 2500))]
+    out = []
+    for index, (name, prim, s) in enumerate(files):
+        tt, f, zz = t[s], fz[s] * 1000.0, z[s] * 1000.0
+        meta = {"file": name, "stem": name[:-4], "object": "cup", "primitive": prim}
+        for a in range(0, tt.size, batch):
+            b = slice(a, a + batch)
+            cols = {"fz_mN": f[b], "fx_mN": 0.1 * f[b], "z_mm": zz[b], "x_mm": np.zeros(tt[b].size)}
+            last = a + batch >= tt.size
+            out.append(Message("/table", int(tt[b][-1]), TableBatch(name, index, tt[b], cols, {}, meta, last=last)))
     return out

@@ -8,6 +8,7 @@ OPERATORS: dict[str, str] = {
     # name: "module:Class"  (one line per operator; keep sorted by area)
     "sensor-decoder": "streamosr_haptics.operators.sensor:SensorDecoderOperator",
     "ros2-haptics": "streamosr_haptics.operators.ros2_haptics:Ros2HapticsOperator",
+    "table-haptics": "streamosr_haptics.operators.table_haptics:TableHapticsOperator",
     "trial-finder": "streamosr_haptics.operators.trial_finder:TrialFinderOperator",
     "tap-estimator": "streamosr_haptics.operators.estimators.operators:TapEstimatorOperator",
     "indent-estimator": "streamosr_haptics.operators.estimators.operators:IndentEstimatorOperator",

@@ -33,6 +33,7 @@ BUILTINS: dict[str, str] = {
     "mcap-source": "streamosr.io.mcap.source:McapSource",
     "mcap-sink": "streamosr.io.mcap.sink:McapSink",
     "rosbag-source": "streamosr.io.rosbag.source:RosbagSource",
+    "table-source": "streamosr.io.table:TableSource",
     "jsonl-sink": "streamosr.io.sinks:JsonlSink",
     "csv-sink": "streamosr.io.sinks:CsvSink",
     "memory-sink": "streamosr.io.sinks:MemorySink",

@@ -329,6 +329,8 @@ _STEP_EDITS_ALLOWED = {
     ("workflows/ros2_input.py", "wire_bag"): "one adapter and decoder per robot found in the bags",
     ("workflows/ros2_input.py", "wire_input"): "a trial-finder before the decoder (--trials auto)",
     ("workflows/ros2_input.py", "wire_rmw"): "the adapter of a robot on rmw_zenoh, its discovered topics",
+    # tables: table-source and a table-haptics adapter in place of the recording's source (as for bags)
+    ("workflows/table_input.py", "wire_table"): "a table source and adapter before the decoder",
 }
 
 

@@ -47,7 +47,8 @@ def test_contract(name, tmp_path):
 
 #: the sources' own tests feed them; here only that validate() builds nothing
 SOURCE_SETTINGS = {"mcap-source": {"paths": [str(ROOT / "recordings" / "sample.mcap")]},
-                   "rosbag-source": {"paths": ["no-such-bag"]}, "zenoh-source": {}, "rmw-zenoh-source": {}}
+                   "rosbag-source": {"paths": ["no-such-bag"]},
+                   "table-source": {"paths": ["no-such.csv"], "time_column": "t"}, "zenoh-source": {}, "rmw-zenoh-source": {}}
 
 
 PUSH_SOURCES = [n for n in NAMES if issubclass(resolve(n), PushSource)]

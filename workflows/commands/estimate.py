@@ -121,19 +121,43 @@ def estimate(recordings: list[str], out: str, *, spec: str | Path = DEFAULT_SPEC
     # deferred: the CLI imports every command module to build its parser
     from streamosr.pipeline import Pipeline
     from streamosr_haptics.workflows.inputs import resolve_inputs
-    from streamosr_haptics.workflows.ros2_input import bag_has_ground_truth, wire_input
+    from streamosr_haptics.workflows.ros2_input import (
+        bag_has_ground_truth,
+        load_intervals,
+        load_profile,
+        wire_input,
+    )
+    from streamosr_haptics.workflows.table_input import (
+        is_table_profile,
+        profile_of,
+        table_files,
+        wire_table,
+    )
 
-    inputs = resolve_inputs(recordings)
-    recordings, bags = inputs.paths, inputs.bags
+    table = load_profile(profile)
+    tables = is_table_profile(table)
+    if tables:  # CSV files described by a table profile (docs/TABLES.md)
+        recordings, bags = table_files(list(recordings), profile_of(table, profile)), None
+        truth = False
+    else:
+        inputs = resolve_inputs(recordings)
+        recordings, bags = inputs.paths, inputs.bags
     check_outputs(("--out", out), ("--checkpoint", checkpoint))
-    # standard input cannot be looked into beforehand: keep the truth columns (empty without truth)
-    truth = bag_has_ground_truth(bags) if bags is not None else any(r == "-" or has_ground_truth(r) for r in recordings)
+    if not tables:
+        # standard input cannot be looked into beforehand: keep the truth columns (empty without truth)
+        truth = (bag_has_ground_truth(bags) if bags is not None
+                 else any(r == "-" or has_ground_truth(r) for r in recordings))
     columns = BASE_COLUMNS + (TRUE_COLUMNS if truth else []) + ["session"]
     p = Pipeline.from_toml(spec, params={"recordings": list(recordings), "out": out, "columns": columns})
     for step in ("source", "out"):
         if step not in p.steps:
             raise UserError(f"{spec}: the estimate spec needs a step named {step!r}")
-    wire_input(p, bags, profile=profile, trials=trials, labels=labels)
+    if tables:
+        auto = profile_of(table, profile).trials.per == "auto"
+        wire_table(p, list(recordings), table, profile_path=profile, labels=labels,
+                   intervals=load_intervals(labels) if auto else None)
+    else:
+        wire_input(p, bags, profile=profile, trials=trials, labels=labels)
     for ov in overrides or []:
         p.set(ov)
     built = p.build()
