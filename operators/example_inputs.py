@@ -32,7 +32,6 @@ from typing import Any
 
 import numpy as np
 
-from streamosr.io.table import TableBatch
 from streamosr.message import Message
 from streamosr.records import RawRecord
 from streamosr_haptics.operators.codec import TOPICS, encode_batch, encode_json
@@ -45,7 +44,7 @@ from streamosr_haptics.operators.messages import (
 )
 from streamosr_haptics.operators.stamp_merge import record_channel
 
-__all__ = ["ROS2_TOPICS", "TABLE_PROFILE", "ColumnBatch", "estimate_messages", "recording_messages",
+__all__ = ["ROS2_TOPICS", "TABLE_PROFILE", "ColumnBatch", "TableRows", "estimate_messages", "recording_messages",
            "ros2_messages", "table_messages", "trial_info", "trial_messages", "unmarked_records"]
 
 #: the topics of :func:`ros2_messages` and their message types (ros2-haptics' ``topics`` setting)
@@ -149,6 +148,36 @@ class ColumnBatch:
         return int(self.log_time.size)
 
 
+@dataclasses.dataclass(eq=False)
+class TableRows:
+    """Consecutive rows of one table file: what ``table-haptics`` reads from a ``table-source``
+    batch (``file``, ``file_index``, ``log_time``, ``columns()``, ``text``, ``meta``, ``last``,
+    ``error``, ``len()``)."""
+
+    file: str
+    file_index: int
+    log_time: np.ndarray
+    cols: dict[str, np.ndarray]
+    text: dict[str, np.ndarray]
+    meta: dict[str, str]
+    last: bool = False
+    error: str = ""
+
+    def columns(self) -> dict[str, np.ndarray]:
+        return self.cols
+
+    def __len__(self) -> int:
+        return int(self.log_time.size)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, TableRows):
+            return NotImplemented
+        return ((self.file, self.file_index, self.meta, self.last, self.error)
+                == (other.file, other.file_index, other.meta, other.last, other.error)
+                and np.array_equal(self.log_time, other.log_time) and self.cols.keys() == other.cols.keys()
+                and all(np.array_equal(v, other.cols[k]) for k, v in self.cols.items()))
+
+
 def _robot_signals() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Sample index, stamp, normal force and normal position of 2.5 s at 1 kHz: a 60 ms tap at 1 s,
     then a 0.5 s press at 1.9 s."""
@@ -220,5 +249,5 @@ def table_messages(*, batch: int = 300) -> list[Message]:
             b = slice(a, a + batch)
             cols = {"fz_mN": f[b], "fx_mN": 0.1 * f[b], "z_mm": zz[b], "x_mm": np.zeros(tt[b].size)}
             last = a + batch >= tt.size
-            out.append(Message("/table", int(tt[b][-1]), TableBatch(name, index, tt[b], cols, {}, meta, last=last)))
+            out.append(Message("/table", int(tt[b][-1]), TableRows(name, index, tt[b], cols, {}, meta, last=last)))
     return out

@@ -1,6 +1,6 @@
 """Tables to the decoder's input: the ``table-haptics`` adapter.
 
-Consumes the :class:`~streamosr.io.table.TableBatch` messages of ``table-source`` and emits, through
+Consumes the table batches of ``table-source`` (``TableBatch``: numpy columns of one file's rows) and emits, through
 a table profile (:mod:`streamosr_haptics.operators.table_profile`), exactly what ``sensor-decoder``
 reads from a recording (``recordings/FORMAT.md``): force and position batches (``normal`` /
 ``tangential`` = sign x unit x the profile's column, in N and m, stamped by the table's time
@@ -16,7 +16,7 @@ without a repetition the trials of one object and primitive are numbered in orde
 reading stopped (its last batch's ``error``) ends its open trial as aborted, with that reason.
 
 >>> import numpy as np
->>> from streamosr.io.table import TableBatch
+>>> from streamosr_haptics.operators.example_inputs import TableRows
 >>> from streamosr.message import Message
 >>> from streamosr.operator import collect
 >>> prof = {"table": {"time": {"column": "t"}},
@@ -24,7 +24,7 @@ reading stopped (its last batch's ``error``) ends its open trial as aborted, wit
 ...         "position": {"normal": {"column": "z", "unit": "mm"}, "tangential": {"column": "x", "unit": "mm"}}}
 >>> t = np.arange(1, 4, dtype=np.int64) * 1_000_000
 >>> cols = {c: np.ones(3) for c in ("fz", "fx", "z", "x")}
->>> b = TableBatch("a.csv", 0, t, cols, {}, {"object": "cup", "primitive": "tap"}, last=True)
+>>> b = TableRows("a.csv", 0, t, cols, {}, {"object": "cup", "primitive": "tap"}, last=True)
 >>> [m.topic for m in collect(TableHapticsOperator(profile=prof), [Message("/table", 3_000_000, b)])]
 ['/haptics/trial', '/haptics/force', '/haptics/position', '/haptics/trial']
 """

@@ -22,7 +22,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from streamosr.errors import UserError
-from streamosr.io.table import TIME_UNITS
 
 __all__ = ["FORCE_UNITS", "POSITION_UNITS", "Column", "TableProfile", "TableStreams", "TableTrials",
            "is_table_profile", "parse_table_profile"]
@@ -30,6 +29,8 @@ __all__ = ["FORCE_UNITS", "POSITION_UNITS", "Column", "TableProfile", "TableStre
 #: the value of one unit in N (force) and m (position)
 FORCE_UNITS = {"N": 1.0, "mN": 1e-3, "kN": 1e3}
 POSITION_UNITS = {"m": 1.0, "mm": 1e-3, "um": 1e-6, "cm": 1e-2}
+#: the units of the time column (``table-source``'s ``time_unit``)
+TIME_UNITS = ("s", "ms", "us", "ns")
 #: the fields a file name pattern or a labels CSV may give
 LABEL_FIELDS = ("object", "primitive", "repetition", "session")
 

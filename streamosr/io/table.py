@@ -314,20 +314,35 @@ class TableSource(Source):
                     raise _FileError(f"{path}, line {lines[bad]}: expected {n} fields ({', '.join(header)}); "
                                      f"got {len(rows[bad])}")
                 arr = np.array(rows, dtype=str)
-                t = self._convert(path, arr[:, where[self.time_column]], self.time_column, lines, time=True)
-                if self.time_origin == "file":
-                    if offset is None:
-                        offset = self._file_offset(int(t[0]))
-                    t = t + offset
-                if last_t is not None and t[0] < last_t or np.any(np.diff(t) < 0):
-                    d = np.flatnonzero(np.diff(np.concatenate([[last_t if last_t is not None else t[0]], t])) < 0)
-                    raise _FileError(f"{path}, line {lines[int(d[0])]}, column {self.time_column!r}: expected "
-                                     "times that do not go backwards; got a time before the previous row's")
-                cols = {c: self._convert(path, arr[:, where[c]], c, lines) for c in self.columns}
-                text = {c: np.char.strip(arr[:, where[c]]) for c in self.text_columns}
-                last_t = int(t[-1])
-                self._end_of_file = last_t
-                yield TableBatch(path, index, t, cols, text, meta, first_line=first_line)
+                try:
+                    got = self._batch(index, path, meta, arr, where, lines, offset, last_t, first_line)
+                except _FileError as exc:
+                    if exc.keep:  # the rows before the bad one go on: the trial they belong to ends there
+                        yield self._batch(index, path, meta, arr[:exc.keep], where, lines, offset, last_t,
+                                          first_line)[0]
+                    raise
+                batch, offset = got
+                last_t = int(batch.log_time[-1])
+                yield batch
+
+    def _batch(self, index: int, path: str, meta: dict[str, str], arr: np.ndarray, where: dict[str, int],
+               lines: np.ndarray, offset: int | None, last_t: int | None,
+               first_line: int) -> tuple[TableBatch, int | None]:
+        """One batch of text rows ``arr``, converted (and the file's time offset)."""
+        t = self._convert(path, arr[:, where[self.time_column]], self.time_column, lines, time=True)
+        if self.time_origin == "file":
+            if offset is None:
+                offset = self._file_offset(int(t[0]))
+            t = t + offset
+        if last_t is not None and t[0] < last_t or np.any(np.diff(t) < 0):
+            d = np.flatnonzero(np.diff(np.concatenate([[last_t if last_t is not None else t[0]], t])) < 0)
+            raise _FileError(f"{path}, line {lines[int(d[0])]}, column {self.time_column!r}: expected "
+                             "times that do not go backwards; got a time before the previous row's",
+                             keep=int(d[0]))
+        cols = {c: self._convert(path, arr[:, where[c]], c, lines) for c in self.columns}
+        text = {c: np.char.strip(arr[:, where[c]]) for c in self.text_columns}
+        self._end_of_file = int(t[-1])
+        return TableBatch(path, index, t, cols, text, meta, first_line=first_line), offset
 
     def _file_offset(self, first: int) -> int:
         """With ``time_origin = "file"``: the offset that starts this file ``gap_s`` after the last."""
@@ -346,7 +361,8 @@ class TableSource(Source):
                 _to_ns(np.array([v]), self.time_unit) if time else float(v)
             except ValueError:
                 what = f"a time in {self.time_unit}" if time else "a number"
-                raise _FileError(f"{path}, line {lines[i]}, column {column!r}: expected {what}; got {v!r}") from None
+                raise _FileError(f"{path}, line {lines[i]}, column {column!r}: expected {what}; got {v!r}",
+                                 keep=i) from None
         raise _FileError(f"{path}, column {column!r}: expected numbers")  # pragma: no cover - unreachable
 
     def chunks(self) -> Iterator[list[Message]]:
@@ -401,4 +417,9 @@ class TableSource(Source):
 
 
 class _FileError(Exception):
-    """Reading one file stopped (its message names the file and place)."""
+    """Reading one file stopped (its message names the file and place); ``keep`` rows of the
+    batch being read came before the bad one."""
+
+    def __init__(self, text: str, keep: int = 0):
+        super().__init__(text)
+        self.keep = keep

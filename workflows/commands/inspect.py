@@ -278,7 +278,27 @@ def _parse_topic(text: str) -> tuple[str, str]:
 def _cmd(args: argparse.Namespace) -> int:
     # deferred: the CLI imports every command module to build its parser
     from streamosr_haptics.workflows.inputs import resolve_inputs
+    from streamosr_haptics.workflows.ros2_input import load_profile
+    from streamosr_haptics.workflows.table_input import (
+        format_table_report,
+        inspect_tables,
+        is_table_profile,
+        profile_of,
+        table_files,
+    )
 
+    table = load_profile(args.profile)
+    if is_table_profile(table):  # CSV files through a table profile (docs/TABLES.md)
+        prof = profile_of(table, args.profile)
+        report = inspect_tables(table_files(args.paths, prof), prof)
+        if args.json:
+            emit_json(report)
+        else:
+            print(format_table_report(report))
+        if not report["ok"]:
+            print(f"streamosr: error: {report['damage_report']}", file=sys.stderr)
+            return 2
+        return 0
     topics = dict(_parse_topic(t) for t in args.topic)
     bags = resolve_inputs(args.paths, accept=INSPECTED).bags
     if bags is not None:  # ROS 2 bags: read through the robot profile (docs/ROS2.md)
