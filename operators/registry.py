@@ -10,6 +10,7 @@ OPERATORS: dict[str, str] = {
     "ros2-haptics": "streamosr_haptics.operators.ros2_haptics:Ros2HapticsOperator",
     "table-haptics": "streamosr_haptics.operators.table_haptics:TableHapticsOperator",
     "trial-finder": "streamosr_haptics.operators.trial_finder:TrialFinderOperator",
+    "wrench-offset": "streamosr_haptics.operators.wrench_offset:WrenchOffsetOperator",
     "tap-estimator": "streamosr_haptics.operators.estimators.operators:TapEstimatorOperator",
     "indent-estimator": "streamosr_haptics.operators.estimators.operators:IndentEstimatorOperator",
     "slide-estimator": "streamosr_haptics.operators.estimators.operators:SlideEstimatorOperator",
