@@ -51,7 +51,7 @@ DEFAULT_FIELDS: dict[str, tuple[str, str]] = {
 #: the message type of each stream when a profile names none
 DEFAULT_TYPE = {"force": WRENCH, "position": POSE}
 _ROBOT_KEYS = {"name", "session", "stamp", "object", "force", "position", "trials"}
-_STREAM_KEYS = {"topic", "type", "mounting", "normal", "tangential", "stamp"}
+_STREAM_KEYS = {"topic", "type", "mounting", "normal", "tangential", "stamp", "estimated"}
 _AXIS_KEYS = {"field", "joint", "sign", "scale"}
 _TRIAL_KEYS = {"topic", "mode", "ground_truth"}
 
@@ -75,6 +75,7 @@ class StreamMap:
     normal: Axis = Axis()
     tangential: Axis = Axis()
     stamp: str = ""  # "header" or "log"; "" = the robot's
+    estimated: bool = False  # force only: a wrench estimated from joint torques (offset and drift compensated)
 
 
 @dataclass(frozen=True)
@@ -137,8 +138,13 @@ def _stream(t: Any, where: str) -> StreamMap:
     tangential = _axis(t.get("tangential", {}), where + "tangential.")
     if mounting == "upside_down":  # rotated 180 degrees about the tangential (x) axis: z -> -z
         normal = replace(normal, sign=-normal.sign)
+    est = t.get("estimated", False)
+    if not isinstance(est, bool):
+        raise _bad(where + "estimated", "true or false", est)
+    if est and where.endswith("position."):
+        raise _bad(where + "estimated", "left out (only the force can be estimated)", est)
     return StreamMap(_str(t, "topic", where), _str(t, "type", where), normal, tangential,
-                     _str(t, "stamp", where, "", ("", "header", "log")))
+                     _str(t, "stamp", where, "", ("", "header", "log")), est)
 
 
 def _robot(t: dict[str, Any], where: str, name: str) -> RobotProfile:

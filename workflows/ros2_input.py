@@ -19,8 +19,8 @@ from typing import Any
 from streamosr.errors import UserError
 from streamosr.io.rosbag.meta import resolve
 
-__all__ = ["add_bag_arguments", "bag_has_ground_truth", "load_intervals", "load_profile",
-           "wire_bag", "wire_input"]
+__all__ = ["add_bag_arguments", "bag_has_ground_truth", "estimated_wrench", "load_intervals", "load_profile",
+           "spec_params", "wire_bag", "wire_input"]
 
 
 def add_bag_arguments(p: argparse.ArgumentParser) -> None:
@@ -52,6 +52,40 @@ def load_profile(path: str | None) -> dict[str, Any]:
         raise UserError(f"{path}: robot profile not found") from None
     except tomllib.TOMLDecodeError as exc:
         raise UserError(f"{path}: robot profile is not valid TOML ({exc})") from None
+
+
+def estimated_wrench(table: dict[str, Any], path: str | None = None) -> bool:
+    """Whether a profile (a robot profile or a table profile) says the force is a wrench estimated
+    from joint torques (``force.estimated = true``); robots of one profile that disagree are an error."""
+    # deferred: the profiles' parsers are the haptic operators' (loaded when a command runs)
+    from streamosr_haptics.operators.ros2_profile import parse_profile
+    from streamosr_haptics.operators.table_profile import is_table_profile, parse_table_profile
+
+    where = f"{path}: " if path else ""
+    try:
+        if is_table_profile(table):
+            return parse_table_profile(table).force.estimated
+        flags = {r.name: r.force.estimated for r in parse_profile(table)}
+    except UserError as exc:
+        raise UserError(f"{where}{exc}") from None
+    if len(set(flags.values())) > 1:
+        raise UserError(f"{where}robot profile: force.estimated differs between robots "
+                        f"({', '.join(f'{k}: {v}' for k, v in flags.items())}); read them in separate runs")
+    return any(flags.values())
+
+
+def spec_params(spec: Any, params: dict[str, Any], estimated: bool) -> dict[str, Any]:
+    """``params`` and, when the spec declares it, ``estimated_wrench``; an estimated wrench with a
+    spec that has no such parameter (no ``wrench-offset`` step) is an error."""
+    # deferred: the CLI imports every command module to build its parser
+    from streamosr.pipeline import Pipeline
+
+    if "estimated_wrench" in Pipeline.declared(spec):
+        return {**params, "estimated_wrench": estimated}
+    if estimated:
+        raise UserError(f"{spec}: the profile says the force is estimated (force.estimated = true), but the "
+                        "spec has no estimated_wrench parameter (a wrench-offset step before the estimators)")
+    return params
 
 
 def load_intervals(path: str | None) -> list[dict[str, Any]]:

@@ -123,8 +123,10 @@ def estimate(recordings: list[str], out: str, *, spec: str | Path = DEFAULT_SPEC
     from streamosr_haptics.workflows.inputs import resolve_inputs
     from streamosr_haptics.workflows.ros2_input import (
         bag_has_ground_truth,
+        estimated_wrench,
         load_intervals,
         load_profile,
+        spec_params,
         wire_input,
     )
     from streamosr_haptics.workflows.table_input import (
@@ -148,7 +150,9 @@ def estimate(recordings: list[str], out: str, *, spec: str | Path = DEFAULT_SPEC
         truth = (bag_has_ground_truth(bags) if bags is not None
                  else any(r == "-" or has_ground_truth(r) for r in recordings))
     columns = BASE_COLUMNS + (TRUE_COLUMNS if truth else []) + ["session"]
-    p = Pipeline.from_toml(spec, params={"recordings": list(recordings), "out": out, "columns": columns})
+    params = spec_params(spec, {"recordings": list(recordings), "out": out, "columns": columns},
+                         estimated_wrench(table, profile))
+    p = Pipeline.from_toml(spec, params=params)
     for step in ("source", "out"):
         if step not in p.steps:
             raise UserError(f"{spec}: the estimate spec needs a step named {step!r}")

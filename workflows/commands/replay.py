@@ -107,7 +107,12 @@ def replay(
     from streamosr_haptics.operators.recogniser.protocol import split_seed
     from streamosr_haptics.workflows.inputs import resolve_inputs
     from streamosr_haptics.workflows.live.spec import method_overrides
-    from streamosr_haptics.workflows.ros2_input import wire_input
+    from streamosr_haptics.workflows.ros2_input import (
+        estimated_wrench,
+        load_profile,
+        spec_params,
+        wire_input,
+    )
 
     overrides = method_overrides(spec, method, overrides)
     inputs = resolve_inputs(recordings)
@@ -117,9 +122,9 @@ def replay(
         raise UserError(f"--known-classes must be >= 1; got {known_classes}")
     if seed < 0 or repetition < 0:
         raise UserError(f"--seed and --repetition must be >= 0; got {seed} and {repetition}")
-    p = Pipeline.from_toml(spec, params={"recordings": list(recordings), "out": out or "results.mcap",
-                                         "write_results": bool(out), "seed": seed, "repetition": repetition,
-                                         "known_classes": known_classes or 0})
+    params = {"recordings": list(recordings), "out": out or "results.mcap", "write_results": bool(out),
+              "seed": seed, "repetition": repetition, "known_classes": known_classes or 0}
+    p = Pipeline.from_toml(spec, params=spec_params(spec, params, estimated_wrench(load_profile(profile), profile)))
     for step in ("source", "split", "monitor"):
         if step not in p.steps:
             raise UserError(f"{spec}: the replay spec needs a step named {step!r}")
@@ -375,9 +380,12 @@ def replay_streaming(
         live_to_recording,
     )
     from streamosr_haptics.workflows.live.spec import method_overrides
-    from streamosr_haptics.workflows.ros2_input import wire_input
+    from streamosr_haptics.workflows.ros2_input import estimated_wrench, load_profile, wire_input
 
     spec = spec or LIVE_SPEC
+    if estimated_wrench(load_profile(profile), profile):
+        raise UserError(f"{profile}: force.estimated = true: the live spec has no offset compensation "
+                        "(wrench-offset); replay without --train-features, or estimate the features first")
     overrides = method_overrides(spec, method, overrides)
     inputs = resolve_inputs(recordings)
     recordings, bags = inputs.paths, inputs.bags
