@@ -14,6 +14,7 @@ from streamosr.errors import DataError, UserError
 from streamosr.io.rosbag.cdr import MessageBatch, decode_columns
 from streamosr.io.rosbag.source import RosbagSource
 from streamosr_haptics.operators.ros2_profile import parse_profile, resolve_profile
+from streamosr_haptics.operators.table_profile import parse_table_profile
 from tests.ros2.bagmaker import TS, T, joints, pose, wrench
 
 finite = st.floats(-1e6, 1e6, allow_nan=False)
@@ -92,7 +93,11 @@ def test_example_profiles_parse_and_resolve():
     files = sorted(root.glob("*.toml"))
     assert len(files) >= 3
     for f in files:
-        assert parse_profile(tomllib.loads(f.read_text()))
+        table = tomllib.loads(f.read_text())
+        if "table" in table:  # a table profile (docs/TABLES.md), for CSV files
+            assert parse_table_profile(table)
+            continue
+        assert parse_profile(table)
     two = parse_profile(tomllib.loads((root / "two_robots.toml").read_text()))
     topics = {f"/{s}/{n}": t for s in ("left", "right") for n, t in (
         ("wrench", "geometry_msgs/msg/WrenchStamped"), ("tcp_pose", "geometry_msgs/msg/PoseStamped"))}
