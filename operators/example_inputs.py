@@ -232,7 +232,7 @@ TABLE_PROFILE: dict[str, Any] = {
     "table": {"time": {"column": "t_ms", "unit": "ms"}},
     "force": {"normal": {"column": "fz_mN", "unit": "mN"}, "tangential": {"column": "fx_mN", "unit": "mN"}},
     "position": {"normal": {"column": "z_mm", "unit": "mm"}, "tangential": {"column": "x_mm", "unit": "mm"}},
-    "trials": {"session": "c"},
+    "trials": {"session": "c", "pattern": r"^(?P<object>[a-z]+)_(?P<primitive>tap|indent|slide)_\d+\.csv$"},
 }
 
 

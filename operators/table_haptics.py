@@ -1,4 +1,4 @@
-"""Tables to the decoder's input: the ``table-haptics`` adapter.
+r"""Tables to the decoder's input: the ``table-haptics`` adapter.
 
 Consumes the table batches of ``table-source`` (``TableBatch``: numpy columns of one file's rows) and emits, through
 a table profile (:mod:`streamosr_haptics.operators.table_profile`), exactly what ``sensor-decoder``
@@ -19,7 +19,7 @@ reading stopped (its last batch's ``error``) ends its open trial as aborted, wit
 >>> from streamosr_haptics.operators.example_inputs import TableRows
 >>> from streamosr.message import Message
 >>> from streamosr.operator import collect
->>> prof = {"table": {"time": {"column": "t"}},
+>>> prof = {"table": {"time": {"column": "t"}}, "trials": {"pattern": r"_(?P<primitive>[a-z]+)\.csv$"},
 ...         "force": {"normal": {"column": "fz"}, "tangential": {"column": "fx"}},
 ...         "position": {"normal": {"column": "z", "unit": "mm"}, "tangential": {"column": "x", "unit": "mm"}}}
 >>> t = np.arange(1, 4, dtype=np.int64) * 1_000_000

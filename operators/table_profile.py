@@ -1,4 +1,4 @@
-"""Table profiles: how the columns of CSV files map to the sensor streams and the trials.
+r"""Table profiles: how the columns of CSV files map to the sensor streams and the trials.
 
 A table profile is a TOML table (``docs/TABLES.md``, ``examples/profiles/table.toml``) with a
 ``[table]`` section; it is parsed and validated here (errors name the key, what was expected and
@@ -6,10 +6,12 @@ what came).
 
 >>> p = parse_table_profile({"table": {"time": {"column": "t", "unit": "ms"}},
 ...                          "force": {"normal": {"column": "fz", "unit": "mN"}, "tangential": {"column": "fx"}},
-...                          "position": {"normal": {"column": "z", "unit": "mm"}, "tangential": {"column": "x"}}})
+...                          "position": {"normal": {"column": "z", "unit": "mm"}, "tangential": {"column": "x"}},
+...                          "trials": {"pattern": r"_(?P<primitive>tap|indent|slide)\.csv$"}})
 >>> p.time_unit, p.force.normal.scale, p.position.normal.scale, p.trials.per
 ('ms', 0.001, 0.001, 'file')
->>> parse_table_profile({"table": {"time": {"column": "t"}}, "force": {"normal": {"column": "fz", "unit": "lbf"}}})
+>>> parse_table_profile({"table": {"time": {"column": "t"}}, "trials": {"per": "auto"},
+...                      "force": {"normal": {"column": "fz", "unit": "lbf"}}})
 Traceback (most recent call last):
 ...
 streamosr.errors.UserError: table profile: force.normal.unit must be one of 'N', 'mN', 'kN'; got 'lbf'
@@ -200,8 +202,12 @@ def parse_table_profile(table: dict[str, Any]) -> TableProfile:
     if per == "column" and not column:
         raise UserError("table profile: trials.column is needed with trials.per = \"column\" "
                         "(the column naming each row's primitive or trial)")
+    pattern = _regex(_str(tr, "pattern", "trials.", ""), "trials.pattern")
+    if per == "file" and not tr.get("labels") and "primitive" not in re.compile(pattern).groupindex:
+        raise UserError("table profile: with a trial per file, each file's primitive comes from its name or a "
+                        "labels CSV: give trials.pattern a (?P<primitive>...) group, or trials.labels")
     trials = TableTrials(per, column, _regex(_str(tr, "value_pattern", "trials.", ""), "trials.value_pattern"),
-                         _regex(_str(tr, "pattern", "trials.", ""), "trials.pattern"),
+                         pattern,
                          _str(tr, "labels", "trials.", ""),
                          _str(tr, "session", "trials.", _str(table, "session", "", "")),
                          _str(tr, "object", "trials.", _str(table, "object", "", "")))

@@ -24,7 +24,7 @@ from streamosr_haptics.operators.table_profile import (
 )
 
 __all__ = ["format_table_report", "inspect_tables", "is_table_profile", "profile_of", "table_files",
-           "wire_table"]
+           "wire_table", "with_options"]
 
 
 def profile_of(table: dict[str, Any], path: str | None) -> TableProfile:
@@ -65,19 +65,33 @@ def _relative(path: str, profile_path: str | None) -> str:
     return str(Path(profile_path).resolve().parent / path)
 
 
-def wire_table(p: Any, files: list[str], table: dict[str, Any], *, profile_path: str | None = None,
-               labels: str | None = None, intervals: list[dict[str, Any]] | None = None) -> dict[str, Any]:
-    """Rewrite pipeline ``p`` (steps ``source`` and ``decode``) to read the table ``files``.
+def with_options(table: dict[str, Any], *, trials: str | None = None, labels: str | None = None,
+                 profile_path: str | None = None) -> dict[str, Any]:
+    """The profile table with the command's options: ``--trials auto`` finds the trials from the
+    signals (``markers`` is for recordings and bags: tables have no trial events); ``--labels`` is
+    the labels CSV of the files (with ``trials.per = "auto"``: the trial finder's intervals)."""
+    if trials == "markers":
+        raise UserError(f"--trials markers: tables have no trial events; their trials come from the table "
+                        f"profile{' ' + profile_path if profile_path else ''} (trials.per: file, column or auto)")
+    tr = dict(table.get("trials", {})) if isinstance(table.get("trials", {}), dict) else table["trials"]
+    if trials == "auto":
+        tr["per"] = "auto"
+    if labels and tr.get("per") != "auto":
+        tr["labels"] = os.path.abspath(labels)
+    return {**table, "trials": tr}
 
-    ``labels`` (the ``--labels`` file) is the per-file labels CSV, in place of the profile's
-    ``trials.labels`` (with ``trials.per = "auto"``: ``intervals`` label the trials found).
+
+def wire_table(p: Any, files: list[str], table: dict[str, Any], *, profile_path: str | None = None,
+               intervals: list[dict[str, Any]] | None = None) -> dict[str, Any]:
+    """Rewrite pipeline ``p`` (steps ``source`` and ``decode``) to read the table ``files``
+    (``intervals``: the labels of the trials found with ``trials.per = "auto"``).
     Returns what was chosen (columns, trials) for the command's report.
     """
     prof = profile_of(table, profile_path)
     for step in ("source", "decode"):
         if step not in p.steps:
             raise UserError(f"the pipeline needs a step named {step!r} to read tables")
-    label_file = labels if labels and prof.trials.per != "auto" else _relative(prof.trials.labels, profile_path)
+    label_file = _relative(prof.trials.labels, profile_path)
     src = p.steps["source"]
     src.operator = "table-source"
     src.settings = {"paths": list(files), "time_column": prof.time_column, "time_unit": prof.time_unit,

@@ -73,6 +73,34 @@ def test_labels_from_a_labels_csv(sim, tmp_path):
     prof.write_text("\n".join(x for x in text.splitlines() if not x.startswith("pattern")) + '\nlabels = "labels.csv"\n')
     estimate([str(folder)], str(tmp_path / "f.csv"), quiet=True, profile=str(prof))
     assert _common(read_csv(tmp_path / "f.csv")) == _common(read_csv(sim["rows"]))
+    # the same labels CSV given on the command line (--labels) to a profile that names none
+    prof.write_text("\n".join(x for x in text.splitlines() if not x.startswith("pattern")) + "\n")
+    assert main(["estimate", str(folder), "--profile", str(prof), "--labels", str(tmp_path / "labels.csv"),
+                 "--out", str(tmp_path / "g.csv")]) == 0
+    assert _common(read_csv(tmp_path / "g.csv")) == _common(read_csv(sim["rows"]))
+    # without either, the profile is refused before any file is read
+    with pytest.raises(UserError, match=r"give trials.pattern a \(\?P<primitive>...\) group, or trials.labels"):
+        estimate([str(folder)], str(tmp_path / "h.csv"), quiet=True, profile=str(prof))
+    with pytest.raises(UserError, match=r"--trials markers: tables have no trial events"):
+        estimate([str(folder)], str(tmp_path / "h.csv"), quiet=True, profile=str(prof), trials="markers")
+
+
+def test_the_source_resumes_after_the_batches_it_emitted(sim):
+    from streamosr.io.table import TableSource
+
+    files = sorted(str(f) for f in sim["si"].glob("*.csv"))
+    settings = {"paths": files, "time_column": "t_ns", "time_unit": "ns", "columns": ["fz", "fx", "z", "x"],
+                "batch": 1000, "chunk": 3}
+    full = [m for c in TableSource(**settings).chunks() for m in c]
+    src = TableSource(**settings)
+    chunks = src.chunks()
+    head = next(chunks) + next(chunks)
+    state = src.snapshot()
+    again = TableSource(**settings)
+    again.restore(state)
+    rest = [m for c in again.chunks() for m in c]
+    assert [m.payload for m in head + rest] == [m.payload for m in full]
+    assert [int(m.payload.log_time[0]) for m in full] == sorted(int(m.payload.log_time[0]) for m in full)
 
 
 def test_trials_from_a_column(sim, tmp_path):

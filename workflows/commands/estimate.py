@@ -134,11 +134,13 @@ def estimate(recordings: list[str], out: str, *, spec: str | Path = DEFAULT_SPEC
         profile_of,
         table_files,
         wire_table,
+        with_options,
     )
 
     table = load_profile(profile)
     tables = is_table_profile(table)
     if tables:  # CSV files described by a table profile (docs/TABLES.md)
+        table = with_options(table, trials=trials, labels=labels, profile_path=profile)
         recordings, bags = table_files(list(recordings), profile_of(table, profile)), None
         truth = False
     else:
@@ -158,8 +160,7 @@ def estimate(recordings: list[str], out: str, *, spec: str | Path = DEFAULT_SPEC
             raise UserError(f"{spec}: the estimate spec needs a step named {step!r}")
     if tables:
         auto = profile_of(table, profile).trials.per == "auto"
-        wire_table(p, list(recordings), table, profile_path=profile, labels=labels,
-                   intervals=load_intervals(labels) if auto else None)
+        wire_table(p, list(recordings), table, profile_path=profile, intervals=load_intervals(labels) if auto else None)
     else:
         wire_input(p, bags, profile=profile, trials=trials, labels=labels)
     for ov in overrides or []:

@@ -285,10 +285,12 @@ def _cmd(args: argparse.Namespace) -> int:
         is_table_profile,
         profile_of,
         table_files,
+        with_options,
     )
 
     table = load_profile(args.profile)
     if is_table_profile(table):  # CSV files through a table profile (docs/TABLES.md)
+        table = with_options(table, trials=args.trials, labels=args.labels, profile_path=args.profile)
         prof = profile_of(table, args.profile)
         report = inspect_tables(table_files(args.paths, prof), prof)
         if args.json:
