@@ -1,8 +1,10 @@
 """Tables (CSV files) as batches of numpy columns: ``table-source``.
 
-Each file is read with the ``csv`` module in chunks of ``batch`` rows; every chunk becomes one
-:class:`TableBatch` (numpy columns, never one Python object per sample downstream), stamped by
-the ``time_column`` converted to nanoseconds (``time_unit``). A batch never spans two files; the
+Each file is read in chunks of ``batch`` lines, each parsed by numpy's ``loadtxt`` (the ``csv``
+module reads a chunk with quotes, blank or ragged lines, and finds the place of an error); every
+chunk becomes one :class:`TableBatch` (numpy columns, never one Python object per sample
+downstream), stamped by the ``time_column`` converted to nanoseconds (``time_unit``, decimal text
+converted exactly). A batch never spans two files; the
 last batch of a file has ``last = True``, so a consumer knows where a file ends.
 
 Per file, ``meta`` holds fields read from the file's name (the named groups of ``name_pattern``)
@@ -32,9 +34,11 @@ raises one :class:`~streamosr.errors.DataError` naming every bad file (exit code
 from __future__ import annotations
 
 import csv
+import io
 import itertools
 import os
 import re
+import warnings
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -131,22 +135,27 @@ def read_labels(path: str) -> dict[str, dict[str, str]]:
 
 def _to_ns(values: np.ndarray, unit: str) -> np.ndarray:
     """Text times in ``unit`` to int64 nanoseconds, exactly for decimal text (no float rounding
-    of a large integer part)."""
+    of a large integer part; a value in exponent notation goes through float64)."""
     scale = TIME_UNITS[unit]
-    v = np.char.strip(values)
+    v = np.char.strip(np.asarray(values, dtype=str))
     try:
         return v.astype(np.int64) * scale
     except ValueError:
         pass
-    if np.any(np.char.find(np.char.lower(v), "e") >= 0):
-        return np.round(v.astype(np.float64) * scale).astype(np.int64)
-    parts = np.char.partition(v, ".")
-    whole, frac = parts[:, 0], parts[:, 2]
+    out = np.empty(v.shape, np.int64)
+    expo = np.char.find(np.char.lower(v), "e") >= 0
+    if expo.any():
+        out[expo] = np.round(v[expo].astype(np.float64) * scale).astype(np.int64)
+    d = v[~expo]
+    parts = np.char.partition(d, ".")
+    whole, frac = parts[..., 0], parts[..., 2]
     neg = np.char.startswith(whole, "-")
-    whole = np.where(whole == "-", "0", np.where(whole == "", "0", whole))
-    w = whole.astype(np.int64)
+    whole = np.where((whole == "-") | (whole == "") | (whole == "+"), "0", whole)
+    if not np.all(np.char.isdigit(np.where(frac == "", "0", frac))):
+        raise ValueError("not a decimal number")
     f = np.char.add("0.", np.where(frac == "", "0", frac)).astype(np.float64)
-    return w * scale + np.where(neg, -1, 1) * np.round(f * scale).astype(np.int64)
+    out[~expo] = whole.astype(np.int64) * scale + np.where(neg, -1, 1) * np.round(f * scale).astype(np.int64)
+    return out
 
 
 class TableSource(Source):
@@ -279,9 +288,8 @@ class TableSource(Source):
         except OSError as exc:
             raise _FileError(f"{path}: cannot read ({exc.strerror or exc})") from None
         with f:
-            reader = csv.reader(f, delimiter=self.delimiter)
             try:
-                header = [h.strip() for h in next(reader, [])]
+                header = [h.strip() for h in next(csv.reader([f.readline()], delimiter=self.delimiter), [])]
             except (csv.Error, UnicodeDecodeError) as exc:
                 raise _FileError(f"{path}, line 1: not a CSV header ({exc})") from None
             where = {h: i for i, h in enumerate(header)}
@@ -290,18 +298,33 @@ class TableSource(Source):
                     raise _FileError(f"{path}: no column {c!r} (expected a header naming it; columns: "
                                      f"{', '.join(header) or 'none'})")
             line = 2
-            last_t = None
+            last_t: int | None = None
             offset: int | None = None
             while True:
                 try:
-                    rows = list(itertools.islice(reader, self.batch))
-                except (csv.Error, UnicodeDecodeError) as exc:
-                    raise _FileError(f"{path}, line {reader.line_num}: not CSV ({exc})") from None
-                if not rows:
+                    chunk = list(itertools.islice(f, self.batch))
+                except UnicodeDecodeError as exc:
+                    raise _FileError(f"{path}, after line {line - 1}: not text ({exc})") from None
+                if not chunk:
                     return
                 first_line = line
-                lines = np.arange(line, line + len(rows))
-                line += len(rows)
+                line += len(chunk)
+                fast = self._fast(chunk, where, len(header))
+                if fast is not None:
+                    t = fast[0]
+                    if self.time_origin == "file" and offset is None:
+                        offset = self._file_offset(int(t[0]))
+                    t = t + (offset or 0)
+                    if not ((last_t is not None and t[0] < last_t) or np.any(np.diff(t) < 0)):
+                        self._end_of_file = last_t = int(t[-1])
+                        yield TableBatch(path, index, t, fast[1], fast[2], meta, first_line=first_line)
+                        continue
+                # the careful path (the csv module): quoting, blank lines, and the place of an error
+                try:
+                    rows = list(csv.reader(chunk, delimiter=self.delimiter))
+                except csv.Error as exc:
+                    raise _FileError(f"{path}, line {first_line}: not CSV ({exc})") from None
+                lines = np.arange(first_line, first_line + len(rows))
                 keep = [i for i, r in enumerate(rows) if r]
                 if len(keep) < len(rows):
                     lines = lines[keep]
@@ -324,6 +347,37 @@ class TableSource(Source):
                 batch, offset = got
                 last_t = int(batch.log_time[-1])
                 yield batch
+
+    def _fast(self, chunk: list[str], where: dict[str, int], fields: int
+              ) -> tuple[np.ndarray, dict[str, np.ndarray], dict[str, np.ndarray]] | None:
+        """The chunk's times (ns, before any offset), numeric and text columns, parsed by numpy's
+        ``loadtxt``; None when it is not that simple (a quote, a blank or ragged line, a value that
+        does not parse): the csv module then reads it and names the place of an error."""
+        text = "".join(chunk)
+        if '"' in text:
+            return None
+        if np.any(np.char.count(np.asarray(chunk, dtype=str), self.delimiter) != fields - 1):
+            return None
+
+        def load(cols: list[str], dtype: Any) -> np.ndarray:
+            return np.loadtxt(io.StringIO(text), delimiter=self.delimiter, usecols=[where[c] for c in cols],
+                              dtype=dtype, ndmin=2, comments=None)
+
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("error")
+                if self.time_unit == "ns":
+                    t = load([self.time_column], np.int64)[:, 0]
+                else:
+                    t = _to_ns(load([self.time_column], str)[:, 0], self.time_unit)
+                vals = load(list(self.columns), np.float64) if self.columns else np.zeros((t.size, 0))
+                words = load(list(self.text_columns), str) if self.text_columns else np.zeros((t.size, 0), str)
+        except (ValueError, UserWarning):
+            return None
+        if vals.shape[0] != t.size or words.shape[0] != t.size or not t.size:
+            return None
+        cols = {c: np.ascontiguousarray(vals[:, i]) for i, c in enumerate(self.columns)}
+        return t, cols, {c: np.char.strip(words[:, i]) for i, c in enumerate(self.text_columns)}
 
     def _batch(self, index: int, path: str, meta: dict[str, str], arr: np.ndarray, where: dict[str, int],
                lines: np.ndarray, offset: int | None, last_t: int | None,
