@@ -112,17 +112,26 @@ def _multigammaln(a: np.ndarray, d: int) -> np.ndarray:
     return d * (d - 1) / 4.0 * _LOG_PI + sum(gammaln(a + (1.0 - j) / 2.0) for j in range(1, d + 1))
 
 
+#: ``k0`` of the prior fitted from one known class: a class centre ``N(m0, S / k0)`` spreads ten
+#: within-class variances around the known class's (the spread of centres needs two classes)
+ONE_CLASS_K0 = 0.1
+
+
 def fit_prior(Z: np.ndarray, y: np.ndarray, covariance: str = "full") -> Prior:
     """Empirical-Bayes prior from labelled rows: type-II maximum likelihood over the classes.
 
     ``m0`` is the mean of the class means; the rest maximise the sum over classes of the
-    log marginal likelihood of their rows (fit time only: scipy's optimiser, numpy).
+    log marginal likelihood of their rows (fit time only: scipy's optimiser, numpy). With one
+    class the spread of class centres cannot be learnt (the likelihood grows without bound in
+    ``k0``): ``k0`` is then fixed at :data:`ONE_CLASS_K0`, the rest fitted as usual.
 
     >>> rng = np.random.default_rng(3)
     >>> Z = np.vstack([rng.normal(rng.normal(0, 2, 2), 0.5, (30, 2)) for _ in range(8)])
     >>> p = fit_prior(Z, np.repeat(np.arange(8), 30), "full")
     >>> np.round(np.diag(p.psi0) / (p.nu0 - 3), 1).tolist()  # prior mean covariance ~ 0.25 I
     [0.3, 0.2]
+    >>> float(fit_prior(Z[:30], np.zeros(30, int), "full").k0) == ONE_CLASS_K0
+    True
     """
     from scipy.optimize import minimize
     from scipy.special import gammaln
@@ -133,6 +142,7 @@ def fit_prior(Z: np.ndarray, y: np.ndarray, covariance: str = "full") -> Prior:
     k, d = mean.shape
     m0 = mean.mean(axis=0)
     dm = mean - m0
+    fixed_k0 = k < 2
     if covariance == "full":
         pooled = np.maximum(np.array([np.diag(s) for s in scatter]).sum(axis=0) / n.sum(), 1e-12)
 
@@ -141,7 +151,7 @@ def fit_prior(Z: np.ndarray, y: np.ndarray, covariance: str = "full") -> Prior:
         def nll(theta: np.ndarray) -> float:
             psi = np.exp(theta[:d])
             nu0 = d - 1.0 + np.exp(theta[d])
-            k0 = np.exp(theta[d + 1])
+            k0 = ONE_CLASS_K0 if fixed_k0 else np.exp(theta[d + 1])
             kn = k0 + n
             nun = nu0 + n
             P = np.diag(psi)[None] + scatter + (k0 * n / kn)[:, None, None] * outer
@@ -154,18 +164,20 @@ def fit_prior(Z: np.ndarray, y: np.ndarray, covariance: str = "full") -> Prior:
                      + d / 2.0 * float(np.log(k0 / kn).sum()))
             return -total
 
-        start = np.concatenate([np.log(pooled * 3.0), [np.log(4.0), np.log(0.1)]])
+        start = np.concatenate([np.log(pooled * 3.0), [np.log(4.0)], [] if fixed_k0 else [np.log(0.1)]])
         res = minimize(nll, start, method="Nelder-Mead",
                        options={"maxiter": 4000, "xatol": 1e-6, "fatol": 1e-8})
         th = res.x
         nu0 = d - 1.0 + float(np.exp(th[d]))
-        return Prior("full", np.ascontiguousarray(m0), np.asarray(float(np.exp(th[d + 1]))), nu0,
+        k0 = ONE_CLASS_K0 if fixed_k0 else float(np.exp(th[d + 1]))
+        return Prior("full", np.ascontiguousarray(m0), np.asarray(k0), nu0,
                      np.ascontiguousarray(np.diag(np.exp(th[:d]))))
     ss = np.array([np.diag(s) for s in scatter])  # (K, D)
     a0, b0, k0 = np.empty(d), np.empty(d), np.empty(d)
     for j in range(d):
         def nll1(theta: np.ndarray, j: int = j) -> float:
-            a, b, kk = np.exp(theta)
+            a, b = np.exp(theta[:2])
+            kk = ONE_CLASS_K0 if fixed_k0 else np.exp(theta[2])
             kn = kk + n
             an = a + n / 2.0
             bn = b + 0.5 * ss[:, j] + kk * n * dm[:, j] ** 2 / (2.0 * kn)
@@ -173,9 +185,10 @@ def fit_prior(Z: np.ndarray, y: np.ndarray, covariance: str = "full") -> Prior:
                            + 0.5 * np.log(kk / kn)).sum())
 
         v = max(float(ss[:, j].sum() / n.sum()), 1e-12)
-        res = minimize(nll1, np.log([2.0, 2.0 * v, 0.1]), method="Nelder-Mead",
+        res = minimize(nll1, np.log([2.0, 2.0 * v] + ([] if fixed_k0 else [0.1])), method="Nelder-Mead",
                        options={"maxiter": 4000, "xatol": 1e-7, "fatol": 1e-9})
-        a0[j], b0[j], k0[j] = np.exp(res.x)
+        a0[j], b0[j] = np.exp(res.x[:2])
+        k0[j] = ONE_CLASS_K0 if fixed_k0 else float(np.exp(res.x[2]))
     return Prior("diag", np.ascontiguousarray(m0), k0, a0=a0, b0=b0)
 
 

@@ -196,8 +196,8 @@ class BayesOpenSet(Configurable):
         if X.ndim != 2 or X.shape[1] != len(PROPERTIES) or len(y) != len(X):
             raise ValueError(f"fit needs X of shape (n, {len(PROPERTIES)}) ({', '.join(PROPERTIES)}) "
                              f"and one label per row; got X {X.shape}, y {y.shape}")
-        if len(set(y.tolist())) < 2:
-            raise ValueError("fit needs at least 2 known classes (the prior is learnt from them)")
+        if not len(y):
+            raise ValueError("fit needs at least 1 known class (the prior is learnt from them); got no rows")
         self.scaler_ = FeatureScaler(log_columns=list(self.log_columns)).fit(X)
         self._scaling()
         Z = self._scale(X)
@@ -313,12 +313,21 @@ class BayesOpenSet(Configurable):
 
     def _fit_centres(self, Z: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
         """The density of class centres, N(m, C) over the known classes' means (the proper
-        prior of a cluster's mean in the repair's Bayes factor): (m, W = L^-1, const)."""
+        prior of a cluster's mean in the repair's Bayes factor): (m, W = L^-1, const). With one
+        known class: the fitted prior's spread of centres, E[S] / k0."""
         _, _, mean, _ = class_stats(Z, y)
         m = mean.mean(axis=0)
         dm = mean - m
         d = Z.shape[1]
-        C = (dm[:, :, None] * dm[:, None, :]).sum(axis=0) / max(len(mean) - 1, 1) + np.eye(d) * 1e-6
+        if len(mean) < 2:
+            p = self.fitted_prior_
+            if p.covariance == "full":
+                spread = np.diag(np.diag(p.psi0) / max(p.nu0 - d - 1.0, 1.0))
+            else:
+                spread = np.diag(p.b0 / np.maximum(p.a0 - 1.0, 1.0))
+            C = spread / np.asarray(p.k0) + np.eye(d) * 1e-6
+        else:
+            C = (dm[:, :, None] * dm[:, None, :]).sum(axis=0) / (len(mean) - 1) + np.eye(d) * 1e-6
         L, inv = cholesky(C)
         return (np.ascontiguousarray(m), np.ascontiguousarray(inv),
                 -d / 2.0 * plog(2.0 * math.pi) - float(half_logdet(L)))

@@ -59,7 +59,8 @@ class OpenSetRecogniserOperator(Operator):
     name = "open-set-recogniser"
     params = {
         "method": Param(str, "paper", choices=tuple(sorted(methods.METHODS)),
-                        doc="the recognition method (operators/recogniser/methods.py)"),
+                        doc="the recognition method (operators/recogniser/methods.py); a spec that "
+                            "names none gets the paper's; the shipped specs' param `method` is bayes"),
         "settings": Param(dict, {}, doc="the method model's keyword arguments (paper: "
                                         "gate_settings, clusterer_settings)"),
         "seed": Param(int, 0, interval=(0, None), doc="seed of the model"),

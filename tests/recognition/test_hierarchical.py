@@ -201,8 +201,8 @@ def test_bad_inputs_say_what_came():
     Xtr, ytr, _, _ = _objects()
     with pytest.raises(ValueError, match="fit needs X of shape"):
         BayesOpenSet().fit(Xtr[:, :3], ytr)
-    with pytest.raises(ValueError, match="at least 2 known classes"):
-        BayesOpenSet().fit(Xtr[ytr == ytr[0]], ytr[ytr == ytr[0]])
+    with pytest.raises(ValueError, match="at least 1 known class"):
+        BayesOpenSet().fit(Xtr[:0], ytr[:0])
     m = BayesOpenSet().fit(Xtr, ytr)
     with pytest.raises(ValueError, match="positive in stiffness, viscosity"):
         m.learn_one(np.array([0.0, 1.0, 0.5, 0.5]))

@@ -135,7 +135,7 @@ def test_evaluate_draws_60_percent_of_the_objects_by_default(tmp_path, capsys):
 @pytest.mark.parametrize("args,match", [
     (["--known-classes", "10"], r"--known-classes must be in \[1, 9\]"),
     (["--repetitions", "0"], "--repetitions must be >= 1"),
-    (["--alpha", "2"], r"invalid recogniser option: .*setting 'alpha' must be a float in \[0.0, 1.0\]; got 2.0"),
+    (["--method", "paper", "--alpha", "2"], r"invalid recogniser option: .*setting 'alpha' must be a float in \[0.0, 1.0\]; got 2.0"),
 ])
 def test_evaluate_cli_errors(tmp_path, capsys, args, match):
     path = tmp_path / "f.csv"
@@ -146,15 +146,21 @@ def test_evaluate_cli_errors(tmp_path, capsys, args, match):
     assert pytest.importorskip("re").search(match, err)
 
 
-def test_evaluate_method_paper_is_the_default_and_a_method_is_named(tmp_path, capsys, monkeypatch):
+def test_evaluate_method_bayes_is_the_default_and_a_method_is_named(tmp_path, capsys, monkeypatch):
     path = tmp_path / "f.csv"
     write_features(path, T)
     base = ["evaluate", str(path), "--repetitions", "2", "--known-classes", "7", "--json"]
     assert main(base) == 0
     default = json.loads(capsys.readouterr().out)
+    assert main([*base, "--method", "bayes"]) == 0
+    bayes = json.loads(capsys.readouterr().out)
+    assert bayes["per_repetition"] == default["per_repetition"] and default["setup"]["method"] == "bayes"
     assert main([*base, "--method", "paper"]) == 0
     paper = json.loads(capsys.readouterr().out)
-    assert paper["per_repetition"] == default["per_repetition"] and paper["setup"]["method"] == "paper"
+    assert paper["setup"]["method"] == "paper" and paper["per_repetition"] != default["per_repetition"]
+    assert main([*base, "--alpha", "0.5"]) == 2  # the paper's options name the paper's method
+    assert "--alpha sets the paper's recogniser; --method bayes runs at its own defaults" in \
+        capsys.readouterr().err
     assert main([*base, "--method", "nope"]) == 2  # one line naming the option and the choices
     assert capsys.readouterr().err == "streamosr: error: --method 'nope': expected one of paper, bayes\n"
     # a method other than the paper's refuses the paper's options (a second method, as plugged in)

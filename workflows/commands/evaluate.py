@@ -49,9 +49,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--known-classes", type=int, default=None,
                    help="known classes per split (default: 60 %% of the objects, rounded: the paper's 12 of 20)")
     p.add_argument("--seed", type=int, default=0, help="seed of the splits and the recogniser")
-    p.add_argument("--method", default="paper", metavar="{" + ",".join(_method_names()) + "}",
-                   help="the recognition method (default paper: the paper's gate, classifier and "
-                        "clusterer; the recogniser options below set it)")
+    p.add_argument("--method", default="bayes", metavar="{" + ",".join(_method_names()) + "}",
+                   help="the recognition method (default bayes: the hierarchical Bayesian recogniser, "
+                        "docs/BAYES.md; paper: the paper's gate, classifier and clusterer, which the "
+                        "recogniser options below set)")
     add_recogniser_options(p)
     add_common(p)
     p.set_defaults(func=_cmd)
@@ -111,7 +112,7 @@ def method_settings(args: argparse.Namespace) -> dict[str, Any]:
 
 def run(path: str, *, repetitions: int, known_classes: int | None, seed: int,
         settings: dict[str, Any] | None = None, quiet: bool = False,
-        method: str = "paper") -> dict[str, Any]:
+        method: str = "bayes") -> dict[str, Any]:
     """Read ``path`` and run the protocol with ``method``'s model (``settings`` are its keyword
     arguments); the result of :func:`protocol.evaluate` plus the setup.
 

@@ -149,8 +149,8 @@ def replay_service(rows: list[tuple[str, int, dict[str, Any]]] | list[str], *, t
     >>> row = {"object": "tennis_ball", "repetition": 0, "stiffness": 4700.0, "viscosity": 15.9,
     ...        "restitution": 0.66, "friction": 0.85, "valid": True, "reason": "", "session": "s"}
     >>> out = replay_service([("arm-2", 20, row), ("arm-1", 10, row)], train_features=train)
-    >>> [(r, t, p.index, p.label) for r, topic, t, p in out if topic == "/decisions"]
-    [('arm-1', 10, 0, 'wooden_block'), ('arm-2', 20, 1, 'wooden_block')]
+    >>> [(r, t, p.index, p.label) for r, topic, t, p in out if topic == "/decisions"]  # not trained on
+    [('arm-1', 10, 0, 'novel-0'), ('arm-2', 20, 1, 'novel-0')]
     """
     if rows and isinstance(rows[0], str):
         rows = rows_from_results(list(rows))  # type: ignore[arg-type]

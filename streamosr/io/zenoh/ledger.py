@@ -23,7 +23,7 @@ time, robot and trial id (the consumer's idempotency key); none is lost.
 (2, 0)
 >>> led.confirm(1)  # the fence sent after the first put came back
 >>> open(path).read(), led.size, led.unconfirmed()
-('10\\t/decisions\\n', 13, [['k', '/features', 20, '{}']])
+('10\\t/decisions\\n', 14, [['k', '/features', 20, '{}']])
 """
 
 from __future__ import annotations
