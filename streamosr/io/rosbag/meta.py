@@ -25,8 +25,8 @@ from pathlib import Path
 from streamosr.errors import UserError
 from streamosr.io.file_kind import KIND_NAMES, require_bag_file, sniff
 from streamosr.io.mcap.records import READ_ERRORS
-from streamosr.io.rosbag.db3 import sqlite3_topics
-from streamosr.io.rosbag.ros1 import ros1_topics
+from streamosr.io.rosbag.db3 import sqlite3_state, sqlite3_topics
+from streamosr.io.rosbag.ros1 import ros1_state, ros1_topics
 from streamosr.io.rosbag.unfinished import scan_mcap
 
 __all__ = ["BagInfo", "is_bag", "resolve"]
@@ -38,7 +38,9 @@ class BagInfo:
 
     ``storage`` is ``mcap``, ``sqlite3`` or ``ros1`` (every file of one bag has the same);
     ``undecodable`` names the topics whose messages cannot be decoded, with the reason;
-    ``unfinished`` the MCAP files a recorder did not finish (topics from their records, read as a stream).
+    ``unfinished`` the files a recorder did not finish (an MCAP file without its summary, read as a
+    stream; a ``.db3`` with its write-ahead log or journal beside it, or cut short; a ROS 1 bag
+    without its index), one line each on why.
     """
 
     path: str
@@ -48,7 +50,7 @@ class BagInfo:
     metadata: bool = False  # True when read from metadata.yaml
     storage: str = "mcap"
     undecodable: dict[str, str] = field(default_factory=dict)
-    #: MCAP files the recorder did not finish (cut, no summary): one line each on where they end
+    #: files the recorder did not finish (cut, no summary or index, a log beside them): one line each
     unfinished: dict[str, str] = field(default_factory=dict)
 
 
@@ -134,9 +136,12 @@ def _file_topics(path: str, storage: str) -> tuple[dict[str, str], dict[str, int
 def _file_topics_of(path: str, storage: str, size: int, mtime_ns: int) -> tuple[dict[str, str], dict[str, int],
                                                                                dict[str, str], str]:
     if storage == "sqlite3":
-        return (*sqlite3_topics(path), {}, "")
+        why = sqlite3_state(path)
+        return (*sqlite3_topics(path), {}, f"{path}: unfinished bag file (the recorder did not close it: {why})"
+                if why else "")
     if storage == "ros1":
-        return (*ros1_topics(path), "")
+        why = ros1_state(path)
+        return (*ros1_topics(path), f"{path}: unfinished bag file (no index records: {why})" if why else "")
     t, c, end = _summary_topics(path)
     return t, c, {}, end
 
@@ -202,10 +207,10 @@ def resolve(path: str) -> BagInfo:
         if kind != storage:
             raise UserError(f"{f}: {KIND_NAMES[kind]}, but {meta} says storage {storage!r}")
     info = BagInfo(str(p), files, metadata=True, storage=storage)
-    if storage == "mcap":
-        for f in files:
-            if not _ends_with_magic(f) and (end := _file_topics(f, storage)[3]):
-                info.unfinished[f] = end
+    for f in files:
+        if (storage == "mcap" and not _ends_with_magic(f) or storage == "sqlite3" and sqlite3_state(f)) and (
+                end := _file_topics(f, storage)[3]):
+            info.unfinished[f] = end
     for t in md.get("topics_with_message_count", []) or []:
         tm = t.get("topic_metadata", {})
         info.topics[str(tm.get("name"))] = str(tm.get("type"))

@@ -14,10 +14,14 @@ referring to a type the bag does not define) is listed by :func:`ros1_topics` as
 decodable, with the reason; using it is a :class:`~streamosr.errors.DataError` naming
 the topic.
 
-**Damage**: rosbags reads a bag through its index (at the end of the file): a bag cut
-short has none and is refused when opened (reported, naming the file; reading such
-bags is issue #37). A damaged chunk further on stops the reading there: the messages
-before it are replayed and the damage is reported.
+**A bag its recorder did not close** (``.bag.active``, as a killed ``rosbag record`` leaves
+it) or cut short has no index rosbags can read (rosbags reads a bag through the index at its
+end): it is read record by record from the start instead
+(:mod:`streamosr.io.rosbag.ros1_stream`), every complete message before the cut is replayed,
+and the account names the file as unfinished and where it ends (its last complete record, the
+messages read, the last log time). A bag whose index rosbags refuses for another reason is read
+the same way and reported as damaged. A damaged chunk in an indexed bag stops the reading
+there: the messages before it are replayed and the damage is reported.
 
 >>> import os, tempfile
 >>> from rosbags.rosbag1 import Writer
@@ -47,13 +51,14 @@ from typing import Any
 
 import numpy as np
 
-from streamosr.errors import DataError
+from streamosr.errors import DataError, UserError
 from streamosr.io.rosbag.batch import Ros2Batch
 from streamosr.io.rosbag.cdr import MessageBatch
+from streamosr.io.rosbag.ros1_stream import Ros1Scan, ros1_state, walk_ros1
 from streamosr.io.rosbag.windows import gather_windows
 from streamosr.records import ChannelInfo
 
-__all__ = ["Ros1Batch", "converter", "read_ros1", "ros1_topics"]
+__all__ = ["Ros1Batch", "converter", "read_ros1", "ros1_state", "ros1_topics"]
 
 
 @functools.lru_cache(maxsize=256)
@@ -154,22 +159,28 @@ class Ros1Batch(Ros2Batch):
 
 
 def _open(path: str) -> Any:
+    """rosbags' reader, open; DataError naming the file (and rosbags' reason) if it refuses the bag."""
     from rosbags.rosbag1 import Reader, ReaderError
 
     try:
         r = Reader(Path(path))
         r.open()
     except (ReaderError, OSError, ValueError, AssertionError) as exc:
-        why = str(exc) or type(exc).__name__
-        hint = " (rosbags reads a bag through its index: `rosbag reindex` repairs a bag cut short)" if (
-            "index" in why.lower()) else ""
-        raise DataError(f"{path}: damaged ROS 1 bag: {why}{hint}; nothing of it was read") from None
+        raise DataError(f"{path}: rosbags cannot open this ROS 1 bag: {str(exc) or type(exc).__name__}") from None
     return r
 
 
-def _channels(reader: Any) -> dict[int, tuple[ChannelInfo, Callable[[Any], Any] | None, str]]:
+def _scan(path: str) -> Ros1Scan:
+    """The bag walked record by record (no index rosbags reads), its messages counted, not kept."""
+    scan = Ros1Scan(path)
+    for _ in walk_ros1(path, scan):
+        pass
+    return scan
+
+
+def _channels(connections: Any) -> dict[int, tuple[ChannelInfo, Callable[[Any], Any] | None, str]]:
     out = {}
-    for c in reader.connections:
+    for c in connections:
         fn, text, why = converter(c.msgtype, str(getattr(c.msgdef, "data", "") or ""))
         meta = {"ros1_md5sum": str(c.digest or "")}
         if why:
@@ -181,17 +192,27 @@ def _channels(reader: Any) -> dict[int, tuple[ChannelInfo, Callable[[Any], Any] 
 
 
 def ros1_topics(path: str) -> tuple[dict[str, str], dict[str, int], dict[str, str]]:
-    """(topic -> message type, topic -> messages, topic -> why it cannot be decoded) of one ``.bag``.
+    """(topic -> message type, topic -> messages, topic -> why it cannot be decoded) of one ``.bag``
+    (one without an index rosbags reads is walked record by record: :mod:`~streamosr.io.rosbag.ros1_stream`).
 
-    Raises :class:`~streamosr.errors.DataError` naming the file when rosbags cannot open it.
+    Raises :class:`~streamosr.errors.UserError` naming the file when it is not a readable ROS 1 bag.
     """
-    r = _open(path)
+    try:
+        r = _open(path)
+    except DataError:
+        scan = _scan(path)
+        topics, counts = {}, {}
+        for c in scan.connections.values():
+            topics.setdefault(c.topic, c.msgtype)
+            counts[c.topic] = counts.get(c.topic, 0) + scan.counts.get(c.id, 0)
+        bad = {info.topic: why for info, _, why in _channels(scan.connections.values()).values() if why}
+        return topics, counts, bad
     try:
         topics, counts, bad = {}, {}, {}
         for topic, info in r.topics.items():
             topics[topic] = str(info.msgtype or "")
             counts[topic] = int(info.msgcount)
-        for info, _, why in _channels(r).values():
+        for info, _, why in _channels(r.connections).values():
             if why:
                 bad[info.topic] = why
         return topics, counts, bad
@@ -200,20 +221,24 @@ def ros1_topics(path: str) -> tuple[dict[str, str], dict[str, int], dict[str, st
 
 
 def read_ros1(path: str, *, batch: int, window: int, damage: list[str],
-              channels: dict[str, ChannelInfo] | None = None) -> Iterator[list[Ros1Batch]]:
+              channels: dict[str, ChannelInfo] | None = None,
+              unfinished: list[dict[str, Any]] | None = None) -> Iterator[list[Ros1Batch]]:
     """The messages of one ROS 1 bag as windows of :class:`Ros1Batch`.
 
     Damage is appended to ``damage`` (one line naming the file); the windows read before it
-    are yielded first. ``channels`` (topic -> channel) is filled as topics are found.
+    are yielded first. A bag without an index rosbags reads is walked record by record and, if
+    its recorder did not finish it, also appended to ``unfinished`` (path, where it ends,
+    messages, last log time). ``channels`` (topic -> channel) is filled as topics are found.
     """
     try:
         reader = _open(path)
     except DataError as exc:
-        damage.append(str(exc))
+        yield from _read_walk(path, str(exc), batch=batch, window=window, damage=damage, channels=channels,
+                              unfinished=unfinished)
         return
     read = 0
     try:
-        chans = _channels(reader)
+        chans = _channels(reader.connections)
         for info, _, _ in chans.values():
             if channels is not None:
                 channels.setdefault(info.topic, info)
@@ -232,3 +257,45 @@ def read_ros1(path: str, *, batch: int, window: int, damage: list[str],
             damage.append(f"{path}: damaged ROS 1 bag after message {read} ({what}); reading stopped there")
     finally:
         reader.close()
+
+
+def _read_walk(path: str, refusal: str, *, batch: int, window: int, damage: list[str],
+               channels: dict[str, ChannelInfo] | None,
+               unfinished: list[dict[str, Any]] | None) -> Iterator[list[Ros1Batch]]:
+    """A bag rosbags refused, walked record by record (connections are met as the walk goes)."""
+    scan = Ros1Scan(path)
+    chans: dict[int, tuple[ChannelInfo, Callable[[Any], Any] | None, str]] = {}
+    unknown = 0
+    try:
+        for win in gather_windows(walk_ros1(path, scan), batch=batch, window=window):
+            out = []
+            for cid, lt, msgs in win:
+                if int(cid) not in chans and int(cid) in scan.connections:
+                    chans.update(_channels([scan.connections[int(cid)]]))
+                    info = chans[int(cid)][0]
+                    if channels is not None:
+                        channels.setdefault(info.topic, info)
+                if int(cid) not in chans:
+                    unknown += len(msgs)
+                    continue
+                info, fn, why = chans[int(cid)]
+                out.append(Ros1Batch(info, lt, msgs, fn, why))
+            if out:
+                yield out
+    except UserError as exc:  # not a ROS 1 bag after all, or its bag header is damaged
+        damage.append(f"{exc} ({refusal.split(': ', 1)[-1]}); nothing of it was read")
+        return
+    for info, _, _ in _channels(scan.connections.values()).values():
+        if channels is not None:
+            channels.setdefault(info.topic, info)
+    extra = "".join(f"; {d}" for d in scan.damage)
+    if unknown:
+        extra += f"; {unknown} message(s) of connections the bag does not define skipped"
+    if scan.unfinished:
+        damage.append(scan.describe() + extra)
+        if unfinished is not None:
+            unfinished.append({"path": path, "storage": "ros1", "offset": scan.end, "size": scan.size,
+                               "messages": scan.messages, "log_time": scan.last_log_time,
+                               "detail": scan.problem or ros1_state(path)})
+    else:
+        damage.append(f"{scan.describe()} ({refusal.split(': ', 1)[-1]}){extra}")

@@ -251,7 +251,7 @@ class RosbagSource(Source):
         """A sqlite3 storage file or a ROS 1 bag, read by rosbags (``bag_sqlite3``, ``bag_ros1``)."""
         read = read_sqlite3 if storage == "sqlite3" else read_ros1
         for window in read(path, batch=self.batch, window=4 * self.batch, damage=self._damage,
-                           channels=self._channels):
+                           channels=self._channels, unfinished=self._unfinished):
             yield from self._count(window)
             if self._progress_fn is not None:
                 self._progress_fn(self._done_bytes, self._total_bytes)

@@ -73,7 +73,8 @@ class McapScan:
         return describe_end(self.path, self.end, self.size, self.messages, self.last_log_time, self.problem)
 
 
-def describe_end(path: str, end: int, size: int, messages: int, last_log_time: int, problem: str = "") -> str:
+def describe_end(path: str, end: int, size: int, messages: int, last_log_time: int, problem: str = "", *,
+                 missing: str = "no summary or index") -> str:
     """The account of an unfinished bag file: where it ends, how much of it was read.
 
     >>> describe_end("b/b.mcap", 900, 1000, 12, 5, "the file ends inside a record")
@@ -81,7 +82,7 @@ def describe_end(path: str, end: int, size: int, messages: int, last_log_time: i
     """
     why = f" ({problem})" if problem else ""
     last = f", the last at log time {last_log_time} ns" if messages else ""
-    return (f"{path}: unfinished bag file (no summary or index: the recorder did not close it): the last complete "
+    return (f"{path}: unfinished bag file ({missing}: the recorder did not close it): the last complete "
             f"record ends at byte {end} of {size}{why}; {messages} complete messages read{last}")
 
 
