@@ -258,10 +258,11 @@ def test_a_damaged_db3_replays_what_comes_before_the_damage(every, tmp_path, cap
     assert rows[0]["object"] == "sponge" and rows[0]["valid"] == "True"
     cut = tmp_path / "cut.db3"
     cut.write_bytes(data[: len(data) * 6 // 10])
-    assert main(["estimate", str(cut), "--out", str(tmp_path / "g.csv")]) == 2
-    assert capsys.readouterr().err == (f"streamosr: error: {cut}: damaged SQLite database (database disk image is "
-                                       "malformed): not even its topics can be read (a .db3 cut short cannot be "
-                                       "opened; nothing of it was read)\n")
+    assert main(["estimate", str(cut), "--out", str(tmp_path / "g.csv")]) == 2  # read as far as SQLite can
+    err = capsys.readouterr().err
+    assert err.startswith(f"streamosr: error: unfinished bag (everything readable was replayed): {cut}: unfinished "
+                          "bag file (the recorder did not close it: the file is cut short: ") and err.count("\n") == 1
+    assert read_csv(tmp_path / "g.csv.partial")[0]["valid"] == "True"  # more in tests/ros2/test_cut_db3_ros1.py
 
 
 def test_a_damaged_ros1_bag_replays_what_comes_before_the_damage(every, tmp_path, capsys):
@@ -282,10 +283,10 @@ def test_a_damaged_ros1_bag_replays_what_comes_before_the_damage(every, tmp_path
                           f"message {got} (")
     cut = tmp_path / "cut.bag"
     cut.write_bytes(src.read_bytes()[: os.path.getsize(src) * 6 // 10])
-    assert main(["inspect", str(cut)]) == 2
+    assert main(["inspect", str(cut)]) == 2  # walked record by record: tests/ros2/test_cut_db3_ros1.py
     err = capsys.readouterr().err
-    assert err.startswith(f"streamosr: error: {cut}: damaged ROS 1 bag: ") and err.count("\n") == 1
-    assert "`rosbag reindex` repairs a bag cut short" in err
+    assert err.startswith(f"streamosr: error: unfinished bag (everything readable was replayed): {cut}: unfinished "
+                          "bag file (no index records") and err.count("\n") == 1
 
 
 def test_a_folder_of_ros1_bags_is_one_bag_in_name_order(every, tmp_path):

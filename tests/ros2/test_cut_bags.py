@@ -147,11 +147,11 @@ def test_damage_sweep_over_a_bag_never_crashes(whole, tmp_path, capsys):
     assert outcomes["error"] >= 8  # every truncation at least
 
 
-def test_repair_rewrites_a_sqlite3_bag_as_mcap_with_the_same_rows(tmp_path, capsys):
+def test_repair_rewrites_a_sqlite3_bag_in_its_own_storage_with_the_same_rows(tmp_path, capsys):
     bag = write_bag(tmp_path / "sq", session(["sponge"], 1, idle_s=0.3), idle_s=0.3, storage="sqlite3")
     assert main(["convert", "--repair", str(bag), str(tmp_path / "fixed")]) == 0
-    capsys.readouterr()
-    assert resolve(str(tmp_path / "fixed")).storage == "mcap"
+    assert "a finished bag (rosbag2, sqlite3 storage, metadata.yaml)" in capsys.readouterr().out
+    assert resolve(str(tmp_path / "fixed")).storage == "sqlite3"
     for b in (bag, tmp_path / "fixed"):
         assert main(["estimate", str(b), "--out", str(tmp_path / f"{b.name}.csv")]) == 0
     assert read_csv(tmp_path / "sq.csv") == read_csv(tmp_path / "fixed.csv")

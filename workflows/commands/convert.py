@@ -12,10 +12,11 @@
   ``/haptics/trial`` and ``/haptics/ground_truth`` as ``std_msgs/msg/String`` with the JSON.
   ``ros2 bag play``, rosbags and Foxglove read it, and ``streamosr estimate`` reads it back with
   no profile. The command stream has no standard message: it is left out (counted).
-- **--repair BAG OUT**: a bag the recorder did not finish (cut by a crash: no MCAP summary or
-  index, often no ``metadata.yaml``) or a damaged one, rewritten as a finished bag (MCAP storage
-  with summary and index, and ``metadata.yaml``, by rosbags' Writer) from every complete message
-  it holds, so ROS tools open it again.
+- **--repair BAG OUT**: a bag the recorder did not finish (cut by a crash: an MCAP file without
+  summary or index, a ``.db3`` with its ``-wal`` or ``-journal`` beside it or cut short, a ROS 1
+  ``.bag.active`` without index; often no ``metadata.yaml``) or a damaged one, rewritten in its own
+  storage as a finished bag (rosbag2 MCAP or sqlite3 with ``metadata.yaml``, or an indexed ROS 1
+  ``.bag``, by rosbags' writers) from every complete message it holds, so ROS tools open it again.
 """
 
 from __future__ import annotations
@@ -47,8 +48,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("output", metavar="OUT", help="a recording (.mcap) for a bag; a new bag folder for a recording")
     p.add_argument("--robot", default="", help="which robot of a profile with several")
     p.add_argument("--repair", action="store_true",
-                   help="IN is an unfinished or damaged ROS 2 bag: write a finished bag OUT (a new folder) "
-                   "from every complete message it holds")
+                   help="IN is an unfinished or damaged bag: write a finished bag OUT (a new folder; a .bag "
+                   "for a ROS 1 bag) of the same storage from every complete message it holds")
     add_bag_arguments(p)
     add_common(p)
     p.set_defaults(func=_cmd)
@@ -283,7 +284,7 @@ def _repair(args: argparse.Namespace) -> int:
     if args.json:
         emit_json(s)
         return 0
-    print(f"{s['out']}: a finished bag (MCAP storage, metadata.yaml) of {s['messages']:,} messages "
+    print(f"{s['out']}: a finished bag ({s['written']}) of {s['messages']:,} messages "
           f"({len(s['topics'])} topics) from {s['bag']}")
     for line in s["damage"]:
         print(f"  the input: {line}")

@@ -137,18 +137,32 @@ def format_bag_report(r: dict[str, Any]) -> str:
     for inv in r["invalid"][:20]:
         lines.append(f"  invalid {inv['trial_id']}: {'; '.join(inv['reasons'])}")
     for u in r.get("source", {}).get("unfinished", []):
-        lines.append(f"unfinished: {u['path']}: ends at byte {u['offset']:,} of {u['size']:,} after "
-                     f"{u['messages']:,} complete messages (the last at log time {u['log_time']} ns): the "
-                     "recorder did not close it (no summary or index" + ("" if any(
-                         i for i in r["paths"] if _has_metadata(i)) else ", no metadata.yaml") + ")")
+        lines.append(f"unfinished: {u['path']}: " + _where(u) + ": the recorder did not close it ("
+                     + _missing(u.get("storage", r.get("storage", "")), any(_has_metadata(i) for i in r["paths"]))
+                     + ")")
     if r.get("source", {}).get("unfinished"):
-        lines.append("  " + reindex_hint(r["paths"][0]))
+        lines.append("  " + reindex_hint(r["paths"][0], r.get("storage", "mcap")))
     for d in r.get("source", {}).get("damage", []):
         if not any(d.startswith(u["path"] + ": unfinished") for u in r["source"].get("unfinished", [])):
             lines.append(f"damaged:    {d}")
     if r["run_error"]:
         lines.append(f"error:      {r['run_error']}")
     return "\n".join(lines)
+
+
+def _where(u: dict[str, Any]) -> str:
+    """Where an unfinished file ends: its last complete record (MCAP, ROS 1) or row (sqlite3)."""
+    last = f" (the last at log time {u['log_time']} ns)" if u["messages"] else ""
+    if u.get("storage") == "sqlite3":
+        return (f"{u['messages']:,} complete messages read, rows up to id {u.get('row_id', 0):,}{last}; "
+                f"{u.get('detail', '')}")
+    return f"ends at byte {u['offset']:,} of {u['size']:,} after {u['messages']:,} complete messages{last}"
+
+
+def _missing(storage: str, metadata: bool) -> str:
+    what = {"sqlite3": "its changes not all in the .db3", "ros1": "no index records"}.get(storage,
+                                                                                       "no summary or index")
+    return what + ("" if metadata or storage == "ros1" else ", no metadata.yaml")
 
 
 def _has_metadata(path: str) -> bool:

@@ -86,8 +86,23 @@ def describe_end(path: str, end: int, size: int, messages: int, last_log_time: i
             f"record ends at byte {end} of {size}{why}; {messages} complete messages read{last}")
 
 
-def reindex_hint(path: str) -> str:
-    """What ``ros2 bag reindex`` would need, and what streamosr does instead."""
+def reindex_hint(path: str, storage: str = "mcap") -> str:
+    """What ``ros2 bag reindex`` (``rosbag reindex`` for a ROS 1 bag) would need, and what streamosr
+    does instead, for an unfinished bag of ``storage`` (``mcap``, ``sqlite3`` or ``ros1``).
+
+    >>> reindex_hint("run.bag.active", "ros1")[:60]
+    '`rosbag reindex run.bag.active` needs a ROS 1 installation; '
+    """
+    if storage == "ros1":
+        return (f"`rosbag reindex {path}` needs a ROS 1 installation; it rewrites the bag in place with the index "
+                f"records it lacks (keeping a backup of the original); `streamosr convert --repair {path} OUT.bag` "
+                "writes a finished ROS 1 bag with its index from every complete message, and leaves the input as it is")
+    if storage == "sqlite3":
+        return (f"`ros2 bag reindex {path}` needs a ROS 2 installation with the sqlite3 storage plugin and rebuilds "
+                "metadata.yaml only, from the .db3 as SQLite opens it (a .db3 cut short is refused as malformed, and "
+                "a -wal or -journal beside it is applied to the bag's own file); "
+                f"`streamosr convert --repair {path} OUT` writes a finished bag (sqlite3 storage, every message "
+                "committed, and metadata.yaml) from everything readable, and leaves the input as it is")
     return (f"`ros2 bag reindex {path}` needs a ROS 2 installation with the recording's storage plugin and "
             "rebuilds metadata.yaml only (the cut file keeps no summary or index); "
             f"`streamosr convert --repair {path} OUT` writes a finished bag (MCAP with summary and index, "
