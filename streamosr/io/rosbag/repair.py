@@ -71,6 +71,8 @@ def repair(bag: str, out: str) -> dict[str, Any]:
     src.open()
     (info,) = src.bags()
     if info.storage == "ros1":
+        if not out.endswith(".bag"):
+            raise UserError(f"{out}: a ROS 1 bag is repaired into a new .bag file; give OUT ending in .bag")
         return _repair_ros1(info.files, out, bag)
     plugin = StoragePlugin.SQLITE3 if info.storage == "sqlite3" else StoragePlugin.MCAP
     written = 0

@@ -246,8 +246,9 @@ def walk_ros1(path: str, scan: Ros1Scan | None = None) -> Iterator[tuple[int, in
                 still_open = dsize == 0 and declared == 0
                 if still_open or f.tell() + dsize > size:
                     yield from _chunk_records(_partial(compression, f.read()), scan, whole=False)
-                    scan.problem = ("the last chunk is still open (its header gives no size: the recorder was "
-                                    "writing it)" if still_open else "the file ends inside a chunk")
+                    scan.problem = ("the last chunk is still open, its header giving no size: the recorder was "
+                                    "writing it; what of it is complete is read" if still_open else
+                                    "the file ends inside a chunk; what of it is complete is read")
                     break
                 data = f.read(dsize)
                 try:
