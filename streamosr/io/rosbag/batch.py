@@ -64,7 +64,7 @@ class Ros2Batch:
         storage did not catch), how many were left out and why the first of them failed.
 
         Each message is decoded alone, so it is for a batch whose :meth:`columns` raised. (A batch
-        whose bytes are converted when decoded, a ROS 1 one, keeps none: its damage stays an error.)"""
+        whose bytes are converted when decoded, a ROS 1 one, has its own: it converts each alone.)"""
         keep: list[int] = []
         why = ""
         for i in range(len(self) if type(self) is Ros2Batch else 0):

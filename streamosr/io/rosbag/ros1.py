@@ -157,6 +157,33 @@ class Ros1Batch(Ros2Batch):
                 raise DataError(f"{what}: ROS 1 message {i} of a batch does not convert to CDR ({exc})") from None
         return MessageBatch.from_list(out)
 
+    def decodable(self) -> tuple[Ros2Batch, int, str]:
+        """This batch, converted, without the messages that do not convert to CDR or decode (a damaged
+        payload: a bit flip the bag did not catch), how many were left out and why the first failed.
+
+        Each message is converted alone, so it is for a batch whose :meth:`columns` raised."""
+        what = f"topic {self.topic!r} ({self.msgtype})"
+        if self._convert is None:
+            return self.select(np.array([], np.int64)), len(self), f"{what} of a ROS 1 bag cannot be decoded: {self._why}"
+        from rosbags.serde import SerdeError
+
+        raw = self._raw
+        mv = memoryview(raw.buf)
+        keep: list[int] = []
+        out = []
+        why = ""
+        for i, (o, s) in enumerate(zip(raw.offsets.tolist(), raw.sizes.tolist())):
+            try:
+                out.append(self._convert(mv[o:o + s]))
+            except (SerdeError, ValueError, IndexError) as exc:
+                why = why or f"{what}: a ROS 1 message does not convert to CDR ({exc})"
+                continue
+            keep.append(i)
+        cdr = Ros2Batch(self.channel, self.log_time[np.array(keep, np.int64)], MessageBatch.from_list(out),
+                        self.watermark)
+        good, _, why2 = cdr.decodable()
+        return good, len(self) - len(good), why or why2
+
 
 def _open(path: str) -> Any:
     """rosbags' reader, open; DataError naming the file (and rosbags' reason) if it refuses the bag."""
