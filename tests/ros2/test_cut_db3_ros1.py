@@ -219,8 +219,8 @@ def _sweep_ros1(ros1: tuple, trials: list, cases: list[tuple[str, float]], tmp_p
 def test_a_cut_db3_and_ros1_bag_give_every_exploration_that_ended_before_the_cut(db3, ros1, trials, tmp_path, capsys):
     """The fast tier: each variant once (the ten cuts of each are the slow tests below)."""
     sq = _sweep_db3(db3, trials, [("no-metadata", 0.3), ("metadata", 0.6), ("wal", 0.95)], tmp_path, capsys)
-    r1 = _sweep_ros1(ros1, trials, [("cut", 0.6), ("active", 0.95)], tmp_path, capsys)
-    assert (sq["correct"], sq["repaired"], r1["correct"], r1["repaired"]) == (3, 3, 2, 2), (sq, r1)
+    r1 = _sweep_ros1(ros1, trials, [("active", 0.6)], tmp_path, capsys)
+    assert (sq["correct"], sq["repaired"], r1["correct"], r1["repaired"]) == (3, 3, 1, 1), (sq, r1)
 
 
 @pytest.mark.slow  # ten cuts, each estimated, repaired and estimated again: about 10 s
@@ -228,6 +228,7 @@ def test_a_cut_db3_and_ros1_bag_give_every_exploration_that_ended_before_the_cut
 def test_a_db3_cut_at_ten_points_gives_every_exploration_that_ended_before_the_cut(db3, trials, tmp_path, capsys,
                                                                                    variant):
     fig = _sweep_db3(db3, trials, [(variant, f) for f in CUTS], tmp_path, capsys)
+    print(f"sqlite3 {variant}: {fig}")
     assert fig["correct"] == fig["repaired"] == len(CUTS), fig
     if variant == "wal":  # every committed batch is read: explorations up to the cut, nothing lost
         assert fig["returned"] >= len(CUTS) * 2, fig
@@ -238,6 +239,7 @@ def test_a_db3_cut_at_ten_points_gives_every_exploration_that_ended_before_the_c
 def test_a_ros1_bag_cut_at_ten_points_gives_every_exploration_that_ended_before_the_cut(ros1, trials, tmp_path,
                                                                                         capsys, variant):
     fig = _sweep_ros1(ros1, trials, [(variant, f) for f in CUTS], tmp_path, capsys)
+    print(f"ROS 1 {variant}: {fig}")
     assert fig["correct"] == fig["repaired"] == len(CUTS), fig
 
 
@@ -289,8 +291,20 @@ def _damage_sweep(src: Path, suffix: str, tmp_path: Path, capsys, seed: int, cas
     return outcomes
 
 
+def test_damage_sweep_over_a_small_db3_and_ros1_bag_never_crashes(trials, tmp_path, capsys):
+    """The fast tier: 6 truncations and flips each of a two-exploration bag (32 each of the whole
+    bag in the slow test below)."""
+    sq = write_bag(tmp_path / "sq", trials[:2], idle_s=0.3, storage="sqlite3")
+    r1 = write_bag(tmp_path / "small.bag", trials[:2], idle_s=0.3, storage="ros1")
+    a = _damage_sweep(next(sq.glob("*.db3")), ".db3", tmp_path, capsys, seed=37, cases=6)
+    b = _damage_sweep(r1, ".bag", tmp_path, capsys, seed=38, cases=6)
+    assert a["error"] >= 3 and b["error"] >= 3, (a, b)  # every truncation at least
+
+
+@pytest.mark.slow  # 64 runs of estimate on damaged copies: about 40 s
 def test_damage_sweep_over_a_db3_and_a_ros1_bag_never_crashes(db3, ros1, tmp_path, capsys):
     (f,) = db3[0].glob("*.db3")
-    sq = _damage_sweep(f, ".db3", tmp_path, capsys, seed=37)
-    r1 = _damage_sweep(ros1[0], ".bag", tmp_path, capsys, seed=38)
-    assert sq["error"] >= 6 and r1["error"] >= 6, (sq, r1)  # every truncation at least
+    sq = _damage_sweep(f, ".db3", tmp_path, capsys, seed=37, cases=32)
+    r1 = _damage_sweep(ros1[0], ".bag", tmp_path, capsys, seed=38, cases=32)
+    assert sq["error"] >= 16 and r1["error"] >= 16, (sq, r1)  # every truncation at least
+    print(f"damage sweep: sqlite3 {sq}, ROS 1 {r1}")
