@@ -99,8 +99,8 @@ def reindex_hint(path: str, storage: str = "mcap") -> str:
                 "writes a finished ROS 1 bag with its index from every complete message, and leaves the input as it is")
     if storage == "sqlite3":
         return (f"`ros2 bag reindex {path}` needs a ROS 2 installation with the sqlite3 storage plugin and rebuilds "
-                "metadata.yaml only, from the .db3 as SQLite opens it (a .db3 cut short is refused as malformed, and "
-                "a -wal or -journal beside it is applied to the bag's own file); "
+                "metadata.yaml only, from the .db3 as SQLite opens it (SQLite refuses a .db3 cut short as "
+                "malformed); "
                 f"`streamosr convert --repair {path} OUT` writes a finished bag (sqlite3 storage, every message "
                 "committed, and metadata.yaml) from everything readable, and leaves the input as it is")
     return (f"`ros2 bag reindex {path}` needs a ROS 2 installation with the recording's storage plugin and "
