@@ -39,15 +39,17 @@ class _KilledRecorder:
     copied (the ``.db3``, its ``-wal`` and ``-shm``; no metadata.yaml, which rosbag2 writes when it
     stops), as a recorder killed then leaves them. Closed normally, it is the whole bag."""
 
-    def __init__(self, path: Path, at: dict[int, Path], batch: int = 1000):
+    def __init__(self, path: Path, at: dict[int, Path], batch: int = 1000, journal: str = "wal", cache: int = 0):
         self.w = Writer(path, version=9, storage_plugin=StoragePlugin.SQLITE3)
-        self.path, self.at, self.batch, self.n = path, at, batch, 0
+        self.path, self.at, self.batch, self.n, self.journal, self.cache = path, at, batch, 0, journal, cache
 
     def __enter__(self) -> _KilledRecorder:
         self.w.open()
         con = self.w.storage.conn  # rosbags' sqlite3 connection (Python's sqlite3)
         con.commit()
-        assert con.execute("PRAGMA journal_mode=WAL").fetchone() == ("wal",)
+        assert con.execute(f"PRAGMA journal_mode={self.journal}").fetchone() == (self.journal,)
+        if self.cache:  # a small page cache: SQLite writes pages of the open transaction to the .db3
+            con.execute(f"PRAGMA cache_size={self.cache}")
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -246,6 +248,7 @@ def test_a_ros1_bag_cut_at_ten_points_gives_every_exploration_that_ended_before_
 def test_inspect_says_how_a_db3_and_a_ros1_bag_end_and_what_reindex_needs(db3, ros1, tmp_path, capsys):
     bag, _, killed = db3
     folder = killed[0.5]
+    before = {f.name: (f.stat().st_size, f.stat().st_mtime_ns) for f in folder.iterdir()}
     assert main(["inspect", str(folder)]) == 2
     cap = capsys.readouterr()
     (f,) = folder.glob("*.db3")
@@ -253,13 +256,34 @@ def test_inspect_says_how_a_db3_and_a_ros1_bag_end_and_what_reindex_needs(db3, r
     assert "no metadata.yaml" in cap.out and ENDS in cap.out
     assert f"ros2 bag reindex {folder}" in cap.out and f"streamosr convert --repair {folder} OUT" in cap.out
     assert cap.err.startswith("streamosr: error: unfinished bag ") and cap.err.count("\n") == 1
-    assert not list(folder.glob("*.db3-shm.*")) and (folder / f"{f.name}-wal").exists()  # the bag left as it was
+    assert {f.name: (f.stat().st_size, f.stat().st_mtime_ns) for f in folder.iterdir()} == before  # left as it was
     active = _active(ros1[0], tmp_path / "run.bag.active", 0.65)
     assert main(["inspect", str(active)]) == 2
     cap = capsys.readouterr()
     assert f"unfinished: {active}: ends at byte " in cap.out and "(no index records)" in cap.out
     assert f"rosbag reindex {active}" in cap.out and f"streamosr convert --repair {active} OUT.bag" in cap.out
     assert "/ft_sensor/wrench" in cap.out and ENDS in cap.out
+
+
+@pytest.mark.parametrize("cache", [0, 8], ids=["journal-not-synced", "hot-journal"])
+def test_a_db3_killed_with_its_rollback_journal_gives_the_committed_messages(trials, tmp_path, capsys, cache):
+    """rosbags' writer in journal mode DELETE (Python's default), killed inside a transaction: the
+    ``.db3`` and its ``-journal``. Never synced, SQLite ignores it (the ``.db3`` holds the last
+    commit); hot (a small cache made SQLite write pages of the open transaction into the ``.db3``),
+    SQLite rolls the transaction back on a copy. Either way the committed messages are read."""
+    from streamosr.io.rosbag.db3 import _HOT_JOURNAL, sqlite3_state
+
+    killed = tmp_path / "killed"
+    with _KilledRecorder(tmp_path / "bag", {2500: killed}, journal="delete", cache=cache) as w:
+        _robot(w, trials[:1], "", idle_s=0.3)
+    (f,) = killed.glob("*.db3")
+    assert "its rollback journal bag.db3-journal (" in sqlite3_state(str(f))
+    assert ((killed / "bag.db3-journal").read_bytes()[:8] == _HOT_JOURNAL) == bool(cache)
+    err, n, _ = _estimate_cut(killed, f, tmp_path / "f.csv", capsys)
+    assert n == 2000 and "every row of its messages table was read" in err, err  # the two batches committed
+    got = read_csv(tmp_path / "f.csv.partial")
+    assert got[0]["object"] == "sponge" and ENDS in got[0]["reason"]
+    assert _repaired(killed, tmp_path / "fixed", n, "rosbag2, sqlite3 storage", capsys) == got
 
 
 def _damage_sweep(src: Path, suffix: str, tmp_path: Path, capsys, seed: int, cases: int = 12) -> dict[str, int]:
@@ -301,7 +325,7 @@ def test_damage_sweep_over_a_small_db3_and_ros1_bag_never_crashes(trials, tmp_pa
     assert a["error"] >= 3 and b["error"] >= 3, (a, b)  # every truncation at least
 
 
-@pytest.mark.slow  # 64 runs of estimate on damaged copies: about 40 s
+@pytest.mark.slow  # 64 runs of estimate on damaged copies: a minute or more
 def test_damage_sweep_over_a_db3_and_a_ros1_bag_never_crashes(db3, ros1, tmp_path, capsys):
     (f,) = db3[0].glob("*.db3")
     sq = _damage_sweep(f, ".db3", tmp_path, capsys, seed=37, cases=32)

@@ -13,7 +13,8 @@ as for MCAP storage. The payloads are CDR already: nothing is converted.
   (``NAME.db3-journal``) beside the ``.db3``: the committed messages are partly in that file.
   rosbags opens a ``.db3`` immutable, which ignores them, so the ``.db3`` and that file are
   copied to a temporary folder and opened there by SQLite, which applies the log (or rolls back
-  the transaction that did not commit); the bag's own files are never written;
+  the transaction that did not commit; a journal never synced is ignored, as SQLite ignores it);
+  the bag's own files are never written;
 - a ``.db3`` shorter than its header says (cut mid-page): SQLite refuses such a file unless
   told to read what is there (``PRAGMA writable_schema``, on a read-only, immutable connection).
 
@@ -84,15 +85,24 @@ def _rosbags(path: str) -> Any:
     return r
 
 
-def _sidecars(path: str) -> list[str]:
-    """The write-ahead log or rollback journal a recorder left beside ``path`` (non-empty ones)."""
+#: the first bytes of a rollback journal SQLite would roll back (a "hot" one; a committed
+#: transaction's journal is deleted, or its header zeroed)
+_HOT_JOURNAL = bytes.fromhex("d9d505f920a163d7")
+
+
+def _sidecars(path: str, *, to_apply: bool = False) -> list[str]:
+    """The write-ahead log or rollback journal a recorder left beside ``path`` (non-empty); with
+    ``to_apply`` only those SQLite applies: a log, or a hot journal (a journal whose header is still
+    zero was never synced, and the ``.db3`` holds the last commit as it is)."""
     out = []
     for ext in _SIDE:
         try:
-            if os.path.getsize(path + ext) > 0:
-                out.append(path + ext)
+            with open(path + ext, "rb") as f:
+                head = f.read(8)
         except OSError:
-            pass
+            continue
+        if head and (ext == "-wal" or head == _HOT_JOURNAL or not to_apply):
+            out.append(path + ext)
     return out
 
 
@@ -147,7 +157,7 @@ def describe_db3_end(path: str, why: str, messages: int, last_id: int, last_log_
 def _connection(path: str) -> Iterator[sqlite3.Connection]:
     """A connection reading what SQLite can of ``path``: on a copy (with its log or journal, which
     SQLite then applies) when a recorder left one beside it, else read-only and immutable."""
-    side = _sidecars(path)
+    side = _sidecars(path, to_apply=True)
     tmp = None
     try:
         if side:
