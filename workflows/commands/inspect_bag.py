@@ -137,9 +137,9 @@ def format_bag_report(r: dict[str, Any]) -> str:
     for inv in r["invalid"][:20]:
         lines.append(f"  invalid {inv['trial_id']}: {'; '.join(inv['reasons'])}")
     for u in r.get("source", {}).get("unfinished", []):
-        lines.append(f"unfinished: {u['path']}: " + _where(u) + ": the recorder did not close it ("
-                     + _missing(u.get("storage", r.get("storage", "")), any(_has_metadata(i) for i in r["paths"]))
-                     + ")")
+        missing = _missing(u.get("storage", r.get("storage", "")), any(_has_metadata(i) for i in r["paths"]))
+        lines.append(f"unfinished: {u['path']}: " + _where(u) + ": the recorder did not close it"
+                     + (f" ({missing})" if missing else ""))
     if r.get("source", {}).get("unfinished"):
         lines.append("  " + reindex_hint(r["paths"][0], r.get("storage", "mcap")))
     for d in r.get("source", {}).get("damage", []):
@@ -160,9 +160,9 @@ def _where(u: dict[str, Any]) -> str:
 
 
 def _missing(storage: str, metadata: bool) -> str:
-    what = {"sqlite3": "its changes not all in the .db3", "ros1": "no index records"}.get(storage,
-                                                                                       "no summary or index")
-    return what + ("" if metadata or storage == "ros1" else ", no metadata.yaml")
+    """What a recorder that did not close the file left out (a .db3's account says why already)."""
+    what = {"sqlite3": [], "ros1": ["no index records"]}.get(storage, ["no summary or index"])
+    return ", ".join(what + ([] if metadata or storage == "ros1" else ["no metadata.yaml"]))
 
 
 def _has_metadata(path: str) -> bool:
