@@ -112,7 +112,8 @@ class Ros1Scan:
             why = self.problem or ("the index position is past the end of the file" if self.indexed else
                                    "every chunk before the end of the file read")
             return describe_end(self.path, self.end, self.size, self.messages, self.last_log_time, why,
-                                missing="no index records")
+                                missing="no index records: " + ("the file is cut short before or inside its index"
+                                                                if self.indexed else "the recorder did not close it"))
         last = f", the last at log time {self.last_log_time} ns" if self.messages else ""
         return (f"{self.path}: damaged ROS 1 bag (rosbags cannot read its index; read record by record): the last "
                 f"complete record ends at byte {self.end} of {self.size}"

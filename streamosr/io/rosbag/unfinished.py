@@ -74,7 +74,7 @@ class McapScan:
 
 
 def describe_end(path: str, end: int, size: int, messages: int, last_log_time: int, problem: str = "", *,
-                 missing: str = "no summary or index") -> str:
+                 missing: str = "no summary or index: the recorder did not close it") -> str:
     """The account of an unfinished bag file: where it ends, how much of it was read.
 
     >>> describe_end("b/b.mcap", 900, 1000, 12, 5, "the file ends inside a record")
@@ -82,7 +82,7 @@ def describe_end(path: str, end: int, size: int, messages: int, last_log_time: i
     """
     why = f" ({problem})" if problem else ""
     last = f", the last at log time {last_log_time} ns" if messages else ""
-    return (f"{path}: unfinished bag file ({missing}: the recorder did not close it): the last complete "
+    return (f"{path}: unfinished bag file ({missing}): the last complete "
             f"record ends at byte {end} of {size}{why}; {messages} complete messages read{last}")
 
 
