@@ -338,9 +338,19 @@ def read_sqlite3(path: str, *, batch: int, window: int, damage: list[str],
     elif problem:
         n = rows.read
         damage.append(f"{path}: damaged SQLite database at message {n + 1} ({problem}){how}; "
-                      f"reading stopped after {n} messages of this file{skipped}")
+                      f"reading stopped after {n} messages of this file{skipped}{_no_metadata(path)}")
     else:
-        damage.append(f"{path}: damaged SQLite database{how}; every message was read ({rows.read}){skipped}")
+        damage.append(f"{path}: damaged SQLite database{how}; every message was read ({rows.read}){skipped}"
+                      f"{_no_metadata(path)}")
+
+
+def _no_metadata(path: str) -> str:
+    """A note for a damaged ``.db3`` with no metadata.yaml beside it: rosbag2 writes that file when it
+    stops, and a recorder killed inside a transaction (rosbag2's default preset keeps its journal in
+    memory) leaves pages of it in the ``.db3``."""
+    if (Path(path).parent / "metadata.yaml").is_file():
+        return ""
+    return " (no metadata.yaml beside it: the recorder may have been killed while writing)"
 
 
 def _by_rosbags(path: str, reader: Any, *, batch: int, window: int, damage: list[str],
