@@ -147,12 +147,12 @@ USAGE_EXPECT = {
     "streamosr estimate session.mcap": "features.csv: 500 rows (487 valid, 13 invalid)",
     "streamosr split features.csv": "known.csv: 450 rows of 18 objects to train on",
     "streamosr simulate --objects 4": "today.mcap: 24 trials, 216,000 samples",
-    "streamosr replay today.mcap": "decided: 8 explorations: 4 known (ceramic_mug 2, sponge 2), 4 novel in 3 clusters, "
-                                   "0 rejected",
-    "streamosr decisions today-results.mcap": "8 explorations: 4 known (ceramic_mug 2, sponge 2), 4 novel in 3 "
-                                              "clusters, 0 rejected",
-    "streamosr label today-results.mcap": "today-results.mcap (results): 3 live clusters",
-    "streamosr evaluate features.csv": "recognition rate (known)            91.41 ±  4.06 %",
+    "streamosr replay today.mcap": "decided: 8 explorations: 5 known (ceramic_mug 2, sponge 2, cork_board 1), 3 novel "
+                                   "in 2 clusters, 0 rejected",
+    "streamosr decisions today-results.mcap": "8 explorations: 5 known (ceramic_mug 2, sponge 2, cork_board 1), 3 "
+                                              "novel in 2 clusters, 0 rejected",
+    "streamosr label today-results.mcap": "today-results.mcap (results): 2 live clusters",
+    "streamosr evaluate features.csv": "recognition rate (known)            95.54 ±  2.34 %",
     "streamosr run": "example: end; 1368 messages through 2 steps",
 }
 

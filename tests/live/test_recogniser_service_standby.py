@@ -13,6 +13,8 @@ import json
 import os
 import signal
 
+import pytest
+
 from streamosr.io.payload import to_jsonable
 from streamosr.io.zenoh.config import open_session
 from streamosr.io.zenoh.keys import encode_attachment
@@ -50,14 +52,15 @@ def publish(session, rows, seq: list[int]) -> None:
             session.put(f"streamosr/{r}/out/trial/end", b"{}", attachment=encode_attachment(1, seq[0], t + 1, 0))
 
 
-def test_standby_takes_over_after_sigkill_nothing_lost_nor_duplicated(router, tmp_path, cli):  # noqa: F811
+@pytest.mark.parametrize("method", [None, "paper"])  # the default (bayes) and the paper's
+def test_standby_takes_over_after_sigkill_nothing_lost_nor_duplicated(router, tmp_path, cli, method):  # noqa: F811
     ep = router[0]
     train = train_without(tmp_path / "train.csv", NOVEL)
     session = open_session(mode="client", connect=router)
     seen = Results(session)
     tokens = [session.liveliness().declare_token(f"streamosr/{r}/pipeline/test") for r in ROBOTS]
     common = ["--train-features", train, "--mode", "client", "--connect", ep, "--state-dir", str(tmp_path / "state"),
-              "--exit-when-done", "--expect-robots", "2", "--json"]
+              "--exit-when-done", "--expect-robots", "2", "--json", *(["--method", method] if method else [])]
 
     def role(which: str, sid: str) -> bool:
         return any(r.ok is not None for r in session.liveliness().get(
@@ -87,8 +90,11 @@ def test_standby_takes_over_after_sigkill_nothing_lost_nor_duplicated(router, tm
         publish(session, rows[10:], seq)  # published after the kill
         assert wait_for(lambda: role("active", "svc-b"), timeout_s=20)
         assert wait_for(lambda: len(decided()) >= 20, timeout_s=20), decided()
-        # a label command to the service that took over: the shared recogniser learns the class
-        session.put("streamosr/r-1/cmd/label", json.dumps({"cluster": 3, "name": "foam"}))
+        # a label command to the service that took over: the shared recogniser learns the class of
+        # the cluster the foam block's first row after the kill went to
+        foam = next(p for _, _, lt, p in seen.of("/decisions") if lt == rows[12][1])
+        assert not foam["known"], foam
+        session.put("streamosr/r-1/cmd/label", json.dumps({"cluster": foam["cluster"], "name": "foam"}))
         assert wait_for(lambda: seen.of("/recognition/promoted"), timeout_s=10), seen.of("/recognition/label-rejected")
         robot, _, _, promoted = seen.of("/recognition/promoted")[0]
         assert robot == "r-1" and promoted["name"] == "foam" and promoted["new_class"]
@@ -104,14 +110,16 @@ def test_standby_takes_over_after_sigkill_nothing_lost_nor_duplicated(router, tm
         results_after = [g for g in seen.of("/decisions", "/recognition/rejected") if g[2] in after]
         assert sorted(g[2] for g in results_after) == sorted(after)
         # the two services together published exactly what one replay of the whole stream gives
-        replayed = [[r, t, lt, to_jsonable(p)] for r, t, lt, p in replay_service(rows, train_features=train)]
+        replayed = [[r, t, lt, to_jsonable(p)] for r, t, lt, p in replay_service(
+            rows, train_features=train, overrides=[f"recognise.method={method}"] if method else None)]
         streamed = [g for g in seen.got if not g[1].startswith(("/recognition/promoted", "/recognition/label"))]
         assert sorted(map(json.dumps, replayed)) == sorted(json.dumps(list(g)) for g in streamed)
         labels = {lt: p["label"] for _, _, lt, p in seen.of("/decisions")}
-        # the clusters founded before the kill are in the state the standby took over: the foam block's
-        # rows after the kill get the next cluster id, and two of them share it
-        assert [labels[rows[i][1]] for i in (6, 7, 8)] == ["novel-0", "novel-1", "novel-2"]
-        assert labels[rows[12][1]] == labels[rows[14][1]] == "novel-3"
+        if method == "paper":
+            # the clusters founded before the kill are in the state the standby took over: the foam
+            # block's rows after the kill get the next cluster id, and two of them share it
+            assert [labels[rows[i][1]] for i in (6, 7, 8)] == ["novel-0", "novel-1", "novel-2"]
+            assert labels[rows[12][1]] == labels[rows[14][1]] == "novel-3"
     finally:
         seen.close()
         session.close()
