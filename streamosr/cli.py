@@ -83,6 +83,7 @@ class _Progress:
     def __init__(self, description: str, total: float | None, enabled: bool, unit: str = ""):
         self._bar = None
         self.unit = unit
+        self._description = description
         if enabled:
             from rich.progress import (
                 BarColumn,
@@ -111,6 +112,11 @@ class _Progress:
                 self._bar.update(self._task, completed=completed, total=total)
             else:
                 self._bar.update(self._task, completed=completed)
+
+    def describe(self, text: str) -> None:
+        """Show ``text`` after the bar's description (e.g. inputs done, failed and left)."""
+        if self._bar is not None:
+            self._bar.update(self._task, description=f"{self._description}: {text}")
 
     def advance(self, n: float = 1) -> None:
         if self._bar is not None:

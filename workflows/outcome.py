@@ -38,13 +38,20 @@ __all__ = [
 ]
 
 
-def add_resume_args(p: argparse.ArgumentParser) -> None:
-    """``--checkpoint FILE``, ``--checkpoint-every SECONDS`` and ``--resume FILE``."""
+def add_resume_args(p: argparse.ArgumentParser, *, dataset: bool = False) -> None:
+    """``--checkpoint FILE``, ``--checkpoint-every SECONDS`` and ``--resume FILE``; with ``dataset``,
+    ``--resume`` alone continues a dataset run from ``OUT.partial`` (``streamosr.batch``)."""
     p.add_argument("--checkpoint", metavar="STATE.npz",
                    help="save every step's state here when the run stops (SIGINT/SIGTERM) or ends")
     p.add_argument("--checkpoint-every", type=float, metavar="SECONDS", help="also save the state this often")
-    p.add_argument("--resume", metavar="STATE.npz",
-                   help="continue an interrupted run from its checkpoint (same recordings and outputs)")
+    if dataset:
+        p.add_argument("--resume", metavar="STATE.npz", nargs="?", const="",
+                       help="continue an interrupted run: alone, from OUT.partial and its manifest (the inputs "
+                            "done are kept); with a checkpoint from --checkpoint, one recording from where it "
+                            "stopped")
+    else:
+        p.add_argument("--resume", metavar="STATE.npz",
+                       help="continue an interrupted run from its checkpoint (same recordings and outputs)")
 
 
 def run_resumable(built: Any, *, progress: Callable[[int], None] | None = None, checkpoint: str | None = None,

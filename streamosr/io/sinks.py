@@ -131,6 +131,8 @@ class CsvSink(_FileSink):
         "columns": Param(list, [], items=str, doc="column order (empty: keys of the first row)"),
         "topics": Param(list, [], items=str, doc="only these topics (empty: all)"),
         "float_format": Param(str, ".9g", doc="format spec for floats"),
+        "fill": Param(dict, {}, doc="constant columns {column: value}, written where a row has none "
+                                    "(e.g. the input every row came from)"),
     }
 
     def setup(self) -> None:
@@ -149,6 +151,8 @@ class CsvSink(_FileSink):
         row = to_jsonable(msg.payload)
         if not isinstance(row, dict):
             raise TypeError(f"csv-sink needs dict-like payloads; got {type(msg.payload).__name__} on {msg.topic!r}")
+        if self.fill:
+            row = {**row, **{k: v for k, v in self.fill.items() if row.get(k) is None}}
         if not self._header:
             if not self._cols:
                 self._cols = list(row)

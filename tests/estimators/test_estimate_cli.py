@@ -25,7 +25,8 @@ def test_estimate_the_sample_with_accuracy(tmp_path, capsys):
     assert summary["rows"] == 8 and summary["valid"] == 8 and summary["samples"] == 216_000
     with open(out, newline="") as f:
         rows = list(csv.DictReader(f))
-    assert list(rows[0]) == BASE_COLUMNS + TRUE_COLUMNS + ["session"]
+    assert list(rows[0]) == BASE_COLUMNS + TRUE_COLUMNS + ["session", "input"]
+    assert {r["input"] for r in rows} == {str(SAMPLE)}
     assert {r["object"] for r in rows} == {"sponge", "wooden_block", "rubber_ball", "ceramic_mug"}
     acc = summary["accuracy"]
     # the world is not Kelvin-Voigt: the dual filter (the default) misses the hard objects'
@@ -112,7 +113,7 @@ def test_a_recording_without_ground_truth_has_no_true_columns(tmp_path):
     assert main(["estimate", str(rec), "--out", str(out)]) == 0
     with open(out, newline="") as f:
         rows = list(csv.DictReader(f))
-    assert list(rows[0]) == BASE_COLUMNS + ["session"] and len(rows) == 8
+    assert list(rows[0]) == BASE_COLUMNS + ["session", "input"] and len(rows) == 8
     assert main(["estimate", str(rec), "--out", str(out), "--accuracy", str(tmp_path / "a.md")]) == 2
 
 

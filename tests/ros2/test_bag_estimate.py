@@ -34,9 +34,14 @@ def test_estimate_from_bag_folder_with_no_profile(bags, truth, tmp_path):
     # the .mcap file and the metadata.yaml are accepted as well
     mcap = next(bags["markers"].glob("*.mcap"))
     estimate([str(mcap)], str(tmp_path / "g.csv"), quiet=True)
-    assert read_csv(tmp_path / "g.csv") == rows
+
+    def but_input(rows: list[dict]) -> list[dict]:  # the input column names the path given
+        return [{k: v for k, v in r.items() if k != "input"} for r in rows]
+
+    assert but_input(read_csv(tmp_path / "g.csv")) == but_input(rows)
+    assert {r["input"] for r in read_csv(tmp_path / "g.csv")} == {str(mcap)}
     estimate([str(bags["markers"] / "metadata.yaml")], str(tmp_path / "h.csv"), quiet=True)
-    assert read_csv(tmp_path / "h.csv") == rows
+    assert but_input(read_csv(tmp_path / "h.csv")) == but_input(rows)
 
 
 def test_auto_trials_give_the_same_rows(bags, tmp_path):

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import glob
 import math
 import sys
 import time
@@ -29,6 +30,7 @@ from streamosr.errors import UserError
 from streamosr_haptics.pipelines import spec_path
 from streamosr_haptics.workflows.outcome import (
     add_resume_args,
+    discard,
     nothing_reached,
     reason_kinds,
     run_resumable,
@@ -42,6 +44,8 @@ __all__ = [
     "accuracy_markdown",
     "add_parser",
     "estimate",
+    "estimate_dataset",
+    "expand_inputs",
     "has_ground_truth",
 ]
 
@@ -61,7 +65,9 @@ TARGETS: dict[str, tuple[str, float]] = {
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("estimate", help="estimate mechanical properties: recordings -> features.csv",
                        description=__doc__.split("\n\n", 1)[1] if __doc__ else None)
-    p.add_argument("recordings", nargs="+", metavar="REC.mcap", help="recording(s) to read ('-': standard input)")
+    p.add_argument("recordings", nargs="+", metavar="INPUT",
+                   help="recording(s) or bag(s) to read: files, folders of them, glob patterns ('rec/*.mcap') or "
+                        "a list file (LIST.txt, one input a line); '-': standard input")
     p.add_argument("--out", default="features.csv", help="features CSV to write (default features.csv)")
     p.add_argument("--accuracy", metavar="FILE.md",
                    help="also write the per-object accuracy table against the ground truth (Markdown)")
@@ -69,8 +75,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--set", action="append", default=[], metavar="STEP.SETTING=VALUE",
                    help="override a step setting, e.g. indent.accel_noise=3e-4 (repeatable)")
     p.add_argument("--stats", action="store_true", help="print per-step counters on stderr")
+    p.add_argument("--jobs", type=int, default=1, metavar="N",
+                   help="inputs processed at once: N > 1 runs them as tasks on a local Dask cluster of N worker "
+                        "processes (127.0.0.1); 1 (the default) one after another in this process")
+    p.add_argument("--scheduler", metavar="tcp://HOST:8786",
+                   help="run the inputs as tasks on this existing Dask cluster (docs/CLUSTER.md)")
     add_bag_arguments(p)
-    add_resume_args(p)
+    add_resume_args(p, dataset=True)
     add_common(p)
     p.set_defaults(func=_cmd)
 
@@ -106,7 +117,7 @@ def estimate(recordings: list[str], out: str, *, spec: str | Path = DEFAULT_SPEC
              overrides: list[str] | None = None, quiet: bool = False, profile: str | None = None,
              trials: str | None = None, labels: str | None = None,
              checkpoint: str | None = None, resume: str | None = None,
-             checkpoint_every_s: float | None = None) -> dict[str, Any]:
+             checkpoint_every_s: float | None = None, fill: dict[str, str] | None = None) -> dict[str, Any]:
     """Run the estimate pipeline; returns a summary (rows, reasons, timing, per-step counters).
 
     ROS 2 bags (folders or .mcap) are read through ``profile`` (docs/ROS2.md); ``trials="auto"``
@@ -114,7 +125,8 @@ def estimate(recordings: list[str], out: str, *, spec: str | Path = DEFAULT_SPEC
     With ``checkpoint`` every step's state (sources' positions, open explorations, the CSV's
     position) is saved there when the run stops (and every ``checkpoint_every_s``); ``resume``
     continues from such a file, so that an interrupted and resumed run writes the same CSV as an
-    uninterrupted one. Raises :class:`~streamosr.errors.Interrupted` after SIGINT / SIGTERM (the
+    uninterrupted one. ``fill`` gives constant columns (default: the ``input`` column names the
+    recording when there is one). Raises :class:`~streamosr.errors.Interrupted` after SIGINT / SIGTERM (the
     rows completed before the stop are in ``OUT.partial``) and :class:`~streamosr.errors.UserError`
     when no sample reached the estimators.
     """
@@ -128,8 +140,11 @@ def estimate(recordings: list[str], out: str, *, spec: str | Path = DEFAULT_SPEC
     check_outputs(("--out", out), ("--checkpoint", checkpoint))
     # standard input cannot be looked into beforehand: keep the truth columns (empty without truth)
     truth = bag_has_ground_truth(bags) if bags is not None else any(r == "-" or has_ground_truth(r) for r in recordings)
-    columns = BASE_COLUMNS + (TRUE_COLUMNS if truth else []) + ["session"]
-    p = Pipeline.from_toml(spec, params={"recordings": list(recordings), "out": out, "columns": columns})
+    columns = BASE_COLUMNS + (TRUE_COLUMNS if truth else []) + ["session", "input"]
+    if fill is None:
+        fill = {"input": inputs.paths[0]} if len(inputs.paths) == 1 else {}
+    p = Pipeline.from_toml(spec, params={"recordings": list(recordings), "out": out, "columns": columns,
+                                         "fill": dict(fill)})
     for step in ("source", "out"):
         if step not in p.steps:
             raise UserError(f"{spec}: the estimate spec needs a step named {step!r}")
@@ -188,6 +203,190 @@ def estimate(recordings: list[str], out: str, *, spec: str | Path = DEFAULT_SPEC
         "warning": result.error,
         "steps": {k: v.to_json() for k, v in result.stats.items()},
         "_result": result,
+    }
+
+def expand_inputs(paths: list[str], *, members: bool = False) -> list[str]:
+    """The inputs of a dataset: files and bag folders as given; a folder of recordings stands for its
+    ``.mcap`` files and bag folders; a glob pattern for its matches; ``LIST.txt`` for the inputs it
+    names (one a line, ``#`` comments; relative to the list's folder). Sorted, each once.
+
+    A file found in a folder, by a pattern or in a list (``members``) that turns out damaged is an
+    input like any other: its task says why. A path that names nothing, or a file given by name
+    that is no recording (a CSV, ...), is the user's mistake (:class:`UserError`).
+    """
+    # deferred: the CLI imports every command module to build its parser
+    from streamosr_haptics.workflows.inputs import EXPECTED, classify
+
+    out: list[str] = []
+    for path in paths:
+        p = Path(path)
+        if path == "-":
+            raise UserError("standard input ('-') is one recording: give it alone, not among other inputs")
+        if any(c in path for c in "*?[") and not p.exists():
+            found = sorted(glob.glob(path, recursive=True))
+            if not found:
+                raise UserError(f"{path}: the pattern matches no file or folder; {EXPECTED}")
+            out += expand_inputs(found, members=True)
+            continue
+        if p.is_file() and p.suffix in (".txt", ".list"):
+            try:
+                lines = p.read_text().splitlines()
+            except (OSError, UnicodeDecodeError) as exc:
+                raise UserError(f"{path}: cannot read the list of inputs ({exc})") from None
+            named = [ln.strip() for ln in lines if ln.strip() and not ln.strip().startswith("#")]
+            if not named:
+                raise UserError(f"{path}: the list of inputs names none")
+            out += expand_inputs([s if Path(s).is_absolute() else str(p.parent / s) for s in named], members=True)
+            continue
+        if p.is_dir() and not (p / "metadata.yaml").is_file():
+            members = sorted(str(m) for m in p.glob("*.mcap"))
+            members += sorted(str(d) for d in p.iterdir() if d.is_dir() and (d / "metadata.yaml").is_file())
+            if members:
+                out += members
+                continue
+        if members and p.is_file():
+            out.append(path)
+            continue
+        kind, found = classify(path)
+        if kind not in ("recording", "bag"):
+            raise UserError(f"{found if found.startswith('not a bag') else f'{path}: {found}'}; {EXPECTED}")
+        out.append(path)
+    return sorted(dict.fromkeys(out))
+
+
+def _config(inputs: list[str], *, spec: str | Path, overrides: list[str], profile: str | None,
+            trials: str | None, labels: str | None) -> dict[str, Any]:
+    """What besides an input's bytes decides its rows (a manifest made otherwise reuses nothing)."""
+    # deferred: the CLI imports every command module to build its parser
+    import streamosr
+    from streamosr.batch import digest
+
+    return {
+        "command": "estimate",
+        "streamosr_version": streamosr.__version__,
+        "pipeline": {"spec": str(spec), "sha256": digest(str(spec)), "overrides": list(overrides)},
+        "robot_profile": None if not profile else {"path": profile, "sha256": digest(profile)},
+        "trials": trials,
+        "labels": None if not labels else {"path": labels, "sha256": digest(labels)},
+    }
+
+
+def _estimate_task(path: str, settings: dict[str, Any]) -> Any:
+    """One input's rows (in ``settings["columns"]``): runs on a Dask worker or in this process."""
+    # deferred: the CLI imports every command module to build its parser
+    import tempfile
+
+    from streamosr.batch import TaskResult
+
+    columns = settings["columns"]
+    with tempfile.TemporaryDirectory(prefix="streamosr-estimate-") as tmp:
+        out = str(Path(tmp) / "features.csv")
+        try:
+            summary = estimate([path], out, spec=settings["spec"], overrides=settings["overrides"], quiet=True,
+                               profile=settings["profile"], trials=settings["trials"], labels=settings["labels"],
+                               fill={"input": path})
+        except UserError as exc:  # a damaged input: its row says why; the other inputs go on
+            why = str(exc).splitlines()[0].split("; streamosr reads ")[0]
+            return TaskResult(path, error=why.removeprefix(f"{path}: "), info={"message": str(exc)})
+        with open(out, newline="") as f:
+            rows = [[row.get(c) or "" for c in columns] for row in csv.DictReader(f)]
+    result = summary.pop("_result")
+    info = {"samples": summary["samples"], "wall_s": summary["wall_s"],
+            "stats": result.format_table() if settings.get("stats") else None}
+    return TaskResult(path, rows=rows, warning=summary["warning"], info=info)
+
+
+def _flag(columns: list[str]) -> Any:
+    def flag(path: str, reason: str) -> list[str]:
+        row = dict.fromkeys(columns, "")
+        row.update(valid="False", reason=f"input: {reason}", input=path)
+        return [row[c] for c in columns]
+
+    return flag
+
+
+def estimate_dataset(recordings: list[str], out: str, *, spec: str | Path = DEFAULT_SPEC,
+                     overrides: list[str] | None = None, quiet: bool = False, profile: str | None = None,
+                     trials: str | None = None, labels: str | None = None, jobs: int = 1,
+                     scheduler: str | None = None, resume: bool = False, stats: bool = False) -> dict[str, Any]:
+    """Estimate a dataset: every input (:func:`expand_inputs`) on its own, as tasks (``streamosr.batch``).
+
+    The table is the concatenation, in input order, of what :func:`estimate` writes for each input
+    alone, with ``OUT.manifest.json`` beside it; inputs unchanged since the manifest was written are
+    not processed again. A damaged input gets one row with ``valid=False`` and the reason (and
+    ``failed`` in the summary names it). ``jobs`` > 1 runs a local Dask cluster; ``scheduler`` uses
+    an existing one. Raises :class:`~streamosr.errors.Interrupted` after SIGINT / SIGTERM
+    (``OUT.partial`` holds the inputs done; ``resume=True`` continues).
+    """
+    # deferred: the CLI imports every command module to build its parser
+    from streamosr.batch import run_batch
+    from streamosr_haptics.workflows.inputs import classify
+    from streamosr_haptics.workflows.ros2_input import bag_has_ground_truth
+
+    if jobs < 1:
+        raise UserError(f"--jobs must be an integer >= 1; got {jobs}")
+    check_outputs(("--out", out))
+    inputs = expand_inputs(recordings)
+    overrides = list(overrides or [])
+
+    def truth_of(path: str) -> bool:
+        kind = classify(path)[0]
+        if kind == "bag":
+            try:
+                return bag_has_ground_truth([path])
+            except UserError:
+                return False
+        return kind != "recording" or has_ground_truth(path)
+
+    truth = any(truth_of(i) for i in inputs)
+    columns = BASE_COLUMNS + (TRUE_COLUMNS if truth else []) + ["session", "input"]
+    settings = {"columns": columns, "spec": str(spec), "overrides": overrides, "profile": profile,
+                "trials": trials, "labels": labels, "stats": stats}
+    config = _config(inputs, spec=spec, overrides=overrides, profile=profile, trials=trials, labels=labels)
+    t0 = time.perf_counter()
+    with make_progress("estimate", unit="inputs", quiet=quiet) as bar:
+        done = run_batch(inputs, out, task=_estimate_task, task_args=settings, columns=columns, config=config,
+                         key="input", flag=_flag(columns), jobs=jobs, scheduler=scheduler, resume=resume,
+                         label="estimate", progress=bar, quiet=quiet)
+    wall = time.perf_counter() - t0
+    if len(inputs) == 1 and done.failed:  # one input: its error as a run of it alone tells it
+        discard([out, done.manifest])
+        raise UserError(done.info[inputs[0]].get("message") or done.failed[inputs[0]])
+    reasons: dict[str, int] = {}
+    rows = valid = 0
+    with open(out, newline="") as f:
+        for row in csv.DictReader(f):
+            rows += 1
+            if row.get("valid") == "True":
+                valid += 1
+            else:
+                key = row.get("reason") or "unknown"
+                reasons[key] = reasons.get(key, 0) + 1
+    samples = sum(int(i.get("samples", 0)) for i in done.info.values())
+    return {
+        "recordings": done.inputs,
+        "out": out,
+        "manifest": done.manifest,
+        "ground_truth": truth,
+        "inputs": len(done.inputs),
+        "processed": done.processed,
+        "reused": done.reused,
+        "failed": done.failed,
+        "workers": done.workers,
+        "dashboard": done.dashboard,
+        "rows": rows,
+        "valid": valid,
+        "invalid": rows - valid,
+        "invalid_reasons": dict(sorted(reasons.items(), key=lambda kv: -kv[1])),
+        "samples": samples,
+        "samples_resumed": 0,
+        "wall_s": wall,
+        "samples_per_s": samples / wall if wall > 0 else math.nan,
+        "real_time_factor": samples / 1000.0 / wall if wall > 0 else math.nan,
+        "inputs_per_s": done.processed / wall if wall > 0 else math.nan,
+        "stopped": "end",
+        "warning": "; ".join(f"{k}: {v}" for k, v in done.warnings.items()) or None,
+        "stats": {k: v.get("stats") for k, v in done.info.items() if v.get("stats")},
     }
 
 
@@ -255,12 +454,23 @@ def accuracy_markdown(acc: dict[str, Any], *, source: str, command: str) -> str:
 
 def _cmd(args: argparse.Namespace) -> int:
     check_outputs(("--accuracy", args.accuracy))
-    summary = estimate(args.recordings, args.out, spec=args.spec, overrides=args.set, quiet=args.json,
-                       profile=args.profile, trials=args.trials, labels=args.labels,
-                       checkpoint=args.checkpoint, resume=args.resume, checkpoint_every_s=args.checkpoint_every)
-    result = summary.pop("_result")
-    if args.stats:
-        print(result.format_table(), file=sys.stderr)
+    one_pipeline = args.recordings == ["-"] or bool(args.checkpoint) or bool(args.resume)
+    if one_pipeline and (args.jobs != 1 or args.scheduler):
+        what = "standard input" if args.recordings == ["-"] else "--checkpoint / --resume STATE.npz"
+        raise UserError(f"{what} runs in this process: --jobs and --scheduler are for datasets of files")
+    if one_pipeline:
+        summary = estimate(args.recordings, args.out, spec=args.spec, overrides=args.set, quiet=args.json,
+                           profile=args.profile, trials=args.trials, labels=args.labels,
+                           checkpoint=args.checkpoint, resume=args.resume, checkpoint_every_s=args.checkpoint_every)
+        result = summary.pop("_result")
+        if args.stats:
+            print(result.format_table(), file=sys.stderr)
+    else:
+        summary = estimate_dataset(args.recordings, args.out, spec=args.spec, overrides=args.set, quiet=args.json,
+                                   profile=args.profile, trials=args.trials, labels=args.labels, jobs=args.jobs,
+                                   scheduler=args.scheduler, resume=args.resume == "", stats=args.stats)
+        for name, table in summary.pop("stats").items():
+            print(f"{name}:\n{table}", file=sys.stderr)
     if args.accuracy:
         acc = accuracy(args.out)
         cmd = "streamosr estimate " + " ".join(args.recordings) + f" --out {args.out} --accuracy {args.accuracy}"
@@ -272,6 +482,9 @@ def _cmd(args: argparse.Namespace) -> int:
         resumed = summary["samples_resumed"]
         done = (f"{summary['samples']:,} samples ({resumed:,} before the resume, {summary['samples'] - resumed:,} "
                 "in this run)" if resumed else f"{summary['samples']:,} samples")
+        if "processed" in summary and (summary["inputs"] > 1 or summary["reused"]):
+            reused = f", {summary['reused']} unchanged since {summary['manifest']}" if summary["reused"] else ""
+            done += f" of {summary['processed']} input(s) processed{reused}"
         print(f"{summary['out']}: {summary['rows']} rows ({summary['valid']} valid, {summary['invalid']} invalid) "
               f"from {done} in {summary['wall_s']:.2f} s "
               f"({summary['samples_per_s'] / 1e6:.2f} M samples/s, {summary['real_time_factor']:.0f}x real time)")
@@ -288,4 +501,10 @@ def _cmd(args: argparse.Namespace) -> int:
                 for k in TARGETS))
     if summary["warning"]:
         print(f"streamosr: warning: {summary['warning']}", file=sys.stderr)
+    failed = summary.get("failed") or {}
+    if failed:
+        first, why = next(iter(failed.items()))
+        more = f" (and {len(failed) - 1} more: the rows with reason 'input: ...')" if len(failed) > 1 else ""
+        raise UserError(f"{len(failed)} of {summary['inputs']} input(s) could not be processed: {first}: {why}"
+                        f"{more}; the other inputs' rows are in {summary['out']}")
     return 0

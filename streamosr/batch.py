@@ -1,0 +1,347 @@
+"""Batch work over a dataset of inputs: one task per input, here or as tasks on ``dask.distributed``.
+
+A command that turns every input (a recording, a bag) into rows of one table runs its per-input
+function through :func:`run_batch`. With ``jobs=1`` and no scheduler the inputs are processed one
+after another in this process (Dask is not loaded); with ``jobs=N`` they are tasks on a
+:class:`distributed.LocalCluster` of ``N`` worker processes bound to 127.0.0.1; with
+``scheduler="tcp://HOST:8786"`` they are tasks on an existing cluster. The table is the same,
+byte for byte, whatever ran it: its rows are ordered by input (the inputs sorted by name), and each
+input's rows in the order its own run wrote them.
+
+Beside the table, ``TABLE.manifest.json`` (:data:`MANIFEST_SUFFIX`) lists the inputs with their
+sha256 digests, the rows each gave and the configuration that made them (the pipeline spec and its
+digest, the settings changed, the robot profile, the streamosr version). A later run with the same
+configuration reuses the rows of every input whose digest is unchanged and processes only the new
+and changed ones (and those that failed). A damaged input does not stop the others: its task returns
+the reason, and the caller's ``flag`` turns it into a row saying so. After SIGINT / SIGTERM the
+work still queued or running is cancelled and the inputs done so far are written to
+``TABLE.partial`` (with ``TABLE.partial.manifest.json``); ``resume=True`` continues from there.
+
+Tasks travel between our own processes (Dask pickles a task's function and arguments and its
+result); nothing a user gives is unpickled: inputs are read by the workers as files, the manifest is
+JSON and the table CSV.
+
+>>> import tempfile, os
+>>> d = tempfile.mkdtemp()
+>>> for name in ("b.txt", "a.txt"):
+...     _ = open(os.path.join(d, name), "w").write(name)
+>>> def task(path, _cfg):
+...     return TaskResult(path, rows=[[os.path.basename(path), open(path).read().upper()]])
+>>> out = os.path.join(d, "t.csv")
+>>> ins = [os.path.join(d, n) for n in ("b.txt", "a.txt")]
+>>> s = run_batch(ins, out, task=task, columns=["name", "text"], config={"v": 1}, quiet=True)
+>>> print(open(out).read(), end="")
+name,text
+a.txt,A.TXT
+b.txt,B.TXT
+>>> s.processed, s.reused
+(2, 0)
+>>> run_batch(ins, out, task=task, columns=["name", "text"], config={"v": 1}, quiet=True).reused
+2
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import json
+import math
+import os
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from streamosr.errors import Interrupted, UserError
+
+__all__ = ["MANIFEST_SUFFIX", "BatchSummary", "TaskResult", "digest", "manifest_path", "run_batch"]
+
+MANIFEST_SUFFIX = ".manifest.json"
+PARTIAL_SUFFIX = ".partial"
+#: the partial table is rewritten after an input completes, at most this often (and at a stop)
+SAVE_EVERY_S = 2.0
+FORMAT = "streamosr-dataset/1"
+
+
+@dataclass
+class TaskResult:
+    """What one input's task gives back: its rows (strings, in the table's columns), or why it failed."""
+
+    input: str
+    rows: list[list[str]] = field(default_factory=list)
+    error: str | None = None  #: the input could not be processed (damaged, unreadable): the reason
+    warning: str | None = None  #: processed, with a warning (e.g. a damaged tail was skipped)
+    info: dict[str, Any] = field(default_factory=dict)  #: per-input figures (samples, ...) for the summary
+
+
+@dataclass
+class BatchSummary:
+    """What :func:`run_batch` did: inputs processed here and reused, failures, figures per input."""
+
+    out: str
+    manifest: str
+    inputs: list[str]
+    processed: int
+    reused: int
+    failed: dict[str, str]
+    warnings: dict[str, str]
+    info: dict[str, dict[str, Any]]
+    wall_s: float
+    workers: int
+    dashboard: str | None = None
+
+
+def digest(path: str) -> str:
+    """sha256 of a file's bytes, or of a folder's files (their relative names and digests, sorted).
+
+    >>> import tempfile
+    >>> p = os.path.join(tempfile.mkdtemp(), "x")
+    >>> _ = open(p, "wb").write(b"abc")
+    >>> digest(p)[:16]
+    'ba7816bf8f01cfea'
+    """
+    p = Path(path)
+    try:
+        if p.is_dir():
+            h = hashlib.sha256()
+            for f in sorted(q for q in p.rglob("*") if q.is_file()):
+                h.update(f"{f.relative_to(p).as_posix()}\0{digest(str(f))}\n".encode())
+            return h.hexdigest()
+        h = hashlib.sha256()
+        with open(p, "rb") as fh:
+            for chunk in iter(lambda: fh.read(1 << 20), b""):
+                h.update(chunk)
+        return h.hexdigest()
+    except OSError as exc:
+        raise UserError(f"{path}: cannot read input ({exc.strerror or exc})") from None
+
+
+def manifest_path(table: str) -> str:
+    """The manifest beside a table: ``features.csv`` -> ``features.csv.manifest.json``."""
+    return table + MANIFEST_SUFFIX
+
+
+def _load_previous(table: str, columns: list[str], config: dict[str, Any], key: str) -> dict[str, tuple[str, list[list[str]]]]:
+    """{input: (digest, rows)} of a previous run's table and manifest made with the same config."""
+    man_path = manifest_path(table)
+    if not (os.path.isfile(table) and os.path.isfile(man_path)):
+        return {}
+    try:
+        with open(man_path) as f:
+            man = json.load(f)
+        if man.get("format") != FORMAT or man.get("config") != config or man.get("columns") != columns:
+            return {}
+        with open(table, newline="") as f:
+            reader = csv.reader(f)
+            if next(reader, None) != columns:
+                return {}
+            col = columns.index(key)
+            grouped: dict[str, list[list[str]]] = {}
+            for row in reader:
+                if len(row) == len(columns):
+                    grouped.setdefault(row[col], []).append(row)
+    except (OSError, ValueError, csv.Error, AttributeError):
+        return {}  # unreadable or not ours: everything is processed again
+    out = {}
+    for entry in man.get("inputs", []):
+        name = entry.get("input")
+        rows = grouped.get(name, [])
+        if entry.get("status") == "ok" and len(rows) == entry.get("rows"):
+            out[name] = (str(entry.get("sha256")), rows)
+    return out
+
+
+def _write_csv(path: str, columns: list[str], rows: Sequence[list[str]]) -> None:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(columns)
+    w.writerows(rows)
+    _write_atomic(path, buf.getvalue())
+
+
+def _write_atomic(path: str, text: str) -> None:
+    p = Path(path)
+    tmp = p.with_name(f".{p.name}.{os.getpid()}.tmp")
+    try:
+        tmp.write_text(text)
+        os.replace(tmp, p)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise UserError(f"{p}: cannot write ({exc.strerror or exc})") from None
+
+
+class _Board:
+    """Inputs done / failed / left and the throughput, on the progress bar (if any)."""
+
+    def __init__(self, progress: Any, total: int):
+        self.progress, self.total, self.done, self.failed, self.t0 = progress, total, 0, 0, time.perf_counter()
+        self._show()
+
+    def add(self, failed: bool) -> None:
+        self.done += 1
+        self.failed += int(failed)
+        self._show()
+
+    def _show(self) -> None:
+        if self.progress is None:
+            return
+        dt = time.perf_counter() - self.t0
+        rate = f", {self.done / dt:.2f} inputs/s" if self.done and dt > 0 else ""
+        self.progress.update(self.done, self.total)
+        self.progress.describe(f"{self.done - self.failed} done, {self.failed} failed, "
+                               f"{self.total - self.done} left{rate}")
+
+
+def _dask_client(jobs: int, scheduler: str | None) -> tuple[Any, Any]:
+    # deferred: dask.distributed is loaded only by a run with --jobs N > 1 or --scheduler
+    import logging
+
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        try:
+            return Client(scheduler, timeout="20s"), None
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise UserError(f"--scheduler {scheduler}: cannot reach a Dask scheduler there ({exc})") from None
+    # loopback only, on free ports (the scheduler's HTTP routes included: the dashboard's pages need bokeh)
+    cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, host="127.0.0.1",
+                           dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR)
+    return Client(cluster), cluster
+
+
+def _dashboard(client: Any, local: bool) -> str | None:
+    """The dashboard's address, if one is served (a local cluster's only with bokeh installed)."""
+    # deferred: a lookup only where a cluster runs
+    import importlib.util
+
+    if local and importlib.util.find_spec("bokeh") is None:
+        return None
+    try:
+        services = client.scheduler_info().get("services", {})
+    except Exception:  # the address is a courtesy: never fail a run over it
+        return None
+    return client.dashboard_link if "dashboard" in services else None
+
+
+def run_batch(inputs: Sequence[str], out: str, *, task: Callable[[str, Any], TaskResult], columns: list[str],
+              config: dict[str, Any], task_args: Any = None, key: str | None = None,
+              flag: Callable[[str, str], list[str]] | None = None, jobs: int = 1, scheduler: str | None = None,
+              resume: bool = False, label: str = "batch", progress: Any = None,
+              quiet: bool = False) -> BatchSummary:
+    """Run ``task(input, task_args)`` for every input not already in ``out`` and write the table.
+
+    ``columns`` is the table's header; ``key`` the column naming each row's input (default: the
+    first); ``config`` whatever besides an input's bytes decides its rows (a manifest made with
+    another one reuses nothing); ``flag(input, reason)`` the row of an input whose task failed
+    (default: none). Raises :class:`~streamosr.errors.Interrupted` after SIGINT / SIGTERM, having
+    written ``out.partial`` and its manifest with the inputs done.
+    """
+    key = key or columns[0]
+    names = sorted(dict.fromkeys(str(i) for i in inputs))
+    digests = {name: digest(name) for name in names}
+    previous: dict[str, tuple[str, list[list[str]]]] = {}
+    if resume:
+        partial = out + PARTIAL_SUFFIX
+        if not os.path.isfile(manifest_path(partial)) and not os.path.isfile(manifest_path(out)):
+            raise UserError(f"--resume: no interrupted run to continue ({manifest_path(partial)} not found)")
+        previous.update(_load_previous(out, columns, config, key))
+        previous.update(_load_previous(partial, columns, config, key))
+    else:
+        previous.update(_load_previous(out, columns, config, key))
+    rows: dict[str, list[list[str]]] = {}
+    results: dict[str, TaskResult] = {}
+    for name in names:
+        if name in previous and previous[name][0] == digests[name]:
+            rows[name] = previous[name][1]
+    todo = [n for n in names if n not in rows]
+    reused = len(rows)
+    t0 = time.perf_counter()
+    board = _Board(progress, len(todo))
+    workers, dashboard = 1, None
+
+    partial = out + PARTIAL_SUFFIX
+    last_saved = [-math.inf]
+
+    def save_partial() -> list[str]:
+        done = [n for n in names if n in rows]
+        _write_csv(partial, columns, [r for n in done for r in rows[n]])
+        _write_manifest(partial, names=done, digests=digests, rows=rows, results=results, columns=columns,
+                        config=config, complete=False)
+        last_saved[0] = time.perf_counter()
+        return done
+
+    def take(res: TaskResult) -> None:
+        results[res.input] = res
+        rows[res.input] = res.rows if res.error is None else ([flag(res.input, res.error)] if flag else [])
+        board.add(res.error is not None)
+        if time.perf_counter() - last_saved[0] >= SAVE_EVERY_S:  # what a crash of this process would lose
+            save_partial()
+
+    client = cluster = futures = None
+    try:
+        if todo and (jobs > 1 or scheduler):
+            client, cluster = _dask_client(jobs, scheduler)
+            workers = len(client.scheduler_info().get("workers", {})) or jobs
+            dashboard = _dashboard(client, local=cluster is not None)
+            if not quiet:
+                where = f"Dask scheduler {client.scheduler.address}" + (f", dashboard {dashboard}" if dashboard else "")
+                print(f"streamosr: {label}: {len(todo)} input(s) as tasks on {where} ({workers} worker(s))",
+                      file=sys.stderr)
+            # deferred: as above (only with Dask)
+            from distributed import as_completed
+            from distributed.scheduler import KilledWorker
+
+            futures = {client.submit(task, name, task_args, key=f"{label}-{digests[name][:16]}-{i}", pure=False): name
+                       for i, name in enumerate(todo)}
+            for fut in as_completed(list(futures)):
+                try:
+                    take(fut.result())
+                except KilledWorker as exc:  # the input took down every worker it was given to
+                    take(TaskResult(futures[fut], error=f"its task killed the workers that ran it ({exc})"))
+        else:
+            for name in todo:
+                take(task(name, task_args))
+    except (KeyboardInterrupt, Interrupted) as exc:
+        signum = exc.signum if isinstance(exc, Interrupted) else 2
+        if client is not None and futures:
+            client.cancel(list(futures))
+        done = save_partial()
+        raise Interrupted(signum, f"with {len(done)} of {len(names)} input(s) done; wrote {partial} "
+                                  f"(continue with --resume)") from None
+    finally:
+        if client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+    _write_csv(out, columns, [r for n in names for r in rows[n]])
+    _write_manifest(out, names=names, digests=digests, rows=rows, results=results, columns=columns,
+                    config=config, complete=True)
+    for stale in (out + PARTIAL_SUFFIX, manifest_path(out + PARTIAL_SUFFIX)):
+        Path(stale).unlink(missing_ok=True)
+    return BatchSummary(
+        out=out, manifest=manifest_path(out), inputs=names, processed=len(todo), reused=reused,
+        failed={n: r.error for n, r in results.items() if r.error is not None},
+        warnings={n: r.warning for n, r in results.items() if r.warning},
+        info={n: r.info for n, r in results.items()}, wall_s=time.perf_counter() - t0,
+        workers=workers, dashboard=dashboard)
+
+
+def _write_manifest(table: str, *, names: list[str], digests: dict[str, str], rows: dict[str, list[list[str]]],
+                    results: dict[str, TaskResult], columns: list[str], config: dict[str, Any],
+                    complete: bool) -> None:
+    entries = []
+    for name in names:
+        res = results.get(name)
+        entry: dict[str, Any] = {"input": name, "sha256": digests[name], "rows": len(rows[name]),
+                                 "status": "failed" if res is not None and res.error is not None else "ok"}
+        if res is not None and res.error is not None:
+            entry["reason"] = res.error
+        if res is not None and res.warning:
+            entry["warning"] = res.warning
+        entries.append(entry)
+    man = {"format": FORMAT, "table": os.path.basename(table), "complete": complete, "config": config,
+           "columns": columns, "inputs": entries}
+    _write_atomic(manifest_path(table), json.dumps(man, indent=1, sort_keys=False) + "\n")
