@@ -18,6 +18,7 @@ __all__ = ["BENCHMARKS"]
 _PATHS: dict[str, str] = {
     # name: "module:function"
     "baselines": "streamosr_haptics.operators.baselines.bench:bench",
+    "dataset": "streamosr_haptics.workflows.bench.dataset:bench",
     "estimators": "streamosr_haptics.workflows.bench.estimators:bench",
     "live": "streamosr_haptics.workflows.bench.live:bench_live",
     "recogniser": "streamosr_haptics.operators.recogniser.bench:bench",

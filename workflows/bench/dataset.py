@@ -1,0 +1,94 @@
+"""``streamosr bench dataset``: a dataset of simulated recordings estimated with ``--jobs 1`` and ``--jobs 2``.
+
+Simulates ``streamosr simulate --seed k`` for k = 0..39 (``--quick``: 0..9), short sessions of
+``OBJECTS`` objects x ``TRIALS`` explorations, into ``~/.cache/streamosr/bench-dataset/`` (kept for
+the next run), then in the same run: one ``streamosr estimate REC`` per recording (their tables
+concatenated, the header once), ``estimate DIR --jobs 1`` (in this process) and ``estimate DIR
+--jobs 2`` (a Dask LocalCluster of 2 worker processes; its start-up is in the time). Reports both
+times, the speed-up and whether the three tables are the same bytes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from typing import Any
+
+__all__ = ["bench"]
+
+OBJECTS, TRIALS = 10, 7
+
+
+def _recordings(n: int) -> Path:
+    folder = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "streamosr" / \
+        f"bench-dataset-{OBJECTS}x{TRIALS}"
+    folder.mkdir(parents=True, exist_ok=True)
+
+    def make(k: int) -> None:
+        path = folder / f"sim-{k:03d}.mcap"
+        if path.is_file():
+            return
+        tmp = path.with_suffix(".tmp")
+        subprocess.run([sys.executable, "-m", "streamosr", "simulate", "--seed", str(k), "--objects", str(OBJECTS),
+                        "--trials", str(TRIALS), "--jobs", "1", "--out", str(tmp)], check=True,
+                       capture_output=True, timeout=600)
+        os.replace(tmp, path)
+
+    with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
+        list(pool.map(make, range(n)))
+    return folder
+
+
+def bench(args: argparse.Namespace) -> dict[str, Any]:
+    # deferred: the bench registry is loaded by the CLI; this loads the estimate command
+    from streamosr.cli import main
+    from streamosr_haptics.workflows.commands.estimate import estimate_dataset
+
+    n = 10 if args.quick else 40
+    src = _recordings(n)
+    with tempfile.TemporaryDirectory(prefix="streamosr-bench-dataset-") as tmp:
+        data = Path(tmp) / "recordings"
+        data.mkdir()
+        for k in range(n):  # exactly these n, whatever else the cache holds
+            os.symlink(src / f"sim-{k:03d}.mcap", data / f"sim-{k:03d}.mcap")
+        parts: list[bytes] = []
+        t0 = time.perf_counter()
+        for i, rec in enumerate(sorted(data.glob("*.mcap"))):
+            out = Path(tmp) / f"single-{i}.csv"
+            with contextlib.redirect_stdout(io.StringIO()):  # its one line per run: not the result
+                code = main(["estimate", str(rec), "--out", str(out)])
+            if code != 0:
+                raise RuntimeError(f"estimate {rec} failed")
+            lines = out.read_bytes().splitlines(keepends=True)
+            parts += lines if i == 0 else lines[1:]
+        singles_s = time.perf_counter() - t0
+        times, tables = {}, {}
+        for jobs in (1, 2):
+            out = Path(tmp) / f"jobs{jobs}.csv"
+            t0 = time.perf_counter()
+            s = estimate_dataset([str(data)], str(out), jobs=jobs, quiet=True)
+            times[jobs] = time.perf_counter() - t0
+            tables[jobs] = out.read_bytes()
+            rows = s["rows"]
+    singles = b"".join(parts)
+    return {
+        "benchmark": "dataset",
+        "inputs": n,
+        "session": f"{OBJECTS} objects x {TRIALS} explorations per recording",
+        "rows": rows,
+        "cpus": os.cpu_count(),
+        "singles_s": singles_s,
+        "jobs1_s": times[1],
+        "jobs2_s": times[2],
+        "speedup_jobs2_over_jobs1": times[1] / times[2],
+        "jobs2_equals_singles": tables[2] == singles,
+        "jobs1_equals_singles": tables[1] == singles,
+    }
