@@ -15,7 +15,8 @@ configuration reuses the rows of every input whose digest is unchanged and proce
 and changed ones (and those that failed). A damaged input does not stop the others: its task returns
 the reason, and the caller's ``flag`` turns it into a row saying so. After SIGINT / SIGTERM the
 work still queued or running is cancelled and the inputs done so far are written to
-``TABLE.partial`` (with ``TABLE.partial.manifest.json``); ``resume=True`` continues from there.
+``TABLE.partial`` (with ``TABLE.partial.manifest.json``, also rewritten every
+:data:`SAVE_EVERY_S` while the run goes on); ``resume=True`` continues from there.
 
 Tasks travel between our own processes (Dask pickles a task's function and arguments and its
 result); nothing a user gives is unpickled: inputs are read by the workers as files, the manifest is
@@ -26,22 +27,23 @@ JSON and the table CSV.
 >>> for name in ("b.txt", "a.txt"):
 ...     _ = open(os.path.join(d, name), "w").write(name)
 >>> def task(path, _cfg):
-...     return TaskResult(path, rows=[[os.path.basename(path), open(path).read().upper()]])
+...     return TaskResult(path, rows=[[path, open(path).read().upper()]])
 >>> out = os.path.join(d, "t.csv")
 >>> ins = [os.path.join(d, n) for n in ("b.txt", "a.txt")]
->>> s = run_batch(ins, out, task=task, columns=["name", "text"], config={"v": 1}, quiet=True)
->>> print(open(out).read(), end="")
-name,text
+>>> s = run_batch(ins, out, task=task, columns=["input", "text"], config={"v": 1}, quiet=True)
+>>> print(open(out).read().replace(d + os.sep, ""), end="")
+input,text
 a.txt,A.TXT
 b.txt,B.TXT
 >>> s.processed, s.reused
 (2, 0)
->>> run_batch(ins, out, task=task, columns=["name", "text"], config={"v": 1}, quiet=True).reused
+>>> run_batch(ins, out, task=task, columns=["input", "text"], config={"v": 1}, quiet=True).reused
 2
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import hashlib
 import io
@@ -50,14 +52,14 @@ import math
 import os
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from streamosr.errors import Interrupted, UserError
 
-__all__ = ["MANIFEST_SUFFIX", "BatchSummary", "TaskResult", "digest", "manifest_path", "run_batch"]
+__all__ = ["MANIFEST_SUFFIX", "BatchSummary", "TaskResult", "dask_cluster", "digest", "manifest_path", "run_batch"]
 
 MANIFEST_SUFFIX = ".manifest.json"
 PARTIAL_SUFFIX = ".partial"
@@ -210,6 +212,22 @@ def _dask_client(jobs: int, scheduler: str | None) -> tuple[Any, Any]:
     cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, host="127.0.0.1",
                            dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR)
     return Client(cluster), cluster
+
+
+@contextlib.contextmanager
+def dask_cluster(jobs: int, scheduler: str | None = None) -> Iterator[Any]:
+    """A ``distributed.Client``: of a LocalCluster of ``jobs`` processes on 127.0.0.1 (closed on
+    leaving), or of the cluster at ``scheduler``; None when ``jobs`` is 1 and no scheduler is given."""
+    if jobs <= 1 and not scheduler:
+        yield None
+        return
+    client, cluster = _dask_client(jobs, scheduler)
+    try:
+        yield client
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
 
 
 def _dashboard(client: Any, local: bool) -> str | None:

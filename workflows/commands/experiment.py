@@ -76,24 +76,13 @@ class Plan:
 _DATA: dict[str, np.ndarray] = {}
 
 
-def _init_worker(X: np.ndarray, labels: np.ndarray) -> None:
-    from threadpoolctl import threadpool_limits
-
-    # deferred: the CLI imports every command module to build its parser
-    from streamosr.errors import ignore_interrupts
-
-    ignore_interrupts()  # the parent handles SIGINT / SIGTERM and terminates the pool
-
-    threadpool_limits(1)  # one BLAS thread per process: same numbers whatever --jobs is
-    _DATA["X"], _DATA["labels"] = X, labels
-
-
-def _work(kind: str, split: Any, kwargs: dict[str, Any]) -> dict[str, Any]:
+def _work(kind: str, split: Any, kwargs: dict[str, Any],
+          data: tuple[np.ndarray, np.ndarray] | None = None) -> dict[str, Any]:
     # deferred: the CLI imports every command module to build its parser
     from streamosr_haptics.workflows.experiments import tasks
     from streamosr_haptics.workflows.experiments.tuning import inner_splits, tune_clusterers
 
-    X, labels = _DATA["X"], _DATA["labels"]
+    X, labels = data if data is not None else (_DATA["X"], _DATA["labels"])
     if kind == "tables":
         return tasks.tables_task(X, labels, split, **kwargs)
     if kind == "oracle":
@@ -132,10 +121,10 @@ def _cpu_seconds() -> float:
 
 
 def _map(jobs: list[tuple[str, Any, dict[str, Any]]], X: np.ndarray, labels: np.ndarray,
-         n_jobs: int, advance: Callable[[], None]) -> list[dict[str, Any]]:
-    """Run ``jobs`` (in processes when ``n_jobs > 1``); results in job order."""
+         n_jobs: int, advance: Callable[[], None], client: Any = None) -> list[dict[str, Any]]:
+    """Run ``jobs`` (as Dask tasks on ``client`` when given, else here); results in job order."""
     out: list[dict[str, Any] | None] = [None] * len(jobs)
-    if n_jobs <= 1 or len(jobs) <= 1:
+    if client is None or len(jobs) <= 1:
         saved = dict(_DATA)
         from threadpoolctl import threadpool_limits
 
@@ -149,20 +138,29 @@ def _map(jobs: list[tuple[str, Any, dict[str, Any]]], X: np.ndarray, labels: np.
                 _DATA.clear()
                 _DATA.update(saved)
         return out  # type: ignore[return-value]
-    import multiprocessing as mp
+    # deferred: dask.distributed only with --jobs N > 1
+    from distributed import as_completed
 
-    # a Pool, not a ProcessPoolExecutor: on SIGINT / SIGTERM (an exception here) leaving the
-    # `with` terminates the workers at once instead of waiting for their running jobs
-    with mp.get_context("spawn").Pool(n_jobs, initializer=_init_worker, initargs=(X, labels)) as pool:
-        for i, res in pool.imap_unordered(_indexed, list(enumerate(jobs))):
-            out[i] = res
+    data = client.scatter([X, labels], broadcast=True)  # once per worker, not once per task
+    futures = [client.submit(_task, job, data[0], data[1], key=f"experiment-{job[0]}-{i}", pure=False)
+               for i, job in enumerate(jobs)]
+    index = {f.key: i for i, f in enumerate(futures)}
+    try:
+        for fut in as_completed(futures):
+            out[index[fut.key]] = fut.result()
             advance()
+    except BaseException:  # SIGINT / SIGTERM or a task's error: nothing left running on the cluster
+        client.cancel(futures)
+        raise
     return out  # type: ignore[return-value]
 
 
-def _indexed(item: tuple[int, tuple[str, Any, dict[str, Any]]]) -> tuple[int, dict[str, Any]]:
-    i, job = item
-    return i, _work(*job)
+def _task(job: tuple[str, Any, dict[str, Any]], X: np.ndarray, labels: np.ndarray) -> dict[str, Any]:
+    """One job on a Dask worker: one BLAS thread (same numbers whatever --jobs is)."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(1):
+        return _work(*job, data=(X, labels))
 
 
 def _known_for(fraction: float, n_classes: int) -> int:
@@ -221,14 +219,18 @@ def run(names: list[str], *, features: str | None = None, repetitions: int = 25,
                                                    known_classes=k, seed=seed)]
     total = len(phase1) + len(frac_splits) + (len(std) if "tuning" in names else 0)
     results: dict[str, Any] = {}
-    with make_progress("experiment " + ",".join(names), total, unit="tasks", quiet=quiet) as bar:
+    # deferred: the CLI imports every command module to build its parser
+    from streamosr.batch import dask_cluster
+
+    with dask_cluster(jobs) as client, \
+            make_progress("experiment " + ",".join(names), total, unit="tasks", quiet=quiet) as bar:
         done = [0]
 
         def advance() -> None:
             done[0] += 1
             bar.update(done[0])
 
-        out1 = _map(phase1, X, labels, jobs, advance)
+        out1 = _map(phase1, X, labels, jobs, advance, client)
         by_kind: dict[str, list[dict[str, Any]]] = {}
         for job, res in zip(phase1, out1):
             by_kind.setdefault(job[0], []).append(res)
@@ -245,7 +247,7 @@ def run(names: list[str], *, features: str | None = None, repetitions: int = 25,
             ds_cfg = next(c for c in ds_cfgs if mode_config([c])[0] == mode)
             jobs2 = [("novel-fraction", s, {"fraction": f, "denstream": ds_cfg})
                      for f, s in frac_splits]
-            by_kind["novel-fraction"] = _map(jobs2, X, labels, jobs, advance)
+            by_kind["novel-fraction"] = _map(jobs2, X, labels, jobs, advance, client)
             results["novel-fraction-denstream-config"] = ds_cfg
         if "tuning" in names:
             # deferred: the CLI imports every command module to build its parser
@@ -255,7 +257,7 @@ def run(names: list[str], *, features: str | None = None, repetitions: int = 25,
             jobs3 = [("tuning", s, {"methods": methods, "budgets": plan.budgets,
                                     "folds": plan.folds, "known": r["chosen"]})
                      for s, r in zip(std, by_kind["tables"])]
-            by_kind["tuning"] = _map(jobs3, X, labels, jobs, advance)
+            by_kind["tuning"] = _map(jobs3, X, labels, jobs, advance, client)
     for name in names:
         reps = by_kind["tables"] if name in _TABLES else by_kind[name]
         results[name] = {"aggregate": aggregate(name, reps), "per_repetition": reps}
