@@ -197,6 +197,10 @@ class _Board:
                                f"{self.total - self.done} left{rate}")
 
 
+#: run in each local worker process as it starts (Dask's preload: the text of a module)
+_IGNORE_SIGINT = "import signal\nsignal.signal(signal.SIGINT, signal.SIG_IGN)\n"
+
+
 def _dask_client(jobs: int, scheduler: str | None) -> tuple[Any, Any]:
     # deferred: dask.distributed is loaded only by a run with --jobs N > 1 or --scheduler
     import logging
@@ -209,8 +213,11 @@ def _dask_client(jobs: int, scheduler: str | None) -> tuple[Any, Any]:
         except (OSError, TimeoutError, ValueError) as exc:
             raise UserError(f"--scheduler {scheduler}: cannot reach a Dask scheduler there ({exc})") from None
     # loopback only, on free ports (the scheduler's HTTP routes included: the dashboard's pages need bokeh)
+    # the workers ignore SIGINT: a Ctrl-C reaches the whole process group, and this process cancels
+    # the work and stops the cluster (no traceback from every worker)
     cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, host="127.0.0.1",
-                           dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR)
+                           dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR,
+                           preload=[_IGNORE_SIGINT])
     return Client(cluster), cluster
 
 

@@ -483,7 +483,7 @@ def _cmd(args: argparse.Namespace) -> int:
         done = (f"{summary['samples']:,} samples ({resumed:,} before the resume, {summary['samples'] - resumed:,} "
                 "in this run)" if resumed else f"{summary['samples']:,} samples")
         if "processed" in summary and (summary["inputs"] > 1 or summary["reused"]):
-            reused = f", {summary['reused']} unchanged since {summary['manifest']}" if summary["reused"] else ""
+            reused = f", {summary['reused']} unchanged ones reused" if summary['reused'] else ""
             done += f" of {summary['processed']} input(s) processed{reused}"
         print(f"{summary['out']}: {summary['rows']} rows ({summary['valid']} valid, {summary['invalid']} invalid) "
               f"from {done} in {summary['wall_s']:.2f} s "
