@@ -4,8 +4,9 @@ Simulates ``streamosr simulate --seed k`` for k = 0..39 (``--quick``: 0..9), sho
 ``OBJECTS`` objects x ``TRIALS`` explorations, into ``~/.cache/streamosr/bench-dataset/`` (kept for
 the next run), then in the same run: one ``streamosr estimate REC`` per recording (their tables
 concatenated, the header once), ``estimate DIR --jobs 1`` (in this process) and ``estimate DIR
---jobs 2`` (a Dask LocalCluster of 2 worker processes; its start-up is in the time). Reports both
-times, the speed-up and whether the three tables are the same bytes.
+--jobs 2`` (a Dask LocalCluster of 2 worker processes; its start-up is in the time), alternated
+``--repeats`` times, the best of each kept. Reports both times, the speed-up, whether the tables
+are the same bytes, and the machine's load average before and after (other processes count).
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import io
+import math
 import os
 import subprocess
 import sys
@@ -70,14 +72,21 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
             lines = out.read_bytes().splitlines(keepends=True)
             parts += lines if i == 0 else lines[1:]
         singles_s = time.perf_counter() - t0
-        times, tables = {}, {}
-        for jobs in (1, 2):
-            out = Path(tmp) / f"jobs{jobs}.csv"
-            t0 = time.perf_counter()
-            s = estimate_dataset([str(data)], str(out), jobs=jobs, quiet=True)
-            times[jobs] = time.perf_counter() - t0
-            tables[jobs] = out.read_bytes()
-            rows = s["rows"]
+        times: dict[int, float] = {1: math.inf, 2: math.inf}
+        tables: dict[int, bytes] = {}
+        load = [os.getloadavg()[0]]
+        for _ in range(max(1, args.repeats)):  # alternated, the best of each: a shared machine's noise
+            for jobs in (1, 2):
+                out = Path(tmp) / f"jobs{jobs}.csv"
+                out.unlink(missing_ok=True)
+                Path(str(out) + ".manifest.json").unlink(missing_ok=True)  # a fresh run: nothing reused
+                t0 = time.perf_counter()
+                s = estimate_dataset([str(data)], str(out), jobs=jobs, quiet=True)
+                times[jobs] = min(times[jobs], time.perf_counter() - t0)
+                if tables.setdefault(jobs, out.read_bytes()) != out.read_bytes():
+                    raise RuntimeError(f"--jobs {jobs} wrote another table on a repeat")
+                rows = s["rows"]
+        load.append(os.getloadavg()[0])
     singles = b"".join(parts)
     return {
         "benchmark": "dataset",
@@ -85,6 +94,8 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         "session": f"{OBJECTS} objects x {TRIALS} explorations per recording",
         "rows": rows,
         "cpus": os.cpu_count(),
+        "repeats": max(1, args.repeats),
+        "load_average_1min": load,  # before and after the timed runs (other processes' load included)
         "singles_s": singles_s,
         "jobs1_s": times[1],
         "jobs2_s": times[2],

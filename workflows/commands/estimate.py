@@ -19,6 +19,7 @@ import csv
 import glob
 import math
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -254,7 +255,7 @@ def expand_inputs(paths: list[str], *, members: bool = False) -> list[str]:
     return sorted(dict.fromkeys(out))
 
 
-def _config(inputs: list[str], *, spec: str | Path, overrides: list[str], profile: str | None,
+def _config(*, spec: str | Path, overrides: list[str], profile: str | None,
             trials: str | None, labels: str | None) -> dict[str, Any]:
     """What besides an input's bytes decides its rows (a manifest made otherwise reuses nothing)."""
     # deferred: the CLI imports every command module to build its parser
@@ -274,8 +275,6 @@ def _config(inputs: list[str], *, spec: str | Path, overrides: list[str], profil
 def _estimate_task(path: str, settings: dict[str, Any]) -> Any:
     """One input's rows (in ``settings["columns"]``): runs on a Dask worker or in this process."""
     # deferred: the CLI imports every command module to build its parser
-    import tempfile
-
     from streamosr.batch import TaskResult
 
     columns = settings["columns"]
@@ -342,7 +341,7 @@ def estimate_dataset(recordings: list[str], out: str, *, spec: str | Path = DEFA
     columns = BASE_COLUMNS + (TRUE_COLUMNS if truth else []) + ["session", "input"]
     settings = {"columns": columns, "spec": str(spec), "overrides": overrides, "profile": profile,
                 "trials": trials, "labels": labels, "stats": stats}
-    config = _config(inputs, spec=spec, overrides=overrides, profile=profile, trials=trials, labels=labels)
+    config = _config(spec=spec, overrides=overrides, profile=profile, trials=trials, labels=labels)
     t0 = time.perf_counter()
     with make_progress("estimate", unit="inputs", quiet=quiet) as bar:
         done = run_batch(inputs, out, task=_estimate_task, task_args=settings, columns=columns, config=config,
