@@ -59,7 +59,8 @@ from typing import Any
 
 from streamosr.errors import Interrupted, UserError
 
-__all__ = ["MANIFEST_SUFFIX", "BatchSummary", "TaskResult", "dask_cluster", "digest", "manifest_path", "run_batch"]
+__all__ = ["MANIFEST_SUFFIX", "BatchSummary", "TaskResult", "dask_cluster", "digest", "manifest_path", "record_table",
+           "run_batch"]
 
 MANIFEST_SUFFIX = ".manifest.json"
 PARTIAL_SUFFIX = ".partial"
@@ -96,8 +97,14 @@ class BatchSummary:
     dashboard: str | None = None
 
 
+def _ours(name: str) -> bool:
+    """A file a run may leave in an input folder (a table, a manifest, a temporary): not the input."""
+    return name.startswith(".") or name.endswith((".csv", ".partial", MANIFEST_SUFFIX, ".md", ".npz"))
+
+
 def digest(path: str) -> str:
-    """sha256 of a file's bytes, or of a folder's files (their relative names and digests, sorted).
+    """sha256 of a file's bytes, or of a folder's files (their relative names and digests, sorted;
+    tables, manifests and hidden files left there are not part of it).
 
     >>> import tempfile
     >>> p = os.path.join(tempfile.mkdtemp(), "x")
@@ -109,7 +116,7 @@ def digest(path: str) -> str:
     try:
         if p.is_dir():
             h = hashlib.sha256()
-            for f in sorted(q for q in p.rglob("*") if q.is_file()):
+            for f in sorted(q for q in p.rglob("*") if q.is_file() and not _ours(q.name)):
                 h.update(f"{f.relative_to(p).as_posix()}\0{digest(str(f))}\n".encode())
             return h.hexdigest()
         h = hashlib.sha256()
@@ -300,7 +307,10 @@ def run_batch(inputs: Sequence[str], out: str, *, task: Callable[[str, Any], Tas
 
     def take(res: TaskResult) -> None:
         results[res.input] = res
-        rows[res.input] = res.rows if res.error is None else ([flag(res.input, res.error)] if flag else [])
+        if res.error is None or res.rows:  # a failed input's own rows are flagged by its task
+            rows[res.input] = res.rows
+        else:
+            rows[res.input] = [flag(res.input, res.error)] if flag else []
         board.add(res.error is not None)
         if time.perf_counter() - last_saved[0] >= SAVE_EVERY_S:  # what a crash of this process would lose
             save_partial()
@@ -352,6 +362,24 @@ def run_batch(inputs: Sequence[str], out: str, *, task: Callable[[str, Any], Tas
         warnings={n: r.warning for n, r in results.items() if r.warning},
         info={n: r.info for n, r in results.items()}, wall_s=time.perf_counter() - t0,
         workers=workers, dashboard=dashboard)
+
+
+def record_table(table: str, inputs: Sequence[str], *, columns: list[str], config: dict[str, Any],
+                 key: str | None = None) -> None:
+    """Write the manifest of a table made otherwise (one input run in this process), so that a
+    later :func:`run_batch` over a dataset holding these inputs reuses their rows."""
+    key = key or columns[0]
+    names = sorted(dict.fromkeys(str(i) for i in inputs))
+    with open(table, newline="") as f:
+        reader = csv.reader(f)
+        header = next(reader, None)
+        if header != columns:
+            raise ValueError(f"{table}: header {header} is not {columns}")
+        rows: dict[str, list[list[str]]] = {n: [] for n in names}
+        for row in reader:
+            rows.setdefault(row[columns.index(key)], []).append(row)
+    _write_manifest(table, names=names, digests={n: digest(n) for n in names}, rows=rows, results={},
+                    columns=columns, config=config, complete=True)
 
 
 def _write_manifest(table: str, *, names: list[str], digests: dict[str, str], rows: dict[str, list[list[str]]],

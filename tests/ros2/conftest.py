@@ -29,6 +29,18 @@ def bags(tmp_path_factory, trials) -> dict[str, Path]:
     }
 
 
+def but_input(rows: list[dict]) -> list[dict]:
+    """Rows without their ``input`` column (it names the file: the same session from two files)."""
+    return [{k: v for k, v in r.items() if k != "input"} for r in rows]
+
+
+def table_bytes(path) -> bytes:
+    """A features table's bytes without its last column, ``input`` (no comma in the test paths)."""
+    lines = Path(path).read_bytes().splitlines(keepends=True)
+    assert lines and lines[0].rstrip(b"\n").endswith(b",input"), lines[:1]
+    return b"".join(line.rstrip(b"\n").rsplit(b",", 1)[0] + b"\n" for line in lines)
+
+
 def read_csv(path) -> list[dict]:
     import csv
 

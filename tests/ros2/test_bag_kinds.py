@@ -20,7 +20,7 @@ from streamosr.io.rosbag.meta import resolve
 from streamosr.io.rosbag.source import RosbagSource
 from streamosr_haptics.workflows.commands.estimate import estimate
 from tests.ros2.bagmaker import TS, TS1, pose, session, wrench, write_bag
-from tests.ros2.conftest import read_csv
+from tests.ros2.conftest import read_csv, table_bytes
 
 pytestmark = pytest.mark.xdist_group("bag-kinds")  # one worker writes the bags of the module fixture once
 
@@ -44,12 +44,12 @@ def test_the_same_session_gives_identical_rows_from_every_kind_of_bag(every, tru
         s = estimate([str(bag)], str(out), quiet=True)
         assert s["valid"] == 2, name
         if want is None:
-            want = out.read_bytes()
+            want = table_bytes(out)
             rows = read_csv(out)
             assert [r["object"] for r in rows] == ["sponge", "ceramic_mug"]
             for r, key in zip(rows, truth):
                 assert float(r["stiffness"]) == pytest.approx(truth[key]["stiffness"], rel=1e-6)
-        assert out.read_bytes() == want, name
+        assert table_bytes(out) == want, name
     assert {k: resolve(str(v)).storage for k, v in paths.items()} == {
         "mcap": "mcap", "sqlite3": "sqlite3", "ros1.bag": "ros1", "bz2.bag": "ros1", "lz4.bag": "ros1",
         "bare.db3": "sqlite3", "metadata.yaml": "sqlite3"}
@@ -97,7 +97,7 @@ def test_inspect_replay_convert_and_run_read_every_kind(every, tmp_path, capsys)
     assert all(d == decisions["mcap"] for d in decisions.values())
     rows = {n: (tmp_path / f"{n}.csv", estimate([str(tmp_path / f"{n}.rec.mcap")], str(tmp_path / f"{n}.csv"),
                                                 quiet=True)) for n in decisions}
-    assert len({p.read_bytes() for p, _ in rows.values()}) == 1
+    assert len({table_bytes(p) for p, _ in rows.values()}) == 1
 
 
 # -- a ROS 1 bag as a lab has it -----------------------------------------------------------------

@@ -14,7 +14,7 @@ import pytest
 from streamosr.cli import main
 from streamosr.io.rosbag.meta import resolve
 from tests.ros2.bagmaker import session, write_bag
-from tests.ros2.conftest import read_csv
+from tests.ros2.conftest import but_input, read_csv
 
 #: the columns each primitive measures (its exploration's part of an object's row)
 MEASURES = {"tap": ("restitution",), "indent": ("stiffness", "viscosity"), "slide": ("friction",)}
@@ -67,7 +67,7 @@ def _check_rows(got: list[dict], whole: dict, trials: list, last_lt: int) -> tup
             assert row is not None and f"{tr['primitive']}: no end event ({ENDS})" in row["reason"], row
     for obj, row in by.items():  # an object every exploration of which ended before the cut: its whole row
         if all(int(t["t_ns"][-1]) < last_lt for t in trials if t["object"] == obj):
-            assert row == whole[obj]
+            assert but_input([row]) == but_input([whole[obj]])
     return expected, returned
 
 
@@ -102,7 +102,7 @@ def test_a_cut_bag_gives_every_exploration_that_ended_before_the_cut(whole, tmp_
         assert n == int(err.split(" complete messages read")[0].rsplit(" ", 1)[1])
         assert main(["estimate", str(fixed), "--out", str(fixed / "f.csv")]) == 0
         capsys.readouterr()
-        assert read_csv(fixed / "f.csv") == got
+        assert but_input(read_csv(fixed / "f.csv")) == but_input(got)
 
 
 def test_inspect_names_the_unfinished_file_and_the_repair(whole, tmp_path, capsys):
@@ -154,7 +154,7 @@ def test_repair_rewrites_a_sqlite3_bag_as_mcap_with_the_same_rows(tmp_path, caps
     assert resolve(str(tmp_path / "fixed")).storage == "mcap"
     for b in (bag, tmp_path / "fixed"):
         assert main(["estimate", str(b), "--out", str(tmp_path / f"{b.name}.csv")]) == 0
-    assert read_csv(tmp_path / "sq.csv") == read_csv(tmp_path / "fixed.csv")
+    assert but_input(read_csv(tmp_path / "sq.csv")) == but_input(read_csv(tmp_path / "fixed.csv"))
 
 
 def test_a_damaged_schema_record_skips_its_chunk_not_the_file(whole, tmp_path, capsys):

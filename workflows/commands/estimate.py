@@ -284,15 +284,27 @@ def _estimate_task(path: str, settings: dict[str, Any]) -> Any:
             summary = estimate([path], out, spec=settings["spec"], overrides=settings["overrides"], quiet=True,
                                profile=settings["profile"], trials=settings["trials"], labels=settings["labels"],
                                fill={"input": path})
-        except UserError as exc:  # a damaged input: its row says why; the other inputs go on
-            why = str(exc).splitlines()[0].split("; streamosr reads ")[0]
-            return TaskResult(path, error=why.removeprefix(f"{path}: "), info={"message": str(exc)})
+        except UserError as exc:  # a damaged input: its rows say why; the other inputs go on
+            why = str(exc).splitlines()[0].split("; streamosr reads ")[0].removeprefix(f"{path}: ")
+            return TaskResult(path, rows=_flagged(Path(out + ".partial"), columns, why), error=why,
+                              info={"message": str(exc)})
         with open(out, newline="") as f:
             rows = [[row.get(c) or "" for c in columns] for row in csv.DictReader(f)]
     result = summary.pop("_result")
     info = {"samples": summary["samples"], "wall_s": summary["wall_s"],
             "stats": result.format_table() if settings.get("stats") else None}
     return TaskResult(path, rows=rows, warning=summary["warning"], info=info)
+
+
+def _flagged(partial: Path, columns: list[str], why: str) -> list[list[str]]:
+    """The rows a failed input's run completed before the failure, each flagged with its reason."""
+    if not partial.is_file():
+        return []
+    with open(partial, newline="") as f:
+        rows = list(csv.DictReader(f))
+    for row in rows:
+        row["valid"], row["reason"] = "False", "; ".join(r for r in (f"input: {why}", row.get("reason")) if r)
+    return [[row.get(c) or "" for c in columns] for row in rows]
 
 
 def _flag(columns: list[str]) -> Any:
@@ -457,13 +469,26 @@ def _cmd(args: argparse.Namespace) -> int:
     if one_pipeline and (args.jobs != 1 or args.scheduler):
         what = "standard input" if args.recordings == ["-"] else "--checkpoint / --resume STATE.npz"
         raise UserError(f"{what} runs in this process: --jobs and --scheduler are for datasets of files")
-    if one_pipeline:
-        summary = estimate(args.recordings, args.out, spec=args.spec, overrides=args.set, quiet=args.json,
-                           profile=args.profile, trials=args.trials, labels=args.labels,
+    single = None  # one input, here: run as always (its .partial on damage), then its manifest
+    if not one_pipeline and args.jobs == 1 and not args.scheduler and args.resume is None:
+        found = expand_inputs(args.recordings)
+        single = found if len(found) == 1 else None
+    if one_pipeline or single:
+        summary = estimate(single or args.recordings, args.out, spec=args.spec, overrides=args.set,
+                           quiet=args.json, profile=args.profile, trials=args.trials, labels=args.labels,
                            checkpoint=args.checkpoint, resume=args.resume, checkpoint_every_s=args.checkpoint_every)
         result = summary.pop("_result")
         if args.stats:
             print(result.format_table(), file=sys.stderr)
+        if single:
+            # deferred: the CLI imports every command module to build its parser
+            from streamosr.batch import record_table
+
+            with open(args.out, newline="") as f:
+                columns = next(csv.reader(f))
+            record_table(args.out, single, columns=columns, key="input",
+                         config=_config(spec=args.spec, overrides=list(args.set), profile=args.profile,
+                                        trials=args.trials, labels=args.labels))
     else:
         summary = estimate_dataset(args.recordings, args.out, spec=args.spec, overrides=args.set, quiet=args.json,
                                    profile=args.profile, trials=args.trials, labels=args.labels, jobs=args.jobs,
