@@ -6,7 +6,9 @@ the next run), then in the same run: one ``streamosr estimate REC`` per recordin
 concatenated, the header once), ``estimate DIR --jobs 1`` (in this process) and ``estimate DIR
 --jobs 2`` (a Dask LocalCluster of 2 worker processes; its start-up is in the time), alternated
 ``--repeats`` times, the best of each kept. Reports both times, the speed-up, whether the tables
-are the same bytes, and the machine's load average before and after (other processes count).
+are the same bytes, how many inputs ran at once on average (their run times added up over the
+wall time: 2 when both workers were busy throughout, whatever else slowed them), and the machine's
+load average before and after (other processes count).
 """
 
 from __future__ import annotations
@@ -74,6 +76,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         singles_s = time.perf_counter() - t0
         times: dict[int, float] = {1: math.inf, 2: math.inf}
         tables: dict[int, bytes] = {}
+        busy: dict[int, float] = {}  # the inputs' run times added up over the wall time: inputs at once
         load = [os.getloadavg()[0]]
         for _ in range(max(1, args.repeats)):  # alternated, the best of each: a shared machine's noise
             for jobs in (1, 2):
@@ -82,7 +85,9 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
                 Path(str(out) + ".manifest.json").unlink(missing_ok=True)  # a fresh run: nothing reused
                 t0 = time.perf_counter()
                 s = estimate_dataset([str(data)], str(out), jobs=jobs, quiet=True)
-                times[jobs] = min(times[jobs], time.perf_counter() - t0)
+                wall = time.perf_counter() - t0
+                if wall < times[jobs]:
+                    times[jobs], busy[jobs] = wall, s["task_s"] / wall
                 if tables.setdefault(jobs, out.read_bytes()) != out.read_bytes():
                     raise RuntimeError(f"--jobs {jobs} wrote another table on a repeat")
                 rows = s["rows"]
@@ -100,6 +105,8 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         "jobs1_s": times[1],
         "jobs2_s": times[2],
         "speedup_jobs2_over_jobs1": times[1] / times[2],
+        "jobs1_inputs_at_once": busy[1],
+        "jobs2_inputs_at_once": busy[2],
         "jobs2_equals_singles": tables[2] == singles,
         "jobs1_equals_singles": tables[1] == singles,
     }

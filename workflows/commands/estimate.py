@@ -395,6 +395,8 @@ def estimate_dataset(recordings: list[str], out: str, *, spec: str | Path = DEFA
         "samples_per_s": samples / wall if wall > 0 else math.nan,
         "real_time_factor": samples / 1000.0 / wall if wall > 0 else math.nan,
         "inputs_per_s": done.processed / wall if wall > 0 else math.nan,
+        # the inputs' own run times added up: over wall_s, how many ran at once on average
+        "task_s": sum(float(i.get("wall_s", 0.0)) for i in done.info.values()),
         "stopped": "end",
         "warning": "; ".join(f"{k}: {v}" for k, v in done.warnings.items()) or None,
         "stats": {k: v.get("stats") for k, v in done.info.items() if v.get("stats")},
