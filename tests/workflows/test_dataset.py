@@ -183,3 +183,17 @@ def test_stopped_then_resumed_keeps_the_inputs_done(tmp_path, sig):
     assert (said["reused"], said["processed"]) == (len(done), 8 - len(done))
     assert out.read_bytes() == ref.read_bytes()
     assert not Path(str(out) + ".partial").exists() and not man.exists()
+
+
+def test_a_single_input_run_writes_the_manifest_a_dataset_run_reuses(tmp_path, capsys):
+    d = tmp_path / "d"
+    first, = _dataset(d, 1)
+    out = tmp_path / "f.csv"
+    assert main(["estimate", str(first), "--out", str(out)]) == 0
+    man = json.loads(Path(str(out) + ".manifest.json").read_text())
+    assert [(e["input"], e["rows"], e["status"]) for e in man["inputs"]] == [(str(first), 8, "ok")]
+    _dataset(d, 2, start=1)
+    capsys.readouterr()
+    assert main(["estimate", str(d), "--out", str(out), "--json"]) == 0
+    said = json.loads(capsys.readouterr().out)
+    assert (said["processed"], said["reused"], said["rows"]) == (2, 1, 24)
