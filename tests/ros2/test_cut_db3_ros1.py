@@ -25,10 +25,17 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from streamosr.cli import main
 from streamosr.io.rosbag.meta import resolve
 from tests.ros2.bagmaker import _robot, session, write_bag
-from tests.ros2.conftest import read_csv
+from tests.ros2.conftest import but_input
+from tests.ros2.conftest import read_csv as read_table
 from tests.ros2.test_cut_bags import CUTS, ENDS, _check_rows
 
 pytestmark = pytest.mark.xdist_group("cut-db3-ros1")  # the module's bags are written once, on one worker
+
+
+def read_csv(path: Path) -> list[dict]:
+    """A features CSV's rows without their ``input`` column (it names the file: a cut, a repaired copy)."""
+    return but_input(read_table(path))
+
 
 TOPICS = {"/ft_sensor/wrench", "/tcp_pose", "/trial_events"}
 

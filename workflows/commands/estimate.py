@@ -495,12 +495,25 @@ def accuracy_markdown(acc: dict[str, Any], *, source: str, command: str) -> str:
     return "\n".join(lines)
 
 
+def _is_table_profile(profile: str | None) -> bool:
+    """Whether ``--profile`` names a table profile (CSV files, docs/TABLES.md)."""
+    if not profile:
+        return False
+    # deferred: the CLI imports every command module to build its parser
+    from streamosr_haptics.workflows.ros2_input import load_profile
+    from streamosr_haptics.workflows.table_input import is_table_profile
+
+    return is_table_profile(load_profile(profile))
+
+
 def _cmd(args: argparse.Namespace) -> int:
     check_outputs(("--accuracy", args.accuracy))
-    one_pipeline = args.recordings == ["-"] or bool(args.checkpoint) or bool(args.resume)
+    tables = _is_table_profile(args.profile)  # the files a table profile names: one pipeline reads them all
+    one_pipeline = args.recordings == ["-"] or bool(args.checkpoint) or bool(args.resume) or tables
     if one_pipeline and (args.jobs != 1 or args.scheduler):
-        what = "standard input" if args.recordings == ["-"] else "--checkpoint / --resume STATE.npz"
-        raise UserError(f"{what} runs in this process: --jobs and --scheduler are for datasets of files")
+        what = ("standard input" if args.recordings == ["-"] else f"tables (--profile {args.profile})" if tables
+                else "--checkpoint / --resume STATE.npz")
+        raise UserError(f"{what} runs in this process: --jobs and --scheduler are for datasets of recordings and bags")
     single = None  # one input, here: run as always (its .partial on damage), then its manifest
     if not one_pipeline and args.jobs == 1 and not args.scheduler and args.resume is None:
         found = expand_inputs(args.recordings)
