@@ -18,7 +18,7 @@ from __future__ import annotations
 import functools
 import os
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -35,6 +35,7 @@ __all__ = [
     "PRIMITIVES",
     "TrialPlan",
     "iter_session",
+    "sampling",
     "session_id",
     "session_plan",
     "simulate_trial",
@@ -54,9 +55,35 @@ def session_id(seed: int) -> str:
     return f"sim-{seed}"
 
 
-def trial_samples(primitive: str, robot: Robot = HMAN) -> int:
-    """Number of 1 kHz samples of a trial of ``primitive``."""
-    fs = robot.sample_rate_hz
+def sampling(rate_hz: int, robot: Robot = HMAN) -> tuple[Robot, int]:
+    """How a trial sampled at ``rate_hz`` is simulated: ``(robot that runs it, decimation)``.
+
+    At or below the control rate (1 kHz) the trial runs as at 1 kHz and every
+    ``decimation``-th control period is sampled (``rate_hz`` must divide it), so the motion,
+    the truth and the noise of each kept sample are those of the 1 kHz session. Above it
+    (``rate_hz`` must divide the 10 kHz physics rate) the control loop runs at ``rate_hz`` on
+    the same 0.1 ms physics step, its velocity filter keeping its time constant.
+
+    >>> sampling(250)[1], sampling(5000)[0].substeps, sampling(1000)[0] is HMAN
+    (4, 2, True)
+    """
+    base = robot.sample_rate_hz
+    physics = base * robot.substeps
+    ok = isinstance(rate_hz, int) and not isinstance(rate_hz, bool) and rate_hz >= 1 and (
+        (rate_hz <= base and base % rate_hz == 0) or (base < rate_hz <= physics and physics % rate_hz == 0))
+    if not ok or 10**9 % rate_hz:
+        raise ValueError(f"rate_hz must be an integer dividing the {base} Hz control rate (e.g. 100, 250, "
+                         f"500) or dividing the {physics} Hz physics rate above it (2000, 5000, {physics}); "
+                         f"got {rate_hz!r}")
+    if rate_hz <= base:
+        return robot, base // rate_hz
+    alpha = 1.0 - (1.0 - robot.velocity_alpha) ** (base / rate_hz)
+    return replace(robot, sample_rate_hz=rate_hz, substeps=physics // rate_hz, velocity_alpha=alpha), 1
+
+
+def trial_samples(primitive: str, robot: Robot = HMAN, rate_hz: int | None = None) -> int:
+    """Number of samples of a trial of ``primitive`` (at ``rate_hz``, default the robot's 1 kHz)."""
+    fs = robot.sample_rate_hz if rate_hz is None else rate_hz
     if primitive == "tap":
         return int(round(robot.tap_total_s * fs))
     if primitive == "indent":
@@ -75,8 +102,14 @@ class TrialPlan:
     object: str
     primitive: str
     repetition: int
-    start_ns: int  # the trial-start event; sample i is at start_ns + (i + 1) ms
+    start_ns: int  # the trial-start event; sample i is at start_ns + (i + 1) periods
     n_samples: int
+    period_ns: int = 1_000_000  # the nominal sample interval
+
+    @property
+    def rate_hz(self) -> int:
+        """The nominal sample rate."""
+        return 10**9 // self.period_ns
 
     @property
     def trial_id(self) -> str:
@@ -85,26 +118,31 @@ class TrialPlan:
     @property
     def end_ns(self) -> int:
         """Stamp of the last sample (the trial-end event)."""
-        return self.start_ns + self.n_samples * 1_000_000
+        return self.start_ns + self.n_samples * self.period_ns
 
 
 def session_plan(objects: int = 20, trials: int = 25, seed: int = 0, *, robot: Robot = HMAN,
-                 start_ns: int = EPOCH_NS) -> list[TrialPlan]:
-    """Timeline: for each object, for each repetition, tap then indent then slide."""
+                 start_ns: int = EPOCH_NS, rate_hz: int = 1000) -> list[TrialPlan]:
+    """Timeline: for each object, for each repetition, tap then indent then slide.
+
+    ``rate_hz`` is the sampling rate (:func:`sampling`); a trial lasts as long at any rate.
+    """
     specs = select_objects(objects)
     if isinstance(trials, bool) or not isinstance(trials, int) or trials < 1:
         raise ValueError(f"trials must be an integer >= 1; got {trials!r}")
     if robot.sample_rate_hz != 1000:
-        raise ValueError(f"the session timeline assumes 1000 Hz; got {robot.sample_rate_hz!r}")
+        raise ValueError(f"the session timeline assumes a 1000 Hz control loop; got {robot.sample_rate_hz!r}")
+    sampling(rate_hz, robot)  # validates the rate
+    period = 10**9 // rate_hz
     sess = session_id(seed)
     plan = []
     t = int(start_ns)
     for idx, spec in enumerate(specs):
         for rep in range(trials):
             for prim in PRIMITIVES:
-                n = trial_samples(prim, robot)
-                plan.append(TrialPlan(sess, idx, spec.name, prim, rep, t, n))
-                t += n * 1_000_000 + GAP_NS
+                n = trial_samples(prim, robot, rate_hz)
+                plan.append(TrialPlan(sess, idx, spec.name, prim, rep, t, n, period))
+                t += n * period + GAP_NS
     return plan
 
 
@@ -117,7 +155,8 @@ def _exploration(seed: int, idx: int, rep: int, robot: Robot, sensor: ForceSenso
 
 def simulate_trial(obj: int | str | Spot, primitive: str, repetition: int = 0,
                    rng: np.random.Generator | None = None, *, seed: int = 0, t0_ns: int = 0,
-                   noise: bool = True, robot: Robot = HMAN, sensor: ForceSensor = ATI) -> dict[str, Any]:
+                   noise: bool = True, robot: Robot = HMAN, sensor: ForceSensor = ATI,
+                   rate_hz: int | None = None, jitter: float = 0.0) -> dict[str, Any]:
     """Simulate one trial; a dict of numpy arrays plus ``truth``.
 
     Parameters
@@ -131,9 +170,15 @@ def simulate_trial(obj: int | str | Spot, primitive: str, repetition: int = 0,
         Sensor-noise generator; by default the trial's own deterministic
         stream (the one ``streamosr simulate`` uses).
     t0_ns
-        Stamp of the trial start; sample ``i`` is at ``t0_ns + (i + 1) ms``.
+        Stamp of the trial start; sample ``i`` is at ``t0_ns + (i + 1)`` periods.
     noise
         ``False`` gives ideal (noise-, bias- and drift-free, still quantised) sensors.
+    rate_hz
+        Sampling rate (:func:`sampling`); default the robot's control rate (1 kHz).
+    jitter
+        Stamp jitter, a fraction of the period in ``[0, 0.5)``: each stamp is moved by a
+        uniform offset within ``+-jitter`` periods (seeded per trial); the samples' values
+        stay those of the nominal instants (a clock that stamps late or early).
 
     Returns
     -------
@@ -147,6 +192,10 @@ def simulate_trial(obj: int | str | Spot, primitive: str, repetition: int = 0,
     """
     if primitive not in _RUN:
         raise ValueError(f"primitive must be one of {', '.join(PRIMITIVES)}; got {primitive!r}")
+    if not 0.0 <= jitter < 0.5:
+        raise ValueError(f"jitter must be a fraction of the period in [0, 0.5); got {jitter!r}")
+    rate = robot.sample_rate_hz if rate_hz is None else rate_hz
+    robot, every = sampling(rate, robot)
     if isinstance(obj, Spot):
         spot = obj
         truth = spot_truth(spot, seed, robot, sensor)
@@ -160,7 +209,16 @@ def simulate_trial(obj: int | str | Spot, primitive: str, repetition: int = 0,
             rng = spot_rng(seed, spot.obj_index, spot.repetition, 1 + PRIMITIVES.index(primitive))
         tr = _RUN[primitive](spot, rng if noise else None, robot=robot, sensor=sensor)
     n = tr["force_n"].size
-    tr["t_ns"] = np.int64(t0_ns) + np.arange(1, n + 1, dtype=np.int64) * 1_000_000
+    if every > 1:  # sampled every `every`-th control period, the last of each group
+        tr = {k: v[every - 1::every] if isinstance(v, np.ndarray) and v.shape == (n,) else v
+              for k, v in tr.items()}
+        n = tr["force_n"].size
+    period = 10**9 // rate
+    tr["t_ns"] = np.int64(t0_ns) + np.arange(1, n + 1, dtype=np.int64) * period
+    if jitter:
+        jrng = np.random.default_rng([int(seed), spot.obj_index, spot.repetition, 7919,
+                                      PRIMITIVES.index(primitive)])
+        tr["t_ns"] += np.rint(jrng.uniform(-jitter, jitter, n) * period).astype(np.int64)
     tr["command"] = {k: tr[k] for k in ("ref_normal", "ref_tangential", "force_normal", "force_tangential")}
     tr["truth"] = dict(truth)
     tr["object"] = spot.object
@@ -169,28 +227,29 @@ def simulate_trial(obj: int | str | Spot, primitive: str, repetition: int = 0,
     return tr
 
 
-def _run_plan(args: tuple[TrialPlan, int]) -> dict[str, Any]:
-    p, seed = args
-    return simulate_trial(p.obj_index, p.primitive, p.repetition, seed=seed, t0_ns=p.start_ns)
+def _run_plan(args: tuple[TrialPlan, int, float]) -> dict[str, Any]:
+    p, seed, jitter = args
+    return simulate_trial(p.obj_index, p.primitive, p.repetition, seed=seed, t0_ns=p.start_ns,
+                          rate_hz=p.rate_hz, jitter=jitter)
 
 
-def iter_session(objects: int = 20, trials: int = 25, seed: int = 0, *, jobs: int = 1
-                 ) -> Iterator[tuple[TrialPlan, dict[str, Any]]]:
+def iter_session(objects: int = 20, trials: int = 25, seed: int = 0, *, jobs: int = 1,
+                 rate_hz: int = 1000, jitter: float = 0.0) -> Iterator[tuple[TrialPlan, dict[str, Any]]]:
     """Yield ``(plan, signals)`` for every trial in timeline order.
 
     ``jobs > 1`` simulates in that many worker processes (``fork``); the
-    values are identical for any ``jobs``.
+    values are identical for any ``jobs``. ``rate_hz`` and ``jitter`` as in :func:`simulate_trial`.
     """
-    plan = session_plan(objects, trials, seed)
+    plan = session_plan(objects, trials, seed, rate_hz=rate_hz)
     jobs = max(1, min(int(jobs), os.cpu_count() or 1))
     if jobs == 1:
         for p in plan:
-            yield p, _run_plan((p, seed))
+            yield p, _run_plan((p, seed, jitter))
         return
     import multiprocessing as mp
 
     ctx = mp.get_context("fork")
     with ctx.Pool(jobs, initializer=ignore_interrupts) as pool:
-        for p, tr in zip(plan, pool.imap(_run_plan, [(p, seed) for p in plan], chunksize=3)):
+        for p, tr in zip(plan, pool.imap(_run_plan, [(p, seed, jitter) for p in plan], chunksize=3)):
             yield p, tr
 

@@ -86,10 +86,11 @@ def trial_messages(plan: TrialPlan, tr: dict[str, Any], batch: int = BATCH) -> l
     return out
 
 
-def _encoded(args: tuple[TrialPlan, int, int]) -> tuple[list[tuple[str, int, bytes]], int]:
+def _encoded(args: tuple[TrialPlan, int, int, float]) -> tuple[list[tuple[str, int, bytes]], int]:
     """Worker job: simulate one planned trial and encode its messages."""
-    p, seed, batch = args
-    tr = simulate_trial(p.obj_index, p.primitive, p.repetition, seed=seed, t0_ns=p.start_ns)
+    p, seed, batch, jitter = args
+    tr = simulate_trial(p.obj_index, p.primitive, p.repetition, seed=seed, t0_ns=p.start_ns,
+                        rate_hz=p.rate_hz, jitter=jitter)
     return trial_messages(p, tr, batch), len(tr["t_ns"])
 
 
@@ -101,7 +102,7 @@ class RecordingWriter:
     """
 
     def __init__(self, stream: Any, *, session: str, robot: str = "hman-sim",
-                 chunk_size: int = 4 * 1024 * 1024, batch: int = BATCH):
+                 chunk_size: int = 4 * 1024 * 1024, batch: int = BATCH, sample_rate_hz: int = 1000):
         if batch < 1:
             raise ValueError(f"batch must be >= 1 sample; got {batch!r}")
         self.batch = int(batch)
@@ -119,7 +120,7 @@ class RecordingWriter:
             self._ch[kind] = self._w.register_channel(topic, enc, sid)
         self._w.add_metadata("streamosr", {
             "format": "streamosr-recording", "format_version": "1", "robot": robot,
-            "sample_rate_hz": "1000", "units": "force=N,position=m,time=ns",
+            "sample_rate_hz": str(int(sample_rate_hz)), "units": "force=N,position=m,time=ns",
             "software": f"streamosr {_version()}", "session": session,
         })
         self._seq = dict.fromkeys(self._ch, 0)
@@ -153,20 +154,26 @@ class RecordingWriter:
 
 def write_session(out: str | os.PathLike[str], objects: int = 20, trials: int = 25, seed: int = 0, *,
                   jobs: int = 1, batch: int = BATCH,
-                  progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
+                  progress: Callable[[int, int], None] | None = None, rate_hz: int = 1000,
+                  jitter: float = 0.0) -> dict[str, Any]:
     """Simulate a session and write it to ``out``; returns what was written.
+
+    ``rate_hz`` and ``jitter`` (stamp jitter, a fraction of the period) as in
+    :func:`~streamosr_haptics.simulator.session.simulate_trial`; the metadata declares the rate.
 
     ``out = "-"`` writes to standard output (a pipe), without the
     ``.partial`` file. ``progress(done, total)`` is called after each trial. The result has
     ``path``, ``trials``, ``samples``, ``messages``, ``bytes``,
     ``bytes_per_sample`` (file size over sensor samples), ``seconds``.
     """
-    plan = session_plan(objects, trials, seed)  # validates the arguments first
+    plan = session_plan(objects, trials, seed, rate_hz=rate_hz)  # validates the arguments first
+    if not 0.0 <= jitter < 0.5:
+        raise ValueError(f"jitter must be a fraction of the period in [0, 0.5); got {jitter!r}")
     jobs = max(1, min(int(jobs), os.cpu_count() or 1))
     if str(out) == "-":
         stream = _Counting(sys.stdout.buffer)
         t0 = time.perf_counter()
-        w = _write(stream, plan, seed, batch, jobs, progress)
+        w = _write(stream, plan, seed, batch, jobs, progress, jitter)
         stream.flush()
         return _stats("-", stream.tell(), w, time.perf_counter() - t0, objects, trials, seed)
     path = Path(out)
@@ -178,7 +185,7 @@ def write_session(out: str | os.PathLike[str], objects: int = 20, trials: int = 
     t0 = time.perf_counter()
     try:
         with open(partial, "wb") as f:
-            w = _write(f, plan, seed, batch, jobs, progress)
+            w = _write(f, plan, seed, batch, jobs, progress, jitter)
         os.replace(partial, path)
     except BaseException:
         partial.unlink(missing_ok=True)
@@ -187,9 +194,10 @@ def write_session(out: str | os.PathLike[str], objects: int = 20, trials: int = 
 
 
 def _write(stream: Any, plan: list[TrialPlan], seed: int, batch: int, jobs: int,
-           progress: Callable[[int, int], None] | None) -> RecordingWriter:
-    with RecordingWriter(stream, session=session_id(seed), batch=batch) as w:
-        for i, (msgs, n) in enumerate(_encoded_session(plan, seed, batch, jobs)):
+           progress: Callable[[int, int], None] | None, jitter: float = 0.0) -> RecordingWriter:
+    rate = plan[0].rate_hz if plan else 1000
+    with RecordingWriter(stream, session=session_id(seed), batch=batch, sample_rate_hz=rate) as w:
+        for i, (msgs, n) in enumerate(_encoded_session(plan, seed, batch, jobs, jitter)):
             w.write_messages(msgs, n)
             if progress is not None:
                 progress(i + 1, len(plan))
@@ -223,10 +231,10 @@ class _Counting:
         self._raw.flush()
 
 
-def _encoded_session(plan: list[TrialPlan], seed: int, batch: int, jobs: int
+def _encoded_session(plan: list[TrialPlan], seed: int, batch: int, jobs: int, jitter: float = 0.0
                      ) -> Iterator[tuple[list[tuple[str, int, bytes]], int]]:
     """Encoded trials in plan order; simulated and encoded in ``jobs`` worker processes."""
-    jobs_args = [(p, seed, batch) for p in plan]
+    jobs_args = [(p, seed, batch, jitter) for p in plan]
     if jobs == 1:
         yield from map(_encoded, jobs_args)
         return

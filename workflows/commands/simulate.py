@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import math
 import os
 import sys
 from typing import Any
@@ -42,6 +43,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", default="0", metavar="N", help="seed, integer >= 0 (default 0)")
     p.add_argument("--jobs", default=None, metavar="N",
                    help="worker processes (default: number of CPUs); results do not depend on it")
+    p.add_argument("--rate", default="1000", metavar="HZ",
+                   help="sampling rate of the recording: a divisor of the 1 kHz control rate (100, 250, "
+                        "500, ...) or of the 10 kHz physics rate above it (2000, 5000, 10000); default 1000")
+    p.add_argument("--jitter", default="0", metavar="FRACTION",
+                   help="stamp jitter, a fraction of the period in [0, 0.5): each stamp moves by up to "
+                        "+-FRACTION periods (seeded); default 0")
     p.add_argument("--truth-csv", metavar="FILE", default=None,
                    help="also write the true features (object,repetition,stiffness,...) as CSV")
     p.add_argument("--difficulty", action="store_true",
@@ -72,6 +79,23 @@ def run(args: argparse.Namespace) -> int:
     trials = _int("trials", args.trials, 1)
     seed = _int("seed", args.seed, 0)
     jobs = _int("jobs", args.jobs, 1) if args.jobs is not None else (os.cpu_count() or 1)
+    rate = _int("rate", args.rate, 1)
+    try:
+        # deferred: the CLI imports every command module to build its parser
+        from streamosr_haptics.simulator.session import sampling
+
+        sampling(rate)
+    except ValueError as exc:
+        raise UserError(f"--rate: {exc}".replace("rate_hz must", "the rate must")) from None
+    try:
+        jitter = float(args.jitter)
+    except ValueError:
+        jitter = math.nan
+    if not 0.0 <= jitter < 0.5:
+        raise UserError(f"--jitter must be a fraction of the period in [0, 0.5); got {args.jitter!r}")
+    if (rate != 1000 or jitter) and (args.truth_csv is not None or args.difficulty):
+        raise UserError("--rate and --jitter change the recording only; --truth-csv and --difficulty "
+                        "describe the 1 kHz session")
     if args.out is None and args.truth_csv is None and not args.difficulty:
         raise UserError("give --out FILE (the recording to write), --truth-csv FILE or --difficulty")
     if args.features is not None and not args.difficulty:
@@ -105,7 +129,8 @@ def run(args: argparse.Namespace) -> int:
             print(f"{args.truth_csv}: the true features of {len(rows)} explorations ({objects} objects x {trials}, "
                   f"seed {seed})", file=sys.stderr if to_stdout else sys.stdout)
     if args.out is not None:
-        result.update(_write(args.out, objects, trials, seed, jobs, quiet=args.json, to_stdout=to_stdout))
+        result.update(_write(args.out, objects, trials, seed, jobs, quiet=args.json, to_stdout=to_stdout,
+                             rate_hz=rate, jitter=jitter))
     if args.difficulty:
         result["difficulty"] = _difficulty(args, objects, trials, seed, jobs)
     if args.json:
@@ -115,7 +140,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _write(out: str, objects: int, trials: int, seed: int, jobs: int, *, quiet: bool,
-           to_stdout: bool = False) -> dict[str, Any]:
+           to_stdout: bool = False, rate_hz: int = 1000, jitter: float = 0.0) -> dict[str, Any]:
     # deferred: the CLI imports every command module to build its parser
     from streamosr_haptics.simulator.session import session_plan
     from streamosr_haptics.simulator.writer import write_session
@@ -140,7 +165,8 @@ def _write(out: str, objects: int, trials: int, seed: int, jobs: int, *, quiet: 
     old = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         with make_progress("simulate", total, unit="trials", quiet=quiet) as bar:
-            stats = write_session(out, objects, trials, seed, jobs=jobs, progress=advance)
+            stats = write_session(out, objects, trials, seed, jobs=jobs, progress=advance, rate_hz=rate_hz,
+                                  jitter=jitter)
     except (KeyboardInterrupt, Interrupted) as exc:
         signum = exc.signum if isinstance(exc, Interrupted) else 2
         wrote = ("the recording was streamed to standard output, cut short" if to_stdout else
