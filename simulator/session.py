@@ -176,9 +176,10 @@ def simulate_trial(obj: int | str | Spot, primitive: str, repetition: int = 0,
     rate_hz
         Sampling rate (:func:`sampling`); default the robot's control rate (1 kHz).
     jitter
-        Stamp jitter, a fraction of the period in ``[0, 0.5)``: each stamp is moved by a
-        uniform offset within ``+-jitter`` periods (seeded per trial); the samples' values
-        stay those of the nominal instants (a clock that stamps late or early).
+        Sampling jitter, a fraction of the period in ``[0, 0.5)``: each sample is taken (and
+        stamped, exactly) a uniform offset within ``+-jitter`` periods from its nominal
+        instant (seeded per trial); its values are the control-rate signals linearly
+        interpolated there (between two noisy, quantised neighbours: slightly less noise).
 
     Returns
     -------
@@ -209,16 +210,20 @@ def simulate_trial(obj: int | str | Spot, primitive: str, repetition: int = 0,
             rng = spot_rng(seed, spot.obj_index, spot.repetition, 1 + PRIMITIVES.index(primitive))
         tr = _RUN[primitive](spot, rng if noise else None, robot=robot, sensor=sensor)
     n = tr["force_n"].size
-    if every > 1:  # sampled every `every`-th control period, the last of each group
-        tr = {k: v[every - 1::every] if isinstance(v, np.ndarray) and v.shape == (n,) else v
-              for k, v in tr.items()}
-        n = tr["force_n"].size
     period = 10**9 // rate
-    tr["t_ns"] = np.int64(t0_ns) + np.arange(1, n + 1, dtype=np.int64) * period
-    if jitter:
+    m = n // every
+    t_ns = np.int64(t0_ns) + np.arange(1, m + 1, dtype=np.int64) * period
+    series = [k for k, v in tr.items() if isinstance(v, np.ndarray) and v.shape == (n,)]
+    if jitter:  # sampled at the jittered instants (the stamps are exact)
         jrng = np.random.default_rng([int(seed), spot.obj_index, spot.repetition, 7919,
                                       PRIMITIVES.index(primitive)])
-        tr["t_ns"] += np.rint(jrng.uniform(-jitter, jitter, n) * period).astype(np.int64)
+        t_ns = t_ns + np.rint(jrng.uniform(-jitter, jitter, m) * period).astype(np.int64)
+        fine = np.arange(1, n + 1, dtype=np.float64) * (period / every)
+        at = (t_ns - np.int64(t0_ns)).astype(np.float64)
+        tr = {**tr, **{k: np.interp(at, fine, tr[k]) for k in series}}
+    elif every > 1:  # sampled every `every`-th control period, the last of each group
+        tr = {**tr, **{k: tr[k][every - 1::every] for k in series}}
+    tr["t_ns"] = t_ns
     tr["command"] = {k: tr[k] for k in ("ref_normal", "ref_tangential", "force_normal", "force_tangential")}
     tr["truth"] = dict(truth)
     tr["object"] = spot.object
