@@ -122,7 +122,8 @@ class SensorDecoderOperator(Operator):
         "max_gap_ms": Param(
             float, 1.5, interval=(0.0, None), open_low=True,
             doc="largest step between consecutive samples (and to the trial's start/end) "
-            "that is not a gap; 1.5 flags one missing sample at 1 kHz",
+            "that is not a gap; 1.5 flags one missing sample at 1 kHz; a trial sampled slower is "
+            "judged against 1.5 of its median stamp interval when that is longer",
         ),
         "invalid_samples": Param(
             str, "drop", choices=("drop", "keep"),

@@ -191,6 +191,24 @@ def align(s: SensorStream, t: np.ndarray, gap: int) -> tuple[list[np.ndarray], n
     return out, ok
 
 
+def trial_gap(cfg: DecoderConfig, tr: OpenTrial, t: np.ndarray | None) -> int:
+    """The largest step (ns) that is not a gap in ``tr``: ``max_gap_ms``, or 1.5 sample periods
+    when that is longer; the period is the median stamp interval of the trial's first batch of
+    at least 3 force samples (``t``), so a 100 Hz trial is judged at 100 Hz, from its stamps.
+
+    >>> from streamosr_haptics.operators.sensor_buffers import OpenTrial, TrialInfo
+    >>> cfg = DecoderConfig({}, {}, 1_500_000, 1.5, 0, True, 100, True)
+    >>> tr = OpenTrial(TrialInfo("s/o/tap/0", "s", "o", "tap", 0, 0))
+    >>> trial_gap(cfg, tr, np.array([10, 20, 30]) * 1_000_000), tr.period_ns
+    (15000000, 10000000)
+    """
+    if tr.period_ns is None and t is not None and len(t) >= 3:
+        tr.period_ns = int(np.median(np.diff(t)))
+    if tr.period_ns is None:
+        return cfg.gap_ns
+    return max(cfg.gap_ns, (3 * tr.period_ns + 1) // 2)
+
+
 def emit_ready(cfg: DecoderConfig, st: DecoderState, emit: Emit, *, final: bool, limit: int | None = None) -> None:
     """Emit the open trial's force samples every stream has covered (``final``: all up to
     its end, or ``limit``) as one SampleBatch, flagging gaps, missing and non-finite values."""
@@ -225,13 +243,14 @@ def emit_ready(cfg: DecoderConfig, st: DecoderState, emit: Emit, *, final: bool,
     prev = tr.last_t if tr.last_t is not None else tr.info.start_ns
     if tr.first_t is None:
         tr.first_t = int(t[0])
-    gap = cfg.gap_ns
+    gap = trial_gap(cfg, tr, t)
+    lim = max_gap_ms if gap == cfg.gap_ns else f"{gap / 1e6:.3g}"  # the setting's own text at 1 kHz
     if int(t[0]) - prev > gap or (k > 1 and _count((t[1:] - t[:-1]) > gap)):
         steps = np.diff(t, prepend=prev)
         gaps = steps > gap
         g = int(gaps.sum())
         c["gaps"] += g
-        tr.flag("gap", f"gap in the force stream: {g} step(s) > {max_gap_ms} ms, the largest "
+        tr.flag("gap", f"gap in the force stream: {g} step(s) > {lim} ms, the largest "
                 f"{steps.max() / 1e6:.3f} ms (first before {int(t[gaps][0])} ns)")
     tr.last_t = int(t[-1])
     good = None  # None: every sample is good
@@ -248,7 +267,7 @@ def emit_ready(cfg: DecoderConfig, st: DecoderState, emit: Emit, *, final: bool,
     if okp is not None and _count(okp) != k:
         bad_pos = int((~okp).sum())
         c["samples_without_position"] += bad_pos
-        tr.flag("position missing", f"no position within {max_gap_ms} ms for {bad_pos} force samples "
+        tr.flag("position missing", f"no position within {lim} ms for {bad_pos} force samples "
                 f"(first at {int(t[~okp][0])} ns)")
         good = okp.copy()
     total = fn + ft
@@ -281,7 +300,7 @@ def emit_ready(cfg: DecoderConfig, st: DecoderState, emit: Emit, *, final: bool,
         if okc is not None and _count(okc) != k:
             bad_c = int((~okc).sum())
             c["samples_without_command"] += bad_c
-            tr.flag("command missing", f"no command within {max_gap_ms} ms for {bad_c} force samples")
+            tr.flag("command missing", f"no command within {lim} ms for {bad_c} force samples")
             good = okc.copy() if good is None else good & okc
         command = dict(zip(CHANNELS["command"], cvals))
         if fast is None and len(cmd.t):
@@ -321,7 +340,7 @@ def close(cfg: DecoderConfig, st: DecoderState, emit: Emit, next_start: int | No
         end = max(tr.last_t or tr.info.start_ns, tr.info.start_ns)
     else:
         end = tr.end_ns
-        if tr.last_t is not None and end - tr.last_t > cfg.gap_ns:
+        if tr.last_t is not None and end - tr.last_t > trial_gap(cfg, tr, None):
             st.counts["gaps"] += 1
             tr.flag("gap at end", f"the last force sample is {(end - tr.last_t) / 1e6:.3f} ms before the end event")
     if tr.last_t is None:

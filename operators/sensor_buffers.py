@@ -212,6 +212,8 @@ class OpenTrial:
     emitted: int = 0
     first_t: int | None = None  # first force stamp seen in the trial
     last_t: int | None = None  # last force stamp seen in the trial
+    #: median force-stamp interval of the trial's first batch (>= 3 samples): its sample period
+    period_ns: int | None = None
 
     def flag(self, key: str, text: str) -> None:
         if key not in self.reasons:
