@@ -33,7 +33,9 @@ COMMON_PARAMS: dict[str, Param] = {
     "backend": Param(str, "fast", choices=("fast", "filterpy"),
                      doc="'fast' (numba loops, production) or 'filterpy' (the reference; 500-4000x slower)"),
     "sample_rate_hz": Param(float, 1000.0, interval=(1.0, None),
-                            doc="nominal sensor rate; an interval > 1.5 periods counts as a gap"),
+                            doc="sensor rate assumed until a trial's stamps give theirs (the median "
+                                "interval of its first batch of >= 3 samples); an interval > 1.5 "
+                                "periods counts as a gap"),
     "sigma_position": Param(float, 3e-6, interval=(0.0, None), open_low=True,
                             doc="position measurement noise sd (m): a 10 um encoder step / sqrt(12)"),
     "accel_noise": Param(float, 0.3, interval=(0.0, None), open_low=True,
@@ -76,6 +78,8 @@ class Estimator(Configurable):
     # -- configuration ----------------------------------------------------------------
     def setup(self) -> None:
         """The kernel's configuration vector and backend, and a fresh trial."""
+        #: the rate the configuration is for: ``sample_rate_hz`` until a trial's stamps give theirs
+        self.rate_ = float(self.sample_rate_hz)
         self.cfg_ = self._cfg()
         self._kernel: Callable[..., None] = getattr(import_module(BACKENDS[self.backend]),
                                                     f"{self.primitive}_run")
@@ -83,7 +87,7 @@ class Estimator(Configurable):
 
     def _cfg(self) -> np.ndarray:
         cfg = np.zeros(L.CFG_SIZE)
-        period = 1.0 / self.sample_rate_hz
+        period = 1.0 / self.rate_
         cfg[L.C_SP2] = self.sigma_position**2
         cfg[L.C_QACC] = (getattr(self, "accel_noise", None) or 0.0) ** 2
         cfg[L.C_SV0] = self.velocity_sd0**2
@@ -101,6 +105,21 @@ class Estimator(Configurable):
         self.state_ = self._initial_state()
         self.origin_ns_: int | None = None
 
+    def _use_rate(self, rate: float) -> None:
+        """Configure for ``rate`` (Hz) and start the trial afresh (before its first sample)."""
+        if rate != self.rate_:
+            self.rate_ = rate
+            self.cfg_ = self._cfg()
+            self.state_ = self._initial_state()
+
+    def stamp_rate(self, t_ns: np.ndarray) -> float | None:
+        """The rate of a batch's stamps: 1 / the median interval (None below 3 samples or
+        without an increasing interval)."""
+        if len(t_ns) < 3:
+            return None
+        step = float(np.median(np.diff(np.asarray(t_ns, dtype=np.int64))))
+        return 1e9 / step if step > 0 else None
+
     def times(self, t_ns: np.ndarray) -> np.ndarray:
         """Stamps (int ns) as float seconds from the trial's first stamp."""
         t_ns = np.asarray(t_ns)
@@ -116,6 +135,10 @@ class Estimator(Configurable):
                pos_n: np.ndarray, pos_t: np.ndarray) -> Estimate:
         """Run one batch; returns the running estimate (NaN until there is one) per sample."""
         n = len(t_ns)
+        if self.origin_ns_ is None:  # a trial's first batch: its stamps say its rate
+            rate = self.stamp_rate(t_ns)
+            if rate is not None:
+                self._use_rate(rate)
         t = self.times(t_ns)
         f64 = np.float64
         vals = np.empty((n, len(self.outputs)))
@@ -183,12 +206,14 @@ class Estimator(Configurable):
     # -- state ------------------------------------------------------------------------
     def to_state(self) -> dict[str, Any]:
         """The whole state (a float vector and the time origin)."""
-        return {"state": self.state_.copy(), "origin_ns": self.origin_ns_}
+        return {"state": self.state_.copy(), "origin_ns": self.origin_ns_, "rate_hz": self.rate_}
 
     @classmethod
     def from_state(cls, state: dict[str, Any], **settings: Any) -> Estimator:
         """An estimator built from ``settings`` holding what :meth:`to_state` returned."""
         est = cls(**settings)
+        if "rate_hz" in state:  # else a state written before rates were derived: the setting's
+            est._use_rate(float(state["rate_hz"]))
         vec = np.asarray(state["state"], dtype=np.float64)
         if vec.shape != est.state_.shape:
             raise ValueError(f"{est.primitive} estimator state has {vec.size} values, expected {est.state_.size}")

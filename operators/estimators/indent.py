@@ -138,7 +138,8 @@ INDENT_PARAMS: dict[str, Param] = {
     "viscosity_rw": Param(float, 0.05, interval=(0.0, None), doc="viscosity random walk (N s/m/sqrt(s))"),
     "offset_rw": Param(float, 0.02, interval=(0.0, None), doc="force-offset random walk (N/sqrt(s))"),
     "lag_samples": Param(int, 20, interval=(0, L.LAG_MAX),
-                         doc="dual: the parameter filter takes each force this many samples late, against "
+                         doc="dual: the parameter filter takes each force this many samples late (at 1 kHz; "
+                             "the same time at a trial's own rate, at most the layout's maximum), against "
                              "the fixed-lag smoothed state of its sample (0: the filtered state at once)"),
     "settle_s": Param(float, 0.5, interval=(0.0, None),
                       doc="contact time before the parameter filter is updated (s): the filter memory"),
@@ -162,6 +163,14 @@ class IndentEstimator(Estimator):
         """The state filter's acceleration noise in use (``accel_noise``, else the method's default)."""
         return ACCEL_NOISE[self.method] if self.accel_noise is None else self.accel_noise
 
+    @property
+    def lag_(self) -> int:
+        """The smoother's lag in samples at the rate in use: ``lag_samples`` ms of it."""
+        rate = getattr(self, "rate_", None) or float(self.sample_rate_hz)
+        if not self.lag_samples or rate == 1000.0:
+            return self.lag_samples
+        return min(max(int(round(self.lag_samples * rate / 1000.0)), 1), L.LAG_MAX)
+
     def _cfg(self) -> np.ndarray:
         cfg = super()._cfg()
         cfg[L.C_QACC] = self.accel_noise_**2
@@ -172,7 +181,7 @@ class IndentEstimator(Estimator):
         cfg[L.C_QTH : L.C_QTH + 3] = [self.stiffness_rw**2, self.viscosity_rw**2, self.offset_rw**2]
         cfg[L.C_SETTLE] = self.settle_s
         cfg[L.C_METHOD] = 1.0 if self.method == "dual" else 0.0
-        cfg[L.C_LAG] = self.lag_samples if self.method == "dual" else 0
+        cfg[L.C_LAG] = self.lag_ if self.method == "dual" else 0
         return cfg
 
     def _initial_state(self) -> np.ndarray:
@@ -190,6 +199,7 @@ class IndentEstimator(Estimator):
             return [f"no contact (normal force never above {self.contact_force:g} N)"]
         out = self._contact_loss(end_ns, self.max_contact_loss_s, self.max_final_release_s)
         if s[L.N_UPDATES] < self.min_updates:
-            out.append(f"only {int(s[L.N_UPDATES])} contact samples (need {self.min_updates})")
+            out.append(f"only {int(s[L.N_UPDATES])} contact samples at {self.rate_:.0f} Hz "
+                       f"(need {self.min_updates})")
         return out
 

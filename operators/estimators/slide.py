@@ -88,5 +88,6 @@ class SlideEstimator(Estimator):
             return [f"no contact (normal force never above {self.contact_force:g} N)"]
         out = self._contact_loss(end_ns, self.max_contact_loss_s, self.max_final_release_s)
         if s[L.N_UPDATES] < self.min_updates:
-            out.append(f"only {int(s[L.N_UPDATES])} sliding samples (need {self.min_updates})")
+            out.append(f"only {int(s[L.N_UPDATES])} sliding samples at {self.rate_:.0f} Hz "
+                       f"(need {self.min_updates})")
         return out

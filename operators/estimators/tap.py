@@ -77,6 +77,9 @@ TAP_PARAMS: dict[str, Param] = {
                               doc="free rebound smoothed back to the release (s)"),
     "min_window_samples": Param(int, 5, interval=(2, None),
                                 doc="fewer rebound samples before a new contact make the trial invalid"),
+    "min_impact_samples": Param(int, 3, interval=(1, None),
+                                doc="an impact sampled in contact on fewer samples makes the trial invalid "
+                                    "(too short for the sample rate)"),
     "offset_window_s": Param(float, 0.1, interval=(0.001, None),
                              doc="free-space force before the impact (and its guard) averaged as the "
                                  "sensor's offset (s)"),
@@ -115,7 +118,16 @@ class TapEstimator(Estimator):
                               f"{self.sample_rate_hz:g} Hz)", self.offset_window_s)
 
     def _capacity(self) -> int:
-        return int(math.ceil(self.rebound_window_s * self.sample_rate_hz * 2)) + 8
+        return int(math.ceil(self.rebound_s_ * self._rate() * 2)) + 8
+
+    @property
+    def rebound_s_(self) -> float:
+        """The rebound window in use: ``rebound_window_s``, or at a low rate long enough for
+        ``min_window_samples`` after the guard (70 ms at 100 Hz with the defaults)."""
+        return max(self.rebound_window_s, (self.min_window_samples + self.guard_samples) / self._rate())
+
+    def _rate(self) -> float:
+        return getattr(self, "rate_", None) or float(self.sample_rate_hz)
 
     def _cfg(self) -> np.ndarray:
         cfg = super()._cfg()
@@ -124,13 +136,18 @@ class TapEstimator(Estimator):
         cfg[L.C_GUARD] = self.guard_samples
         # half a period short: the window ends on the sample ``rebound_window_s`` after the
         # release whatever the stamps' rounding (else 0.750 - 0.720 < 0.03 in floats decides)
-        cfg[L.C_WINDOW] = self.rebound_window_s - 0.5 / self.sample_rate_hz
+        rate = self._rate()
+        cfg[L.C_WINDOW] = self.rebound_s_ - 0.5 / rate
         cfg[L.C_CAPACITY] = self._capacity()
         cfg[L.C_MINWIN] = self.min_window_samples
-        cfg[L.C_APPROACH] = max(int(round(self.approach_window_s * self.sample_rate_hz)), 2)
+        # the rings hold at most their size (validate() checks the setting's rate; a faster
+        # trial's stamps fit the windows' last samples)
+        cfg[L.C_APPROACH] = min(max(int(round(self.approach_window_s * rate)), 2),
+                                L.TAP_RING_MAX - self.guard_samples)
         cfg[L.C_QACC] = self.jerk_noise**2
         cfg[L.C_SA0] = self.accel_sd0**2
-        cfg[L.C_OFFSET] = max(int(round(self.offset_window_s * self.sample_rate_hz)), 1)
+        cfg[L.C_OFFSET] = min(max(int(round(self.offset_window_s * rate)), 1),
+                              L.TAP_FRING_MAX - self.guard_samples)
         return cfg
 
     def _initial_state(self) -> np.ndarray:
@@ -153,7 +170,11 @@ class TapEstimator(Estimator):
         s = self.state_
         phase = s[L.TAP_PHASE]
         if phase == 0:
-            return [f"no impact (normal force never above {self.contact_force:g} N)"]
+            why = f"no impact (normal force never above {self.contact_force:g} N)"
+            if self.rate_ < 500.0:  # a few-ms impact can fall between samples
+                why += (f"; at {self.rate_:.0f} Hz an impact shorter than the {1e3 / self.rate_:.1f} ms "
+                        f"period may fall between samples")
+            return [why]
         vin = s[L.TAP_VIN]
         if not math.isfinite(vin):
             return ["impact within the first samples: no approach velocity"]
@@ -167,7 +188,13 @@ class TapEstimator(Estimator):
         elif phase == 4:
             out.append(f"new contact {int(s[L.TAP_WIN_N])} samples after release "
                        f"(rebound window needs {self.min_window_samples})")
-        elif phase == 3:
+        if phase >= 2:
+            contact = s[L.TAP_CONTACT_S]
+            spans = int(round(contact * self.rate_))
+            if spans < self.min_impact_samples:
+                out.append(f"impact of at most {contact * 1e3:.1f} ms spans {spans} sample(s) at "
+                           f"{self.rate_:.0f} Hz (needs {self.min_impact_samples}): too short for the rate")
+        if phase == 3:
             e = s[L.TAP_E]
             if not 0.0 <= e <= 1.0:
                 out.append(f"restitution {e:.3f} outside [0, 1]")

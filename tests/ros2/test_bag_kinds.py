@@ -5,6 +5,7 @@ files reported naming the file, with what came before the damage kept."""
 from __future__ import annotations
 
 import json
+import math
 import os
 import re
 import shutil
@@ -172,13 +173,13 @@ def test_a_lab_ros1_bag_inspect_lists_every_topic_and_estimate_maps_them(tmp_pat
     text = capsys.readouterr().out
     assert "(ROS 1 bag, 1 file)" in text and "/annotations" in text and "not decodable" in text
     out = tmp_path / "f.csv"
-    # the decoder's gap limit (1.5 ms) is for 1 kHz: at 100 Hz every trial is flagged with it unless it is
-    # widened; estimating well at any rate is issue #33 item 3, here the topics are mapped and rows come out
-    assert main(["estimate", str(bag), "--profile", str(prof), "--out", str(out), "--set", "decode.max_gap_ms=15"]) == 0
+    # a 100 Hz force stream (80 Hz positions): the decoder and the estimators take the rate from the
+    # stamps (issue #33 item 3), so the row is valid without widening any limit
+    assert main(["estimate", str(bag), "--profile", str(prof), "--out", str(out)]) == 0
     capsys.readouterr()
     (row,) = read_csv(out)
-    assert (row["object"], row["session"], row["valid"]) == ("", "lab_2019-03-07.bag", "False")
-    assert row["reason"].startswith("indent: only 0 contact samples") and row["friction"]
+    assert (row["object"], row["session"], row["valid"], row["reason"]) == ("", "lab_2019-03-07.bag", "True", "")
+    assert all(math.isfinite(float(row[k])) for k in ("stiffness", "viscosity", "restitution", "friction"))
     # the custom type the bag defines decodes; the one it does not is named when a profile uses it
     src = RosbagSource(paths=[str(bag)], topics=["/gripper/status", "/annotations"])
     got = {m.topic: m.payload for c in src.chunks() for m in c}

@@ -1,0 +1,110 @@
+"""Estimating at any rate, from the stamps (issue #33 item 3): short seeded sessions end to end.
+
+Each session is 3 objects (sponge, wooden block, rubber ball) explored once, simulated at the
+rate and estimated by ``streamosr estimate``'s function; errors are relative, per row, against
+the recording's ground truth. A 1 kHz error under 0.5 % is taken as 0.5 % before multiplying
+(the ratio of two near-zero errors says nothing).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import os
+
+import numpy as np
+import pytest
+
+from streamosr_haptics.operators.estimators.indent import IndentEstimator
+from streamosr_haptics.operators.estimators.tap import TapEstimator
+from streamosr_haptics.simulator.session import session_plan, simulate_trial
+from streamosr_haptics.simulator.writer import RecordingWriter
+from streamosr_haptics.workflows.commands.estimate import estimate
+from streamosr_haptics.workflows.experiments.rates import PROPERTIES, rate_rows, row_errors
+
+FLOOR = 0.005
+
+
+@functools.lru_cache(maxsize=8)
+def _rows(rate: int, jitter: float = 0.0) -> tuple[dict, ...]:
+    return tuple(rate_rows(rate, objects=3, trials=1, seed=1, jitter=jitter))
+
+
+def _by_object(rows):
+    return {r["object"]: r for r in rows}
+
+
+def test_at_250_hz_every_row_is_valid_and_stiffness_friction_within_2x_of_1_khz():
+    ref, low = _by_object(_rows(1000)), _by_object(_rows(250))
+    assert set(ref) == set(low) and len(ref) == 3
+    for obj, row in low.items():
+        assert row["valid"] == "True", (obj, row["reason"])
+        e, e1 = row_errors(row), row_errors(ref[obj])
+        for k in ("stiffness", "friction"):
+            assert e[k] <= 2 * max(e1[k], FLOOR), (obj, k, e[k], e1[k])
+
+
+def test_at_100_hz_every_row_is_within_3x_or_flagged_naming_the_rate():
+    ref, low = _by_object(_rows(1000)), _by_object(_rows(100))
+    flagged = 0
+    for obj, row in low.items():
+        if row["valid"] == "True":
+            e, e1 = row_errors(row), row_errors(ref[obj])
+            for k in ("stiffness", "friction"):
+                assert e[k] <= 3 * max(e1[k], FLOOR), (obj, k, e[k], e1[k])
+        else:
+            flagged += 1
+            assert "at 100 Hz" in row["reason"], row["reason"]
+    # the wooden block's impact (about 15 ms) spans 2 samples at 100 Hz: flagged, with the rate
+    assert low["wooden_block"]["valid"] == "False"
+    assert "spans 2 sample(s) at 100 Hz" in low["wooden_block"]["reason"]
+    assert flagged == 1
+
+
+def test_jittered_sampling_gives_valid_finite_rows_or_flagged_ones():
+    for rate in (100, 250):
+        for row in _rows(rate, 0.1):
+            if row["valid"] == "True":
+                assert all(math.isfinite(float(row[k])) for k in PROPERTIES), row
+                assert row["reason"] == ""
+            else:
+                assert row["reason"], row
+
+
+def test_a_gap_in_a_recording_at_250_hz_flags_the_trial_never_a_silent_nan(tmp_path):
+    plan = session_plan(1, 1, seed=0, rate_hz=250)
+    rec = os.fspath(tmp_path / "gap.mcap")
+    with open(rec, "wb") as f, RecordingWriter(f, session=plan[0].session, sample_rate_hz=250) as w:
+        for p in plan:
+            tr = simulate_trial(p.obj_index, p.primitive, p.repetition, seed=0, t0_ns=p.start_ns, rate_hz=250,
+                                jitter=0.1)
+            if p.primitive == "indent":  # 40 ms (10 samples) lost in mid-indentation
+                keep = np.ones(tr["t_ns"].size, bool)
+                keep[2000:2010] = False
+                tr = {k: v[keep] if isinstance(v, np.ndarray) and v.shape == keep.shape else v
+                      for k, v in tr.items()}
+            w.write_trial(p, tr)
+    out = os.fspath(tmp_path / "f.csv")
+    estimate([rec], out, quiet=True)
+    with open(out) as f:
+        head, row = f.read().splitlines()[:2]
+    assert ",False," in row and "indent: gap in the force stream: 1 step(s) > 6 ms" in row
+
+
+def test_the_estimators_take_the_rate_from_the_first_batch_of_stamps():
+    tr = simulate_trial("wooden_block", "indent", 0, seed=0, rate_hz=250)
+    est = IndentEstimator()
+    est.update(tr["t_ns"][:3], tr["force_n"][:3], tr["force_t"][:3], tr["pos_n"][:3], tr["pos_t"][:3])
+    assert est.rate_ == 250.0 and est.lag_ == 5 and est.cfg_[0] != 0
+    state = est.to_state()
+    back = IndentEstimator.from_state(state)
+    assert back.rate_ == 250.0 and back.state_.shape == est.state_.shape
+
+
+@pytest.mark.parametrize("rate", [100, 5000])
+def test_tap_windows_fit_the_rate(rate):
+    tr = simulate_trial("rubber_ball", "tap", 0, seed=0, rate_hz=rate)
+    est = TapEstimator()
+    out = est.update(tr["t_ns"], tr["force_n"], tr["force_t"], tr["pos_n"], tr["pos_t"])
+    assert est.reasons() == []
+    assert abs(out.values["restitution"][-1] - tr["truth"]["restitution"]) < 0.03
