@@ -72,7 +72,8 @@ TAP_PARAMS: dict[str, Param] = {
     "release_force": Param(float, 0.3, interval=_POS, open_low=True,
                            doc="contact ends when F_n falls to this (N); <= contact_force"),
     "guard_samples": Param(int, 2, interval=(0, L.TAP_RING_MAX - 1),
-                           doc="v_in is the filtered velocity this many samples before the impact"),
+                           doc="v_in is the filtered velocity this many samples before the impact (at "
+                               "1 kHz; at a trial's own rate, the samples within that many ms)"),
     "rebound_window_s": Param(float, 0.03, interval=_POS, open_low=True,
                               doc="free rebound smoothed back to the release (s)"),
     "min_window_samples": Param(int, 5, interval=(2, None),
@@ -124,7 +125,16 @@ class TapEstimator(Estimator):
     def rebound_s_(self) -> float:
         """The rebound window in use: ``rebound_window_s``, or at a low rate long enough for
         ``min_window_samples`` after the guard (70 ms at 100 Hz with the defaults)."""
-        return max(self.rebound_window_s, (self.min_window_samples + self.guard_samples) / self._rate())
+        return max(self.rebound_window_s, (self.min_window_samples + self.guard_) / self._rate())
+
+    @property
+    def guard_(self) -> int:
+        """The guard in samples at the rate in use: those within ``guard_samples`` ms (2 at 1 kHz,
+        0 at 100 Hz, 10 at 5 kHz), at most what the approach ring leaves."""
+        rate = self._rate()
+        if rate == 1000.0:
+            return self.guard_samples
+        return min(int(math.floor(self.guard_samples * rate / 1000.0 + 1e-9)), L.TAP_RING_MAX // 2)
 
     def _rate(self) -> float:
         return getattr(self, "rate_", None) or float(self.sample_rate_hz)
@@ -133,7 +143,7 @@ class TapEstimator(Estimator):
         cfg = super()._cfg()
         cfg[L.C_CONTACT] = self.contact_force
         cfg[L.C_RELEASE] = self.release_force
-        cfg[L.C_GUARD] = self.guard_samples
+        cfg[L.C_GUARD] = self.guard_
         # half a period short: the window ends on the sample ``rebound_window_s`` after the
         # release whatever the stamps' rounding (else 0.750 - 0.720 < 0.03 in floats decides)
         rate = self._rate()
@@ -143,11 +153,11 @@ class TapEstimator(Estimator):
         # the rings hold at most their size (validate() checks the setting's rate; a faster
         # trial's stamps fit the windows' last samples)
         cfg[L.C_APPROACH] = min(max(int(round(self.approach_window_s * rate)), 2),
-                                L.TAP_RING_MAX - self.guard_samples)
+                                L.TAP_RING_MAX - self.guard_)
         cfg[L.C_QACC] = self.jerk_noise**2
         cfg[L.C_SA0] = self.accel_sd0**2
         cfg[L.C_OFFSET] = min(max(int(round(self.offset_window_s * rate)), 1),
-                              L.TAP_FRING_MAX - self.guard_samples)
+                              L.TAP_FRING_MAX - self.guard_)
         return cfg
 
     def _initial_state(self) -> np.ndarray:
@@ -192,7 +202,7 @@ class TapEstimator(Estimator):
             contact = s[L.TAP_CONTACT_S]
             spans = int(round(contact * self.rate_))
             if spans < self.min_impact_samples:
-                out.append(f"impact of at most {contact * 1e3:.1f} ms spans {spans} sample(s) at "
+                out.append(f"impact of about {contact * 1e3:.0f} ms spans {spans} sample(s) at "
                            f"{self.rate_:.0f} Hz (needs {self.min_impact_samples}): too short for the rate")
         if phase == 3:
             e = s[L.TAP_E]

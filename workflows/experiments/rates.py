@@ -28,14 +28,16 @@ PROPERTIES = ("stiffness", "viscosity", "restitution", "friction")
 
 
 def rate_rows(rate_hz: int, *, objects: int = 3, trials: int = 1, seed: int = 0, jitter: float = 0.0,
-              jobs: int = 1, tmp: str | None = None) -> list[dict[str, Any]]:
-    """The estimated feature rows of a session sampled at ``rate_hz`` (strings as in the CSV)."""
+              jobs: int = 1, tmp: str | None = None, overrides: list[str] | None = None
+              ) -> list[dict[str, Any]]:
+    """The estimated feature rows of a session sampled at ``rate_hz`` (strings as in the CSV);
+    ``overrides`` are ``estimate --set`` settings."""
     with tempfile.TemporaryDirectory(prefix="streamosr-rates-", dir=tmp) as d:
         rec = os.path.join(d, "session.mcap")
         write_session(rec, objects, trials, seed, jobs=jobs, rate_hz=rate_hz, jitter=jitter)
         out = os.path.join(d, "features.csv")
         with contextlib.redirect_stdout(sys.stderr):
-            estimate([rec], out, quiet=True)
+            estimate([rec], out, quiet=True, overrides=overrides)
         with open(out, newline="") as f:
             return list(csv.DictReader(f))
 
