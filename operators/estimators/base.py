@@ -96,6 +96,16 @@ class Estimator(Configurable):
         cfg[L.C_PERIOD] = period
         return cfg
 
+    def force_variance_(self) -> float:
+        """The force measurement variance per sample at the rate in use: ``sigma_force`` is the
+        1 kHz sd. The misfit against the model is mostly model error, correlated over more than a
+        millisecond: faster samples are not independent, so above 1 kHz the variance grows with the
+        rate (the parameter filter gathers per second what it does at 1 kHz); below, a sample is
+        no better than at 1 kHz and the sd stays (measured: scaling it down there left more rows
+        unconverged at 250 and 500 Hz)."""
+        var = float(self.sigma_force) ** 2
+        return var * self.rate_ / 1000.0 if self.rate_ > 1000.0 else var
+
     def _initial_state(self) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
 

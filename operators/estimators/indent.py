@@ -128,7 +128,8 @@ INDENT_PARAMS: dict[str, Param] = {
                              "unset: the method's default (dual 1e-3, cascade 4e-5)"),
     "contact_force": Param(float, 0.15, interval=_POS, open_low=True, doc="contact when F_n exceeds this (N)"),
     "sigma_force": Param(float, 0.1, interval=_POS, open_low=True,
-                         doc="force misfit sd against the model (N): the raw force (dual), the filtered force (cascade)"),
+                         doc="force misfit sd against the model (N) per sample at 1 kHz (above it: the same density "
+                             "per second): the raw force (dual), the filtered force (cascade)"),
     "stiffness0": Param(float, 1000.0, doc="initial stiffness (N/m)"),
     "stiffness_sd0": Param(float, 1e4, interval=_POS, open_low=True, doc="initial stiffness sd (N/m)"),
     "viscosity0": Param(float, 5.0, doc="initial viscosity (N s/m)"),
@@ -175,7 +176,7 @@ class IndentEstimator(Estimator):
         cfg = super()._cfg()
         cfg[L.C_QACC] = self.accel_noise_**2
         cfg[L.C_CONTACT] = self.contact_force
-        cfg[L.C_RF] = self.sigma_force**2
+        cfg[L.C_RF] = self.force_variance_()
         cfg[L.C_TH0 : L.C_TH0 + 3] = [self.stiffness0, self.viscosity0, 0.0]
         cfg[L.C_PTH0 : L.C_PTH0 + 3] = [self.stiffness_sd0**2, self.viscosity_sd0**2, self.offset_sd0**2]
         cfg[L.C_QTH : L.C_QTH + 3] = [self.stiffness_rw**2, self.viscosity_rw**2, self.offset_rw**2]

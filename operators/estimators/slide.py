@@ -43,7 +43,7 @@ _POS = (0.0, None)
 SLIDE_PARAMS: dict[str, Param] = {
     **COMMON_PARAMS,
     "contact_force": Param(float, 0.5, interval=_POS, open_low=True, doc="contact when F_n exceeds this (N)"),
-    "sigma_force": Param(float, 0.05, interval=_POS, open_low=True, doc="tangential force noise sd (N)"),
+    "sigma_force": Param(float, 0.05, interval=_POS, open_low=True, doc="tangential force noise sd (N) per sample at 1 kHz (above it: the same density)"),
     "min_speed": Param(float, 0.01, interval=_POS, open_low=True, doc="sliding when |v_t| >= this (m/s)"),
     "friction0": Param(float, 0.5, interval=(0.0, None), doc="initial friction coefficient"),
     "friction_sd0": Param(float, 1.0, interval=_POS, open_low=True, doc="its initial sd"),
@@ -66,7 +66,7 @@ class SlideEstimator(Estimator):
     def _cfg(self) -> np.ndarray:
         cfg = super()._cfg()
         cfg[L.C_CONTACT] = self.contact_force
-        cfg[L.C_RF] = self.sigma_force**2
+        cfg[L.C_RF] = self.force_variance_()
         cfg[L.C_MU0] = self.friction0
         cfg[L.C_PMU0] = self.friction_sd0**2
         cfg[L.C_QMU] = self.friction_rw**2
