@@ -9,8 +9,11 @@ the recording's ground truth. A 1 kHz error under 0.5 % is taken as 0.5 % before
 from __future__ import annotations
 
 import functools
+import importlib.util
+import json
 import math
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -108,3 +111,21 @@ def test_tap_windows_fit_the_rate(rate):
     out = est.update(tr["t_ns"], tr["force_n"], tr["force_t"], tr["pos_n"], tr["pos_t"])
     assert est.reasons() == []
     assert abs(out.values["restitution"][-1] - tr["truth"]["restitution"]) < 0.03
+
+
+def test_the_rate_accuracy_record_is_the_generated_one_and_meets_the_issue():
+    root = Path(__file__).resolve().parents[2]
+    spec = importlib.util.spec_from_file_location("rate_accuracy", root / "scripts" / "rate_accuracy.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    rec = json.loads((root / "docs" / "results" / "rate-accuracy.json").read_text())
+    assert mod._markdown(rec) == (root / "docs" / "results" / "rate-accuracy.md").read_text()
+    for run in rec["runs"]:
+        by_rate = {r["rate_hz"]: r for r in run["rates"]}
+        ref = by_rate[1000]
+        for rate, r in by_rate.items():
+            if rate >= 250:
+                assert r["valid"] >= ref["valid"], (run["jitter"], rate)
+            bound = 3 if rate < 250 else 2
+            for k in ("stiffness", "friction"):
+                assert r["median_relative_error"][k] <= bound * ref["median_relative_error"][k], (rate, k)

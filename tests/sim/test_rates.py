@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
+from mcap.reader import make_reader
 
+from streamosr.cli import main
 from streamosr_haptics.simulator.session import sampling, session_plan, simulate_trial
 
 
@@ -47,3 +51,23 @@ def test_a_rate_that_does_not_divide_the_loop_is_refused(rate):
         sampling(rate)
     with pytest.raises(ValueError, match="jitter must be"):
         simulate_trial("sponge", "tap", jitter=0.5)
+
+
+def test_simulate_rate_writes_the_rate_it_declares(tmp_path, capsys):
+    out = tmp_path / "r.mcap"
+    assert main(["simulate", "--out", str(out), "--objects", "1", "--trials", "1", "--jobs", "1",
+                 "--rate", "250", "--jitter", "0.1", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["samples"] == 27_000 // 4
+    with open(out, "rb") as f:
+        meta = {m.name: m.metadata for m in make_reader(f).iter_metadata()}
+    assert meta["streamosr"]["sample_rate_hz"] == "250"
+
+
+@pytest.mark.parametrize(("args", "match"), [
+    (["--rate", "300"], "--rate: the rate must be an integer dividing"),
+    (["--jitter", "0.6"], "--jitter must be a fraction of the period"),
+    (["--rate", "250", "--truth-csv", "t.csv"], "--rate and --jitter change the recording only"),
+])
+def test_simulate_rate_mistakes_are_one_line(tmp_path, capsys, args, match):
+    code = main(["simulate", "--out", str(tmp_path / "x.mcap"), "--objects", "1", "--trials", "1", *args])
+    assert code != 0 and match in capsys.readouterr().err

@@ -13,6 +13,7 @@ import contextlib
 import csv
 import math
 import os
+import re
 import sys
 import tempfile
 from typing import Any
@@ -59,7 +60,8 @@ def row_errors(row: dict[str, Any]) -> dict[str, float]:
 
 
 def error_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
-    """Median relative error per property over the valid rows, valid / all rows, and the reasons."""
+    """Median relative error per property over the valid rows, valid / all rows, and the reasons
+    (counted by kind: their figures as ``#``)."""
     valid = [r for r in rows if str(r.get("valid")) == "True"]
     errs = [row_errors(r) for r in valid]
     med = {}
@@ -70,6 +72,6 @@ def error_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
     for r in rows:
         if str(r.get("valid")) != "True":
             for part in str(r.get("reason", "")).split("; "):
-                key = part.split(" (")[0]
+                key = re.sub(r"\d+(\.\d+)?", "#", part.split(" (")[0])  # the kind, not its figures
                 reasons[key] = reasons.get(key, 0) + 1
     return {"rows": len(rows), "valid": len(valid), "median_relative_error": med, "reasons": reasons}
