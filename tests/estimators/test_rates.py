@@ -21,7 +21,7 @@ import pytest
 from streamosr_haptics.operators.estimators.indent import IndentEstimator
 from streamosr_haptics.operators.estimators.tap import TapEstimator
 from streamosr_haptics.simulator.session import session_plan, simulate_trial
-from streamosr_haptics.simulator.writer import RecordingWriter
+from streamosr_haptics.simulator.writer import RecordingWriter, write_session
 from streamosr_haptics.workflows.commands.estimate import estimate
 from streamosr_haptics.workflows.experiments.rates import PROPERTIES, rate_rows, row_errors
 
@@ -129,3 +129,12 @@ def test_the_rate_accuracy_record_is_the_generated_one_and_meets_the_issue():
             bound = 3 if rate < 250 else 2
             for k in ("stiffness", "friction"):
                 assert r["median_relative_error"][k] <= bound * ref["median_relative_error"][k], (rate, k)
+
+
+def test_the_trial_finder_finds_the_trials_of_a_100_hz_recording(tmp_path):
+    rec, out = os.fspath(tmp_path / "s.mcap"), os.fspath(tmp_path / "f.csv")
+    write_session(rec, objects=1, trials=1, seed=1, rate_hz=100)
+    estimate([rec], out, quiet=True, trials="auto")
+    with open(out) as f:
+        rows = f.read().splitlines()[1:]
+    assert len(rows) == 1 and ",True,," in rows[0], rows
