@@ -114,6 +114,10 @@ class Estimator(Configurable):
         """Forget the trial: the next :meth:`update` starts a new one."""
         self.state_ = self._initial_state()
         self.origin_ns_: int | None = None
+        #: the trial's rate is known (from its first 3 stamps); until then its samples are kept
+        self.rated_ = False
+        self.early_t_ = np.empty(0, dtype=np.int64)
+        self.early_x_ = np.empty((0, 4))
 
     def _use_rate(self, rate: float) -> None:
         """Configure for ``rate`` (Hz) and start the trial afresh (before its first sample)."""
@@ -137,6 +141,28 @@ class Estimator(Configurable):
             self.origin_ns_ = int(t_ns[0])
         return (t_ns - (self.origin_ns_ or 0)) * 1e-9  # int64 -> float64, then the product (one call)
 
+    def _rate_from(self, t_ns: np.ndarray, *chans: Any) -> None:
+        """The trial's rate from its first 3 stamps (a first batch of 1 or 2 samples is kept and,
+        when the rate is not the configured one, run again under the new configuration; its
+        running estimates, NaN that early, were already returned)."""
+        t_all = np.concatenate([self.early_t_, t_ns])
+        rate = self.stamp_rate(t_all)
+        if rate is None:
+            self.early_t_ = t_all
+            self.early_x_ = np.vstack([self.early_x_, np.column_stack([np.asarray(c, np.float64) for c in chans])])
+            return
+        self.rated_ = True
+        early_t, early_x = self.early_t_, self.early_x_
+        self.early_t_, self.early_x_ = np.empty(0, dtype=np.int64), np.empty((0, 4))
+        if rate == self.rate_:
+            return
+        self._use_rate(rate)
+        m = len(early_t)
+        if m:
+            k = len(self.outputs)
+            cols = [np.ascontiguousarray(early_x[:, j]) for j in range(4)]
+            self._run(self.times(early_t), *cols, np.empty((m, k)), np.empty((m, k)))
+
     def _run(self, t: np.ndarray, fn: np.ndarray, ft: np.ndarray, pn: np.ndarray,
              pt: np.ndarray, vals: np.ndarray, var: np.ndarray) -> None:  # pragma: no cover
         raise NotImplementedError
@@ -145,10 +171,8 @@ class Estimator(Configurable):
                pos_n: np.ndarray, pos_t: np.ndarray) -> Estimate:
         """Run one batch; returns the running estimate (NaN until there is one) per sample."""
         n = len(t_ns)
-        if self.origin_ns_ is None:  # a trial's first batch: its stamps say its rate
-            rate = self.stamp_rate(t_ns)
-            if rate is not None:
-                self._use_rate(rate)
+        if not self.rated_ and n:
+            self._rate_from(np.asarray(t_ns, dtype=np.int64), force_n, force_t, pos_n, pos_t)
         t = self.times(t_ns)
         f64 = np.float64
         vals = np.empty((n, len(self.outputs)))
@@ -216,7 +240,8 @@ class Estimator(Configurable):
     # -- state ------------------------------------------------------------------------
     def to_state(self) -> dict[str, Any]:
         """The whole state (a float vector and the time origin)."""
-        return {"state": self.state_.copy(), "origin_ns": self.origin_ns_, "rate_hz": self.rate_}
+        return {"state": self.state_.copy(), "origin_ns": self.origin_ns_, "rate_hz": self.rate_,
+                "rated": self.rated_, "early_t": self.early_t_.copy(), "early_x": self.early_x_.copy()}
 
     @classmethod
     def from_state(cls, state: dict[str, Any], **settings: Any) -> Estimator:
@@ -229,4 +254,8 @@ class Estimator(Configurable):
             raise ValueError(f"{est.primitive} estimator state has {vec.size} values, expected {est.state_.size}")
         est.state_ = vec.copy()
         est.origin_ns_ = None if state.get("origin_ns") is None else int(state["origin_ns"])
+        est.rated_ = bool(state.get("rated", est.origin_ns_ is not None))
+        if "early_t" in state:
+            est.early_t_ = np.asarray(state["early_t"], dtype=np.int64).reshape(-1)
+            est.early_x_ = np.asarray(state["early_x"], dtype=np.float64).reshape(-1, 4)
         return est

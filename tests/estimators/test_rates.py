@@ -138,3 +138,21 @@ def test_the_trial_finder_finds_the_trials_of_a_100_hz_recording(tmp_path):
     with open(out) as f:
         rows = f.read().splitlines()[1:]
     assert len(rows) == 1 and ",True,," in rows[0], rows
+
+
+@pytest.mark.parametrize("cuts", [(1, 2), (2, 3), (1, 1, 3)])
+def test_a_first_batch_too_short_for_a_rate_gives_what_one_batch_gives(cuts):
+    tr = simulate_trial("sponge", "indent", 0, seed=0, rate_hz=100)
+    chans = [tr[k] for k in ("t_ns", "force_n", "force_t", "pos_n", "pos_t")]
+    whole = IndentEstimator()
+    whole.update(*chans)
+    parts = IndentEstimator()
+    a = 0
+    for b in cuts:
+        parts.update(*(c[a:b] for c in chans))
+        parts = IndentEstimator.from_state(parts.to_state())  # a checkpoint while the rate is unknown
+        a = b
+    parts.update(*(c[a:] for c in chans))
+    assert parts.rate_ == whole.rate_ == 100.0
+    np.testing.assert_array_equal(parts.state_, whole.state_)
+    assert parts.reasons() == whole.reasons() == []
