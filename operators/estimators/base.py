@@ -33,7 +33,9 @@ COMMON_PARAMS: dict[str, Param] = {
     "backend": Param(str, "fast", choices=("fast", "filterpy"),
                      doc="'fast' (numba loops, production) or 'filterpy' (the reference; 500-4000x slower)"),
     "sample_rate_hz": Param(float, 1000.0, interval=(1.0, None),
-                            doc="nominal sensor rate; an interval > 1.5 periods counts as a gap"),
+                            doc="sensor rate assumed until a trial's stamps give theirs (the median "
+                                "interval of its first batch of >= 3 samples); an interval > 1.5 "
+                                "periods counts as a gap"),
     "sigma_position": Param(float, 3e-6, interval=(0.0, None), open_low=True,
                             doc="position measurement noise sd (m): a 10 um encoder step / sqrt(12)"),
     "accel_noise": Param(float, 0.3, interval=(0.0, None), open_low=True,
@@ -76,6 +78,8 @@ class Estimator(Configurable):
     # -- configuration ----------------------------------------------------------------
     def setup(self) -> None:
         """The kernel's configuration vector and backend, and a fresh trial."""
+        #: the rate the configuration is for: ``sample_rate_hz`` until a trial's stamps give theirs
+        self.rate_ = float(self.sample_rate_hz)
         self.cfg_ = self._cfg()
         self._kernel: Callable[..., None] = getattr(import_module(BACKENDS[self.backend]),
                                                     f"{self.primitive}_run")
@@ -83,7 +87,7 @@ class Estimator(Configurable):
 
     def _cfg(self) -> np.ndarray:
         cfg = np.zeros(L.CFG_SIZE)
-        period = 1.0 / self.sample_rate_hz
+        period = 1.0 / self.rate_
         cfg[L.C_SP2] = self.sigma_position**2
         cfg[L.C_QACC] = (getattr(self, "accel_noise", None) or 0.0) ** 2
         cfg[L.C_SV0] = self.velocity_sd0**2
@@ -91,6 +95,16 @@ class Estimator(Configurable):
         cfg[L.C_SAT] = self.saturation_force
         cfg[L.C_PERIOD] = period
         return cfg
+
+    def force_variance_(self) -> float:
+        """The force measurement variance per sample at the rate in use: ``sigma_force`` is the
+        1 kHz sd. The misfit against the model is mostly model error, correlated over more than a
+        millisecond: faster samples are not independent, so above 1 kHz the variance grows with the
+        rate (the parameter filter gathers per second what it does at 1 kHz); below, a sample is
+        no better than at 1 kHz and the sd stays (measured: scaling it down there left more rows
+        unconverged at 250 and 500 Hz)."""
+        var = float(self.sigma_force) ** 2
+        return var * self.rate_ / 1000.0 if self.rate_ > 1000.0 else var
 
     def _initial_state(self) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
@@ -100,6 +114,25 @@ class Estimator(Configurable):
         """Forget the trial: the next :meth:`update` starts a new one."""
         self.state_ = self._initial_state()
         self.origin_ns_: int | None = None
+        #: the trial's rate is known (from its first 3 stamps); until then its samples are kept
+        self.rated_ = False
+        self.early_t_ = np.empty(0, dtype=np.int64)
+        self.early_x_ = np.empty((0, 4))
+
+    def _use_rate(self, rate: float) -> None:
+        """Configure for ``rate`` (Hz) and start the trial afresh (before its first sample)."""
+        if rate != self.rate_:
+            self.rate_ = rate
+            self.cfg_ = self._cfg()
+            self.state_ = self._initial_state()
+
+    def stamp_rate(self, t_ns: np.ndarray) -> float | None:
+        """The rate of a batch's stamps: 1 / the median interval (None below 3 samples or
+        without an increasing interval)."""
+        if len(t_ns) < 3:
+            return None
+        step = float(np.median(np.diff(np.asarray(t_ns, dtype=np.int64))))
+        return 1e9 / step if step > 0 else None
 
     def times(self, t_ns: np.ndarray) -> np.ndarray:
         """Stamps (int ns) as float seconds from the trial's first stamp."""
@@ -107,6 +140,28 @@ class Estimator(Configurable):
         if self.origin_ns_ is None and len(t_ns):
             self.origin_ns_ = int(t_ns[0])
         return (t_ns - (self.origin_ns_ or 0)) * 1e-9  # int64 -> float64, then the product (one call)
+
+    def _rate_from(self, t_ns: np.ndarray, *chans: Any) -> None:
+        """The trial's rate from its first 3 stamps (a first batch of 1 or 2 samples is kept and,
+        when the rate is not the configured one, run again under the new configuration; its
+        running estimates, NaN that early, were already returned)."""
+        t_all = np.concatenate([self.early_t_, t_ns])
+        rate = self.stamp_rate(t_all)
+        if rate is None:
+            self.early_t_ = t_all
+            self.early_x_ = np.vstack([self.early_x_, np.column_stack([np.asarray(c, np.float64) for c in chans])])
+            return
+        self.rated_ = True
+        early_t, early_x = self.early_t_, self.early_x_
+        self.early_t_, self.early_x_ = np.empty(0, dtype=np.int64), np.empty((0, 4))
+        if rate == self.rate_:
+            return
+        self._use_rate(rate)
+        m = len(early_t)
+        if m:
+            k = len(self.outputs)
+            cols = [np.ascontiguousarray(early_x[:, j]) for j in range(4)]
+            self._run(self.times(early_t), *cols, np.empty((m, k)), np.empty((m, k)))
 
     def _run(self, t: np.ndarray, fn: np.ndarray, ft: np.ndarray, pn: np.ndarray,
              pt: np.ndarray, vals: np.ndarray, var: np.ndarray) -> None:  # pragma: no cover
@@ -116,6 +171,8 @@ class Estimator(Configurable):
                pos_n: np.ndarray, pos_t: np.ndarray) -> Estimate:
         """Run one batch; returns the running estimate (NaN until there is one) per sample."""
         n = len(t_ns)
+        if not self.rated_ and n:
+            self._rate_from(np.asarray(t_ns, dtype=np.int64), force_n, force_t, pos_n, pos_t)
         t = self.times(t_ns)
         f64 = np.float64
         vals = np.empty((n, len(self.outputs)))
@@ -183,15 +240,22 @@ class Estimator(Configurable):
     # -- state ------------------------------------------------------------------------
     def to_state(self) -> dict[str, Any]:
         """The whole state (a float vector and the time origin)."""
-        return {"state": self.state_.copy(), "origin_ns": self.origin_ns_}
+        return {"state": self.state_.copy(), "origin_ns": self.origin_ns_, "rate_hz": self.rate_,
+                "rated": self.rated_, "early_t": self.early_t_.copy(), "early_x": self.early_x_.copy()}
 
     @classmethod
     def from_state(cls, state: dict[str, Any], **settings: Any) -> Estimator:
         """An estimator built from ``settings`` holding what :meth:`to_state` returned."""
         est = cls(**settings)
+        if "rate_hz" in state:  # else a state written before rates were derived: the setting's
+            est._use_rate(float(state["rate_hz"]))
         vec = np.asarray(state["state"], dtype=np.float64)
         if vec.shape != est.state_.shape:
             raise ValueError(f"{est.primitive} estimator state has {vec.size} values, expected {est.state_.size}")
         est.state_ = vec.copy()
         est.origin_ns_ = None if state.get("origin_ns") is None else int(state["origin_ns"])
+        est.rated_ = bool(state.get("rated", est.origin_ns_ is not None))
+        if "early_t" in state:
+            est.early_t_ = np.asarray(state["early_t"], dtype=np.int64).reshape(-1)
+            est.early_x_ = np.asarray(state["early_x"], dtype=np.float64).reshape(-1, 4)
         return est

@@ -128,7 +128,8 @@ INDENT_PARAMS: dict[str, Param] = {
                              "unset: the method's default (dual 1e-3, cascade 4e-5)"),
     "contact_force": Param(float, 0.15, interval=_POS, open_low=True, doc="contact when F_n exceeds this (N)"),
     "sigma_force": Param(float, 0.1, interval=_POS, open_low=True,
-                         doc="force misfit sd against the model (N): the raw force (dual), the filtered force (cascade)"),
+                         doc="force misfit sd against the model (N) per sample at 1 kHz (above it: the same density "
+                             "per second): the raw force (dual), the filtered force (cascade)"),
     "stiffness0": Param(float, 1000.0, doc="initial stiffness (N/m)"),
     "stiffness_sd0": Param(float, 1e4, interval=_POS, open_low=True, doc="initial stiffness sd (N/m)"),
     "viscosity0": Param(float, 5.0, doc="initial viscosity (N s/m)"),
@@ -138,7 +139,8 @@ INDENT_PARAMS: dict[str, Param] = {
     "viscosity_rw": Param(float, 0.05, interval=(0.0, None), doc="viscosity random walk (N s/m/sqrt(s))"),
     "offset_rw": Param(float, 0.02, interval=(0.0, None), doc="force-offset random walk (N/sqrt(s))"),
     "lag_samples": Param(int, 20, interval=(0, L.LAG_MAX),
-                         doc="dual: the parameter filter takes each force this many samples late, against "
+                         doc="dual: the parameter filter takes each force this many samples late (at 1 kHz; "
+                             "the same time at a trial's own rate, at most the layout's maximum), against "
                              "the fixed-lag smoothed state of its sample (0: the filtered state at once)"),
     "settle_s": Param(float, 0.5, interval=(0.0, None),
                       doc="contact time before the parameter filter is updated (s): the filter memory"),
@@ -162,17 +164,25 @@ class IndentEstimator(Estimator):
         """The state filter's acceleration noise in use (``accel_noise``, else the method's default)."""
         return ACCEL_NOISE[self.method] if self.accel_noise is None else self.accel_noise
 
+    @property
+    def lag_(self) -> int:
+        """The smoother's lag in samples at the rate in use: ``lag_samples`` ms of it."""
+        rate = getattr(self, "rate_", None) or float(self.sample_rate_hz)
+        if not self.lag_samples or rate == 1000.0:
+            return self.lag_samples
+        return min(max(int(round(self.lag_samples * rate / 1000.0)), 1), L.LAG_MAX)
+
     def _cfg(self) -> np.ndarray:
         cfg = super()._cfg()
         cfg[L.C_QACC] = self.accel_noise_**2
         cfg[L.C_CONTACT] = self.contact_force
-        cfg[L.C_RF] = self.sigma_force**2
+        cfg[L.C_RF] = self.force_variance_()
         cfg[L.C_TH0 : L.C_TH0 + 3] = [self.stiffness0, self.viscosity0, 0.0]
         cfg[L.C_PTH0 : L.C_PTH0 + 3] = [self.stiffness_sd0**2, self.viscosity_sd0**2, self.offset_sd0**2]
         cfg[L.C_QTH : L.C_QTH + 3] = [self.stiffness_rw**2, self.viscosity_rw**2, self.offset_rw**2]
         cfg[L.C_SETTLE] = self.settle_s
         cfg[L.C_METHOD] = 1.0 if self.method == "dual" else 0.0
-        cfg[L.C_LAG] = self.lag_samples if self.method == "dual" else 0
+        cfg[L.C_LAG] = self.lag_ if self.method == "dual" else 0
         return cfg
 
     def _initial_state(self) -> np.ndarray:
@@ -190,6 +200,7 @@ class IndentEstimator(Estimator):
             return [f"no contact (normal force never above {self.contact_force:g} N)"]
         out = self._contact_loss(end_ns, self.max_contact_loss_s, self.max_final_release_s)
         if s[L.N_UPDATES] < self.min_updates:
-            out.append(f"only {int(s[L.N_UPDATES])} contact samples (need {self.min_updates})")
+            out.append(f"only {int(s[L.N_UPDATES])} contact samples at {self.rate_:.0f} Hz "
+                       f"(need {self.min_updates})")
         return out
 
