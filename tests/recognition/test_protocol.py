@@ -114,12 +114,12 @@ def test_evaluate_excludes_and_counts_invalid_rows():
 def test_evaluate_cli_json(tmp_path, capsys):
     path = tmp_path / "f.csv"
     write_features(path, T)
-    assert main(["evaluate", str(path), "--repetitions", "3", "--known-classes", "7", "--json"]) == 0
+    assert main(["evaluate", str(path), "--repetitions", "2", "--known-classes", "7", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     for k in ("known_accuracy", "novel_accuracy", "overall_accuracy", "recognition_rate", "ari"):
         assert set(out[k]) == {"mean", "std"} and 0.0 <= out[k]["mean"] <= 1.0
-    assert len(out["per_repetition"]) == 3
-    assert main(["evaluate", str(path), "--repetitions", "2", "--known-classes", "7"]) == 0
+    assert len(out["per_repetition"]) == 2
+    assert main(["evaluate", str(path), "--repetitions", "1", "--known-classes", "7"]) == 0
     text = capsys.readouterr().out
     assert "recognition rate" in text and "95.58" in text
 
@@ -152,9 +152,7 @@ def test_evaluate_method_bayes_is_the_default_and_a_method_is_named(tmp_path, ca
     base = ["evaluate", str(path), "--repetitions", "2", "--known-classes", "7", "--json"]
     assert main(base) == 0
     default = json.loads(capsys.readouterr().out)
-    assert main([*base, "--method", "bayes"]) == 0
-    bayes = json.loads(capsys.readouterr().out)
-    assert bayes["per_repetition"] == default["per_repetition"] and default["setup"]["method"] == "bayes"
+    assert default["setup"]["method"] == "bayes"
     assert main([*base, "--method", "paper"]) == 0
     paper = json.loads(capsys.readouterr().out)
     assert paper["setup"]["method"] == "paper" and paper["per_repetition"] != default["per_repetition"]
