@@ -64,6 +64,7 @@ def test_quick_all_writes_tables_figures_json_and_report(small_csv, tmp_path, ca
 
 # exact: each repetition is seeded from SeedSequence([seed, r]) and runs with one BLAS thread (threadpool_limits) in whichever process
 @pytest.mark.exact
+@pytest.mark.slow  # a LocalCluster of 2 worker processes (make test-kernels runs it under every arithmetic path)
 def test_results_do_not_depend_on_jobs(small_csv):
     names = ["clustering", "hyperparameters", "update-threshold"]
     a = run(names, features=small_csv, repetitions=2, quick=True, jobs=1, quiet=True)

@@ -62,6 +62,7 @@ def test_section_errors_are_one_line(features, tmp_path, capsys):
     assert "--repetitions must be >= 1" in capsys.readouterr().err
 
 
+@pytest.mark.slow  # every section end to end (about 15 s); each section has its own fast test
 def test_experiment_all_runs_every_section(features, tmp_path):
     import argparse
 

@@ -71,7 +71,8 @@ def _check_rows(got: list[dict], whole: dict, trials: list, last_lt: int) -> tup
     return expected, returned
 
 
-@pytest.mark.parametrize("metadata", [False, True], ids=["no-metadata", "metadata"])
+@pytest.mark.parametrize("metadata", [pytest.param(False, marks=pytest.mark.slow), True],
+                         ids=["no-metadata", "metadata"])  # the fast tier: one of the two
 def test_a_cut_bag_gives_every_exploration_that_ended_before_the_cut(whole, tmp_path, capsys, metadata):
     bag, rows, trials = whole
     for fraction in CUTS:
