@@ -25,6 +25,7 @@ def small_csv(tmp_path_factory):
     return str(path)
 
 
+@pytest.mark.slow  # the whole quick experiment (tables, figures, JSON, report)
 def test_quick_all_writes_tables_figures_json_and_report(small_csv, tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("STREAMOSR_NO_PROGRESS", "1")
     out = tmp_path / "o"
