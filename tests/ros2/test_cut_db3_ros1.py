@@ -225,6 +225,18 @@ def _sweep_ros1(ros1: tuple, trials: list, cases: list[tuple[str, float]], tmp_p
     return _sweep(cases, trials, whole, cut, "ROS 1 bag with its index", tmp_path, capsys)
 
 
+@pytest.mark.parametrize("fraction", [0.1, 0.3, 0.6])
+def test_a_db3_cut_short_gives_the_rows_its_leaf_pages_hold(db3, tmp_path, capsys, fraction):
+    """SQLite reaches a table's rows through interior pages rosbag2 rewrites near the end of the
+    file: a cut at 10 % left SQLite nothing. The rows are read from the leaf pages instead: about
+    as many messages as the cut kept of the file (the messages fill it evenly), in order."""
+    bag, _, killed = db3
+    folder, f = _cut_sqlite3(bag, killed, tmp_path / "cut", fraction, "no-metadata")
+    err, n, _ = _estimate_cut(folder, f, tmp_path / "f.csv", capsys)
+    assert n >= 0.8 * fraction * 111_600, (n, err)
+    assert "read from its table leaf pages (" in err, err
+
+
 def test_a_cut_db3_and_ros1_bag_give_every_exploration_that_ended_before_the_cut(db3, ros1, trials, tmp_path, capsys):
     """The fast tier: each variant once (the ten cuts of each are the slow tests below)."""
     sq = _sweep_db3(db3, trials, [("no-metadata", 0.3), ("metadata", 0.6), ("wal", 0.95)], tmp_path, capsys)

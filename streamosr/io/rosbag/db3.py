@@ -61,6 +61,7 @@ from typing import Any
 
 from streamosr.errors import DataError
 from streamosr.io.rosbag.batch import Ros2Batch
+from streamosr.io.rosbag.sqlite_pages import scan_messages
 from streamosr.io.rosbag.windows import gather_windows
 from streamosr.records import ChannelInfo
 
@@ -241,16 +242,20 @@ def sqlite3_topics(path: str) -> tuple[dict[str, str], dict[str, int]]:
 
 class _Rows:
     """The ``messages`` table in the order the recorder wrote it, as ``(topic id, log time, data)``:
-    rows a cut page left empty are skipped and counted, the last row id and log time kept."""
+    rows a cut page left empty are skipped and counted, the last row id and log time kept. From
+    SQLite, or (``scanned``) from the table's leaf pages (:mod:`.sqlite_pages`)."""
 
-    def __init__(self, con: sqlite3.Connection):
+    def __init__(self, con: sqlite3.Connection, scanned: list[tuple[int, int, int, bytes]] | None = None):
         self.con = con
+        self.scanned = scanned
         self.read = self.skipped = 0
         self.last_id = 0
         self.last_log_time = -1
 
     def __iter__(self) -> Iterator[tuple[int, int, bytes]]:
-        for rid, cid, lt, data in self.con.execute("SELECT id, topic_id, timestamp, data FROM messages ORDER BY id"):
+        rows = (self.scanned if self.scanned is not None
+                else self.con.execute("SELECT id, topic_id, timestamp, data FROM messages ORDER BY id"))
+        for rid, cid, lt, data in rows:
             if rid is None or cid is None or lt is None or data is None or rid <= self.last_id:
                 self.skipped += 1
                 continue
@@ -298,6 +303,9 @@ def read_sqlite3(path: str, *, batch: int, window: int, damage: list[str],
 
     why = sqlite3_state(path)
     how = ""
+    # a file cut short (no log or journal beside it): its rows from the leaf pages, which SQLite
+    # may not reach (a log or journal says what SQLite's view holds: read through SQLite)
+    scan = scan_messages(path) if why and not _sidecars(path) else None
     if not why:
         try:
             reader = _rosbags(path)
@@ -316,7 +324,7 @@ def read_sqlite3(path: str, *, batch: int, window: int, damage: list[str],
             for c in chans.values():
                 if channels is not None:
                     channels.setdefault(c.topic, c)
-            rows = _Rows(con)
+            rows = _Rows(con, scan.rows if scan is not None and scan.rows else None)
             problem = ""
             try:
                 yield from _windows(path, rows, chans, batch=batch, window=window, damage=damage)
@@ -329,8 +337,13 @@ def read_sqlite3(path: str, *, batch: int, window: int, damage: list[str],
         return
     skipped = f" ({rows.skipped} empty or out-of-order row(s) skipped)" if rows.skipped else ""
     if why:
-        damage.append(describe_db3_end(path, why, rows.read, rows.last_id, rows.last_log_time, problem)
-                      + skipped)
+        said = describe_db3_end(path, why, rows.read, rows.last_id, rows.last_log_time, problem) + skipped
+        if rows.scanned is not None:
+            lost = f", {scan.lost} cut off" if scan and scan.lost else ""
+            said = said.replace("; every row of its messages table was read",
+                                f"; read from its table leaf pages ({scan.pages if scan else 0} pages{lost}: "
+                                "SQLite reaches the rows through pages the cut may have taken)")
+        damage.append(said)
         if unfinished is not None:
             unfinished.append({"path": path, "storage": "sqlite3", "offset": -1, "size": os.path.getsize(path),
                                "messages": rows.read, "log_time": rows.last_log_time, "row_id": rows.last_id,
