@@ -33,10 +33,16 @@ import threading
 from collections import deque
 from typing import Any
 
-__all__ = ["FENCE_TIMEOUT_S", "Ledger", "fence_key"]
+__all__ = ["CLOSE_FENCE_S", "FENCE_TIMEOUT_S", "SNAPSHOT_FENCE_S", "Ledger", "fence_key"]
 
-#: how long a snapshot waits for the router to confirm what was published before it
+#: the default wait of :meth:`Ledger.fence` for the router to confirm what was published
 FENCE_TIMEOUT_S = 2.0
+#: a snapshot's wait: short, because the pipeline waits with it (and while a full receive queue
+#: holds zenoh's receive thread, the reply waits for the pipeline): what it does not confirm is
+#: kept in the snapshot and published again after a restore (a duplicate at worst, never a loss)
+SNAPSHOT_FENCE_S = 0.1
+#: the wait at the end of a run, before the sink's publishers go
+CLOSE_FENCE_S = 2.0
 
 
 def fence_key(root: str, epoch: int) -> str:

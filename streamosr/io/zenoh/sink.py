@@ -16,7 +16,7 @@ from streamosr.io.zenoh.keys import (
     now_ns,
     output_key,
 )
-from streamosr.io.zenoh.ledger import FENCE_TIMEOUT_S, Ledger, fence_key
+from streamosr.io.zenoh.ledger import CLOSE_FENCE_S, SNAPSHOT_FENCE_S, Ledger, fence_key
 from streamosr.io.zenoh.publisher import undeclare_all
 from streamosr.message import Message
 from streamosr.operator import Emit, Param, Sink
@@ -42,7 +42,7 @@ class ZenohSink(Sink):
     is recorded (topic, log time) in that file once the router has it: a
     fence (a query after the puts, same link and priority) confirms what was
     put before it (:mod:`streamosr.io.zenoh.ledger`), after each batch and,
-    waiting for it, at each snapshot; the snapshot holds the ledger's length
+    waiting up to 0.1 s for it, at each snapshot; the snapshot holds the ledger's length
     and what no fence confirmed. A pipeline restored from that snapshot
     regenerates what came after it; the sink skips (and counts as
     ``deduplicated``) each message the ledger says the router had, and
@@ -181,11 +181,11 @@ class ZenohSink(Sink):
             self._put(str(key), str(topic), str(full_topic), int(log_time), str(text), True)
             self._republished += 1
 
-    def _fence(self) -> None:
-        """Wait (bounded) for the router to confirm what was published (a snapshot, the close)."""
+    def _fence(self, wait_s: float) -> None:
+        """Wait (up to ``wait_s``) for the router to confirm what was published (a snapshot, the close)."""
         if self._ledger is not None and self._session is not None:
             try:
-                self._ledger.fence(self._session, fence_key(self.root, self._epoch), FENCE_TIMEOUT_S)
+                self._ledger.fence(self._session, fence_key(self.root, self._epoch), wait_s)
             except Exception:  # a closed session: what is pending stays so, in the snapshot
                 pass
 
@@ -193,7 +193,7 @@ class ZenohSink(Sink):
     def snapshot(self) -> dict[str, Any]:
         if self._ledger is None:
             return {}
-        self._fence()
+        self._fence(SNAPSHOT_FENCE_S)
         state: dict[str, Any] = {"ledger_bytes": self._ledger.size}
         unconfirmed = self._again + self._ledger.unconfirmed()
         if unconfirmed:
@@ -221,6 +221,12 @@ class ZenohSink(Sink):
                 self._already[k] = self._already.get(k, 0) + 1
         # the ledger goes on after the snapshot's part plus what the crashed run's router had
         self._ledger.size = at + len(tail)
+        for _key, _topic, full_topic, log_time, _text in self._again:  # published again, not regenerated
+            k = (str(full_topic), int(log_time))
+            if self._already.get(k, 0) > 1:
+                self._already[k] -= 1
+            else:
+                self._already.pop(k, None)
 
     def close(self) -> None:
         if self._again:
@@ -228,7 +234,7 @@ class ZenohSink(Sink):
                 self._publish_again()
             except Exception:  # no session to publish on: they stay unconfirmed, in the next snapshot
                 pass
-        self._fence()
+        self._fence(CLOSE_FENCE_S)
         if self._ledger is not None:
             self._ledger.close()
         undeclare_all(self._pubs.values())
