@@ -58,6 +58,7 @@ from pathlib import Path
 from typing import Any
 
 from streamosr.errors import Interrupted, UserError
+from streamosr.io.outfile import write_text
 
 __all__ = ["MANIFEST_SUFFIX", "BatchSummary", "TaskResult", "dask_cluster", "digest", "manifest_path", "record_table",
            "run_batch"]
@@ -168,18 +169,7 @@ def _write_csv(path: str, columns: list[str], rows: Sequence[list[str]]) -> None
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(columns)
     w.writerows(rows)
-    _write_atomic(path, buf.getvalue())
-
-
-def _write_atomic(path: str, text: str) -> None:
-    p = Path(path)
-    tmp = p.with_name(f".{p.name}.{os.getpid()}.tmp")
-    try:
-        tmp.write_text(text)
-        os.replace(tmp, p)
-    except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        raise UserError(f"{p}: cannot write ({exc.strerror or exc})") from None
+    write_text(path, buf.getvalue())
 
 
 class _Board:
@@ -397,4 +387,4 @@ def _write_manifest(table: str, *, names: list[str], digests: dict[str, str], ro
         entries.append(entry)
     man = {"format": FORMAT, "table": os.path.basename(table), "complete": complete, "config": config,
            "columns": columns, "inputs": entries}
-    _write_atomic(manifest_path(table), json.dumps(man, indent=1, sort_keys=False) + "\n")
+    write_text(manifest_path(table), json.dumps(man, indent=1, sort_keys=False) + "\n")

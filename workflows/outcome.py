@@ -20,12 +20,12 @@ streamosr.errors.UserError: /proc/none/a.md: cannot write (No such file or direc
 from __future__ import annotations
 
 import argparse
-import os
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 from streamosr.errors import DataError, UserError
+from streamosr.io.outfile import write_text
 
 __all__ = [
     "add_resume_args",
@@ -164,13 +164,3 @@ def small_data_warnings(labels: Sequence[Any], *, minimum: int = 10) -> list[str
     return out
 
 
-def write_text(path: str | os.PathLike[str], text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary name; :class:`UserError` naming the path."""
-    p = Path(path)
-    tmp = p.with_name(f".{p.name}.{os.getpid()}.tmp")
-    try:
-        tmp.write_text(text)
-        os.replace(tmp, p)
-    except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        raise UserError(f"{p}: cannot write ({exc.strerror or exc})") from None

@@ -34,9 +34,21 @@ from typing import IO, Any
 
 from streamosr.errors import DataError, UserError
 
-__all__ = ["OutFile", "PARTIAL_SUFFIX", "check_writable"]
+__all__ = ["OutFile", "PARTIAL_SUFFIX", "check_writable", "write_text"]
 
 PARTIAL_SUFFIX = ".partial"
+
+
+def write_text(path: str | os.PathLike[str], text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary name; :class:`UserError` naming the path."""
+    p = Path(path)
+    tmp = p.with_name(f".{p.name}.{os.getpid()}.tmp")
+    try:
+        tmp.write_text(text)
+        os.replace(tmp, p)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise UserError(f"{p}: cannot write ({exc.strerror or exc})") from None
 
 
 def check_writable(path: str | os.PathLike[str], what: str = "output") -> None:

@@ -225,7 +225,8 @@ def _sweep_ros1(ros1: tuple, trials: list, cases: list[tuple[str, float]], tmp_p
     return _sweep(cases, trials, whole, cut, "ROS 1 bag with its index", tmp_path, capsys)
 
 
-@pytest.mark.parametrize("fraction", [0.1, 0.3, 0.6])
+@pytest.mark.parametrize("fraction", [pytest.param(0.1, marks=pytest.mark.slow), 0.3,
+                                      pytest.param(0.6, marks=pytest.mark.slow)])
 def test_a_db3_cut_short_gives_the_rows_its_leaf_pages_hold(db3, tmp_path, capsys, fraction):
     """SQLite reaches a table's rows through interior pages rosbag2 rewrites near the end of the
     file: a cut at 10 % left SQLite nothing. The rows are read from the leaf pages instead: about

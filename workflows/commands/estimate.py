@@ -205,17 +205,7 @@ def estimate(recordings: list[str], out: str, *, spec: str | Path = DEFAULT_SPEC
     if samples == 0 or written == 0:
         raise UserError(nothing_reached(result, built, what="the estimators" if samples == 0 else
                                         "the features CSV", inputs=recordings))
-    reasons: dict[str, int] = {}
-    rows = valid = 0
-    if Path(out).is_file():
-        with open(out, newline="") as f:
-            for row in csv.DictReader(f):
-                rows += 1
-                if row.get("valid") == "True":
-                    valid += 1
-                else:
-                    key = row.get("reason") or "unknown"
-                    reasons[key] = reasons.get(key, 0) + 1
+    rows, valid, reasons = _row_counts(out) if Path(out).is_file() else (0, 0, {})
     return {
         "recordings": list(recordings),
         "out": out,
@@ -393,16 +383,7 @@ def estimate_dataset(recordings: list[str], out: str, *, spec: str | Path = DEFA
     if len(inputs) == 1 and done.failed:  # one input: its error as a run of it alone tells it
         discard([out, done.manifest])
         raise UserError(done.info[inputs[0]].get("message") or done.failed[inputs[0]])
-    reasons: dict[str, int] = {}
-    rows = valid = 0
-    with open(out, newline="") as f:
-        for row in csv.DictReader(f):
-            rows += 1
-            if row.get("valid") == "True":
-                valid += 1
-            else:
-                key = row.get("reason") or "unknown"
-                reasons[key] = reasons.get(key, 0) + 1
+    rows, valid, reasons = _row_counts(out)
     samples = sum(int(i.get("samples", 0)) for i in done.info.values())
     return {
         "recordings": done.inputs,
@@ -493,6 +474,21 @@ def accuracy_markdown(acc: dict[str, Any], *, source: str, command: str) -> str:
     lines.append("| met | | | " + " | ".join("yes" if acc["passed"][k] else "**no**" for k in TARGETS) + " |")
     lines.append("")
     return "\n".join(lines)
+
+
+def _row_counts(path: str) -> tuple[int, int, dict[str, int]]:
+    """(rows, valid rows, invalid rows per reason) of a features CSV."""
+    reasons: dict[str, int] = {}
+    rows = valid = 0
+    with open(path, newline="") as f:
+        for row in csv.DictReader(f):
+            rows += 1
+            if row.get("valid") == "True":
+                valid += 1
+            else:
+                key = row.get("reason") or "unknown"
+                reasons[key] = reasons.get(key, 0) + 1
+    return rows, valid, reasons
 
 
 def _is_table_profile(profile: str | None) -> bool:
