@@ -49,3 +49,15 @@ def test_a_trial_whose_estimates_the_worker_did_not_publish_is_named():
     # the last estimates of a trial missing: named as such, not counted into the next trial's
     (got,) = differences_from_replay([est(10, 10, 1.0), est(50, 20, 5.0, "b")], two)
     assert got.startswith("/estimate/indent at 20: the replay's estimate of trial 'a' is not covered")
+
+
+def test_a_tap_trial_cut_where_a_worker_behind_cut_it_agrees():
+    """The CI failure of 2026-12-24: a worker behind took a tap trial's last sample with the batch
+    before it (one estimate of 501 samples where the replay has 500, then 1): a running estimate
+    like the others, compared at its stamp and by the samples it covers."""
+    replayed = [est(999, 500, 0.2, "t", "/estimate/tap"), est(1499, 500, 0.17, "t", "/estimate/tap"),
+                est(1500, 1, 0.166, "t", "/estimate/tap"), ("/trial/end", 1500, {"trial_id": "t"})]
+    live = [replayed[0], est(1500, 501, 0.166, "t", "/estimate/tap"), replayed[-1]]
+    assert differences_from_replay(live, replayed) == []
+    wrong = [replayed[0], est(1500, 501, 0.2, "t", "/estimate/tap"), replayed[-1]]
+    assert differences_from_replay(wrong, replayed)[0].startswith("/estimate/tap at 1500:")

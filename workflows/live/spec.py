@@ -274,8 +274,9 @@ def replay(recordings: str | list[str], spec: str = DEFAULT_SPEC, overrides: lis
     return out
 
 
-#: running estimates: one per decoder batch, so cut where the worker's batches were cut
-RUNNING = ("/estimate/indent", "/estimate/slide")
+#: running estimates: one per decoder batch, so cut where the worker's batches were cut (a tap's
+#: too: a worker behind can take a tap trial's last sample with the batch before it)
+RUNNING = ("/estimate/tap", "/estimate/indent", "/estimate/slide")
 
 
 def differences_from_replay(live: list[tuple[str, int, dict]], replayed: list[tuple[str, int, dict]],
