@@ -626,6 +626,7 @@ class BayesOpenSet(Configurable):
         rows = np.flatnonzero((cb.kind == NOVEL) & (cb.cid == int(cluster_id))).tolist()
         if not rows:
             gone = ("promoted" if any(p == cluster_id for p, _ in self.promoted_) else
+                    "merged into another cluster" if any(d == int(cluster_id) for _, _, d in self.merges_) else
                     "removed as an outlier or never created")
             raise KeyError(f"no cluster {cluster_id} ({gone}); live clusters: {self.cluster_ids()}")
         return rows

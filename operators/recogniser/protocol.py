@@ -199,6 +199,8 @@ def _promotions_now(rec: Any, cluster: int, k: int, split: Split, labels: np.nda
     if auto is not None:
         due = [(c, f"{auto.prefix}{c}") for c in candidates()]
     else:
+        if hasattr(rec, "cluster_ids") and cluster not in rec.cluster_ids():
+            return []  # the cluster the sample founded or joined is gone: merged or joined a class
         if size(cluster) < n:
             return []
         names, counts = np.unique(truth(cluster), return_counts=True)

@@ -313,3 +313,20 @@ def test_clusterer_promote_refits_the_regression_and_keeps_the_floor():
     np.testing.assert_array_equal(cl.var_floor_, floor)
     back = OnlineClusterer.from_state(loads_state(dumps_state(cl.to_state())))
     assert back.promoted_ == [(c.id, "d")]
+
+
+def test_protocol_promotion_skips_a_cluster_the_repair_merged_away():
+    """With repair on, the sample that founds a cluster can see it merged at once (the older id
+    stays): the promotion protocol then has nothing to promote, and the model names why."""
+    from streamosr_haptics.operators.recogniser.hierarchical import BayesOpenSet
+    from streamosr_haptics.operators.recogniser.protocol import _promotions_now
+
+    rng = np.random.default_rng(0)
+    X = np.vstack([rng.normal(m, 0.05 * m, (20, 4)) for m in (1.0, 2.0, 4.0)])
+    rec = BayesOpenSet(seed=0, repair=True, merge_threshold=-1e9).fit(X, np.repeat(["a", "b", "c"], 20))
+    steps = [rec.learn_one(np.full(4, v)) for v in (9.0, 0.3)]
+    assert steps[1].cluster == 1 and rec.cluster_ids() == [0] and rec.merges_ == [(1, 0, 1)]
+    with pytest.raises(KeyError, match=r"no cluster 1 \(merged into another cluster\)"):
+        rec.cluster_size(1)
+    split = type("S", (), {"test": np.arange(2)})()
+    assert _promotions_now(rec, 1, 1, split, np.array(["x", "x"]), 1, None) == []
