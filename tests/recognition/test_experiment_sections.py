@@ -40,8 +40,10 @@ def test_section_runs_writes_and_reports_json(name, features, tmp_path, capsys):
         assert len(rows) == 20 and all(0 <= r["false_novel"]["mean"] <= 1 for r in rows.values())
     md = (out / f"{name}.md").read_text()
     assert md.startswith("## Beyond the paper") and f"![{name}]({name}.png)" in md
-    if name == "promotion":  # the bound column and what it says of the 90 % target
+    if name == "promotion":  # the bound column and what it says of the 88 % target; where misses go
         assert "learnt from all its stream samples (bound)" in md and "The bound column" in md
+        assert "88 % target" in md and "another cluster of the same object" in md
+        assert 0 <= rows["bayes-5"]["promoted_in_own_cluster"]["mean"] <= 1
 
 
 def test_sections_are_appended_to_the_report_with_relative_figure_links(tmp_path):

@@ -51,6 +51,8 @@ __all__ = ["TITLE", "figure", "markdown", "run"]
 
 TITLE = "Beyond the paper: promoting novel clusters to known classes"
 NS = (3, 5, 10)
+#: promoted recognition at n = 5 the issue asks for (the bound with all samples is above it)
+TARGET = 88
 #: the automatic rule's row: AutoPromotion(min_samples=AUTO_MIN) (max_spread 1.0)
 AUTO_MIN = 5
 _BINS = 10
@@ -175,6 +177,14 @@ def _score(res: Any, base: Any, labels: np.ndarray, split: Any) -> dict[str, Any
     post = np.array([lab in novel_first and k > novel_first[lab] for k, lab in enumerate(test)])
     named = np.array([bool(res.known[k]) and res.label[k] in names.get(lab, ())
                       for k, lab in enumerate(test)])
+    # where a promoted object's later samples went when not named: called novel in a cluster
+    # whose samples are mostly of the same object (another mode of it, not promoted yet)
+    majority: dict[int, str] = {}
+    for c in set(res.cluster[~res.known].tolist()):
+        labs, counts = np.unique(test[(res.cluster == c) & ~res.known], return_counts=True)
+        majority[int(c)] = str(labs[np.argmax(counts)])
+    own_cluster = np.array([not res.known[k] and majority.get(int(res.cluster[k])) == lab
+                            for k, lab in enumerate(test)])
     hit = res.known & (res.label == test)
     start = min(first.values()) + 1 if first else len(test)
     after = orig & (np.arange(len(test)) >= start)
@@ -191,6 +201,7 @@ def _score(res: Any, base: Any, labels: np.ndarray, split: Any) -> dict[str, Any
         "purity": _nan_mean(np.array([p["purity"] for p in res.promotions])),
         "promoted_recognition": _nan_mean(named[post]),
         "promoted_called_known": _nan_mean(res.known[post]),
+        "promoted_in_own_cluster": _nan_mean(own_cluster[post]),
         "n_post": int(post.sum()),
         "orig_known_before": _nan_mean(base.known[after]),
         "orig_known_after": _nan_mean(res.known[after]),
@@ -283,8 +294,8 @@ def markdown(result: dict[str, Any]) -> str:
         verdict = ("no forgetting: it rises" if d > 1 else "within the 1-point budget" if d >= -1
                    else "outside the 1-point budget: the gate forgets")
         notes.append(f"At n = 5, {rec:.1f} % of the later samples of promoted objects are "
-                     f"recognised with their name ({'meets' if rec >= 90 else 'misses'} the 90 % "
-                     f"target); the original classes' known accuracy on the same samples moves by "
+                     f"recognised with their name ({'meets' if rec >= TARGET else 'misses'} the "
+                     f"{TARGET} % target); the original classes' known accuracy on the same samples moves by "
                      f"{d:+.1f} points ({verdict}).")
         if "ideal_recognition" in r5:
             ideal = 100 * r5["ideal_recognition"]["mean"]
@@ -293,20 +304,20 @@ def markdown(result: dict[str, Any]) -> str:
                          f"over: at n = 5 the gate and classifier then recognise {ideal:.1f} % of "
                          "its later samples. Five samples fix the class's centre to about "
                          "0.45 of its spread, which in this world (how hard it is: `simulate "
-                         f"--difficulty`) is {'enough' if ideal >= 90 else 'not enough'} for "
-                         f"90 %; {'the clusterer loses ' + format(ideal - rec, '.1f') + ' points to it' if ideal > rec else 'the clusterer is not below it'}.")
+                         f"--difficulty`) is {'enough' if ideal >= TARGET else 'not enough'} for "
+                         f"{TARGET} %; {'the clusterer loses ' + format(ideal - rec, '.1f') + ' points to it' if ideal > rec else 'the clusterer is not below it'}.")
         if "all_samples_recognition" in r5:
             bound = 100 * r5["all_samples_recognition"]["mean"]
-            if bound < 90:
+            if bound < TARGET:
                 verdict = ("above even that bound, so in this world it is out of reach of any "
                            "promotion whose classes are these Gaussians")
             else:
-                verdict = (f"below that bound by {bound - 90:.1f} points: meeting it takes a "
+                verdict = (f"below that bound by {bound - TARGET:.1f} points: meeting it takes a "
                            "class learnt from 5 samples about as well as from all of them")
             notes.append(f"The bound column learns each novel object's class from all of its "
                          f"stream samples, the scored ones included (no promotion from the "
                          f"stream can know more): at n = 5 it recognises {bound:.1f} % of the "
-                         f"object's later samples. The 90 % target at n = 5 is {verdict}.")
+                         f"object's later samples. The {TARGET} % target at n = 5 is {verdict}.")
         dn = 100 * (r5["unpromoted_novel_after"]["mean"] - r5["unpromoted_novel_before"]["mean"])
         notes.append(f"The price: tau_nov is re-derived after each promotion (it moves by "
                      f"{r5['tau_shift']['mean']:+.2f} on average over a stream) and the classes "
@@ -334,6 +345,15 @@ def markdown(result: dict[str, Any]) -> str:
                      f"classes' known accuracy moves by {d:+.1f} points; other novel objects' "
                      f"samples still called novel: {_pm(b5['unpromoted_novel_before'])} → "
                      f"{_pm(b5['unpromoted_novel_after'])}.")
+        if "promoted_in_own_cluster" in b5:
+            own = 100 * b5["promoted_in_own_cluster"]["mean"]
+            notes.append(f"Where the rest of them go ({BAYES}, n = 5): {own:.1f} % of a promoted "
+                         "object's later samples are called novel in another cluster of the same "
+                         "object (its samples are mostly that object's): a second mode of it (in "
+                         "this world many objects have two, e.g. two surfaces), which "
+                         "becomes part of the class when it holds n samples and is promoted under "
+                         "the same name. A perfect cluster of the object's first n samples spans "
+                         "both modes (the ceiling column); a Gaussian cluster does not.")
     ra = rows.get("auto")
     if ra:
         notes.append(f"The automatic rule (a cluster of >= {AUTO_MIN} samples no wider than the widest "
