@@ -122,11 +122,17 @@ class TrialPlan:
 
 
 def session_plan(objects: int = 20, trials: int = 25, seed: int = 0, *, robot: Robot = HMAN,
-                 start_ns: int = EPOCH_NS, rate_hz: int = 1000) -> list[TrialPlan]:
+                 start_ns: int = EPOCH_NS, rate_hz: int = 1000,
+                 primitives: tuple[str, ...] = PRIMITIVES) -> list[TrialPlan]:
     """Timeline: for each object, for each repetition, tap then indent then slide.
 
     ``rate_hz`` is the sampling rate (:func:`sampling`); a trial lasts as long at any rate.
+    ``primitives``: the ones the session performs (a slide-only texture study: ``("slide",)``);
+    each trial is the one of the full session (same spot, motion and noise).
     """
+    bad = [p for p in primitives if p not in PRIMITIVES]
+    if not primitives or bad or len(set(primitives)) != len(primitives):
+        raise ValueError(f"primitives must be distinct ones of {', '.join(PRIMITIVES)}; got {list(primitives)}")
     specs = select_objects(objects)
     if isinstance(trials, bool) or not isinstance(trials, int) or trials < 1:
         raise ValueError(f"trials must be an integer >= 1; got {trials!r}")
@@ -139,7 +145,7 @@ def session_plan(objects: int = 20, trials: int = 25, seed: int = 0, *, robot: R
     t = int(start_ns)
     for idx, spec in enumerate(specs):
         for rep in range(trials):
-            for prim in PRIMITIVES:
+            for prim in (p for p in PRIMITIVES if p in primitives):
                 n = trial_samples(prim, robot, rate_hz)
                 plan.append(TrialPlan(sess, idx, spec.name, prim, rep, t, n, period))
                 t += n * period + GAP_NS

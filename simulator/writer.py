@@ -39,7 +39,13 @@ from streamosr_haptics.operators.codec import (
     encode_batch,
     encode_json,
 )
-from streamosr_haptics.simulator.session import TrialPlan, session_id, session_plan, simulate_trial
+from streamosr_haptics.simulator.session import (
+    PRIMITIVES,
+    TrialPlan,
+    session_id,
+    session_plan,
+    simulate_trial,
+)
 
 __all__ = ["BATCH", "RecordingWriter", "trial_messages", "write_session"]
 
@@ -155,18 +161,19 @@ class RecordingWriter:
 def write_session(out: str | os.PathLike[str], objects: int = 20, trials: int = 25, seed: int = 0, *,
                   jobs: int = 1, batch: int = BATCH,
                   progress: Callable[[int, int], None] | None = None, rate_hz: int = 1000,
-                  jitter: float = 0.0) -> dict[str, Any]:
+                  jitter: float = 0.0, primitives: tuple[str, ...] = PRIMITIVES) -> dict[str, Any]:
     """Simulate a session and write it to ``out``; returns what was written.
 
     ``rate_hz`` and ``jitter`` (stamp jitter, a fraction of the period) as in
     :func:`~streamosr_haptics.simulator.session.simulate_trial`; the metadata declares the rate.
+    ``primitives``: the ones the session performs (:func:`~streamosr_haptics.simulator.session.session_plan`).
 
     ``out = "-"`` writes to standard output (a pipe), without the
     ``.partial`` file. ``progress(done, total)`` is called after each trial. The result has
     ``path``, ``trials``, ``samples``, ``messages``, ``bytes``,
     ``bytes_per_sample`` (file size over sensor samples), ``seconds``.
     """
-    plan = session_plan(objects, trials, seed, rate_hz=rate_hz)  # validates the arguments first
+    plan = session_plan(objects, trials, seed, rate_hz=rate_hz, primitives=tuple(primitives))  # validates first
     if not 0.0 <= jitter < 0.5:
         raise ValueError(f"jitter must be a fraction of the period in [0, 0.5); got {jitter!r}")
     jobs = max(1, min(int(jobs), os.cpu_count() or 1))

@@ -9,6 +9,12 @@ ends; rows of explorations still incomplete at the end of the stream are emitted
 by :meth:`SteadyState.flush`. Nothing is dropped: a missing, invalid or unconverged
 primitive gives a row with ``valid=False`` and the reasons (``"indent: ..."``).
 
+A session with only some primitives (slides only, say) gives rows with the properties it
+has: at the end of the stream, a primitive its session never performed is not measured
+(its properties NaN, the row valid), where one it performed for other explorations but
+not this one flags the row (``"indent: no trial"``). Set ``primitives`` to the ones a
+session has to get its rows as each exploration ends (a live worker).
+
 A steady state is refused (with the reason) when:
 
 - the trial was flagged invalid (by the decoder or its estimator);
@@ -108,6 +114,7 @@ class SteadyState(Configurable):
         self._window_ns = int(round(self.window_s * 1e9))
         self._buffers: dict[str, _Buffer] = {}
         self._pending: dict[tuple[str, str, int], dict[str, dict[str, Any]]] = {}
+        self._performed: dict[str, set[str]] = {}  # session -> the primitives it performed
         self._counts: Counter = Counter()
 
     # -- input ------------------------------------------------------------------------
@@ -154,6 +161,7 @@ class SteadyState(Configurable):
             reasons = list(end.reasons or ("flagged invalid",)) + reasons
         part = {"values": values, "reasons": reasons, "truth": dict(end.truth) if end.truth else None,
                 "end_ns": int(end.end_ns)}
+        self._performed.setdefault(info.session, set()).add(info.primitive)
         parts = self._pending.setdefault(_key(info), {})
         if info.primitive in parts:
             self._counts["duplicate_trials"] += 1
@@ -165,8 +173,11 @@ class SteadyState(Configurable):
         return []
 
     def flush(self) -> list[FeatureRow]:
-        """Rows of the explorations still incomplete (flagged with what is missing)."""
-        rows = [self._row(k, parts) for k, parts in self._pending.items()]
+        """Rows of the explorations still incomplete: flagged with what is missing of the
+        primitives their session performed (the others were not measured)."""
+        rows = [self._row(k, parts, [p for p in self.primitives
+                                     if p in self._performed.get(k[0], ())])
+                for k, parts in self._pending.items()]
         self._pending.clear()
         for tid in list(self._buffers):
             self._counts["trials_without_end"] += 1
@@ -222,13 +233,14 @@ class SteadyState(Configurable):
                 reasons.append(f"non-physical {k} {mean:.4g}")
         return values, reasons
 
-    def _row(self, key: tuple[str, str, int], parts: dict[str, dict[str, Any]]) -> FeatureRow:
+    def _row(self, key: tuple[str, str, int], parts: dict[str, dict[str, Any]],
+             required: list[str] | None = None) -> FeatureRow:
         session, obj, rep = key
         row = FeatureRow(session, obj, rep)
         reasons: list[str] = []
         truth: dict[str, float] = {}
         end_ns = 0
-        for prim in self.primitives:
+        for prim in self.primitives if required is None else required:
             part = parts.get(prim)
             if part is None:
                 reasons.append(f"{prim}: no trial")
@@ -263,6 +275,7 @@ class SteadyState(Configurable):
                 for tid, b in self._buffers.items()
             },
             "pending": [{"key": list(k), "parts": parts} for k, parts in self._pending.items()],
+            "performed": {s: sorted(p) for s, p in self._performed.items()},
             "counts": dict(self._counts),
         }
 
@@ -282,6 +295,7 @@ class SteadyState(Configurable):
         ss._pending = {(str(p["key"][0]), str(p["key"][1]), int(p["key"][2])): p["parts"]
                        for p in state.get("pending", [])}
         ss._counts = Counter(state.get("counts", {}))
+        ss._performed = {str(s): set(p) for s, p in state.get("performed", {}).items()}
         return ss
 
     def stats(self) -> dict[str, Any]:

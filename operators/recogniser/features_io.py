@@ -69,6 +69,10 @@ class FeatureTable:
     reason : ndarray of str, shape (n,)
     source : str
         Where the table came from (file name), for messages.
+    features : tuple of str
+        The properties the rows carry (:data:`PROPERTIES` order): a session with only some
+        primitives measures only theirs, and a property no valid row has is left out here, not
+        flagged (:func:`measured`); a row lacking one of these is flagged.
     """
 
     X: np.ndarray
@@ -78,6 +82,15 @@ class FeatureTable:
     valid: np.ndarray
     reason: np.ndarray
     source: str = "<table>"
+    features: tuple[str, ...] = PROPERTIES
+
+    @property
+    def Xf(self) -> np.ndarray:
+        """The columns of :attr:`features` (what a model of those properties takes), C-ordered
+        as :attr:`X` is (a column selection is F-ordered, and numpy sums it in another order)."""
+        if self.features == PROPERTIES:
+            return self.X
+        return np.ascontiguousarray(self.X[:, [PROPERTIES.index(p) for p in self.features]])
 
     def __len__(self) -> int:
         return len(self.labels)
@@ -90,7 +103,7 @@ class FeatureTable:
         """The rows where ``mask`` is true (boolean mask or index array)."""
         return FeatureTable(
             self.X[mask], self.labels[mask], self.repetition[mask], self.session[mask],
-            self.valid[mask], self.reason[mask], self.source,
+            self.valid[mask], self.reason[mask], self.source, self.features,
         )
 
     def valid_rows(self) -> FeatureTable:
@@ -104,7 +117,7 @@ class FeatureTable:
         reasons = self.reason.copy().astype(object)
         reasons[mask] = reason
         return FeatureTable(self.X, self.labels, self.repetition, self.session, valid,
-                            reasons.astype(str), self.source)
+                            reasons.astype(str), self.source, self.features)
 
     @classmethod
     def from_rows(cls, rows: Iterable[FeatureRow], *, source: str = "<stream>") -> FeatureTable:
@@ -125,9 +138,25 @@ class FeatureTable:
         return _flag_nonfinite(t)
 
 
+def measured(X: np.ndarray, valid: np.ndarray) -> tuple[str, ...]:
+    """The properties some valid row of ``X`` has (finite): the others were not measured (a
+    session with only some primitives), not measured badly. All four when no row is valid.
+
+    >>> X = np.array([[np.nan, np.nan, np.nan, 0.3], [np.nan, np.nan, np.nan, 0.5]])
+    >>> measured(X, np.array([True, True]))
+    ('friction',)
+    """
+    ok = np.isfinite(X[np.asarray(valid, bool)])
+    have = tuple(p for j, p in enumerate(PROPERTIES) if ok[:, j].any())
+    return have or PROPERTIES
+
+
 def _flag_nonfinite(t: FeatureTable) -> FeatureTable:
+    t = FeatureTable(t.X, t.labels, t.repetition, t.session, t.valid, t.reason, t.source,
+                     measured(t.X, t.valid))
     for j, name in enumerate(PROPERTIES):
-        t = t.flag(~np.isfinite(t.X[:, j]), f"{name} is not finite")
+        if name in t.features:
+            t = t.flag(~np.isfinite(t.X[:, j]), f"{name} is not finite")
     return t
 
 

@@ -71,7 +71,6 @@ from typing import Any
 import numpy as np
 
 from streamosr.params import Configurable, Param
-from streamosr_haptics.operators.messages import PROPERTIES
 from streamosr_haptics.operators.recogniser import portable
 from streamosr_haptics.operators.recogniser.checks import check_fitted
 from streamosr_haptics.operators.recogniser.conjugate import (
@@ -91,7 +90,7 @@ from streamosr_haptics.operators.recogniser.conjugate import (
 )
 from streamosr_haptics.operators.recogniser.open_set import Step, novel_label
 from streamosr_haptics.operators.recogniser.promotion import Promotion
-from streamosr_haptics.operators.recogniser.scaling import LOG_COLUMNS, FeatureScaler
+from streamosr_haptics.operators.recogniser.scaling import FEATURES, LOG_COLUMNS, FeatureScaler
 
 __all__ = ["BAYES_PARAMS", "BayesOpenSet"]
 
@@ -143,6 +142,7 @@ BAYES_PARAMS: dict[str, Param] = {
     "learn_known": Param(str, "promoted", choices=("promoted", "all", "none"),
                          doc="which known classes learn from the samples they recognise"),
     "log_columns": LOG_COLUMNS,
+    "features": FEATURES,
     "seed": Param(int, 0, interval=(0, None), doc="seed of the calibration folds"),
 }
 
@@ -193,12 +193,13 @@ class BayesOpenSet(Configurable):
         another gate routed)."""
         X = np.asarray(X, float)
         y = np.asarray(y).astype(str)
-        if X.ndim != 2 or X.shape[1] != len(PROPERTIES) or len(y) != len(X):
-            raise ValueError(f"fit needs X of shape (n, {len(PROPERTIES)}) ({', '.join(PROPERTIES)}) "
+        d = len(self.features)
+        if X.ndim != 2 or X.shape[1] != d or len(y) != len(X):
+            raise ValueError(f"fit needs X of shape (n, {d}) ({', '.join(self.features)}) "
                              f"and one label per row; got X {X.shape}, y {y.shape}")
         if not len(y):
             raise ValueError("fit needs at least 1 known class (the prior is learnt from them); got no rows")
-        self.scaler_ = FeatureScaler(log_columns=list(self.log_columns)).fit(X)
+        self.scaler_ = FeatureScaler(log_columns=list(self.log_columns), features=list(self.features)).fit(X)
         self._scaling()
         Z = self._scale(X)
         self.fitted_prior_ = fit_prior(Z, y, self.covariance)
@@ -467,7 +468,7 @@ class BayesOpenSet(Configurable):
 
     def _scaling(self) -> None:
         sc = self.scaler_
-        self._log_cols = np.array([p in sc.log_columns for p in PROPERTIES])
+        self._log_cols = np.array([p in sc.log_columns for p in self.features])
         self._log_idx = np.flatnonzero(self._log_cols).tolist()
         self._shift, self._inv_scale = sc.mean_.copy(), 1.0 / sc.scale_
 
@@ -480,8 +481,8 @@ class BayesOpenSet(Configurable):
 
     def _z(self, x: np.ndarray) -> np.ndarray:
         x = np.asarray(x, float)
-        if x.shape != (len(PROPERTIES),):
-            raise ValueError(f"a sample has {len(PROPERTIES)} features ({', '.join(PROPERTIES)}); "
+        if x.shape != (len(self.features),):
+            raise ValueError(f"a sample has {len(self.features)} features ({', '.join(self.features)}); "
                              f"got shape {np.shape(x)}")
         v = x.tolist()
         for j in self._log_idx:

@@ -143,6 +143,9 @@ class OpenSetRecogniser:
         gate's ``var_smoothing``, ``promotion_prior`` and ``promotion_weight``.
     log_columns : tuple of str
         Properties the scaler log-transforms.
+    features : tuple of str
+        The properties recognised on, the columns of X (default all four): a subset recognises
+        a session with only some primitives on the marginals of the same Gaussian models.
     """
 
     def __init__(
@@ -155,17 +158,19 @@ class OpenSetRecogniser:
         gate_settings: dict[str, Any] | None = None,
         clusterer_settings: dict[str, Any] | None = None,
         log_columns: tuple[str, ...] = ("stiffness", "viscosity"),
+        features: tuple[str, ...] = PROPERTIES,
     ):
         self.seed = int(seed)
         self.gate_settings = {"seed": self.seed, **_plain(gate_settings)}
         self.clusterer_settings = {"seed": self.seed, **_plain(clusterer_settings)}
         self.log_columns = tuple(log_columns)
+        self.features = tuple(features)
         self._plugged = {"gate": gate, "classifier": classifier, "clusterer": clusterer}
         self._build()
 
     def _build(self) -> None:
         p = self._plugged
-        self.scaler = FeatureScaler(log_columns=list(self.log_columns))
+        self.scaler = FeatureScaler(log_columns=list(self.log_columns), features=list(self.features))
         self.gate = p["gate"] if p["gate"] is not None else NoveltyGate(**self.gate_settings)
         smoothing = getattr(self.gate, "var_smoothing", None)
         self.classifier = p["classifier"] if p["classifier"] is not None else NaiveBayesClassifier(
@@ -183,8 +188,9 @@ class OpenSetRecogniser:
         """Fit the scaler, gate, classifier and the clusterer's regression on known-class rows."""
         X = np.asarray(X, float)
         y = np.asarray(y).astype(str)
-        if X.ndim != 2 or X.shape[1] != len(PROPERTIES) or len(y) != len(X):
-            raise ValueError(f"fit needs X of shape (n, {len(PROPERTIES)}) ({', '.join(PROPERTIES)}) "
+        d = len(self.features)
+        if X.ndim != 2 or X.shape[1] != d or len(y) != len(X):
+            raise ValueError(f"fit needs X of shape (n, {d}) ({', '.join(self.features)}) "
                              f"and one label per row; got X {X.shape}, y {y.shape}")
         self._build()
         Z = self.scaler.fit(X).transform(X)
@@ -276,7 +282,8 @@ class OpenSetRecogniser:
                                 "has no state format; only the paper's parts are saved")
         return {"seed": self.seed, "gate_settings": dict(self.gate_settings),
                 "clusterer_settings": dict(self.clusterer_settings),
-                "log_columns": list(self.log_columns), "scaler": self.scaler.to_state(),
+                "log_columns": list(self.log_columns), "features": list(self.features),
+                "scaler": self.scaler.to_state(),
                 "gate": self.gate.to_state(), "classifier": self.classifier.to_state(),
                 "clusterer": self.clusterer.to_state(), "routed": list(self.routed_),
                 "n_seen": self.n_seen_}
@@ -284,7 +291,8 @@ class OpenSetRecogniser:
     @classmethod
     def from_state(cls, s: dict[str, Any]) -> OpenSetRecogniser:
         rec = cls(seed=int(s["seed"]), gate_settings=s["gate_settings"],
-                  clusterer_settings=s["clusterer_settings"], log_columns=tuple(s["log_columns"]))
+                  clusterer_settings=s["clusterer_settings"], log_columns=tuple(s["log_columns"]),
+                  features=tuple(s.get("features", PROPERTIES)))
         rec.scaler = FeatureScaler.from_state(s["scaler"])
         rec.gate = NoveltyGate.from_state(s["gate"])
         rec.classifier = NaiveBayesClassifier.from_state(s["classifier"])

@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from streamosr_haptics.operators.messages import PROPERTIES
 from streamosr_haptics.operators.recogniser.ari import RecognitionMonitor, adjusted_rand
 from streamosr_haptics.operators.recogniser.features_io import FeatureTable
 from streamosr_haptics.operators.recogniser.open_set import OpenSetRecogniser
@@ -246,10 +247,12 @@ def evaluate(
     log_cols = tuple((settings or {}).get("log_columns", ("stiffness", "viscosity")))
     prepared = prepare_table(table, log_cols)
     valid = prepared.valid_rows()
+    if valid.features != PROPERTIES:  # a session with only some primitives: their properties
+        settings = {**(settings or {}), "features": list(valid.features)}
     per_rep, reps = [], []
     for split in splits(valid.labels, repetitions=repetitions, known_classes=known_classes, seed=seed):
         rec = make_recogniser(split) if make_recogniser else None
-        res = run_stream(valid.X, valid.labels, split, rec, settings=settings)
+        res = run_stream(valid.Xf, valid.labels, split, rec, settings=settings)
         per_rep.append(res.metrics)
         reps.append({"repetition": split.repetition, "seed": split.seed, "known": list(split.known),
                      **res.metrics})
@@ -260,5 +263,5 @@ def evaluate(
         "repetitions": reps,
         "rows": {"total": len(table), "valid": len(valid), "invalid": len(table) - len(valid),
                  "invalid_reasons": prepared.invalid_reasons(),
-                 "classes": len(np.unique(valid.labels))},
+                 "classes": len(np.unique(valid.labels)), "features": list(valid.features)},
     }

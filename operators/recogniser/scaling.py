@@ -35,7 +35,7 @@ from streamosr.params import Configurable, Param
 from streamosr_haptics.operators.messages import PROPERTIES
 from streamosr_haptics.operators.recogniser.checks import check_fitted
 
-__all__ = ["LOG_COLUMNS", "FeatureScaler"]
+__all__ = ["FEATURES", "LOG_COLUMNS", "FeatureScaler"]
 
 
 def _properties(cols: list[str]) -> str | None:
@@ -44,6 +44,17 @@ def _properties(cols: list[str]) -> str | None:
         return f"some of {', '.join(PROPERTIES)} (unknown property {bad[0]!r})"
     return None
 
+
+def _subset(cols: list[str]) -> str | None:
+    if not cols or len(set(cols)) != len(cols) or _properties(cols):
+        return f"a non-empty list of distinct properties out of {', '.join(PROPERTIES)}"
+    return None
+
+
+#: the properties a model recognises on, in this order (a session with only some primitives
+#: has only some of them: a model of those is the Gaussian models' marginal)
+FEATURES = Param(list, list(PROPERTIES), items=str, check_fn=_subset,
+                 doc="the properties recognised on (the columns of X, in this order)")
 
 #: the columns logged before standardising (:class:`FeatureScaler`)
 LOG_COLUMNS = Param(list, ["stiffness", "viscosity"], items=str, check_fn=_properties,
@@ -58,13 +69,16 @@ class FeatureScaler(Configurable):
     log_columns : list of str (a tuple is accepted)
         Properties to log-transform before standardising (default stiffness and
         viscosity); empty for plain standardisation.
+    features : list of str
+        The properties of the columns of X, in order (default all four; a subset for rows of
+        a session with only some primitives).
     """
 
-    params = {"log_columns": LOG_COLUMNS}
+    params = {"log_columns": LOG_COLUMNS, "features": FEATURES}
 
     def setup(self) -> None:
         self.mean_: np.ndarray | None = None
-        self._log = np.array([p in self.log_columns for p in PROPERTIES])
+        self._log = np.array([p in self.log_columns for p in self.features])
 
     def usable(self, X: np.ndarray) -> np.ndarray:
         """Rows that are finite and positive where a log is taken."""
@@ -113,11 +127,12 @@ class FeatureScaler(Configurable):
 
     def to_state(self) -> dict[str, Any]:
         check_fitted(self, "mean_")
-        return {"log_columns": list(self.log_columns), "mean": self.mean_, "scale": self.scale_}
+        return {"log_columns": list(self.log_columns), "features": list(self.features),
+                "mean": self.mean_, "scale": self.scale_}
 
     @classmethod
     def from_state(cls, state: dict[str, Any]) -> FeatureScaler:
-        s = cls(log_columns=state["log_columns"])
+        s = cls(log_columns=state["log_columns"], features=state.get("features", list(PROPERTIES)))
         s.mean_ = np.asarray(state["mean"], float)
         s.scale_ = np.asarray(state["scale"], float)
         return s

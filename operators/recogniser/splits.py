@@ -106,6 +106,7 @@ def _make_split(labels: np.ndarray, classes: np.ndarray, r: int, seed: int, know
 def prepare_table(table: FeatureTable, log_columns: tuple[str, ...] = ("stiffness", "viscosity")
                   ) -> FeatureTable:
     """Flag rows the scaler cannot use (non-positive where a log is taken)."""
-    usable = FeatureScaler(log_columns=log_columns).usable(table.X)
-    cols = " or ".join(log_columns) if log_columns else "a property"
+    logs = [c for c in log_columns if c in table.features]
+    usable = FeatureScaler(log_columns=logs, features=list(table.features)).usable(table.Xf)
+    cols = " or ".join(logs) if logs else "a property"
     return table.flag(~usable, f"{cols} <= 0 (cannot be log-scaled)")

@@ -27,7 +27,9 @@ import numpy as np
 from streamosr.errors import DataError
 from streamosr.message import Message
 from streamosr.operator import Emit, Operator, Param
+from streamosr_haptics.operators.messages import PROPERTIES
 from streamosr_haptics.operators.recogniser import methods
+from streamosr_haptics.operators.recogniser.features_io import measured
 from streamosr_haptics.operators.recogniser.scaling import FeatureScaler
 from streamosr_haptics.operators.recognition.rows import (
     LOG_COLUMNS,
@@ -39,9 +41,16 @@ from streamosr_haptics.operators.recognition.rows import (
     load_training,
     row_from_state,
     row_to_state,
+    with_reason,
 )
 
 __all__ = ["OpenSetRecogniserOperator", "state_method"]
+
+
+def _features_check(v: list[str]) -> str | None:
+    if len(set(v)) != len(v) or any(p not in PROPERTIES for p in v):
+        return f"distinct properties out of {', '.join(PROPERTIES)} (empty: the training rows')"
+    return None
 
 
 def state_method(state: dict[str, Any]) -> str:
@@ -68,12 +77,15 @@ class OpenSetRecogniserOperator(Operator):
         "train_features": Param(str, "", path=True, doc="features CSV to train on (live use); empty: "
                                                         "train on /recognition/train rows"),
         "remove_outliers_at_end": Param(bool, True, doc="remove outlier clusters at end of stream"),
+        "features": Param(list, [], items=str, check_fn=_features_check,
+                          doc="the properties to recognise on (empty: those the training rows have, "
+                              "all four for a full session); a live session with only some "
+                              "primitives (slides only: [\"friction\"]) is recognised on theirs, "
+                              "the Gaussian models' marginals"),
     }
 
     def setup(self) -> None:
-        settings = {"log_columns": tuple(self.log_columns), **self.settings}
-        self._model = methods.make(self.method, seed=self.seed, settings=settings)
-        self._usable = FeatureScaler(log_columns=self.log_columns).usable  # can a live row be scaled
+        self._model = self._make(tuple(self.features) or PROPERTIES)
         self._train: list[RecognitionRow] = []
         self._fitted = False
         self._eager = False  # fitted by fit() before any row (a live worker's): clustering from the start
@@ -83,6 +95,28 @@ class OpenSetRecogniserOperator(Operator):
         self._last = 0
         self._done = False
         self._counts = {"known": 0, "novel": 0, "rejected": 0, "promotions": 0}
+
+    def _make(self, features: tuple[str, ...]) -> Any:
+        """A new model of the step's method on ``features``; sets what a row is decided on."""
+        settings = {"log_columns": tuple(self.log_columns), **self.settings}
+        if tuple(features) != PROPERTIES:
+            settings["features"] = list(features)
+        model = methods.make(self.method, seed=self.seed, settings=settings)
+        self._use(features)
+        return model
+
+    def _use(self, features: tuple[str, ...]) -> None:
+        self._features = tuple(features)
+        self._cols = [PROPERTIES.index(p) for p in self._features]
+        logs = [c for c in self.log_columns if c in self._features]
+        self._usable = FeatureScaler(log_columns=logs, features=list(self._features)).usable
+
+    def _reject_reason(self, x: np.ndarray) -> str:
+        lacking = [p for p, v in zip(self._features, x[self._cols]) if not np.isfinite(v)]
+        if lacking:
+            return (f"no {', '.join(lacking)} (the model recognises on {', '.join(self._features)}; "
+                    f"a session without that primitive: set {self.step_name}.features)")
+        return f"not positive in {' or '.join(c for c in self.log_columns if c in self._features)} (log-scaled)"
 
     @property
     def model(self) -> Any:
@@ -98,13 +132,27 @@ class OpenSetRecogniserOperator(Operator):
     def _fit(self) -> None:
         if self.train_features and not self._train:
             table = load_training(self.train_features, self.step_name, tuple(self.log_columns))
-            X, y = table.X, table.labels
+            X, y, have = table.X, table.labels, table.features
         elif self._train:
             X = np.array([r.row.x for r in self._train])
             y = np.array([r.row.object for r in self._train])
+            have = measured(X, np.ones(len(X), bool))
         else:
             raise DataError(f"step {self.step_name!r}: a row to decide arrived before any training "
                             "row (and no train_features is set)")
+        want = tuple(self.features) or have
+        lacking = [p for p in want if p not in have]
+        if lacking:
+            raise DataError(f"step {self.step_name!r}: features {list(want)}: the training rows "
+                            f"{'of ' + self.train_features + ' ' if self.train_features else ''}have no "
+                            f"{', '.join(lacking)} (they have {', '.join(have)})")
+        if want != self._features:
+            self._model = self._make(want)
+        if want != PROPERTIES:  # C order, as the full table is (numpy sums F order differently)
+            X = np.ascontiguousarray(X[:, self._cols])
+        if not np.isfinite(X).all():
+            raise DataError(f"step {self.step_name!r}: training rows without {', '.join(want)}: "
+                            "every training row needs the properties recognised on")
         self._model.fit(X, y)
         self._classes = set(np.asarray(y).astype(str).tolist())
         self._fitted = True
@@ -128,9 +176,14 @@ class OpenSetRecogniserOperator(Operator):
         elif msg.topic == RT["features"]:
             rr = live_row(msg, self._n_live)
             self._n_live += 1
-            if not self._usable(rr.row.x)[0] or not rr.row.valid:
+            if not rr.row.valid:
                 self._counts["rejected"] += 1
                 emit(Message(RT["rejected"], msg.log_time, rr))
+                return
+            if not self._usable(rr.row.x[self._cols])[0]:
+                self._counts["rejected"] += 1
+                emit(Message(RT["rejected"], msg.log_time,
+                             RecognitionRow(rr.index, rr.role, with_reason(rr.row, self._reject_reason(rr.row.x)))))
                 return
             if rr.row.object:
                 rr.truth_known = rr.row.object in self._classes if self._fitted else None
@@ -141,7 +194,7 @@ class OpenSetRecogniserOperator(Operator):
             if rr.role == "live" and rr.row.object:
                 rr.truth_known = rr.row.object in self._classes
         self._last = max(self._last, msg.log_time)
-        step = self._model.learn_one(rr.row.x)
+        step = self._model.learn_one(rr.row.x[self._cols])
         self._counts["known" if step.known else "novel"] += 1
         rr = RecognitionRow(rr.index, rr.role, rr.row, rr.truth_known, None, step.known, step.score)
         self._rows.append(rr)
@@ -198,7 +251,7 @@ class OpenSetRecogniserOperator(Operator):
         ``promoted`` (clusters)."""
         gate = getattr(self._model, "gate", self._model)
         out = {**self._counts, "method": self.method, "tau_nov": getattr(gate, "tau_nov_", None),
-               "clustered": self._counts["novel"]}
+               "clustered": self._counts["novel"], "features": list(self._features)}
         if self._clustering():
             model = getattr(self._model, "clusterer", self._model)
             out.update(clusters=self._n_clusters(), outliers_removed=len(getattr(model, "removed_", ())),
@@ -268,6 +321,7 @@ class OpenSetRecogniserOperator(Operator):
                                      r["truth_known"]) for r in state["rows"]]
         if self._fitted:
             self._model = methods.from_state(self.method, state["model"])
+            self._use(tuple(getattr(self._model, "features", PROPERTIES)))
 
     @classmethod
     def contract_case(cls, tmp_path: Any) -> Any:

@@ -15,6 +15,7 @@ from typing import Any
 
 from streamosr.cli import add_common, emit_json, make_progress
 from streamosr.errors import UserError
+from streamosr_haptics.operators.messages import PROPERTIES
 
 __all__ = ["add_parser", "format_report", "recogniser_settings", "run"]
 
@@ -136,6 +137,8 @@ def run(path: str, *, repetitions: int, known_classes: int | None, seed: int,
     if not 1 <= known_classes < max(n_classes, 2):
         raise UserError(f"--known-classes must be in [1, {n_classes - 1}] ({path} has {n_classes} "
                         f"object classes with valid rows); got {known_classes}")
+    if table.features != PROPERTIES:  # only some primitives: recognise on their properties
+        settings = {**(settings or {}), "features": list(table.features)}
     with make_progress("evaluate", repetitions, unit="repetitions", quiet=quiet) as bar:
         res = evaluate(table, repetitions=repetitions, known_classes=known_classes, seed=seed,
                        settings=settings, progress=bar.update,
@@ -159,6 +162,13 @@ def format_report(res: dict[str, Any], *, paper: bool = True, excluded: bool = T
              f"({rows['invalid']} invalid excluded), {rows['classes']} classes; "
              f"{setup.get('repetitions', '?')} repetitions, {setup.get('known_classes', '?')} known "
              f"classes, seed {setup.get('seed', '?')}"]
+    feats = rows.get("features", list(PROPERTIES))
+    if list(feats) != list(PROPERTIES):
+        lacking = [p for p in PROPERTIES if p not in feats]
+        alone = " alone" if len(feats) == 1 else ""
+        lines.append(f"  recognised on {', '.join(feats)}{alone}: no valid row has "
+                     f"{', '.join(lacking)} (a session without those primitives); the models use "
+                     "the Gaussians' marginals over the properties there are")
     if excluded:
         for reason, n in reason_kinds(rows["invalid_reasons"]).items():
             lines.append(f"  excluded: {n} x {reason}")

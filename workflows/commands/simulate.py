@@ -49,6 +49,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--jitter", default="0", metavar="FRACTION",
                    help="stamp jitter, a fraction of the period in [0, 0.5): each stamp moves by up to "
                         "+-FRACTION periods (seeded); default 0")
+    p.add_argument("--primitives", default="tap,indent,slide", metavar="LIST",
+                   help="the primitives each exploration performs, comma-separated (default "
+                        "tap,indent,slide; e.g. slide for a texture study): the others' trials are left out")
     p.add_argument("--truth-csv", metavar="FILE", default=None,
                    help="also write the true features (object,repetition,stiffness,...) as CSV")
     p.add_argument("--difficulty", action="store_true",
@@ -93,6 +96,12 @@ def run(args: argparse.Namespace) -> int:
         jitter = math.nan
     if not 0.0 <= jitter < 0.5:
         raise UserError(f"--jitter must be a fraction of the period in [0, 0.5); got {args.jitter!r}")
+    prims = tuple(p.strip() for p in str(args.primitives).split(",") if p.strip())
+    if not prims or any(p not in ("tap", "indent", "slide") for p in prims) or len(set(prims)) != len(prims):
+        raise UserError(f"--primitives must be distinct ones of tap, indent, slide (comma-separated); "
+                        f"got {args.primitives!r}")
+    if len(prims) < 3 and args.difficulty:
+        raise UserError("--difficulty measures the full session; leave --primitives out")
     if (rate != 1000 or jitter) and (args.truth_csv is not None or args.difficulty):
         raise UserError("--rate and --jitter change the recording only; --truth-csv and --difficulty "
                         "describe the 1 kHz session")
@@ -130,7 +139,7 @@ def run(args: argparse.Namespace) -> int:
                   f"seed {seed})", file=sys.stderr if to_stdout else sys.stdout)
     if args.out is not None:
         result.update(_write(args.out, objects, trials, seed, jobs, quiet=args.json, to_stdout=to_stdout,
-                             rate_hz=rate, jitter=jitter))
+                             rate_hz=rate, jitter=jitter, primitives=prims))
     if args.difficulty:
         result["difficulty"] = _difficulty(args, objects, trials, seed, jobs)
     if args.json:
@@ -140,12 +149,13 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _write(out: str, objects: int, trials: int, seed: int, jobs: int, *, quiet: bool,
-           to_stdout: bool = False, rate_hz: int = 1000, jitter: float = 0.0) -> dict[str, Any]:
+           to_stdout: bool = False, rate_hz: int = 1000, jitter: float = 0.0,
+           primitives: tuple[str, ...] = ("tap", "indent", "slide")) -> dict[str, Any]:
     # deferred: the CLI imports every command module to build its parser
     from streamosr_haptics.simulator.session import session_plan
     from streamosr_haptics.simulator.writer import write_session
 
-    total = len(session_plan(objects, trials, seed))
+    total = len(session_plan(objects, trials, seed, primitives=primitives))
     done = [0]
     got: list[int] = []
 
@@ -166,7 +176,7 @@ def _write(out: str, objects: int, trials: int, seed: int, jobs: int, *, quiet: 
     try:
         with make_progress("simulate", total, unit="trials", quiet=quiet) as bar:
             stats = write_session(out, objects, trials, seed, jobs=jobs, progress=advance, rate_hz=rate_hz,
-                                  jitter=jitter)
+                                  jitter=jitter, primitives=primitives)
     except (KeyboardInterrupt, Interrupted) as exc:
         signum = exc.signum if isinstance(exc, Interrupted) else 2
         wrote = ("the recording was streamed to standard output, cut short" if to_stdout else
