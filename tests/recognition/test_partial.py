@@ -101,6 +101,10 @@ def test_a_session_of_one_primitive_is_estimated_and_evaluated_on_its_properties
                  "--json"]) == 0
     got = json.loads(capsys.readouterr().out)
     assert got["rows"]["features"] == features and 0 <= got["recognition_rate"]["mean"] <= 1
+    assert main(["replay", str(rec), "--out", str(tmp_path / "r.mcap"), "--json"]) == 0  # fits on them too
+    got = json.loads(capsys.readouterr().out)
+    gate = got["gate"]
+    assert gate["features"] == features and gate["known"] + gate["novel"] > 0 and gate["rejected"] == 0
 
 
 def _live(op: OpenSetRecogniserOperator, x: list[float], i: int) -> list[Message]:

@@ -28,6 +28,7 @@ from typing import Any
 
 from streamosr.cli import add_common, check_complete, check_outputs, emit_json, make_progress
 from streamosr.errors import DataError, UserError
+from streamosr_haptics.operators.messages import PROPERTIES
 from streamosr_haptics.pipelines import spec_path
 from streamosr_haptics.workflows.commands.curve_plot import save_plot, text_plot
 from streamosr_haptics.workflows.live.spec import add_method_option
@@ -193,8 +194,15 @@ def replay(
 
 #: the steps replay seeds with the protocol's seed (the recogniser, or the paper's seeded parts)
 SEEDED = ("open-set-recogniser", "novelty-gate", "online-clusterer")
+def _on(features: list[str] | None) -> str:
+    """What a model of some properties recognises on (nothing for all four)."""
+    if not features or len(features) == len(PROPERTIES):
+        return ""
+    return f"; recognised on {', '.join(features)}{' alone' if len(features) == 1 else ''}"
+
+
 #: what the summary's "gate" and "clusterer" hold (the paper's steps' stats)
-GATE_STATS = ("known", "novel", "rejected", "tau_nov", "promotions")
+GATE_STATS = ("known", "novel", "rejected", "tau_nov", "promotions", "features")
 CLUSTERER_STATS = ("clustered", "clusters", "outliers_removed", "promoted")
 
 
@@ -282,7 +290,8 @@ def format_summary(s: dict[str, Any]) -> str:
         f"classes, {sp.get('train', 0)} training rows, {sp.get('test', 0)} streamed",
         f"  known: {', '.join(s['known_classes'])}",
         f"method {s.get('method')}: tau_nov = {s['gate'].get('tau_nov') or float('nan'):.3f}; "
-        f"{s['gate'].get('known', 0)} called known, {s['gate'].get('novel', 0)} novel",
+        f"{s['gate'].get('known', 0)} called known, {s['gate'].get('novel', 0)} novel"
+        + _on(s["gate"].get("features")),
         *format_decided(s.get("decided"), s.get("results")),
         f"known accuracy   {_pct(m['known_accuracy'])}     novel accuracy   {_pct(m['novel_accuracy'])}",
         f"overall accuracy {_pct(m['overall_accuracy'])}     recognition rate {_pct(m['recognition_rate'])}",
@@ -456,7 +465,8 @@ def format_streaming(s: dict[str, Any]) -> str:
         f"{s['explorations']} explorations, {s['decisions']} decided as each ended"
         + (f", {s['rejected']} rejected" if s.get("rejected") else "") + f", in {s['wall_s']:.1f} s",
         f"method {s.get('method')}: tau_nov = {s['gate'].get('tau_nov') or float('nan'):.3f}; "
-        f"{s['gate'].get('known', 0)} called known, {s['gate'].get('novel', 0)} novel",
+        f"{s['gate'].get('known', 0)} called known, {s['gate'].get('novel', 0)} novel"
+        + _on(s["gate"].get("features")),
         *format_decided(s.get("decided"), s.get("results")),
     ]
     if not s.get("with_ground_truth"):
