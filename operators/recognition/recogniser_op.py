@@ -246,12 +246,14 @@ class OpenSetRecogniserOperator(Operator):
 
     def stats(self) -> dict[str, Any]:
         """Counts of the rows decided (``known``, ``novel``, ``rejected``), ``promotions``, the method
-        and its ``tau_nov``; once clustering (:meth:`_clustering`), as the clusterer step counts them:
+        and its ``tau_nov`` (and ``features``, when the model recognises on some properties only); once clustering (:meth:`_clustering`), as the clusterer step counts them:
         ``clustered`` (rows routed to them), ``clusters`` (live), ``outliers_removed`` (samples),
         ``promoted`` (clusters)."""
         gate = getattr(self._model, "gate", self._model)
         out = {**self._counts, "method": self.method, "tau_nov": getattr(gate, "tau_nov_", None),
-               "clustered": self._counts["novel"], "features": list(self._features)}
+               "clustered": self._counts["novel"]}
+        if self._features != PROPERTIES:  # a model of some properties says which
+            out["features"] = list(self._features)
         if self._clustering():
             model = getattr(self._model, "clusterer", self._model)
             out.update(clusters=self._n_clusters(), outliers_removed=len(getattr(model, "removed_", ())),
