@@ -319,6 +319,13 @@ def _indent_gate(s, cfg, f, p, ti, dt):
 
 
 @njit(cache=True)
+def _projection_gate(s, cfg, f, ti, dt):
+    """The projection's parameter update on a sample: every unsaturated sample from ``settle_s``
+    after the first contact on, in contact or not (the least-squares fit it mirrors has no gate)."""
+    return s[STARTED] == 1.0 and dt > 0.0 and abs(f) < cfg[C_SAT] and ti - s[T_FIRST] >= cfg[C_SETTLE]
+
+
+@njit(cache=True)
 def _indent_cascade(s, cfg, dt, ti, f, p, upd, h, w):
     """Cascade: kinematic state filter (the force through its gains), then the parameters
     on the filtered force against the filtered trajectory."""
@@ -423,7 +430,7 @@ def _indent_dual(s, cfg, dt, ti, f, p, upd, h, g, w):
             _dual_param_update(s, cfg, s[o + LAG_X], s[o + LAG_X + 1], o + LAG_PJJ, s[o + LAG_F], s[o + LAG_T], h, g, w)
     elif upd:
         _dual_param_update(s, cfg, s[X0], s[X1], P00, f, ti, h, g, w)
-    if upd and s[N_UPDATES] > 0.0:
+    if upd and s[N_UPDATES] > 0.0 and cfg[C_METHOD] == 1.0:  # the projection has no force row
         h[0] = s[X0] - s[INDENT_XS]
         h[1] = s[X1]
         h[2] = 1.0
@@ -453,14 +460,15 @@ def _dual_param_update(s, cfg, x0, x1, pxx, f, tf, h, g, w):
 @njit(cache=True)
 def indent_run(s, cfg, t, fn, pn, vals, var):
     """Indentation over one batch: state filter on the normal position, parameters (k, b, f0);
-    ``cfg[C_METHOD]`` 1 is the dual filter, 0 the cascade.
+    ``cfg[C_METHOD]`` 1 is the dual filter, 0 the cascade, 2 the projection (the dual's smoother
+    and parameter filter without the state filter's force row).
 
     Writes stiffness / viscosity to ``vals[:, 0:2]`` and their variances to ``var``.
     """
     h = np.empty(3)
     g = np.empty(2)
     w = np.empty(3 * (2 + 2 * 3))  # scratch of the updates (3 parameters; the state's 2 fit)
-    dual = cfg[C_METHOD] == 1.0
+    dual = cfg[C_METHOD] != 0.0  # the dual and the projection share the smoother
     for i in range(t.shape[0]):
         s[N_SAMPLES] += 1.0
         f = fn[i]
@@ -469,6 +477,8 @@ def indent_run(s, cfg, t, fn, pn, vals, var):
         if math.isfinite(f) and math.isfinite(p):
             dt = _accept(s, cfg, ti)
             upd = _indent_gate(s, cfg, f, p, ti, dt) if dt >= 0.0 else False
+            if cfg[C_METHOD] == 2.0:
+                upd = _projection_gate(s, cfg, f, ti, dt)
             if dt == 0.0:
                 _cv_init(s, cfg, p)
                 s[INDENT_FX] = f

@@ -1,4 +1,4 @@
-"""Indentation: stiffness and viscosity with a dual Kalman filter (or a cascade).
+"""Indentation: stiffness and viscosity with a dual Kalman filter (or a cascade, or a projection).
 
 Contact model (Kelvin-Voigt): ``F_n = k * delta + b * d(delta)/dt`` while in contact,
 ``delta`` the indentation depth: the position minus the surface position, taken where
@@ -49,8 +49,21 @@ steps, and a fast filter's velocity, correlated with the quantisation error, bia
 trajectory's rate, a slow filter biases ``b`` by ``(2 zeta omega / omega_c)^2`` (measured:
 +19 % at ``accel_noise = 1e-4``); the rate of the filtered trajectory removes it.
 
-In both, the parameter filter is updated (and the dual's state filter measures the force)
-only in contact (force above ``contact_force``, not saturated, finite) after ``settle_s``
+``method = "projection"`` (for contact that is not Kelvin-Voigt; not the paper's): the dual's
+state filter and fixed-lag smoother on the position only (no force row: the state never sees
+the parameters), and the same parameter filter on the raw force against the smoothed state of
+its sample, updated on *every* unsaturated sample from ``settle_s`` after the first contact, in
+contact or not. It estimates what the simulated world calls the truth of a contact of any law
+(Hunt-Crossley ``k x^n (1 + a x')`` with relaxation there): the least-squares Kelvin-Voigt
+``(k, b, f0)`` of the force over the trial's trajectory (``docs/SIMULATOR.md``, "Ground
+truth"), recursively. A Kelvin-Voigt law's parameters read through the dual's coupled filters
+are not that projection once the law is nonlinear and relaxing (the dual's force row pulls the
+state towards its own model; the contact gate drops the samples where a soft object lets go);
+on the simulated session the projection's worst object is within 1 % (stiffness) and 6.5 %
+(viscosity), the dual's 9.5 % and 54 % (``docs/ESTIMATOR_ACCURACY.md``).
+
+In the dual and the cascade, the parameter filter is updated (and the dual's state filter
+measures the force) only in contact (force above ``contact_force``, not saturated, finite) after ``settle_s``
 of uninterrupted contact (the filter's memory must hold contact samples only:
 Kelvin-Voigt is not linear across a loss of contact).
 
@@ -99,6 +112,10 @@ Defaults, justified (measured on the simulator's 20 objects, ``docs/ESTIMATORS.m
 >>> out = est.update(tr["t_ns"], tr["force_n"], tr["force_t"], tr["pos_n"], tr["pos_t"])
 >>> bool(abs(out.values["stiffness"][-1] / 800.0 - 1) < 0.03), est.reasons()
 (True, [])
+>>> proj = IndentEstimator(method="projection")
+>>> out = proj.update(tr["t_ns"], tr["force_n"], tr["force_t"], tr["pos_n"], tr["pos_t"])
+>>> bool(abs(out.values["stiffness"][-1] / 800.0 - 1) < 0.03), proj.reasons()
+(True, [])
 """
 
 from __future__ import annotations
@@ -114,18 +131,23 @@ __all__ = ["INDENT_PARAMS", "METHODS", "IndentEstimator"]
 _POS = (0.0, None)
 
 #: the indentation's two filter structures (the ``method`` setting)
-METHODS = ("dual", "cascade")
+METHODS = ("dual", "cascade", "projection")
 #: default state-filter acceleration noise of each method (m/s^2/sqrt(Hz)), justified above
-ACCEL_NOISE = {"dual": 1e-3, "cascade": 4e-5}
+ACCEL_NOISE = {"dual": 1e-3, "cascade": 4e-5, "projection": 1e-3}
+#: ``cfg[C_METHOD]`` of each method
+_METHOD_CODE = {"cascade": 0.0, "dual": 1.0, "projection": 2.0}
 
 INDENT_PARAMS: dict[str, Param] = {
     **COMMON_PARAMS,
     "method": Param(str, "dual", choices=METHODS,
-                    doc="'dual' (state and parameter filters side by side, the paper's) or 'cascade' "
-                        "(kinematic state filter, then the parameters on the filtered force)"),
+                    doc="'dual' (state and parameter filters side by side, the paper's), 'cascade' "
+                        "(kinematic state filter, then the parameters on the filtered force) or "
+                        "'projection' (the least-squares Kelvin-Voigt fit of the raw force on the "
+                        "smoothed state, every sample after the first contact: contact that is not "
+                        "Kelvin-Voigt)"),
     "accel_noise": Param(float, None, interval=_POS, open_low=True, nullable=True,
                          doc="state filter white-noise acceleration, sd density (m/s^2/sqrt(Hz)); "
-                             "unset: the method's default (dual 1e-3, cascade 4e-5)"),
+                             "unset: the method's default (dual and projection 1e-3, cascade 4e-5)"),
     "contact_force": Param(float, 0.15, interval=_POS, open_low=True, doc="contact when F_n exceeds this (N)"),
     "sigma_force": Param(float, 0.1, interval=_POS, open_low=True,
                          doc="force misfit sd against the model (N) per sample at 1 kHz (above it: the same density "
@@ -139,7 +161,7 @@ INDENT_PARAMS: dict[str, Param] = {
     "viscosity_rw": Param(float, 0.05, interval=(0.0, None), doc="viscosity random walk (N s/m/sqrt(s))"),
     "offset_rw": Param(float, 0.02, interval=(0.0, None), doc="force-offset random walk (N/sqrt(s))"),
     "lag_samples": Param(int, 20, interval=(0, L.LAG_MAX),
-                         doc="dual: the parameter filter takes each force this many samples late (at 1 kHz; "
+                         doc="dual and projection: the parameter filter takes each force this many samples late (at 1 kHz; "
                              "the same time at a trial's own rate, at most the layout's maximum), against "
                              "the fixed-lag smoothed state of its sample (0: the filtered state at once)"),
     "settle_s": Param(float, 0.5, interval=(0.0, None),
@@ -153,7 +175,8 @@ INDENT_PARAMS: dict[str, Param] = {
 
 
 class IndentEstimator(Estimator):
-    """Dual Kalman filter: stiffness (N/m) and viscosity (N s/m) from an indentation trial."""
+    """Dual Kalman filter (or cascade, or projection): stiffness (N/m) and viscosity (N s/m) from an
+    indentation trial."""
 
     primitive = "indent"
     params = INDENT_PARAMS
@@ -181,8 +204,8 @@ class IndentEstimator(Estimator):
         cfg[L.C_PTH0 : L.C_PTH0 + 3] = [self.stiffness_sd0**2, self.viscosity_sd0**2, self.offset_sd0**2]
         cfg[L.C_QTH : L.C_QTH + 3] = [self.stiffness_rw**2, self.viscosity_rw**2, self.offset_rw**2]
         cfg[L.C_SETTLE] = self.settle_s
-        cfg[L.C_METHOD] = 1.0 if self.method == "dual" else 0.0
-        cfg[L.C_LAG] = self.lag_ if self.method == "dual" else 0
+        cfg[L.C_METHOD] = _METHOD_CODE[self.method]
+        cfg[L.C_LAG] = 0 if self.method == "cascade" else self.lag_
         return cfg
 
     def _initial_state(self) -> np.ndarray:

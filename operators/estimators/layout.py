@@ -135,8 +135,8 @@ C_TH0 = 9  # 3 initial parameters
 C_PTH0 = 12  # 3 initial variances
 C_QTH = 15  # 3 random-walk rates (variance per s)
 C_SETTLE = 18  # contact time before the parameters are updated (s)
-C_METHOD = 19  # 1 the dual filter, 0 the cascade
-C_LAG = 20  # dual: the parameter filter's lag (samples) behind the state filter's smoother
+C_METHOD = 19  # 1 the dual filter, 0 the cascade, 2 the projection
+C_LAG = 20  # dual and projection: the parameter filter's lag (samples) behind the state filter's smoother
 # slide
 C_MU0, C_PMU0, C_QMU, C_MINSPEED = 9, 10, 11, 12
 # tap

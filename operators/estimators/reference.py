@@ -144,14 +144,15 @@ def _indent_cascade(s, cfg, kf, ff, pf, dt, ti, f, p, upd) -> None:
         _param_step(s, cfg, pf, L.C_QTH, 3, ti, h, 0.5 * (ff.x[0, 0] + f_prev))
 
 
-def _indent_dual(s, cfg, kf, pf, dt, ti, f, p, upd) -> None:
+def _indent_dual(s, cfg, kf, pf, dt, ti, f, p, upd, force_row=True) -> None:
     """Both time updates, the position update, then each force update with the other's latest estimate."""
     F, Q = _fq(dt, cfg[L.C_QACC])
     kf.predict(F=F, Q=Q)
     kf.update(p)
     if upd:
         _dual_param(s, cfg, pf, kf.x[0, 0], kf.x[1, 0], kf.P, f, ti)
-        _dual_force_row(s, cfg, kf, pf, f, np.array([[pf.x[0, 0], pf.x[1, 0]]]))
+        if force_row:
+            _dual_force_row(s, cfg, kf, pf, f, np.array([[pf.x[0, 0], pf.x[1, 0]]]))
     _sync(s, kf)
 
 
@@ -210,7 +211,7 @@ def _lagged_sync(s: np.ndarray, ka: KalmanFilter, lag: int) -> None:
         s[o + L.LAG_P0J : o + L.LAG_P0J + 4] = ka.P[:2, b : b + 2].ravel()
 
 
-def _indent_dual_lagged(s, cfg, ka, pf, lag, dt, ti, f, p, upd) -> None:
+def _indent_dual_lagged(s, cfg, ka, pf, lag, dt, ti, f, p, upd, force_row=True) -> None:
     """The dual with the parameter filter ``lag`` samples behind, on the smoothed state of that
     sample: the augmented filter's time update (a shift), the position update, the parameter
     update on the sample ``lag`` back, the force row of this sample."""
@@ -236,19 +237,21 @@ def _indent_dual_lagged(s, cfg, ka, pf, lag, dt, ti, f, p, upd) -> None:
         b = 2 * lag
         _dual_param(s, cfg, pf, ka.x[b, 0], ka.x[b + 1, 0], ka.P[b : b + 2, b : b + 2], s[o + L.LAG_F],
                     s[o + L.LAG_T])
-    if upd and s[L.N_UPDATES] > 0:
+    if upd and s[L.N_UPDATES] > 0 and force_row:
         _dual_force_row(s, cfg, ka, pf, f, np.zeros((1, n)))
     s[L.X0], s[L.X1] = ka.x[0, 0], ka.x[1, 0]
 
 
 def indent_run(s, cfg, t, fn, pn, vals, var) -> None:
-    """Reference of :func:`streamosr_haptics.operators.estimators.fast.indent_run` (``cfg[C_METHOD]``: 1 dual, 0 cascade)."""
+    """Reference of :func:`streamosr_haptics.operators.estimators.fast.indent_run` (``cfg[C_METHOD]``: 1 dual, 0 cascade,
+    2 projection: the dual without the state filter's force row)."""
     kf = _cv_filter(s, cfg)
     # the cascade's force through a twin of the state filter: same P sequence, hence the same gains
     ff = _cv_filter(s, cfg)
     ff.x = np.array([[s[L.INDENT_FX]], [s[L.INDENT_FX + 1]]])
     pf = _param_filter(s, L.INDENT_TH, L.INDENT_PTH, 3, cfg[L.C_RF])
-    dual = cfg[L.C_METHOD] == 1
+    dual = cfg[L.C_METHOD] != 0
+    force_row = cfg[L.C_METHOD] == 1
     lag = int(cfg[L.C_LAG]) if dual else 0
     ka = _lagged_filter(s, cfg, lag) if lag else None
     for i in range(len(t)):
@@ -257,6 +260,9 @@ def indent_run(s, cfg, t, fn, pn, vals, var) -> None:
         if math.isfinite(f) and math.isfinite(p):
             dt = _accept(s, cfg, ti)
             upd = _indent_gate(s, cfg, f, p, ti, dt) if dt >= 0 else False
+            if cfg[L.C_METHOD] == 2:  # the projection: every unsaturated sample after settle_s from the first contact
+                upd = bool(s[L.STARTED] == 1 and dt > 0 and abs(f) < cfg[L.C_SAT]
+                           and ti - s[L.T_FIRST] >= cfg[L.C_SETTLE])
             if dt == 0:
                 _cv_init(kf, cfg, p)
                 _cv_init(ff, cfg, f)
@@ -269,9 +275,9 @@ def indent_run(s, cfg, t, fn, pn, vals, var) -> None:
                     s[o + L.LAG_F], s[o + L.LAG_T], s[o + L.LAG_UPD] = f, ti, 0.0
             elif dt > 0:
                 if ka is not None:
-                    _indent_dual_lagged(s, cfg, ka, pf, lag, dt, ti, f, p, upd)
+                    _indent_dual_lagged(s, cfg, ka, pf, lag, dt, ti, f, p, upd, force_row)
                 elif dual:
-                    _indent_dual(s, cfg, kf, pf, dt, ti, f, p, upd)
+                    _indent_dual(s, cfg, kf, pf, dt, ti, f, p, upd, force_row)
                 else:
                     _indent_cascade(s, cfg, kf, ff, pf, dt, ti, f, p, upd)
         else:

@@ -66,8 +66,10 @@ def _compare(primitive: str, tr: dict, cuts_fast: list[int], cuts_ref: list[int]
 
 #: every primitive, the indentation with each of its filter structures
 KINDS = [("tap", {}), ("indent", {"method": "dual"}), ("indent", {"method": "dual", "lag_samples": 0}),
-         ("indent", {"method": "cascade"}), ("slide", {})]
-KIND_IDS = ["tap", "indent-dual", "indent-dual-unsmoothed", "indent-cascade", "slide"]
+         ("indent", {"method": "cascade"}), ("indent", {"method": "projection"}),
+         ("indent", {"method": "projection", "lag_samples": 0}), ("slide", {})]
+KIND_IDS = ["tap", "indent-dual", "indent-dual-unsmoothed", "indent-cascade", "indent-projection",
+            "indent-projection-unsmoothed", "slide"]
 
 
 # exact tier: a stated tolerance (the fast path and filterpy are different arithmetic; see the test)
@@ -98,7 +100,7 @@ def test_fast_equals_filterpy_on_a_simulated_trial(primitive, settings):
     _compare(primitive, part, [keep // 3], [], **settings)
 
 
-@pytest.mark.parametrize("method", ["dual", "cascade"])
+@pytest.mark.parametrize("method", ["dual", "cascade", "projection"])
 def test_equivalence_holds_through_gaps_nan_and_saturation(method):
     rng = np.random.default_rng(7)
     tr = indent_trial(rng, stiffness=3000.0, viscosity=10.0, duration=2.0)

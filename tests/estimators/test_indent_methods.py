@@ -1,4 +1,4 @@
-"""The indentation's two filter structures: the dual filter (default) and the cascade."""
+"""The indentation's three filter structures: the dual filter (default), the cascade and the projection."""
 
 from __future__ import annotations
 
@@ -30,7 +30,10 @@ def test_the_method_is_a_validated_setting_with_its_own_state_filter_default():
     est = IndentEstimator(method="cascade", accel_noise=2e-4)
     assert est.accel_noise_ == 2e-4 and est.cfg_[L.C_QACC] == 2e-4**2 and est.cfg_[L.C_METHOD] == 0.0
     assert IndentEstimator().cfg_[L.C_METHOD] == 1.0
-    with pytest.raises(ConfigError, match=r"setting 'method' must be one of 'dual', 'cascade'; got 'joint'"):
+    proj = IndentEstimator(method="projection")
+    assert proj.accel_noise_ == 1e-3 and proj.cfg_[L.C_METHOD] == 2.0 and proj.cfg_[L.C_LAG] == 20
+    with pytest.raises(ConfigError, match=r"setting 'method' must be one of 'dual', 'cascade', 'projection'; "
+                                          r"got 'joint'"):
         IndentEstimator(method="joint")
     with pytest.raises(ConfigError, match=r"step 'indent': setting 'method' must be one of 'dual', 'cascade'"):
         IndentEstimatorOperator.build("indent", {"method": "ukf"})
@@ -42,7 +45,7 @@ def test_only_the_dual_state_filter_uses_the_parameter_estimate():
     """Each filter of the dual uses the other's estimate: starting the parameters elsewhere
     changes the dual's state trajectory; the cascade's state filter never sees them."""
     tr = _trial()
-    for method, coupled in (("dual", True), ("cascade", False)):
+    for method, coupled in (("dual", True), ("cascade", False), ("projection", False)):
         a, b = IndentEstimator(method=method), IndentEstimator(method=method, stiffness0=5000.0, viscosity0=1.0)
         _fit(a, tr)
         _fit(b, tr)
@@ -51,8 +54,8 @@ def test_only_the_dual_state_filter_uses_the_parameter_estimate():
         assert a.state_[L.N_UPDATES] == b.state_[L.N_UPDATES] > 0
 
 
-@pytest.mark.parametrize("method", ["dual", "cascade"])
-def test_both_methods_estimate_a_kelvin_voigt_trial(method):
+@pytest.mark.parametrize("method", ["dual", "cascade", "projection"])
+def test_every_method_estimates_a_kelvin_voigt_trial(method):
     tr = _trial(duration=10.0)
     est = IndentEstimator(method=method)
     out = _fit(est, tr)
@@ -64,7 +67,7 @@ def test_both_methods_estimate_a_kelvin_voigt_trial(method):
 # exact: the estimators' numba kernels are scalar loops in a fixed order, whatever the batching or the restore point
 @pytest.mark.exact
 @pytest.mark.parametrize("backend", ["fast", "filterpy"])
-@pytest.mark.parametrize("method", ["dual", "cascade"])
+@pytest.mark.parametrize("method", ["dual", "cascade", "projection"])
 def test_snapshot_mid_trial_continues_exactly(method, backend):
     tr = _trial(duration=1.5)
     whole = IndentEstimator(method=method, backend=backend)
@@ -88,3 +91,44 @@ def _same(a: np.ndarray, b: np.ndarray, backend: str) -> None:
         assert np.array_equal(a, b, equal_nan=True)
     else:
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=0.0, equal_nan=True)
+
+
+def _hunt_crossley_trial(seed: int, *, k: float, n: float, lam: float, k_m: float, tau: float, amp: float,
+                         duration: float = 12.0) -> tuple[dict, tuple[float, float]]:
+    """An indentation on ``F = k_h d^n (1 + lam d') + f_m`` (Hunt-Crossley with one Maxwell branch,
+    ``f_m' = k_m d' - f_m / tau``; ``k_h`` so that the secant stiffness at 1 N is ``k``), the
+    encoder quantised to 10 um, and the world's truth of it: the least-squares Kelvin-Voigt
+    ``(k, b)`` of the noise-free signals from 2 s on (``simulator.primitives.indent_truth``)."""
+    rng = np.random.default_rng(seed)
+    rate = 1000.0
+    t = np.arange(int(duration * rate)) / rate
+    d = 0.5 / k + amp * (1.0 - np.cos(8.0 * t))  # from the preload's depth, 2 amp down and back
+    v = np.gradient(d, 1.0 / rate)
+    fm = np.zeros_like(t)
+    for i in range(1, len(t)):
+        fm[i] = fm[i - 1] + (k_m * v[i] - fm[i - 1] / tau) / rate
+    f = (d * k) ** n * (1.0 + lam * v) + fm  # F_r (d / x_r)^n with F_r = 1 N, x_r = 1 / k
+    a = int(2.0 * rate)
+    kv, bv, _ = np.linalg.lstsq(np.c_[d[a:], v[a:], np.ones(len(t) - a)], f[a:], rcond=None)[0]
+    pos = 0.02 + np.floor(d / 1e-5 + 0.5) * 1e-5
+    tr = {"t_ns": (np.round(t * 1e9)).astype(np.int64) + 1_700_000_000_000_000_000,
+          "force_n": f + rng.normal(0.0, 0.02, len(t)), "force_t": np.zeros_like(t),
+          "pos_n": pos, "pos_t": np.zeros_like(t)}
+    return tr, (float(kv), float(bv))
+
+
+@pytest.mark.parametrize("seed,k,n,lam,k_m,tau,amp", [(0, 600.0, 1.15, 0.3, 150.0, 2.0, 0.004),
+                                                       (1, 1500.0, 1.4, 0.5, 75.0, 3.0, 0.0025),
+                                                       (2, 300.0, 1.35, 0.8, 90.0, 3.0, 0.005)])
+def test_the_projection_reads_the_worlds_truth_on_a_hunt_crossley_contact_with_relaxation(seed, k, n, lam, k_m, tau,
+                                                                                          amp):
+    """On a contact that is not Kelvin-Voigt the projection converges to the least-squares
+    Kelvin-Voigt fit the world calls the truth, within 1 % (stiffness) and 10 % (viscosity: the
+    parameters' random walks forget the first seconds the truth's fit keeps)."""
+    tr, (k_true, b_true) = _hunt_crossley_trial(seed, k=k, n=n, lam=lam, k_m=k_m, tau=tau, amp=amp)
+    est = IndentEstimator(method="projection")
+    out = _fit(est, tr)
+    assert est.reasons() == []
+    k_err = np.mean(out.values["stiffness"][-2000:]) / k_true - 1
+    b_err = np.mean(out.values["viscosity"][-2000:]) / b_true - 1
+    assert abs(k_err) < 0.01 and abs(b_err) < 0.10, (k_err, b_err)

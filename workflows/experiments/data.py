@@ -82,8 +82,8 @@ def estimated_session_features(cache: Path = CACHE_DIR, *, quiet: bool = False, 
                                indent_method: str = "dual") -> Path:
     """The cached features CSV estimated from the full simulated session of world ``seed`` (made
     on first use; its name carries :func:`estimator_digest`, so a changed estimator estimates
-    afresh). ``indent_method="cascade"`` estimates indentation with the cascade instead of the
-    dual filter (``docs/ESTIMATORS.md``)."""
+    afresh). ``indent_method="cascade"`` (or ``"projection"``) estimates indentation with that method
+    instead of the dual filter (``docs/ESTIMATORS.md``)."""
     from streamosr.cache import note, shown
     from streamosr_haptics.workflows.commands.demo import simulated_session
     from streamosr_haptics.workflows.commands.estimate import estimate

@@ -10,6 +10,9 @@ the objects known, 12 of 20; 25 repetitions, the splits of ``--seed``) on
   (``streamosr simulate --seed K``: other objects' spots, other noise);
 - world 0's session estimated with the cascade indentation estimator instead of the dual filter
   (noisier stiffness and viscosity: another difficulty);
+- world 0's session estimated with the projection indentation estimator (the least-squares
+  Kelvin-Voigt fit of a contact that is not Kelvin-Voigt: stiffness and viscosity closer to the
+  truth, ``docs/ESTIMATOR_ACCURACY.md``);
 - the simulator's true properties (no estimation error: the easiest features).
 
 Each method of :mod:`~streamosr_haptics.operators.recogniser.methods` runs at its defaults (the
@@ -53,6 +56,7 @@ FEATURE_SETS: dict[str, dict[str, Any]] = {
     "world 1, estimated": {"seed": 1},
     "world 2, estimated": {"seed": 2},
     "world 0, cascade indentation": {"seed": 0, "indent_method": "cascade"},
+    "world 0, projection indentation": {"seed": 0, "indent_method": "projection"},
     "world 0, true properties": {"true": True},
 }
 
