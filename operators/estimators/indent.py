@@ -223,7 +223,9 @@ class IndentEstimator(Estimator):
             return [f"no contact (normal force never above {self.contact_force:g} N)"]
         out = self._contact_loss(end_ns, self.max_contact_loss_s, self.max_final_release_s)
         if s[L.N_UPDATES] < self.min_updates:
-            out.append(f"only {int(s[L.N_UPDATES])} contact samples at {self.rate_:.0f} Hz "
+            what = ("samples from settle_s after the first contact" if self.method == "projection"
+                    else "contact samples")
+            out.append(f"only {int(s[L.N_UPDATES])} {what} at {self.rate_:.0f} Hz "
                        f"(need {self.min_updates})")
         return out
 

@@ -132,3 +132,15 @@ def test_the_projection_reads_the_worlds_truth_on_a_hunt_crossley_contact_with_r
     k_err = np.mean(out.values["stiffness"][-2000:]) / k_true - 1
     b_err = np.mean(out.values["viscosity"][-2000:]) / b_true - 1
     assert abs(k_err) < 0.01 and abs(b_err) < 0.10, (k_err, b_err)
+
+
+def test_the_projections_validity_reasons_name_what_is_missing():
+    tr = _trial(duration=0.6)  # 0.1 s after the 0.5 s settle, the last 20 not yet out of the smoother's lag
+    est = IndentEstimator(method="projection")
+    _fit(est, tr)
+    assert est.reasons() == ["only 80 samples from settle_s after the first contact at 1000 Hz (need 200)"]
+    lifted = {**tr, "force_n": np.zeros_like(tr["force_n"])}
+    est = IndentEstimator(method="projection")
+    out = _fit(est, lifted)
+    assert est.reasons() == ["no contact (normal force never above 0.15 N)"]
+    assert np.isnan(out.values["stiffness"]).all()
