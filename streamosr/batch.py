@@ -50,6 +50,7 @@ import io
 import json
 import math
 import os
+import shutil
 import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -59,6 +60,7 @@ from typing import Any
 
 from streamosr.errors import Interrupted, UserError
 from streamosr.io.outfile import write_text
+from streamosr.io.remote import is_url, url_digest
 
 __all__ = ["MANIFEST_SUFFIX", "BatchSummary", "TaskResult", "dask_cluster", "digest", "manifest_path", "record_table",
            "run_batch"]
@@ -79,6 +81,7 @@ class TaskResult:
     error: str | None = None  #: the input could not be processed (damaged, unreadable): the reason
     warning: str | None = None  #: processed, with a warning (e.g. a damaged tail was skipped)
     info: dict[str, Any] = field(default_factory=dict)  #: per-input figures (samples, ...) for the summary
+    files: dict[str, bytes] = field(default_factory=dict)  #: files layout: the input's output files, by name
 
 
 @dataclass
@@ -96,6 +99,8 @@ class BatchSummary:
     wall_s: float
     workers: int
     dashboard: str | None = None
+    reused_inputs: list[str] = field(default_factory=list)  #: the inputs whose outputs were kept
+    files: dict[str, dict[str, str]] = field(default_factory=dict)  #: files layout: input -> {name: sha256}
 
 
 def _ours(name: str) -> bool:
@@ -105,7 +110,8 @@ def _ours(name: str) -> bool:
 
 def digest(path: str) -> str:
     """sha256 of a file's bytes, or of a folder's files (their relative names and digests, sorted;
-    tables, manifests and hidden files left there are not part of it).
+    tables, manifests and hidden files left there are not part of it). A URL's digest is
+    :func:`streamosr.io.remote.url_digest`'s (its content's sha256, or the file system's checksum).
 
     >>> import tempfile
     >>> p = os.path.join(tempfile.mkdtemp(), "x")
@@ -113,6 +119,8 @@ def digest(path: str) -> str:
     >>> digest(p)[:16]
     'ba7816bf8f01cfea'
     """
+    if is_url(path):
+        return url_digest(path, skip=_ours)
     p = Path(path)
     try:
         if p.is_dir():
@@ -160,8 +168,27 @@ def _load_previous(table: str, columns: list[str], config: dict[str, Any], key: 
         name = entry.get("input")
         rows = grouped.get(name, [])
         if entry.get("status") == "ok" and len(rows) == entry.get("rows"):
-            out[name] = (str(entry.get("sha256")), rows)
+            out[name] = (str(entry.get("sha256") or entry.get("checksum")), rows)
     return out
+
+
+def _is_sha256(d: str) -> bool:
+    return len(d) == 64 and all(c in "0123456789abcdef" for c in d)
+
+
+def _json_safe(obj: Any) -> Any:
+    """``obj`` with what JSON cannot hold (NaN, numpy numbers, tuples) made plain."""
+    if isinstance(obj, dict):
+        return {str(k): _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_json_safe(v) for v in obj]
+    if isinstance(obj, bool) or obj is None or isinstance(obj, str | int):
+        return obj
+    try:
+        v = float(obj)
+    except (TypeError, ValueError):
+        return str(obj)
+    return None if math.isnan(v) or math.isinf(v) else v
 
 
 def _write_csv(path: str, columns: list[str], rows: Sequence[list[str]]) -> None:
@@ -248,62 +275,183 @@ def _dashboard(client: Any, local: bool) -> str | None:
     return client.dashboard_link if "dashboard" in services else None
 
 
-def run_batch(inputs: Sequence[str], out: str, *, task: Callable[[str, Any], TaskResult], columns: list[str],
-              config: dict[str, Any], task_args: Any = None, key: str | None = None,
-              flag: Callable[[str, str], list[str]] | None = None, jobs: int = 1, scheduler: str | None = None,
-              resume: bool = False, label: str = "batch", progress: Any = None,
-              quiet: bool = False) -> BatchSummary:
-    """Run ``task(input, task_args)`` for every input not already in ``out`` and write the table.
+#: where a run's outputs go: one table (``out``, CSV), one folder of files per input (``out``), none
+LAYOUTS = ("table", "files", "none")
 
-    ``columns`` is the table's header; ``key`` the column naming each row's input (default: the
-    first); ``config`` whatever besides an input's bytes decides its rows (a manifest made with
-    another one reuses nothing); ``flag(input, reason)`` the row of an input whose task failed
-    (default: none). Raises :class:`~streamosr.errors.Interrupted` after SIGINT / SIGTERM, having
-    written ``out.partial`` and its manifest with the inputs done.
+
+def _sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def _write_bytes(path: str, data: bytes) -> None:
+    """``data`` to ``path`` through a temporary name (never a half file under the final name)."""
+    p = Path(path)
+    tmp = p.with_name(f".{p.name}.{os.getpid()}.tmp")
+    try:
+        p.parent.mkdir(parents=True, exist_ok=True)
+        tmp.write_bytes(data)
+        os.replace(tmp, p)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise UserError(f"{p}: cannot write ({exc.strerror or exc})") from None
+
+
+def _file_sha(path: Path) -> str | None:
+    try:
+        return _sha256(path.read_bytes())
+    except OSError:
+        return None
+
+
+def _load_previous_files(folder: str, config: dict[str, Any], where: Sequence[str]) -> dict[str, tuple[str, dict[str, Any]]]:
+    """{input: (digest, its manifest entry)} of a previous files-layout run made with the same config
+    whose files are all still there, unchanged (looked for in the folders ``where``, in order)."""
+    try:
+        with open(manifest_path(folder)) as f:
+            man = json.load(f)
+        if man.get("format") != FORMAT or man.get("config") != config or man.get("layout") != "files":
+            return {}
+        entries = list(man.get("inputs", []))
+    except (OSError, ValueError, AttributeError):
+        return {}  # unreadable or not ours: everything is processed again
+    out = {}
+    for entry in entries:
+        if not isinstance(entry, dict) or entry.get("status") != "ok" or not isinstance(entry.get("files"), dict):
+            continue
+        found = {}
+        for name, sha in entry["files"].items():
+            loc = next((d for d in where if _file_sha(Path(d) / name) == sha), None)
+            if loc is None:
+                break
+            found[name] = loc
+        else:
+            out[str(entry.get("input"))] = (str(entry.get("sha256") or entry.get("checksum")), {**entry, "_at": found})
+    return out
+
+
+def run_batch(inputs: Sequence[str], out: str | None, *, task: Callable[[str, Any], TaskResult],
+              columns: list[str] | None = None, config: dict[str, Any] | None = None, task_args: Any = None,
+              key: str | None = None, flag: Callable[[str, str], list[str]] | None = None, jobs: int = 1,
+              scheduler: str | None = None, resume: bool = False, label: str = "batch", progress: Any = None,
+              quiet: bool = False, layout: str = "table") -> BatchSummary:
+    """Run ``task(input, task_args)`` for every input not already done and write the outputs.
+
+    ``layout`` says what is written (:data:`LAYOUTS`):
+
+    - ``"table"``: one CSV table ``out``; ``columns`` is its header, ``key`` the column naming each
+      row's input (default: the first), ``flag(input, reason)`` the row of an input whose task failed
+      (default: none);
+    - ``"files"``: ``out`` is a folder; each task's :attr:`TaskResult.files` (names in that folder,
+      unique over the inputs) are written there and its :attr:`TaskResult.info` (JSON) is kept in the
+      manifest, so that the summary of an input reused later is at hand; while the run goes on the
+      files are written to ``out.partial/`` and moved into ``out`` when it ends;
+    - ``"none"``: nothing is written (no manifest, nothing reused): the results are the summary's.
+
+    ``config`` is whatever besides an input's bytes decides its outputs (a manifest made with another
+    one reuses nothing). Raises :class:`~streamosr.errors.Interrupted` after SIGINT / SIGTERM, having
+    written ``out.partial`` and its manifest with the inputs done (``"none"``: nothing); the
+    exception's ``batch`` attribute is the :class:`BatchSummary` of the inputs done.
     """
-    key = key or columns[0]
+    if layout not in LAYOUTS:
+        raise ValueError(f"layout must be one of {LAYOUTS}; got {layout!r}")
+    config = dict(config or {})
+    columns = list(columns or [])
+    if layout == "table":
+        if not out or not columns:
+            raise ValueError("layout 'table' needs out and columns")
+        key = key or columns[0]
+    elif layout == "files" and not out:
+        raise ValueError("layout 'files' needs out (a folder)")
     names = sorted(dict.fromkeys(str(i) for i in inputs))
-    digests = {name: digest(name) for name in names}
-    previous: dict[str, tuple[str, list[list[str]]]] = {}
-    if resume:
-        partial = out + PARTIAL_SUFFIX
-        if not os.path.isfile(manifest_path(partial)) and not os.path.isfile(manifest_path(out)):
+    digests = {name: digest(name) for name in names} if layout != "none" else {n: "" for n in names}
+    partial = (out or "") + PARTIAL_SUFFIX
+    previous: dict[str, tuple[str, Any]] = {}
+    old_files: dict[str, Any] = {}  # files layout: the finished run's entries (their files are ours)
+    if layout == "table":
+        assert out is not None and key is not None
+        if resume:
+            if not os.path.isfile(manifest_path(partial)) and not os.path.isfile(manifest_path(out)):
+                raise UserError(f"--resume: no interrupted run to continue ({manifest_path(partial)} not found)")
+            previous.update(_load_previous(out, columns, config, key))
+            previous.update(_load_previous(partial, columns, config, key))
+        else:
+            previous.update(_load_previous(out, columns, config, key))
+    elif layout == "files":
+        assert out is not None
+        if resume and not os.path.isfile(manifest_path(partial)) and not os.path.isfile(manifest_path(out)):
             raise UserError(f"--resume: no interrupted run to continue ({manifest_path(partial)} not found)")
-        previous.update(_load_previous(out, columns, config, key))
-        previous.update(_load_previous(partial, columns, config, key))
-    else:
-        previous.update(_load_previous(out, columns, config, key))
+        old_files = _load_previous_files(out, config, [out])
+        previous.update(old_files)
+        if resume:
+            previous.update(_load_previous_files(partial, config, [partial, out]))
     rows: dict[str, list[list[str]]] = {}
     results: dict[str, TaskResult] = {}
+    files_of: dict[str, dict[str, str]] = {}  # files layout: input -> {file name: sha256}
+    at: dict[str, dict[str, str]] = {}  # files layout: input -> {file name: the folder it is in now}
+    kept_info: dict[str, dict[str, Any]] = {}
     for name in names:
         if name in previous and previous[name][0] == digests[name]:
-            rows[name] = previous[name][1]
+            if layout == "table":
+                rows[name] = previous[name][1]
+            else:
+                entry = previous[name][1]
+                rows[name] = []
+                files_of[name], at[name] = dict(entry["files"]), dict(entry["_at"])
+                kept_info[name] = dict(entry.get("summary") or {})
     todo = [n for n in names if n not in rows]
-    reused = len(rows)
+    reused_names = [n for n in names if n in rows]
     t0 = time.perf_counter()
     board = _Board(progress, len(todo))
     workers, dashboard = 1, None
-
-    partial = out + PARTIAL_SUFFIX
     last_saved = [-math.inf]
+
+    def write_manifest(path: str, done: list[str], complete: bool) -> None:
+        if layout == "table":
+            _write_manifest(path, names=done, digests=digests, rows=rows, results=results, columns=columns,
+                            config=config, complete=complete)
+        else:
+            _write_manifest(path, names=done, digests=digests, rows=rows, results=results, columns=columns,
+                            config=config, complete=complete, files=files_of,
+                            summaries={n: results[n].info if n in results else kept_info.get(n, {}) for n in done})
 
     def save_partial() -> list[str]:
         done = [n for n in names if n in rows]
-        _write_csv(partial, columns, [r for n in done for r in rows[n]])
-        _write_manifest(partial, names=done, digests=digests, rows=rows, results=results, columns=columns,
-                        config=config, complete=False)
+        if layout == "table":
+            _write_csv(partial, columns, [r for n in done for r in rows[n]])
+        if layout != "none":
+            write_manifest(partial, done, complete=False)
         last_saved[0] = time.perf_counter()
         return done
 
     def take(res: TaskResult) -> None:
         results[res.input] = res
-        if res.error is None or res.rows:  # a failed input's own rows are flagged by its task
+        if layout == "files":
+            files_of[res.input], at[res.input] = {}, {}
+            if res.error is None:
+                for fname, data in res.files.items():
+                    _write_bytes(os.path.join(partial, fname), data)
+                    files_of[res.input][fname], at[res.input][fname] = _sha256(data), partial
+            res.files = {}  # written: not kept in memory
+            res.info = _json_safe(res.info)  # as the manifest keeps it for a later run
+            rows[res.input] = []
+        elif res.error is None or res.rows:  # a failed input's own rows are flagged by its task
             rows[res.input] = res.rows
         else:
             rows[res.input] = [flag(res.input, res.error)] if flag else []
         board.add(res.error is not None)
-        if time.perf_counter() - last_saved[0] >= SAVE_EVERY_S:  # what a crash of this process would lose
-            save_partial()
+        if layout != "none" and time.perf_counter() - last_saved[0] >= SAVE_EVERY_S:
+            save_partial()  # what a crash of this process would lose
+
+    def summary() -> BatchSummary:
+        info = {n: kept_info[n] for n in names if n in kept_info}
+        info.update({n: r.info for n, r in results.items()})
+        return BatchSummary(
+            out=out or "", manifest=manifest_path(out) if out and layout != "none" else "", inputs=names,
+            processed=len(results), reused=len(reused_names),
+            failed={n: r.error for n, r in results.items() if r.error is not None},
+            warnings={n: r.warning for n, r in results.items() if r.warning},
+            info={n: info[n] for n in names if n in info}, wall_s=time.perf_counter() - t0,
+            workers=workers, dashboard=dashboard, reused_inputs=reused_names, files=files_of)
 
     client = cluster = futures = None
     try:
@@ -334,24 +482,51 @@ def run_batch(inputs: Sequence[str], out: str, *, task: Callable[[str, Any], Tas
         if client is not None and futures:
             client.cancel(list(futures))
         done = save_partial()
-        raise Interrupted(signum, f"with {len(done)} of {len(names)} input(s) done; wrote {partial} "
-                                  f"(continue with --resume)") from None
+        if layout == "none":
+            account = f"with {len(done)} of {len(names)} input(s) done"
+        else:
+            account = (f"with {len(done)} of {len(names)} input(s) done; wrote {partial} and "
+                       f"{manifest_path(partial)} (continue with --resume)")
+        stop = Interrupted(signum, account)
+        stop.batch = summary()  # type: ignore[attr-defined]
+        raise stop from None
     finally:
         if client is not None:
             client.close()
         if cluster is not None:
             cluster.close()
-    _write_csv(out, columns, [r for n in names for r in rows[n]])
-    _write_manifest(out, names=names, digests=digests, rows=rows, results=results, columns=columns,
-                    config=config, complete=True)
-    for stale in (out + PARTIAL_SUFFIX, manifest_path(out + PARTIAL_SUFFIX)):
-        Path(stale).unlink(missing_ok=True)
-    return BatchSummary(
-        out=out, manifest=manifest_path(out), inputs=names, processed=len(todo), reused=reused,
-        failed={n: r.error for n, r in results.items() if r.error is not None},
-        warnings={n: r.warning for n, r in results.items() if r.warning},
-        info={n: r.info for n, r in results.items()}, wall_s=time.perf_counter() - t0,
-        workers=workers, dashboard=dashboard)
+    if layout == "table":
+        assert out is not None
+        _write_csv(out, columns, [r for n in names for r in rows[n]])
+        write_manifest(out, names, complete=True)
+    elif layout == "files":
+        assert out is not None
+        _finish_folder(out, partial, names=names, at=at, files_of=files_of, old=old_files)
+        write_manifest(out, names, complete=True)
+    if layout != "none":
+        for stale in (partial, manifest_path(partial)):
+            if os.path.isdir(stale):
+                shutil.rmtree(stale, ignore_errors=True)
+            else:
+                Path(stale).unlink(missing_ok=True)
+    return summary()
+
+
+def _finish_folder(out: str, partial: str, *, names: list[str], at: dict[str, dict[str, str]],
+                   files_of: dict[str, dict[str, str]], old: dict[str, Any]) -> None:
+    """Move a files-layout run's new files from ``partial`` into ``out``; remove the files of the
+    previous run (``old``: its manifest's entries) that no input of this one has any more."""
+    Path(out).mkdir(parents=True, exist_ok=True)
+    Path(manifest_path(out)).unlink(missing_ok=True)  # out is changing: it is not a finished run's until the end
+    for name in names:
+        for fname, where in at.get(name, {}).items():
+            if where != out:
+                os.replace(os.path.join(where, fname), os.path.join(out, fname))
+    keep = {f for n in names for f in files_of.get(n, {})}
+    for entry in old.values():
+        for fname in entry[1].get("files", {}):
+            if fname not in keep:
+                Path(out, fname).unlink(missing_ok=True)
 
 
 def record_table(table: str, inputs: Sequence[str], *, columns: list[str], config: dict[str, Any],
@@ -374,17 +549,28 @@ def record_table(table: str, inputs: Sequence[str], *, columns: list[str], confi
 
 def _write_manifest(table: str, *, names: list[str], digests: dict[str, str], rows: dict[str, list[list[str]]],
                     results: dict[str, TaskResult], columns: list[str], config: dict[str, Any],
-                    complete: bool) -> None:
+                    complete: bool, files: dict[str, dict[str, str]] | None = None,
+                    summaries: dict[str, dict[str, Any]] | None = None) -> None:
     entries = []
     for name in names:
         res = results.get(name)
-        entry: dict[str, Any] = {"input": name, "sha256": digests[name], "rows": len(rows[name]),
-                                 "status": "failed" if res is not None and res.error is not None else "ok"}
+        d = digests[name]
+        entry: dict[str, Any] = {"input": name, **({"sha256": d} if _is_sha256(d) else {"checksum": d})}
+        if files is None:
+            entry["rows"] = len(rows[name])
+        entry["status"] = "failed" if res is not None and res.error is not None else "ok"
         if res is not None and res.error is not None:
             entry["reason"] = res.error
         if res is not None and res.warning:
             entry["warning"] = res.warning
+        if files is not None:
+            entry["files"] = dict(files.get(name, {}))
+            entry["summary"] = _json_safe((summaries or {}).get(name, {}))
         entries.append(entry)
-    man = {"format": FORMAT, "table": os.path.basename(table), "complete": complete, "config": config,
-           "columns": columns, "inputs": entries}
+    man: dict[str, Any] = {"format": FORMAT}
+    if files is None:
+        man.update({"table": os.path.basename(table), "complete": complete, "config": config, "columns": columns})
+    else:
+        man.update({"folder": os.path.basename(table), "layout": "files", "complete": complete, "config": config})
+    man["inputs"] = entries
     write_text(manifest_path(table), json.dumps(man, indent=1, sort_keys=False) + "\n")
