@@ -28,6 +28,7 @@ from streamosr.errors import DataError, UserError
 from streamosr.io.outfile import write_text
 
 __all__ = [
+    "add_batch_args",
     "add_resume_args",
     "discard",
     "reason_kinds",
@@ -52,6 +53,15 @@ def add_resume_args(p: argparse.ArgumentParser, *, dataset: bool = False) -> Non
     else:
         p.add_argument("--resume", metavar="STATE.npz",
                        help="continue an interrupted run from its checkpoint (same recordings and outputs)")
+
+
+def add_batch_args(p: argparse.ArgumentParser) -> None:
+    """``--jobs N`` and ``--scheduler tcp://HOST:8786``: where a dataset's inputs run (``streamosr.batch``)."""
+    p.add_argument("--jobs", type=int, default=1, metavar="N",
+                   help="inputs processed at once: N > 1 runs them as tasks on a local Dask cluster of N worker "
+                        "processes (127.0.0.1); 1 (the default) one after another in this process")
+    p.add_argument("--scheduler", metavar="tcp://HOST:8786",
+                   help="run the inputs as tasks on this existing Dask cluster (docs/CLUSTER.md)")
 
 
 def run_resumable(built: Any, *, progress: Callable[[int], None] | None = None, checkpoint: str | None = None,

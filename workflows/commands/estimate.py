@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import glob
 import math
 import sys
 import tempfile
@@ -227,52 +226,11 @@ def estimate(recordings: list[str], out: str, *, spec: str | Path = DEFAULT_SPEC
     }
 
 def expand_inputs(paths: list[str], *, members: bool = False) -> list[str]:
-    """The inputs of a dataset: files and bag folders as given; a folder of recordings stands for its
-    ``.mcap`` files and bag folders; a glob pattern for its matches; ``LIST.txt`` for the inputs it
-    names (one a line, ``#`` comments; relative to the list's folder). Sorted, each once.
-
-    A file found in a folder, by a pattern or in a list (``members``) that turns out damaged is an
-    input like any other: its task says why. A path that names nothing, or a file given by name
-    that is no recording (a CSV, ...), is the user's mistake (:class:`UserError`).
-    """
+    """The inputs of a dataset (:func:`streamosr_haptics.workflows.inputs.expand_inputs`)."""
     # deferred: the CLI imports every command module to build its parser
-    from streamosr_haptics.workflows.inputs import EXPECTED, classify
+    from streamosr_haptics.workflows.inputs import expand_inputs as expand
 
-    out: list[str] = []
-    for path in paths:
-        p = Path(path)
-        if path == "-":
-            raise UserError("standard input ('-') is one recording: give it alone, not among other inputs")
-        if any(c in path for c in "*?[") and not p.exists():
-            found = sorted(glob.glob(path, recursive=True))
-            if not found:
-                raise UserError(f"{path}: the pattern matches no file or folder; {EXPECTED}")
-            out += expand_inputs(found, members=True)
-            continue
-        if p.is_file() and p.suffix in (".txt", ".list"):
-            try:
-                lines = p.read_text().splitlines()
-            except (OSError, UnicodeDecodeError) as exc:
-                raise UserError(f"{path}: cannot read the list of inputs ({exc})") from None
-            named = [ln.strip() for ln in lines if ln.strip() and not ln.strip().startswith("#")]
-            if not named:
-                raise UserError(f"{path}: the list of inputs names none")
-            out += expand_inputs([s if Path(s).is_absolute() else str(p.parent / s) for s in named], members=True)
-            continue
-        if p.is_dir() and not (p / "metadata.yaml").is_file():
-            members = sorted(str(m) for m in p.glob("*.mcap"))
-            members += sorted(str(d) for d in p.iterdir() if d.is_dir() and (d / "metadata.yaml").is_file())
-            if members:
-                out += members
-                continue
-        if members and p.is_file():
-            out.append(path)
-            continue
-        kind, found = classify(path)
-        if kind not in ("recording", "bag"):
-            raise UserError(f"{found if found.startswith('not a bag') else f'{path}: {found}'}; {EXPECTED}")
-        out.append(path)
-    return sorted(dict.fromkeys(out))
+    return expand(paths, members=members)
 
 
 def _config(*, spec: str | Path, overrides: list[str], profile: str | None,
@@ -296,14 +254,19 @@ def _estimate_task(path: str, settings: dict[str, Any]) -> Any:
     """One input's rows (in ``settings["columns"]``): runs on a Dask worker or in this process."""
     # deferred: the CLI imports every command module to build its parser
     from streamosr.batch import TaskResult
+    from streamosr.io.remote import local_copy, localise
 
     columns = settings["columns"]
     with tempfile.TemporaryDirectory(prefix="streamosr-estimate-") as tmp:
         out = str(Path(tmp) / "features.csv")
         try:
-            summary = estimate([path], out, spec=settings["spec"], overrides=settings["overrides"], quiet=True,
-                               profile=settings["profile"], trials=settings["trials"], labels=settings["labels"],
-                               fill={"input": path})
+            with local_copy(path) as local:  # a URL: read here, on the worker
+                try:
+                    summary = estimate([local], out, spec=settings["spec"], overrides=settings["overrides"],
+                                       quiet=True, profile=settings["profile"], trials=settings["trials"],
+                                       labels=settings["labels"], fill={"input": path})
+                except UserError as exc:
+                    raise UserError(localise(str(exc), local, path)) from None
         except UserError as exc:  # a damaged input: its rows say why; the other inputs go on
             why = str(exc).splitlines()[0].split("; streamosr reads ")[0].removeprefix(f"{path}: ")
             return TaskResult(path, rows=_flagged(Path(out + ".partial"), columns, why), error=why,
@@ -351,6 +314,7 @@ def estimate_dataset(recordings: list[str], out: str, *, spec: str | Path = DEFA
     """
     # deferred: the CLI imports every command module to build its parser
     from streamosr.batch import run_batch
+    from streamosr.io.remote import is_url, local_copy
     from streamosr_haptics.workflows.inputs import classify
     from streamosr_haptics.workflows.ros2_input import bag_has_ground_truth
 
@@ -361,6 +325,12 @@ def estimate_dataset(recordings: list[str], out: str, *, spec: str | Path = DEFA
     overrides = list(overrides or [])
 
     def truth_of(path: str) -> bool:
+        if is_url(path):  # read here as the workers read it (the digest reads it here too)
+            try:
+                with local_copy(path) as local:
+                    return truth_of(local)
+            except UserError:
+                return True  # unreadable: its task says why; keep the columns
         kind = classify(path)[0]
         if kind == "bag":
             try:
@@ -512,8 +482,11 @@ def _cmd(args: argparse.Namespace) -> int:
         raise UserError(f"{what} runs in this process: --jobs and --scheduler are for datasets of recordings and bags")
     single = None  # one input, here: run as always (its .partial on damage), then its manifest
     if not one_pipeline and args.jobs == 1 and not args.scheduler and args.resume is None:
+        # deferred: the CLI imports every command module to build its parser
+        from streamosr.io.remote import is_url
+
         found = expand_inputs(args.recordings)
-        single = found if len(found) == 1 else None
+        single = found if len(found) == 1 and not is_url(found[0]) else None  # a URL: read as a task
     if one_pipeline or single:
         summary = estimate(single or args.recordings, args.out, spec=args.spec, overrides=args.set,
                            quiet=args.json, profile=args.profile, trials=args.trials, labels=args.labels,
