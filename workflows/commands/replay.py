@@ -32,6 +32,7 @@ from streamosr_haptics.pipelines import spec_path
 from streamosr_haptics.workflows.commands.curve_plot import save_plot, text_plot
 from streamosr_haptics.workflows.live.spec import add_method_option
 from streamosr_haptics.workflows.outcome import (
+    add_batch_args,
     add_resume_args,
     discard,
     nothing_reached,
@@ -48,7 +49,10 @@ DEFAULT_SPEC = spec_path("replay")
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("replay", help="replay a recording through estimators and the recogniser",
                        description=__doc__.split("\n\n", 1)[1] if __doc__ else None)
-    p.add_argument("recordings", nargs="+", metavar="REC.mcap", help="recording(s) to replay")
+    p.add_argument("recordings", nargs="+", metavar="INPUT",
+                   help="recording or bag to replay; several (files, folders of them, glob patterns ('rec/*.mcap'), "
+                        "a list file LIST.txt, fsspec URLs): each replayed on its own into the --out folder "
+                        "(docs/CLUSTER.md); '-': standard input")
     p.add_argument("--train-features", metavar="FEATURES.csv", default=None,
                    help="train the recogniser on these feature rows (as `streamosr live` does) and decide each "
                    "exploration when it ends, writing the decision then; without it, the paper's protocol")
@@ -57,7 +61,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="which repetition of the protocol's splits (default 0)")
     p.add_argument("--known-classes", type=int, default=None,
                    help="known classes drawn (default: 60 %% of the recording's objects, the paper's 12 of 20)")
-    p.add_argument("--out", default="results.mcap", help="results MCAP (default results.mcap)")
+    p.add_argument("--out", default=None,
+                   help="results MCAP (default results.mcap); of several inputs: the folder of their results files "
+                        "(default results), with FOLDER.manifest.json beside it")
     p.add_argument("--features-out", metavar="CSV", help="also write the feature rows as CSV")
     p.add_argument("--plot", metavar="PNG", help="save the ARI curve as a PNG")
     p.add_argument("--spec", default=str(DEFAULT_SPEC), help="pipeline spec (default pipelines/replay.toml)")
@@ -66,7 +72,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    "(repeatable)")
     add_method_option(p)
     add_bag_arguments(p)
-    add_resume_args(p)
+    add_batch_args(p)
+    add_resume_args(p, dataset=True)
     add_common(p)
     p.set_defaults(func=_cmd)
 
@@ -314,7 +321,22 @@ def _num(v: float) -> str:
 
 
 def _cmd(args: argparse.Namespace) -> int:
+    # deferred: the CLI imports every command module to build its parser
+    from streamosr_haptics.workflows.inputs import dataset_inputs
+
     check_outputs(("--plot", args.plot))
+    one_pipeline = bool(args.checkpoint) or bool(args.resume)
+    if one_pipeline and (args.jobs != 1 or args.scheduler):
+        raise UserError("--checkpoint / --resume STATE.npz runs in this process: --jobs and --scheduler are for "
+                        "datasets of recordings and bags")
+    inputs = None if one_pipeline else dataset_inputs(args.recordings, jobs=args.jobs, scheduler=args.scheduler,
+                                                      resume=args.resume == "")
+    if inputs is not None:
+        return _cmd_dataset(args, inputs)
+    if args.resume == "":
+        raise UserError("--resume alone continues an interrupted run of a dataset; for one recording give "
+                        "the checkpoint: --resume STATE.npz")
+    args.out = args.out or "results.mcap"
     if args.train_features:
         return _cmd_streaming(args)
     s = replay(args.recordings, seed=args.seed, repetition=args.repetition,
@@ -484,3 +506,208 @@ def _cmd_streaming(args: argparse.Namespace) -> int:
                          checkpoint_every_s=args.checkpoint_every, profile=args.profile, trials=args.trials,
                          labels=args.labels, method=args.method)
     return _report(s, args, format_streaming, "streaming")
+
+
+# -- a dataset: every input replayed on its own, one results file each (streamosr.batch) -------------
+#: each input's results file in the output folder: NAME.results.mcap (workflows.inputs.output_names)
+RESULTS_SUFFIX = ".results.mcap"
+DATASET_OUT = "results"
+
+
+def _dataset_config(args: argparse.Namespace) -> dict[str, Any]:
+    """What besides an input's bytes decides its results (a manifest made otherwise reuses nothing)."""
+    # deferred: the CLI imports every command module to build its parser
+    import streamosr
+    from streamosr.batch import digest
+
+    spec = args.spec
+    if args.train_features and spec == str(DEFAULT_SPEC):
+        from streamosr_haptics.workflows.live.command import DEFAULT_SPEC as LIVE_SPEC
+
+        spec = str(LIVE_SPEC)
+
+    def file(path: str | None) -> dict[str, str] | None:
+        return None if not path else {"path": path, "sha256": digest(path)}
+
+    return {
+        "command": "replay",
+        "streamosr_version": streamosr.__version__,
+        "pipeline": {"spec": str(spec), "sha256": digest(str(spec)), "overrides": list(args.set)},
+        "method": args.method,
+        "train_features": file(args.train_features),
+        "seed": args.seed, "repetition": args.repetition, "known_classes": args.known_classes,
+        "robot_profile": file(args.profile),
+        "trials": args.trials,
+        "labels": file(args.labels),
+    }
+
+
+def _replay_task(path: str, settings: dict[str, Any]) -> Any:
+    """One input's results file and summary: runs on a Dask worker or in this process."""
+    # deferred: the CLI imports every command module to build its parser
+    import tempfile
+
+    from streamosr.batch import TaskResult
+    from streamosr.cli import json_safe
+    from streamosr.io.remote import local_copy, localise
+
+    name = settings["names"][path]
+    with tempfile.TemporaryDirectory(prefix="streamosr-replay-") as tmp:
+        out = str(Path(tmp) / name)
+        try:
+            with local_copy(path) as local:  # a URL: read here, on the worker
+                try:
+                    if settings["train_features"]:
+                        s = replay_streaming([local], settings["train_features"], out=out, spec=settings["spec"],
+                                             overrides=settings["overrides"], quiet=True,
+                                             profile=settings["profile"], trials=settings["trials"],
+                                             labels=settings["labels"], method=settings["method"])
+                    else:
+                        s = replay([local], seed=settings["seed"], repetition=settings["repetition"],
+                                   known_classes=settings["known_classes"], out=out, spec=settings["spec"],
+                                   overrides=settings["overrides"], quiet=True, profile=settings["profile"],
+                                   trials=settings["trials"], labels=settings["labels"], method=settings["method"])
+                except UserError as exc:
+                    raise UserError(localise(str(exc), local, path)) from None
+                s = localise(json_safe(s), local, path)
+        except UserError as exc:  # a damaged input: named, the other inputs go on
+            why = str(exc).splitlines()[0].split("; streamosr reads ")[0].removeprefix(f"{path}: ")
+            return TaskResult(path, error=why, info={"input": path, "message": str(exc)})
+        data = Path(out).read_bytes() if Path(out).is_file() else b""
+    s.pop("steps", None)
+    s.pop("curve", None)
+    if s.get("decided"):
+        s["decided"] = {k: v for k, v in s["decided"].items() if k != "rows"}
+    s["recordings"] = [path]
+    s["results"] = str(Path(settings["out"]) / name) if data else None
+    warning = "; ".join(w for w in s.get("warnings", []) if not w.startswith("note:")) or s.get("warning")
+    return TaskResult(path, files={name: data} if data else {}, warning=warning or None,
+                      info={"input": path, **s})
+
+
+def replay_dataset(inputs: list[str], out: str, args: argparse.Namespace, *, quiet: bool = False) -> dict[str, Any]:
+    """Replay every input on its own (as ``streamosr replay INPUT`` replays it) into ``out/`` (one
+    ``NAME.results.mcap`` each, :data:`RESULTS_SUFFIX`), with ``out.manifest.json`` beside it; inputs
+    unchanged since are not replayed again. Raises :class:`~streamosr.errors.Interrupted` after
+    SIGINT / SIGTERM (``out.partial/`` and its manifest hold the inputs done; ``--resume`` continues).
+    """
+    # deferred: the CLI imports every command module to build its parser
+    from streamosr.batch import run_batch
+    from streamosr_haptics.workflows.inputs import check_folder, output_names
+
+    check_folder(out, inputs)
+    names = output_names(inputs, RESULTS_SUFFIX)
+    spec = None if args.train_features and args.spec == str(DEFAULT_SPEC) else args.spec
+    if args.train_features and not Path(args.train_features).is_file():
+        raise UserError(f"--train-features {args.train_features}: no such file")
+    settings = {"names": names, "out": out, "train_features": args.train_features, "spec": spec,
+                "overrides": list(args.set), "seed": args.seed, "repetition": args.repetition,
+                "known_classes": args.known_classes, "profile": args.profile, "trials": args.trials,
+                "labels": args.labels, "method": args.method}
+    if args.known_classes is not None and args.known_classes < 1:
+        raise UserError(f"--known-classes must be >= 1; got {args.known_classes}")
+    if args.seed < 0 or args.repetition < 0:
+        raise UserError(f"--seed and --repetition must be >= 0; got {args.seed} and {args.repetition}")
+    t0 = time.perf_counter()
+    with make_progress("replay", unit="inputs", quiet=quiet) as bar:
+        done = run_batch(inputs, out, task=_replay_task, task_args=settings, config=_dataset_config(args),
+                         layout="files", jobs=args.jobs, scheduler=args.scheduler, resume=args.resume == "",
+                         label="replay", progress=bar, quiet=quiet)
+    return _dataset_summary(done, out, time.perf_counter() - t0)
+
+
+def _dataset_summary(done: Any, out: str, wall: float) -> dict[str, Any]:
+    per = []
+    for name in done.inputs:
+        info = dict(done.info.get(name) or {"input": name})
+        info["status"] = "failed" if name in done.failed else "ok"
+        info["reused"] = name in done.reused_inputs
+        if name in done.failed:
+            info["reason"] = done.failed[name]
+        per.append(info)
+    ok = [p for p in per if p["status"] == "ok"]
+
+    def total(*keys: str) -> int:
+        n = 0
+        for p in ok:
+            v: Any = p
+            for k in keys:
+                v = v.get(k) if isinstance(v, dict) else None
+            n += int(v or 0)
+        return n
+
+    explorations = total("rows", "explorations") + total("explorations")
+    return {
+        "out": out,
+        "manifest": done.manifest,
+        "inputs": len(done.inputs),
+        "processed": done.processed,
+        "reused": done.reused,
+        "failed": done.failed,
+        "workers": done.workers,
+        "dashboard": done.dashboard,
+        "explorations": explorations,
+        "valid": total("rows", "valid") if any("rows" in p for p in ok) else None,
+        "decided": {k: total("decided", k) for k in ("known", "novel", "rejected")},
+        "wall_s": wall,
+        "replays": per,
+    }
+
+
+def format_dataset(s: dict[str, Any]) -> str:
+    """A dataset replay's text summary: a line per input, then the total."""
+    lines = []
+    for p in s["replays"]:
+        name = p["input"]
+        if p["status"] == "failed":
+            lines.append(f"{name}: failed: {p.get('reason')}")
+            continue
+        if "rows" in p:  # the paper's protocol
+            r = p["rows"]
+            what = f"{r['explorations']} explorations ({r['valid']} valid, {r['invalid']} invalid)"
+        else:
+            what = f"{p.get('explorations', 0)} explorations, {p.get('decisions', 0)} decided as each ended"
+        d = p.get("decided") or {}
+        if d.get("summary"):
+            what += f"; decided: {d['summary']}"
+        m = p.get("metrics") or {}
+        if m.get("known_accuracy") is not None or m.get("novel_accuracy") is not None:
+            what += (f"; known accuracy {_pct(m.get('known_accuracy')).strip()}, novel accuracy "
+                     f"{_pct(m.get('novel_accuracy')).strip()}")
+        if "ari" in m and "rows" in p:
+            what += f", ARI {_num(m.get('ari'))}"
+        where = p.get("results") or "no results file"
+        lines.append(f"{name}: {what} -> {where}" + (" (unchanged: kept)" if p.get("reused") else ""))
+    dec = s["decided"]
+    valid = f" ({s['valid']} valid)" if s.get("valid") is not None else ""
+    reused = f", {s['reused']} unchanged reused" if s["reused"] else ""
+    failed = f", {len(s['failed'])} failed" if s["failed"] else ""
+    lines.append(f"total: {s['inputs']} input(s), {s['processed']} replayed{reused}{failed}; "
+                 f"{s['explorations']} explorations{valid}; {dec['known']} called known, {dec['novel']} novel, "
+                 f"{dec['rejected']} rejected; in {s['wall_s']:.1f} s")
+    lines.append(f"results: {s['out']}/ (manifest {s['manifest']})")
+    return "\n".join(lines)
+
+
+def _cmd_dataset(args: argparse.Namespace, inputs: list[str]) -> int:
+    if args.plot or args.features_out:
+        which = "--plot" if args.plot else "--features-out"
+        raise UserError(f"{which} is for one input; a dataset writes each input's results file into --out "
+                        "(the features of a dataset: `streamosr estimate`)")
+    out = (args.out or DATASET_OUT).rstrip("/") or "."
+    s = replay_dataset(inputs, out, args, quiet=args.json)
+    for p in s["replays"]:
+        if p["status"] == "ok" and not p["reused"]:
+            for w in p.get("warnings") or []:
+                if not w.startswith("note:"):
+                    print(f"streamosr: warning: {p['input']}: {w}", file=sys.stderr)
+    if args.json:
+        emit_json(s)
+    else:
+        print(format_dataset(s))
+    if s["failed"]:
+        first, why = next(iter(s["failed"].items()))
+        more = f" (and {len(s['failed']) - 1} more: see the summary)" if len(s["failed"]) > 1 else ""
+        raise UserError(f"{len(s['failed'])} of {s['inputs']} input(s) could not be replayed: {first}: {why}{more}; "
+                        f"the other inputs' results are in {out}/")
+    return 0
