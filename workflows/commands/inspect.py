@@ -39,6 +39,7 @@ from streamosr_haptics.workflows.commands.inspect_bag import (
     format_bag_report,
     inspect_bag,
 )
+from streamosr_haptics.workflows.outcome import add_batch_args
 from streamosr_haptics.workflows.ros2_input import add_bag_arguments
 
 __all__ = ["add_parser", "format_report", "inspect_recording"]
@@ -289,6 +290,15 @@ def _cmd(args: argparse.Namespace) -> int:
     )
 
     table = load_profile(args.profile)
+    if not is_table_profile(table):  # several inputs, a folder, a pattern, a list file, a URL: a report each
+        from streamosr_haptics.workflows.inputs import dataset_inputs
+
+        inputs = dataset_inputs(args.paths, jobs=args.jobs, scheduler=args.scheduler, accept=INSPECTED)
+        if inputs is not None:
+            return _cmd_dataset(args, inputs)
+    elif args.jobs != 1 or args.scheduler:
+        raise UserError(f"tables (--profile {args.profile}) run in this process: --jobs and --scheduler are for "
+                        "datasets of recordings and bags")
     if is_table_profile(table):  # CSV files through a table profile (docs/TABLES.md)
         table = with_options(table, trials=args.trials, labels=args.labels, profile_path=args.profile)
         prof = profile_of(table, args.profile)
@@ -324,17 +334,127 @@ def _cmd(args: argparse.Namespace) -> int:
     return 0
 
 
+# -- a dataset: one report per input (streamosr.batch, nothing written) ------------------------------
+def _inspect_task(path: str, settings: dict[str, Any]) -> Any:
+    """One input's report: runs on a Dask worker or in this process."""
+    # deferred: the CLI imports every command module to build its parser
+    from streamosr.batch import TaskResult
+    from streamosr.cli import json_safe
+    from streamosr.errors import Interrupted
+    from streamosr.io.remote import local_copy, localise
+    from streamosr_haptics.workflows.inputs import resolve_inputs
+
+    try:
+        with local_copy(path) as local:  # a URL: read here, on the worker
+            try:
+                bags = resolve_inputs([local], accept=INSPECTED).bags
+                if bags is not None:
+                    report = inspect_bag(bags, profile=settings["profile"], trials=settings["trials"],
+                                         labels=settings["labels"], max_gap_ms=settings["max_gap_ms"])
+                else:
+                    report = inspect_recording([local], topics=settings["topics"], max_gap_ms=settings["max_gap_ms"])
+            except UserError as exc:
+                raise UserError(localise(str(exc), local, path)) from None
+            report = localise(json_safe(report), local, path)
+    except UserError as exc:  # not readable at all: named, the other inputs go on
+        return TaskResult(path, error=str(exc).splitlines()[0], info={"input": path, "message": str(exc)})
+    if report.get("stopped") == "signal":  # this process was stopped (inputs run here): stop the dataset
+        raise Interrupted(int(report.get("signal") or 2))
+    report = {"input": path, "bag": bags is not None, **report}
+    error = None if report["ok"] else str(report["damage_report"] or report["run_error"]).splitlines()[0]
+    return TaskResult(path, error=error, info=report)
+
+
+def inspect_dataset(inputs: list[str], args: argparse.Namespace, *, quiet: bool = False) -> dict[str, Any]:
+    """Inspect every input on its own (as ``streamosr inspect INPUT`` does); the reports in input order."""
+    # deferred: the CLI imports every command module to build its parser
+    from streamosr.batch import run_batch
+
+    settings = {"topics": dict(_parse_topic(t) for t in args.topic), "max_gap_ms": args.max_gap_ms,
+                "profile": args.profile, "trials": args.trials, "labels": args.labels}
+    with make_progress("inspect", unit="inputs", quiet=quiet) as bar:
+        done = run_batch(inputs, None, task=_inspect_task, task_args=settings, layout="none", jobs=args.jobs,
+                         scheduler=args.scheduler, label="inspect", progress=bar, quiet=quiet)
+    return _dataset_reports(done)
+
+
+def _dataset_reports(done: Any) -> dict[str, Any]:
+    reports = [done.info[n] if "paths" in done.info.get(n, {}) or "account" in done.info.get(n, {}) else
+               {"input": n, "ok": False, "error": done.failed.get(n), **done.info.get(n, {})}
+               for n in done.inputs if n in done.info]
+    return {
+        "inputs": len(done.inputs),
+        "inspected": len(reports),
+        "ok": not done.failed and len(reports) == len(done.inputs),
+        "failed": done.failed,
+        "trials": sum(int(r.get("trials") or 0) for r in reports),
+        "valid_trials": sum(int(r.get("valid_trials") or 0) for r in reports),
+        "messages": sum(int(r.get("messages") or 0) for r in reports),
+        "workers": done.workers,
+        "reports": reports,
+    }
+
+
+def format_dataset(s: dict[str, Any]) -> str:
+    """The reports one after another, each under its input's name, then the total."""
+    lines = []
+    for r in s["reports"]:
+        lines.append(f"== {r['input']} ==")
+        if "account" not in r:
+            lines.append(f"error:      {r.get('message') or r.get('error')}")
+        else:
+            lines.append(format_bag_report(r) if r.get("bag") else format_report(r))
+        lines.append("")
+    bad = f", {len(s['failed'])} damaged or unreadable ({', '.join(s['failed'])})" if s["failed"] else ""
+    lines.append(f"total: {s['inspected']} of {s['inputs']} input(s) inspected{bad}; "
+                 f"{s['messages']:,} messages, {s['trials']:,} trials ({s['valid_trials']:,} valid)")
+    return "\n".join(lines)
+
+
+def _cmd_dataset(args: argparse.Namespace, inputs: list[str]) -> int:
+    # deferred: the CLI imports every command module to build its parser
+    from streamosr.errors import Interrupted
+
+    try:
+        s = inspect_dataset(inputs, args, quiet=args.json)
+    except Interrupted as exc:  # the reports of the inputs done, marked partial; then exit 130 / 143
+        s = _dataset_reports(exc.batch)  # type: ignore[attr-defined]
+        s["stopped"] = "signal"
+        if args.json:
+            emit_json(s)
+        else:
+            print("PARTIAL (interrupted): the reports of the inputs done\n" + format_dataset(s))
+        raise Interrupted(exc.signum, f"{exc.account} (their reports above; the others not inspected)",
+                          json_emitted=args.json) from None
+    if args.json:
+        emit_json(s)
+    else:
+        print(format_dataset(s))
+    if s["failed"]:
+        first, why = next(iter(s["failed"].items()))
+        more = f" (and {len(s['failed']) - 1} more)" if len(s["failed"]) > 1 else ""
+        print(f"streamosr: error: {len(s['failed'])} of {s['inputs']} input(s) damaged or unreadable: "
+              f"{first}: {why}{more}", file=sys.stderr)
+        return 2
+    return 0
+
+
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "inspect",
         help="what a recording holds (topics, trials, invalid trials, damage)",
         description="Describe an MCAP recording through the same source and decoder the pipelines use. "
-        "Exit code 2 when the file is damaged or unreadable (the partial account is printed).",
+        "Exit code 2 when the file is damaged or unreadable (the partial account is printed). Several inputs "
+        "(files, folders of them, glob patterns, a list file LIST.txt, fsspec URLs): one report each "
+        "(docs/CLUSTER.md), exit code 2 when any is damaged.",
     )
-    p.add_argument("paths", nargs="+", metavar="REC.mcap", help="recording(s); several are merged by log time; '-' reads stdin")
+    p.add_argument("paths", nargs="+", metavar="INPUT",
+                   help="recording, bag or other MCAP file; several (files, folders, 'rec/*.mcap', LIST.txt, URLs): "
+                        "a report each; '-' reads stdin")
     p.add_argument("--topic", action="append", default=[], metavar="KIND=TOPIC",
                    help=f"read KIND ({', '.join(TOPICS)}) from TOPIC (repeatable)")
     p.add_argument("--max-gap-ms", type=float, default=1.5, help="largest sample step that is not a gap (ms)")
     add_bag_arguments(p)
+    add_batch_args(p)
     add_common(p)
     p.set_defaults(func=_cmd)
