@@ -294,3 +294,45 @@ def test_sigint_on_a_replay_of_a_folder_exits_130_and_resume_finishes_it(recs, a
     said = json.loads(r.stdout)
     assert (said["reused"], said["processed"]) == (len(done), 8 - len(done))
     assert set(_results(out).values()) == {alone["s1"]} and len(_results(out)) == 8
+
+
+def test_estimate_of_memory_urls_is_the_table_of_the_files_with_their_urls(memfs, recs, tmp_path):
+    import csv
+
+    from streamosr_haptics.workflows.commands.estimate import estimate_dataset
+
+    d = _folder(tmp_path / "d", recs[:2])
+    here, there = tmp_path / "here.csv", tmp_path / "there.csv"
+    estimate_dataset([str(d)], str(here), quiet=True)
+    s = estimate_dataset(["memory://ds/"], str(there), quiet=True)
+    assert (s["processed"], s["failed"]) == (2, {})
+
+    def rows(path: Path) -> list[dict[str, str]]:
+        with open(path, newline="") as f:
+            return list(csv.DictReader(f))
+
+    a, b = rows(here), rows(there)
+    assert sorted({r.pop("input") for r in a}) == [str(d / "s1.mcap"), str(d / "s2.mcap")]
+    assert sorted({r.pop("input") for r in b}) == ["memory:///ds/s1.mcap", "memory:///ds/s2.mcap"]
+    assert a == b and len(a) == 12
+
+
+class _Listing:
+    """A file system whose listing states a content checksum (as an object store's ETag)."""
+
+    def __init__(self, info: dict):
+        self._info = info
+
+    def info(self, path: str) -> dict:
+        return self._info
+
+    def open(self, path: str, mode: str = "rb"):
+        raise AssertionError("the checksum is in the listing: the object is not read")
+
+
+def test_a_urls_digest_is_the_file_systems_checksum_when_it_states_one():
+    from streamosr.io.remote import _file_digest
+
+    assert _file_digest(_Listing({"ETag": '"9b2cf535f27731c974343645a3985328"'}), "b/k") == \
+        "etag:9b2cf535f27731c974343645a3985328"
+    assert _file_digest(_Listing({"crc32c": "AAAAAA=="}), "b/k") == "crc32c:AAAAAA=="
