@@ -18,6 +18,10 @@ work still queued or running is cancelled and the inputs done so far are written
 ``TABLE.partial`` (with ``TABLE.partial.manifest.json``, also rewritten every
 :data:`SAVE_EVERY_S` while the run goes on); ``resume=True`` continues from there.
 
+Besides a table, a run may write a folder of files, each input's own (``layout="files"``: ``replay``'s
+results files, in ``OUT.partial/`` until the run ends), or nothing (``layout="none"``: ``inspect``'s
+reports, returned). An input may be a URL fsspec reads (:mod:`streamosr.io.remote`): the tasks read it.
+
 Tasks travel between our own processes (Dask pickles a task's function and arguments and its
 result); nothing a user gives is unpickled: inputs are read by the workers as files, the manifest is
 JSON and the table CSV.
