@@ -38,6 +38,7 @@ from pathlib import Path
 
 from streamosr.errors import UserError
 from streamosr.io.file_kind import describe_head, sniff_bytes
+from streamosr.io.remote import basename, is_url, join, url_fs
 
 __all__ = ["EXPECTED", "Inputs", "check_folder", "classify", "dataset_inputs", "describe", "expand_inputs",
            "output_names", "resolve_inputs"]
@@ -226,8 +227,6 @@ def expand_inputs(paths: Sequence[str], *, members: bool = False,
     """
     import glob
 
-    from streamosr.io.remote import is_url
-
     out: list[str] = []
     for path in paths:
         if is_url(path):
@@ -276,8 +275,6 @@ def _listed(path: str, lines: list[str]) -> list[str]:
 
 def _expand_url(url: str, *, members: bool) -> list[str]:
     """:func:`expand_inputs` of one URL, on its fsspec file system."""
-    from streamosr.io.remote import basename, join, url_fs
-
     fs, path = url_fs(url)
     try:
         if any(c in path for c in "*?["):
@@ -320,8 +317,6 @@ def dataset_inputs(given: Sequence[str], *, jobs: int = 1, scheduler: str | None
     file), any URL, or one input with ``--jobs N > 1``, ``--scheduler`` or ``--resume`` (alone). A
     single path that is no input keeps the command's own message (None: the command tells it).
     """
-    from streamosr.io.remote import is_url
-
     if jobs < 1:
         raise UserError(f"--jobs must be an integer >= 1; got {jobs}")
     alone = jobs == 1 and not scheduler and not resume

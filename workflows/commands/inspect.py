@@ -291,6 +291,7 @@ def _cmd(args: argparse.Namespace) -> int:
 
     table = load_profile(args.profile)
     if not is_table_profile(table):  # several inputs, a folder, a pattern, a list file, a URL: a report each
+        # deferred: the CLI imports every command module to build its parser
         from streamosr_haptics.workflows.inputs import dataset_inputs
 
         inputs = dataset_inputs(args.paths, jobs=args.jobs, scheduler=args.scheduler, accept=INSPECTED)

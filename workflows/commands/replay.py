@@ -522,6 +522,7 @@ def _dataset_config(args: argparse.Namespace) -> dict[str, Any]:
 
     spec = args.spec
     if args.train_features and spec == str(DEFAULT_SPEC):
+        # deferred: the CLI imports every command module to build its parser
         from streamosr_haptics.workflows.live.command import DEFAULT_SPEC as LIVE_SPEC
 
         spec = str(LIVE_SPEC)
@@ -547,6 +548,7 @@ def _replay_task(path: str, settings: dict[str, Any]) -> Any:
     # deferred: the CLI imports every command module to build its parser
     import tempfile
 
+    # deferred: the CLI imports every command module to build its parser
     from streamosr.batch import TaskResult
     from streamosr.cli import json_safe
     from streamosr.io.remote import local_copy, localise
