@@ -48,7 +48,7 @@ __all__ = ["basename", "is_url", "join", "local_copy", "localise", "url_digest",
 
 _URL = re.compile(r"^[A-Za-z][A-Za-z0-9+.-]+://")
 #: what a file system's info may state about a file's content (cheaper than reading it)
-_CHECKSUMS = ("ETag", "etag", "md5Hash", "content_md5", "crc32c")
+_CHECKSUMS = ("ETag", "etag", "md5Hash", "crc32c")
 
 
 def is_url(text: str) -> bool:
