@@ -336,3 +336,21 @@ def test_a_urls_digest_is_the_file_systems_checksum_when_it_states_one():
     assert _file_digest(_Listing({"ETag": '"9b2cf535f27731c974343645a3985328"'}), "b/k") == \
         "etag:9b2cf535f27731c974343645a3985328"
     assert _file_digest(_Listing({"crc32c": "AAAAAA=="}), "b/k") == "crc32c:AAAAAA=="
+
+
+def test_a_trained_replay_of_a_folder_equals_each_input_alone(recs, tmp_path, capsys):
+    train = tmp_path / "train.csv"
+    assert main(["estimate", str(recs[0]), "--out", str(train)]) == 0
+    d = _folder(tmp_path / "d", recs[1:])
+    want = {}
+    for p in recs[1:]:
+        res = tmp_path / f"{p.stem}.mcap"
+        assert main(["replay", str(p), "--train-features", str(train), "--out", str(res)]) == 0
+        want[p.stem] = res.read_bytes()
+    capsys.readouterr()
+    assert main(["replay", str(d), "--train-features", str(train), "--out", str(tmp_path / "res"), "--json"]) == 0
+    said = json.loads(capsys.readouterr().out)
+    assert [r["mode"] for r in said["replays"]] == ["streaming", "streaming"]
+    assert _results(tmp_path / "res") == want
+    man = json.loads((tmp_path / "res.manifest.json").read_text())
+    assert man["config"]["train_features"]["sha256"] == hashlib.sha256(train.read_bytes()).hexdigest()
