@@ -337,7 +337,8 @@ def run_batch(inputs: Sequence[str], out: str | None, *, task: Callable[[str, An
               columns: list[str] | None = None, config: dict[str, Any] | None = None, task_args: Any = None,
               key: str | None = None, flag: Callable[[str, str], list[str]] | None = None, jobs: int = 1,
               scheduler: str | None = None, resume: bool = False, label: str = "batch", progress: Any = None,
-              quiet: bool = False, layout: str = "table") -> BatchSummary:
+              quiet: bool = False, layout: str = "table",
+              names_of: Callable[[str], Sequence[str]] | None = None) -> BatchSummary:
     """Run ``task(input, task_args)`` for every input not already done and write the outputs.
 
     ``layout`` says what is written (:data:`LAYOUTS`):
@@ -348,7 +349,8 @@ def run_batch(inputs: Sequence[str], out: str | None, *, task: Callable[[str, An
     - ``"files"``: ``out`` is a folder; each task's :attr:`TaskResult.files` (names in that folder,
       unique over the inputs) are written there and its :attr:`TaskResult.info` (JSON) is kept in the
       manifest, so that the summary of an input reused later is at hand; while the run goes on the
-      files are written to ``out.partial/`` and moved into ``out`` when it ends;
+      files are written to ``out.partial/`` and moved into ``out`` when it ends; ``names_of(input)``
+      (optional) names the files an input's task writes: a kept input's must be those;
     - ``"none"``: nothing is written (no manifest, nothing reused): the results are the summary's.
 
     ``config`` is whatever besides an input's bytes decides its outputs (a manifest made with another
@@ -395,6 +397,9 @@ def run_batch(inputs: Sequence[str], out: str | None, *, task: Callable[[str, An
     kept_info: dict[str, dict[str, Any]] = {}
     for name in names:
         if name in previous and previous[name][0] == digests[name]:
+            if layout == "files" and names_of is not None and \
+                    sorted(previous[name][1]["files"]) != sorted(names_of(name)):
+                continue  # its output's name changed (another input of the same name came): made again
             if layout == "table":
                 rows[name] = previous[name][1]
             else:

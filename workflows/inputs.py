@@ -309,13 +309,15 @@ def _expand_url(url: str, *, members: bool) -> list[str]:
 
 
 def dataset_inputs(given: Sequence[str], *, jobs: int = 1, scheduler: str | None = None, resume: bool = False,
-                   accept: Sequence[str] = ("recording", "bag")) -> list[str] | None:
-    """The inputs of a command's run as a dataset (``streamosr.batch``), or None for a run of one
-    input in the command's process, as the command has always run it.
+                   accept: Sequence[str] = ("recording", "bag")) -> tuple[list[str], bool]:
+    """(the inputs, whether they run as a dataset) of a command given ``given``.
 
-    A dataset is more than one input (several paths, a folder of recordings, a pattern, a list
-    file), any URL, or one input with ``--jobs N > 1``, ``--scheduler`` or ``--resume`` (alone). A
-    single path that is no input keeps the command's own message (None: the command tells it).
+    A dataset (``streamosr.batch``) is more than one input (several paths, a folder of recordings,
+    a pattern, a list file), any URL, or one input with ``--jobs N > 1``, ``--scheduler`` or
+    ``--resume`` (alone). Otherwise the one input runs in the command's process as the command has
+    always run it: the inputs are then ``given`` itself when it is one path (standard input, a path
+    that is no input: the command's own message tells it), else the one input a pattern or a list
+    names.
     """
     if jobs < 1:
         raise UserError(f"--jobs must be an integer >= 1; got {jobs}")
@@ -324,16 +326,17 @@ def dataset_inputs(given: Sequence[str], *, jobs: int = 1, scheduler: str | None
         if not alone:
             raise UserError("standard input runs in this process: --jobs, --scheduler and --resume (alone) are "
                             "for datasets of recordings and bags")
-        return None
+        return list(given), False
     try:
         found = expand_inputs(list(given), accept=accept)
     except UserError:
         if alone and len(given) == 1 and not is_url(given[0]):
-            return None
+            return list(given), False
         raise
     if alone and len(found) == 1 and not is_url(found[0]):
-        return None
-    return found
+        return (list(given) if len(given) == 1 and not any(c in given[0] for c in "*?[")
+                and Path(given[0]).suffix not in (".txt", ".list") else found), False
+    return found, True
 
 
 def output_names(inputs: Sequence[str], suffix: str) -> dict[str, str]:

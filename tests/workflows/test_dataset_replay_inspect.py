@@ -186,6 +186,8 @@ def test_inspect_of_one_input_is_unchanged_and_of_a_folder_a_report_each(recs, t
     assert main(["inspect", str(recs[0])]) == 0
     one = capsys.readouterr().out
     assert one.startswith(f"files:      {recs[0]} (")
+    assert main(["inspect", str(d / "s1*.mcap")]) == 0  # a pattern naming one input: that input, as always
+    assert capsys.readouterr().out == one.replace(str(recs[0]), str(d / "s1.mcap"))
     assert main(["inspect", str(d)]) == 0
     text = capsys.readouterr().out
     parts = text.split("\n\n")
@@ -354,3 +356,23 @@ def test_a_trained_replay_of_a_folder_equals_each_input_alone(recs, tmp_path, ca
     assert _results(tmp_path / "res") == want
     man = json.loads((tmp_path / "res.manifest.json").read_text())
     assert man["config"]["train_features"]["sha256"] == hashlib.sha256(train.read_bytes()).hexdigest()
+
+
+def test_an_input_whose_results_name_changes_is_replayed_again_and_its_old_file_removed(recs, alone, tmp_path,
+                                                                                       capsys):
+    a = _folder(tmp_path / "a", recs[:1])
+    _folder(tmp_path / "c", recs[2:])
+    out = tmp_path / "res"
+    assert main(["replay", str(a), str(tmp_path / "c"), "--out", str(out)]) == 0
+    assert _results(out) == {"s1": alone["s1"], "s3": alone["s3"]}
+    b = tmp_path / "b"
+    b.mkdir()
+    shutil.copyfile(recs[1], b / "s1.mcap")  # another s1.mcap: both named by their folders now
+    capsys.readouterr()
+    assert main(["replay", str(a), str(b), str(tmp_path / "c"), "--out", str(out), "--json"]) == 0
+    said = json.loads(capsys.readouterr().out)
+    assert (said["processed"], said["reused"]) == (2, 1)
+    assert _results(out) == {"a_s1": alone["s1"], "b_s1": alone["s2"], "s3": alone["s3"]}  # s1's old file gone
+    assert [r["results"] for r in said["replays"]] == [
+        str(out / "a_s1.results.mcap"), str(out / "b_s1.results.mcap"), str(out / "s3.results.mcap")]
+    assert said["replays"][0]["input"] == str(a / "s1.mcap")

@@ -294,9 +294,10 @@ def _cmd(args: argparse.Namespace) -> int:
         # deferred: the CLI imports every command module to build its parser
         from streamosr_haptics.workflows.inputs import dataset_inputs
 
-        inputs = dataset_inputs(args.paths, jobs=args.jobs, scheduler=args.scheduler, accept=INSPECTED)
-        if inputs is not None:
+        inputs, dataset = dataset_inputs(args.paths, jobs=args.jobs, scheduler=args.scheduler, accept=INSPECTED)
+        if dataset:
             return _cmd_dataset(args, inputs)
+        args.paths = inputs  # one input: as given, or the one a pattern or a list names
     elif args.jobs != 1 or args.scheduler:
         raise UserError(f"tables (--profile {args.profile}) run in this process: --jobs and --scheduler are for "
                         "datasets of recordings and bags")

@@ -329,10 +329,12 @@ def _cmd(args: argparse.Namespace) -> int:
     if one_pipeline and (args.jobs != 1 or args.scheduler):
         raise UserError("--checkpoint / --resume STATE.npz runs in this process: --jobs and --scheduler are for "
                         "datasets of recordings and bags")
-    inputs = None if one_pipeline else dataset_inputs(args.recordings, jobs=args.jobs, scheduler=args.scheduler,
-                                                      resume=args.resume == "")
-    if inputs is not None:
-        return _cmd_dataset(args, inputs)
+    if not one_pipeline:
+        inputs, dataset = dataset_inputs(args.recordings, jobs=args.jobs, scheduler=args.scheduler,
+                                         resume=args.resume == "")
+        if dataset:
+            return _cmd_dataset(args, inputs)
+        args.recordings = inputs  # one input: as given, or the one a pattern or a list names
     if args.resume == "":
         raise UserError("--resume alone continues an interrupted run of a dataset; for one recording give "
                         "the checkpoint: --resume STATE.npz")
@@ -613,8 +615,8 @@ def replay_dataset(inputs: list[str], out: str, args: argparse.Namespace, *, qui
     t0 = time.perf_counter()
     with make_progress("replay", unit="inputs", quiet=quiet) as bar:
         done = run_batch(inputs, out, task=_replay_task, task_args=settings, config=_dataset_config(args),
-                         layout="files", jobs=args.jobs, scheduler=args.scheduler, resume=args.resume == "",
-                         label="replay", progress=bar, quiet=quiet)
+                         layout="files", names_of=lambda n: [names[n]], jobs=args.jobs, scheduler=args.scheduler,
+                         resume=args.resume == "", label="replay", progress=bar, quiet=quiet)
     return _dataset_summary(done, out, time.perf_counter() - t0)
 
 
