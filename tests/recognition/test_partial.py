@@ -13,8 +13,18 @@ from streamosr.cli import main
 from streamosr.message import Message
 from streamosr.operator import collect
 from streamosr_haptics.operators.estimators.steady_state import SteadyState
-from streamosr_haptics.operators.messages import PROPERTIES, EstimateBatch, FeatureRow, TrialEnd, TrialInfo
-from streamosr_haptics.operators.recogniser.features_io import FeatureTable, read_features, write_features
+from streamosr_haptics.operators.messages import (
+    PROPERTIES,
+    EstimateBatch,
+    FeatureRow,
+    TrialEnd,
+    TrialInfo,
+)
+from streamosr_haptics.operators.recogniser.features_io import (
+    FeatureTable,
+    read_features,
+    write_features,
+)
 from streamosr_haptics.operators.recogniser.hierarchical import BayesOpenSet
 from streamosr_haptics.operators.recogniser.open_set import OpenSetRecogniser
 from streamosr_haptics.operators.recognition.recogniser_op import OpenSetRecogniserOperator
