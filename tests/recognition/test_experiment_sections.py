@@ -75,6 +75,7 @@ def test_experiment_all_runs_every_section(features, tmp_path):
     assert set(texts) == set(SECTIONS) and all(t.startswith("## ") for t in texts.values())
 
 
+@pytest.mark.slow  # full tier: every method on several feature sets (the other sections stay fast)
 def test_robustness_quick_runs_every_method_on_the_given_features(features, tmp_path, capsys,
                                                                  monkeypatch):
     from streamosr_haptics.operators.recogniser import methods

@@ -89,8 +89,10 @@ def test_a_model_of_some_properties_takes_rows_of_those_and_keeps_them_in_its_st
         model(seed=0, features=("friction",)).fit(np.ones((4, 4)), np.array(["a", "a", "b", "b"]))
 
 
-@pytest.mark.parametrize(("primitives", "features"), [("slide", ["friction"]),
-                                                      ("indent", ["stiffness", "viscosity"])])
+@pytest.mark.parametrize(("primitives", "features"), [
+    ("slide", ["friction"]),
+    pytest.param("indent", ["stiffness", "viscosity"], marks=pytest.mark.slow),  # full tier: the slide case is fast
+])
 def test_a_session_of_one_primitive_is_estimated_and_evaluated_on_its_properties(tmp_path, capsys, primitives,
                                                                                  features):
     rec = tmp_path / "s.mcap"

@@ -71,6 +71,7 @@ def test_batches_hold_the_same_cdr_bytes_in_every_kind(every):
         assert batches(every[name]) == want, name  # ROS 1: rosbags' ros1_to_cdr gives back the very bytes
 
 
+@pytest.mark.slow  # full tier: five commands over every kind (identical rows stay in the fast tier)
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")  # the recogniser on one training row per class
 def test_inspect_replay_convert_and_run_read_every_kind(every, tmp_path, capsys):
     from tests.ros2.test_cli import ROOT

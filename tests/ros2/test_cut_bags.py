@@ -117,6 +117,7 @@ def test_inspect_names_the_unfinished_file_and_the_repair(whole, tmp_path, capsy
     assert cap.err.startswith("streamosr: error: unfinished bag ") and cap.err.count("\n") == 1
 
 
+@pytest.mark.slow  # full tier: a sweep of damages (the cut-bag test stays in the fast tier)
 def test_damage_sweep_over_a_bag_never_crashes(whole, tmp_path, capsys):
     """Truncations and seeded bit flips of a rosbags-written MCAP bag: never a crash (exit 0 or 2,
     no traceback), an error is one line naming the file, the rows before the damage are kept."""

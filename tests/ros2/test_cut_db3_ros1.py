@@ -335,6 +335,7 @@ def _damage_sweep(src: Path, suffix: str, tmp_path: Path, capsys, seed: int, cas
     return outcomes
 
 
+@pytest.mark.slow  # full tier: a sweep of damages (the cut db3 / ROS 1 test stays in the fast tier)
 def test_damage_sweep_over_a_small_db3_and_ros1_bag_never_crashes(trials, tmp_path, capsys):
     """The fast tier: 6 truncations and flips each of a two-exploration bag (32 each of the whole
     bag in the slow test below)."""
