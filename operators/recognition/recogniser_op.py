@@ -176,6 +176,8 @@ class OpenSetRecogniserOperator(Operator):
         elif msg.topic == RT["features"]:
             rr = live_row(msg, self._n_live)
             self._n_live += 1
+            if not self._fitted and (self.train_features or self._train):
+                self._fit()  # first: the properties it recognises on are the training rows'
             if not rr.row.valid:
                 self._counts["rejected"] += 1
                 emit(Message(RT["rejected"], msg.log_time, rr))
@@ -246,7 +248,8 @@ class OpenSetRecogniserOperator(Operator):
 
     def stats(self) -> dict[str, Any]:
         """Counts of the rows decided (``known``, ``novel``, ``rejected``), ``promotions``, the method
-        and its ``tau_nov`` (and ``features``, when the model recognises on some properties only); once clustering (:meth:`_clustering`), as the clusterer step counts them:
+        and its ``tau_nov`` (and ``features``, when the model recognises on some properties only);
+        once clustering (:meth:`_clustering`), as the clusterer step counts them:
         ``clustered`` (rows routed to them), ``clusters`` (live), ``outliers_removed`` (samples),
         ``promoted`` (clusters)."""
         gate = getattr(self._model, "gate", self._model)

@@ -152,6 +152,10 @@ def test_the_recogniser_step_decides_rows_on_the_features_it_was_set_to_and_name
     partial = train.with_name("slides.csv")
     write_features(partial, FeatureTable(np.where(np.arange(4) == 3, X, np.nan), y, np.arange(len(y)),
                                          np.full(len(y), "s"), np.ones(len(y), bool), np.full(len(y), "")))
+    lazy = OpenSetRecogniserOperator(method="bayes", train_features=str(partial))  # fitted at its first row
+    lazy.setup()
+    assert next(m.payload for m in _live(lazy, [math.nan, math.nan, math.nan, 2.0], 0)
+                if m.topic == "/decisions").label == "b"
     wrong = OpenSetRecogniserOperator(method="bayes", train_features=str(partial), features=["stiffness"])
     wrong.setup()
     with pytest.raises(Exception, match=r"have no stiffness \(they have friction\)"):
