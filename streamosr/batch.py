@@ -106,6 +106,12 @@ class BatchSummary:
     reused_inputs: list[str] = field(default_factory=list)  #: the inputs whose outputs were kept
     files: dict[str, dict[str, str]] = field(default_factory=dict)  #: files layout: input -> {name: sha256}
 
+    def figures(self) -> dict[str, Any]:
+        """What every batch command's summary reports of the run (its ``--json`` keys)."""
+        return {"manifest": self.manifest, "inputs": len(self.inputs), "processed": self.processed,
+                "reused": self.reused, "failed": self.failed, "workers": self.workers,
+                "dashboard": self.dashboard}
+
 
 def _ours(name: str) -> bool:
     """A file a run may leave in an input folder (a table, a manifest, a temporary): not the input."""

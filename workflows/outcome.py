@@ -31,6 +31,7 @@ __all__ = [
     "add_batch_args",
     "add_resume_args",
     "discard",
+    "failed_inputs",
     "reason_kinds",
     "nothing_reached",
     "run_resumable",
@@ -53,6 +54,19 @@ def add_resume_args(p: argparse.ArgumentParser, *, dataset: bool = False) -> Non
     else:
         p.add_argument("--resume", metavar="STATE.npz",
                        help="continue an interrupted run from its checkpoint (same recordings and outputs)")
+
+
+def failed_inputs(failed: dict[str, str], inputs: int, what: str, more: str = "") -> str:
+    """One line for the inputs of a batch that failed: how many, the first and why.
+
+    >>> failed_inputs({"a.mcap": "not an MCAP file"}, 3, "could not be replayed")
+    '1 of 3 input(s) could not be replayed: a.mcap: not an MCAP file'
+    >>> failed_inputs({"a": "x", "b": "y"}, 2, "damaged", more=": see the summary")
+    '2 of 2 input(s) damaged: a: x (and 1 more: see the summary)'
+    """
+    first, why = next(iter(failed.items()))
+    rest = f" (and {len(failed) - 1} more{more})" if len(failed) > 1 else ""
+    return f"{len(failed)} of {inputs} input(s) {what}: {first}: {why}{rest}"
 
 
 def add_batch_args(p: argparse.ArgumentParser) -> None:

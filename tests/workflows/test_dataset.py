@@ -169,8 +169,9 @@ def test_stopped_then_resumed_keeps_the_inputs_done(tmp_path, sig):
         time.sleep(0.01)
     p.send_signal(sig)
     _, err = p.communicate(timeout=60)
-    if p.returncode == 0:
-        pytest.skip("the run finished before the signal")
+    # the signal follows the first input's entry within one 10 ms poll; seven more inputs take
+    # seconds: a run that ended anyway did not stop on it
+    assert p.returncode != 0, f"the estimate ran to its end after SIGINT: {err}"
     assert p.returncode == 128 + sig, err
     line = err.strip().splitlines()[-1]
     assert line.startswith(f"streamosr: interrupted by {signal.Signals(sig).name} with ") and "--resume" in line

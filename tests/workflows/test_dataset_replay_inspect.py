@@ -283,8 +283,9 @@ def test_sigint_on_a_replay_of_a_folder_exits_130_and_resume_finishes_it(recs, a
         time.sleep(0.01)
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=120)
-    if p.returncode == 0:
-        pytest.skip("the run finished before the signal")
+    # the signal follows the first input's entry within one 10 ms poll; seven more inputs take
+    # seconds: a run that ended anyway did not stop on it
+    assert p.returncode != 0, f"the replay ran to its end after SIGINT: {err}"
     assert p.returncode == 130, err
     assert err.strip().splitlines()[-1].startswith("streamosr: interrupted by SIGINT with ")
     assert not (tmp_path / "res.manifest.json").exists()

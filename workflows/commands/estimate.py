@@ -31,6 +31,7 @@ from streamosr_haptics.pipelines import spec_path
 from streamosr_haptics.workflows.outcome import (
     add_resume_args,
     discard,
+    failed_inputs,
     nothing_reached,
     reason_kinds,
     run_resumable,
@@ -358,14 +359,8 @@ def estimate_dataset(recordings: list[str], out: str, *, spec: str | Path = DEFA
     return {
         "recordings": done.inputs,
         "out": out,
-        "manifest": done.manifest,
         "ground_truth": truth,
-        "inputs": len(done.inputs),
-        "processed": done.processed,
-        "reused": done.reused,
-        "failed": done.failed,
-        "workers": done.workers,
-        "dashboard": done.dashboard,
+        **done.figures(),
         "rows": rows,
         "valid": valid,
         "invalid": rows - valid,
@@ -541,8 +536,7 @@ def _cmd(args: argparse.Namespace) -> int:
         print(f"streamosr: warning: {summary['warning']}", file=sys.stderr)
     failed = summary.get("failed") or {}
     if failed:
-        first, why = next(iter(failed.items()))
-        more = f" (and {len(failed) - 1} more: the rows with reason 'input: ...')" if len(failed) > 1 else ""
-        raise UserError(f"{len(failed)} of {summary['inputs']} input(s) could not be processed: {first}: {why}"
-                        f"{more}; the other inputs' rows are in {summary['out']}")
+        more = ": the rows with reason 'input: ...'"
+        raise UserError(f"{failed_inputs(failed, summary['inputs'], 'could not be processed', more)}; "
+                        f"the other inputs' rows are in {summary['out']}")
     return 0

@@ -39,7 +39,7 @@ from streamosr_haptics.workflows.commands.inspect_bag import (
     format_bag_report,
     inspect_bag,
 )
-from streamosr_haptics.workflows.outcome import add_batch_args
+from streamosr_haptics.workflows.outcome import add_batch_args, failed_inputs
 from streamosr_haptics.workflows.ros2_input import add_bag_arguments
 
 __all__ = ["add_parser", "format_report", "inspect_recording"]
@@ -433,10 +433,8 @@ def _cmd_dataset(args: argparse.Namespace, inputs: list[str]) -> int:
     else:
         print(format_dataset(s))
     if s["failed"]:
-        first, why = next(iter(s["failed"].items()))
-        more = f" (and {len(s['failed']) - 1} more)" if len(s["failed"]) > 1 else ""
-        print(f"streamosr: error: {len(s['failed'])} of {s['inputs']} input(s) damaged or unreadable: "
-              f"{first}: {why}{more}", file=sys.stderr)
+        print(f"streamosr: error: {failed_inputs(s['failed'], s['inputs'], 'damaged or unreadable')}",
+              file=sys.stderr)
         return 2
     return 0
 

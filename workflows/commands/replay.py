@@ -36,6 +36,7 @@ from streamosr_haptics.workflows.outcome import (
     add_batch_args,
     add_resume_args,
     discard,
+    failed_inputs,
     nothing_reached,
     reason_kinds,
     run_resumable,
@@ -653,13 +654,7 @@ def _dataset_summary(done: Any, out: str, wall: float) -> dict[str, Any]:
     explorations = total("rows", "explorations") + total("explorations")
     return {
         "out": out,
-        "manifest": done.manifest,
-        "inputs": len(done.inputs),
-        "processed": done.processed,
-        "reused": done.reused,
-        "failed": done.failed,
-        "workers": done.workers,
-        "dashboard": done.dashboard,
+        **done.figures(),
         "explorations": explorations,
         "valid": total("rows", "valid") if any("rows" in p for p in ok) else None,
         "decided": {k: total("decided", k) for k in ("known", "novel", "rejected")},
@@ -720,8 +715,6 @@ def _cmd_dataset(args: argparse.Namespace, inputs: list[str]) -> int:
     else:
         print(format_dataset(s))
     if s["failed"]:
-        first, why = next(iter(s["failed"].items()))
-        more = f" (and {len(s['failed']) - 1} more: see the summary)" if len(s["failed"]) > 1 else ""
-        raise UserError(f"{len(s['failed'])} of {s['inputs']} input(s) could not be replayed: {first}: {why}{more}; "
+        raise UserError(f"{failed_inputs(s['failed'], s['inputs'], 'could not be replayed', ': see the summary')}; "
                         f"the other inputs' results are in {out}/")
     return 0
