@@ -27,6 +27,7 @@ from streamosr.errors import DataError, Interrupted, SpecError, StepError, UserE
 
 __all__ = [
     "add_common",
+    "add_print_spec",
     "check_complete",
     "check_outputs",
     "emit_json",
@@ -38,6 +39,14 @@ __all__ = [
 ]
 
 Handler = Callable[[argparse.Namespace], int]
+
+
+def add_print_spec(p: argparse.ArgumentParser) -> None:
+    """``--print-spec``: print the pipeline the command would run, as a spec ``streamosr run`` runs,
+    and exit (:meth:`streamosr.pipeline.Pipeline.to_toml`)."""
+    p.add_argument("--print-spec", action="store_true",
+                   help="print the pipeline that would run (its spec with every parameter filled in and the "
+                        "command's rewrites applied, which `streamosr run` runs as it is) and exit")
 
 
 def add_common(p: argparse.ArgumentParser) -> None:
@@ -337,6 +346,14 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if args.help_params:
         return _print_params(args.spec)
     params = _spec_params(args.param)
+    if args.print_spec:
+        # deferred: start-up of every streamosr command; only this one needs it
+        from streamosr.pipeline import Pipeline
+
+        p = Pipeline.from_toml(args.spec, list(args.set), params=params)
+        p.build()  # a spec that would not run is not printed as one that does
+        sys.stdout.write(p.to_toml())
+        return 0
     outputs = _spec_outputs(args.spec, args.set, params)
     check_outputs(*((f"output of {args.spec}", o) for o in outputs), ("--stats-json", args.stats_json),
                   ("--checkpoint", args.checkpoint))
@@ -535,6 +552,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="fill in a parameter of the spec's [params] (value parsed as TOML; repeatable)")
     p.add_argument("--help-params", action="store_true", help="list the spec's parameters and exit")
+    add_print_spec(p)
     p.add_argument("--set", action="append", default=[], metavar="STEP.SETTING=VALUE",
                    help="override a step setting (value parsed as TOML; repeatable)")
     p.add_argument("--stats", action="store_true", help="print per-step counters on stderr")

@@ -124,6 +124,8 @@ class Pipeline:
         self.steps: dict[str, Step] = {}
         #: the spec's ``[params]``, as declared (the values given are in the steps' settings)
         self.parameters: dict[str, SpecParam] = {}
+        #: what commands changed after the spec was read (:meth:`configure`, :meth:`replace`, ...)
+        self.rewrites: list[str] = []
         self._spec_problems: list[str] = []
 
     # -- construction -------------------------------------------------------
@@ -247,6 +249,133 @@ class Pipeline:
             where = inner
         where[key] = value
 
+    # -- rewriting: a command adapting a spec to its inputs ----------------------
+    # Each rewrite is a named graph operation, checked here and recorded in ``rewrites``; the
+    # pipeline that runs is :meth:`to_dict` / :meth:`to_toml` (``--print-spec`` on the commands),
+    # which ``streamosr run`` runs as it is.
+    def _step(self, name: str, why: str) -> Step:
+        if name not in self.steps:
+            raise UserError(f"{self.source + ': ' if self.source else ''}{why}: the pipeline has no step "
+                            f"{name!r} (steps: {', '.join(self.steps) or 'none'})")
+        return self.steps[name]
+
+    def configure(self, name: str, *, keep: bool = False, **settings: Any) -> None:
+        """Set settings of step ``name`` (``keep``: only those it does not have yet).
+
+        >>> p = Pipeline("x").add("s", "passthrough", inputs=["a"], seed=1)
+        >>> p.configure("s", seed=7); p.configure("s", keep=True, seed=9, path="p")
+        >>> p.steps["s"].settings, p.rewrites
+        ({'seed': 7, 'path': 'p'}, ['s: seed = 7', "s: path = 'p'"])
+        """
+        step = self._step(name, "configure")
+        for key, value in settings.items():
+            if keep and key in step.settings:
+                continue
+            step.settings = {**step.settings, key: value}
+            self.rewrites.append(f"{name}: {key} = {value!r}")
+
+    def replace(self, name: str, operator: str | type[Operator], **settings: Any) -> None:
+        """Step ``name`` becomes ``operator`` with exactly ``settings`` (its inputs and consumers kept).
+
+        >>> p = Pipeline("x").add("source", "zenoh-source", topic_format="/{kind}")
+        >>> p.replace("source", "mcap-source", paths=["a.mcap"])
+        >>> p.steps["source"].operator, p.steps["source"].settings, p.rewrites
+        ('mcap-source', {'paths': ['a.mcap']}, ['source: zenoh-source -> mcap-source'])
+        """
+        step = self._step(name, f"replace with {operator!r}")
+        self.rewrites.append(f"{name}: {step.operator_name} -> "
+                             f"{operator if isinstance(operator, str) else operator.__name__}")
+        self.steps[name] = Step(name, operator, dict(settings), list(step.inputs), step.on_error)
+
+    def insert_before(self, step: str, name: str, operator: str | type[Operator], *,
+                      on_error: str = "fail", **settings: Any) -> None:
+        """A new step ``name`` between ``step`` and its inputs: it takes them, ``step`` takes it.
+
+        >>> p = Pipeline("x").add("src", "mcap-source").add("decode", "passthrough", inputs=["src"])
+        >>> p.insert_before("decode", "trials", "passthrough")
+        >>> p.steps["trials"].inputs, p.steps["decode"].inputs, p.rewrites
+        (['src'], ['trials'], ['trials (passthrough) before decode'])
+        """
+        target = self._step(step, f"insert {name!r} before it")
+        self.add(name, operator, inputs=list(target.inputs), on_error=on_error, **settings)
+        self.steps[step] = Step(step, target.operator, target.settings, [name], target.on_error)
+        self.rewrites.append(f"{name} ({self.steps[name].operator_name}) before {step}")
+
+    def remove(self, *names: str) -> None:
+        """Remove steps; the steps reading them no longer do.
+
+        >>> p = Pipeline("x").add("a", "mcap-source").add("b", "passthrough", inputs=["a"])
+        >>> _ = p.add("c", "passthrough", inputs=["a", "b"])
+        >>> p.remove("b"); list(p.steps), p.steps["c"].inputs
+        (['a', 'c'], ['a'])
+        """
+        for name in names:
+            self._step(name, "remove")
+        gone = set(names)
+        self.steps = {k: s for k, s in self.steps.items() if k not in gone}
+        for k, s in self.steps.items():
+            if gone & set(s.inputs):
+                self.steps[k] = Step(k, s.operator, s.settings, [i for i in s.inputs if i not in gone], s.on_error)
+        self.rewrites.extend(f"{name}: removed" for name in names)
+
+    def expand(self, name: str, steps: list[Step], outputs: list[str]) -> None:
+        """Step ``name`` becomes the sub-graph ``steps``: the steps that read ``name`` read
+        ``outputs`` (steps of it) in its place.
+
+        >>> p = Pipeline("x").add("src", "mcap-source").add("dec", "passthrough", inputs=["src"])
+        >>> _ = p.add("out", "passthrough", inputs=["dec"])
+        >>> p.expand("dec", [Step("dec-a", "passthrough", inputs=["src"]),
+        ...                  Step("dec-b", "passthrough", inputs=["src"])], outputs=["dec-a", "dec-b"])
+        >>> list(p.steps), p.steps["out"].inputs
+        (['src', 'out', 'dec-a', 'dec-b'], ['dec-a', 'dec-b'])
+        """
+        self._step(name, "expand")
+        new = {s.name for s in steps}
+        if not set(outputs) <= new:
+            raise ValueError(f"expand {name!r}: outputs {sorted(set(outputs) - new)} are not among its steps")
+        del self.steps[name]
+        for k, s in self.steps.items():
+            if name in s.inputs:
+                i = s.inputs.index(name)
+                self.steps[k] = Step(k, s.operator, s.settings, s.inputs[:i] + list(outputs) + s.inputs[i + 1:],
+                                     s.on_error)
+        for s in steps:
+            self.add(s.name, s.operator, inputs=list(s.inputs), on_error=s.on_error, **s.settings)
+        self.rewrites.append(f"{name}: expanded into {', '.join(s.name for s in steps)}")
+
+    # -- the spec that runs ---------------------------------------------------
+    def to_dict(self, *, base: str | Path | None = None) -> dict[str, Any]:
+        """The pipeline as a spec document (what :meth:`from_dict` reads): every parameter filled
+        in, every rewrite applied. Relative paths in it are relative to ``base`` (the folder
+        they were given from: by default this process's working folder), written as ``[pipeline] base``.
+
+        >>> p = Pipeline("x").add("s", "mcap-source", paths=["a.mcap"])
+        >>> doc = p.to_dict(base="/data")
+        >>> doc["pipeline"], doc["steps"]["s"]
+        ({'name': 'x', 'base': '/data'}, {'operator': 'mcap-source', 'settings': {'paths': ['a.mcap']}})
+        """
+        steps: dict[str, Any] = {}
+        for s in self.steps.values():
+            op = s.operator if isinstance(s.operator, str) else f"{s.operator.__module__}:{s.operator.__qualname__}"
+            body: dict[str, Any] = {"operator": op}
+            if s.inputs:
+                body["inputs"] = list(s.inputs)
+            if s.on_error != "fail":
+                body["on_error"] = s.on_error
+            settings = {k: _plain(v, f"step {s.name!r}: setting {k!r}") for k, v in s.settings.items() if v is not None}
+            if settings:
+                body["settings"] = settings
+            steps[s.name] = body
+        return {"pipeline": {"name": self.name, "base": str(Path(base or Path.cwd()).resolve())}, "steps": steps}
+
+    def to_toml(self, *, base: str | Path | None = None) -> str:
+        """:meth:`to_dict` as TOML text, headed by the rewrites that made it from its spec."""
+        import tomli_w  # deferred: only --print-spec writes TOML
+
+        head = [f"# the pipeline that runs: {self.source or self.name}" + (", rewritten:" if self.rewrites else "")]
+        head += [f"#   {r}" for r in self.rewrites]
+        return "\n".join(head) + "\n" + tomli_w.dumps(self.to_dict(base=base))
+
     # -- validation -----------------------------------------------------------
     def problems(self) -> list[str]:
         """Every problem, one message each (empty when the pipeline is valid)."""
@@ -297,6 +426,22 @@ class Pipeline:
         if problems:
             raise SpecError(problems, source=self.source)
         return BuiltPipeline(self.name, dict(self.steps), ops, order)
+
+
+def _plain(value: Any, what: str) -> Any:
+    """A setting as TOML writes it: tuples as lists, paths as strings, numpy scalars and arrays as
+    Python numbers and lists; None (a default) is left out of tables."""
+    if isinstance(value, dict):
+        return {str(k): _plain(v, f"{what}.{k}") for k, v in value.items() if v is not None}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v, what) for v in value]
+    if isinstance(value, Path):
+        return str(value)
+    if isinstance(value, (str, bool, int, float)):
+        return value
+    if hasattr(value, "tolist"):
+        return _plain(value.tolist(), what)
+    raise UserError(f"{what}: {type(value).__name__} {value!r} cannot be written in a spec")
 
 
 def _read(path: Path) -> dict[str, Any]:

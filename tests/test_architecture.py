@@ -314,26 +314,6 @@ def test_every_function_level_import_of_a_project_module_says_why():
 # -- the declared pipeline is the one that runs ------------------------------------------------------
 _STEP_EDIT_MUTATORS = {"update", "setdefault", "pop", "clear", "popitem"}
 
-#: (module, function) of workflows/ that still edit a spec's steps in code, and why each cannot
-#: (yet) be a spec parameter: shrink only. Everything else fills in ``[params]``.
-_STEP_EDITS_ALLOWED = {
-    # the seed of every recogniser step (one, or the paper's parts of a spec composing them): a spec
-    # composing the parts declares no `${...}` for their seeds, and replay seeds them all alike
-    ("workflows/commands/replay.py", "replay"): "seeds each recogniser step of any spec",
-    # no --train-features: the recogniser and monitor steps go, whatever the spec calls them
-    ("workflows/live/spec.py", "train_or_drop"): "drops the untrained recogniser steps of any spec",
-    # replay of the live spec: its zenoh source becomes an mcap-source, its zenoh sinks go
-    ("workflows/live/spec.py", "live_to_recording"): "runs the live spec over recordings",
-    # ROS 2 inputs: one ros2-haptics adapter and decoder per robot the profile resolves in the bag (or
-    # the robot on rmw_zenoh), and a trial-finder before the decoder: the graph depends on the input
-    ("workflows/ros2_input.py", "wire_bag"): "one adapter and decoder per robot found in the bags",
-    ("workflows/ros2_input.py", "wire_input"): "a trial-finder before the decoder (--trials auto)",
-    ("workflows/ros2_input.py", "wire_rmw"): "the adapter of a robot on rmw_zenoh, its discovered topics",
-    # tables: table-source and a table-haptics adapter in place of the recording's source (as for bags)
-    ("workflows/table_input.py", "wire_table"): "a table source and adapter before the decoder",
-}
-
-
 def _step_edits(path: Path) -> list[tuple[str, int, str]]:
     """Where ``path`` edits a spec's steps: ``X.steps[...] =`` / ``del``, ``X.settings[...] =`` / ``del``,
     ``X.settings.update(...)`` (and the other mutators), ``X.settings =``, ``X.inputs =``, ``X.operator =``;
@@ -392,17 +372,12 @@ def _step_edits(path: Path) -> list[tuple[str, int, str]]:
 
 
 def test_no_workflow_module_edits_a_specs_steps():
-    """Commands fill in a spec's ``[params]``; they do not assign into its steps (the allow-list
-    above says where they still do, and why)."""
-    edits = {}
-    for path in sorted((ROOT / "workflows").rglob("*.py")):
-        rel = path.relative_to(ROOT).as_posix()
-        for fn, line, what in _step_edits(path):
-            edits.setdefault((rel, fn), []).append(f"{rel}:{line} {what}")
-    unexpected = [e for key, es in edits.items() if key not in _STEP_EDITS_ALLOWED for e in es]
-    assert unexpected == [], "fill in spec parameters instead of editing steps: " + "; ".join(unexpected)
-    stale = sorted(set(_STEP_EDITS_ALLOWED) - set(edits))
-    assert stale == [], f"no longer edits steps: remove from the allow-list: {stale}"
+    """Commands fill in a spec's ``[params]``; where the graph depends on the input (a bag's robots,
+    a table's adapter, a live spec over recordings) they rewrite it through the Pipeline's recorded
+    operations (configure, replace, insert_before, remove, expand), never by assigning into its steps."""
+    edits = [f"{path.relative_to(ROOT).as_posix()}:{line} {what} (in {fn})"
+             for path in sorted((ROOT / "workflows").rglob("*.py")) for fn, line, what in _step_edits(path)]
+    assert edits == [], "fill in spec parameters or use Pipeline's rewrites instead of editing steps: " + "; ".join(edits)
 
 
 def test_the_step_edit_finder_finds_each_kind(tmp_path):

@@ -18,6 +18,7 @@ from typing import Any
 
 from streamosr.errors import UserError
 from streamosr.io.rosbag.meta import resolve
+from streamosr.pipeline import Step
 
 __all__ = ["add_bag_arguments", "bag_has_ground_truth", "estimated_wrench", "load_intervals", "load_profile",
            "spec_params", "wire_bag", "wire_input"]
@@ -165,10 +166,9 @@ def wire_bag(p: Any, bags: list[str], *, profile: dict[str, Any] | None = None, 
         raise UserError(f"{where}{exc}") from None
     require_markers(robots, trials)
     _require_decodable(robots, bags)
-    src = p.steps["source"]
-    src.operator = "rosbag-source"
-    src.settings = {"paths": list(bags)}
-    decode = p.steps.pop("decode")
+    p.replace("source", "rosbag-source", paths=list(bags))
+    decode = p.steps["decode"]
+    branches: list[Step] = []
     decodes = []
     chosen = []
     for r in robots:
@@ -178,22 +178,19 @@ def wire_bag(p: Any, bags: list[str], *, profile: dict[str, Any] | None = None, 
         find: dict[str, Any] = {"session": r.session or Path(bags[0]).name}
         if intervals:
             find["intervals"] = intervals
-        p.add(f"adapt{tag}", "ros2-haptics", inputs=["source"], profile=table, robot=r.name if len(robots) > 1 else "",
-              topics=topics, prefix=prefix, trials="auto" if trials == "auto" else "profile", find_trials=find)
-        last = f"adapt{tag}"
+        branches.append(Step(f"adapt{tag}", "ros2-haptics", inputs=["source"], settings={
+            "profile": table, "robot": r.name if len(robots) > 1 else "", "topics": topics, "prefix": prefix,
+            "trials": "auto" if trials == "auto" else "profile", "find_trials": find}))
         dset = dict(decode.settings)
         if prefix:
             from streamosr_haptics.operators.codec import TOPICS
 
             dset["topics"] = {k: prefix + v for k, v in TOPICS.items()}
-        p.add(f"decode{tag}", decode.operator, inputs=[last], on_error=decode.on_error, **dset)
+        branches.append(Step(f"decode{tag}", decode.operator, dset, [f"adapt{tag}"], decode.on_error))
         decodes.append(f"decode{tag}")
         chosen.append({"robot": r.name, "force": r.force.topic, "position": r.position.topic,
                        "trials": "auto" if auto else r.trials})
-    for s in p.steps.values():
-        if "decode" in s.inputs:
-            i = s.inputs.index("decode")
-            s.inputs[i:i + 1] = decodes
+    p.expand("decode", branches, outputs=decodes)
     return {"profile": _profile_source(table, profile_path), "robots": chosen}
 
 
@@ -210,10 +207,8 @@ def wire_input(p: Any, bags: list[str] | None, *, profile: str | None = None, tr
     if trials == "auto":
         if "decode" not in p.steps:
             raise UserError("the pipeline needs a step named 'decode' to find trials")
-        d = p.steps["decode"]
         settings: dict[str, Any] = {"intervals": intervals} if intervals else {}
-        p.add("trials", "trial-finder", inputs=list(d.inputs), **settings)
-        d.inputs = ["trials"]
+        p.insert_before("decode", "trials", "trial-finder", **settings)
     return None
 
 
@@ -277,10 +272,8 @@ def wire_rmw(p: Any, profile: dict[str, Any], robot: str, topics: dict[str, str]
     if "decode" not in p.steps:
         raise UserError("the live pipeline needs a step named 'decode' to read a ROS 2 robot")
     names = rmw_robot_ids(profile)
-    src.operator = "rmw-zenoh-source"
-    for k in ("topic_format", "kinds"):
-        src.settings.pop(k, None)
-    src.settings["domain"] = domain
+    kept = {k: v for k, v in src.settings.items() if k not in ("topic_format", "kinds")}
+    p.replace(src.name, "rmw-zenoh-source", **{**kept, "domain": domain})
     name = robot if robot in names else names[0]
     from streamosr_haptics.operators.ros2_profile import parse_profile
 
@@ -288,7 +281,9 @@ def wire_rmw(p: Any, profile: dict[str, Any], robot: str, topics: dict[str, str]
     find: dict[str, Any] = {"session": spec.session or name}
     # this robot's table only: it is resolved against its own topics (other robots may be another worker's)
     own = {"robots": {name: profile["robots"][name]}} if "robots" in profile else profile
-    p.add("adapt", "ros2-haptics", inputs=[src.name], profile=own, topics=dict(topics),
-          trials="auto" if trials == "auto" else "profile", find_trials=find)
-    p.steps["decode"].inputs = ["adapt"]
+    if p.steps["decode"].inputs != [src.name]:
+        raise UserError(f"the live pipeline's 'decode' step must read its source {src.name!r} alone to read a "
+                        f"ROS 2 robot; it reads {p.steps['decode'].inputs}")
+    p.insert_before("decode", "adapt", "ros2-haptics", profile=own, topics=dict(topics),
+                    trials="auto" if trials == "auto" else "profile", find_trials=find)
     return "adapt"

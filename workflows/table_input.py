@@ -92,17 +92,16 @@ def wire_table(p: Any, files: list[str], table: dict[str, Any], *, profile_path:
         if step not in p.steps:
             raise UserError(f"the pipeline needs a step named {step!r} to read tables")
     label_file = _relative(prof.trials.labels, profile_path)
-    src = p.steps["source"]
-    src.operator = "table-source"
-    src.settings = {"paths": list(files), "time_column": prof.time_column, "time_unit": prof.time_unit,
-                    "time_origin": prof.time_origin, "gap_s": prof.gap_s, "columns": prof.numeric_columns(),
-                    "text_columns": prof.text_columns(), "delimiter": prof.delimiter,
-                    "name_pattern": prof.trials.pattern, "labels": label_file}
-    decode = p.steps["decode"]
+    p.replace("source", "table-source", paths=list(files), time_column=prof.time_column,
+              time_unit=prof.time_unit, time_origin=prof.time_origin, gap_s=prof.gap_s,
+              columns=prof.numeric_columns(), text_columns=prof.text_columns(), delimiter=prof.delimiter,
+              name_pattern=prof.trials.pattern, labels=label_file)
+    if p.steps["decode"].inputs != ["source"]:
+        raise UserError(f"the pipeline's 'decode' step must read 'source' alone to read tables; it reads "
+                        f"{p.steps['decode'].inputs}")
     find: dict[str, Any] = {"intervals": intervals} if intervals else {}
     session = prof.trials.session or (Path(files[0]).resolve().parent.name if files else "table")
-    p.add("adapt", "table-haptics", inputs=["source"], profile=table, session=session, find_trials=find)
-    decode.inputs = ["adapt"]
+    p.insert_before("decode", "adapt", "table-haptics", profile=table, session=session, find_trials=find)
     return {"profile": profile_path or "(table profile)", "files": len(files), "columns": prof.used(),
             "trials": prof.trials.per, "force_estimated": prof.force.estimated}
 

@@ -25,7 +25,14 @@ from typing import Any
 
 import numpy as np
 
-from streamosr.cli import add_common, check_complete, check_outputs, emit_json, make_progress
+from streamosr.cli import (
+    add_common,
+    add_print_spec,
+    check_complete,
+    check_outputs,
+    emit_json,
+    make_progress,
+)
 from streamosr.errors import UserError
 from streamosr_haptics.pipelines import spec_path
 from streamosr_haptics.workflows.outcome import (
@@ -83,6 +90,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="run the inputs as tasks on this existing Dask cluster (docs/CLUSTER.md)")
     add_bag_arguments(p)
     add_resume_args(p, dataset=True)
+    add_print_spec(p)
     add_common(p)
     p.set_defaults(func=_cmd)
 
@@ -118,7 +126,8 @@ def estimate(recordings: list[str], out: str, *, spec: str | Path = DEFAULT_SPEC
              overrides: list[str] | None = None, quiet: bool = False, profile: str | None = None,
              trials: str | None = None, labels: str | None = None,
              checkpoint: str | None = None, resume: str | None = None,
-             checkpoint_every_s: float | None = None, fill: dict[str, str] | None = None) -> dict[str, Any]:
+             checkpoint_every_s: float | None = None, fill: dict[str, str] | None = None,
+             print_spec: bool = False) -> dict[str, Any]:
     """Run the estimate pipeline; returns a summary (rows, reasons, timing, per-step counters).
 
     ROS 2 bags (folders or .mcap) are read through ``profile`` (docs/ROS2.md); ``trials="auto"``
@@ -127,7 +136,8 @@ def estimate(recordings: list[str], out: str, *, spec: str | Path = DEFAULT_SPEC
     position) is saved there when the run stops (and every ``checkpoint_every_s``); ``resume``
     continues from such a file, so that an interrupted and resumed run writes the same CSV as an
     uninterrupted one. ``fill`` gives constant columns (default: the ``input`` column names the
-    recording when there is one). Raises :class:`~streamosr.errors.Interrupted` after SIGINT / SIGTERM (the
+    recording when there is one). ``print_spec``: write the pipeline that would run to standard
+    output as a spec (``streamosr run`` runs it as it is) and return ``{}`` without running. Raises :class:`~streamosr.errors.Interrupted` after SIGINT / SIGTERM (the
     rows completed before the stop are in ``OUT.partial``) and :class:`~streamosr.errors.UserError`
     when no sample reached the estimators.
     """
@@ -183,6 +193,9 @@ def estimate(recordings: list[str], out: str, *, spec: str | Path = DEFAULT_SPEC
     for ov in overrides or []:
         p.set(ov)
     built = p.build()
+    if print_spec:
+        sys.stdout.write(p.to_toml())
+        return {}
 
     def samples_done() -> int:
         return sum(int(built.operators[s].stats().get("samples", 0)) for s in built.order if s in ("tap", "indent", "slide"))
@@ -475,6 +488,11 @@ def _cmd(args: argparse.Namespace) -> int:
         what = ("standard input" if args.recordings == ["-"] else f"tables (--profile {args.profile})" if tables
                 else "--checkpoint / --resume STATE.npz")
         raise UserError(f"{what} runs in this process: --jobs and --scheduler are for datasets of recordings and bags")
+    if args.print_spec:  # a dataset's inputs each run alone, through the pipeline of its first one
+        first = args.recordings if one_pipeline else expand_inputs(args.recordings)[:1]
+        estimate(first, args.out, spec=args.spec, overrides=args.set, quiet=True, profile=args.profile,
+                 trials=args.trials, labels=args.labels, print_spec=True)
+        return 0
     single = None  # one input, here: run as always (its .partial on damage), then its manifest
     if not one_pipeline and args.jobs == 1 and not args.scheduler and args.resume is None:
         # deferred: the CLI imports every command module to build its parser

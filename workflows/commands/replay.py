@@ -26,7 +26,14 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
-from streamosr.cli import add_common, check_complete, check_outputs, emit_json, make_progress
+from streamosr.cli import (
+    add_common,
+    add_print_spec,
+    check_complete,
+    check_outputs,
+    emit_json,
+    make_progress,
+)
 from streamosr.errors import DataError, UserError
 from streamosr_haptics.operators.messages import PROPERTIES
 from streamosr_haptics.pipelines import spec_path
@@ -76,6 +83,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     add_bag_arguments(p)
     add_batch_args(p)
     add_resume_args(p, dataset=True)
+    add_print_spec(p)
     add_common(p)
     p.set_defaults(func=_cmd)
 
@@ -98,10 +106,12 @@ def replay(
     resume: str | None = None,
     checkpoint_every_s: float | None = None,
     method: str | None = None,
+    print_spec: bool = False,
 ) -> dict[str, Any]:
     """Run the replay pipeline; returns the summary (metrics, counts, curve, timing).
 
     ``method`` (``paper``, ``bayes``) sets the recogniser step's method (None: the spec's).
+    ``print_spec``: write the pipeline that would run as a spec to standard output, return ``{}``.
 
     ``known_classes=None`` draws 60 % of the recording's objects (the paper's
     12 of 20). ROS 2 bags are read through ``profile`` (docs/ROS2.md);
@@ -144,10 +154,13 @@ def replay(
     rs = split_seed(seed, repetition)
     wire_input(p, bags, profile=profile, trials=trials, labels=labels)
     for s in seeded:  # the recogniser is seeded with the split's seed, as `streamosr evaluate` seeds it
-        s.settings["seed"] = rs
+        p.configure(s.name, seed=rs)
     for ov in overrides or []:
         p.set(ov)
     built = p.build()
+    if print_spec:
+        sys.stdout.write(p.to_toml())
+        return {}
     t0 = time.perf_counter()
     with make_progress("replay", unit="MB", quiet=quiet) as bar:
         bar.follow(built)
@@ -335,6 +348,8 @@ def _cmd(args: argparse.Namespace) -> int:
     from streamosr_haptics.workflows.inputs import dataset_inputs
 
     check_outputs(("--plot", args.plot))
+    if args.print_spec:  # a dataset's inputs each run alone, through the pipeline of its first one
+        return _print_spec(args, dataset_inputs(args.recordings, jobs=1, scheduler=None, resume=False)[0][:1])
     one_pipeline = bool(args.checkpoint) or bool(args.resume)
     if one_pipeline and (args.jobs != 1 or args.scheduler):
         raise UserError("--checkpoint / --resume STATE.npz runs in this process: --jobs and --scheduler are for "
@@ -357,6 +372,21 @@ def _cmd(args: argparse.Namespace) -> int:
                trials=args.trials, labels=args.labels, checkpoint=args.checkpoint,
                resume=args.resume, checkpoint_every_s=args.checkpoint_every, method=args.method)
     return _report(s, args, format_summary, f"seed {s['seed']}")
+
+
+def _print_spec(args: argparse.Namespace, recordings: list[str]) -> int:
+    """``--print-spec``: the pipeline replay would run over ``recordings``, as a spec."""
+    out = args.out or "results.mcap"
+    if args.train_features:
+        replay_streaming(recordings, args.train_features, out=out, features_out=args.features_out,
+                         spec=None if args.spec == str(DEFAULT_SPEC) else args.spec, overrides=args.set, quiet=True,
+                         profile=args.profile, trials=args.trials, labels=args.labels, method=args.method,
+                         print_spec=True)
+    else:
+        replay(recordings, seed=args.seed, repetition=args.repetition, known_classes=args.known_classes, out=out,
+               features_out=args.features_out, spec=args.spec, overrides=args.set, quiet=True, profile=args.profile,
+               trials=args.trials, labels=args.labels, method=args.method, print_spec=True)
+    return 0
 
 
 def _report(s: dict[str, Any], args: argparse.Namespace, fmt: Any, what: str) -> int:
@@ -395,6 +425,7 @@ def replay_streaming(
     trials: str | None = None,
     labels: str | None = None,
     method: str | None = None,
+    print_spec: bool = False,
 ) -> dict[str, Any]:
     """The live pipeline over recordings: the recogniser trained on ``train_features`` up front.
 
@@ -403,7 +434,7 @@ def replay_streaming(
     the same spec (``pipelines/live.toml``), the same operators, fitted the same
     way; only the zenoh source and sink become ``mcap-source`` and ``mcap-sink``.
     ROS 2 bags are read as :func:`replay` reads them (``profile``, ``trials``, ``labels``);
-    ``method`` as for :func:`replay`.
+    ``method`` and ``print_spec`` as for :func:`replay`.
     """
     # deferred: the CLI imports every command module to build its parser
     from streamosr_haptics.workflows.inputs import resolve_inputs
@@ -436,6 +467,9 @@ def replay_streaming(
         p.add("features_csv", "csv-sink", inputs=["steady"], path=features_out, topics=["/features"],
               columns=BASE_COLUMNS + ["session"])
     built = p.build()
+    if print_spec:
+        sys.stdout.write(p.to_toml())
+        return {}
     if not resume:
         fit_recogniser(built)  # once, up front, as the worker fits it for a new robot
     t0 = time.perf_counter()

@@ -193,15 +193,11 @@ def train_or_drop(p: Pipeline, train_features: str | None) -> bool:
     trained = [s for s in p.steps.values() if s.operator in TRAINED]
     if train_features:
         for s in trained:
-            s.settings.setdefault("train_features", train_features)
+            p.configure(s.name, keep=True, train_features=train_features)
         return bool(trained)
     if trained and all(s.settings.get("train_features") for s in trained):
         return True
-    drop = {s.name for s in p.steps.values() if s.operator in (*TRAINED, "recognition-monitor")}
-    for name in drop:
-        del p.steps[name]
-    for s in p.steps.values():
-        s.inputs = [i for i in s.inputs if i not in drop]
+    p.remove(*[s.name for s in p.steps.values() if s.operator in (*TRAINED, "recognition-monitor")])
     return False
 
 
@@ -220,15 +216,13 @@ def live_to_recording(spec: str, recordings: list[str], *, overrides: list[str] 
     topic = src.settings.get("topic_format", "/{kind}")
     if "{robot}" in topic:
         raise UserError(f"{spec}: replay needs a topic_format without {{robot}}; got {topic!r}")
-    src.operator = "mcap-source"
-    src.settings = {"paths": list(recordings)}
-    for s in p.steps.values():
+    p.replace(src.name, "mcap-source", paths=list(recordings))
+    for s in list(p.steps.values()):
         if s.operator == "sensor-decoder" and s.settings.get("coalesce"):
             # a file's chunks are not a worker's backlog: batches cut as a worker keeping up cuts them
-            s.settings["coalesce"] = False
+            p.configure(s.name, coalesce=False)
     producers = result_steps(p, src.name)
-    for name in [s.name for s in p.steps.values() if s.operator == "zenoh-sink"]:
-        del p.steps[name]
+    p.remove(*[s.name for s in p.steps.values() if s.operator == "zenoh-sink"])
     if collect:
         p.add("collect", "memory-sink", inputs=producers)
     if out:
