@@ -105,6 +105,8 @@ HEADLINES: dict[str, tuple[str, list[tuple[str, str, str, str, str | None, str]]
                 "worker processes (its start-up included) against the same in this process", [
                     ("`estimate DIR --jobs 2`, s", "jobs2_s", "`estimate DIR --jobs 1`, s", "jobs1_s",
                      "speedup_jobs2_over_jobs1", "time, jobs 1 / jobs 2"),
+                    ("two plain processes, half the inputs each, s", "pair_s", "`estimate DIR --jobs 1`, s",
+                     "jobs1_s", "machine_speedup", "time, jobs 1 / the pair (the machine's ceiling)"),
                 ]),
     "live": ("robots one worker sustains at 1 kHz, and the latency of the running estimates, "
              "against a plain zenoh put through the same router", [
@@ -130,7 +132,8 @@ OUTCOMES: dict[str, list[tuple[str, str]]] = {
              ("workers' CPU wake-up latency request, µs", "worker_cpu_latency_us"),
              ("CPU time stolen, % of wanted (whole run)", "machine.stolen_of_wanted_pct")],
     "dataset": [("inputs", "inputs"), ("both tables equal the single runs, byte for byte", "jobs2_equals_singles"),
-                ("inputs at once with --jobs 2 (2: both workers busy throughout)", "jobs2_inputs_at_once")],
+                ("inputs at once with --jobs 2 (2: both workers busy throughout)", "jobs2_inputs_at_once"),
+                ("--jobs 2's speed-up over the machine's ceiling (1: the scheduler costs nothing)", "dask_efficiency")],
     "source": [("acceptance: source >= 5 M samples/s", "acceptance_source_5M_per_s"),
                ("acceptance: source >= 70 % of mcap", "acceptance_source_70pct_of_mcap")],
     "estimators": [("engine, samples/s", "engine_samples_per_s"),

@@ -9,6 +9,12 @@ concatenated, the header once), ``estimate DIR --jobs 1`` (in this process) and 
 are the same bytes, how many inputs ran at once on average (their run times added up over the
 wall time: 2 when both workers were busy throughout, whatever else slowed them), and the machine's
 load average before and after (other processes count).
+
+What the machine allows two processes is measured in the same run too: two plain ``streamosr
+estimate`` processes with no Dask, started together, one on the even inputs and one on the odd
+ones (``pair_s``; their start-up is in the time, as the cluster's is in ``--jobs 2``'s). The speed-up
+they reach (``machine_speedup``: ``--jobs 1`` over ``pair_s``) is the ceiling of any scheduler here;
+``dask_efficiency`` is ``--jobs 2``'s speed-up over it.
 """
 
 from __future__ import annotations
@@ -51,6 +57,25 @@ def _recordings(n: int) -> Path:
     return folder
 
 
+def _pair(recordings: list[Path], tmp: Path) -> float:
+    """Wall time of two ``streamosr estimate`` processes started together, on the even and the odd
+    ``recordings`` (list files), each one after another in its process: no scheduler at all."""
+    procs, t0 = [], time.perf_counter()
+    for half in (0, 1):
+        listing = tmp / f"pair-{half}.txt"
+        listing.write_text("".join(f"{r}\n" for r in recordings[half::2]))
+        out = tmp / f"pair-{half}.csv"
+        out.unlink(missing_ok=True)
+        Path(str(out) + ".manifest.json").unlink(missing_ok=True)
+        procs.append(subprocess.Popen([sys.executable, "-m", "streamosr", "estimate", str(listing), "--out", str(out)],
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.PIPE))
+    for proc in procs:
+        _, err = proc.communicate(timeout=3600)
+        if proc.returncode != 0:
+            raise RuntimeError(f"estimate of half the inputs failed: {err.decode(errors='replace')[-500:]}")
+    return time.perf_counter() - t0
+
+
 def bench(args: argparse.Namespace) -> dict[str, Any]:
     # deferred: the bench registry is loaded by the CLI; this loads the estimate command
     from streamosr.cli import main
@@ -75,6 +100,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
             parts += lines if i == 0 else lines[1:]
         singles_s = time.perf_counter() - t0
         times: dict[int, float] = {1: math.inf, 2: math.inf}
+        pair_s = math.inf
         tables: dict[int, bytes] = {}
         busy: dict[int, float] = {}  # the inputs' run times added up over the wall time: inputs at once
         load = [os.getloadavg()[0]]
@@ -91,6 +117,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
                 if tables.setdefault(jobs, out.read_bytes()) != out.read_bytes():
                     raise RuntimeError(f"--jobs {jobs} wrote another table on a repeat")
                 rows = s["rows"]
+            pair_s = min(pair_s, _pair(sorted(data.glob("*.mcap")), Path(tmp)))
         load.append(os.getloadavg()[0])
     singles = b"".join(parts)
     return {
@@ -105,6 +132,9 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         "jobs1_s": times[1],
         "jobs2_s": times[2],
         "speedup_jobs2_over_jobs1": times[1] / times[2],
+        "pair_s": pair_s,
+        "machine_speedup": times[1] / pair_s,
+        "dask_efficiency": (times[1] / times[2]) / (times[1] / pair_s),
         "jobs1_inputs_at_once": busy[1],
         "jobs2_inputs_at_once": busy[2],
         "jobs2_equals_singles": tables[2] == singles,
