@@ -505,6 +505,7 @@ class Runner:
 
     def save_checkpoint(self, path: str | None = None) -> None:
         """Write :meth:`snapshot` to ``path`` (default: the ``checkpoint`` file) as npz."""
+        # deferred: streamosr.state loads numpy; the engine imports without it (checkpoints only)
         from streamosr.state import save_state
 
         target = path or self.checkpoint

@@ -253,6 +253,7 @@ def expected_type_hash(msgtype: str) -> str:
     >>> expected_type_hash("std_msgs/msg/String")
     'RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18'
     """
+    # deferred: streamosr.io.rosbag.cdr loads numpy; only this type-hash check needs it
     from streamosr.io.rosbag.cdr import default_store
 
     ts = default_store()
