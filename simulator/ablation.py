@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from streamosr_haptics.operators.estimators import IndentEstimator
 from streamosr_haptics.simulator import primitives
 from streamosr_haptics.simulator.objects import Spot, sample_spot, spot_rng
 from streamosr_haptics.simulator.robot import ATI, HMAN, ForceSensor, Robot
@@ -47,8 +48,6 @@ WORLDS = {
 
 
 def _estimate(tr: dict[str, Any]) -> tuple[float, float]:
-    from streamosr_haptics.operators.estimators import IndentEstimator
-
     n = tr["force_n"].size
     t_ns = np.arange(1, n + 1, dtype=np.int64) * 1_000_000
     out = IndentEstimator().update(t_ns, tr["force_n"], tr["force_t"], tr["pos_n"], tr["pos_t"])

@@ -16,14 +16,14 @@ import tempfile
 import time
 from typing import Any
 
+from streamosr_haptics.simulator.session import session_plan, simulate_trial
+from streamosr_haptics.simulator.writer import RecordingWriter, write_session
+
 __all__ = ["run"]
 
 
 def _baseline(path: str, objects: int, trials: int) -> float:
     """Write the session's message layout with one exploration's arrays reused."""
-    from streamosr_haptics.simulator.session import session_plan, simulate_trial
-    from streamosr_haptics.simulator.writer import RecordingWriter
-
     plan = session_plan(objects, trials, 0)
     cache = {p.primitive: simulate_trial(0, p.primitive, 0) for p in plan[:3]}
     t0 = time.perf_counter()
@@ -37,8 +37,6 @@ def _baseline(path: str, objects: int, trials: int) -> float:
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
     """Benchmark entry point (see the module docstring)."""
-    from streamosr_haptics.simulator.writer import write_session
-
     objects, trials = (4, 5) if getattr(args, "quick", False) else (20, 25)
     jobs = os.cpu_count() or 1
     runs: list[dict[str, Any]] = []

@@ -39,6 +39,8 @@ from typing import Any
 
 import numpy as np
 
+from streamosr_haptics.operators.recogniser.scaling import FeatureScaler
+
 __all__ = ["FEATURES", "PAPER", "baseline_difficulty", "features_from_rows", "within_bands"]
 
 FEATURES: tuple[str, ...] = ("stiffness", "viscosity", "restitution", "friction")
@@ -73,9 +75,9 @@ def baseline_difficulty(X: np.ndarray, labels: np.ndarray, *, repetitions: int =
     """
     from sklearn.naive_bayes import GaussianNB
 
+    # deferred: the baselines load sklearn (~0.6 s); simulate and calibrate import this module
     from streamosr_haptics.operators.baselines.clustering import DBSCANClusterer, KMeansClusterer
     from streamosr_haptics.operators.recogniser.protocol import splits
-    from streamosr_haptics.operators.recogniser.scaling import FeatureScaler
     from streamosr_haptics.workflows.experiments.methods import ours_gate
     from streamosr_haptics.workflows.experiments.tuning import (
         ari_all,

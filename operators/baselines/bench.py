@@ -27,6 +27,9 @@ from typing import Any
 
 import numpy as np
 
+from streamosr_haptics.operators.baselines.iforest import IsolationTrees
+from streamosr_haptics.operators.recogniser.ari import adjusted_rand
+
 __all__ = ["bench"]
 
 
@@ -50,9 +53,6 @@ def _data(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
 def bench(args: argparse.Namespace) -> dict[str, Any]:
     from sklearn.ensemble import IsolationForest
     from sklearn.metrics import adjusted_rand_score
-
-    from streamosr_haptics.operators.baselines.iforest import IsolationTrees
-    from streamosr_haptics.operators.recogniser.ari import adjusted_rand
 
     quick = bool(getattr(args, "quick", False))
     repeats = max(1, int(getattr(args, "repeats", 3) or 3))

@@ -57,6 +57,7 @@ from streamosr_haptics.operators.estimators.layout import (
     C_SP2,
     C_SV0,
     C_WINDOW,
+    CFG_SIZE,
     INDENT_FX,
     INDENT_LAG,
     INDENT_NLAG,
@@ -88,6 +89,7 @@ from streamosr_haptics.operators.estimators.layout import (
     P10,
     P11,
     SLIDE_PTH,
+    SLIDE_SIZE,
     SLIDE_TH,
     STARTED,
     T_FIRST,
@@ -122,6 +124,7 @@ from streamosr_haptics.operators.estimators.layout import (
     TPREV,
     X0,
     X1,
+    state_size,
 )
 
 __all__ = ["indent_run", "slide_run", "tap_run", "warm_up"]
@@ -768,12 +771,6 @@ def tap_run(s, cfg, t, fn, pn, vals, var):
 
 def warm_up() -> None:
     """Compile (or load from the cache) every kernel on a tiny input."""
-    from streamosr_haptics.operators.estimators.layout import (
-        CFG_SIZE,
-        SLIDE_SIZE,
-        state_size,
-    )
-
     cfg = np.ones(CFG_SIZE)
     t = np.arange(3, dtype=np.float64) * 1e-3
     x = np.zeros(3)

@@ -28,12 +28,13 @@ from typing import Any
 
 import numpy as np
 
+from streamosr_haptics.operators.recogniser import methods
+from streamosr_haptics.operators.recogniser.ari import OnlineARI
+
 __all__ = ["bench"]
 
 
 def _ari_update_us(n_before: int, reps: int, rng: np.random.Generator) -> float:
-    from streamosr_haptics.operators.recogniser.ari import OnlineARI
-
     a = OnlineARI()
     t = rng.integers(0, 20, n_before + reps)
     p = rng.integers(0, 30, n_before + reps)
@@ -50,8 +51,6 @@ def _ari_update_us(n_before: int, reps: int, rng: np.random.Generator) -> float:
 def bench(args: argparse.Namespace) -> dict[str, Any]:
     from sklearn.metrics import adjusted_rand_score
     from sklearn.naive_bayes import GaussianNB
-
-    from streamosr_haptics.operators.recogniser import methods
 
     quick = bool(getattr(args, "quick", False))
     repeats = max(1, int(getattr(args, "repeats", 3) or 3))

@@ -119,6 +119,7 @@ class ClusterRegression(Configurable):
         if not hasattr(self, "gram_"):
             raise ValueError("add_class: this regression was saved without its sums (a state from "
                              "before promotion existed); refit it to promote")
+        # deferred: recogniser.gate loads scipy (~85 ms); the clusterer imports this module
         from streamosr_haptics.operators.recogniser.gate import check_samples
 
         X = check_samples(X, self.class_mean_.shape[1], "add_class")

@@ -74,6 +74,7 @@ class NBClassifierOperator(TrainedOperator):
 
     @classmethod
     def contract_case(cls, tmp_path: Any) -> Any:
+        # deferred: contract suite only; a run loads neither streamosr.testing nor example inputs
         from streamosr.testing import Case
         from streamosr_haptics.operators.recognition import examples
 
@@ -200,6 +201,7 @@ class OnlineClustererOperator(TrainedOperator):
 
     @classmethod
     def contract_case(cls, tmp_path: Any) -> Any:
+        # deferred: contract suite only; a run loads neither streamosr.testing nor example inputs
         from streamosr.testing import Case
         from streamosr_haptics.operators.recognition import examples
 

@@ -30,6 +30,7 @@ from streamosr.operator import Emit, Operator, Param
 from streamosr_haptics.operators.messages import PROPERTIES
 from streamosr_haptics.operators.recogniser import methods
 from streamosr_haptics.operators.recogniser.features_io import measured
+from streamosr_haptics.operators.recogniser.promotion import AutoPromotion
 from streamosr_haptics.operators.recogniser.scaling import FeatureScaler
 from streamosr_haptics.operators.recognition.rows import (
     LOG_COLUMNS,
@@ -293,7 +294,6 @@ class OpenSetRecogniserOperator(Operator):
             return []
         if hasattr(self._model, "promotion_candidates"):
             return list(self._model.promotion_candidates(min_samples, max_spread))
-        from streamosr_haptics.operators.recogniser.promotion import AutoPromotion
 
         return AutoPromotion(min_samples=min_samples, max_spread=max_spread).candidates(self._model.clusterer)
 
@@ -330,6 +330,7 @@ class OpenSetRecogniserOperator(Operator):
 
     @classmethod
     def contract_case(cls, tmp_path: Any) -> Any:
+        # deferred: contract suite only; a run loads neither streamosr.testing nor example inputs
         from streamosr.testing import Case
         from streamosr_haptics.operators.recognition import examples
 

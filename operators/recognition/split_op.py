@@ -118,6 +118,7 @@ class OpenSetSplitOperator(Operator):
 
     @classmethod
     def contract_case(cls, tmp_path: Any) -> Any:
+        # deferred: contract suite only; a run loads neither streamosr.testing nor example inputs
         from streamosr.testing import Case
         from streamosr_haptics.operators.recognition import examples
 
