@@ -39,6 +39,7 @@ from pathlib import Path
 from streamosr.errors import UserError
 from streamosr.io.file_kind import describe_head, sniff_bytes
 from streamosr.io.remote import basename, is_url, join, url_fs
+from streamosr_haptics.operators.codec import SCHEMAS, TOPICS
 
 __all__ = ["EXPECTED", "Inputs", "check_folder", "classify", "dataset_inputs", "describe", "expand_inputs",
            "output_names", "resolve_inputs"]
@@ -99,8 +100,6 @@ def _channels(path: str) -> tuple[str, dict[str, str]]:
 
 def _mcap_kind(path: str) -> tuple[str, str]:
     """(kind, description) of an MCAP file: ``recording``, ``bag``, ``results`` or ``mcap`` (foreign)."""
-    from streamosr_haptics.operators.codec import SCHEMAS, TOPICS
-
     profile, topics = _channels(path)
     if profile == "ros2":
         return "bag", "a ROS 2 bag's MCAP file"

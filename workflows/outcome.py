@@ -26,6 +26,8 @@ from typing import Any
 
 from streamosr.errors import DataError, UserError
 from streamosr.io.outfile import write_text
+from streamosr.runner import Runner
+from streamosr.state import load_state
 
 __all__ = [
     "add_batch_args",
@@ -83,9 +85,6 @@ def run_resumable(built: Any, *, progress: Callable[[int], None] | None = None, 
                   restored: Callable[[], None] | None = None) -> Any:
     """Run ``built`` with an optional checkpoint, restored from ``resume`` first (then ``restored()``
     is called: what the steps count at that point is what the interrupted run had done)."""
-    from streamosr.runner import Runner
-    from streamosr.state import load_state
-
     runner = Runner(built, progress=progress, checkpoint=checkpoint, checkpoint_every_s=checkpoint_every_s)
     if resume:
         if not Path(resume).is_file():

@@ -18,6 +18,8 @@ from typing import Any
 
 from streamosr.errors import UserError
 from streamosr.io.rosbag.meta import resolve
+from streamosr.io.zenoh.keys import check_robot_id
+from streamosr_haptics.operators.codec import TOPICS
 
 __all__ = ["add_bag_arguments", "bag_has_ground_truth", "estimated_wrench", "load_intervals", "load_profile",
            "spec_params", "wire_bag", "wire_input"]
@@ -149,6 +151,7 @@ def wire_bag(p: Any, bags: list[str], *, profile: dict[str, Any] | None = None, 
 
     Returns what was chosen per robot (topics, trial mode) for the command's report.
     """
+    # deferred: the CLI's parser imports this module; ros2_profile (~3 ms) is for ROS 2 inputs
     from streamosr_haptics.operators.ros2_profile import parse_profile, resolve_profile
 
     for step in ("source", "decode"):
@@ -183,8 +186,6 @@ def wire_bag(p: Any, bags: list[str], *, profile: dict[str, Any] | None = None, 
         last = f"adapt{tag}"
         dset = dict(decode.settings)
         if prefix:
-            from streamosr_haptics.operators.codec import TOPICS
-
             dset["topics"] = {k: prefix + v for k, v in TOPICS.items()}
         p.add(f"decode{tag}", decode.operator, inputs=[last], on_error=decode.on_error, **dset)
         decodes.append(f"decode{tag}")
@@ -221,7 +222,7 @@ def wire_input(p: Any, bags: list[str] | None, *, profile: str | None = None, tr
 def rmw_robot_ids(profile: dict[str, Any], default: str = "ros2") -> list[str]:
     """The robot ids of a profile for ``streamosr live --rmw-zenoh``: each ``[robots.NAME]``, else
     the profile's ``name``, else ``default``."""
-    from streamosr.io.zenoh.keys import check_robot_id
+    # deferred: the CLI's parser imports this module; ros2_profile (~3 ms) is for ROS 2 inputs
     from streamosr_haptics.operators.ros2_profile import parse_profile
 
     robots = parse_profile(profile)
@@ -240,6 +241,7 @@ def rmw_route(profile: dict[str, Any], default: str = "ros2") -> Any:
     >>> route("/a/ft", "geometry_msgs/msg/WrenchStamped"), route("/a/trial", "std_msgs/msg/String"), route("/b/ft", "x")
     ('a', 'a', None)
     """
+    # deferred: the CLI's parser imports this module; ros2_profile (~3 ms) is for ROS 2 inputs
     from streamosr_haptics.operators.ros2_profile import DEFAULT_TYPE, STRING, parse_profile
 
     robots = parse_profile(profile)
@@ -282,6 +284,7 @@ def wire_rmw(p: Any, profile: dict[str, Any], robot: str, topics: dict[str, str]
         src.settings.pop(k, None)
     src.settings["domain"] = domain
     name = robot if robot in names else names[0]
+    # deferred: the CLI's parser imports this module; ros2_profile (~3 ms) is for ROS 2 inputs
     from streamosr_haptics.operators.ros2_profile import parse_profile
 
     spec = parse_profile(profile)[names.index(name)]

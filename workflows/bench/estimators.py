@@ -18,17 +18,28 @@ from typing import Any
 
 import numpy as np
 
+from streamosr.builtins import ArraySource
+from streamosr.message import Message
+from streamosr.pipeline import Pipeline
+from streamosr.runner import Runner
+from streamosr_haptics.operators.estimators import IndentEstimator, SlideEstimator, TapEstimator
+from streamosr_haptics.operators.estimators.fast import warm_up
+from streamosr_haptics.operators.estimators.operators import (
+    IndentEstimatorOperator,
+    SlideEstimatorOperator,
+    SteadyStateOperator,
+    TapEstimatorOperator,
+)
+from streamosr_haptics.operators.messages import TOPIC, SampleBatch, TrialEnd, TrialInfo
+from streamosr_haptics.simulator.objects import object_names
+from streamosr_haptics.simulator.session import simulate_trial
+
 __all__ = ["bench", "bench_estimators"]
 
 _FULL_SESSION = {"tap": 500 * 1500, "indent": 500 * 20000, "slide": 500 * 5500}
 
 
 def _workload(objects: int, repetitions: int) -> tuple[list, dict[str, int], dict[str, dict]]:
-    from streamosr.message import Message
-    from streamosr_haptics.operators.messages import TOPIC, SampleBatch, TrialEnd, TrialInfo
-    from streamosr_haptics.simulator.objects import object_names
-    from streamosr_haptics.simulator.session import simulate_trial
-
     msgs: list[Message] = []
     counts = dict.fromkeys(("tap", "indent", "slide"), 0)
     first: dict[str, dict] = {}
@@ -55,18 +66,6 @@ def _workload(objects: int, repetitions: int) -> tuple[list, dict[str, int], dic
 def bench_estimators(*, objects: int = 20, repetitions: int = 1, ref_samples: int = 2000,
                      repeats: int = 3) -> dict[str, Any]:
     """Best-of-``repeats`` engine timing of the fast path; the reference on a subset."""
-    from streamosr.builtins import ArraySource
-    from streamosr.pipeline import Pipeline
-    from streamosr.runner import Runner
-    from streamosr_haptics.operators.estimators import IndentEstimator, SlideEstimator, TapEstimator
-    from streamosr_haptics.operators.estimators.fast import warm_up
-    from streamosr_haptics.operators.estimators.operators import (
-        IndentEstimatorOperator,
-        SlideEstimatorOperator,
-        SteadyStateOperator,
-        TapEstimatorOperator,
-    )
-
     warm_up()
     msgs, counts, first = _workload(objects, repetitions)
     total = sum(counts.values())

@@ -62,7 +62,16 @@ from typing import Any
 
 import numpy as np
 
+from streamosr.bench.cpu_latency import PM_QOS_PATH, may_request
 from streamosr.bench.host import host_args, setting_args
+from streamosr.bench.machine import machine_share, read_cpu_times
+from streamosr.bench.priority import check_nice, current_nice, may_set_nice, refused
+from streamosr.errors import UserError
+from streamosr.io.zenoh.config import listening_locators, open_session
+from streamosr.io.zenoh.streams import RobotPublisher, decode_attachment
+from streamosr.latency import merge, percentile
+from streamosr_haptics.operators.codec import SCHEMAS
+from streamosr_haptics.workflows.live.sim_robot import session_messages
 
 __all__ = ["bench_live"]
 
@@ -98,11 +107,6 @@ def _publisher(ep: str, robots: list[str], conn: Any, lead_s: float, stagger_s: 
     """Publisher process: the same short session for every robot, at 1 kHz, robot ``i``
     starting ``i * stagger_s / N`` later and, with ``spread``, ``i / N`` of a batch period
     more (without it, robots whose batches fall at the same instant: the worst case)."""
-    from streamosr.io.zenoh.config import open_session
-    from streamosr.io.zenoh.streams import RobotPublisher
-    from streamosr_haptics.operators.codec import SCHEMAS
-    from streamosr_haptics.workflows.live.sim_robot import session_messages
-
     start = time.time_ns() + int((lead_s + 2.0) * 1e9)
     base = list(session_messages(1, 1, 0, start_ns=start, short=True, session="bench"))
     n_r = len(robots)
@@ -147,8 +151,6 @@ def _baseline(session_a: Any, session_b: Any, n: int = 2000) -> dict[str, float]
     """Latency of a plain put -> callback through the router, same payload size."""
     import zenoh
 
-    from streamosr_haptics.workflows.live.sim_robot import session_messages
-
     data = next(d for k, _, d in session_messages(1, 1, 0, start_ns=0, short=True) if k == "force")
     lat: list[int] = []
     done = threading.Event()
@@ -183,8 +185,6 @@ def _cpu_s(pid: int) -> float:
 
 def _breakdown(docs: dict[str, dict], gcs: dict[str, list[dict]]) -> dict[str, Any]:
     """The step's latency stages from its robots' last worker metrics (:mod:`streamosr.latency`)."""
-    from streamosr.latency import merge, percentile
-
     out: dict[str, Any] = {}
     for stage in ("transport", "queue", "compute", "snapshot"):
         hs = [d["latency"][stage] for d in docs.values() if d.get("latency")]
@@ -221,9 +221,6 @@ def _step(ep: str, session: Any, n: int, tag: str, expect: dict[str, int], worke
           spread: bool = PHASE_SPREAD, floor: bool = False) -> dict[str, Any]:
     """One step of ``n`` robots; ``floor``: against the transport floor (:mod:`.floor`),
     which publishes no trial ends and no metrics (not waited for; loss is not judged)."""
-    from streamosr.bench.machine import machine_share, read_cpu_times
-    from streamosr.io.zenoh.streams import decode_attachment
-
     robots = robots or [f"{tag}-{i}" for i in range(n)]
     pids = worker_pid if isinstance(worker_pid, list) else [worker_pid]
     outs: list[tuple[str, str, bytes, int]] = []
@@ -444,13 +441,8 @@ def bench_live(args: argparse.Namespace) -> dict[str, Any]:
     import shutil
     import tempfile
 
-    from streamosr.bench.cpu_latency import PM_QOS_PATH, may_request
-    from streamosr.bench.machine import machine_share, read_cpu_times
-    from streamosr.bench.priority import check_nice, current_nice, may_set_nice, refused
-    from streamosr.errors import UserError
-    from streamosr.io.zenoh.config import listening_locators, open_session
+    # deferred: simulator.truth loads numba (~0.1 s); the publishers this spawns import this module
     from streamosr_haptics.simulator.truth import true_features, write_features_csv
-    from streamosr_haptics.workflows.live.sim_robot import session_messages
 
     quick = bool(getattr(args, "quick", False))
     ramp = [2, 5] if quick else [5, 10, 20, 30, 40]

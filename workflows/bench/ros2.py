@@ -31,6 +31,8 @@ from typing import Any
 
 import numpy as np
 
+from streamosr.io.rosbag.source import RosbagSource, warm_up
+
 __all__ = ["bench_ros2", "write_other_bags", "write_wrench_bag"]
 
 WRENCH = "geometry_msgs/msg/WrenchStamped"
@@ -84,8 +86,6 @@ def write_other_bags(root: Path, msgs: list[bytes], *, t0: int = 1_700_000_000_0
 
 def _read(path: Path, repeats: int, *, decode: bool = True) -> tuple[float, int, float]:
     """(best seconds, messages, sum of every force.z) of rosbag-source over ``path``, decoding to columns or not."""
-    from streamosr.io.rosbag.source import RosbagSource
-
     best = float("inf")
     total = 0
     parts: list[np.ndarray] = []
@@ -109,15 +109,12 @@ def bench_ros2(*, samples: int = 1_000_000, repeats: int = 3, ref_messages: int 
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
-    from streamosr.io.rosbag.source import RosbagSource
-
     tmp = Path(tempfile.mkdtemp(prefix="streamosr-bench-ros2-"))
     try:
         bag = tmp / "bag"
         t0 = time.perf_counter()
         msgs = write_wrench_bag(bag, samples)
         write_s = time.perf_counter() - t0
-        from streamosr.io.rosbag.source import warm_up
 
         warm_up()  # compile (or load from numba's cache) before timing
         best = float("inf")

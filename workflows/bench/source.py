@@ -30,6 +30,19 @@ from typing import Any
 
 import numpy as np
 
+from streamosr.io.mcap.source import McapSource
+from streamosr.operator import Sink
+from streamosr.pipeline import Pipeline
+from streamosr.runner import Runner
+from streamosr_haptics.operators.codec import (
+    SCHEMA_TEXT,
+    SCHEMAS,
+    TOPICS,
+    encode_batch,
+    encode_json,
+)
+from streamosr_haptics.workflows.commands.demo import default_cache_dir, simulated_session
+
 __all__ = ["bench_source", "synthetic_recording"]
 
 
@@ -42,14 +55,6 @@ def synthetic_recording(path: str, *, explorations: int = 500, durations: tuple[
     60
     """
     from mcap.writer import CompressionType, Writer
-
-    from streamosr_haptics.operators.codec import (
-        SCHEMA_TEXT,
-        SCHEMAS,
-        TOPICS,
-        encode_batch,
-        encode_json,
-    )
 
     rng = np.random.default_rng(seed)
     n_total = 0
@@ -96,7 +101,6 @@ def _recording(quick: bool) -> tuple[str, str]:
         path = os.path.join(tempfile.mkdtemp(prefix="streamosr-bench-"), "quick.mcap")
         synthetic_recording(path, explorations=50)
         return path, "synthetic (50 explorations)"
-    from streamosr_haptics.workflows.commands.demo import default_cache_dir, simulated_session
 
     return str(simulated_session(default_cache_dir())), "simulated session 20 objects x 25 (seed 0)"
 
@@ -117,11 +121,6 @@ def bench_source(args: argparse.Namespace) -> dict[str, Any]:
     from mcap.reader import make_reader
     from mcap.records import Message as McapMessage
     from mcap.stream_reader import StreamReader
-
-    from streamosr.io.mcap.source import McapSource
-    from streamosr.operator import Sink
-    from streamosr.pipeline import Pipeline
-    from streamosr.runner import Runner
 
     path, origin = _recording(bool(getattr(args, "quick", False)))
     repeats = max(1, int(getattr(args, "repeats", 3) or 3))

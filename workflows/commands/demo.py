@@ -25,17 +25,19 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from streamosr.cache import cache_dir, note, shown
+from streamosr.errors import Interrupted, UserError
+
 __all__ = ["default_cache_dir", "main", "simulated_session"]
 
 
 def default_cache_dir() -> Path:
     """Where the simulated session and its features are cached: :func:`streamosr.cache.cache_dir`."""
-    from streamosr.cache import cache_dir
-
     return cache_dir()
 
 
 def _simulator_hash() -> str:
+    # deferred: the simulator loads numba (~0.2 s); experiments.data imports this module
     import streamosr_haptics.simulator as simulator
 
     h = hashlib.sha256()
@@ -47,8 +49,6 @@ def _simulator_hash() -> str:
 
 def simulated_session(cache: Path, *, objects: int = 20, trials: int = 25, seed: int = 0) -> Path:
     """The cached recording of a simulated session (simulated on first use)."""
-    from streamosr.cache import note, shown
-
     cache.mkdir(parents=True, exist_ok=True)
     path = cache / f"session-{objects}x{trials}-seed{seed}-{_simulator_hash()}.mcap"
     if path.is_file():
@@ -58,8 +58,6 @@ def simulated_session(cache: Path, *, objects: int = 20, trials: int = 25, seed:
     note(f"simulating {objects} objects x {trials} explorations (seed {seed}) once, into {shown(path)}")
     cmd = [sys.executable, "-m", "streamosr", "simulate", "--out", str(tmp), "--objects",
            str(objects), "--trials", str(trials), "--seed", str(seed)]
-    from streamosr.errors import Interrupted
-
     child = subprocess.Popen(cmd)
     try:
         returncode = child.wait()
@@ -93,7 +91,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--repetitions", type=int, default=25, help="protocol repetitions (default 25)")
     args = ap.parse_args(argv)
 
-    from streamosr.errors import UserError
+    # deferred: replay and evaluate (~0.1 s): experiments.data imports this module without them
     from streamosr_haptics.workflows.commands.evaluate import format_report
     from streamosr_haptics.workflows.commands.evaluate import run as evaluate
     from streamosr_haptics.workflows.commands.replay import format_summary, replay, save_plot

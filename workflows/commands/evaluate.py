@@ -16,6 +16,7 @@ from typing import Any
 from streamosr.cli import add_common, emit_json, make_progress
 from streamosr.errors import UserError
 from streamosr_haptics.operators.messages import PROPERTIES
+from streamosr_haptics.workflows.live.spec import check_method
 
 __all__ = ["add_parser", "format_report", "recogniser_settings", "run"]
 
@@ -214,8 +215,6 @@ def training_warnings(path: str) -> list[str]:
 
 
 def _cmd(args: argparse.Namespace) -> int:
-    from streamosr_haptics.workflows.live.spec import check_method
-
     check_method(args.method)  # an unknown one: one line naming --method and the choices
     settings = recogniser_settings(args) if args.method == "paper" else method_settings(args)
     res = run(args.features, repetitions=args.repetitions, known_classes=args.known_classes,

@@ -12,10 +12,14 @@ from __future__ import annotations
 from collections import defaultdict
 from typing import Any
 
+from streamosr.cli import make_progress
 from streamosr.io.rosbag.unfinished import reindex_hint
 from streamosr.message import Message
 from streamosr.operator import Emit, Sink
+from streamosr.pipeline import Pipeline
+from streamosr.runner import Runner
 from streamosr_haptics.operators.messages import SampleBatch, TrialEnd
+from streamosr_haptics.workflows.ros2_input import wire_input
 
 __all__ = ["CollectSink", "format_bag_report", "inspect_bag"]
 
@@ -42,12 +46,11 @@ _STORAGE = {"mcap": "ROS 2, MCAP storage", "sqlite3": "ROS 2, sqlite3 storage", 
 def inspect_bag(bags: list[str], *, profile: str | None = None, trials: str | None = None,
                 labels: str | None = None, max_gap_ms: float = 1.5, progress: bool = False) -> dict[str, Any]:
     """Replay ``bags`` through source, adapters and decoders; describe what they hold."""
-    from streamosr.cli import make_progress
+    # deferred: the CLI's parser imports this module; the bag reader (~5 ms) is for the run
     from streamosr.io.rosbag.source import resolve
-    from streamosr.pipeline import Pipeline
-    from streamosr.runner import Runner
+
+    # deferred: simulator.session loads numba (~0.14 s); the CLI's parser imports this module
     from streamosr_haptics.simulator.session import PRIMITIVES
-    from streamosr_haptics.workflows.ros2_input import wire_input
 
     infos = [resolve(b) for b in bags]
     p = Pipeline("inspect-bag")

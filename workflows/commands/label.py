@@ -42,6 +42,7 @@ from typing import Any
 
 from streamosr.cli import add_common, emit_json
 from streamosr.errors import DataError, UserError
+from streamosr_haptics.workflows.live.spec import add_method_option
 
 __all__ = ["LiveLabels", "add_parser", "clusters_in_results", "label_state"]
 
@@ -213,7 +214,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--max-spread", type=float, default=1.0,
                    help="automatic rule: spread limit relative to the widest known class (1.0)")
     p.add_argument("--out", metavar="STATE.npz", help="write the new state here (default: FILE)")
-    from streamosr_haptics.workflows.live.spec import add_method_option
 
     add_method_option(p, "the method of the state's recogniser (default: the state's; another is refused)")
     add_common(p)

@@ -25,10 +25,13 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+from streamosr.cache import note, shown
 from streamosr.errors import UserError
+from streamosr_haptics import operators
 from streamosr_haptics.operators.recogniser.features_io import FeatureTable, read_features
 from streamosr_haptics.operators.recogniser.protocol import prepare_table
-from streamosr_haptics.workflows.commands.demo import default_cache_dir
+from streamosr_haptics.workflows.commands.demo import default_cache_dir, simulated_session
+from streamosr_haptics.workflows.commands.estimate import DEFAULT_SPEC, estimate
 
 __all__ = ["CACHE_DIR", "Features", "estimated_session_features", "load_features", "true_session_features"]
 
@@ -67,9 +70,6 @@ def estimator_digest() -> str:
     estimators' code): a cached features file is reused only by the code that made it."""
     import hashlib
 
-    from streamosr_haptics import operators
-    from streamosr_haptics.workflows.commands.estimate import DEFAULT_SPEC
-
     root = Path(operators.__file__).parent
     files = [Path(DEFAULT_SPEC), *sorted((root / "estimators").glob("*.py")), *sorted(root.glob("sensor*.py"))]
     h = hashlib.sha256()
@@ -84,10 +84,6 @@ def estimated_session_features(cache: Path = CACHE_DIR, *, quiet: bool = False, 
     on first use; its name carries :func:`estimator_digest`, so a changed estimator estimates
     afresh). ``indent_method="cascade"`` (or ``"projection"``) estimates indentation with that method
     instead of the dual filter (``docs/ESTIMATORS.md``)."""
-    from streamosr.cache import note, shown
-    from streamosr_haptics.workflows.commands.demo import simulated_session
-    from streamosr_haptics.workflows.commands.estimate import estimate
-
     with _stdout_to_stderr():
         rec = simulated_session(cache, seed=seed)
         kind = "" if indent_method == "dual" else f"-{indent_method}"
@@ -108,6 +104,7 @@ def true_session_features(cache: Path = CACHE_DIR) -> Path:
     cache.mkdir(parents=True, exist_ok=True)
     true = cache / "experiment-features-true.csv"
     if not true.is_file():
+        # deferred: simulator.truth loads numba (~0.1 s); only a missing cache file needs it
         from streamosr_haptics.simulator.truth import true_features, write_features_csv
 
         write_features_csv(true_features(), true)

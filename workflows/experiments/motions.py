@@ -28,6 +28,10 @@ from typing import Any
 import numpy as np
 
 from streamosr_haptics.simulator.robot import HMAN, Robot
+from streamosr_haptics.simulator.session import session_id, session_plan, simulate_trial
+from streamosr_haptics.simulator.writer import RecordingWriter, trial_messages
+from streamosr_haptics.workflows.commands.estimate import estimate
+from streamosr_haptics.workflows.outcome import write_text
 
 __all__ = ["GRID", "Setting", "measure", "to_markdown"]
 
@@ -71,9 +75,6 @@ _RELATIVE = {"stiffness", "viscosity"}
 
 def _record(path: str, robot: Robot, objects: int, trials: int, seed: int) -> list[float]:
     """Simulate the session with ``robot`` into ``path``; returns the taps' impact speeds (m/s)."""
-    from streamosr_haptics.simulator.session import session_id, session_plan, simulate_trial
-    from streamosr_haptics.simulator.writer import RecordingWriter, trial_messages
-
     speeds = []
     with open(path, "wb") as f, RecordingWriter(f, session=session_id(seed)) as w:
         for p in session_plan(objects, trials, seed, robot=robot):
@@ -98,8 +99,6 @@ def _score(rows: list[dict[str, str]], primitive: str) -> dict[str, Any]:
 
 def measure(setting: Setting, value: float, *, objects: int = 20, trials: int = 2, seed: int = 0) -> dict[str, Any]:
     """The share of valid estimates and the median errors of ``setting`` at ``value``."""
-    from streamosr_haptics.workflows.commands.estimate import estimate
-
     with tempfile.TemporaryDirectory(prefix="streamosr-motions-") as tmp:
         rec, out = os.path.join(tmp, "rec.mcap"), os.path.join(tmp, "f.csv")
         speeds = _record(rec, setting.robot(value), objects, trials, seed)
@@ -170,8 +169,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     md = to_markdown(results, objects=args.objects, trials=args.trials, seed=args.seed,
                      seconds=time.perf_counter() - t0)
     if args.out:
-        from streamosr_haptics.workflows.outcome import write_text
-
         write_text(args.out, md + "\n")
     else:
         print(md)

@@ -10,6 +10,8 @@ from typing import Any
 
 import numpy as np
 
+from streamosr_haptics.workflows.experiments.search import BUDGET
+
 __all__ = ["aggregate_study", "comments_study", "figure_study", "markdown_study", "paired"]
 
 
@@ -77,8 +79,6 @@ def aggregate_study(name: str, reps: list[dict[str, Any]]) -> dict[str, Any]:
 
 def _verdict(rows: dict[str, Any]) -> dict[str, Any]:
     """TPE against grid at the default budget, over every (table, method, repetition)."""
-    from streamosr_haptics.workflows.experiments.search import BUDGET
-
     b = str(BUDGET)
     wins = ties = losses = 0
     diffs = []
@@ -97,6 +97,7 @@ def _verdict(rows: dict[str, Any]) -> dict[str, Any]:
 
 def _marked(method: str) -> str:
     """The method's name, with "(batch)" for the batch clusterers."""
+    # deferred: experiments.methods loads sklearn and river (~0.8 s); results_doc imports this module
     from streamosr_haptics.workflows.experiments.methods import BATCH
 
     if method == "IOKM":

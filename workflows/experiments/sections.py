@@ -23,6 +23,9 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
+from streamosr.cli import emit_json, json_safe
+from streamosr.errors import UserError
+
 __all__ = ["SECTIONS", "append_sections", "map_splits", "pyplot", "run_section", "save_figure",
            "with_notes", "write_section"]
 
@@ -90,8 +93,6 @@ def run_section(name: str, X: Any, labels: Any, **kwargs: Any) -> dict[str, Any]
 
 def write_section(name: str, result: dict[str, Any], out: Path, setup: dict[str, Any]) -> str:
     """Write NAME.md / .png / .json into ``out``; returns the markdown."""
-    from streamosr.cli import json_safe
-
     mod = _module(name)
     out.mkdir(parents=True, exist_ok=True)
     md = (f"## {mod.TITLE}\n\nFeatures: {setup['features']}; {setup['rows_used']} rows, "
@@ -136,8 +137,7 @@ def command(name: str, args: Any, reps: int) -> int:
     """``streamosr experiment NAME`` for a section: run, write NAME.md/.png/.json, print."""
     import sys
 
-    from streamosr.cli import emit_json
-    from streamosr.errors import UserError
+    # deferred: experiments.data loads scipy (~0.17 s); the CLI's parser imports this module
     from streamosr_haptics.workflows.experiments.data import load_features
 
     if reps < 1:
@@ -158,6 +158,7 @@ def command(name: str, args: Any, reps: int) -> int:
 
 def run_all(args: Any, reps: int, setup: dict[str, Any], out: Path) -> dict[str, str]:
     """Every section, for ``experiment all``: their markdown by name."""
+    # deferred: experiments.data loads scipy (~0.17 s); the CLI's parser imports this module
     from streamosr_haptics.workflows.experiments.data import load_features
 
     feats = load_features(args.features, quiet=True)

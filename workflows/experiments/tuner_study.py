@@ -24,6 +24,7 @@ import numpy as np
 
 from streamosr_haptics.operators.recogniser.protocol import Split
 from streamosr_haptics.workflows.experiments.methods import (
+    SPACES,
     make_classifier,
     make_detector,
     ours_gate,
@@ -130,7 +131,6 @@ def tuning_task(X: np.ndarray, labels: np.ndarray, split: Split, *,
     inner = inner_splits(ytr, seed=seed, folds=folds, novel_share=share)
     makers = {"novelty": novelty_objectives, "classification": classifier_objectives,
               "clustering": clusterer_objectives}
-    from streamosr_haptics.workflows.experiments.methods import SPACES
 
     out: dict[str, Any] = {"repetition": split.repetition}
     for table, names in methods.items():

@@ -14,8 +14,11 @@ from streamosr.errors import UserError
 from streamosr.message import Message
 from streamosr.pipeline import Pipeline
 from streamosr.records import RawRecord
+from streamosr.registry import resolve
 from streamosr.runner import Runner
+from streamosr_haptics.operators.recogniser.methods import METHODS
 from streamosr_haptics.pipelines import spec_path
+from streamosr_haptics.workflows.outcome import small_data_warnings
 
 __all__ = ["DEFAULT_SPEC", "PER_RUN", "RECOGNISER", "TRAINED", "add_method_option", "check_method",
            "check_training", "differences_from_replay", "fit_recogniser", "live_recorder", "method_overrides",
@@ -65,6 +68,7 @@ def live_recorder(path: str, robot: str = "") -> Any:
     format schema gets the format's schema text), with the format's metadata; anything else
     (gap and silence markers) is counted as skipped. The decoder replays it as it saw it live.
     """
+    # deferred: the CLI's parser imports this module; the MCAP writer (~4 ms) is for --record
     from streamosr.io.mcap.sink import McapSink
 
     return McapSink(path=path, raw="only", raw_schemas="streamosr_haptics.operators.codec:RAW_SCHEMA_TEXTS",
@@ -74,6 +78,7 @@ def live_recorder(path: str, robot: str = "") -> Any:
 def results_recorder(path: str, robot: str = "") -> Any:
     """``--out``: a robot's results as JSON messages, each results topic with its schema of
     :mod:`streamosr_haptics.operators.results_schemas` (the replay's), no raw records nor sample batches."""
+    # deferred: the CLI's parser imports this module; the MCAP writer (~4 ms) is for --out
     from streamosr.io.mcap.sink import McapSink
 
     return McapSink(path=path, raw="skip", exclude=["/trial/samples", "/haptics/"],
@@ -99,8 +104,6 @@ def fit_recogniser(built: Any) -> dict[str, Any]:
 
 def add_method_option(p: Any, what: str | None = None) -> None:
     """``--method {paper,bayes}``: the ``method`` setting of the spec's recogniser step."""
-    from streamosr_haptics.operators.recogniser.methods import METHODS
-
     p.add_argument("--method", default=None, metavar="{" + ",".join(sorted(METHODS, key="paper".__ne__)) + "}",
                    help=what or "the recognition method of the spec's open-set-recogniser step "
                    "(default: the spec's setting; docs/RECOGNISER.md)")
@@ -116,8 +119,6 @@ def check_method(method: str | None) -> str | None:
     ...
     streamosr.errors.UserError: --method 'nope': expected one of paper, bayes
     """
-    from streamosr_haptics.operators.recogniser.methods import METHODS
-
     if method is not None and method not in METHODS:
         raise UserError(f"--method {method!r}: expected one of {', '.join(sorted(METHODS, key='paper'.__ne__))}")
     return method
@@ -149,9 +150,8 @@ def check_training(train_features: str, spec: str = DEFAULT_SPEC, overrides: lis
     features CSV, no valid rows, fewer than 2 known classes); returns warnings
     for classes with too few rows to trust (see :func:`small_data_warnings`).
     """
-    from streamosr.registry import resolve
+    # deferred: the CLI's parser imports this module; features_io (~2 ms) is for --train-features
     from streamosr_haptics.operators.recogniser.features_io import read_features
-    from streamosr_haptics.workflows.outcome import small_data_warnings
 
     where = f"--train-features {train_features}"
     try:

@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from streamosr import __version__
-from streamosr.errors import UserError
+from streamosr.errors import SpecError, UserError
 from streamosr.io.payload import to_jsonable
 from streamosr.io.zenoh.config import (
     open_session,
@@ -45,7 +45,8 @@ from streamosr.message import Message
 from streamosr.operator import PushSource, Source
 from streamosr.pipeline import Pipeline
 from streamosr.runner import Runner
-from streamosr.state import load_state, save_state
+from streamosr.state import dumps_state, load_state, loads_state, save_state
+from streamosr_haptics.workflows.commands.label import LiveLabels
 from streamosr_haptics.workflows.live.log import LOG_STEP, appeared, lines, went
 from streamosr_haptics.workflows.live.spec import (
     DEFAULT_SPEC,
@@ -59,6 +60,8 @@ from streamosr_haptics.workflows.live.spec import (
     robot_path,
     train_or_drop,
 )
+from streamosr_haptics.workflows.live.view import add_view, open_view
+from streamosr_haptics.workflows.ros2_input import wire_rmw
 
 __all__ = ["Worker"]
 
@@ -363,8 +366,6 @@ class Worker:
         src = sources[0]
         recorded = src.name
         if self.rmw_zenoh:  # rmw-zenoh-source -> ros2-haptics -> decode; the recording is the adapter's output
-            from streamosr_haptics.workflows.ros2_input import wire_rmw
-
             hub = self._hub
             topics = hub.topics(robot) if hub is not None and hasattr(hub, "topics") else {}
             recorded = wire_rmw(p, self.profile, robot, topics, domain=self.domain)
@@ -383,14 +384,10 @@ class Worker:
             res = results_recorder(robot_path(self.out, robot, run), robot)
             p.add("results", "mcap-sink", inputs=producers, **res.get_params())
         if self.foxglove:
-            from streamosr_haptics.workflows.live.view import add_view
-
             add_view(p, robot, self.foxglove, result_steps(p, src.name), src.name)
         if check:
             problems = [x for x in p.problems()]
             if problems:
-                from streamosr.errors import SpecError
-
                 raise SpecError(problems, source=self.spec)
             return p if warm else None
         return p.build()
@@ -470,7 +467,6 @@ class Worker:
         """
         if not self.train_features or self._model is False:
             return
-        from streamosr.state import dumps_state, loads_state
 
         try:
             if self._model is None:
@@ -629,8 +625,6 @@ class Worker:
     def open_view(self) -> str | None:
         """Start the ``--foxglove`` server now (:meth:`run` does, first, otherwise); its ws:// URL."""
         if self.foxglove and self._view is None:
-            from streamosr_haptics.workflows.live.view import open_view
-
             self._view = open_view(self.foxglove)
             self.foxglove = (self.foxglove[0], self._view.port)  # the bound port (asked 0: any free one)
         return self._view.url if self._view is not None else None
@@ -668,7 +662,6 @@ class Worker:
             else:
                 self._hub = ZenohHub(self._session, self.robots, root=self.root)
             self._hub.register(self.hub_name)
-            from streamosr_haptics.workflows.commands.label import LiveLabels
 
             self._labels = LiveLabels(self._session, self.robots, self.root)
             token = self._session.liveliness().declare_token(f"{self.root}/_workers/{self.worker_id}")

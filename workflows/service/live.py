@@ -24,6 +24,9 @@ from streamosr.io.zenoh.config import in_arrival_order, session_args, shared_ses
 from streamosr.io.zenoh.keys import KEY_ROOT, check_robot_expr, check_robot_id, decode_attachment
 from streamosr.io.zenoh.publisher import undeclare_all
 from streamosr.message import Message
+from streamosr.registry import resolve
+from streamosr.state import load_state
+from streamosr_haptics.workflows.commands.label import LiveLabels
 from streamosr_haptics.workflows.service.core import RESULT_TOPICS, SERVICE_SPEC, ServiceCore
 from streamosr_haptics.workflows.service.rows import row_from_json
 
@@ -169,8 +172,6 @@ class RecogniserService:
         """Label commands (``<root>/<robot>/cmd/label``, as the per-robot worker takes them) applied
         to the shared recogniser between rows; the outcome is published under that robot."""
         if self._labels is None:
-            from streamosr_haptics.workflows.commands.label import LiveLabels
-
             self._labels = LiveLabels(self._session, self.robots, self.root)
         for robot in sorted(self.seen):
             if self._labels.apply(robot, self.core.runner):
@@ -205,8 +206,6 @@ class RecogniserService:
 
     def _take_over(self) -> None:
         """Become active: the saved state (if any) plus what this standby saw since."""
-        from streamosr.state import load_state
-
         view = self.core.feed.order
         path = self.core.state_path
         if path and Path(path).exists():
@@ -232,8 +231,6 @@ class RecogniserService:
 
     def run(self, ready: threading.Event | None = None) -> dict[str, Any]:
         """Serve until stopped (or done, with ``exit_when_done``); returns a summary."""
-        from streamosr.registry import resolve
-
         kw = self.session_kw
         self._sink = resolve("zenoh-sink").build("publish", {
             "root": self.root, "zenoh_config": kw.get("config_file") or "",

@@ -39,6 +39,7 @@ def _schema_validator() -> Any:
     if _validator is None:
         import jsonschema
 
+        # deferred: results_schemas loads scipy (~0.17 s); the CLI's parser imports this module
         from streamosr_haptics.operators.results_schemas import RESULTS_SCHEMAS
 
         schema = RESULTS_SCHEMAS[TOPIC["features"]]
