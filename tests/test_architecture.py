@@ -298,17 +298,12 @@ def test_no_import_cycle_among_the_project_modules():
     assert cycles == [], f"import cycles: {cycles}"
 
 
-#: function-level imports of project modules still without a reason: shrink only (282 at main
-#: 8da855c, none explained). Left: the bench harnesses', the live and simulator helpers' and
-#: some of the experiments'.
-_UNEXPLAINED = 125
-
-
 def test_every_function_level_import_of_a_project_module_says_why():
     """An import inside a function is for start-up cost (or an optional, heavy dependency) and
-    says so in a ``# deferred: <reason>`` comment on its line or the line above it."""
+    says so in a ``# deferred: <reason>`` comment on its line or the line above it. No allowance
+    is left: every one says why (there were 282 without a reason at main 8da855c)."""
     missing = [f"{m}:{line}" for m, line, why in _import_graph()[1] if not why]
-    assert len(missing) <= _UNEXPLAINED, missing
+    assert missing == []
 
 
 # -- the declared pipeline is the one that runs ------------------------------------------------------
