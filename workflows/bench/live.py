@@ -62,10 +62,10 @@ from typing import Any
 
 import numpy as np
 
-from streamosr.bench.cpu_latency import PM_QOS_PATH, may_request
+from streamosr.bench import cpu_latency as pm_qos
+from streamosr.bench import priority
 from streamosr.bench.host import host_args, setting_args
 from streamosr.bench.machine import machine_share, read_cpu_times
-from streamosr.bench.priority import check_nice, current_nice, may_set_nice, refused
 from streamosr.errors import UserError
 from streamosr.io.zenoh.config import listening_locators, open_session
 from streamosr.io.zenoh.streams import RobotPublisher, decode_attachment
@@ -450,25 +450,25 @@ def bench_live(args: argparse.Namespace) -> dict[str, Any]:
     ramp0 = [2, 5] if quick else [5, 10, 20]
     max_late_ms, max_p99_ms = 50.0, 100.0
     given = getattr(args, "nice", None)
-    asked = WORKER_NICE if given is None else check_nice(given)
+    asked = WORKER_NICE if given is None else priority.check_nice(given)
     nice_note = None
-    if may_set_nice(asked):
+    if priority.may_set_nice(asked):
         nice: int | None = asked
     elif given is not None:  # asked for: not run at another priority than the one asked
-        raise refused(given)
+        raise priority.refused(given)
     else:
         nice = None
         nice_note = (f"nice {asked} not allowed for this user (needs root or CAP_SYS_NICE): "
-                     f"the workers ran at the current nice value {current_nice()}")
+                     f"the workers ran at the current nice value {priority.current_nice()}")
         print(f"streamosr: warning: bench live: {nice_note}", file=sys.stderr)
     given_lat = getattr(args, "cpu_latency_us", "default")
     cpu_latency: int | None = WORKER_CPU_LATENCY_US if given_lat == "default" else given_lat
     cpu_latency_note = None
-    if cpu_latency is not None and not may_request():
+    if cpu_latency is not None and not pm_qos.may_request():
         if given_lat != "default":  # asked for: not measured without it
             raise UserError(f"--cpu-latency-us {cpu_latency}: this user may not request a CPU wake-up latency "
-                            f"({PM_QOS_PATH} is not there or needs root); give --cpu-latency-us off")
-        cpu_latency_note = (f"no CPU wake-up latency request ({PM_QOS_PATH} is not there or needs root): "
+                            f"({pm_qos.PM_QOS_PATH} is not there or needs root); give --cpu-latency-us off")
+        cpu_latency_note = (f"no CPU wake-up latency request ({pm_qos.PM_QOS_PATH} is not there or needs root): "
                             "the workers ran without it")
         print(f"streamosr: warning: bench live: {cpu_latency_note}", file=sys.stderr)
         cpu_latency = None
@@ -521,7 +521,7 @@ def bench_live(args: argparse.Namespace) -> dict[str, Any]:
                        "two-")
         _stop_workers(workers)
         workers = []
-        if (nice is not None and nice != current_nice()) or cpu_latency is not None:
+        if (nice is not None and nice != priority.current_nice()) or cpu_latency is not None:
             # beside it: one worker without the host settings (this process's own priority, no
             # wake-up latency request), as `streamosr live` runs by default
             workers = [_start_worker(ep, "*", "bench-default", train)]
@@ -539,11 +539,11 @@ def bench_live(args: argparse.Namespace) -> dict[str, Any]:
         **base,
         "ratio_p99_to_baseline": (one["p99_ms"] or float("nan")) / base["baseline_p99_ms"],
         "two_workers": {**_summary(steps2), "ramp": steps2},
-        "worker_nice": current_nice() if nice is None else nice,
+        "worker_nice": priority.current_nice() if nice is None else nice,
         **({"worker_nice_note": nice_note} if nice_note else {}),
         "worker_cpu_latency_us": cpu_latency,
         **({"worker_cpu_latency_note": cpu_latency_note} if cpu_latency_note else {}),
-        "default_priority": ({**_summary(steps0), "nice": current_nice(), "cpu_latency_us": None, "ramp": steps0}
+        "default_priority": ({**_summary(steps0), "nice": priority.current_nice(), "cpu_latency_us": None, "ramp": steps0}
                              if steps0 else None),
         "floor": floor,
         "load_average": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
