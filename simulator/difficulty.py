@@ -38,8 +38,13 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+from sklearn.naive_bayes import GaussianNB
 
+from streamosr_haptics.operators.baselines.clustering import DBSCANClusterer, KMeansClusterer
+from streamosr_haptics.operators.recogniser.protocol import splits
 from streamosr_haptics.operators.recogniser.scaling import FeatureScaler
+from streamosr_haptics.workflows.experiments.methods import ours_gate
+from streamosr_haptics.workflows.experiments.tuning import ari_all, inner_splits, tune_clusterers
 
 __all__ = ["FEATURES", "PAPER", "baseline_difficulty", "features_from_rows", "within_bands"]
 
@@ -73,18 +78,6 @@ def baseline_difficulty(X: np.ndarray, labels: np.ndarray, *, repetitions: int =
     ``X`` holds raw properties (stiffness N/m, viscosity N s/m, restitution,
     friction), one row per exploration; see the module docstring for the protocol.
     """
-    from sklearn.naive_bayes import GaussianNB
-
-    # deferred: the baselines load sklearn (~0.6 s); simulate and calibrate import this module
-    from streamosr_haptics.operators.baselines.clustering import DBSCANClusterer, KMeansClusterer
-    from streamosr_haptics.operators.recogniser.protocol import splits
-    from streamosr_haptics.workflows.experiments.methods import ours_gate
-    from streamosr_haptics.workflows.experiments.tuning import (
-        ari_all,
-        inner_splits,
-        tune_clusterers,
-    )
-
     X = np.asarray(X, float)
     labels = np.asarray(labels).astype(str)
     n_classes = len(np.unique(labels))

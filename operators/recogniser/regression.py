@@ -31,6 +31,7 @@ import numpy as np
 from streamosr.params import Configurable, Param
 from streamosr_haptics.operators.recogniser.checks import check_fitted
 from streamosr_haptics.operators.recogniser.exact_linalg import gram, matmul, solve
+from streamosr_haptics.operators.recogniser.gate import check_samples
 
 __all__ = ["LAMBDAS", "REGRESSION_PARAMS", "ClusterRegression", "gram", "quadratic_features",
            "select_lambda"]
@@ -119,9 +120,6 @@ class ClusterRegression(Configurable):
         if not hasattr(self, "gram_"):
             raise ValueError("add_class: this regression was saved without its sums (a state from "
                              "before promotion existed); refit it to promote")
-        # deferred: recogniser.gate loads scipy (~85 ms); the clusterer imports this module
-        from streamosr_haptics.operators.recogniser.gate import check_samples
-
         X = check_samples(X, self.class_mean_.shape[1], "add_class")
         A = quadratic_features(X)
         m, mu, var = float(len(X)), X.mean(axis=0), X.var(axis=0)

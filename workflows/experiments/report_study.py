@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from streamosr_haptics.workflows.experiments.methods import BATCH
 from streamosr_haptics.workflows.experiments.search import BUDGET
 
 __all__ = ["aggregate_study", "comments_study", "figure_study", "markdown_study", "paired"]
@@ -97,9 +98,6 @@ def _verdict(rows: dict[str, Any]) -> dict[str, Any]:
 
 def _marked(method: str) -> str:
     """The method's name, with "(batch)" for the batch clusterers."""
-    # deferred: experiments.methods loads sklearn and river (~0.8 s); results_doc imports this module
-    from streamosr_haptics.workflows.experiments.methods import BATCH
-
     if method == "IOKM":
         return "IOKM (batch: passes x (K-1) sweeps)"
     return f"{method} (batch)" if method in BATCH else method

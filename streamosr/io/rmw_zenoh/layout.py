@@ -33,6 +33,8 @@ import re
 import struct
 from typing import NamedTuple
 
+from streamosr.io.rosbag.cdr import default_store
+
 __all__ = ["LIVELINESS_PREFIX", "Entity", "RmwAttachment", "TopicKey", "attachment_kind", "decode_attachment",
            "dds_type_name", "demangle", "encode_attachment", "expected_type_hash", "mangle", "parse_token",
            "parse_topic_key", "publisher_token", "ros_type_name", "token_subscription", "topic_key",
@@ -253,9 +255,6 @@ def expected_type_hash(msgtype: str) -> str:
     >>> expected_type_hash("std_msgs/msg/String")
     'RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18'
     """
-    # deferred: streamosr.io.rosbag.cdr loads numpy; only this type-hash check needs it
-    from streamosr.io.rosbag.cdr import default_store
-
     ts = default_store()
     if msgtype not in ts.types:
         return ""
