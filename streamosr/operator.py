@@ -131,11 +131,12 @@ class Source(Operator):
 
     :meth:`chunks` yields lists of messages in non-decreasing log time (the
     runner merges several sources by log time). ``live`` sources are pulled
-    through a bounded queue. ``position()`` says where the source is, so that a
-    run can resume.
+    through a bounded queue (a class default a source may override per instance in
+    :meth:`setup`, as ``zenoh-source`` with ``direct`` does). ``position()`` says where
+    the source is, so that a run can resume.
     """
 
-    live: ClassVar[bool] = False
+    live: bool = False
 
     def open(self) -> None:
         """Acquire resources; called once before the first :meth:`chunks`."""

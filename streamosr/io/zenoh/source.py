@@ -105,7 +105,7 @@ class ZenohSource(PushSource):
 
     def setup(self) -> None:
         if self.direct:
-            self.live = False  # type: ignore[misc]  # the runner pulls chunks() itself
+            self.live = False  # the runner pulls chunks() itself
         self._exprs = [check_robot_expr(r) for r in self.robots]
         self._single = self._exprs[0] if len(self._exprs) == 1 and ROBOT_RE.match(self._exprs[0]) else None
         self._kinds = frozenset(self.kinds) if self.kinds else None
