@@ -62,7 +62,16 @@ from typing import Any
 
 import numpy as np
 
+from streamosr.bench import cpu_latency as pm_qos
+from streamosr.bench import priority
 from streamosr.bench.host import host_args, setting_args
+from streamosr.bench.machine import machine_share, read_cpu_times
+from streamosr.errors import UserError
+from streamosr.io.zenoh.config import listening_locators, open_session
+from streamosr.io.zenoh.streams import RobotPublisher, decode_attachment
+from streamosr.latency import merge, percentile
+from streamosr_haptics.operators.codec import SCHEMAS
+from streamosr_haptics.workflows.live.sim_robot import session_messages
 
 __all__ = ["bench_live"]
 
@@ -98,11 +107,6 @@ def _publisher(ep: str, robots: list[str], conn: Any, lead_s: float, stagger_s: 
     """Publisher process: the same short session for every robot, at 1 kHz, robot ``i``
     starting ``i * stagger_s / N`` later and, with ``spread``, ``i / N`` of a batch period
     more (without it, robots whose batches fall at the same instant: the worst case)."""
-    from streamosr.io.zenoh.config import open_session
-    from streamosr.io.zenoh.streams import RobotPublisher
-    from streamosr_haptics.operators.codec import SCHEMAS
-    from streamosr_haptics.workflows.live.sim_robot import session_messages
-
     start = time.time_ns() + int((lead_s + 2.0) * 1e9)
     base = list(session_messages(1, 1, 0, start_ns=start, short=True, session="bench"))
     n_r = len(robots)
@@ -147,8 +151,6 @@ def _baseline(session_a: Any, session_b: Any, n: int = 2000) -> dict[str, float]
     """Latency of a plain put -> callback through the router, same payload size."""
     import zenoh
 
-    from streamosr_haptics.workflows.live.sim_robot import session_messages
-
     data = next(d for k, _, d in session_messages(1, 1, 0, start_ns=0, short=True) if k == "force")
     lat: list[int] = []
     done = threading.Event()
@@ -183,8 +185,6 @@ def _cpu_s(pid: int) -> float:
 
 def _breakdown(docs: dict[str, dict], gcs: dict[str, list[dict]]) -> dict[str, Any]:
     """The step's latency stages from its robots' last worker metrics (:mod:`streamosr.latency`)."""
-    from streamosr.latency import merge, percentile
-
     out: dict[str, Any] = {}
     for stage in ("transport", "queue", "compute", "snapshot"):
         hs = [d["latency"][stage] for d in docs.values() if d.get("latency")]
@@ -221,9 +221,6 @@ def _step(ep: str, session: Any, n: int, tag: str, expect: dict[str, int], worke
           spread: bool = PHASE_SPREAD, floor: bool = False) -> dict[str, Any]:
     """One step of ``n`` robots; ``floor``: against the transport floor (:mod:`.floor`),
     which publishes no trial ends and no metrics (not waited for; loss is not judged)."""
-    from streamosr.bench.machine import machine_share, read_cpu_times
-    from streamosr.io.zenoh.streams import decode_attachment
-
     robots = robots or [f"{tag}-{i}" for i in range(n)]
     pids = worker_pid if isinstance(worker_pid, list) else [worker_pid]
     outs: list[tuple[str, str, bytes, int]] = []
@@ -444,13 +441,8 @@ def bench_live(args: argparse.Namespace) -> dict[str, Any]:
     import shutil
     import tempfile
 
-    from streamosr.bench.cpu_latency import PM_QOS_PATH, may_request
-    from streamosr.bench.machine import machine_share, read_cpu_times
-    from streamosr.bench.priority import check_nice, current_nice, may_set_nice, refused
-    from streamosr.errors import UserError
-    from streamosr.io.zenoh.config import listening_locators, open_session
+    # deferred: simulator.truth loads numba (~0.1 s); the publishers this spawns import this module
     from streamosr_haptics.simulator.truth import true_features, write_features_csv
-    from streamosr_haptics.workflows.live.sim_robot import session_messages
 
     quick = bool(getattr(args, "quick", False))
     ramp = [2, 5] if quick else [5, 10, 20, 30, 40]
@@ -458,25 +450,25 @@ def bench_live(args: argparse.Namespace) -> dict[str, Any]:
     ramp0 = [2, 5] if quick else [5, 10, 20]
     max_late_ms, max_p99_ms = 50.0, 100.0
     given = getattr(args, "nice", None)
-    asked = WORKER_NICE if given is None else check_nice(given)
+    asked = WORKER_NICE if given is None else priority.check_nice(given)
     nice_note = None
-    if may_set_nice(asked):
+    if priority.may_set_nice(asked):
         nice: int | None = asked
     elif given is not None:  # asked for: not run at another priority than the one asked
-        raise refused(given)
+        raise priority.refused(given)
     else:
         nice = None
         nice_note = (f"nice {asked} not allowed for this user (needs root or CAP_SYS_NICE): "
-                     f"the workers ran at the current nice value {current_nice()}")
+                     f"the workers ran at the current nice value {priority.current_nice()}")
         print(f"streamosr: warning: bench live: {nice_note}", file=sys.stderr)
     given_lat = getattr(args, "cpu_latency_us", "default")
     cpu_latency: int | None = WORKER_CPU_LATENCY_US if given_lat == "default" else given_lat
     cpu_latency_note = None
-    if cpu_latency is not None and not may_request():
+    if cpu_latency is not None and not pm_qos.may_request():
         if given_lat != "default":  # asked for: not measured without it
             raise UserError(f"--cpu-latency-us {cpu_latency}: this user may not request a CPU wake-up latency "
-                            f"({PM_QOS_PATH} is not there or needs root); give --cpu-latency-us off")
-        cpu_latency_note = (f"no CPU wake-up latency request ({PM_QOS_PATH} is not there or needs root): "
+                            f"({pm_qos.PM_QOS_PATH} is not there or needs root); give --cpu-latency-us off")
+        cpu_latency_note = (f"no CPU wake-up latency request ({pm_qos.PM_QOS_PATH} is not there or needs root): "
                             "the workers ran without it")
         print(f"streamosr: warning: bench live: {cpu_latency_note}", file=sys.stderr)
         cpu_latency = None
@@ -529,7 +521,7 @@ def bench_live(args: argparse.Namespace) -> dict[str, Any]:
                        "two-")
         _stop_workers(workers)
         workers = []
-        if (nice is not None and nice != current_nice()) or cpu_latency is not None:
+        if (nice is not None and nice != priority.current_nice()) or cpu_latency is not None:
             # beside it: one worker without the host settings (this process's own priority, no
             # wake-up latency request), as `streamosr live` runs by default
             workers = [_start_worker(ep, "*", "bench-default", train)]
@@ -547,11 +539,11 @@ def bench_live(args: argparse.Namespace) -> dict[str, Any]:
         **base,
         "ratio_p99_to_baseline": (one["p99_ms"] or float("nan")) / base["baseline_p99_ms"],
         "two_workers": {**_summary(steps2), "ramp": steps2},
-        "worker_nice": current_nice() if nice is None else nice,
+        "worker_nice": priority.current_nice() if nice is None else nice,
         **({"worker_nice_note": nice_note} if nice_note else {}),
         "worker_cpu_latency_us": cpu_latency,
         **({"worker_cpu_latency_note": cpu_latency_note} if cpu_latency_note else {}),
-        "default_priority": ({**_summary(steps0), "nice": current_nice(), "cpu_latency_us": None, "ramp": steps0}
+        "default_priority": ({**_summary(steps0), "nice": priority.current_nice(), "cpu_latency_us": None, "ramp": steps0}
                              if steps0 else None),
         "floor": floor,
         "load_average": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,

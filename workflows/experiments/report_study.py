@@ -10,6 +10,9 @@ from typing import Any
 
 import numpy as np
 
+from streamosr_haptics.workflows.experiments.methods import BATCH
+from streamosr_haptics.workflows.experiments.search import BUDGET
+
 __all__ = ["aggregate_study", "comments_study", "figure_study", "markdown_study", "paired"]
 
 
@@ -77,8 +80,6 @@ def aggregate_study(name: str, reps: list[dict[str, Any]]) -> dict[str, Any]:
 
 def _verdict(rows: dict[str, Any]) -> dict[str, Any]:
     """TPE against grid at the default budget, over every (table, method, repetition)."""
-    from streamosr_haptics.workflows.experiments.search import BUDGET
-
     b = str(BUDGET)
     wins = ties = losses = 0
     diffs = []
@@ -97,8 +98,6 @@ def _verdict(rows: dict[str, Any]) -> dict[str, Any]:
 
 def _marked(method: str) -> str:
     """The method's name, with "(batch)" for the batch clusterers."""
-    from streamosr_haptics.workflows.experiments.methods import BATCH
-
     if method == "IOKM":
         return "IOKM (batch: passes x (K-1) sweeps)"
     return f"{method} (batch)" if method in BATCH else method
