@@ -38,9 +38,6 @@ __all__ = [
     "run_pipeline",
 ]
 
-Handler = Callable[[argparse.Namespace], int]
-
-
 def add_print_spec(p: argparse.ArgumentParser) -> None:
     """``--print-spec``: print the pipeline the command would run, as a spec ``streamosr run`` runs,
     and exit (:meth:`streamosr.pipeline.Pipeline.to_toml`)."""
@@ -52,6 +49,15 @@ def add_print_spec(p: argparse.ArgumentParser) -> None:
 def add_common(p: argparse.ArgumentParser) -> None:
     """Options every command shares."""
     p.add_argument("--json", action="store_true", help="print a machine-readable result on stdout")
+
+
+def add_command(sub: argparse._SubParsersAction, name: str, help: str, doc: str | None, *,
+                raw: bool = True) -> argparse.ArgumentParser:
+    """The parser of command ``name``: its description is the module docstring ``doc`` after its
+    first paragraph, kept as written (``raw``) or reflowed."""
+    return sub.add_parser(name, help=help, description=doc.split("\n\n", 1)[1] if doc else None,
+                          formatter_class=argparse.RawDescriptionHelpFormatter if raw
+                          else argparse.HelpFormatter)
 
 
 def emit_json(obj: Any) -> None:

@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from streamosr.cli import add_common, emit_json
+from streamosr.cli import add_command, add_common, emit_json
 from streamosr.errors import UserError
 from streamosr_haptics.workflows.ros2_input import add_bag_arguments
 
@@ -41,9 +41,8 @@ STRING = "std_msgs/msg/String"
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("convert", help="convert a ROS 2 bag to a recording, or a recording to a ROS 2 bag",
-                       description=__doc__.split("\n\n", 1)[1] if __doc__ else None,
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = add_command(sub, "convert",
+                    "convert a ROS 2 bag to a recording, or a recording to a ROS 2 bag", __doc__)
     p.add_argument("input", metavar="IN", help="a bag (ROS 2: folder, metadata.yaml, .mcap or .db3; ROS 1: .bag) or a recording (.mcap)")
     p.add_argument("output", metavar="OUT", help="a recording (.mcap) for a bag; a new bag folder for a recording")
     p.add_argument("--robot", default="", help="which robot of a profile with several")

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from streamosr.cli import (
+    add_command,
     add_common,
     add_print_spec,
     check_complete,
@@ -71,8 +72,8 @@ TARGETS: dict[str, tuple[str, float]] = {
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("estimate", help="estimate mechanical properties: recordings -> features.csv",
-                       description=__doc__.split("\n\n", 1)[1] if __doc__ else None)
+    p = add_command(sub, "estimate",
+                    "estimate mechanical properties: recordings -> features.csv", __doc__, raw=False)
     p.add_argument("recordings", nargs="+", metavar="INPUT",
                    help="recording(s) or bag(s) to read: files, folders of them, glob patterns ('rec/*.mcap') or "
                         "a list file (LIST.txt, one input a line); '-': standard input")

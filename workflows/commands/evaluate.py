@@ -13,7 +13,7 @@ import argparse
 import sys
 from typing import Any
 
-from streamosr.cli import add_common, emit_json, make_progress
+from streamosr.cli import add_command, add_common, emit_json, make_progress
 from streamosr.errors import UserError
 from streamosr_haptics.operators.messages import PROPERTIES
 from streamosr_haptics.workflows.live.spec import check_method
@@ -42,10 +42,8 @@ _ROWS = (
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
-        "evaluate", help="the paper's evaluation protocol on a features CSV",
-        description=__doc__.split("\n\n", 1)[1] if __doc__ else None,
-    )
+    p = add_command(sub, "evaluate",
+                    "the paper's evaluation protocol on a features CSV", __doc__, raw=False)
     p.add_argument("features", metavar="FEATURES.csv", help="features CSV (as `streamosr estimate` writes)")
     p.add_argument("--repetitions", type=int, default=25, help="random splits (default 25)")
     p.add_argument("--known-classes", type=int, default=None,

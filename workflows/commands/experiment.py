@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from streamosr.cli import add_common, emit_json, make_progress
+from streamosr.cli import add_command, add_common, emit_json, make_progress
 from streamosr.errors import Interrupted, UserError
 from streamosr_haptics.workflows.experiments.search import (
     BUDGET,
@@ -313,9 +313,8 @@ def write_outputs(results: dict[str, Any], names: list[str], out: Path) -> dict[
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("experiment", help="the paper's tables and figures, with the baselines",
-                       description=__doc__.split("\n\n", 1)[1] if __doc__ else None,
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = add_command(sub, "experiment",
+                    "the paper's tables and figures, with the baselines", __doc__)
     p.add_argument("name", choices=(*EXPERIMENTS, *SECTIONS, "all"), metavar="NAME",
                    help="one of " + ", ".join((*EXPERIMENTS, *SECTIONS, "all")))
     p.add_argument("--features", metavar="F.csv", default=None,

@@ -40,7 +40,7 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
-from streamosr.cli import add_common, emit_json
+from streamosr.cli import add_command, add_common, emit_json
 from streamosr.errors import DataError, UserError
 from streamosr_haptics.workflows.live.spec import add_method_option
 
@@ -203,9 +203,7 @@ def _format(listing: dict[str, Any]) -> str:
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("label", help="list novel clusters; promote one to a known class",
-                       description=__doc__.split("\n\n", 1)[1] if __doc__ else None,
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = add_command(sub, "label", "list novel clusters; promote one to a known class", __doc__)
     p.add_argument("file", metavar="FILE", help="state file (.npz) or results MCAP (.mcap)")
     p.add_argument("--cluster", type=int, help="the cluster to promote (an id from the listing)")
     p.add_argument("--name", help="its class name (a known name merges into that class)")

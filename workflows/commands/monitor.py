@@ -25,7 +25,7 @@ import threading
 import time
 from typing import Any
 
-from streamosr.cli import add_common, emit_json
+from streamosr.cli import add_command, add_common, emit_json
 from streamosr.errors import Interrupted
 from streamosr.io.zenoh.config import (
     AUTO,
@@ -240,11 +240,8 @@ def watch(session: Any, state: MonitorState, robots: list[str], root: str = KEY_
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
-        "monitor", help="terminal dashboard of live robots: trials, estimates, decisions, ARI, rates, gaps",
-        description=__doc__.split("\n\n", 1)[1] if __doc__ else None,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    p = add_command(sub, "monitor",
+                    "terminal dashboard of live robots: trials, estimates, decisions, ARI, rates, gaps", __doc__)
     p.add_argument("--robots", action="append", default=None, metavar="KEYEXPR",
                    help="robots to show, as key expressions (default '*')")
     p.add_argument("--duration-s", type=float, default=0.0, help="exit after this long (0: until Ctrl-C)")

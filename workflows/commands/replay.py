@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from streamosr.cli import (
+    add_command,
     add_common,
     add_print_spec,
     check_complete,
@@ -56,8 +57,8 @@ DEFAULT_SPEC = spec_path("replay")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("replay", help="replay a recording through estimators and the recogniser",
-                       description=__doc__.split("\n\n", 1)[1] if __doc__ else None)
+    p = add_command(sub, "replay",
+                    "replay a recording through estimators and the recogniser", __doc__, raw=False)
     p.add_argument("recordings", nargs="+", metavar="INPUT",
                    help="recording or bag to replay; several (files, folders of them, glob patterns ('rec/*.mcap'), "
                         "a list file LIST.txt, fsspec URLs): each replayed on its own into the --out folder "

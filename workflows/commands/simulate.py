@@ -25,17 +25,15 @@ import os
 import sys
 from typing import Any
 
-from streamosr.cli import add_common, emit_json, make_progress
+from streamosr.cli import add_command, add_common, emit_json, make_progress
 from streamosr.errors import Interrupted, UserError
 
 __all__ = ["add_parser", "run"]
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
-        "simulate", help="simulate the HMan robot exploring household objects; write a recording",
-        description=__doc__.split("\n\n", 1)[1] if __doc__ else None,
-    )
+    p = add_command(sub, "simulate",
+                    "simulate the HMan robot exploring household objects; write a recording", __doc__, raw=False)
     p.add_argument("--out", metavar="FILE", default=None,
                    help="recording to write (.mcap); '-' writes to standard output (a pipe)")
     p.add_argument("--objects", default="20", metavar="N", help="objects, 1..20 (default 20)")

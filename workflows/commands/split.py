@@ -19,7 +19,7 @@ import io
 from collections import Counter
 from typing import Any
 
-from streamosr.cli import add_common, check_outputs, emit_json
+from streamosr.cli import add_command, add_common, check_outputs, emit_json
 from streamosr.errors import UserError
 
 __all__ = ["add_parser", "split_features"]
@@ -94,9 +94,8 @@ def _account(rows: list[dict[str, str]]) -> str:
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("split", help="a training set without some objects (they then come out novel)",
-                       description=__doc__.split("\n\n", 1)[1] if __doc__ else None,
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = add_command(sub, "split",
+                    "a training set without some objects (they then come out novel)", __doc__)
     p.add_argument("features", metavar="FEATURES.csv", help="a features CSV (what `streamosr estimate` writes)")
     g = p.add_mutually_exclusive_group(required=True)
     g.add_argument("--hold-out", metavar="A,B", help="objects to leave out of the training set")

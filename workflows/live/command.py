@@ -41,7 +41,7 @@ import threading
 from pathlib import Path
 from typing import Any
 
-from streamosr.cli import add_common, emit_json, outputs_account
+from streamosr.cli import add_command, add_common, emit_json, outputs_account
 from streamosr.errors import Interrupted, UserError
 from streamosr.io.zenoh.config import (
     AUTO,
@@ -72,11 +72,8 @@ __all__ = ["DEFAULT_SPEC", "Worker", "add_parser", "check_training", "fit_recogn
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
-        "live", help="recognise objects live from robots on zenoh (one pipeline per robot)",
-        description=__doc__.split("\n\n", 1)[1] if __doc__ else None,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    p = add_command(sub, "live",
+                    "recognise objects live from robots on zenoh (one pipeline per robot)", __doc__)
     p.add_argument("--robots", action="append", default=None, metavar="KEYEXPR",
                    help="robot ids to serve, as key expressions ('*', 'arm-3', 'lab-a-$*'); repeatable")
     p.add_argument("--spec", default=DEFAULT_SPEC, help="per-robot pipeline (default pipelines/live.toml)")

@@ -19,7 +19,7 @@ import os
 import signal
 import threading
 
-from streamosr.cli import add_common, emit_json
+from streamosr.cli import add_command, add_common, emit_json
 from streamosr.io.zenoh.config import (
     DEFAULT_WORKER_ENDPOINT,
     add_zenoh_options,
@@ -31,11 +31,8 @@ __all__ = ["add_parser"]
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
-        "router", help="run a zenoh router (loopback by default) for robots, workers and monitors",
-        description=__doc__.split("\n\n", 1)[1] if __doc__ else None,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    p = add_command(sub, "router",
+                    "run a zenoh router (loopback by default) for robots, workers and monitors", __doc__)
     p.add_argument("--duration-s", type=float, default=0.0, help="exit after this long (0: until Ctrl-C)")
     add_zenoh_options(p, listen=[DEFAULT_WORKER_ENDPOINT])
     add_common(p)

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from streamosr.cli import add_common, emit_json, make_progress
+from streamosr.cli import add_command, add_common, emit_json, make_progress
 from streamosr.errors import Interrupted, UserError
 from streamosr.io.zenoh.config import (
     AUTO,
@@ -161,11 +161,8 @@ def publish_session(
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
-        "sim-robot", help="publish a simulated robot session on zenoh (streamosr/<robot>/...)",
-        description=__doc__.split("\n\n", 1)[1] if __doc__ else None,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    p = add_command(sub, "sim-robot",
+                    "publish a simulated robot session on zenoh (streamosr/<robot>/...)", __doc__)
     p.add_argument("--robot", action="append", required=True, metavar="ID",
                    help="robot id (repeatable: several robots from one process, seeds seed, seed+1, ...)")
     p.add_argument("--objects", type=int, default=2, metavar="N", help="objects, 1..20 (default 2)")

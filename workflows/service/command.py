@@ -34,7 +34,7 @@ import signal
 from pathlib import Path
 from typing import Any
 
-from streamosr.cli import add_common, emit_json
+from streamosr.cli import add_command, add_common, emit_json
 from streamosr.errors import Interrupted
 from streamosr.io.zenoh.config import (
     AUTO,
@@ -52,11 +52,8 @@ __all__ = ["RecogniserService", "add_parser", "replay_service"]
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
-        "recogniser-service", help="one recogniser for every robot: feature rows in, decisions back per robot",
-        description=__doc__.split("\n\n", 1)[1] if __doc__ else None,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    p = add_command(sub, "recogniser-service",
+                    "one recogniser for every robot: feature rows in, decisions back per robot", __doc__)
     p.add_argument("--train-features", metavar="FEATURES.csv", default=None,
                    help="features CSV the recogniser starts from (unless --state-dir holds a state)")
     p.add_argument("--robots", action="append", default=None, metavar="KEYEXPR",
