@@ -121,7 +121,7 @@ def _cpu_seconds() -> float:
 
 
 def _map(jobs: list[tuple[str, Any, dict[str, Any]]], X: np.ndarray, labels: np.ndarray,
-         n_jobs: int, advance: Callable[[], None], client: Any = None) -> list[dict[str, Any]]:
+         advance: Callable[[], None], client: Any = None) -> list[dict[str, Any]]:
     """Run ``jobs`` (as Dask tasks on ``client`` when given, else here); results in job order."""
     out: list[dict[str, Any] | None] = [None] * len(jobs)
     if client is None or len(jobs) <= 1:
@@ -230,7 +230,7 @@ def run(names: list[str], *, features: str | None = None, repetitions: int = 25,
             done[0] += 1
             bar.update(done[0])
 
-        out1 = _map(phase1, X, labels, jobs, advance, client)
+        out1 = _map(phase1, X, labels, advance, client)
         by_kind: dict[str, list[dict[str, Any]]] = {}
         for job, res in zip(phase1, out1):
             by_kind.setdefault(job[0], []).append(res)
@@ -247,7 +247,7 @@ def run(names: list[str], *, features: str | None = None, repetitions: int = 25,
             ds_cfg = next(c for c in ds_cfgs if mode_config([c])[0] == mode)
             jobs2 = [("novel-fraction", s, {"fraction": f, "denstream": ds_cfg})
                      for f, s in frac_splits]
-            by_kind["novel-fraction"] = _map(jobs2, X, labels, jobs, advance, client)
+            by_kind["novel-fraction"] = _map(jobs2, X, labels, advance, client)
             results["novel-fraction-denstream-config"] = ds_cfg
         if "tuning" in names:
             # deferred: the CLI imports every command module to build its parser
@@ -257,7 +257,7 @@ def run(names: list[str], *, features: str | None = None, repetitions: int = 25,
             jobs3 = [("tuning", s, {"methods": methods, "budgets": plan.budgets,
                                     "folds": plan.folds, "known": r["chosen"]})
                      for s, r in zip(std, by_kind["tables"])]
-            by_kind["tuning"] = _map(jobs3, X, labels, jobs, advance, client)
+            by_kind["tuning"] = _map(jobs3, X, labels, advance, client)
     for name in names:
         reps = by_kind["tables"] if name in _TABLES else by_kind[name]
         results[name] = {"aggregate": aggregate(name, reps), "per_repetition": reps}

@@ -23,7 +23,6 @@ True
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -362,4 +361,3 @@ GRIDS: dict[str, dict[str, list[dict[str, Any]]]] = {
 #: the paper's reported best (used where a method is not tuned: the sweeps)
 PAPER_DEFAULTS: dict[str, Any] = {"alpha": 0.4, "beta": 1.5, "n_gen": 40, "tau_update": 15}
 
-Factory = Callable[..., Any]

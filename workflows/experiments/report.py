@@ -10,7 +10,6 @@ experiment, written side by side so that a table and the comments on it stay tog
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -21,6 +20,7 @@ from streamosr_haptics.workflows.experiments.report_study import (
     comments_study,
     figure_study,
     markdown_study,
+    mean_std,
     paired,
 )
 
@@ -59,14 +59,6 @@ PAPER: dict[str, Any] = {
 }
 
 
-def _ms(values: Sequence[float]) -> dict[str, Any]:
-    v = np.asarray(values, float)
-    ok = v[np.isfinite(v)]
-    return {"mean": float(ok.mean()) if len(ok) else float("nan"),
-            "std": float(ok.std()) if len(ok) else float("nan"), "n": int(len(ok)),
-            "values": v.tolist()}
-
-
 def _paired(rows: dict[str, Any], ours: str, other: str, key: str) -> str:
     """``ours`` against ``other`` repetition by repetition: wins / ties / losses."""
     p = paired(rows[ours][key]["values"], rows[other][key]["values"])
@@ -86,7 +78,7 @@ def aggregate(name: str, reps: list[dict[str, Any]]) -> dict[str, Any]:
     if name in ("novelty", "classification", "clustering"):
         rows: dict[str, Any] = {}
         for method in reps[0][name]:
-            rows[method] = {k: _ms([r[name][method][k] for r in reps])
+            rows[method] = {k: mean_std([r[name][method][k] for r in reps])
                             for k in reps[0][name][method]}
         task = name
         chosen = {}
@@ -102,13 +94,13 @@ def aggregate(name: str, reps: list[dict[str, Any]]) -> dict[str, Any]:
             sel = [r for r in reps if r["fraction"] == frac]
             rows[str(frac)] = {
                 "known_classes": sel[0]["known_classes"],
-                **{f"{m}_{k}": _ms([r[m].get(k, np.nan) for r in sel]) for m in ("ours", "DenStream")
+                **{f"{m}_{k}": mean_std([r[m].get(k, np.nan) for r in sel]) for m in ("ours", "DenStream")
                    for k in ("ari_all", "ari_kept", "ari_hindsight")}}
         return {"rows": rows}
     if name == "hyperparameters":
         rows = {}
         for param in reps[0]:
-            rows[param] = {v: {k: _ms([r[param][v][k] for r in reps])
+            rows[param] = {v: {k: mean_std([r[param][v][k] for r in reps])
                                for k in ("ari_all", "ari_kept", "n_clusters")}
                            for v in reps[0][param]}
         return {"rows": rows}
@@ -118,9 +110,9 @@ def aggregate(name: str, reps: list[dict[str, Any]]) -> dict[str, Any]:
             n = min(len(r[tau]["curve"]) for r in reps)
             c = np.array([r[tau]["curve"][:n] for r in reps], float)
             curves[tau] = {"mean": c.mean(axis=0).tolist(), "std": c.std(axis=0).tolist()}
-            rows[tau] = {"online_final": _ms([r[tau]["curve"][-1] for r in reps]),
-                         "ari_all": _ms([r[tau]["ari_all"] for r in reps]),
-                         "ari_kept": _ms([r[tau]["ari_kept"] for r in reps])}
+            rows[tau] = {"online_final": mean_std([r[tau]["curve"][-1] for r in reps]),
+                         "ari_all": mean_std([r[tau]["ari_all"] for r in reps]),
+                         "ari_kept": mean_std([r[tau]["ari_kept"] for r in reps])}
         return {"rows": rows, "curves": curves}
     raise KeyError(name)
 

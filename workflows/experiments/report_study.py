@@ -13,10 +13,11 @@ import numpy as np
 from streamosr_haptics.workflows.experiments.methods import BATCH
 from streamosr_haptics.workflows.experiments.search import BUDGET
 
-__all__ = ["aggregate_study", "comments_study", "figure_study", "markdown_study", "paired"]
+__all__ = ["aggregate_study", "comments_study", "figure_study", "markdown_study", "mean_std", "paired"]
 
 
-def _ms(values: Any) -> dict[str, Any]:
+def mean_std(values: Any) -> dict[str, Any]:
+    """Mean, population std and count of the finite ``values``, and the values themselves."""
     v = np.asarray(values, float)
     ok = v[np.isfinite(v)]
     return {"mean": float(ok.mean()) if len(ok) else float("nan"),
@@ -50,17 +51,17 @@ def _pm(m: dict[str, Any], digits: int = 3, scale: float = 1.0) -> str:
 def aggregate_study(name: str, reps: list[dict[str, Any]]) -> dict[str, Any]:
     """Aggregate of ``oracle`` or ``tuning``."""
     if name == "oracle":
-        rows = {m: {"ari_all": _ms([r["rows"][m]["ari_all"] for r in reps])}
+        rows = {m: {"ari_all": mean_std([r["rows"][m]["ari_all"] for r in reps])}
                 for m in reps[0]["rows"]}
         first = next(iter(rows))
         for m in rows:
             rows[m]["vs_ours"] = paired(rows[m]["ari_all"]["values"], rows[first]["ari_all"]["values"])
         with_d = [r for r in reps if "diagnostics" in r]
-        diag = ({k: _ms([r["diagnostics"][k] for r in with_d]) for k in with_d[0]["diagnostics"]}
+        diag = ({k: mean_std([r["diagnostics"][k] for r in with_d]) for k in with_d[0]["diagnostics"]}
                 if with_d else {})
-        lam = {v: {k: _ms([r["lambda"][v][k] for r in reps]) for k in ("validation", "test")}
+        lam = {v: {k: mean_std([r["lambda"][v][k] for r in reps]) for k in ("validation", "test")}
                for v in reps[0]["lambda"] if v != "loco"}
-        loco = {k: _ms([r["lambda"]["loco"][k] for r in reps])
+        loco = {k: mean_std([r["lambda"]["loco"][k] for r in reps])
                 for k in ("lambda_mu", "lambda_sigma2", "test")}
         return {"rows": rows, "diagnostics": diag, "lambda": lam, "loco": loco}
     if name == "tuning":
@@ -72,7 +73,7 @@ def aggregate_study(name: str, reps: list[dict[str, Any]]) -> dict[str, Any]:
                 for b in res["grid"]:
                     g = [r[table][method]["grid"][b]["test"] for r in reps]
                     t = [r[table][method]["tpe"][b]["test"] for r in reps]
-                    out[b] = {"grid": _ms(g), "tpe": _ms(t), "tpe_vs_grid": paired(t, g)}
+                    out[b] = {"grid": mean_std(g), "tpe": mean_std(t), "tpe_vs_grid": paired(t, g)}
                 rows[table][method] = out
         return {"rows": rows, "verdict": _verdict(rows)}
     raise KeyError(name)
