@@ -510,14 +510,8 @@ class PlainHelpFormatter(argparse.HelpFormatter):
         return super()._fill_text(plain_text(text), width, indent)
 
 
-class PlainRawDescriptionFormatter(argparse.RawDescriptionHelpFormatter):
+class PlainRawDescriptionFormatter(PlainHelpFormatter, argparse.RawDescriptionHelpFormatter):
     """A description kept as written (its line breaks and examples), as plain text."""
-
-    def _split_lines(self, text: str, width: int) -> list[str]:
-        return super()._split_lines(plain_text(text), width)
-
-    def _fill_text(self, text: str, width: int, indent: str) -> str:
-        return super()._fill_text(plain_text(text), width, indent)
 
 
 class _Parser(argparse.ArgumentParser):
