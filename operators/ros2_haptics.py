@@ -57,7 +57,7 @@ from streamosr_haptics.operators.ros2_profile import (
     resolve_profile,
 )
 from streamosr_haptics.operators.stamp_merge import StampMerger
-from streamosr_haptics.operators.trial_finder import TrialFinderOperator
+from streamosr_haptics.operators.trial_finder import TrialFinderOperator, through_finder
 
 __all__ = ["Ros2HapticsOperator"]
 
@@ -178,7 +178,7 @@ class Ros2HapticsOperator(Operator):
     def _drain_samples(self, m: Message, emit: Emit) -> None:
         w = getattr(m.payload, "watermark", None)
         if w is None or w < 0:
-            self._merger.drain(self._out(emit))
+            self._merger.drain(through_finder(self._finder, emit))
             return
         for role, lag in self._lag.items():
             if not lag:
@@ -189,14 +189,7 @@ class Ros2HapticsOperator(Operator):
             if n:
                 self._safe[role] = max(self._safe[role], int(st[:n].max()))
             self._lag[role] = [(lt[n:], st[n:])] if n < lt.size else []
-        self._merger.drain(self._out(emit), until=min(self._safe.values()))
-
-    def _out(self, emit: Emit) -> Emit:
-        """Where the records go: downstream, or through the trial finder first."""
-        finder = self._finder
-        if finder is None:
-            return emit
-        return lambda m: finder.process_batch([m], emit)
+        self._merger.drain(through_finder(self._finder, emit), until=min(self._safe.values()))
 
     def _one(self, m: Message) -> None:
         b = m.payload
@@ -290,7 +283,7 @@ class Ros2HapticsOperator(Operator):
             held, self._held = self._held, []
             for m in held:
                 self._one(m)
-        self._merger.drain(self._out(emit), final=True)
+        self._merger.drain(through_finder(self._finder, emit), final=True)
         if self._finder is not None:
             self._finder.flush(emit)
         self._release_markers(emit, final=True)

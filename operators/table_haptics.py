@@ -44,7 +44,7 @@ from streamosr.operator import Emit, Operator, Param
 from streamosr_haptics.operators.messages import PRIMITIVES
 from streamosr_haptics.operators.stamp_merge import StampMerger
 from streamosr_haptics.operators.table_profile import TableProfile, parse_table_profile
-from streamosr_haptics.operators.trial_finder import TrialFinderOperator
+from streamosr_haptics.operators.trial_finder import TrialFinderOperator, through_finder
 
 __all__ = ["TableHapticsOperator"]
 
@@ -105,13 +105,7 @@ class TableHapticsOperator(Operator):
                 self._c["files_stopped"] += 1
             else:
                 self._close("ok", "")
-        self._merger.drain(self._out(emit))
-
-    def _out(self, emit: Emit) -> Emit:
-        finder = self._finder
-        if finder is None:
-            return emit
-        return lambda m: finder.process_batch([m], emit)
+        self._merger.drain(through_finder(self._finder, emit))
 
     def _rows(self, b: Any) -> None:
         p = self._p
@@ -214,7 +208,7 @@ class TableHapticsOperator(Operator):
 
     def flush(self, emit: Emit) -> None:
         self._close("ok", "")
-        self._merger.drain(self._out(emit), final=True)
+        self._merger.drain(through_finder(self._finder, emit), final=True)
         if self._finder is not None:
             self._finder.flush(emit)
         if self._errors:

@@ -52,7 +52,7 @@ from streamosr.operator import Emit, Operator, Param
 from streamosr_haptics.operators.codec import CHANNELS, TOPICS, CdrError, decode_batch, encode_json
 from streamosr_haptics.operators.stamp_merge import StampMerger
 
-__all__ = ["TrialFinderOperator"]
+__all__ = ["TrialFinderOperator", "through_finder"]
 
 _SENSORS = ("force", "position", "command")
 _MS = 1_000_000
@@ -286,3 +286,8 @@ class TrialFinderOperator(Operator):
         from streamosr_haptics.operators.example_inputs import unmarked_records
 
         return Case({"session": "c", "object": "cup"}, unmarked_records())
+
+
+def through_finder(finder: TrialFinderOperator | None, emit: Emit) -> Emit:
+    """Where an input operator's records go: downstream (``emit``), or through ``finder`` first."""
+    return emit if finder is None else lambda m: finder.process_batch([m], emit)
