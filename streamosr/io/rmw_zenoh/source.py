@@ -119,14 +119,6 @@ class RmwZenohSource(ZenohSource):
         self._opened_at = time.monotonic()
 
     # -- data --------------------------------------------------------------------
-    def _drop(self, robot: str, topic: str, ks: KeyState, r: dict[str, Any], why: str, out: list[Message]) -> None:
-        r["gaps"] += 1
-        r["missing"] += 1
-        ks.gaps += 1
-        ks.missing += 1
-        out.append(Message(GAP_TOPIC, r["log_time"], StreamGap(
-            robot, topic, ks.next_seq, ks.next_seq, 1, r["log_time"], f"unusable message of {topic} dropped: {why}")))
-
     def _check_type(self, topic: str, enc: str) -> str:
         """'' if the key's type and hash are usable, else why not."""
         dds, _, thash = enc.partition(";")
@@ -166,7 +158,7 @@ class RmwZenohSource(ZenohSource):
                 ks.next_seq = 1
             why = self._check_type(topic, enc)
             if why:
-                self._drop(robot, topic, ks, r, why, out)
+                self._drop(robot, topic, ks, r, f"unusable message of {topic} dropped: {why}", out)
                 continue
             try:
                 att = decode_attachment(att_bytes)
@@ -176,7 +168,7 @@ class RmwZenohSource(ZenohSource):
                 self._hints[f"{topic} attachment {which}"] = f"topic {topic}: {exc}; such messages are " + (
                     "dropped" if self.require_attachment else "taken without loss detection")
                 if self.require_attachment:
-                    self._drop(robot, topic, ks, r, str(exc), out)
+                    self._drop(robot, topic, ks, r, f"unusable message of {topic} dropped: {exc}", out)
                     continue
                 seq, lt, epoch = ks.next_seq, recv_ns, ks.epoch if ks.epoch is not None else 0
             else:

@@ -275,6 +275,16 @@ class ZenohSource(PushSource):
             robot, kind, ks.next_seq, got, missing, log_time,
             f"{missing} message(s) of {input_key(robot, kind, self.root)} {why} (seq {ks.next_seq}..{got - 1})")))
 
+    def _drop(self, robot: str, kind: str, ks: KeyState, r: dict[str, Any], reason: str,
+              out: list[Message]) -> None:
+        """Count one unusable message of ``kind`` as a gap of one message, ``reason`` saying why."""
+        r["gaps"] += 1
+        r["missing"] += 1
+        ks.gaps += 1
+        ks.missing += 1
+        out.append(Message(GAP_TOPIC, r["log_time"], StreamGap(
+            robot, kind, ks.next_seq, ks.next_seq, 1, r["log_time"], reason)))
+
     def _accept(self, item: HubItem, r: dict[str, Any], out: list[Message]) -> None:
         robot, kind, data, att_bytes, encoding, recv_ns = item[:6]
         if self._kinds is not None and kind not in self._kinds:
@@ -288,12 +298,7 @@ class ZenohSource(PushSource):
         except ValueError as exc:
             self._bad_attachment += 1
             if self.require_attachment:
-                r["gaps"] += 1
-                r["missing"] += 1
-                ks.gaps += 1
-                ks.missing += 1
-                out.append(Message(GAP_TOPIC, r["log_time"], StreamGap(
-                    robot, kind, ks.next_seq, ks.next_seq, 1, r["log_time"], f"unusable sample dropped: {exc}")))
+                self._drop(robot, kind, ks, r, f"unusable sample dropped: {exc}", out)
                 return
             att = Attachment(0, ks.next_seq, recv_ns, recv_ns)
         if ks.epoch != att.epoch:
