@@ -66,7 +66,7 @@ from streamosr.errors import Interrupted, UserError
 from streamosr.io.outfile import write_text
 from streamosr.io.remote import is_url, url_digest
 
-__all__ = ["MANIFEST_SUFFIX", "BatchSummary", "TaskResult", "dask_cluster", "digest", "manifest_path", "record_table",
+__all__ = ["MANIFEST_SUFFIX", "BatchSummary", "TaskResult", "broadcast", "dask_cluster", "digest", "manifest_path", "record_table",
            "run_batch"]
 
 MANIFEST_SUFFIX = ".manifest.json"
@@ -269,6 +269,18 @@ def dask_cluster(jobs: int, scheduler: str | None = None) -> Iterator[Any]:
         client.close()
         if cluster is not None:
             cluster.close()
+
+
+def broadcast(client: Any, values: list[Any]) -> list[Any]:
+    """``values`` on every worker of ``client``, as futures under keys of their own.
+
+    ``client.scatter`` names data by a hash of its content by default. Scattering the same arrays
+    again while the futures of an earlier scatter are being released (one batch of tasks after
+    another over the same data) gives the new futures the old keys, whose release then reaches the
+    scheduler after the new scatter: the workers drop the data and the new tasks are cancelled for
+    "lost dependencies". Fresh keys (``hash=False``) keep each batch's data its own.
+    """
+    return client.scatter(values, broadcast=True, hash=False)
 
 
 def _dashboard(client: Any, local: bool) -> str | None:

@@ -141,7 +141,9 @@ def _map(jobs: list[tuple[str, Any, dict[str, Any]]], X: np.ndarray, labels: np.
     # deferred: dask.distributed only with --jobs N > 1
     from distributed import as_completed
 
-    data = client.scatter([X, labels], broadcast=True)  # once per worker, not once per task
+    from streamosr.batch import broadcast
+
+    data = broadcast(client, [X, labels])  # once per worker, not once per task
     futures = [client.submit(_task, job, data[0], data[1], key=f"experiment-{job[0]}-{i}", pure=False)
                for i, job in enumerate(jobs)]
     index = {f.key: i for i, f in enumerate(futures)}
