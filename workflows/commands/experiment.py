@@ -141,6 +141,7 @@ def _map(jobs: list[tuple[str, Any, dict[str, Any]]], X: np.ndarray, labels: np.
     # deferred: dask.distributed only with --jobs N > 1
     from distributed import as_completed
 
+    # deferred: with dask.distributed, as above
     from streamosr.batch import broadcast
 
     data = broadcast(client, [X, labels])  # once per worker, not once per task
