@@ -111,6 +111,7 @@ def test_evaluate_excludes_and_counts_invalid_rows():
     assert evaluate(t2, repetitions=3, known_classes=7, seed=0)["summary"] == res["summary"]
 
 
+@pytest.mark.slow  # the fast tier under 3 minutes: CI's full tier runs it
 def test_evaluate_cli_json(tmp_path, capsys):
     path = tmp_path / "f.csv"
     write_features(path, T)

@@ -36,6 +36,7 @@ def every(tmp_path_factory, trials) -> dict[str, Path]:
     return {name: write_bag(root / name, trials, storage=st, compression=comp) for st, comp, name in KINDS}
 
 
+@pytest.mark.slow  # the fast tier under 3 minutes: CI's full tier runs it
 def test_the_same_session_gives_identical_rows_from_every_kind_of_bag(every, truth, tmp_path):
     want = None
     paths = {**every, "bare.db3": next(every["sqlite3"].glob("*.db3")),

@@ -341,6 +341,7 @@ def test_a_urls_digest_is_the_file_systems_checksum_when_it_states_one():
     assert _file_digest(_Listing({"crc32c": "AAAAAA=="}), "b/k") == "crc32c:AAAAAA=="
 
 
+@pytest.mark.slow  # the fast tier under 3 minutes: CI's full tier runs it
 def test_a_trained_replay_of_a_folder_equals_each_input_alone(recs, tmp_path, capsys):
     train = tmp_path / "train.csv"
     assert main(["estimate", str(recs[0]), "--out", str(train)]) == 0

@@ -118,6 +118,7 @@ def _decisions(path: Path) -> list[tuple[str, bool]]:
                 (json.loads(m.data) for _, _, m in make_reader(f).iter_messages(topics=["/decisions"]))]
 
 
+@pytest.mark.slow  # the fast tier under 3 minutes: CI's full tier runs it
 def test_a_trained_replay_takes_a_bag_as_a_recording(tmp_path, bag, training, capsys):
     want = tmp_path / "rec.mcap"
     assert main(["replay", str(SAMPLE), "--train-features", str(training), "--out", str(want), "--json"]) == 0

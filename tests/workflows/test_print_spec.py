@@ -53,6 +53,7 @@ def test_estimate_with_trials_found_from_the_signals(capsys, tmp_path):
     assert doc["steps"]["decode"]["inputs"] == ["trials"]
 
 
+@pytest.mark.slow  # a simulated session or bag, and the command run twice
 def test_estimate_of_a_bag_of_two_robots(capsys, tmp_path):
     trials = session(["sponge", "ceramic_mug"], 1)
     sponge = [t for t in trials if t["object"] == "sponge"]
@@ -84,6 +85,7 @@ def test_estimate_of_tables(capsys, tmp_path):
     assert doc["steps"]["adapt"]["operator"] == "table-haptics" and doc["steps"]["decode"]["inputs"] == ["adapt"]
 
 
+@pytest.mark.slow  # a simulated session or bag, and the command run twice
 def test_replay_seeds_its_recogniser_in_the_printed_spec(capsys, tmp_path):
     rec = write_recording(tmp_path / "s.mcap", 6, 4)
     out = tmp_path / "r.mcap"
@@ -94,6 +96,7 @@ def test_replay_seeds_its_recogniser_in_the_printed_spec(capsys, tmp_path):
     assert main(["run", str(spec)]) == 0 and out.is_file()
 
 
+@pytest.mark.slow  # a simulated session or bag, and the command run twice
 def test_replay_of_the_live_spec_over_a_recording(capsys, tmp_path):
     rec = write_recording(tmp_path / "s.mcap", 6, 4)
     train = tmp_path / "train.csv"
