@@ -8,7 +8,7 @@ BIN     = $(VENV)/bin
 STAMP   = $(VENV)/.installed
 LATEST  = .venv-latest
 
-.PHONY: demo test test-all test-kernels lint bench bench-records bench-record-live bench-summary clean venv lock test-latest
+.PHONY: demo test test-all test-kernels lint bench bench-records bench-record-live bench-record-live-ros2 bench-summary clean venv lock test-latest
 
 $(STAMP): pyproject.toml requirements.lock
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -65,6 +65,9 @@ bench-records: $(STAMP)
 
 bench-record-live: $(STAMP)
 	$(BIN)/python scripts/bench_records.py run live $(if $(QUICK),--quick) --bench-args "$(LIVE_ARGS)"
+
+bench-record-live-ros2: $(STAMP)
+	$(BIN)/python scripts/bench_records.py run live-ros2
 
 bench-summary:
 	$(PYTHON) scripts/bench_records.py render

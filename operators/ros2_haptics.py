@@ -86,6 +86,10 @@ class Ros2HapticsOperator(Operator):
                         doc="'auto': find trials from the signals even when the bag has a trial topic"),
         "find_trials": Param(dict, {}, doc="settings of the trial finder used when trials are found from the "
                              "signals (trial-finder: object, intervals, thresholds; session defaults to the robot's)"),
+        "block_ms": Param(float, 500.0, interval=(0.0, None), open_low=True,
+                          doc="samples go out in blocks of this many ms of their stamps (aligned to the stamp clock, "
+                          "so the output does not depend on how the input came batched): large for a bag (fewer, "
+                          "larger batches), small for a live robot (a sample waits for its block to end)"),
     }
 
     def validate(self) -> None:
@@ -111,7 +115,7 @@ class Ros2HapticsOperator(Operator):
 
     def _reset(self) -> None:
         self._robot: RobotProfile | None = None
-        self._merger = StampMerger(("force", "position"), prefix=self.prefix)
+        self._merger = StampMerger(("force", "position"), prefix=self.prefix, block_ms=self.block_ms)
         self._held: list[Message] = []
         self._seen: dict[str, str] = {}
         self._c: Counter = Counter()
@@ -307,7 +311,8 @@ class Ros2HapticsOperator(Operator):
         self._seen = dict(state["seen"])
         if state["resolved"]:
             self._resolve(dict(self.topics) or self._seen)
-        self._merger = StampMerger.from_state(state["merger"], ("force", "position"), prefix=self.prefix)
+        self._merger = StampMerger.from_state(state["merger"], ("force", "position"), prefix=self.prefix,
+                                              block_ms=self.block_ms)
         self._c = Counter(state["counts"])
         self._safe = {k: int(v) for k, v in state["safe"].items()}
         if self._finder is not None and state["finder"]:

@@ -8,8 +8,9 @@ have read it from a file). :class:`StampMerger` holds samples per stream and eve
 until every stream has passed an event's stamp, then emits, for each event in
 stamp order, the samples before it (``< start``; ``<= end``), then the event.
 So no emitted batch straddles a trial boundary. Samples are emitted in blocks
-of ``block_ms`` aligned to the stamp clock (and cut at the events), so what is
-emitted depends only on the samples and events, never on how they were batched.
+of ``block_ms`` aligned to the stamp clock (and cut at the events), so each stream's
+batches depend only on the samples and events, never on how they came batched (the order
+between streams, and the log times given from it, may).
 
 >>> import numpy as np
 >>> from streamosr_haptics.operators.codec import decode_batch

@@ -3,6 +3,7 @@ the result with what it was measured on, then render every record into ``docs/be
 
     python scripts/bench_records.py run engine source estimators [--quick] [--out docs/bench]
     python scripts/bench_records.py run live --quick --bench-args "--nice 10 --cpu-latency-us off"
+    python scripts/bench_records.py run live-ros2      # streamosr bench live --ros2
     python scripts/bench_records.py render [--out docs/bench]      # offline, from the JSON files
 
 ``make bench-records`` runs it (``QUICK=1`` for the short runs, ``BENCH_TARGETS=...`` to choose);
@@ -32,6 +33,9 @@ DEFAULT_OUT = ROOT / "docs" / "bench"
 
 #: the baseline of ``bench source``: the faster of mcap's two readers in the same run
 _FASTER_MCAP = "max:mcap_seeking_samples_per_s,mcap_stream_crc_samples_per_s"
+
+#: records of a benchmark's variant: record name -> (benchmark, its options)
+VARIANTS: dict[str, tuple[str, list[str]]] = {"live-ros2": ("live", ["--ros2"])}
 
 #: per benchmark: what it measures, then its headline rows
 #: (figure, key, baseline measured in the same run, key, ratio key or None, what the ratio is).
@@ -121,6 +125,12 @@ HEADLINES: dict[str, tuple[str, list[tuple[str, str, str, str, str | None, str]]
                   "worker, same step", "floor.worker_cpu_per_robot_s",
                   "floor.floor_share_of_worker_cpu", "CPU, floor / worker"),
              ]),
+    "live-ros2": ("ROS 2 robots on rmw_zenoh (a WrenchStamped and a PoseStamped per sample, 1 kHz each) "
+                  "on one worker, against a plain zenoh-python subscriber of the same messages", [
+                      ("worker CPU per ROS 2 robot, cores (largest sustained step)", "cpu_per_robot_core",
+                       "plain subscriber, same step, cores", "plain_cpu_per_robot_core", "ratio_to_plain",
+                       "CPU, worker / plain subscriber"),
+                  ]),
 }
 
 #: counts and verdicts shown under a benchmark's rows (no baseline: they are the outcome)
@@ -131,6 +141,8 @@ OUTCOMES: dict[str, list[tuple[str, str]]] = {
              ("workers' nice value", "worker_nice"),
              ("workers' CPU wake-up latency request, µs", "worker_cpu_latency_us"),
              ("CPU time stolen, % of wanted (whole run)", "machine.stolen_of_wanted_pct")],
+    "live-ros2": [("ROS 2 robots sustained, lossless", "robots_sustained"),
+                  ("p99 latency to the running estimates, ms", "p99_ms")],
     "dataset": [("inputs", "inputs"), ("both tables equal the single runs, byte for byte", "jobs2_equals_singles"),
                 ("inputs at once with --jobs 2 (2: both workers busy throughout)", "jobs2_inputs_at_once"),
                 ("--jobs 2's speed-up over the machine's ceiling (1: the scheduler costs nothing)", "dask_efficiency")],
@@ -212,7 +224,8 @@ def host() -> dict[str, Any]:
 
 def run(target: str, *, quick: bool, out: Path, extra: list[str]) -> Path:
     """Run one benchmark with ``--json`` and write its record; returns the record's path."""
-    cmd = [sys.executable, "-m", "streamosr", "bench", target, "--json"]
+    bench, options = VARIANTS.get(target, (target, []))
+    cmd = [sys.executable, "-m", "streamosr", "bench", bench, "--json", *options]
     cmd += ["--quick"] if quick else []
     cmd += extra
     shown = " ".join(["streamosr", *cmd[3:]])
@@ -351,7 +364,7 @@ def main(argv: list[str] | None = None) -> int:
     sub = ap.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("run", help="run benchmarks with --json, write their records and the summary")
     r.add_argument("targets", nargs="+", help="benchmarks: engine, source, estimators, recogniser, ros2, "
-                   "baselines, simulate, live")
+                   "baselines, simulate, live, live-ros2")
     r.add_argument("--quick", action="store_true", help="each benchmark's --quick run")
     r.add_argument("--out", type=Path, default=DEFAULT_OUT)
     r.add_argument("--bench-args", default="", metavar="ARGS",

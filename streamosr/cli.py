@@ -430,6 +430,8 @@ def _cpu_latency_arg(value: str) -> int | None:
 
 def _benchmarks() -> dict[str, Callable[[argparse.Namespace], dict[str, Any]]]:
     def engine(args: argparse.Namespace) -> dict[str, Any]:
+        if getattr(args, "ros2", False):
+            raise UserError("bench engine --ros2: engine has no ROS 2 variant")
         from streamosr.bench.engine import (
             bench_engine,  # deferred: no command but bench loads streamosr.bench
         )
@@ -578,6 +580,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--batch", type=int, default=100, help="samples per message (engine)")
     p.add_argument("--repeats", type=int, default=3, help="repeats; the best is reported")
     p.add_argument("--quick", action="store_true", help="a smaller, faster run")
+    p.add_argument("--ros2", action="store_true",
+                   help="the ROS 2 variant (live: robots on rmw_zenoh, one message per sample, beside a plain subscriber)")
     p.add_argument("--nice", type=int, default=None, metavar="N",
                    help="nice value of the processes a benchmark measures (live: the workers, default -10 "
                    "where this user may raise a priority, else the current one)")

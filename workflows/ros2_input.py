@@ -265,6 +265,12 @@ def rmw_route(profile: dict[str, Any], default: str = "ros2") -> Any:
     return route
 
 
+#: ``ros2-haptics``' ``block_ms`` for a live ROS 2 robot, as long as the source's ``reorder_ms``: a sample
+#: waits at most this long for its block (a bag's 500 ms blocks held a live sample a quarter of a second on
+#: average); smaller blocks cost CPU (more, smaller batches through the decoder and estimators)
+LIVE_BLOCK_MS = 100.0
+
+
 def wire_rmw(p: Any, profile: dict[str, Any], robot: str, topics: dict[str, str], *,
              trials: str | None = None, domain: int = 0) -> str:
     """Rewrite a live pipeline (steps ``source``, a zenoh source, and ``decode``) for a ROS 2 robot on
@@ -288,5 +294,5 @@ def wire_rmw(p: Any, profile: dict[str, Any], robot: str, topics: dict[str, str]
         raise UserError(f"the live pipeline's 'decode' step must read its source {src.name!r} alone to read a "
                         f"ROS 2 robot; it reads {p.steps['decode'].inputs}")
     p.insert_before("decode", "adapt", "ros2-haptics", profile=own, topics=dict(topics),
-                    trials="auto" if trials == "auto" else "profile", find_trials=find)
+                    trials="auto" if trials == "auto" else "profile", find_trials=find, block_ms=LIVE_BLOCK_MS)
     return "adapt"

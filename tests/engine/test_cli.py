@@ -93,6 +93,8 @@ def test_run_json_and_stats(tmp_path):
         (("run", "{good}", "--set", "src.count=-2"), "setting 'count' must be an integer >= 0; got -2"),
         (("run", "{good}", "--set", "count"), "expected STEP.SETTING=VALUE"),
         (("bench", "nothing"), "unknown benchmark 'nothing'"),
+        (("bench", "engine", "--ros2"), "bench engine --ros2: engine has no ROS 2 variant"),
+        (("bench", "source", "--ros2"), "bench source --ros2: source has no ROS 2 variant (those that have: live)"),
     ],
 )
 def test_user_mistakes_are_one_line_exit_2(tmp_path, args, expected):

@@ -278,6 +278,40 @@ def test_merged_queue_has_each_robots_room_and_still_blocks_when_full(router):
         session.close()
 
 
+def test_a_drains_hand_off_is_one_lot_per_queue_and_blocks_while_full(router):
+    """``_put_many`` (the rmw hub's drain): every robot's items of one merged queue in one hand-off,
+    in order, counted once each; a full queue blocks it (back-pressure) until the consumer takes
+    some, and a closing hub ends the wait."""
+    session = client(router)
+    hub = ZenohHub(session, ["lot-$*"], queue_size=3)
+    try:
+        q = hub.claim(None)
+        item = lambda robot, i: (robot, "/ft", [b""], [None], "t;h", i)  # noqa: E731
+        hub._put_many({"lot-0": [item("lot-0", 0), item("lot-0", 1)], "lot-1": [item("lot-1", 2)]}, counts=7)
+        assert hub.received == 7 and q.qsize() == 3 and q.maxsize == 6
+        assert [q.get_nowait()[5] for _ in range(3)] == [0, 1, 2]
+        lot = {"lot-0": [item("lot-0", i) for i in range(10, 18)]}  # 8 items, room for 6
+        t = threading.Thread(target=hub._put_many, args=(lot,), daemon=True)
+        t.start()
+        t.join(0.3)
+        assert t.is_alive() and q.qsize() == 6, "a full queue must block the hand-off, not drop"
+        assert [q.get_nowait()[5] for _ in range(3)] == [10, 11, 12]
+        t.join(5.0)
+        assert not t.is_alive() and [q.get_nowait()[5] for _ in range(5)] == [13, 14, 15, 16, 17]
+        assert hub.received == 15 and hub.blocked_s > 0
+        stuck = threading.Thread(target=hub._put_many, args=({"lot-0": [item("lot-0", i) for i in range(9)]},),
+                                 daemon=True)
+        stuck.start()
+        stuck.join(0.3)
+        assert stuck.is_alive()
+        hub.close()  # a closing hub ends the wait
+        stuck.join(5.0)
+        assert not stuck.is_alive()
+    finally:
+        hub.close()
+        session.close()
+
+
 def test_snapshot_restore_recovers_what_was_published_while_down(router):
     src = make_source(router, robots=["snap-1"], end_when_done=False)
     session = client(router)

@@ -123,6 +123,56 @@ def test_missed_sequence_numbers_are_a_counted_gap_and_a_new_gid_a_restart():
     assert "49 message(s) of /ft before this source subscribed" in late[0].payload.reason
 
 
+def _lots(items: list[tuple], size: int) -> list[tuple]:
+    """``items`` as the rmw hub's drain hands them over: lists of ``size`` messages of one topic and key."""
+    out = []
+    for k in range(0, len(items), size):
+        part = items[k:k + size]
+        out.append((part[0][0], part[0][1], [i[2] for i in part], [i[3] for i in part], part[0][4], part[-1][5]))
+    return out
+
+
+def _outcome(src: RmwZenohSource, calls: list[list[tuple]]) -> tuple:
+    got = []
+    for items in calls:
+        for m in src.convert(items):
+            p = m.payload
+            got.append((m.topic, m.log_time, repr(p) if isinstance(p, StreamGap) else
+                        (p.log_time.tolist(), bytes(p.messages.buf), p.watermark)))
+    st = src.stats()
+    return got, st["keys"], st["messages"], st["gaps"], st["missing"], st["bad_attachment"], st["late"]
+
+
+@pytest.mark.parametrize("case", ["clean", "gap", "restart", "new-gid", "foreign", "stale"])
+def test_the_drains_lists_of_messages_are_taken_as_the_same_messages_one_by_one(case):
+    """The hub's drain hands a topic's messages over as lists (the vectorised path takes a run of
+    rmw_zenoh attachments numbered on at once); every outcome equals the one-message items'."""
+    seqs = list(range(1, 41))
+    gids = [GID] * 40
+    atts: dict[int, bytes | None] = {}
+    if case == "gap":
+        seqs = seqs[:17] + seqs[20:]  # 3 lost in the middle of a lot
+    elif case == "restart":
+        seqs = seqs[:25] + list(range(1, 16))
+        gids = [GID] * 25 + [b"\x07" * 16] * 15
+    elif case == "new-gid":  # another publisher whose numbers happen to follow on
+        gids = [GID] * 25 + [b"\x07" * 16] * 15
+    elif case == "foreign":
+        atts[30] = b"\x01" * 12
+    elif case == "stale":
+        seqs = seqs[:12] + [5] + seqs[12:]
+        gids = [GID] * len(seqs)
+    items = [_item("/ft", q, 1_000 * (k + 1), gid=g) for k, (q, g) in enumerate(zip(seqs, gids))]
+    for k, a in atts.items():
+        items[k] = items[k][:3] + (a,) + items[k][4:]
+    calls = [items[:7], items[7:23], items[23:]]  # three dispatcher passes
+    one_by_one = _outcome(_source(), calls)
+    for size in (1, 4, 16):
+        assert _outcome(_source(), [_lots(c, size) for c in calls]) == one_by_one, size
+    if case == "gap":
+        assert one_by_one[3:5] == (1, 3)
+
+
 def test_wrong_type_hash_and_foreign_attachment_are_dropped_counted_and_said():
     src = _source()
     out = src.convert([_item("/ft", 1, 1_000, thash="RIHS01_" + "0" * 64),
@@ -164,3 +214,49 @@ def test_source_settings_are_checked():
         RmwZenohSource(topics=["ft_sensor/wrench"])
     with pytest.raises(ConfigError, match="domain"):
         RmwZenohSource(domain=300)
+
+
+def _adapted(chunk: int, block_ms: float) -> list[tuple]:
+    """A simulated exploration as a live rmw_zenoh robot sends it, converted by the source in
+    dispatcher passes of ``chunk`` messages, then through ``ros2-haptics`` (``block_ms``)."""
+    from streamosr.io.rmw_zenoh.layout import dds_type_name, encode_attachment
+    from streamosr.operator import collect
+    from streamosr_haptics.operators.ros2_haptics import Ros2HapticsOperator
+    from tests.ros2.rmw_robot import sim_messages
+
+    msgs = sim_messages("r1", 0, "")
+    types = dict(msgs.conns)
+    seq: dict[str, int] = {}
+    items = []
+    for topic, lt, data in msgs.messages:
+        seq[topic] = seq.get(topic, 0) + 1
+        enc = f"{dds_type_name(types[topic])};{TS.hash_rihs01(types[topic])}"
+        items.append(("r1", topic, data, encode_attachment(seq[topic], lt, GID), enc, lt))
+    src = RmwZenohSource(robots=["r1"])
+    batches = [m for k in range(0, len(items), chunk) for m in src.convert(items[k:k + chunk])]
+    op = Ros2HapticsOperator(topics=types, block_ms=block_ms)
+    return [(m.topic, m.log_time, bytes(m.payload.data)) for m in collect(op, batches)]
+
+
+def test_the_adapters_blocks_make_its_output_independent_of_the_input_batching():
+    """Live (``LIVE_BLOCK_MS``) as for a bag: what ``ros2-haptics`` emits depends on the samples,
+    not on how the source batched them; smaller blocks are more batches of the same samples."""
+    from streamosr_haptics.operators.codec import decode_batch
+    from streamosr_haptics.workflows.ros2_input import LIVE_BLOCK_MS
+
+    def per_topic(out: list[tuple]) -> dict[str, list[tuple]]:
+        # each stream's payloads (the order between streams, and so the log times the merger gives, may
+        # differ with the batching: the decoder keeps one buffer per stream and reads the samples' stamps)
+        return {t: [x[2] for x in out if x[0] == t] for t in sorted({x[0] for x in out})}
+
+    live = _adapted(37, LIVE_BLOCK_MS)
+    assert per_topic(_adapted(501, LIVE_BLOCK_MS)) == per_topic(live)
+    bag = _adapted(501, 500.0)
+
+    def samples(out: list[tuple]) -> dict[str, np.ndarray]:
+        return {t: np.concatenate([decode_batch(d, 2)[0] for tt, _, d in out if tt == t])
+                for t in ("/haptics/force", "/haptics/position")}
+
+    assert len(live) > 2 * len(bag)
+    assert all(np.array_equal(a, samples(bag)[t]) for t, a in samples(live).items())
+    assert [x for x in live if x[0] == "/haptics/trial"] == [x for x in bag if x[0] == "/haptics/trial"]

@@ -1,9 +1,10 @@
 """Benchmarks registered with ``streamosr bench`` (loaded lazily).
 
 Each value is a ``module:function`` path; the function takes the parsed
-argparse namespace (``samples``, ``batch``, ``repeats``, ``quick``, ``json``)
+argparse namespace (``samples``, ``batch``, ``repeats``, ``quick``, ``ros2``, ``json``)
 and returns a dict of figures, always including a baseline measured in the
-same run and the ratio to it.
+same run and the ratio to it. ``--ros2`` runs a benchmark's ROS 2 variant
+(:data:`_ROS2_PATHS`) instead.
 """
 
 from __future__ import annotations
@@ -12,6 +13,8 @@ import argparse
 import importlib
 from collections.abc import Callable
 from typing import Any
+
+from streamosr.errors import UserError
 
 __all__ = ["BENCHMARKS"]
 
@@ -28,12 +31,24 @@ _PATHS: dict[str, str] = {
 }
 
 
-def _lazy(path: str) -> Callable[[argparse.Namespace], dict[str, Any]]:
+#: the ROS 2 variants (``--ros2``)
+_ROS2_PATHS: dict[str, str] = {
+    "live": "streamosr_haptics.workflows.bench.live_ros2:bench_live_ros2",
+}
+
+
+def _lazy(name: str) -> Callable[[argparse.Namespace], dict[str, Any]]:
     def run(args: argparse.Namespace) -> dict[str, Any]:
+        path = _PATHS[name]
+        if getattr(args, "ros2", False):
+            if name not in _ROS2_PATHS:
+                raise UserError(f"bench {name} --ros2: {name} has no ROS 2 variant "
+                                f"(those that have: {', '.join(sorted(_ROS2_PATHS))})")
+            path = _ROS2_PATHS[name]
         module, _, attr = path.partition(":")
         return getattr(importlib.import_module(module), attr)(args)
 
     return run
 
 
-BENCHMARKS: dict[str, Callable[[argparse.Namespace], dict[str, Any]]] = {k: _lazy(v) for k, v in _PATHS.items()}
+BENCHMARKS: dict[str, Callable[[argparse.Namespace], dict[str, Any]]] = {k: _lazy(k) for k in _PATHS}

@@ -58,6 +58,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -218,9 +219,12 @@ def covered(force_pub: np.ndarray, first: int, last: int) -> np.ndarray:
 
 def _step(ep: str, session: Any, n: int, tag: str, expect: dict[str, int], worker_pid: int | list[int],
           session_s: float, stagger_s: float = STAGGER_S, robots: list[str] | None = None,
-          spread: bool = PHASE_SPREAD, floor: bool = False) -> dict[str, Any]:
+          spread: bool = PHASE_SPREAD, floor: bool = False, publisher: Callable[..., None] | None = None
+          ) -> dict[str, Any]:
     """One step of ``n`` robots; ``floor``: against the transport floor (:mod:`.floor`),
-    which publishes no trial ends and no metrics (not waited for; loss is not judged)."""
+    which publishes no trial ends and no metrics (not waited for; loss is not judged).
+    ``publisher``: the publisher process's function (:func:`_publisher`'s arguments and
+    result; :mod:`.live_ros2`'s publishes ROS 2 robots)."""
     robots = robots or [f"{tag}-{i}" for i in range(n)]
     pids = worker_pid if isinstance(worker_pid, list) else [worker_pid]
     outs: list[tuple[str, str, bytes, int]] = []
@@ -236,7 +240,7 @@ def _step(ep: str, session: Any, n: int, tag: str, expect: dict[str, int], worke
     sub = session.declare_subscriber("streamosr/*/out/**", cb)
     ctx = mp.get_context("spawn")
     rx, tx = ctx.Pipe(duplex=False)
-    proc = ctx.Process(target=_publisher, args=(ep, robots, tx, 0.3, stagger_s, spread), daemon=True)
+    proc = ctx.Process(target=publisher or _publisher, args=(ep, robots, tx, 0.3, stagger_s, spread), daemon=True)
     machine0 = read_cpu_times()
     proc.start()
     cpu0 = sum(_cpu_s(p) for p in pids)
@@ -321,11 +325,15 @@ def _step(ep: str, session: Any, n: int, tag: str, expect: dict[str, int], worke
         sorted((e["trial_id"].split("/", 1)[1], e["n_samples"], e["valid"]) for e in ends[r])
         == sorted((k, v, True) for k, v in expect.items()) for r in robots)
     a = np.array(lat, float) if lat else np.array([np.nan])
+    # how far behind the publisher the worker finished: its last trial end after the last put
+    end_pubs = [pub_ns for _, topic, _, pub_ns in got if topic == "trial/end"]
+    behind_ms = ((max(end_pubs) - res["end_ns"]) / 1e6 if end_pubs and res.get("end_ns") else None)
     return {
         "robots": n, "lossless": bool(lossless), "publisher_late_ms": res["late_ms"],
         "messages": res["messages"], "latency_samples": len(lat), "latency_to": f"/{lat_topic}" if lat_topic else None,
-        "p50_ms": float(np.nanpercentile(a, 50)), "p99_ms": float(np.nanpercentile(a, 99)),
-        "max_ms": float(np.nanmax(a)),
+        "p50_ms": float(np.nanpercentile(a, 50)) if lat else float("nan"),
+        "p99_ms": float(np.nanpercentile(a, 99)) if lat else float("nan"),
+        "max_ms": float(np.nanmax(a)) if lat else float("nan"), "behind_ms": behind_ms,
         "force_messages": sum(len(v) for v in by_robot.values()),
         # worker CPU per robot and second of 1 kHz data: with the GIL a worker has about
         # one core, so 1 / this is the robots one otherwise idle core could serve
@@ -347,13 +355,30 @@ def _step(ep: str, session: Any, n: int, tag: str, expect: dict[str, int], worke
     }
 
 
+def expected_session() -> tuple[dict[str, int], float]:
+    """The benchmark's session: each trial's samples (trial id -> count, what the worker's trial
+    end must say) and its length in seconds."""
+    expect: dict[str, int] = {}
+    start = 0
+    stamps = []
+    for kind, lt, data in session_messages(1, 1, 0, start_ns=0, short=True, session="bench"):
+        stamps.append(lt)
+        if kind == "trial":
+            ev = json.loads(data)
+            if ev["event"] == "start":
+                start = ev["stamp_ns"]
+            else:
+                expect[ev["trial_id"].split("/", 1)[1]] = (ev["stamp_ns"] - start) // 1_000_000
+    return expect, (max(stamps) - min(stamps)) / 1e9
+
+
 def _start_worker(ep: str, robots: str, worker_id: str, train: str, nice: int | None = None,
-                  cpu_latency_us: int | None = None) -> subprocess.Popen:
+                  cpu_latency_us: int | None = None, extra: Sequence[str] = ()) -> subprocess.Popen:
     env = {**os.environ, "STREAMOSR_NO_PROGRESS": "1"}
     return subprocess.Popen(
         # the worker at the host settings asked for (streamosr.bench.host), then `streamosr live`
         [*host_args(nice, cpu_latency_us), "live", "--robots", robots, "--mode", "client", "--connect", ep,
-         "--listen", "none", "--json", "--worker-id", worker_id, "--train-features", train],
+         "--listen", "none", "--json", "--worker-id", worker_id, "--train-features", train, *extra],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
@@ -437,7 +462,7 @@ def _summary(steps: list[dict[str, Any]]) -> dict[str, Any]:
 
 def bench_live(args: argparse.Namespace) -> dict[str, Any]:
     """Ramp the number of robots on one worker, then on two worker processes; see the module
-    documentation."""
+    documentation (``--ros2``: :mod:`.live_ros2`)."""
     import shutil
     import tempfile
 
@@ -472,18 +497,7 @@ def bench_live(args: argparse.Namespace) -> dict[str, Any]:
                             "the workers ran without it")
         print(f"streamosr: warning: bench live: {cpu_latency_note}", file=sys.stderr)
         cpu_latency = None
-    expect: dict[str, int] = {}
-    start = 0
-    stamps = []
-    for kind, lt, data in session_messages(1, 1, 0, start_ns=0, short=True, session="bench"):
-        stamps.append(lt)
-        if kind == "trial":
-            ev = json.loads(data)
-            if ev["event"] == "start":
-                start = ev["stamp_ns"]
-            else:
-                expect[ev["trial_id"].split("/", 1)[1]] = (ev["stamp_ns"] - start) // 1_000_000
-    session_s = (max(stamps) - min(stamps)) / 1e9
+    expect, session_s = expected_session()
     machine0 = read_cpu_times()
     router = open_session(mode="router", listen=["tcp/127.0.0.1:0"], adminspace=True)
     ep = listening_locators(router)[0]

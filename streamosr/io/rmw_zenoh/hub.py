@@ -6,8 +6,17 @@ publisher token (``MP``) names a topic and its type; ``route(topic, type)`` (giv
 caller, who knows which topics matter) says which robot the topic belongs to, or ``None``.
 The hub then subscribes to that topic's data (``<domain>/<topic>/*/*``: any type and hash, so
 a wrong one is seen and reported, not silently missed) and queues each sample for its robot as
-a hub item ``(robot, topic, payload, attachment, "<type>;<type hash>", recv_ns)``. Topics no
+a hub item ``(robot, topic, payloads, attachments, "<type>;<type hash>", recv_ns)`` (the
+messages of one topic that arrived together). Topics no
 robot takes are never subscribed (a camera on the same domain costs nothing).
+
+ROS 2 drivers publish one message per sample (2,000 a second for a 1 kHz wrench and pose), so
+the data subscribers take no Python callback per message: each has a zenoh FIFO channel
+(``zenoh.handlers.FifoChannel`` of ``queue_size`` samples, filled by zenoh's threads without
+Python; full, it blocks zenoh as the hub's queues do), and one drain thread empties every
+channel each ``drain_ms`` and hands each robot's messages to its queue at once. The consumer
+then wakes once per drain, not per message, and a robot's pipeline takes a drain's messages as
+one batch per topic; the price is at most ``drain_ms`` more latency (``bench live --ros2``).
 
 A robot is *alive* while one of its publishers' tokens is; it *appears* with its first and
 *goes* with its last (counted, and told to ``log``), which ends its pipeline as for a streamosr
@@ -28,6 +37,9 @@ from streamosr.io.zenoh.keys import KEY_ROOT, check_robot_expr, now_ns
 
 __all__ = ["RmwZenohHub", "Route"]
 
+#: the drain thread empties the data subscribers' FIFO channels this often (ms)
+DRAIN_MS = 20.0
+
 #: ``route(topic, msgtype) -> robot id | None``
 Route = Callable[[str, str], "str | None"]
 
@@ -44,8 +56,12 @@ class RmwZenohHub(ZenohHub):
     """
 
     def __init__(self, session: Any, robots: Sequence[str] = ("*",), *, domain: int = 0, route: Route,
-                 root: str = KEY_ROOT, queue_size: int = 4096, log: Callable[[str], None] | None = _stderr):
+                 root: str = KEY_ROOT, queue_size: int = 4096, log: Callable[[str], None] | None = _stderr,
+                 drain_ms: float = DRAIN_MS):
         self.domain = int(domain)
+        self.drain_s = float(drain_ms) / 1e3
+        self._channels: list[tuple[Any, str, str]] = []  # (subscriber, robot, topic), drained together
+        self._drainer: threading.Thread | None = None
         self.route = route
         self.log = log
         self._glock = threading.Lock()
@@ -105,9 +121,16 @@ class RmwZenohHub(ZenohHub):
             if new_topic:
                 self._data_subs[e.topic] = None
         if new_topic:
+            import zenoh
+
             sub = self.session.declare_subscriber(topic_subscription(self.domain, e.topic),
-                                                  lambda s, r=robot, t=e.topic: self._on_rmw_sample(s, r, t))
-            self._data_subs[e.topic] = sub
+                                                  zenoh.handlers.FifoChannel(self.queue_size))
+            with self._glock:
+                self._data_subs[e.topic] = sub
+                self._channels = [*self._channels, (sub, robot, e.topic)]
+                if self._drainer is None:
+                    self._drainer = threading.Thread(target=self._drain, name="rmw-zenoh-drain", daemon=True)
+                    self._drainer.start()
         if first:
             with self._lock:
                 self._alive[robot] = True
@@ -134,13 +157,39 @@ class RmwZenohHub(ZenohHub):
                 self.log(f"rmw_zenoh domain {self.domain}: robot {robot!r} gone (its last publisher's "
                          f"liveliness token, {got[1].topic}, was dropped)")
 
-    def _on_rmw_sample(self, sample: Any, robot: str, topic: str) -> None:
-        key = str(sample.key_expr)
-        head, _, thash = key.rpartition("/")
-        typ = head.rpartition("/")[2]  # the DDS type name (the source checks it)
-        att = sample.attachment
-        self._put(robot, (robot, topic, sample.payload.to_bytes(), att.to_bytes() if att is not None else None,
-                          f"{typ};{thash}", now_ns()))
+    def _drain(self) -> None:
+        """The drain thread: every ``drain_s``, every channel emptied, each robot's messages queued
+        at once (:meth:`~streamosr.io.zenoh.hub.ZenohHub._put_many`)."""
+        while not self._closed.is_set():
+            t0 = time.monotonic()
+            self.drain_once()
+            self._closed.wait(max(0.0, self.drain_s - (time.monotonic() - t0)))
+
+    def drain_once(self) -> int:
+        """Take what every channel holds now and queue it, one hub item per topic and key (lists of
+        payloads and attachments: :meth:`RmwZenohSource.convert
+        <streamosr.io.rmw_zenoh.source.RmwZenohSource.convert>`); returns how many messages."""
+        got: dict[str, list[tuple]] = {}
+        recv_ns = now_ns()
+        n = 0
+        for sub, robot, topic in self._channels:
+            by_key: dict[str, tuple[list[bytes], list[bytes | None]]] = {}
+            while (sample := sub.try_recv()) is not None:
+                key = str(sample.key_expr)
+                lots = by_key.get(key)
+                if lots is None:
+                    lots = by_key[key] = ([], [])
+                att = sample.attachment
+                lots[0].append(sample.payload.to_bytes())
+                lots[1].append(att.to_bytes() if att is not None else None)
+            for key, (datas, atts) in by_key.items():
+                head, _, thash = key.rpartition("/")
+                typ = head.rpartition("/")[2]  # the DDS type name (the source checks it)
+                got.setdefault(robot, []).append((robot, topic, datas, atts, f"{typ};{thash}", recv_ns))
+                n += len(datas)
+        if got:
+            self._put_many(got, counts=n)
+        return n
 
     # -- what was discovered ------------------------------------------------------------
     def topics(self, robot: str) -> dict[str, str]:
@@ -157,6 +206,9 @@ class RmwZenohHub(ZenohHub):
                 "bad_tokens": self.bad_tokens}
 
     def close(self) -> None:
+        self._closed.set()
+        if self._drainer is not None and self._drainer is not threading.current_thread():
+            self._drainer.join(5.0)
         for s in list(self._data_subs.values()):
             if s is not None:
                 self._subs.append(s)

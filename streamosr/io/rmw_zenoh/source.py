@@ -92,6 +92,7 @@ class RmwZenohSource(ZenohSource):
         self._late = 0
         self._hints: dict[str, str] = {}
         self._wm = -(2**63)
+        self._wm_before = self._wm  # the watermark before the convert() under way
         self._max_lt = -(2**63)
 
     def warm_up(self) -> None:
@@ -139,18 +140,24 @@ class RmwZenohSource(ZenohSource):
         return ""
 
     def convert(self, items: Sequence[HubItem]) -> list[Message]:
-        """Hub items -> gap markers, then one :class:`Ros2Batch` per topic (first-seen order)."""
+        """Hub items -> gap markers, then one :class:`Ros2Batch` per topic (first-seen order).
+
+        An item is one message, or (from :class:`RmwZenohHub`'s drain) the messages of one topic
+        and key that arrived together: lists of payloads and attachments. A run of those whose
+        attachments are all rmw_zenoh's, of one publisher, numbered on from the last, is taken at
+        once (numpy over the attachments); any other is taken message by message."""
         out: list[Message] = []
         runs: dict[tuple[str, str, str], tuple[list[int], list[bytes]]] = {}
         now = time.monotonic()
-        wm_before = self._wm
-        for robot, topic, data, att_bytes, enc, recv_ns in items:
+        self._wm_before = self._wm
+        for robot, topic, data, att_bytes, enc, recv_ns in (item[:6] for item in items):
             r = self._robot(robot, recv_ns)
             r["last_rx"] = now
             if r["silent"]:
                 r["silent"] = r["done"] = False
+            datas, atts = (data, att_bytes) if isinstance(data, list) else ([data], [att_bytes])
             if self._kinds is not None and topic not in self._kinds:
-                self._filtered += 1
+                self._filtered += len(datas)
                 continue
             ks = self._keys.get((robot, topic))
             if ks is None:
@@ -158,65 +165,109 @@ class RmwZenohSource(ZenohSource):
                 ks.next_seq = 1
             why = self._check_type(topic, enc)
             if why:
-                self._drop(robot, topic, ks, r, f"unusable message of {topic} dropped: {why}", out)
+                for _ in datas:
+                    self._drop(robot, topic, ks, r, f"unusable message of {topic} dropped: {why}", out)
                 continue
-            try:
-                att = decode_attachment(att_bytes)
-            except ValueError as exc:
-                self._bad_attachment += 1
-                which = "none" if att_bytes is None else "foreign"
-                self._hints[f"{topic} attachment {which}"] = f"topic {topic}: {exc}; such messages are " + (
-                    "dropped" if self.require_attachment else "taken without loss detection")
-                if self.require_attachment:
-                    self._drop(robot, topic, ks, r, f"unusable message of {topic} dropped: {exc}", out)
-                    continue
-                seq, lt, epoch = ks.next_seq, recv_ns, ks.epoch if ks.epoch is not None else 0
-            else:
-                seq, lt = att.seq, att.source_ts
-                epoch = int.from_bytes(att.gid[:8], "little") & _EPOCH_MASK
-            if ks.epoch != epoch:
-                if ks.epoch is not None:
-                    ks.restarts += 1
-                ks.epoch = epoch
-                ks.next_seq = 1  # rmw_zenoh numbers each publisher's messages from 1
-            if seq < ks.next_seq:
-                ks.stale += 1
-                continue
-            if seq > ks.next_seq:
-                missing = seq - ks.next_seq
-                ks.gaps += 1
-                ks.missing += missing
-                r["gaps"] += 1
-                r["missing"] += missing
-                when = "before this source subscribed" if not ks.received else "lost in transit"
-                out.append(Message(GAP_TOPIC, lt, StreamGap(
-                    robot, topic, ks.next_seq, seq, missing, lt,
-                    f"{missing} message(s) of {topic} {when} (seq {ks.next_seq}..{seq - 1})")))
-            ks.next_seq = seq + 1
-            ks.received += 1
-            r["messages"] += 1
-            if lt > r["log_time"]:
-                r["log_time"] = lt
-            if lt <= wm_before:
-                self._late += 1
-            if lt > self._max_lt:
-                self._max_lt = lt
             run = runs.get((robot, topic, enc))
             if run is None:
                 run = runs[(robot, topic, enc)] = ([], [])
-            run[0].append(lt)
-            run[1].append(data)
+            if len(datas) > 1 and self._take_run(ks, r, datas, atts, run):
+                continue
+            for d, a in zip(datas, atts):
+                self._take_one(robot, topic, ks, r, d, a, recv_ns, run, out)
         if runs:
             self._wm = max(self._wm, self._max_lt - int(self.reorder_ms * 1e6))
+        runs = {k: v for k, v in runs.items() if v[0]}
         last = len(runs) - 1
         for i, ((robot, topic, enc), (lts, datas)) in enumerate(runs.items()):
             ch = self._rmw_channel(robot, topic, enc)
             lt_arr = np.asarray(lts, np.int64)
             # only the call's last batch may say everything up to the new watermark has come
-            wm = self._wm if i == last else wm_before
+            wm = self._wm if i == last else self._wm_before
             self._emitted += len(datas)
             out.append(Message(topic, int(lt_arr.max()), Ros2Batch(ch, lt_arr, MessageBatch.from_list(datas), wm)))
         return out
+
+    def _take_run(self, ks: KeyState, r: dict[str, Any], datas: list[bytes], atts: list[bytes | None],
+                  run: tuple[list[int], list[bytes]]) -> bool:
+        """Take ``datas`` at once if every attachment is rmw_zenoh's 0.2.4+ form, of the publisher
+        ``ks`` follows, numbered on from ``ks.next_seq``; False (nothing taken) otherwise."""
+        n = len(datas)
+        if ks.epoch is None or any(a is None for a in atts):
+            return False
+        joined = b"".join(atts)  # type: ignore[arg-type]
+        if len(joined) != 33 * n:
+            return False
+        arr = np.frombuffer(joined, np.uint8).reshape(n, 33)
+        if not np.all(arr[:, 16] == 16):
+            return False
+        seq = arr[:, 0:8].copy().view("<i8").ravel()
+        if int(seq[0]) != ks.next_seq or not np.all(np.diff(seq) == 1):
+            return False
+        epoch = arr[:, 17:25].copy().view("<u8").ravel() & np.uint64(_EPOCH_MASK)
+        if not np.all(epoch == np.uint64(ks.epoch)):
+            return False
+        lt = arr[:, 8:16].copy().view("<i8").ravel()
+        ks.next_seq += n
+        ks.received += n
+        r["messages"] += n
+        top = int(lt.max())
+        if top > r["log_time"]:
+            r["log_time"] = top
+        self._late += int(np.count_nonzero(lt <= self._wm_before))
+        if top > self._max_lt:
+            self._max_lt = top
+        run[0].extend(lt.tolist())
+        run[1].extend(datas)
+        return True
+
+    def _take_one(self, robot: str, topic: str, ks: KeyState, r: dict[str, Any], data: bytes,
+                  att_bytes: bytes | None, recv_ns: int, run: tuple[list[int], list[bytes]],
+                  out: list[Message]) -> None:
+        """One message: its attachment checked, its sequence number followed (gaps, restarts)."""
+        try:
+            att = decode_attachment(att_bytes)
+        except ValueError as exc:
+            self._bad_attachment += 1
+            which = "none" if att_bytes is None else "foreign"
+            self._hints[f"{topic} attachment {which}"] = f"topic {topic}: {exc}; such messages are " + (
+                "dropped" if self.require_attachment else "taken without loss detection")
+            if self.require_attachment:
+                self._drop(robot, topic, ks, r, f"unusable message of {topic} dropped: {exc}", out)
+                return
+            seq, lt, epoch = ks.next_seq, recv_ns, ks.epoch if ks.epoch is not None else 0
+        else:
+            seq, lt = att.seq, att.source_ts
+            epoch = int.from_bytes(att.gid[:8], "little") & _EPOCH_MASK
+        if ks.epoch != epoch:
+            if ks.epoch is not None:
+                ks.restarts += 1
+            ks.epoch = epoch
+            ks.next_seq = 1  # rmw_zenoh numbers each publisher's messages from 1
+        if seq < ks.next_seq:
+            ks.stale += 1
+            return
+        if seq > ks.next_seq:
+            missing = seq - ks.next_seq
+            ks.gaps += 1
+            ks.missing += missing
+            r["gaps"] += 1
+            r["missing"] += missing
+            when = "before this source subscribed" if not ks.received else "lost in transit"
+            out.append(Message(GAP_TOPIC, lt, StreamGap(
+                robot, topic, ks.next_seq, seq, missing, lt,
+                f"{missing} message(s) of {topic} {when} (seq {ks.next_seq}..{seq - 1})")))
+        ks.next_seq = seq + 1
+        ks.received += 1
+        r["messages"] += 1
+        if lt > r["log_time"]:
+            r["log_time"] = lt
+        if lt <= self._wm_before:
+            self._late += 1
+        if lt > self._max_lt:
+            self._max_lt = lt
+        run[0].append(lt)
+        run[1].append(data)
 
     def _rmw_channel(self, robot: str, topic: str, enc: str) -> ChannelInfo:
         key = (robot, topic, enc)

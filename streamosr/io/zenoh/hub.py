@@ -320,6 +320,39 @@ class ZenohHub:
         if count:
             self.received += 1
 
+    def _put_many(self, items: dict[str, list[HubItem]], counts: int | None = None) -> None:
+        """Queue each robot's ``items`` as :meth:`_put` does, in one hand-off per queue (robots of a
+        merged queue share one): one lock and one wake-up of the consumer for the lot, blocking
+        in slices while the queue is full. ``counts``: the messages they hold (``received``;
+        default one per item)."""
+        by_queue: dict[int, tuple[queue.Queue, list[HubItem]]] = {}
+        for robot, its in items.items():
+            q = self._queue_for(robot)
+            by_queue.setdefault(id(q), (q, []))[1].extend(its)
+        for q, lot in by_queue.values():
+            self._hand_off(q, lot)
+        self.received += sum(len(v) for v in items.values()) if counts is None else counts
+
+    def _hand_off(self, q: queue.Queue, items: list[HubItem]) -> None:
+        k = 0
+        while k < len(items):
+            with q.not_full:
+                t0 = None
+                while 0 < q.maxsize <= q._qsize() and not self._closed.is_set():
+                    t0 = time.monotonic() if t0 is None else t0
+                    q.not_full.wait(0.1)
+                if t0 is not None:
+                    self.blocked_s += time.monotonic() - t0
+                if self._closed.is_set():
+                    return
+                room = q.maxsize - q._qsize() if q.maxsize > 0 else len(items) - k
+                chunk = items[k:k + room]
+                for item in chunk:
+                    q._put(item)  # queue.Queue's subclass hook (what put() calls under the same lock)
+                q.unfinished_tasks += len(chunk)
+                q.not_empty.notify()
+                k += len(chunk)
+
     def _on_token(self, sample: Any) -> None:
         key = str(sample.key_expr)
         robot = key[len(self.root) + 1:].partition("/")[0]
