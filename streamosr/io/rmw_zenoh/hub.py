@@ -38,7 +38,7 @@ from streamosr.io.zenoh.keys import KEY_ROOT, check_robot_expr, now_ns
 __all__ = ["RmwZenohHub", "Route"]
 
 #: the drain thread empties the data subscribers' FIFO channels this often (ms)
-DRAIN_MS = 20.0
+DRAIN_MS = 50.0
 
 #: ``route(topic, msgtype) -> robot id | None``
 Route = Callable[[str, str], "str | None"]
