@@ -201,6 +201,8 @@ class Ros2HapticsOperator(Operator):
             # its place on the stamp clock: after the newest sample received before it
             self._markers.append((max(self._merger.last.values()), m))
             return
+        if hasattr(b, "watermark") and hasattr(b, "__len__") and not len(b):
+            return  # a live source's watermark alone (a quiet robot): drained after it
         roles = self._roles.get(m.topic)
         if roles is None or not hasattr(b, "columns"):
             t = getattr(b, "msgtype", type(b).__name__)

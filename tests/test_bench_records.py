@@ -37,7 +37,8 @@ def test_every_committed_record_is_a_bench_json_result_with_its_provenance(br):
     assert records, "no record in docs/bench"
     for rec in records:
         assert rec["_file"] == br.record_name(rec["benchmark"], rec["quick"])
-        assert rec["command"].startswith(f"streamosr bench {rec['benchmark']} --json")
+        bench, options = br.VARIANTS.get(rec["benchmark"], (rec["benchmark"], []))  # live-ros2: live --ros2
+        assert rec["command"].startswith(" ".join(["streamosr bench", bench, "--json", *options]))
         assert rec["commit"] and rec["generated_utc"] and isinstance(rec["result"], dict)
 
 

@@ -3,6 +3,7 @@ against ros2/rmw_zenoh docs/design.md's own examples and bytes made by zenoh-ext
 
 from __future__ import annotations
 
+import functools
 import json
 import struct
 
@@ -103,7 +104,8 @@ def test_source_batches_per_topic_decoded_as_a_bag_with_a_watermark():
     assert cols["header.stamp"].tolist() == [1_000, 2_000, 3_000] and np.allclose(cols["wrench.force.z"], 2.0)
     assert trial.payload.columns()["data"] == ['{"event": "start"}']
     # only the last batch of a call may say everything up to the newest log time has come
-    assert (ft.payload.watermark, trial.payload.watermark) == (-(2**63), 3_000)
+    # (0 before anything: "nothing delivered yet"; a negative watermark would tell the adapter "none, a bag")
+    assert (ft.payload.watermark, trial.payload.watermark) == (0, 3_000)
     st = src.stats()
     assert (st["messages"], st["gaps"], st["bad_attachment"], st["bad_type_hash"]) == (4, 0, 0, 0)
 
@@ -216,12 +218,10 @@ def test_source_settings_are_checked():
         RmwZenohSource(domain=300)
 
 
-def _adapted(chunk: int, block_ms: float) -> list[tuple]:
-    """A simulated exploration as a live rmw_zenoh robot sends it, converted by the source in
-    dispatcher passes of ``chunk`` messages, then through ``ros2-haptics`` (``block_ms``)."""
+@functools.cache
+def _sim_items() -> tuple[dict[str, str], list[tuple]]:
+    """A simulated exploration (tap, indent, slide) as hub items of a live rmw_zenoh robot, and its topics."""
     from streamosr.io.rmw_zenoh.layout import dds_type_name, encode_attachment
-    from streamosr.operator import collect
-    from streamosr_haptics.operators.ros2_haptics import Ros2HapticsOperator
     from tests.ros2.rmw_robot import sim_messages
 
     msgs = sim_messages("r1", 0, "")
@@ -232,6 +232,16 @@ def _adapted(chunk: int, block_ms: float) -> list[tuple]:
         seq[topic] = seq.get(topic, 0) + 1
         enc = f"{dds_type_name(types[topic])};{TS.hash_rihs01(types[topic])}"
         items.append(("r1", topic, data, encode_attachment(seq[topic], lt, GID), enc, lt))
+    return types, items
+
+
+def _adapted(chunk: int, block_ms: float) -> list[tuple]:
+    """The simulated exploration converted by the source in dispatcher passes of ``chunk`` messages,
+    then through ``ros2-haptics`` (``block_ms``)."""
+    from streamosr.operator import collect
+    from streamosr_haptics.operators.ros2_haptics import Ros2HapticsOperator
+
+    types, items = _sim_items()
     src = RmwZenohSource(robots=["r1"])
     batches = [m for k in range(0, len(items), chunk) for m in src.convert(items[k:k + chunk])]
     op = Ros2HapticsOperator(topics=types, block_ms=block_ms)
@@ -260,3 +270,43 @@ def test_the_adapters_blocks_make_its_output_independent_of_the_input_batching()
     assert len(live) > 2 * len(bag)
     assert all(np.array_equal(a, samples(bag)[t]) for t, a in samples(live).items())
     assert [x for x in live if x[0] == "/haptics/trial"] == [x for x in bag if x[0] == "/haptics/trial"]
+
+
+def test_a_quiet_robots_watermark_moves_so_its_last_samples_go_on():
+    """A robot that pauses (between trials) has its watermark moved to the newest log time once
+    nothing has come for ``reorder_ms``: the end of its trial goes on without waiting for its next
+    message, and the same samples come out as when the next message moves the watermark."""
+    from streamosr.operator import collect
+    from streamosr_haptics.operators.ros2_haptics import Ros2HapticsOperator
+
+    types, items = _sim_items()
+    ends = [k for k, i in enumerate(items) if i[1].endswith("trial_events") and b'"end"' in i[2]]
+    first_trial, rest = items[:ends[0] + 1], items[ends[0] + 1:]
+
+    def events(out: list) -> list[str]:
+        return [json.loads(bytes(m.payload.data))["event"] for m in out if m.topic == "/haptics/trial"]
+
+    class Hub:  # what the source's timers and stats ask of its hub
+        def robot_state(self, robot):
+            return True, None
+
+    src = RmwZenohSource(robots=["r1"], reorder_ms=100.0)
+    src._hub = Hub()
+    op = Ros2HapticsOperator(topics=types, block_ms=100.0)
+    out = collect(op, src.convert(first_trial), flush=False)
+    assert events(out) == ["start"]  # the end waits for the watermark
+    assert src.tick()[0] == []  # not quiet yet
+    src._robots["r1"]["last_rx"] -= 0.2  # 200 ms without a message
+    marks, _ = src.tick()
+    assert len(marks) == 1 and len(marks[0].payload) == 0 and marks[0].payload.watermark == first_trial[-1][5]
+    out += collect(op, marks, flush=False)
+    assert events(out) == ["start", "end"]
+    assert src.tick()[0] == []  # once
+    src._hub = None
+    assert src.stats()["quiet_watermarks"] == 1
+    # the same samples as a run whose next message moved the watermark
+    ref_src = RmwZenohSource(robots=["r1"], reorder_ms=100.0)
+    ref_op = Ros2HapticsOperator(topics=types, block_ms=100.0)
+    ref = collect(ref_op, ref_src.convert(first_trial) + ref_src.convert(rest[:50]), flush=False)
+    upto = len(out)
+    assert [bytes(m.payload.data) for m in ref[:upto]] == [bytes(m.payload.data) for m in out]

@@ -91,8 +91,10 @@ class RmwZenohSource(ZenohSource):
         self._foreign_type = 0
         self._late = 0
         self._hints: dict[str, str] = {}
-        self._wm = -(2**63)
+        self._wm = 0  # log times are ns since the epoch: nothing delivered yet (a negative one would mean none)
         self._wm_before = self._wm  # the watermark before the convert() under way
+        self._last_key: tuple[str, str, str] | None = None  # (robot, topic, key) of the newest batch
+        self._quiet_watermarks = 0  # watermarks moved by a quiet robot (tick)
         self._max_lt = -(2**63)
 
     def warm_up(self) -> None:
@@ -178,6 +180,8 @@ class RmwZenohSource(ZenohSource):
         if runs:
             self._wm = max(self._wm, self._max_lt - int(self.reorder_ms * 1e6))
         runs = {k: v for k, v in runs.items() if v[0]}
+        if runs:
+            self._last_key = next(reversed(runs))
         last = len(runs) - 1
         for i, ((robot, topic, enc), (lts, datas)) in enumerate(runs.items()):
             ch = self._rmw_channel(robot, topic, enc)
@@ -280,10 +284,27 @@ class RmwZenohSource(ZenohSource):
             self._channels_rmw[key] = ch
         return ch
 
+    def tick(self) -> tuple[list[Message], bool]:
+        """Timers (:meth:`ZenohSource.tick`), and the watermark of a quiet robot: once nothing has
+        come for ``reorder_ms``, a message still on its way would be later than the watermark
+        allows anyway, so everything received is declared delivered (an empty batch carrying the
+        newest log time): the samples a robot sent last before a pause (between trials, say) go
+        on at once instead of waiting for its next message."""
+        out, done = super().tick()
+        if self._last_key is not None and self._wm < self._max_lt:
+            quiet = time.monotonic() - max(r["last_rx"] for r in self._robots.values())
+            if quiet * 1e3 >= self.reorder_ms:
+                self._wm = self._max_lt
+                self._quiet_watermarks += 1
+                ch = self._rmw_channel(*self._last_key)
+                out.append(Message(ch.topic, self._wm, Ros2Batch(
+                    ch, np.zeros(0, np.int64), MessageBatch.from_list([]), self._wm)))
+        return out, done
+
     def stats(self) -> dict[str, Any]:
         st = super().stats()
         st.update(bad_type_hash=self._bad_hash, foreign_type=self._foreign_type, late=self._late,
-                  watermark=self._wm, hints=sorted(self._hints.values()))
+                  watermark=self._wm, quiet_watermarks=self._quiet_watermarks, hints=sorted(self._hints.values()))
         if isinstance(self._hub, RmwZenohHub):
             st["discovery"] = self._hub.discovery()
         return st
