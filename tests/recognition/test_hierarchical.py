@@ -210,6 +210,7 @@ def test_bad_inputs_say_what_came():
         m.predict_one(np.ones(3))
 
 
+@pytest.mark.slow  # full tier (CI): the fast tier keeps a shorter case of the same path
 def test_protocol_runs_the_model_promotes_it_and_reads_its_threshold():
     t = table(objects=8, trials=12, seed=1, spread=0.08)
     split = next(splits(t.labels, repetitions=1, known_classes=5, seed=0))

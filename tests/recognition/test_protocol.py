@@ -147,6 +147,7 @@ def test_evaluate_cli_errors(tmp_path, capsys, args, match):
     assert pytest.importorskip("re").search(match, err)
 
 
+@pytest.mark.slow  # full tier (CI): the fast tier keeps a shorter case of the same path
 def test_evaluate_method_bayes_is_the_default_and_a_method_is_named(tmp_path, capsys, monkeypatch):
     path = tmp_path / "f.csv"
     write_features(path, T)

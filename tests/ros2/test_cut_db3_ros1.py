@@ -238,6 +238,7 @@ def test_a_db3_cut_short_gives_the_rows_its_leaf_pages_hold(db3, tmp_path, capsy
     assert "read from its table leaf pages (" in err, err
 
 
+@pytest.mark.slow  # full tier (CI): the fast tier keeps a shorter case of the same path
 def test_a_cut_db3_and_ros1_bag_give_every_exploration_that_ended_before_the_cut(db3, ros1, trials, tmp_path, capsys):
     """The fast tier: each variant once (the ten cuts of each are the slow tests below)."""
     sq = _sweep_db3(db3, trials, [("no-metadata", 0.3), ("metadata", 0.6), ("wal", 0.95)], tmp_path, capsys)
