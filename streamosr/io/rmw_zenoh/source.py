@@ -197,9 +197,10 @@ class RmwZenohSource(ZenohSource):
         """Take ``datas`` at once if every attachment is rmw_zenoh's 0.2.4+ form, of the publisher
         ``ks`` follows, numbered on from ``ks.next_seq``; False (nothing taken) otherwise."""
         n = len(datas)
-        if ks.epoch is None or any(a is None for a in atts):
+        given = [a for a in atts if a is not None]
+        if ks.epoch is None or len(given) != n:
             return False
-        joined = b"".join(atts)  # type: ignore[arg-type]
+        joined = b"".join(given)
         if len(joined) != 33 * n:
             return False
         arr = np.frombuffer(joined, np.uint8).reshape(n, 33)
