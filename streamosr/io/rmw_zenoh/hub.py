@@ -121,8 +121,6 @@ class RmwZenohHub(ZenohHub):
             if new_topic:
                 self._data_subs[e.topic] = None
         if new_topic:
-            import zenoh
-
             sub = self.session.declare_subscriber(topic_subscription(self.domain, e.topic),
                                                   zenoh.handlers.FifoChannel(self.queue_size))
             with self._glock:
