@@ -59,6 +59,7 @@ from streamosr_haptics.operators.estimators.layout import (
     C_WINDOW,
     CFG_SIZE,
     INDENT_FX,
+    INDENT_HEAD,
     INDENT_LAG,
     INDENT_NLAG,
     INDENT_PREV,
@@ -289,18 +290,6 @@ def _contact(s, ti):
 
 
 @njit(cache=True)
-def _quad(s, pth, n, h):
-    """``h P h'`` of the n x n covariance at ``pth``, in filterpy's order (``H (P H')``)."""
-    acc = 0.0
-    for i in range(n):
-        row = 0.0
-        for j in range(n):
-            row += s[pth + i * n + j] * h[j]
-        acc += h[i] * row
-    return acc
-
-
-@njit(cache=True)
 def _indent_gate(s, cfg, f, p, ti, dt):
     """Contact bookkeeping of one accepted sample; True when the parameters are updated on it
     (in contact, unsaturated, after ``settle_s`` of uninterrupted contact)."""
@@ -348,65 +337,191 @@ def _indent_cascade(s, cfg, dt, ti, f, p, upd, h, w):
 
 
 @njit(cache=True)
+def _state_update(s, g0, g1, z, r):
+    """filterpy ``update(z, H=h)`` of the 2-parameter filter at ``X0`` / ``P00``: the
+    loops of :func:`_update_into` unrolled for n = 2, in their order of operations."""
+    p00, p01 = s[P00 + 0], s[P00 + 1]
+    p10, p11 = s[P00 + 2], s[P00 + 3]
+    t0 = s[X0 + 0]
+    t1 = s[X0 + 1]
+    pht0 = (0.0 + p00 * g0) + p01 * g1
+    pht1 = (0.0 + p10 * g0) + p11 * g1
+    hx = (0.0 + g0 * t0) + g1 * t1
+    sv = (0.0 + g0 * pht0) + g1 * pht1
+    si = 1.0 / (sv + r)
+    y = z - hx
+    k0 = pht0 * si
+    s[X0 + 0] = t0 + k0 * y
+    k1 = pht1 * si
+    s[X0 + 1] = t1 + k1 * y
+    i00 = 1.0 - k0 * g0
+    i01 = 0.0 - k0 * g1
+    i10 = 0.0 - k1 * g0
+    i11 = 1.0 - k1 * g1
+    c00 = (0.0 + i00 * p00) + i01 * p10
+    c01 = (0.0 + i00 * p01) + i01 * p11
+    c10 = (0.0 + i10 * p00) + i11 * p10
+    c11 = (0.0 + i10 * p01) + i11 * p11
+    s[P00 + 0] = ((0.0 + c00 * i00) + c01 * i01) + (k0 * r) * k0
+    s[P00 + 1] = ((0.0 + c00 * i10) + c01 * i11) + (k0 * r) * k1
+    s[P00 + 2] = ((0.0 + c10 * i00) + c11 * i01) + (k1 * r) * k0
+    s[P00 + 3] = ((0.0 + c10 * i10) + c11 * i11) + (k1 * r) * k1
+
+
+@njit(cache=True)
+def _theta_update(s, h0, h1, h2, z, r):
+    """filterpy ``update(z, H=h)`` of the 3-parameter filter at ``INDENT_TH`` / ``INDENT_PTH``: the
+    loops of :func:`_update_into` unrolled for n = 3, in their order of operations."""
+    p00, p01, p02 = s[INDENT_PTH + 0], s[INDENT_PTH + 1], s[INDENT_PTH + 2]
+    p10, p11, p12 = s[INDENT_PTH + 3], s[INDENT_PTH + 4], s[INDENT_PTH + 5]
+    p20, p21, p22 = s[INDENT_PTH + 6], s[INDENT_PTH + 7], s[INDENT_PTH + 8]
+    t0 = s[INDENT_TH + 0]
+    t1 = s[INDENT_TH + 1]
+    t2 = s[INDENT_TH + 2]
+    pht0 = ((0.0 + p00 * h0) + p01 * h1) + p02 * h2
+    pht1 = ((0.0 + p10 * h0) + p11 * h1) + p12 * h2
+    pht2 = ((0.0 + p20 * h0) + p21 * h1) + p22 * h2
+    hx = ((0.0 + h0 * t0) + h1 * t1) + h2 * t2
+    sv = ((0.0 + h0 * pht0) + h1 * pht1) + h2 * pht2
+    si = 1.0 / (sv + r)
+    y = z - hx
+    k0 = pht0 * si
+    s[INDENT_TH + 0] = t0 + k0 * y
+    k1 = pht1 * si
+    s[INDENT_TH + 1] = t1 + k1 * y
+    k2 = pht2 * si
+    s[INDENT_TH + 2] = t2 + k2 * y
+    i00 = 1.0 - k0 * h0
+    i01 = 0.0 - k0 * h1
+    i02 = 0.0 - k0 * h2
+    i10 = 0.0 - k1 * h0
+    i11 = 1.0 - k1 * h1
+    i12 = 0.0 - k1 * h2
+    i20 = 0.0 - k2 * h0
+    i21 = 0.0 - k2 * h1
+    i22 = 1.0 - k2 * h2
+    c00 = ((0.0 + i00 * p00) + i01 * p10) + i02 * p20
+    c01 = ((0.0 + i00 * p01) + i01 * p11) + i02 * p21
+    c02 = ((0.0 + i00 * p02) + i01 * p12) + i02 * p22
+    c10 = ((0.0 + i10 * p00) + i11 * p10) + i12 * p20
+    c11 = ((0.0 + i10 * p01) + i11 * p11) + i12 * p21
+    c12 = ((0.0 + i10 * p02) + i11 * p12) + i12 * p22
+    c20 = ((0.0 + i20 * p00) + i21 * p10) + i22 * p20
+    c21 = ((0.0 + i20 * p01) + i21 * p11) + i22 * p21
+    c22 = ((0.0 + i20 * p02) + i21 * p12) + i22 * p22
+    s[INDENT_PTH + 0] = (((0.0 + c00 * i00) + c01 * i01) + c02 * i02) + (k0 * r) * k0
+    s[INDENT_PTH + 1] = (((0.0 + c00 * i10) + c01 * i11) + c02 * i12) + (k0 * r) * k1
+    s[INDENT_PTH + 2] = (((0.0 + c00 * i20) + c01 * i21) + c02 * i22) + (k0 * r) * k2
+    s[INDENT_PTH + 3] = (((0.0 + c10 * i00) + c11 * i01) + c12 * i02) + (k1 * r) * k0
+    s[INDENT_PTH + 4] = (((0.0 + c10 * i10) + c11 * i11) + c12 * i12) + (k1 * r) * k1
+    s[INDENT_PTH + 5] = (((0.0 + c10 * i20) + c11 * i21) + c12 * i22) + (k1 * r) * k2
+    s[INDENT_PTH + 6] = (((0.0 + c20 * i00) + c21 * i01) + c22 * i02) + (k2 * r) * k0
+    s[INDENT_PTH + 7] = (((0.0 + c20 * i10) + c21 * i11) + c22 * i12) + (k2 * r) * k1
+    s[INDENT_PTH + 8] = (((0.0 + c20 * i20) + c21 * i21) + c22 * i22) + (k2 * r) * k2
+
+
+@njit(cache=True)
+def _quad2(s, o, g0, g1):
+    """``g P g'`` of the 2 x 2 covariance at ``o``, in filterpy's order (``H (P H')``)."""
+    r0 = (0.0 + s[o] * g0) + s[o + 1] * g1
+    r1 = (0.0 + s[o + 2] * g0) + s[o + 3] * g1
+    return (0.0 + g0 * r0) + g1 * r1
+
+
+@njit(cache=True)
+def _quad3(s, o, h0, h1, h2):
+    """``h P h'`` of the 3 x 3 covariance at ``o``, in filterpy's order (``H (P H')``)."""
+    r0 = ((0.0 + s[o] * h0) + s[o + 1] * h1) + s[o + 2] * h2
+    r1 = ((0.0 + s[o + 3] * h0) + s[o + 4] * h1) + s[o + 5] * h2
+    r2 = ((0.0 + s[o + 6] * h0) + s[o + 7] * h1) + s[o + 8] * h2
+    return ((0.0 + h0 * r0) + h1 * r1) + h2 * r2
+
+
+@njit(cache=True)
+def _slot(head, lag, j):
+    """Offset of the smoother's slot ``j`` samples back: the slots are a ring (``INDENT_HEAD``
+    is where slot 0 is), so a time update moves the head instead of the slots."""
+    q = head + j
+    if q > lag:
+        q -= lag + 1
+    return INDENT_LAG + q * LAG_STRIDE
+
+
+@njit(cache=True)
+def _lag_slot(s, o, g0, g1, u0, u1, si, y, dt, shift):
+    """One past state's update (and, with ``shift``, its time update first)."""
+    a00 = s[o + LAG_P0J]
+    a01 = s[o + LAG_P0J + 1]
+    a10 = s[o + LAG_P0J + 2]
+    a11 = s[o + LAG_P0J + 3]
+    if shift:
+        a00 = a00 + dt * a10
+        a01 = a01 + dt * a11
+    c0 = a00 * g0 + a10 * g1  # P_0j' g'
+    c1 = a01 * g0 + a11 * g1
+    s[o + LAG_X] += c0 * si * y
+    s[o + LAG_X + 1] += c1 * si * y
+    s[o + LAG_PJJ] -= c0 * c0 * si
+    s[o + LAG_PJJ + 1] -= c0 * c1 * si
+    s[o + LAG_PJJ + 2] -= c1 * c0 * si
+    s[o + LAG_PJJ + 3] -= c1 * c1 * si
+    s[o + LAG_P0J] = a00 - u0 * c0 * si
+    s[o + LAG_P0J + 1] = a01 - u0 * c1 * si
+    s[o + LAG_P0J + 2] = a10 - u1 * c0 * si
+    s[o + LAG_P0J + 3] = a11 - u1 * c1 * si
+
+
+@njit(cache=True)
+def _lag_pass(s, head, lag, nlag, g0, g1, z, r, dt, shift):
+    """What a measurement ``z = g x + noise(r)`` of the current state tells of the past ones (the
+    augmented filter's update, blocks of the past states; before the state's own update: it needs
+    the prior ``x``, ``P``). With ``shift``, slots 2 to ``nlag`` first take their time update
+    (``P_0j = F P_0,j-1``; slot 1 is written by :func:`_lag_predict`), so one pass over the slots
+    does both."""
+    u0 = s[P00] * g0 + s[P01] * g1  # P_00 g'
+    u1 = s[P10] * g0 + s[P11] * g1
+    si = 1.0 / (g0 * u0 + g1 * u1 + r)
+    y = z - (g0 * s[X0] + g1 * s[X1])
+    if nlag == 0:
+        return
+    # slot 1 (written by the time update when shift) then slots 2..nlag: physical head+2.. to the
+    # end of the ring, then from its start
+    _lag_slot(s, _slot(head, lag, 1), g0, g1, u0, u1, si, y, dt, False)
+    first = head + 2
+    last = head + nlag
+    for q in range(first, min(last, lag) + 1):
+        _lag_slot(s, INDENT_LAG + q * LAG_STRIDE, g0, g1, u0, u1, si, y, dt, shift)
+    for q in range(max(first, lag + 1), last + 1):
+        _lag_slot(s, INDENT_LAG + (q - lag - 1) * LAG_STRIDE, g0, g1, u0, u1, si, y, dt, shift)
+
+
+@njit(cache=True)
 def _lag_predict(s, dt, lag):
-    """The smoother's time update, before the state filter's: every slot one sample further
-    back (slot 1 takes the current state), ``P_0j = F P_0,j-1`` (the new current state against
-    each past one)."""
-    for j in range(lag, 0, -1):
-        o = INDENT_LAG + j * LAG_STRIDE
-        q = o - LAG_STRIDE
-        if j == 1:
-            s[o + LAG_X] = s[X0]
-            s[o + LAG_X + 1] = s[X1]
-            a00, a01, a10, a11 = s[P00], s[P01], s[P10], s[P11]
-        else:
-            s[o + LAG_X] = s[q + LAG_X]
-            s[o + LAG_X + 1] = s[q + LAG_X + 1]
-            a00, a01, a10, a11 = s[q + LAG_P0J], s[q + LAG_P0J + 1], s[q + LAG_P0J + 2], s[q + LAG_P0J + 3]
-        for k in range(4):
-            s[o + LAG_PJJ + k] = s[P00 + k] if j == 1 else s[q + LAG_PJJ + k]
-        s[o + LAG_P0J] = a00 + dt * a10
-        s[o + LAG_P0J + 1] = a01 + dt * a11
-        s[o + LAG_P0J + 2] = a10
-        s[o + LAG_P0J + 3] = a11
-        s[o + LAG_F] = s[q + LAG_F]
-        s[o + LAG_T] = s[q + LAG_T]
-        s[o + LAG_UPD] = s[q + LAG_UPD]
+    """The smoother's time update, before the state filter's: the ring turns one slot (the
+    oldest becomes slot 0, whose state and covariances are cleared: slot 0 holds only the current
+    sample's force, time and flag), slot 1 takes the current state and ``P_01 = F P_00``; the other slots'
+    ``P_0j = F P_0,j-1`` is left to the first :func:`_lag_pass`. Returns the new head."""
+    old = int(s[INDENT_HEAD])
+    head = old - 1 if old > 0 else lag
+    s[INDENT_HEAD] = head
+    o = INDENT_LAG + head * LAG_STRIDE  # the oldest slot, slot 0 now: its state is the filter's
+    for k in range(LAG_F):
+        s[o + k] = 0.0
+    o = INDENT_LAG + old * LAG_STRIDE  # slot 0 before, slot 1 now: its force, time and flag stay
+    a00, a01, a10, a11 = s[P00], s[P01], s[P10], s[P11]
+    s[o + LAG_X] = s[X0]
+    s[o + LAG_X + 1] = s[X1]
+    s[o + LAG_PJJ] = a00
+    s[o + LAG_PJJ + 1] = a01
+    s[o + LAG_PJJ + 2] = a10
+    s[o + LAG_PJJ + 3] = a11
+    s[o + LAG_P0J] = a00 + dt * a10
+    s[o + LAG_P0J + 1] = a01 + dt * a11
+    s[o + LAG_P0J + 2] = a10
+    s[o + LAG_P0J + 3] = a11
     if s[INDENT_NLAG] < lag:
         s[INDENT_NLAG] += 1.0
-
-
-@njit(cache=True)
-def _lag_update(s, g, z, r, lag):
-    """What a measurement ``z = g x + noise(r)`` of the current state tells of the past ones
-    (the augmented filter's update, blocks of the past states; before the state's own update:
-    it needs the prior ``x``, ``P``)."""
-    u0 = s[P00] * g[0] + s[P01] * g[1]  # P_00 g'
-    u1 = s[P10] * g[0] + s[P11] * g[1]
-    si = 1.0 / (g[0] * u0 + g[1] * u1 + r)
-    y = z - (g[0] * s[X0] + g[1] * s[X1])
-    for j in range(1, int(s[INDENT_NLAG]) + 1):
-        o = INDENT_LAG + j * LAG_STRIDE
-        c0 = s[o + LAG_P0J] * g[0] + s[o + LAG_P0J + 2] * g[1]  # P_0j' g'
-        c1 = s[o + LAG_P0J + 1] * g[0] + s[o + LAG_P0J + 3] * g[1]
-        s[o + LAG_X] += c0 * si * y
-        s[o + LAG_X + 1] += c1 * si * y
-        s[o + LAG_PJJ] -= c0 * c0 * si
-        s[o + LAG_PJJ + 1] -= c0 * c1 * si
-        s[o + LAG_PJJ + 2] -= c1 * c0 * si
-        s[o + LAG_PJJ + 3] -= c1 * c1 * si
-        s[o + LAG_P0J] -= u0 * c0 * si
-        s[o + LAG_P0J + 1] -= u0 * c1 * si
-        s[o + LAG_P0J + 2] -= u1 * c0 * si
-        s[o + LAG_P0J + 3] -= u1 * c1 * si
-
-
-@njit(cache=True)
-def _dual_state_update(s, g, z, r, lag, w):
-    """A measurement of the state filter (and, with a lag, of the smoother's past states)."""
-    if lag > 0:
-        _lag_update(s, g, z, r, lag)
-    _update_into(s, X0, P00, 2, g, z, r, w)
+    return head
 
 
 @njit(cache=True)
@@ -417,45 +532,45 @@ def _indent_dual(s, cfg, dt, ti, f, p, upd, h, g, w):
     that sample); then the state filter's force update through those parameters.
     Each force measurement's variance is inflated by the other filter's covariance."""
     lag = int(cfg[C_LAG])
+    sp2 = cfg[C_SP2]
     if lag > 0:
-        _lag_predict(s, dt, lag)
-    _cv_predict(s, dt, cfg[C_QACC])
-    g[0] = 1.0
-    g[1] = 0.0
-    _dual_state_update(s, g, p, cfg[C_SP2], lag, w)
-    if lag > 0:
-        o = INDENT_LAG  # slot 0: this sample's force, time, update flag (the state is the filter's)
+        head = _lag_predict(s, dt, lag)
+        _cv_predict(s, dt, cfg[C_QACC])
+        nlag = int(s[INDENT_NLAG])
+        _lag_pass(s, head, lag, nlag, 1.0, 0.0, p, sp2, dt, True)
+        _state_update(s, 1.0, 0.0, p, sp2)
+        o = INDENT_LAG + head * LAG_STRIDE  # slot 0: this sample's force, time, update flag
         s[o + LAG_F] = f
         s[o + LAG_T] = ti
         s[o + LAG_UPD] = 1.0 if upd else 0.0
-        o = INDENT_LAG + lag * LAG_STRIDE
-        if s[INDENT_NLAG] == lag and s[o + LAG_UPD] == 1.0:
-            _dual_param_update(s, cfg, s[o + LAG_X], s[o + LAG_X + 1], o + LAG_PJJ, s[o + LAG_F], s[o + LAG_T], h, g, w)
-    elif upd:
-        _dual_param_update(s, cfg, s[X0], s[X1], P00, f, ti, h, g, w)
+        o = _slot(head, lag, lag)
+        if nlag == lag and s[o + LAG_UPD] == 1.0:
+            _dual_param_update(s, cfg, s[o + LAG_X], s[o + LAG_X + 1], o + LAG_PJJ, s[o + LAG_F], s[o + LAG_T])
+    else:
+        _cv_predict(s, dt, cfg[C_QACC])
+        _state_update(s, 1.0, 0.0, p, sp2)
+        if upd:
+            _dual_param_update(s, cfg, s[X0], s[X1], P00, f, ti)
     if upd and s[N_UPDATES] > 0.0 and cfg[C_METHOD] == 1.0:  # the projection has no force row
-        h[0] = s[X0] - s[INDENT_XS]
-        h[1] = s[X1]
-        h[2] = 1.0
+        h0 = s[X0] - s[INDENT_XS]
+        h1 = s[X1]
         k = s[INDENT_TH]
-        rx = cfg[C_RF] + _quad(s, INDENT_PTH, 3, h)  # the force row of the state filter
-        g[0] = k
-        g[1] = s[INDENT_TH + 1]
-        _dual_state_update(s, g, f - s[INDENT_TH + 2] + k * s[INDENT_XS], rx, lag, w)
+        rx = cfg[C_RF] + _quad3(s, INDENT_PTH, h0, h1, 1.0)  # the force row of the state filter
+        g0 = k
+        g1 = s[INDENT_TH + 1]
+        z = f - s[INDENT_TH + 2] + k * s[INDENT_XS]
+        if lag > 0:
+            _lag_pass(s, int(s[INDENT_HEAD]), lag, int(s[INDENT_NLAG]), g0, g1, z, rx, dt, False)
+        _state_update(s, g0, g1, z, rx)
 
 
 @njit(cache=True)
-def _dual_param_update(s, cfg, x0, x1, pxx, f, tf, h, g, w):
+def _dual_param_update(s, cfg, x0, x1, pxx, f, tf):
     """The dual's parameter filter on force ``f`` at time ``tf`` through the state ``(x0, x1)``
     of covariance ``s[pxx:pxx + 4]``."""
     _param_predict(s, cfg, INDENT_PTH, C_QTH, 3, tf)
-    h[0] = x0 - s[INDENT_XS]
-    h[1] = x1
-    h[2] = 1.0
-    g[0] = s[INDENT_TH]
-    g[1] = s[INDENT_TH + 1]
-    rth = cfg[C_RF] + _quad(s, pxx, 2, g)  # the parameter filter's measurement
-    _update_into(s, INDENT_TH, INDENT_PTH, 3, h, f, rth, w)
+    rth = cfg[C_RF] + _quad2(s, pxx, s[INDENT_TH], s[INDENT_TH + 1])  # the parameter filter's measurement
+    _theta_update(s, x0 - s[INDENT_XS], x1, 1.0, f, rth)
     s[N_UPDATES] += 1.0
     s[T_PARAM] = tf
 
@@ -488,9 +603,10 @@ def indent_run(s, cfg, t, fn, pn, vals, var):
                 s[INDENT_FX + 1] = 0.0
                 if dual and cfg[C_LAG] > 0.0:  # the smoother starts afresh with the state filter
                     s[INDENT_NLAG] = 0.0
-                    s[INDENT_LAG + LAG_F] = f
-                    s[INDENT_LAG + LAG_T] = ti
-                    s[INDENT_LAG + LAG_UPD] = 0.0
+                    o = INDENT_LAG + int(s[INDENT_HEAD]) * LAG_STRIDE
+                    s[o + LAG_F] = f
+                    s[o + LAG_T] = ti
+                    s[o + LAG_UPD] = 0.0
             elif dt > 0.0:
                 if dual:
                     _indent_dual(s, cfg, dt, ti, f, p, upd, h, g, w)

@@ -15,6 +15,7 @@ from __future__ import annotations
 __all__ = [
     "COMMON",
     "INDENT_FX",
+    "INDENT_HEAD",
     "INDENT_LAG",
     "INDENT_NLAG",
     "INDENT_PREV",
@@ -71,11 +72,14 @@ INDENT_FX = 37  # the force through the state filter's gains: value, rate
 INDENT_RUN = 39  # start of the current run of contact samples (s)
 INDENT_PREV = 40  # previous filtered position and filtered force
 INDENT_NLAG = 42  # dual: lag slots filled (0 after a re-initialisation of the state filter)
+INDENT_HEAD = 43  # dual: where slot 0 of the smoother's ring is (0 in states written before the ring)
 INDENT_SIZE = 44
 #: dual's fixed-lag smoother: slots j = 0..lag from INDENT_LAG on, each LAG_STRIDE values: the
 #: sample j steps back's smoothed state (2), its covariance P_jj (2 x 2), the cross covariance
 #: P_0j of the current state with it (2 x 2), and that sample's force, time and update flag
-#: (slot 0: the current sample's force, time and flag only; its state is the filter's)
+#: (slot 0: the current sample's force, time and flag only; its state is the filter's). The slots
+#: are a ring: slot j is at position ``(head + j) mod (lag + 1)``, ``head = s[INDENT_HEAD]``, so a
+#: time update turns the ring instead of moving every slot (head 0 is the order of slots 0..lag).
 INDENT_LAG = INDENT_SIZE
 LAG_X, LAG_PJJ, LAG_P0J, LAG_F, LAG_T, LAG_UPD = 0, 2, 6, 10, 11, 12
 LAG_STRIDE = 13

@@ -177,8 +177,9 @@ def _dual_force_row(s, cfg, kf, pf, f, pad) -> None:
     kf.update(np.array([[f - f0 + k * s[L.INDENT_XS]]]), R=np.array([[r_x]]), H=pad)
 
 
-def _slot(j: int) -> int:
-    return L.INDENT_LAG + j * L.LAG_STRIDE
+def _slot(s: np.ndarray, lag: int, j: int) -> int:
+    """Offset of the smoother's slot ``j`` samples back (the slots are a ring, ``layout.INDENT_HEAD``)."""
+    return L.INDENT_LAG + ((int(s[L.INDENT_HEAD]) + j) % (lag + 1)) * L.LAG_STRIDE
 
 
 def _lagged_filter(s: np.ndarray, cfg: np.ndarray, lag: int) -> KalmanFilter:
@@ -193,7 +194,7 @@ def _lagged_filter(s: np.ndarray, cfg: np.ndarray, lag: int) -> KalmanFilter:
     ka.x[0, 0], ka.x[1, 0] = s[L.X0], s[L.X1]
     ka.P[:2, :2] = [[s[L.P00], s[L.P01]], [s[L.P10], s[L.P11]]]
     for j in range(1, lag + 1):
-        o, b = _slot(j), 2 * j
+        o, b = _slot(s, lag, j), 2 * j
         ka.x[b : b + 2, 0] = s[o + L.LAG_X : o + L.LAG_X + 2]
         ka.P[b : b + 2, b : b + 2] = s[o + L.LAG_PJJ : o + L.LAG_PJJ + 4].reshape(2, 2)
         ka.P[:2, b : b + 2] = s[o + L.LAG_P0J : o + L.LAG_P0J + 4].reshape(2, 2)
@@ -204,8 +205,10 @@ def _lagged_filter(s: np.ndarray, cfg: np.ndarray, lag: int) -> KalmanFilter:
 def _lagged_sync(s: np.ndarray, ka: KalmanFilter, lag: int) -> None:
     s[L.X0], s[L.X1] = ka.x[0, 0], ka.x[1, 0]
     s[L.P00], s[L.P01], s[L.P10], s[L.P11] = ka.P[0, 0], ka.P[0, 1], ka.P[1, 0], ka.P[1, 1]
+    o = _slot(s, lag, 0)  # slot 0 holds the current sample's force, time and flag only
+    s[o : o + L.LAG_F] = 0.0
     for j in range(1, lag + 1):
-        o, b = _slot(j), 2 * j
+        o, b = _slot(s, lag, j), 2 * j
         s[o + L.LAG_X : o + L.LAG_X + 2] = ka.x[b : b + 2, 0]
         s[o + L.LAG_PJJ : o + L.LAG_PJJ + 4] = ka.P[b : b + 2, b : b + 2].ravel()
         s[o + L.LAG_P0J : o + L.LAG_P0J + 4] = ka.P[:2, b : b + 2].ravel()
@@ -223,16 +226,16 @@ def _indent_dual_lagged(s, cfg, ka, pf, lag, dt, ti, f, p, upd, force_row=True) 
     Qa = np.zeros((n, n))
     Qa[:2, :2] = Q
     ka.predict(F=Fa, Q=Qa)
-    for j in range(lag, 0, -1):  # each slot's force, time and flag one sample further back
-        o = _slot(j)
-        s[o + L.LAG_F : o + L.LAG_UPD + 1] = s[o - L.LAG_STRIDE + L.LAG_F : o - L.LAG_STRIDE + L.LAG_UPD + 1]
+    # each slot's force, time and flag one sample further back: the ring turns (the oldest slot is
+    # slot 0 now); the states and covariances are the augmented filter's, written by _lagged_sync
+    s[L.INDENT_HEAD] = (int(s[L.INDENT_HEAD]) - 1) % (lag + 1)
     s[L.INDENT_NLAG] = min(s[L.INDENT_NLAG] + 1, lag)
     h = np.zeros((1, n))
     h[0, 0] = 1.0
     ka.update(p, H=h)
-    o = _slot(0)
+    o = _slot(s, lag, 0)
     s[o + L.LAG_F], s[o + L.LAG_T], s[o + L.LAG_UPD] = f, ti, float(upd)
-    o = _slot(lag)
+    o = _slot(s, lag, lag)
     if s[L.INDENT_NLAG] == lag and s[o + L.LAG_UPD] == 1:
         b = 2 * lag
         _dual_param(s, cfg, pf, ka.x[b, 0], ka.x[b + 1, 0], ka.P[b : b + 2, b : b + 2], s[o + L.LAG_F],
@@ -271,7 +274,7 @@ def indent_run(s, cfg, t, fn, pn, vals, var) -> None:
                     ka.x[:2], ka.P[:2, :], ka.P[:, :2] = kf.x, 0.0, 0.0
                     ka.P[:2, :2] = kf.P
                     s[L.INDENT_NLAG] = 0
-                    o = _slot(0)
+                    o = _slot(s, lag, 0)
                     s[o + L.LAG_F], s[o + L.LAG_T], s[o + L.LAG_UPD] = f, ti, 0.0
             elif dt > 0:
                 if ka is not None:
