@@ -188,3 +188,34 @@ def test_random_damage_never_escapes_as_anything_but_a_data_error(fmt, tmp_path,
         for e in _ends(msgs):
             assert e.valid or e.reasons  # an invalid trial always says why
     assert "truncated" in kinds
+
+
+@pytest.mark.parametrize("ahead", [2, 7])
+def test_chunks_unpacked_ahead_read_as_one_at_a_time(fmt, chunked, tmp_path, monkeypatch, ahead):
+    """The reader unpacks chunks on a second thread ahead of the one it hands on: on a file with a
+    damaged chunk in the middle and a cut end, what comes out (messages, order, counters, damage
+    and its offsets) is what one chunk at a time gives."""
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader
+
+    from streamosr.io.mcap import reader
+
+    data = bytearray(chunked.path.read_bytes())
+    with open(chunked.path, "rb") as f:
+        sr = StreamReader(f, emit_chunks=True)
+        ends = [(sr._stream.count, len(rec.data)) for rec in sr.records if isinstance(rec, Chunk)]
+    end, n = ends[len(ends) // 3]
+    data[end - n // 2] ^= 0x5A
+    cut = ends[-3][0] + 40  # inside the third chunk from the end
+    bad = tmp_path / "flip-cut.mcap"
+    bad.write_bytes(bytes(data[:cut]))
+
+    def read(k):
+        monkeypatch.setattr(reader, "CHUNKS_AHEAD", k)
+        err, src, msgs = _run(bad, on_damage="warn")
+        return ([(m.topic, m.log_time, repr(m.payload)) for m in msgs], src.stats(),
+                [d.to_json() for d in src.damage])
+
+    one = read(1)
+    assert [d["kind"] for d in one[2]] == ["damaged chunk", "truncated"]
+    assert read(ahead) == one

@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import os
 import sys
+from collections import deque
 from collections.abc import Callable, Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from itertools import count
 from typing import IO, Any
@@ -112,6 +114,19 @@ class ReadCounts:
     damage: list[tuple[int, Damage]] = field(default_factory=list)
     #: (tick, messages read, log time) of the last emitted message
     last: tuple[int, int, int] = (-1, 0, -1)
+
+
+#: chunks unpacked (decompressed, CRC-checked, split into records) on a second thread ahead of the
+#: one being handled; each holds its uncompressed bytes (a few MB) until handled
+CHUNKS_AHEAD = 2
+
+
+def _unpack(rec: Chunk, validate: bool) -> tuple[list[tuple[str, Any]] | None, BaseException | None]:
+    """A chunk's records, or what is wrong with it (run on the unpacking thread)."""
+    try:
+        return list(split_chunk(decompress_chunk(rec, validate_crc=validate))), None
+    except (ChunkError, UnicodeDecodeError) as exc:
+        return None, exc
 
 
 class FileReader:
@@ -273,50 +288,74 @@ class FileReader:
             c.last = (tick(), c.messages, log_time)
             return Message(ch.topic, log_time, RawRecord(ch, data, pub, seq, idx))
 
+        def handle(rec: Any, good: int, start: int, unpacked: Future | None) -> Iterator[Message]:
+            self.good = good
+            if isinstance(rec, Chunk):
+                assert unpacked is not None
+                recs, exc = unpacked.result()
+                if exc is not None:
+                    c.chunks_skipped += 1
+                    self.damage(exc, fatal=False, kind="damaged chunk", offset=start)
+                    return
+                c.chunks += 1
+                for kind, r in recs:
+                    if kind == "message":
+                        m = one(r[0], r[2], r[3], r[1], r[4])
+                        if m is not None:
+                            yield m
+                    elif kind == "channel":
+                        add_channel(r)
+                    else:
+                        schemas[r.id] = r
+                self._progress()
+            elif isinstance(rec, McapMessage):
+                m = one(rec.channel_id, rec.log_time, rec.publish_time, rec.sequence, rec.data)
+                if m is not None:
+                    yield m
+            elif isinstance(rec, Channel):
+                add_channel(rec)
+            elif isinstance(rec, Schema):
+                schemas[rec.id] = rec
+            elif isinstance(rec, Metadata):
+                c.metadata.append((tick(), {"name": rec.name, "metadata": dict(rec.metadata)}))
+            elif isinstance(rec, Statistics):
+                c.file_stats.append((tick(), {"path": self.name, "message_count": rec.message_count}))
+            elif isinstance(rec, Header):
+                c.headers.append((tick(), {"path": self.name, "profile": rec.profile, "library": rec.library}))
+            elif isinstance(rec, (DataEnd, Footer)):
+                pass
+            else:  # attachments, indexes, summary records
+                c.other_records[type(rec).__name__] = c.other_records.get(type(rec).__name__, 0) + 1
+
+        # Records are read here, in file order, and handled in that order; a chunk's decompression
+        # and split run on a second thread up to CHUNKS_AHEAD chunks ahead of the one handled
+        # (zstd, lz4 and the CRC release the GIL, so another core unpacks while this one decodes).
+        pending: deque[tuple[Any, int, int, Future | None]] = deque()
+        in_flight = 0
+        fatal: BaseException | None = None
+        pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="mcap-unpack")
         try:
-            for rec in self.reader.records:
-                self.good = self.offset()
-                if isinstance(rec, Chunk):
-                    start = self.good - (53 + len(rec.compression) + len(rec.data))
-                    try:
-                        data = decompress_chunk(rec, validate_crc=validate)
-                        recs = list(split_chunk(data))
-                    except (ChunkError, UnicodeDecodeError) as exc:
-                        c.chunks_skipped += 1
-                        self.damage(exc, fatal=False, kind="damaged chunk", offset=start)
-                        continue
-                    c.chunks += 1
-                    for kind, r in recs:
-                        if kind == "message":
-                            m = one(r[0], r[2], r[3], r[1], r[4])
-                            if m is not None:
-                                yield m
-                        elif kind == "channel":
-                            add_channel(r)
-                        else:
-                            schemas[r.id] = r
-                    self._progress()
-                elif isinstance(rec, McapMessage):
-                    m = one(rec.channel_id, rec.log_time, rec.publish_time, rec.sequence, rec.data)
-                    if m is not None:
-                        yield m
-                elif isinstance(rec, Channel):
-                    add_channel(rec)
-                elif isinstance(rec, Schema):
-                    schemas[rec.id] = rec
-                elif isinstance(rec, Metadata):
-                    c.metadata.append((tick(), {"name": rec.name, "metadata": dict(rec.metadata)}))
-                elif isinstance(rec, Statistics):
-                    c.file_stats.append((tick(), {"path": self.name, "message_count": rec.message_count}))
-                elif isinstance(rec, Header):
-                    c.headers.append((tick(), {"path": self.name, "profile": rec.profile, "library": rec.library}))
-                elif isinstance(rec, (DataEnd, Footer)):
-                    pass
-                else:  # attachments, indexes, summary records
-                    c.other_records[type(rec).__name__] = c.other_records.get(type(rec).__name__, 0) + 1
-        except READ_ERRORS as exc:
-            self.damage(exc, fatal=True)
+            try:
+                for rec in self.reader.records:
+                    good = self.offset()
+                    if isinstance(rec, Chunk):
+                        start = good - (53 + len(rec.compression) + len(rec.data))
+                        pending.append((rec, good, start, pool.submit(_unpack, rec, validate)))
+                        in_flight += 1
+                    else:
+                        pending.append((rec, good, 0, None))
+                    while pending and (pending[0][3] is None or in_flight >= CHUNKS_AHEAD):
+                        item = pending.popleft()
+                        in_flight -= item[3] is not None
+                        yield from handle(*item)
+            except READ_ERRORS as exc:
+                fatal = exc
+            while pending:  # what was read in full before the end (or a read error) is handled
+                yield from handle(*pending.popleft())
+            if fatal is not None:
+                self.damage(fatal, fatal=True)
         finally:
+            pool.shutdown(wait=True, cancel_futures=True)
             self.done = True
             self._progress()
             self.close()
