@@ -63,6 +63,9 @@ HEADLINES: dict[str, tuple[str, list[tuple[str, str, str, str, str | None, str]]
                        ("indent kernel, µs/sample", "fast_kernel_us_per_sample.indent",
                         "filterpy indent, µs/sample", "reference_us_per_sample.indent",
                         "kernel_speedup.indent", "time, reference / kernel"),
+                       ("engine, the indentation on 2 threads, s", "engine_s",
+                        "the indentation on one thread, s", "engine_one_thread_s",
+                        "ratio_one_thread_to_threads", "time, one thread / 2 threads"),
                    ]),
     "recogniser": ("one decision of the recogniser and one online-ARI update against "
                    "scikit-learn on the same stream", [

@@ -88,6 +88,14 @@ class Operator(Configurable):
     def process(self, msg: Message, emit: Emit) -> None:  # pragma: no cover - abstract
         raise NotImplementedError(f"{type(self).__name__}.process")
 
+    @property
+    def vectorised(self) -> bool:
+        """True when :meth:`process_batch` is more than a loop over :meth:`process`: the runner
+        then hands it each batch whole and, under ``on_error="skip"``, rolls a failing batch back
+        (else it calls :meth:`process` per message, and an error names the message). Default:
+        whether the class overrides :meth:`process_batch`."""
+        return type(self).process_batch is not Operator.process_batch
+
     def process_batch(self, msgs: list[Message], emit: Emit) -> None:
         """Process many messages in order. Override for a vectorised path."""
         process = self.process

@@ -124,9 +124,7 @@ class Runner:
         self._skip = {n: pipeline.steps[n].on_error == "skip" for n in self._steps}
         # per skip batch step: (checkpoint, batches since, messages since); see _skip_batch
         self._rollback: dict[str, tuple[dict[str, Any], list[list[Message]], int]] = {}
-        self._vectorised = {
-            n: type(pipeline.operators[n]).process_batch is not Operator.process_batch for n in self._steps
-        }
+        self._vectorised = {n: pipeline.operators[n].vectorised for n in self._steps}
         #: per step, what _run_step needs, looked up once: (operator, stats, skip, vectorised)
         self._step_info = {n: (pipeline.operators[n], self.stats[n], self._skip[n], self._vectorised[n])
                            for n in self._steps}

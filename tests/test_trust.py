@@ -73,7 +73,10 @@ def test_estimate_stopped_then_resumed_writes_the_uninterrupted_csv(tmp_path, re
     assert not out.exists()
     with open(tmp_path / "f.csv.partial", newline="") as f:
         partial = list(csv.DictReader(f))
-    assert partial and all(r["valid"] == "True" for r in partial)  # the cut trial is not "invalid"
+    with open(ref, newline="") as f:
+        whole = list(csv.DictReader(f))
+    # the rows written before the stop are the uninterrupted run's (the cut trial is not "invalid")
+    assert partial and partial == whole[: len(partial)]
     p = streamosr("estimate", str(recording), "--out", str(out), "--resume", str(state))
     said, err = p.communicate(timeout=120)
     assert p.returncode == 0, err

@@ -6,7 +6,8 @@ floating-point order where it matters (filterpy's ``predict``: ``F P F' + Q``;
 ``update``: ``K = P H' S^-1``, Joseph form ``(I - K H) P (I - K H)' + K R K'``;
 the time-reversed rebound filter), so the two agree to rounding (a test holds them to a relative
 1e-9). The whole state lives in one float64 vector (:mod:`.layout`); the kernels
-update it in place and write the running estimates into preallocated outputs.
+update it in place and write the running estimates into preallocated outputs. The three entry
+points release the GIL (``nogil``): the estimator operators' ``threads`` run trials at once.
 
 (Why this module is over 400 lines: the three estimators' kernels share the small
 Kalman helpers (``_cv_step``, ``_update_into``, ...) that numba compiles and inlines
@@ -575,7 +576,7 @@ def _dual_param_update(s, cfg, x0, x1, pxx, f, tf):
     s[T_PARAM] = tf
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def indent_run(s, cfg, t, fn, pn, vals, var):
     """Indentation over one batch: state filter on the normal position, parameters (k, b, f0);
     ``cfg[C_METHOD]`` 1 is the dual filter, 0 the cascade, 2 the projection (the dual's smoother
@@ -626,7 +627,7 @@ def indent_run(s, cfg, t, fn, pn, vals, var):
             var[i, 1] = np.nan
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def slide_run(s, cfg, t, fn, ft, pt, vals, var):
     """Friction filter over one batch: state filter on the tangential position, ``|F_t| = mu F_n``."""
     h = np.empty(1)
@@ -808,7 +809,7 @@ def _tap_finish_window(s, cfg):
     s[TAP_PHASE] = 3.0
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def tap_run(s, cfg, t, fn, pn, vals, var):
     """Impact state machine over one batch; restitution in ``vals[:, 0]`` once the rebound is seen.
 

@@ -29,11 +29,13 @@ False when there are any). Each trial gets a fresh estimator (reset per trial).
 from __future__ import annotations
 
 from collections import Counter
+from concurrent.futures import ThreadPoolExecutor, wait
 from importlib import import_module
+from itertools import chain
 from typing import Any, ClassVar
 
 from streamosr.message import Message
-from streamosr.operator import Emit, Operator
+from streamosr.operator import Emit, Operator, Param
 from streamosr_haptics.operators.estimators.base import BACKENDS, Estimator
 from streamosr_haptics.operators.estimators.indent import IndentEstimator
 from streamosr_haptics.operators.estimators.slide import SlideEstimator
@@ -56,21 +58,45 @@ def _info(d: dict[str, Any]) -> TrialInfo:
                      int(d["start_ns"]))
 
 
+#: settings of the estimator operators that are not the estimator's
+OPERATOR_PARAMS = {
+    "threads": Param(int, 1, interval=(1, 64),
+                     doc="trials of one input batch estimated at once, on this many threads (the kernels "
+                         "release the GIL; outputs, their order, counters and state are one thread's): for "
+                         "batch work, whose batches hold several trials (pipelines/estimate.toml sets 2)"),
+}
+
+
 class _EstimatorOperator(Operator):
-    """Base: one estimator per open trial of :attr:`estimator_cls`'s primitive."""
+    """Base: one estimator per open trial of :attr:`estimator_cls`'s primitive.
+
+    With ``threads`` > 1, :meth:`process_batch` estimates the trials of a batch at once (one
+    trial's messages in order on one thread; different trials are independent), then accounts
+    for and emits every message in the batch's order, as one thread would. A failure on any
+    thread restores the state from before the batch and processes it again on this thread, so it
+    fails where, and as, one thread fails.
+    """
 
     estimator_cls: ClassVar[type[Estimator]]
 
     def validate(self) -> None:
-        self.estimator_cls(**self.get_params())  # cross-setting checks now, not at the first trial
+        self.estimator_cls(**self._estimator_settings())  # cross-setting checks now, not at the first trial
+
+    def _estimator_settings(self) -> dict[str, Any]:
+        return {k: getattr(self, k) for k in self.estimator_cls.params}
 
     def setup(self) -> None:
-        self._settings = self.get_params()
+        self._settings = self._estimator_settings()
         self._primitive = self.estimator_cls.primitive
         self._topic = f"{TOPIC['estimate']}/{self._primitive}"
         self._open: dict[str, tuple[TrialInfo, Estimator]] = {}
         self._counts: Counter = Counter()
         self._reasons: Counter = Counter()
+        self._pool: ThreadPoolExecutor | None = None
+
+    @property
+    def vectorised(self) -> bool:
+        return self.threads > 1
 
     def warm_up(self) -> None:
         """Compile the backend's kernels (or load them from numba's cache): 10-20 s on a fresh
@@ -79,39 +105,102 @@ class _EstimatorOperator(Operator):
         if warm is not None:
             warm()
 
-    def process(self, msg: Message, emit: Emit) -> None:
-        p = msg.payload
+    def _mine(self, p: Any) -> bool:
+        return isinstance(p, (SampleBatch, TrialEnd)) and p.trial.primitive == self._primitive
+
+    def _compute(self, p: SampleBatch | TrialEnd, entry: tuple[TrialInfo, Estimator] | None) -> tuple[Any, Any]:
+        """The estimator's work on one message of its trial (what a thread runs): ``(the trial's
+        new entry or None, the estimate or the trial's reasons)``."""
         if isinstance(p, SampleBatch):
-            if p.trial.primitive != self._primitive:
-                self._counts["other_primitive_messages"] += 1
-                return
-            entry = self._open.get(p.trial.trial_id)
+            new = None
             if entry is None:
-                entry = self._open[p.trial.trial_id] = (p.trial, self.estimator_cls(**self._settings))
-            est = entry[1]
-            out = est.update(p.t_ns, p.force_n, p.force_t, p.pos_n, p.pos_t)
+                entry = new = (p.trial, self.estimator_cls(**self._settings))
+            return new, entry[1].update(p.t_ns, p.force_n, p.force_t, p.pos_n, p.pos_t)
+        # a trial the decoder flagged may have had its later samples withheld
+        # (invalid_samples = "drop"): judge the samples that came, up to the last one, not
+        # up to the trial's end (else the withheld tail reads as "no contact in the last ...")
+        end = p.end_ns if p.valid else None
+        return None, (entry[1].reasons(end) if entry is not None else ["no samples reached the estimator"])
+
+    def _account(self, msg: Message, done: tuple[Any, Any], emit: Emit) -> None:
+        """Counters, the open trials and the output of one message whose work is ``done``."""
+        p = msg.payload
+        new, out = done
+        if isinstance(p, SampleBatch):
+            if new is not None:
+                self._open[p.trial.trial_id] = new
             self._counts["batches"] += 1
             self._counts["samples"] += len(p)
             emit(Message(self._topic, msg.log_time, EstimateBatch(p.trial, p.t_ns, out.values, out.variances)))
-        elif isinstance(p, TrialEnd):
-            if p.trial.primitive != self._primitive:
-                self._counts["other_primitive_messages"] += 1
-                return
-            entry = self._open.pop(p.trial.trial_id, None)
-            # a trial the decoder flagged may have had its later samples withheld
-            # (invalid_samples = "drop"): judge the samples that came, up to the last one, not
-            # up to the trial's end (else the withheld tail reads as "no contact in the last ...")
-            end = p.end_ns if p.valid else None
-            mine = entry[1].reasons(end) if entry is not None else ["no samples reached the estimator"]
-            self._counts["trials"] += 1
-            if mine:
-                self._counts["invalid_trials"] += 1
-                self._reasons.update(r.split(" (")[0] for r in mine)
-            emit(Message(TOPIC["end"], msg.log_time,
-                         TrialEnd(p.trial, p.end_ns, p.n_samples, valid=p.valid and not mine,
-                                  reasons=tuple(p.reasons) + tuple(mine), truth=p.truth)))
+            return
+        self._open.pop(p.trial.trial_id, None)
+        mine = out
+        self._counts["trials"] += 1
+        if mine:
+            self._counts["invalid_trials"] += 1
+            self._reasons.update(r.split(" (")[0] for r in mine)
+        emit(Message(TOPIC["end"], msg.log_time,
+                     TrialEnd(p.trial, p.end_ns, p.n_samples, valid=p.valid and not mine,
+                              reasons=tuple(p.reasons) + tuple(mine), truth=p.truth)))
+
+    def _other(self, p: Any) -> None:
+        if isinstance(p, (SampleBatch, TrialEnd)):
+            self._counts["other_primitive_messages"] += 1
         else:
             self._counts["ignored"] += 1
+
+    def process(self, msg: Message, emit: Emit) -> None:
+        p = msg.payload
+        if self._mine(p):
+            self._account(msg, self._compute(p, self._open.get(p.trial.trial_id)), emit)
+        else:
+            self._other(p)
+
+    def _trial(self, msgs: list[Message], trial_id: str, idx: list[int]) -> list[tuple[int, tuple[Any, Any]]]:
+        """One trial's messages of a batch, in order (on a pool thread)."""
+        entry = self._open.get(trial_id)
+        out = []
+        for i in idx:
+            p = msgs[i].payload
+            done = self._compute(p, entry)
+            if isinstance(p, TrialEnd):
+                entry = None
+            elif done[0] is not None:
+                entry = done[0]
+            out.append((i, done))
+        return out
+
+    def process_batch(self, msgs: list[Message], emit: Emit) -> None:
+        trials: dict[str, list[int]] = {}
+        if self.threads > 1:
+            for i, m in enumerate(msgs):
+                if self._mine(m.payload):
+                    trials.setdefault(m.payload.trial.trial_id, []).append(i)
+        if len(trials) < 2:
+            for m in msgs:
+                self.process(m, emit)
+            return
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix=self.step_name or self.name)
+        before = self.snapshot()
+        futures = [self._pool.submit(self._trial, msgs, t, idx) for t, idx in trials.items()]
+        wait(futures)  # every thread done before the state is used (or restored)
+        if any(f.exception() is not None for f in futures):
+            self.restore(before)  # and fail as one thread does: where and how it fails
+            for m in msgs:
+                self.process(m, emit)
+            return
+        done = dict(chain.from_iterable(f.result() for f in futures))
+        for i, m in enumerate(msgs):
+            if i in done:
+                self._account(m, done[i], emit)
+            else:
+                self._other(m.payload)
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
 
     def snapshot(self) -> dict[str, Any]:
         return {
@@ -154,7 +243,7 @@ class TapEstimatorOperator(_EstimatorOperator):
 
     name = "tap-estimator"
     estimator_cls = TapEstimator
-    params = TapEstimator.params
+    params = {**TapEstimator.params, **OPERATOR_PARAMS}
 
 
 class IndentEstimatorOperator(_EstimatorOperator):
@@ -162,7 +251,7 @@ class IndentEstimatorOperator(_EstimatorOperator):
 
     name = "indent-estimator"
     estimator_cls = IndentEstimator
-    params = IndentEstimator.params
+    params = {**IndentEstimator.params, **OPERATOR_PARAMS}
 
 
 class SlideEstimatorOperator(_EstimatorOperator):
@@ -170,7 +259,7 @@ class SlideEstimatorOperator(_EstimatorOperator):
 
     name = "slide-estimator"
     estimator_cls = SlideEstimator
-    params = SlideEstimator.params
+    params = {**SlideEstimator.params, **OPERATOR_PARAMS}
 
 
 class SteadyStateOperator(Operator):

@@ -21,9 +21,9 @@ def chunked(fmt, tmp_path):
     return fmt.write(tmp_path / "rec.mcap", fmt.session(2, 2, 1000), batch=250, chunk_size=16_000)
 
 
-def _run(path, on_damage="error"):
+def _run(path, on_damage="error", **source):
     p = Pipeline("damage")
-    p.add("src", "mcap-source", paths=[str(path)], on_damage=on_damage)
+    p.add("src", "mcap-source", paths=[str(path)], on_damage=on_damage, **source)
     p.add("dec", "sensor-decoder", inputs=["src"])
     p.add("out", "memory-sink", inputs=["dec"])
     built = p.build()
@@ -191,14 +191,12 @@ def test_random_damage_never_escapes_as_anything_but_a_data_error(fmt, tmp_path,
 
 
 @pytest.mark.parametrize("ahead", [2, 7])
-def test_chunks_unpacked_ahead_read_as_one_at_a_time(fmt, chunked, tmp_path, monkeypatch, ahead):
+def test_chunks_unpacked_ahead_read_as_one_at_a_time(fmt, chunked, tmp_path, ahead):
     """The reader unpacks chunks on a second thread ahead of the one it hands on: on a file with a
     damaged chunk in the middle and a cut end, what comes out (messages, order, counters, damage
     and its offsets) is what one chunk at a time gives."""
     from mcap.records import Chunk
     from mcap.stream_reader import StreamReader
-
-    from streamosr.io.mcap import reader
 
     data = bytearray(chunked.path.read_bytes())
     with open(chunked.path, "rb") as f:
@@ -211,8 +209,7 @@ def test_chunks_unpacked_ahead_read_as_one_at_a_time(fmt, chunked, tmp_path, mon
     bad.write_bytes(bytes(data[:cut]))
 
     def read(k):
-        monkeypatch.setattr(reader, "CHUNKS_AHEAD", k)
-        err, src, msgs = _run(bad, on_damage="warn")
+        err, src, msgs = _run(bad, on_damage="warn", read_ahead=k)
         return ([(m.topic, m.log_time, repr(m.payload)) for m in msgs], src.stats(),
                 [d.to_json() for d in src.damage])
 

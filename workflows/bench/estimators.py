@@ -6,8 +6,10 @@ a real session: tap 1.5 s, indent 20 s, slide 5.5 s) replayed as decoder-style S
 the same run the filterpy reference is timed on a subset (one whole tap, ``ref_samples``
 samples of one indentation and of one slide). Reports samples/s, the real-time factor
 (1 kHz samples per wall second), the ratio to the reference (reference time of the same
-workload, extrapolated per primitive from the subset, over the engine time) and the
-projected time of the full 20 x 25 session.
+workload, extrapolated per primitive from the subset, over the engine time), the
+projected time of the full 20 x 25 session, and the same workload with the indentation on one
+thread (``ratio_one_thread_to_threads``: what the operator's ``threads``, 2 as
+``pipelines/estimate.toml`` sets, buy on this machine).
 """
 
 from __future__ import annotations
@@ -63,12 +65,8 @@ def _workload(objects: int, repetitions: int) -> tuple[list, dict[str, int], dic
     return msgs, counts, first
 
 
-def bench_estimators(*, objects: int = 20, repetitions: int = 1, ref_samples: int = 2000,
-                     repeats: int = 3) -> dict[str, Any]:
-    """Best-of-``repeats`` engine timing of the fast path; the reference on a subset."""
-    warm_up()
-    msgs, counts, first = _workload(objects, repetitions)
-    total = sum(counts.values())
+def _engine(msgs: list[Message], threads: int, repeats: int) -> tuple[float, int, dict[str, float]]:
+    """Best-of-``repeats`` wall time of the workload under the runner, its rows and step times."""
     best = float("inf")
     rows = 0
     step_s: dict[str, float] = {}
@@ -76,7 +74,7 @@ def bench_estimators(*, objects: int = 20, repetitions: int = 1, ref_samples: in
         p = Pipeline("bench-estimators")
         p.add("src", ArraySource, messages=msgs, chunk=256)
         p.add("tap", TapEstimatorOperator, inputs=["src"])
-        p.add("indent", IndentEstimatorOperator, inputs=["src"])
+        p.add("indent", IndentEstimatorOperator, inputs=["src"], threads=threads)
         p.add("slide", SlideEstimatorOperator, inputs=["src"])
         p.add("steady", SteadyStateOperator, inputs=["tap", "indent", "slide"])
         built = p.build()
@@ -87,6 +85,18 @@ def bench_estimators(*, objects: int = 20, repetitions: int = 1, ref_samples: in
             best = wall
             rows = res.stats["steady"].messages_out
             step_s = {k: v.time_ns / 1e9 for k, v in res.stats.items() if k != "src"}
+    return best, rows, step_s
+
+
+def bench_estimators(*, objects: int = 20, repetitions: int = 1, ref_samples: int = 2000,
+                     repeats: int = 3, threads: int = 2) -> dict[str, Any]:
+    """Best-of-``repeats`` engine timing of the fast path with the indentation on ``threads``
+    threads and, in the same run, on one; the reference on a subset."""
+    warm_up()
+    msgs, counts, first = _workload(objects, repetitions)
+    total = sum(counts.values())
+    best, rows, step_s = _engine(msgs, threads, repeats)
+    one, _, one_step_s = _engine(msgs, 1, repeats) if threads > 1 else (best, rows, step_s)
     # the reference (and the fast kernels alone) on the same subset of each primitive
     ref_us: dict[str, float] = {}
     fast_us: dict[str, float] = {}
@@ -118,6 +128,10 @@ def bench_estimators(*, objects: int = 20, repetitions: int = 1, ref_samples: in
         "engine_samples_per_s": rate,
         "real_time_factor": rate / 1000.0,
         "step_s": step_s,
+        "indent_threads": threads,
+        "engine_one_thread_s": one,
+        "one_thread_step_s": one_step_s,
+        "ratio_one_thread_to_threads": one / best,
         "reference_subset_samples": ref_samples,
         "reference_us_per_sample": ref_us,
         "fast_kernel_us_per_sample": fast_us,

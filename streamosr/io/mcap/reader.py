@@ -117,7 +117,8 @@ class ReadCounts:
 
 
 #: chunks unpacked (decompressed, CRC-checked, split into records) on a second thread ahead of the
-#: one being handled; each holds its uncompressed bytes (a few MB) until handled
+#: one being handled, by default (``mcap-source``'s ``read_ahead``); each holds its uncompressed
+#: bytes (a few MB) until handled
 CHUNKS_AHEAD = 2
 
 
@@ -134,7 +135,7 @@ class FileReader:
 
     def __init__(self, index: int, path: str, *, validate_crcs: bool = True, topics: frozenset[str] | None = None,
                  start_after_ns: int = -1, step_name: str = "", tick: Callable[[], int] | None = None,
-                 on_progress: Callable[[], None] | None = None):
+                 on_progress: Callable[[], None] | None = None, ahead: int = CHUNKS_AHEAD):
         self.index = index
         self.path = path
         self.name = "<stdin>" if path == "-" else path
@@ -144,6 +145,7 @@ class FileReader:
         self.step_name = step_name
         self.tick = tick if tick is not None else count().__next__
         self.on_progress = on_progress
+        self.ahead = ahead
         self.counts = ReadCounts()
         self.size: int | None = None
         self.stream: IO[bytes] | None = None
@@ -328,10 +330,11 @@ class FileReader:
                 c.other_records[type(rec).__name__] = c.other_records.get(type(rec).__name__, 0) + 1
 
         # Records are read here, in file order, and handled in that order; a chunk's decompression
-        # and split run on a second thread up to CHUNKS_AHEAD chunks ahead of the one handled
+        # and split run on a second thread up to ``ahead`` chunks ahead of the one handled
         # (zstd, lz4 and the CRC release the GIL, so another core unpacks while this one decodes).
         pending: deque[tuple[Any, int, int, Future | None]] = deque()
         in_flight = 0
+        ahead = self.ahead
         fatal: BaseException | None = None
         pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="mcap-unpack")
         try:
@@ -344,7 +347,7 @@ class FileReader:
                         in_flight += 1
                     else:
                         pending.append((rec, good, 0, None))
-                    while pending and (pending[0][3] is None or in_flight >= CHUNKS_AHEAD):
+                    while pending and (pending[0][3] is None or in_flight >= ahead):
                         item = pending.popleft()
                         in_flight -= item[3] is not None
                         yield from handle(*item)

@@ -68,6 +68,10 @@ class McapSource(Source):
         "paths": Param(list, items=str, path=True, doc="MCAP files to replay ('-' reads standard input)"),
         "topics": Param(list, [], items=str, doc="only these topics (empty: every topic)"),
         "chunk": Param(int, 256, interval=(1, None), doc="messages per chunk handed to the pipeline"),
+        "read_ahead": Param(int, 2, interval=(1, 64),
+                            doc="MCAP chunks unpacked (decompressed, CRC-checked, split) on a second thread ahead "
+                                "of the one handed on; a larger `chunk` needs more to keep that thread busy "
+                                "(each holds its uncompressed bytes, a few MB)"),
         "on_damage": Param(
             str, "error", choices=("error", "warn"),
             doc="damaged input: 'error' raises a DataError after emitting everything readable "
@@ -128,7 +132,7 @@ class McapSource(Source):
         tick = count().__next__  # one clock for every file: what each found merges in reading order
         readers = [FileReader(i, p, validate_crcs=self.validate_crcs, topics=self._allow,
                               start_after_ns=self.start_after_ns, step_name=self.step_name, tick=tick,
-                              on_progress=self._progress) for i, p in enumerate(self.paths)]
+                              on_progress=self._progress, ahead=self.read_ahead) for i, p in enumerate(self.paths)]
         try:
             for r in readers:
                 r.open()
