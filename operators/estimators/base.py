@@ -238,10 +238,18 @@ class Estimator(Configurable):
         return out
 
     # -- state ------------------------------------------------------------------------
+    #: the state vector's layout version (:mod:`.layout`); a state without one is version 1
+    layout: ClassVar[int] = 1
+
     def to_state(self) -> dict[str, Any]:
         """The whole state (a float vector and the time origin)."""
         return {"state": self.state_.copy(), "origin_ns": self.origin_ns_, "rate_hz": self.rate_,
-                "rated": self.rated_, "early_t": self.early_t_.copy(), "early_x": self.early_x_.copy()}
+                "rated": self.rated_, "early_t": self.early_t_.copy(), "early_x": self.early_x_.copy(),
+                "layout": self.layout}
+
+    def _upgrade(self, vec: np.ndarray, layout: int) -> np.ndarray:
+        """``vec``, a state vector of ``layout``, in this class's layout (default: unchanged)."""
+        return vec
 
     @classmethod
     def from_state(cls, state: dict[str, Any], **settings: Any) -> Estimator:
@@ -252,7 +260,7 @@ class Estimator(Configurable):
         vec = np.asarray(state["state"], dtype=np.float64)
         if vec.shape != est.state_.shape:
             raise ValueError(f"{est.primitive} estimator state has {vec.size} values, expected {est.state_.size}")
-        est.state_ = vec.copy()
+        est.state_ = est._upgrade(vec.copy(), int(state.get("layout", 1)))
         est.origin_ns_ = None if state.get("origin_ns") is None else int(state["origin_ns"])
         est.rated_ = bool(state.get("rated", est.origin_ns_ is not None))
         if "early_t" in state:

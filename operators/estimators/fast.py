@@ -33,7 +33,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic
 
 from streamosr_haptics.operators.estimators.layout import (
     C_APPROACH,
@@ -72,7 +74,6 @@ from streamosr_haptics.operators.estimators.layout import (
     LAG_F,
     LAG_P0J,
     LAG_PJJ,
-    LAG_STRIDE,
     LAG_T,
     LAG_UPD,
     LAG_X,
@@ -422,10 +423,11 @@ def _theta_update(s, h0, h1, h2, z, r):
 
 
 @njit(cache=True)
-def _quad2(s, o, g0, g1):
-    """``g P g'`` of the 2 x 2 covariance at ``o``, in filterpy's order (``H (P H')``)."""
-    r0 = (0.0 + s[o] * g0) + s[o + 1] * g1
-    r1 = (0.0 + s[o + 2] * g0) + s[o + 3] * g1
+def _quad2(s, o, g0, g1, st=1):
+    """``g P g'`` of the 2 x 2 covariance at ``o`` (elements ``st`` apart), in filterpy's order
+    (``H (P H')``)."""
+    r0 = (0.0 + s[o] * g0) + s[o + st] * g1
+    r1 = (0.0 + s[o + 2 * st] * g0) + s[o + 3 * st] * g1
     return (0.0 + g0 * r0) + g1 * r1
 
 
@@ -438,88 +440,124 @@ def _quad3(s, o, h0, h1, h2):
     return ((0.0 + h0 * r0) + h1 * r1) + h2 * r2
 
 
-@njit(cache=True)
-def _slot(head, lag, j):
-    """Offset of the smoother's slot ``j`` samples back: the slots are a ring (``INDENT_HEAD``
-    is where slot 0 is), so a time update moves the head instead of the slots."""
-    q = head + j
-    if q > lag:
-        q -= lag + 1
-    return INDENT_LAG + q * LAG_STRIDE
+# -- the smoother's slots: field f of ring position q at INDENT_LAG + f * (lag + 1) + q (layout) --
+#
+# A pass over the slots updates consecutive ring positions with vector loads, stores and IEEE
+# multiplies, adds and subtracts, lane by lane the scalar operations of one slot in their order
+# (no fast-math, no contraction: the bytes of the scalar loop, tests/estimators/test_indent_kernel.py).
+# numba does not vectorise the loop itself (the ten fields of one array may alias, and its
+# SLP vectoriser is off), hence the intrinsic.
 
 
-@njit(cache=True)
-def _lag_slot(s, o, g0, g1, u0, u1, si, y, dt, shift):
-    """One past state's update (and, with ``shift``, its time update first)."""
-    a00 = s[o + LAG_P0J]
-    a01 = s[o + LAG_P0J + 1]
-    a10 = s[o + LAG_P0J + 2]
-    a11 = s[o + LAG_P0J + 3]
-    if shift:
-        a00 = a00 + dt * a10
-        a01 = a01 + dt * a11
-    c0 = a00 * g0 + a10 * g1  # P_0j' g'
-    c1 = a01 * g0 + a11 * g1
-    s[o + LAG_X] += c0 * si * y
-    s[o + LAG_X + 1] += c1 * si * y
-    s[o + LAG_PJJ] -= c0 * c0 * si
-    s[o + LAG_PJJ + 1] -= c0 * c1 * si
-    s[o + LAG_PJJ + 2] -= c1 * c0 * si
-    s[o + LAG_PJJ + 3] -= c1 * c1 * si
-    s[o + LAG_P0J] = a00 - u0 * c0 * si
-    s[o + LAG_P0J + 1] = a01 - u0 * c1 * si
-    s[o + LAG_P0J + 2] = a10 - u1 * c0 * si
-    s[o + LAG_P0J + 3] = a11 - u1 * c1 * si
+def _slots_block(width: int):
+    """An intrinsic that updates ring positions ``q .. q + width - 1`` by a measurement; when
+    ``shift``, each slot's time update ``P_0j = F P_0,j-1`` first (selected, not branched)."""
+
+    @intrinsic
+    def block(typingctx, s, n, q, g0, g1, u0, u1, si, y, dt, shift):
+        sig = types.void(s, n, q, g0, g1, u0, u1, si, y, dt, shift)
+
+        def codegen(context, builder, signature, args):
+            sv, nv, qv, *scalars, shv = args
+            data = context.make_array(signature.args[0])(context, builder, sv).data
+            vt = ir.VectorType(ir.DoubleType(), width)
+            i32, i64 = ir.IntType(32), ir.IntType(64)
+            zeros = ir.Constant(ir.VectorType(i32, width), [0] * width)
+
+            def splat(x):
+                v = builder.insert_element(ir.Constant(vt, ir.Undefined), x, ir.Constant(i32, 0))
+                return builder.shuffle_vector(v, ir.Constant(vt, ir.Undefined), zeros)
+
+            g0s, g1s, u0s, u1s, sis, ys, dts = (splat(x) for x in scalars)
+            base = builder.add(ir.Constant(i64, INDENT_LAG), qv)
+            ptrs = [builder.bitcast(builder.gep(data, [builder.add(base, builder.mul(nv, ir.Constant(i64, f)))]),
+                    vt.as_pointer()) for f in range(LAG_F)]
+            x0, x1, j00, j01, j10, j11, a00, a01, a10, a11 = (builder.load(p, align=8) for p in ptrs)
+            fm, fa, fs = builder.fmul, builder.fadd, builder.fsub
+            on = builder.icmp_unsigned("!=", shv, ir.Constant(shv.type, 0))
+            a00 = builder.select(on, fa(a00, fm(dts, a10)), a00)  # P_0j = F P_0,j-1 (one sample back)
+            a01 = builder.select(on, fa(a01, fm(dts, a11)), a01)
+            c0 = fa(fm(a00, g0s), fm(a10, g1s))  # P_0j' g'
+            c1 = fa(fm(a01, g0s), fm(a11, g1s))
+            out = (fa(x0, fm(fm(c0, sis), ys)), fa(x1, fm(fm(c1, sis), ys)),
+                   fs(j00, fm(fm(c0, c0), sis)), fs(j01, fm(fm(c0, c1), sis)),
+                   fs(j10, fm(fm(c1, c0), sis)), fs(j11, fm(fm(c1, c1), sis)),
+                   fs(a00, fm(fm(u0s, c0), sis)), fs(a01, fm(fm(u0s, c1), sis)),
+                   fs(a10, fm(fm(u1s, c0), sis)), fs(a11, fm(fm(u1s, c1), sis)))
+            for v, p in zip(out, ptrs):
+                builder.store(v, p, align=8)
+            return context.get_dummy_value()
+
+        return sig, codegen
+
+    return block
 
 
-@njit(cache=True)
+_slots1, _slots2, _slots4, _slots8 = (_slots_block(w) for w in (1, 2, 4, 8))
+
+
+@njit(cache=True, inline="always")
+def _slots(s, n, lo, hi, g0, g1, u0, u1, si, y, dt, shift):
+    """Ring positions ``lo .. hi - 1`` (8 at a time, then the rest)."""
+    q = lo
+    while q + 8 <= hi:
+        _slots8(s, n, q, g0, g1, u0, u1, si, y, dt, shift)
+        q += 8
+    if q + 4 <= hi:
+        _slots4(s, n, q, g0, g1, u0, u1, si, y, dt, shift)
+        q += 4
+    if q + 2 <= hi:
+        _slots2(s, n, q, g0, g1, u0, u1, si, y, dt, shift)
+        q += 2
+    if q < hi:
+        _slots1(s, n, q, g0, g1, u0, u1, si, y, dt, shift)
+
+
+@njit(cache=True, inline="always")
 def _lag_pass(s, head, lag, nlag, g0, g1, z, r, dt, shift):
     """What a measurement ``z = g x + noise(r)`` of the current state tells of the past ones (the
     augmented filter's update, blocks of the past states; before the state's own update: it needs
-    the prior ``x``, ``P``). With ``shift``, slots 2 to ``nlag`` first take their time update
-    (``P_0j = F P_0,j-1``; slot 1 is written by :func:`_lag_predict`), so one pass over the slots
-    does both."""
+    the prior ``x``, ``P``). With ``shift``, slots 1 to ``nlag`` first take their time update
+    (``P_0j = F P_0,j-1``; :func:`_lag_predict` put ``P_00`` in slot 1), so one pass does both.
+    Slots 1..nlag are ring positions head+1 .. head+nlag: one run, or two where it wraps."""
     u0 = s[P00] * g0 + s[P01] * g1  # P_00 g'
     u1 = s[P10] * g0 + s[P11] * g1
     si = 1.0 / (g0 * u0 + g1 * u1 + r)
     y = z - (g0 * s[X0] + g1 * s[X1])
     if nlag == 0:
         return
-    # slot 1 (written by the time update when shift) then slots 2..nlag: physical head+2.. to the
-    # end of the ring, then from its start
-    _lag_slot(s, _slot(head, lag, 1), g0, g1, u0, u1, si, y, dt, False)
-    first = head + 2
+    n = lag + 1
+    first = head + 1
     last = head + nlag
-    for q in range(first, min(last, lag) + 1):
-        _lag_slot(s, INDENT_LAG + q * LAG_STRIDE, g0, g1, u0, u1, si, y, dt, shift)
-    for q in range(max(first, lag + 1), last + 1):
-        _lag_slot(s, INDENT_LAG + (q - lag - 1) * LAG_STRIDE, g0, g1, u0, u1, si, y, dt, shift)
+    _slots(s, n, first, min(last, lag) + 1, g0, g1, u0, u1, si, y, dt, shift)
+    _slots(s, n, max(first, n) - n, last - n + 1, g0, g1, u0, u1, si, y, dt, shift)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _lag_predict(s, dt, lag):
-    """The smoother's time update, before the state filter's: the ring turns one slot (the
-    oldest becomes slot 0, whose state and covariances are cleared: slot 0 holds only the current
-    sample's force, time and flag), slot 1 takes the current state and ``P_01 = F P_00``; the other slots'
-    ``P_0j = F P_0,j-1`` is left to the first :func:`_lag_pass`. Returns the new head."""
+    """The smoother's time update, before the state filter's: the ring turns one position (the
+    oldest slot becomes slot 0, whose state and covariances are cleared: slot 0 holds only the
+    current sample's force, time and flag), slot 1 takes the current state, ``P_11 = P_00`` and
+    ``P_01 = P_00`` (``F`` is applied by the first :func:`_lag_pass`). Returns the new head."""
     old = int(s[INDENT_HEAD])
     head = old - 1 if old > 0 else lag
     s[INDENT_HEAD] = head
-    o = INDENT_LAG + head * LAG_STRIDE  # the oldest slot, slot 0 now: its state is the filter's
-    for k in range(LAG_F):
-        s[o + k] = 0.0
-    o = INDENT_LAG + old * LAG_STRIDE  # slot 0 before, slot 1 now: its force, time and flag stay
+    n = lag + 1
+    o = INDENT_LAG + head
+    for f in range(LAG_F):
+        s[o + f * n] = 0.0
+    o = INDENT_LAG + old  # slot 0 before, slot 1 now: its force, time and flag stay
     a00, a01, a10, a11 = s[P00], s[P01], s[P10], s[P11]
-    s[o + LAG_X] = s[X0]
-    s[o + LAG_X + 1] = s[X1]
-    s[o + LAG_PJJ] = a00
-    s[o + LAG_PJJ + 1] = a01
-    s[o + LAG_PJJ + 2] = a10
-    s[o + LAG_PJJ + 3] = a11
-    s[o + LAG_P0J] = a00 + dt * a10
-    s[o + LAG_P0J + 1] = a01 + dt * a11
-    s[o + LAG_P0J + 2] = a10
-    s[o + LAG_P0J + 3] = a11
+    s[o + LAG_X * n] = s[X0]
+    s[o + (LAG_X + 1) * n] = s[X1]
+    s[o + LAG_PJJ * n] = a00
+    s[o + (LAG_PJJ + 1) * n] = a01
+    s[o + (LAG_PJJ + 2) * n] = a10
+    s[o + (LAG_PJJ + 3) * n] = a11
+    s[o + LAG_P0J * n] = a00
+    s[o + (LAG_P0J + 1) * n] = a01
+    s[o + (LAG_P0J + 2) * n] = a10
+    s[o + (LAG_P0J + 3) * n] = a11
     if s[INDENT_NLAG] < lag:
         s[INDENT_NLAG] += 1.0
     return head
@@ -540,18 +578,20 @@ def _indent_dual(s, cfg, dt, ti, f, p, upd, h, g, w):
         nlag = int(s[INDENT_NLAG])
         _lag_pass(s, head, lag, nlag, 1.0, 0.0, p, sp2, dt, True)
         _state_update(s, 1.0, 0.0, p, sp2)
-        o = INDENT_LAG + head * LAG_STRIDE  # slot 0: this sample's force, time, update flag
-        s[o + LAG_F] = f
-        s[o + LAG_T] = ti
-        s[o + LAG_UPD] = 1.0 if upd else 0.0
-        o = _slot(head, lag, lag)
-        if nlag == lag and s[o + LAG_UPD] == 1.0:
-            _dual_param_update(s, cfg, s[o + LAG_X], s[o + LAG_X + 1], o + LAG_PJJ, s[o + LAG_F], s[o + LAG_T])
+        n = lag + 1
+        o = INDENT_LAG + head  # slot 0: this sample's force, time, update flag
+        s[o + LAG_F * n] = f
+        s[o + LAG_T * n] = ti
+        s[o + LAG_UPD * n] = 1.0 if upd else 0.0
+        o = INDENT_LAG + (head - 1 if head > 0 else lag)  # slot lag
+        if nlag == lag and s[o + LAG_UPD * n] == 1.0:
+            _dual_param_update(s, cfg, s[o + LAG_X * n], s[o + (LAG_X + 1) * n], o + LAG_PJJ * n, n,
+                               s[o + LAG_F * n], s[o + LAG_T * n])
     else:
         _cv_predict(s, dt, cfg[C_QACC])
         _state_update(s, 1.0, 0.0, p, sp2)
         if upd:
-            _dual_param_update(s, cfg, s[X0], s[X1], P00, f, ti)
+            _dual_param_update(s, cfg, s[X0], s[X1], P00, 1, f, ti)
     if upd and s[N_UPDATES] > 0.0 and cfg[C_METHOD] == 1.0:  # the projection has no force row
         h0 = s[X0] - s[INDENT_XS]
         h1 = s[X1]
@@ -566,11 +606,11 @@ def _indent_dual(s, cfg, dt, ti, f, p, upd, h, g, w):
 
 
 @njit(cache=True)
-def _dual_param_update(s, cfg, x0, x1, pxx, f, tf):
+def _dual_param_update(s, cfg, x0, x1, pxx, st, f, tf):
     """The dual's parameter filter on force ``f`` at time ``tf`` through the state ``(x0, x1)``
-    of covariance ``s[pxx:pxx + 4]``."""
+    of covariance ``s[pxx], s[pxx + st], ...`` (row major, elements ``st`` apart)."""
     _param_predict(s, cfg, INDENT_PTH, C_QTH, 3, tf)
-    rth = cfg[C_RF] + _quad2(s, pxx, s[INDENT_TH], s[INDENT_TH + 1])  # the parameter filter's measurement
+    rth = cfg[C_RF] + _quad2(s, pxx, s[INDENT_TH], s[INDENT_TH + 1], st)  # the parameter filter's measurement
     _theta_update(s, x0 - s[INDENT_XS], x1, 1.0, f, rth)
     s[N_UPDATES] += 1.0
     s[T_PARAM] = tf
@@ -604,10 +644,11 @@ def indent_run(s, cfg, t, fn, pn, vals, var):
                 s[INDENT_FX + 1] = 0.0
                 if dual and cfg[C_LAG] > 0.0:  # the smoother starts afresh with the state filter
                     s[INDENT_NLAG] = 0.0
-                    o = INDENT_LAG + int(s[INDENT_HEAD]) * LAG_STRIDE
-                    s[o + LAG_F] = f
-                    s[o + LAG_T] = ti
-                    s[o + LAG_UPD] = 0.0
+                    n = int(cfg[C_LAG]) + 1
+                    o = INDENT_LAG + int(s[INDENT_HEAD])
+                    s[o + LAG_F * n] = f
+                    s[o + LAG_T * n] = ti
+                    s[o + LAG_UPD * n] = 0.0
             elif dt > 0.0:
                 if dual:
                     _indent_dual(s, cfg, dt, ti, f, p, upd, h, g, w)

@@ -214,6 +214,11 @@ class IndentEstimator(Estimator):
         s[L.INDENT_PTH : L.INDENT_PTH + 9] = np.diag(self.cfg_[L.C_PTH0 : L.C_PTH0 + 3]).ravel()
         return s
 
+    layout = L.LAYOUT
+
+    def _upgrade(self, vec: np.ndarray, layout: int) -> np.ndarray:
+        return L.upgrade_indent(vec, int(self.cfg_[L.C_LAG]), layout)
+
     def _run(self, t, fn, ft, pn, pt, vals, var) -> None:
         self._kernel(self.state_, self.cfg_, t, fn, pn, vals, var)
 

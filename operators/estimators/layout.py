@@ -12,6 +12,8 @@ True
 
 from __future__ import annotations
 
+import numpy as np
+
 __all__ = [
     "COMMON",
     "INDENT_FX",
@@ -25,6 +27,7 @@ __all__ = [
     "INDENT_TH",
     "INDENT_XS",
     "LAG_MAX",
+    "LAYOUT",
     "LAG_STRIDE",
     "SLIDE_PTH",
     "SLIDE_SIZE",
@@ -34,7 +37,9 @@ __all__ = [
     "TAP_RING",
     "TAP_RING_MAX",
     "TAP_WIN",
+    "lag_view",
     "state_size",
+    "upgrade_indent",
 ]
 
 # -- common to all primitives: the kinematic state filter and the counters ----------
@@ -74,17 +79,23 @@ INDENT_PREV = 40  # previous filtered position and filtered force
 INDENT_NLAG = 42  # dual: lag slots filled (0 after a re-initialisation of the state filter)
 INDENT_HEAD = 43  # dual: where slot 0 of the smoother's ring is (0 in states written before the ring)
 INDENT_SIZE = 44
-#: dual's fixed-lag smoother: slots j = 0..lag from INDENT_LAG on, each LAG_STRIDE values: the
+#: dual's fixed-lag smoother: slots j = 0..lag from INDENT_LAG on, each of LAG_STRIDE fields: the
 #: sample j steps back's smoothed state (2), its covariance P_jj (2 x 2), the cross covariance
 #: P_0j of the current state with it (2 x 2), and that sample's force, time and update flag
 #: (slot 0: the current sample's force, time and flag only; its state is the filter's). The slots
-#: are a ring: slot j is at position ``(head + j) mod (lag + 1)``, ``head = s[INDENT_HEAD]``, so a
-#: time update turns the ring instead of moving every slot (head 0 is the order of slots 0..lag).
+#: are a ring of lag + 1 positions, slot j at position ``q = (head + j) mod (lag + 1)`` with
+#: ``head = s[INDENT_HEAD]`` (a time update turns the ring instead of moving every slot), and each
+#: field is contiguous over the positions: field f of position q at ``INDENT_LAG + f (lag + 1) + q``
+#: (:func:`lag_view`), so a pass over the slots is a pass over vectors. States written before this
+#: layout (``LAYOUT`` 1: slot j at ``INDENT_LAG + j LAG_STRIDE``, field f after it) are converted
+#: on loading (:func:`upgrade_indent`).
 INDENT_LAG = INDENT_SIZE
 LAG_X, LAG_PJJ, LAG_P0J, LAG_F, LAG_T, LAG_UPD = 0, 2, 6, 10, 11, 12
 LAG_STRIDE = 13
 #: the largest ``lag_samples``
 LAG_MAX = 200
+#: the indentation state's layout version (1: the smoother's slots one after another)
+LAYOUT = 2
 
 # -- slide: friction coefficient and its variance ---------------------------------------
 SLIDE_TH = 24
@@ -112,6 +123,33 @@ TAP_FRING = TAP_BIAS + 1  # ring of the free-space forces before the impact, TAP
 TAP_FRING_MAX = 256
 TAP_WIN = TAP_FRING + TAP_FRING_MAX  # rebound window entries: position, time
 TAP_WIN_STRIDE = 2
+
+
+def lag_view(s: np.ndarray, lag: int) -> np.ndarray:
+    """The smoother's fields of state ``s`` as a ``(LAG_STRIDE, lag + 1)`` view: ``[field, ring
+    position]``.
+
+    >>> s = np.zeros(state_size("indent", lag=3))
+    >>> lag_view(s, 3).shape
+    (13, 4)
+    """
+    return s[INDENT_LAG : INDENT_LAG + LAG_STRIDE * (lag + 1)].reshape(LAG_STRIDE, lag + 1)
+
+
+def upgrade_indent(s: np.ndarray, lag: int, layout: int) -> np.ndarray:
+    """An indentation state of ``layout`` in the current one (a copy when it changes).
+
+    >>> old = np.arange(state_size("indent", lag=1), dtype=float)
+    >>> new = upgrade_indent(old, 1, 1)
+    >>> bool(lag_view(new, 1)[LAG_T, 1] == old[INDENT_LAG + LAG_STRIDE + LAG_T])
+    True
+    """
+    if layout >= LAYOUT or not lag:
+        return s
+    out = s.copy()
+    slots = s[INDENT_LAG : INDENT_LAG + LAG_STRIDE * (lag + 1)].reshape(lag + 1, LAG_STRIDE)
+    lag_view(out, lag)[:] = slots.T
+    return out
 
 
 def state_size(primitive: str, window_capacity: int = 0, lag: int = 0) -> int:

@@ -177,9 +177,9 @@ def _dual_force_row(s, cfg, kf, pf, f, pad) -> None:
     kf.update(np.array([[f - f0 + k * s[L.INDENT_XS]]]), R=np.array([[r_x]]), H=pad)
 
 
-def _slot(s: np.ndarray, lag: int, j: int) -> int:
-    """Offset of the smoother's slot ``j`` samples back (the slots are a ring, ``layout.INDENT_HEAD``)."""
-    return L.INDENT_LAG + ((int(s[L.INDENT_HEAD]) + j) % (lag + 1)) * L.LAG_STRIDE
+def _pos(s: np.ndarray, lag: int, j: int) -> int:
+    """Ring position of the smoother's slot ``j`` samples back (``layout.INDENT_HEAD``)."""
+    return (int(s[L.INDENT_HEAD]) + j) % (lag + 1)
 
 
 def _lagged_filter(s: np.ndarray, cfg: np.ndarray, lag: int) -> KalmanFilter:
@@ -193,11 +193,12 @@ def _lagged_filter(s: np.ndarray, cfg: np.ndarray, lag: int) -> KalmanFilter:
     ka.R = np.array([[cfg[L.C_SP2]]])
     ka.x[0, 0], ka.x[1, 0] = s[L.X0], s[L.X1]
     ka.P[:2, :2] = [[s[L.P00], s[L.P01]], [s[L.P10], s[L.P11]]]
+    v = L.lag_view(s, lag)
     for j in range(1, lag + 1):
-        o, b = _slot(s, lag, j), 2 * j
-        ka.x[b : b + 2, 0] = s[o + L.LAG_X : o + L.LAG_X + 2]
-        ka.P[b : b + 2, b : b + 2] = s[o + L.LAG_PJJ : o + L.LAG_PJJ + 4].reshape(2, 2)
-        ka.P[:2, b : b + 2] = s[o + L.LAG_P0J : o + L.LAG_P0J + 4].reshape(2, 2)
+        q, b = _pos(s, lag, j), 2 * j
+        ka.x[b : b + 2, 0] = v[L.LAG_X : L.LAG_X + 2, q]
+        ka.P[b : b + 2, b : b + 2] = v[L.LAG_PJJ : L.LAG_PJJ + 4, q].reshape(2, 2)
+        ka.P[:2, b : b + 2] = v[L.LAG_P0J : L.LAG_P0J + 4, q].reshape(2, 2)
         ka.P[b : b + 2, :2] = ka.P[:2, b : b + 2].T
     return ka
 
@@ -205,13 +206,13 @@ def _lagged_filter(s: np.ndarray, cfg: np.ndarray, lag: int) -> KalmanFilter:
 def _lagged_sync(s: np.ndarray, ka: KalmanFilter, lag: int) -> None:
     s[L.X0], s[L.X1] = ka.x[0, 0], ka.x[1, 0]
     s[L.P00], s[L.P01], s[L.P10], s[L.P11] = ka.P[0, 0], ka.P[0, 1], ka.P[1, 0], ka.P[1, 1]
-    o = _slot(s, lag, 0)  # slot 0 holds the current sample's force, time and flag only
-    s[o : o + L.LAG_F] = 0.0
+    v = L.lag_view(s, lag)
+    v[: L.LAG_F, _pos(s, lag, 0)] = 0.0  # slot 0 holds the current sample's force, time and flag only
     for j in range(1, lag + 1):
-        o, b = _slot(s, lag, j), 2 * j
-        s[o + L.LAG_X : o + L.LAG_X + 2] = ka.x[b : b + 2, 0]
-        s[o + L.LAG_PJJ : o + L.LAG_PJJ + 4] = ka.P[b : b + 2, b : b + 2].ravel()
-        s[o + L.LAG_P0J : o + L.LAG_P0J + 4] = ka.P[:2, b : b + 2].ravel()
+        q, b = _pos(s, lag, j), 2 * j
+        v[L.LAG_X : L.LAG_X + 2, q] = ka.x[b : b + 2, 0]
+        v[L.LAG_PJJ : L.LAG_PJJ + 4, q] = ka.P[b : b + 2, b : b + 2].ravel()
+        v[L.LAG_P0J : L.LAG_P0J + 4, q] = ka.P[:2, b : b + 2].ravel()
 
 
 def _indent_dual_lagged(s, cfg, ka, pf, lag, dt, ti, f, p, upd, force_row=True) -> None:
@@ -233,13 +234,13 @@ def _indent_dual_lagged(s, cfg, ka, pf, lag, dt, ti, f, p, upd, force_row=True) 
     h = np.zeros((1, n))
     h[0, 0] = 1.0
     ka.update(p, H=h)
-    o = _slot(s, lag, 0)
-    s[o + L.LAG_F], s[o + L.LAG_T], s[o + L.LAG_UPD] = f, ti, float(upd)
-    o = _slot(s, lag, lag)
-    if s[L.INDENT_NLAG] == lag and s[o + L.LAG_UPD] == 1:
+    v = L.lag_view(s, lag)
+    v[L.LAG_F : L.LAG_UPD + 1, _pos(s, lag, 0)] = f, ti, float(upd)
+    q = _pos(s, lag, lag)
+    if s[L.INDENT_NLAG] == lag and v[L.LAG_UPD, q] == 1:
         b = 2 * lag
-        _dual_param(s, cfg, pf, ka.x[b, 0], ka.x[b + 1, 0], ka.P[b : b + 2, b : b + 2], s[o + L.LAG_F],
-                    s[o + L.LAG_T])
+        _dual_param(s, cfg, pf, ka.x[b, 0], ka.x[b + 1, 0], ka.P[b : b + 2, b : b + 2], v[L.LAG_F, q],
+                    v[L.LAG_T, q])
     if upd and s[L.N_UPDATES] > 0 and force_row:
         _dual_force_row(s, cfg, ka, pf, f, np.zeros((1, n)))
     s[L.X0], s[L.X1] = ka.x[0, 0], ka.x[1, 0]
@@ -274,8 +275,7 @@ def indent_run(s, cfg, t, fn, pn, vals, var) -> None:
                     ka.x[:2], ka.P[:2, :], ka.P[:, :2] = kf.x, 0.0, 0.0
                     ka.P[:2, :2] = kf.P
                     s[L.INDENT_NLAG] = 0
-                    o = _slot(s, lag, 0)
-                    s[o + L.LAG_F], s[o + L.LAG_T], s[o + L.LAG_UPD] = f, ti, 0.0
+                    L.lag_view(s, lag)[L.LAG_F : L.LAG_UPD + 1, _pos(s, lag, 0)] = f, ti, 0.0
             elif dt > 0:
                 if ka is not None:
                     _indent_dual_lagged(s, cfg, ka, pf, lag, dt, ti, f, p, upd, force_row)
