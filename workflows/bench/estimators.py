@@ -39,6 +39,8 @@ from streamosr_haptics.simulator.session import simulate_trial
 __all__ = ["bench", "bench_estimators"]
 
 _FULL_SESSION = {"tap": 500 * 1500, "indent": 500 * 20000, "slide": 500 * 5500}
+#: the smoother's lags timed (``lag_samples``; 20 is the default)
+LAGS = (0, 10, 20, 30)
 
 
 def _workload(objects: int, repetitions: int) -> tuple[list, dict[str, int], dict[str, dict]]:
@@ -117,6 +119,18 @@ def bench_estimators(*, objects: int = 20, repetitions: int = 1, ref_samples: in
             est.update(*args)
             best_fast = min(best_fast, time.perf_counter() - t0)
         fast_us[prim] = best_fast / m * 1e6
+    # what the dual's smoother costs per sample, by lag (its accuracy by lag: docs/ESTIMATORS.md)
+    tr = first["indent"]
+    args = [tr[k] for k in ("t_ns", "force_n", "force_t", "pos_n", "pos_t")]
+    lag_us: dict[str, float] = {}
+    for lag in LAGS:
+        best_lag = float("inf")
+        for _ in range(max(repeats, 3)):
+            est = IndentEstimator(lag_samples=lag)
+            t0 = time.perf_counter()
+            est.update(*args)
+            best_lag = min(best_lag, time.perf_counter() - t0)
+        lag_us[str(lag)] = best_lag / len(args[0]) * 1e6
     ref_workload_s = sum(counts[p] * ref_us[p] * 1e-6 for p in counts)
     ref_session_s = sum(_FULL_SESSION[p] * ref_us[p] * 1e-6 for p in counts)
     rate = total / best
@@ -136,6 +150,8 @@ def bench_estimators(*, objects: int = 20, repetitions: int = 1, ref_samples: in
         "reference_us_per_sample": ref_us,
         "fast_kernel_us_per_sample": fast_us,
         "kernel_speedup": {p: ref_us[p] / fast_us[p] for p in ref_us},
+        "indent_us_per_sample_by_lag": lag_us,
+        "smoother_share_at_default_lag": 1.0 - lag_us["0"] / lag_us["20"],
         "reference_workload_s": ref_workload_s,
         "ratio_reference_to_engine": ref_workload_s / best,
         "projected_full_session_s": 13_500_000 / rate,
