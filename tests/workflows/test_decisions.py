@@ -14,6 +14,7 @@ from streamosr_haptics.workflows.commands.decisions import COLUMNS, read_decisio
 
 ROOT = Path(__file__).resolve().parents[2]
 SAMPLE = ROOT / "recordings" / "sample.mcap"
+pytestmark = pytest.mark.xdist_group("decisions")  # one worker replays the module fixture once
 
 
 @pytest.fixture(scope="module")
