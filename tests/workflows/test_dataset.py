@@ -198,3 +198,21 @@ def test_a_single_input_run_writes_the_manifest_a_dataset_run_reuses(tmp_path, c
     assert main(["estimate", str(d), "--out", str(out), "--json"]) == 0
     said = json.loads(capsys.readouterr().out)
     assert (said["processed"], said["reused"], said["rows"]) == (2, 1, 24)
+
+
+def test_inputs_at_once_run_their_estimators_on_one_thread_each(capsys):
+    """Inputs on workers of their own get one thread each (the spec's 2 would oversubscribe the
+    cores the workers already share); a --set of a step's threads still wins."""
+    import tomllib
+
+    from streamosr_haptics.workflows.commands.estimate import estimate
+
+    def threads(**kw):
+        sample = Path(__file__).resolve().parents[2] / "recordings" / "sample.mcap"
+        estimate([str(sample)], "unused.csv", print_spec=True, **kw)
+        steps = tomllib.loads(capsys.readouterr().out)["steps"]
+        return {n: s.get("settings", {}).get("threads") for n, s in steps.items() if n in ("tap", "indent", "slide")}
+
+    assert threads() == {"tap": 2, "indent": 2, "slide": 2}  # pipelines/estimate.toml
+    assert threads(threads=1) == {"tap": 1, "indent": 1, "slide": 1}
+    assert threads(threads=1, overrides=["indent.threads=3"])["indent"] == 3

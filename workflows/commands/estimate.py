@@ -35,6 +35,7 @@ from streamosr.cli import (
     make_progress,
 )
 from streamosr.errors import UserError
+from streamosr.registry import resolve
 from streamosr_haptics.pipelines import spec_path
 from streamosr_haptics.workflows.outcome import (
     add_resume_args,
@@ -128,7 +129,7 @@ def estimate(recordings: list[str], out: str, *, spec: str | Path = DEFAULT_SPEC
              trials: str | None = None, labels: str | None = None,
              checkpoint: str | None = None, resume: str | None = None,
              checkpoint_every_s: float | None = None, fill: dict[str, str] | None = None,
-             print_spec: bool = False) -> dict[str, Any]:
+             print_spec: bool = False, threads: int | None = None) -> dict[str, Any]:
     """Run the estimate pipeline; returns a summary (rows, reasons, timing, per-step counters).
 
     ROS 2 bags (folders or .mcap) are read through ``profile`` (docs/ROS2.md); ``trials="auto"``
@@ -191,6 +192,11 @@ def estimate(recordings: list[str], out: str, *, spec: str | Path = DEFAULT_SPEC
         wire_table(p, list(recordings), table, profile_path=profile, intervals=load_intervals(labels) if auto else None)
     else:
         wire_input(p, bags, profile=profile, trials=trials, labels=labels)
+    if threads is not None:  # before the overrides: a --set of a step's threads still wins
+        for name, step in p.steps.items():
+            op = step.operator if isinstance(step.operator, type) else resolve(step.operator)
+            if "threads" in op.params:
+                p.set(f"{name}.threads={threads}")
     for ov in overrides or []:
         p.set(ov)
     built = p.build()
@@ -279,7 +285,8 @@ def _estimate_task(path: str, settings: dict[str, Any]) -> Any:
                 try:
                     summary = estimate([local], out, spec=settings["spec"], overrides=settings["overrides"],
                                        quiet=True, profile=settings["profile"], trials=settings["trials"],
-                                       labels=settings["labels"], fill={"input": path})
+                                       labels=settings["labels"], fill={"input": path},
+                                       threads=settings.get("threads"))
                 except UserError as exc:
                     raise UserError(localise(str(exc), local, path)) from None
         except UserError as exc:  # a damaged input: its rows say why; the other inputs go on
@@ -356,8 +363,11 @@ def estimate_dataset(recordings: list[str], out: str, *, spec: str | Path = DEFA
 
     truth = any(truth_of(i) for i in inputs)
     columns = BASE_COLUMNS + (TRUE_COLUMNS if truth else []) + ["session", "input"]
+    # inputs at once on workers of their own: one thread per input (the cores are the workers');
+    # one input at a time here: the spec's threads. Not in the manifest: the table is the same.
     settings = {"columns": columns, "spec": str(spec), "overrides": overrides, "profile": profile,
-                "trials": trials, "labels": labels, "stats": stats}
+                "trials": trials, "labels": labels, "stats": stats,
+                "threads": 1 if jobs > 1 or scheduler else None}
     config = _config(spec=spec, overrides=overrides, profile=profile, trials=trials, labels=labels)
     t0 = time.perf_counter()
     with make_progress("estimate", unit="inputs", quiet=quiet) as bar:
