@@ -151,10 +151,13 @@ class _EstimatorOperator(Operator):
 
     def process(self, msg: Message, emit: Emit) -> None:
         p = msg.payload
-        if self._mine(p):
-            self._account(msg, self._compute(p, self._open.get(p.trial.trial_id)), emit)
-        else:
+        if not self._mine(p):
             self._other(p)
+            return
+        entry = self._open.get(p.trial.trial_id)
+        if entry is None and isinstance(p, SampleBatch):  # open before the update: a failing
+            entry = self._open[p.trial.trial_id] = (p.trial, self.estimator_cls(**self._settings))  # one stays open
+        self._account(msg, self._compute(p, entry), emit)
 
     def _trial(self, msgs: list[Message], trial_id: str, idx: list[int]) -> list[tuple[int, tuple[Any, Any]]]:
         """One trial's messages of a batch, in order (on a pool thread)."""

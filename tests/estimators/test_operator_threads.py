@@ -131,3 +131,18 @@ def test_under_skip_the_runner_gives_the_same_dead_letters(monkeypatch):
 def test_threads_are_an_operator_setting_not_the_estimators():
     op = SlideEstimatorOperator(threads=4)
     assert "threads" not in op._settings and op.vectorised
+
+
+def test_a_trial_whose_first_batch_fails_stays_open(monkeypatch):
+    """As before threads: the trial is opened before its first update, so a failing first batch
+    (a dead letter under ``on_error="skip"``) leaves it open and its next batches go on with it."""
+    msgs = _stream()
+
+    def update(self, *args):
+        raise RuntimeError("first batch lost")
+
+    monkeypatch.setattr(IndentEstimator, "update", update)
+    op = IndentEstimatorOperator()
+    with pytest.raises(RuntimeError):
+        op.process(msgs[0], [].append)
+    assert op.stats()["open_trials"] == 1
