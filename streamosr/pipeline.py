@@ -84,6 +84,11 @@ class Step:
     def operator_name(self) -> str:
         return self.operator if isinstance(self.operator, str) else self.operator.__name__
 
+    def operator_class(self) -> type[Operator]:
+        """The operator's class (a name or path resolved by the registry; :class:`LookupError`
+        for one it does not know)."""
+        return self.operator if isinstance(self.operator, type) else resolve(self.operator)
+
 
 @dataclass(frozen=True)
 class SpecParam:
@@ -389,7 +394,7 @@ class Pipeline:
                 problems.append(f"step name {DEAD_LETTER!r} is reserved for the dead-letter output")
                 continue
             try:
-                classes[s.name] = s.operator if isinstance(s.operator, type) else resolve(s.operator)
+                classes[s.name] = s.operator_class()
             except LookupError as exc:
                 problems.append(f"step {s.name!r}: {exc}")
             if s.on_error not in _POLICIES:

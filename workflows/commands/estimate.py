@@ -35,7 +35,6 @@ from streamosr.cli import (
     make_progress,
 )
 from streamosr.errors import UserError
-from streamosr.registry import resolve
 from streamosr_haptics.pipelines import spec_path
 from streamosr_haptics.workflows.outcome import (
     add_resume_args,
@@ -194,8 +193,11 @@ def estimate(recordings: list[str], out: str, *, spec: str | Path = DEFAULT_SPEC
         wire_input(p, bags, profile=profile, trials=trials, labels=labels)
     if threads is not None:  # before the overrides: a --set of a step's threads still wins
         for name, step in p.steps.items():
-            op = step.operator if isinstance(step.operator, type) else resolve(step.operator)
-            if "threads" in op.params:
+            try:
+                params = step.operator_class().params
+            except LookupError:  # an unknown operator: build() reports it with the spec's other problems
+                continue
+            if "threads" in params:
                 p.set(f"{name}.threads={threads}")
     for ov in overrides or []:
         p.set(ov)
