@@ -113,6 +113,7 @@ def _workers_cluster():
     return cluster, Client(cluster)
 
 
+@pytest.mark.slow  # a 2-process cluster, one worker killed: the full tier (test_jobs_2_... stays fast)
 def test_on_dask_a_killed_worker_leaves_every_input_exactly_once(tmp_path):
     d = tmp_path / "d"
     paths = _dataset(d, 6)
