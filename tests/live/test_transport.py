@@ -312,6 +312,73 @@ def test_a_drains_hand_off_is_one_lot_per_queue_and_blocks_while_full(router):
         session.close()
 
 
+class _Channel:
+    """A stand-in for a subscriber's FIFO channel: ``try_recv`` pops what was pushed."""
+
+    def __init__(self) -> None:
+        self.held: list = []
+
+    def try_recv(self):
+        return self.held.pop(0) if self.held else None
+
+
+def _sample(robot: str, kind: str, payload: bytes):
+    from types import SimpleNamespace
+
+    return SimpleNamespace(key_expr=f"streamosr/{robot}/{kind}", attachment=None, source_info=None,
+                           payload=SimpleNamespace(to_bytes=lambda: payload), encoding="application/cdr")
+
+
+def test_a_miss_and_a_history_reply_come_after_what_the_channel_held(router):
+    """The hub's samples wait in a zenoh channel until its drain thread takes them; a miss (the
+    miss listener's callback) and a history reply (a query's callback) do not: each is queued
+    after what the channel holds at that moment, where a per-sample callback's item would have
+    been, so the source's gap accounting sees the miss after the samples before it."""
+    from types import SimpleNamespace
+
+    from streamosr.io.zenoh.hub import MISS
+
+    session = client(router)
+    hub = ZenohHub(session, ["ord-$*"], drain_ms=60_000.0)  # its thread drains once, at start
+    try:
+        q = hub.claim(None)
+        time.sleep(0.2)  # (the thread's first drain is over)
+        ch = _Channel()
+        hub._subs = [ch]
+        hub._sources[(1, "z")] = ("ord-0", "force")
+        ch.held += [_sample("ord-0", "force", b"a"), _sample("ord-0", "force", b"b")]
+        hub._on_miss(SimpleNamespace(source=SimpleNamespace(eid=1, zid="z"), nb=3))
+        ch.held += [_sample("ord-0", "force", b"c")]
+        hub._on_sample(_sample("ord-0", "force", b"old"), history=True)
+        got = [q.get_nowait() for _ in range(q.qsize())]
+        assert [(it[2], it[4], bool(it[6]) if len(it) > 6 else None) for it in got] == [
+            (b"a", "application/cdr", False), (b"b", "application/cdr", False), (3, MISS, None),
+            (b"c", "application/cdr", False), (b"old", "application/cdr", True)]
+        assert hub.received == 5
+    finally:
+        hub.close()
+        session.close()
+
+
+def test_the_drain_thread_ends_quietly_with_its_session(router):
+    """A session closed under a hub closes its channel (zenoh: "channel is empty and closed"):
+    the drain thread ends without an exception, and the hub still closes."""
+    errors: list = []
+    old = threading.excepthook
+    threading.excepthook = lambda a: errors.append(a)
+    try:
+        session = client(router)
+        hub = ZenohHub(session, ["end-$*"])
+        thread = hub._drain_thread
+        assert thread is not None and thread.is_alive()
+        session.close()
+        thread.join(5.0)
+        assert not thread.is_alive() and errors == []
+        hub.close()
+    finally:
+        threading.excepthook = old
+
+
 def test_snapshot_restore_recovers_what_was_published_while_down(router):
     src = make_source(router, robots=["snap-1"], end_when_done=False)
     session = client(router)

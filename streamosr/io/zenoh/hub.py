@@ -18,6 +18,17 @@ ours), or for all it holds when the consumer has no position of that key. A repl
 key's publisher is not the one of the position (another epoch), or that the numbers differ, asks
 that key's whole cache; a key whose query got no reply is asked again :data:`HISTORY_RETRY_S`
 later (the query may have reached the robot before its cache's queryable was known here).
+Samples are not handed to Python one callback at a time: the subscriber fills a zenoh
+``FifoChannel`` (``queue_size`` samples, filled by zenoh's threads without Python; full, it
+blocks zenoh as a full queue does) and one drain thread empties it every ``drain_ms`` (1 ms),
+queueing each robot's samples in one hand-off (:meth:`ZenohHub._put_many`): at 20 robots the GIL
+is taken about a thousand times a second instead of six thousand, and the consumer wakes once per
+drain. A sample then waits at most ``drain_ms`` more; with nothing received for
+:data:`IDLE_AFTER_DRAINS` drains the thread drains every :data:`IDLE_DRAIN_MS` instead (an idle
+worker does not wake a thousand times a second). A miss and a history reply are queued under the
+drain's lock after what the channel holds, so each keeps its place among the samples as a
+callback's item did (``drain_ms = 0``: the callback, as before).
+
 zenoh's own ``HistoryConfig`` is not used: zenoh-ext 1.10.2 drops a key's history when a live
 sample of it arrives first (measured: a subscriber joining three keys publishing at 100 Hz got
 the history of one key and only live samples of the other two), and a restarted worker needs all
@@ -56,6 +67,11 @@ HISTORY = "zenoh/history"
 #: query can reach the robot before its cache's queryable is known here; replies twice are
 #: dropped as duplicates by the source)
 HISTORY_RETRY_S = 1.0
+#: the drain thread empties the subscribers' channels this often (ms) while samples come
+DRAIN_MS = 1.0
+#: ... and this often once :data:`IDLE_AFTER_DRAINS` drains in a row found nothing
+IDLE_DRAIN_MS = 20.0
+IDLE_AFTER_DRAINS = 200
 
 _LIVE_HUBS: weakref.WeakSet = weakref.WeakSet()
 
@@ -123,9 +139,10 @@ class ZenohHub:
     A consumer *claims* a robot (its queue) or claims every robot (one merged
     queue). Samples of a robot nobody has claimed yet wait in that robot's own
     queue and ``on_robot`` listeners are told, so a worker can start a pipeline
-    for it without losing its first messages. When a queue is full the zenoh
-    callback blocks (backpressure to the publisher), in slices of 0.1 s so a
-    closing hub never hangs.
+    for it without losing its first messages. When a queue is full the drain
+    thread blocks (in slices of 0.1 s, so a closing hub never hangs), the channel
+    fills and then zenoh blocks: backpressure to the publisher, nothing dropped.
+    ``drain_ms = 0``: a Python callback per sample instead of the channel.
     """
 
     _registry: dict[str, ZenohHub] = {}
@@ -139,8 +156,12 @@ class ZenohHub:
         root: str = KEY_ROOT,
         queue_size: int = 4096,
         history: bool = True,
+        drain_ms: float = DRAIN_MS,
     ):
         self.session = session
+        self.drain_ms = float(drain_ms)  # 0: one Python callback per sample
+        self._drain_lock = threading.Lock()  # a drain, and a miss or reply queued after what it held
+        self._drain_thread: threading.Thread | None = None
         self.root = root
         self.robots = [check_robot_expr(r) for r in robots] or ["*"]
         self.queue_size = queue_size
@@ -169,13 +190,16 @@ class ZenohHub:
 
     def _declare(self) -> None:
         """Declare the subscribers (a hub of another key layout declares its own): an
-        ``AdvancedSubscriber`` per robot expression (recovery, sample-miss listener), and the
-        robots' liveliness tokens (whose appearance asks the publishers' caches for history)."""
+        ``AdvancedSubscriber`` per robot expression (recovery, sample-miss listener) into a FIFO
+        channel the drain thread empties, and the robots' liveliness tokens (whose appearance
+        asks the publishers' caches for history)."""
+        import zenoh
         from zenoh import ext
 
         for r in self.robots:
+            handler = zenoh.handlers.FifoChannel(self.queue_size) if self.drain_ms > 0 else self._on_sample
             sub = ext.declare_advanced_subscriber(
-                self.session, f"{self.root}/{r}/*", self._on_sample,
+                self.session, f"{self.root}/{r}/*", handler,
                 recovery=ext.RecoveryConfig(heartbeat=True),
                 subscriber_detection=True,
             )
@@ -185,6 +209,46 @@ class ZenohHub:
             self.session.liveliness().declare_subscriber(f"{self.root}/{r}/robot", self._on_token, history=True)
             for r in self.robots
         ]
+        if self.drain_ms > 0:
+            self._drain_thread = threading.Thread(target=self._drain_loop, name="zenoh-hub-drain", daemon=True)
+            self._drain_thread.start()
+
+    # -- the drain thread ------------------------------------------------------------
+    def _drain_loop(self) -> None:
+        """Every ``drain_ms`` (:data:`IDLE_DRAIN_MS` when idle), what the channels hold, queued."""
+        import zenoh
+
+        busy, idle = self.drain_ms / 1e3, max(self.drain_ms, IDLE_DRAIN_MS) / 1e3
+        empty = 0
+        while not self._closed.is_set():
+            t0 = time.monotonic()
+            try:
+                with self._drain_lock:
+                    n = self._drain_channels()
+            except zenoh.ZError:  # "channel is empty and closed": the session closed, nothing more comes
+                return
+            empty = 0 if n else empty + 1
+            period = idle if empty >= IDLE_AFTER_DRAINS else busy
+            self._closed.wait(max(0.0, period - (time.monotonic() - t0)))
+
+    def _drain_channels(self) -> int:
+        """Queue what every channel holds now, each robot's samples in one hand-off (hold
+        ``_drain_lock``); returns how many samples were taken."""
+        got: dict[str, list[HubItem]] = {}
+        n = 0
+        for sub in self._subs:
+            while (sample := sub.try_recv()) is not None:
+                n += 1
+                item = self._item(sample)
+                if item is not None:
+                    its = got.get(item[0])
+                    if its is None:
+                        got[item[0]] = [item]
+                    else:
+                        its.append(item)
+        if got:
+            self._put_many(got)
+        return n
 
     # -- registry of named hubs (a worker shares one hub between its pipelines) --
     def register(self, name: str) -> None:
@@ -201,12 +265,26 @@ class ZenohHub:
 
     # -- callbacks (zenoh threads) ------------------------------------------------
     def _on_sample(self, sample: Any, history: bool = False) -> None:
+        """A sample from a callback: a history reply (or every sample, with ``drain_ms = 0``),
+        queued after what the channels hold."""
+        item = self._item(sample, history)
+        if item is None:
+            return
+        if self._drain_thread is None:
+            self._put(item[0], item)
+            return
+        with self._drain_lock:
+            self._drain_channels()
+            self._put(item[0], item)
+
+    def _item(self, sample: Any, history: bool = False) -> HubItem | None:
+        """The hub item of a sample (``None``, counted as foreign: not a robot's input key)."""
         key = str(sample.key_expr)
         rest = key[len(self.root) + 1:]
         robot, _, kind = rest.partition("/")
         if not robot or not kind or "/" in kind or kind in RESERVED_KINDS:
             self.foreign += 1
-            return
+            return None
         att = sample.attachment
         si = sample.source_info
         if si is not None:  # who published it: a miss names its source only
@@ -214,9 +292,8 @@ class ZenohHub:
             src = (sid.eid, str(sid.zid))
             if src not in self._sources:
                 self._sources[src] = (robot, kind)
-        item = (robot, kind, sample.payload.to_bytes(), att.to_bytes() if att is not None else None,
+        return (robot, kind, sample.payload.to_bytes(), att.to_bytes() if att is not None else None,
                 str(sample.encoding), now_ns(), history)
-        self._put(robot, item)
 
     def request_history(self, robot: str, since: dict[str, tuple[int, int]] | None = None) -> None:
         """Ask ``robot``'s publisher caches for what a consumer lacks (replies come as samples).
@@ -300,7 +377,13 @@ class ZenohHub:
         if where is None:
             return  # a source the hub never had a sample of
         robot, kind = where
-        self._put(robot, (robot, kind, int(miss.nb), None, MISS, now_ns()))
+        item = (robot, kind, int(miss.nb), None, MISS, now_ns())
+        if self._drain_thread is None:
+            self._put(robot, item)
+            return
+        with self._drain_lock:  # the samples the channel holds came before the miss
+            self._drain_channels()
+            self._put(robot, item)
 
 
     def _put(self, robot: str, item: HubItem, count: bool = True) -> None:
@@ -479,6 +562,8 @@ class ZenohHub:
 
     def close(self) -> None:
         self._closed.set()
+        if self._drain_thread is not None and self._drain_thread is not threading.current_thread():
+            self._drain_thread.join(5.0)  # (a channel cannot be undeclared while it is being read)
         for s in self._miss_listeners + self._subs + self._live_subs:
             try:
                 s.undeclare()
