@@ -119,9 +119,20 @@ class GcPauses:
     ...     p.freeze_if_due(), p.freeze_if_due(), p.freezes
     (True, False, 1)
     >>> gc.unfreeze()
+
+    With ``freeze_every_s``, :meth:`freeze_if_due` also freezes what exists once that long has
+    passed since the last freeze: objects then reach the older generations only briefly, so the
+    young collections scan a tenth of a second's survivors and a full collection has next to
+    nothing to scan. The price is that cyclic garbage made since waits for :meth:`compact` (a
+    process that makes next to none, as the live worker's pipelines, loses nothing to it).
+
+    >>> p = GcPauses(freeze_every_s=3600.0)
+    >>> p.freeze_if_due(), p.freeze_if_due(), p.freezes
+    (True, False, 1)
+    >>> gc.unfreeze()
     """
 
-    def __init__(self, freeze_after_ms: float | None = None) -> None:
+    def __init__(self, freeze_after_ms: float | None = None, freeze_every_s: float | None = None) -> None:
         self.collections = 0
         self.pause_s = 0.0
         self.max_ms = 0.0
@@ -131,6 +142,8 @@ class GcPauses:
         self.freezes = 0
         self.compactions = 0
         self.freeze_after_ms = freeze_after_ms
+        self.freeze_every_s = freeze_every_s
+        self._next_freeze = float("-inf")  # monotonic time of the next periodic freeze
         self._freeze_due = False
         self._t0: float | None = None
 
@@ -158,12 +171,18 @@ class GcPauses:
                     self._freeze_due = True  # frozen by the owner's loop, not inside a collection
 
     def freeze_if_due(self) -> bool:
-        """Freeze (``gc.freeze``) what exists if a slow full collection ran since the last call;
-        True if it did. Cheap when nothing is due: a test of one attribute."""
+        """Freeze (``gc.freeze``) what exists if a slow full collection ran since the last call
+        (or ``freeze_every_s`` passed since the last freeze); True if it did. Cheap when nothing
+        is due: a test of one attribute (and a clock read)."""
         if not self._freeze_due:
-            return False
+            if self.freeze_every_s is None:
+                return False
+            now = time.monotonic()
+            if now < self._next_freeze:
+                return False
+            self._next_freeze = now + self.freeze_every_s
         self._freeze_due = False
-        gc.freeze()
+        gc.freeze()  # (constant time: the generations' lists are moved, not walked)
         self.freezes += 1
         return True
 

@@ -75,6 +75,13 @@ CATCH_UP_SAVE_S = 0.25
 #: pipelines built, modules imported and functions compiled since start-up, which each full
 #: collection scanned again (23-77 ms at 20 robots; docs/LIVE.md, "Garbage collection")
 GC_FREEZE_AFTER_MS = 5.0
+#: what exists is also frozen this often (``GcPauses(freeze_every_s=...)``): a robot's pipeline
+#: keeps objects for a fraction of a second (the batches since a rollback checkpoint, a trial's
+#: estimates), and each young collection scanned all of them again (pauses of 2-5 ms at 20
+#: robots, every second); frozen, they are freed by reference counting as before. The pipelines
+#: make next to no cyclic garbage (7 objects in 49 s of one robot's stream), which waits for
+#: ``GcPauses.compact`` (docs/LIVE.md, "Garbage collection")
+GC_FREEZE_EVERY_S = 0.1
 #: after a robot's run ended, the frozen heap is collected once (``GcPauses.compact``) as soon as
 #: no robot is served, or after this long at the latest: what an ended run left as cyclic garbage
 #: among frozen objects is freed, at the cost of one full pause
@@ -309,7 +316,7 @@ class Worker:
         self._metric_pubs: dict[str, Any] = {}
         self._metric_seq = 0
         self._metrics_sent: dict[str, tuple[dict[str, Any], float]] = {}  # robot -> (doc, when)
-        self._gc = GcPauses(freeze_after_ms=GC_FREEZE_AFTER_MS)
+        self._gc = GcPauses(freeze_after_ms=GC_FREEZE_AFTER_MS, freeze_every_s=GC_FREEZE_EVERY_S)
         self._nice = os.getpriority(os.PRIO_PROCESS, 0)  # the host's (systemd Nice=, or bench live's)
         self._cpu_latency = _held_cpu_latency_us()
         self._epoch = secrets.randbits(63)
