@@ -2,7 +2,7 @@
 the result with what it was measured on, then render every record into ``docs/bench/README.md``.
 
     python scripts/bench_records.py run engine source estimators [--quick] [--out docs/bench]
-    python scripts/bench_records.py run live --quick --bench-args "--nice 10 --cpu-latency-us off"
+    python scripts/bench_records.py run live --quick --bench-args "--runs 2"
     python scripts/bench_records.py run live-ros2      # streamosr bench live --ros2
     python scripts/bench_records.py render [--out docs/bench]      # offline, from the JSON files
 
@@ -138,11 +138,15 @@ HEADLINES: dict[str, tuple[str, list[tuple[str, str, str, str, str | None, str]]
 
 #: counts and verdicts shown under a benchmark's rows (no baseline: they are the outcome)
 OUTCOMES: dict[str, list[tuple[str, str]]] = {
-    "live": [("robots sustained", "robots_sustained"),
-             ("robots with p99 under 10 ms", "robots_p99_under_10ms"),
+    "live": [("robots sustained (default priority)", "robots_sustained"),
+             ("robots with p99 under 10 ms (default priority, first run)", "robots_p99_under_10ms"),
+             ("runs keeping 20 robots under a 10 ms p99", "runs_at_target"),
+             ("runs (--runs)", "runs_total"),
              ("two workers: robots sustained", "two_workers.robots_sustained"),
-             ("workers' nice value", "worker_nice"),
-             ("workers' CPU wake-up latency request, µs", "worker_cpu_latency_us"),
+             ("headline worker's nice value", "worker_nice"),
+             ("host settings: robots with p99 under 10 ms", "host_settings.robots_p99_under_10ms"),
+             ("host settings: nice value", "host_settings.nice"),
+             ("host settings: CPU wake-up latency request, µs", "host_settings.cpu_latency_us"),
              ("CPU time stolen, % of wanted (whole run)", "machine.stolen_of_wanted_pct")],
     "live-ros2": [("ROS 2 robots sustained, lossless", "robots_sustained"),
                   ("p99 latency to the running estimates, ms", "p99_ms")],

@@ -432,6 +432,8 @@ def _benchmarks() -> dict[str, Callable[[argparse.Namespace], dict[str, Any]]]:
     def engine(args: argparse.Namespace) -> dict[str, Any]:
         if getattr(args, "ros2", False):
             raise UserError("bench engine --ros2: engine has no ROS 2 variant")
+        if getattr(args, "runs", None) is not None:
+            raise UserError("bench engine --runs: engine reports the best of --repeats, not every run")
         from streamosr.bench.engine import (
             bench_engine,  # deferred: no command but bench loads streamosr.bench
         )
@@ -579,6 +581,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--samples", type=int, default=None, help="samples to move (engine: default 10 M)")
     p.add_argument("--batch", type=int, default=100, help="samples per message (engine)")
     p.add_argument("--repeats", type=int, default=3, help="repeats; the best is reported")
+    p.add_argument("--runs", type=int, default=None, metavar="N",
+                   help="independent runs, every one reported (live: the default-priority ramp, each on a "
+                   "fresh worker; default 1)")
     p.add_argument("--quick", action="store_true", help="a smaller, faster run")
     p.add_argument("--ros2", action="store_true",
                    help="the ROS 2 variant (live: robots on rmw_zenoh, one message per sample, beside a plain subscriber)")

@@ -95,6 +95,10 @@ def test_run_json_and_stats(tmp_path):
         (("bench", "nothing"), "unknown benchmark 'nothing'"),
         (("bench", "engine", "--ros2"), "bench engine --ros2: engine has no ROS 2 variant"),
         (("bench", "source", "--ros2"), "bench source --ros2: source has no ROS 2 variant (those that have: live)"),
+        (("bench", "engine", "--runs", "2"), "bench engine --runs: engine reports the best of --repeats"),
+        (("bench", "source", "--runs", "2"), "bench source --runs: only live (not --ros2) reports every run"),
+        (("bench", "live", "--ros2", "--runs", "2"), "bench live --ros2 --runs: only live (not --ros2)"),
+        (("bench", "live", "--runs", "0"), "--runs 0: expected a number of runs of at least 1"),
     ],
 )
 def test_user_mistakes_are_one_line_exit_2(tmp_path, args, expected):

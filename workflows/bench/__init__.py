@@ -1,7 +1,7 @@
 """Benchmarks registered with ``streamosr bench`` (loaded lazily).
 
 Each value is a ``module:function`` path; the function takes the parsed
-argparse namespace (``samples``, ``batch``, ``repeats``, ``quick``, ``ros2``, ``json``)
+argparse namespace (``samples``, ``batch``, ``repeats``, ``runs``, ``quick``, ``ros2``, ``json``)
 and returns a dict of figures, always including a baseline measured in the
 same run and the ratio to it. ``--ros2`` runs a benchmark's ROS 2 variant
 (:data:`_ROS2_PATHS`) instead.
@@ -31,6 +31,9 @@ _PATHS: dict[str, str] = {
 }
 
 
+#: the benchmarks that take ``--runs`` (independent runs, every one reported)
+_RUNS: frozenset[str] = frozenset({"live"})
+
 #: the ROS 2 variants (``--ros2``)
 _ROS2_PATHS: dict[str, str] = {
     "live": "streamosr_haptics.workflows.bench.live_ros2:bench_live_ros2",
@@ -45,6 +48,10 @@ def _lazy(name: str) -> Callable[[argparse.Namespace], dict[str, Any]]:
                 raise UserError(f"bench {name} --ros2: {name} has no ROS 2 variant "
                                 f"(those that have: {', '.join(sorted(_ROS2_PATHS))})")
             path = _ROS2_PATHS[name]
+        if getattr(args, "runs", None) is not None and (name not in _RUNS or getattr(args, "ros2", False)):
+            raise UserError(f"bench {name}{' --ros2' if getattr(args, 'ros2', False) else ''} --runs: "
+                            f"only {', '.join(sorted(_RUNS))} (not --ros2) reports every run; "
+                            "the others report the best of --repeats")
         module, _, attr = path.partition(":")
         return getattr(importlib.import_module(module), attr)(args)
 

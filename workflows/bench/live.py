@@ -26,15 +26,20 @@ the same bytes through the same router. Floor, same run (``floor``): the 20-robo
 path with no pipeline (one put per force batch), with its CPU per robot-second and the
 share of the worker's that is: what is left above it is the per-robot pipeline's.
 
-Priority: the worker processes (and the floor) run at nice ``--nice`` (default
-:data:`WORKER_NICE`; the workers are started through :mod:`streamosr.bench.host`), as the deploy
-guide (docs/howto/deploy-workers.md) sets it for a host shared with other work: here the simulated robots and the router share the two cores with
-them. Where this user may not raise a priority they run at the current one, and the JSON says
-so (``worker_nice``). They also hold a CPU wake-up latency request (``--cpu-latency-us``,
-default :data:`WORKER_CPU_LATENCY_US`; idle CPUs poll
-instead of halting, :mod:`streamosr.bench.cpu_latency`) where this user may make one
-(``worker_cpu_latency_us``). ``default_priority`` is the one-worker ramp (5, 10, 20) again at
-the current nice value and without the request, beside it.
+Priority: the headline ramp is one worker as a user starts ``streamosr live``: at the nice value
+of this process and without a CPU wake-up latency request. ``--runs N`` runs that ramp ``N`` times,
+each on a fresh worker, and reports every run (``runs``: its robots under a 10 ms p99, its step
+of :data:`TARGET_ROBOTS`, the CPU time the hypervisor stole over it) and how many reached
+:data:`TARGET_ROBOTS` (``runs_at_target``). The lockstep step, the floor and the two workers run
+the same way. ``host_settings`` is the second line: the one-worker ramp again with the worker at
+nice ``--nice`` (default :data:`WORKER_NICE`; started through :mod:`streamosr.bench.host`) and
+holding a CPU wake-up latency request (``--cpu-latency-us``, default
+:data:`WORKER_CPU_LATENCY_US`; idle CPUs poll instead of halting,
+:mod:`streamosr.bench.cpu_latency`), as the deploy guide (docs/howto/deploy-workers.md) sets a
+dedicated host; the simulated robots and the router share the two cores with it. Where this user
+may not raise a priority or make the request, that line runs without what it may not have, and
+the JSON says so (``worker_nice``, ``worker_cpu_latency_us``, a note); ``null`` when it may have
+neither.
 
 Machine: every step, the floor and the whole run report ``machine``, the share of all CPUs'
 time that the hypervisor stole, that anything on this machine used, and that was idle, over
@@ -83,10 +88,14 @@ STAGGER_S = 3.0
 #: 3 s / N is a whole number of periods for N = 5 ... 40 and every robot's batch arrives at the
 #: same instant; the benchmark also measures that worst case, ``lockstep``)
 PHASE_SPREAD = True
-#: the workers' nice value (``--nice`` of streamosr.bench.host): ahead of the simulated robots and the router
+#: the host-settings worker's nice value (``--nice`` of streamosr.bench.host): ahead of the simulated
+#: robots and the router
 WORKER_NICE = -10
-#: the CPU wake-up latency the workers ask for (``--cpu-latency-us`` of streamosr.bench.host): idle CPUs poll
+#: the CPU wake-up latency the host-settings worker asks for (``--cpu-latency-us`` of
+#: streamosr.bench.host): idle CPUs poll
 WORKER_CPU_LATENCY_US = 0
+#: the robots one worker at default priority keeps under a 10 ms p99 in a run that reaches the target
+TARGET_ROBOTS = 20
 
 
 def _shift(kind: str, data: bytes, offset: int) -> bytes:
@@ -460,8 +469,52 @@ def _summary(steps: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
+def _run_summary(steps: list[dict[str, Any]], machine: dict[str, Any]) -> dict[str, Any]:
+    """One run of the headline ramp, for ``runs``: its robots under a 10 ms p99, its step of
+    :data:`TARGET_ROBOTS` and the hypervisor's share over it."""
+    one = _summary(steps)
+    at = next((x for x in steps if x["robots"] == TARGET_ROBOTS), None)
+    return {"robots_p99_under_10ms": one["robots_p99_under_10ms"], "robots_sustained": one["robots_sustained"],
+            f"p99_ms_at_{TARGET_ROBOTS}": at["p99_ms"] if at else None,
+            f"lossless_at_{TARGET_ROBOTS}": at.get("lossless") if at else None,
+            "stolen_of_wanted_pct": machine.get("stolen_of_wanted_pct"), "steal_pct": machine.get("steal_pct"),
+            "idle_pct": machine.get("idle_pct")}
+
+
+def _host_settings(args: argparse.Namespace) -> tuple[int | None, int | None, list[str]]:
+    """The host-settings line's nice value and wake-up latency request (``None``: not set), and
+    notes for what this user may not have. An explicit ``--nice`` or ``--cpu-latency-us`` that
+    cannot be had is an error (:class:`UserError`), before anything starts."""
+    notes: list[str] = []
+    given = getattr(args, "nice", None)
+    asked = WORKER_NICE if given is None else priority.check_nice(given)
+    nice: int | None = None
+    if priority.may_set_nice(asked):
+        nice = asked
+    elif given is not None:  # asked for: not run at another priority than the one asked
+        raise priority.refused(given)
+    else:
+        notes.append(f"nice {asked} not allowed for this user (needs root or CAP_SYS_NICE): "
+                     f"the host-settings worker ran at the current nice value {priority.current_nice()}")
+    given_lat = getattr(args, "cpu_latency_us", "default")
+    cpu_latency: int | None = WORKER_CPU_LATENCY_US if given_lat == "default" else given_lat
+    if cpu_latency is not None and not pm_qos.may_request():
+        if given_lat != "default":  # asked for: not measured without it
+            raise UserError(f"--cpu-latency-us {cpu_latency}: this user may not request a CPU wake-up latency "
+                            f"({pm_qos.PM_QOS_PATH} is not there or needs root); give --cpu-latency-us off")
+        notes.append(f"no CPU wake-up latency request ({pm_qos.PM_QOS_PATH} is not there or needs root): "
+                     "the host-settings worker ran without it")
+        cpu_latency = None
+    if nice == priority.current_nice():
+        nice = None  # the same as the headline's
+    for note in notes:
+        print(f"streamosr: warning: bench live: {note}", file=sys.stderr)
+    return nice, cpu_latency, notes
+
+
 def bench_live(args: argparse.Namespace) -> dict[str, Any]:
-    """Ramp the number of robots on one worker, then on two worker processes; see the module
+    """Ramp the number of robots on one worker at default priority (``--runs`` times), then on
+    two worker processes, then on one worker with the host settings; see the module
     documentation (``--ros2``: :mod:`.live_ros2`)."""
     import shutil
     import tempfile
@@ -472,31 +525,13 @@ def bench_live(args: argparse.Namespace) -> dict[str, Any]:
     quick = bool(getattr(args, "quick", False))
     ramp = [2, 5] if quick else [5, 10, 20, 30, 40]
     ramp2 = [4] if quick else [10, 20, 30, 40]
-    ramp0 = [2, 5] if quick else [5, 10, 20]
+    ramp_host = [2, 5] if quick else [5, 10, 20, 30, 40]
     max_late_ms, max_p99_ms = 50.0, 100.0
-    given = getattr(args, "nice", None)
-    asked = WORKER_NICE if given is None else priority.check_nice(given)
-    nice_note = None
-    if priority.may_set_nice(asked):
-        nice: int | None = asked
-    elif given is not None:  # asked for: not run at another priority than the one asked
-        raise priority.refused(given)
-    else:
-        nice = None
-        nice_note = (f"nice {asked} not allowed for this user (needs root or CAP_SYS_NICE): "
-                     f"the workers ran at the current nice value {priority.current_nice()}")
-        print(f"streamosr: warning: bench live: {nice_note}", file=sys.stderr)
-    given_lat = getattr(args, "cpu_latency_us", "default")
-    cpu_latency: int | None = WORKER_CPU_LATENCY_US if given_lat == "default" else given_lat
-    cpu_latency_note = None
-    if cpu_latency is not None and not pm_qos.may_request():
-        if given_lat != "default":  # asked for: not measured without it
-            raise UserError(f"--cpu-latency-us {cpu_latency}: this user may not request a CPU wake-up latency "
-                            f"({pm_qos.PM_QOS_PATH} is not there or needs root); give --cpu-latency-us off")
-        cpu_latency_note = (f"no CPU wake-up latency request ({pm_qos.PM_QOS_PATH} is not there or needs root): "
-                            "the workers ran without it")
-        print(f"streamosr: warning: bench live: {cpu_latency_note}", file=sys.stderr)
-        cpu_latency = None
+    runs_asked = getattr(args, "runs", None)
+    n_runs = 1 if runs_asked is None else int(runs_asked)
+    if n_runs < 1:
+        raise UserError(f"--runs {n_runs}: expected a number of runs of at least 1")
+    nice, cpu_latency, notes = _host_settings(args)
     expect, session_s = expected_session()
     machine0 = read_cpu_times()
     router = open_session(mode="router", listen=["tcp/127.0.0.1:0"], adminspace=True)
@@ -505,10 +540,11 @@ def bench_live(args: argparse.Namespace) -> dict[str, Any]:
     tmp = tempfile.mkdtemp(prefix="streamosr-bench-live-")
     train = os.path.join(tmp, "train.csv")
     write_features_csv(true_features(20, 5, seed=100), train)
-    workers = [_start_worker(ep, "*", "bench", train, nice, cpu_latency)]
-    steps: list[dict[str, Any]] = []
+    workers: list[subprocess.Popen] = []
+    runs: list[list[dict[str, Any]]] = []
+    run_machines: list[dict[str, Any]] = []
     steps2: list[dict[str, Any]] = []
-    steps0: list[dict[str, Any]] = []
+    steps_host: list[dict[str, Any]] = []
     lockstep: dict[str, Any] = {}
     floor: dict[str, Any] = {}
     try:
@@ -517,48 +553,65 @@ def bench_live(args: argparse.Namespace) -> dict[str, Any]:
             base = _baseline(session, other)
         finally:
             other.close()
-        time.sleep(1.0)
-        steps = _ramp(ep, session, ramp, expect, [workers[0].pid], session_s, max_late_ms, max_p99_ms, "")
-        # the worst case, reported beside the ramp: every robot's batch at the same instant
-        n_lock = ramp[min(2, len(ramp) - 1)]
-        lockstep = _step(ep, session, n_lock, f"lock{n_lock}", expect, [workers[0].pid], session_s, spread=False)
-        lockstep["sustained"] = bool(lockstep.get("lossless") and lockstep["publisher_late_ms"] <= max_late_ms
-                                     and lockstep["p99_ms"] <= max_p99_ms)
-        _stop_workers(workers)
-        workers = []
+        for k in range(n_runs):
+            # as a user starts `streamosr live`: this process's priority, no wake-up latency request
+            workers = [_start_worker(ep, "*", f"bench-{k}", train)]
+            time.sleep(1.0)
+            m0 = read_cpu_times()
+            runs.append(_ramp(ep, session, ramp, expect, [workers[0].pid], session_s, max_late_ms, max_p99_ms,
+                              f"r{k}-" if k else ""))
+            run_machines.append(machine_share(m0))
+            if k == 0:
+                # the worst case, reported beside the ramp: every robot's batch at the same instant
+                n_lock = ramp[min(2, len(ramp) - 1)]
+                lockstep = _step(ep, session, n_lock, f"lock{n_lock}", expect, [workers[0].pid], session_s,
+                                 spread=False)
+                lockstep["sustained"] = bool(lockstep.get("lossless") and lockstep["publisher_late_ms"] <= max_late_ms
+                                             and lockstep["p99_ms"] <= max_p99_ms)
+            _stop_workers(workers)
+            workers = []
+        steps = runs[0]
         # the machine's and zenoh's share: the same step with no pipeline behind the transport
-        floor = _floor(ep, session, 20 if 20 in ramp else ramp[-1], expect, session_s, steps, nice, cpu_latency)
+        floor = _floor(ep, session, TARGET_ROBOTS if TARGET_ROBOTS in ramp else ramp[-1], expect, session_s, steps)
         # the same ramp on two worker processes (one per core), each serving half the robots
-        workers = [_start_worker(ep, f"w{k}-$*", f"bench-{k}", train, nice, cpu_latency) for k in range(2)]
+        workers = [_start_worker(ep, f"w{k}-$*", f"bench-w{k}", train) for k in range(2)]
         time.sleep(1.0)
         steps2 = _ramp(ep, session, ramp2, expect, [w.pid for w in workers], session_s, max_late_ms, max_p99_ms,
                        "two-")
         _stop_workers(workers)
         workers = []
-        if (nice is not None and nice != priority.current_nice()) or cpu_latency is not None:
-            # beside it: one worker without the host settings (this process's own priority, no
-            # wake-up latency request), as `streamosr live` runs by default
-            workers = [_start_worker(ep, "*", "bench-default", train)]
+        if nice is not None or cpu_latency is not None:
+            # the second line: one worker with the host settings of a dedicated worker host
+            workers = [_start_worker(ep, "*", "bench-host", train, nice, cpu_latency)]
             time.sleep(1.0)
-            steps0 = _ramp(ep, session, ramp0, expect, [workers[0].pid], session_s, max_late_ms, max_p99_ms,
-                           "default-")
+            steps_host = _ramp(ep, session, ramp_host, expect, [workers[0].pid], session_s, max_late_ms,
+                               max_p99_ms, "host-")
     finally:
         _stop_workers(workers)
         session.close()
         router.close()
         shutil.rmtree(tmp, ignore_errors=True)
     one = _summary(steps)
+    per_run = [_run_summary(r, m) for r, m in zip(runs, run_machines)]
+    host = None
+    if steps_host:
+        host = {**_summary(steps_host), "nice": priority.current_nice() if nice is None else nice,
+                "cpu_latency_us": cpu_latency, "ramp": steps_host}
     return {
         **one,
         **base,
         "ratio_p99_to_baseline": (one["p99_ms"] or float("nan")) / base["baseline_p99_ms"],
+        # every run of the headline ramp (--runs), and how many kept TARGET_ROBOTS under 10 ms
+        "runs": per_run,
+        "runs_total": len(per_run),
+        "target_robots": TARGET_ROBOTS,
+        "runs_at_target": sum(1 for r in per_run if r["robots_p99_under_10ms"] >= TARGET_ROBOTS),
         "two_workers": {**_summary(steps2), "ramp": steps2},
-        "worker_nice": priority.current_nice() if nice is None else nice,
-        **({"worker_nice_note": nice_note} if nice_note else {}),
-        "worker_cpu_latency_us": cpu_latency,
-        **({"worker_cpu_latency_note": cpu_latency_note} if cpu_latency_note else {}),
-        "default_priority": ({**_summary(steps0), "nice": priority.current_nice(), "cpu_latency_us": None, "ramp": steps0}
-                             if steps0 else None),
+        # the headline's own priority: as `streamosr live` runs by default
+        "worker_nice": priority.current_nice(),
+        "worker_cpu_latency_us": None,
+        "host_settings": host,
+        **({"host_settings_notes": notes} if notes else {}),
         "floor": floor,
         "load_average": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
         # the whole run's CPUs (per step: each step's "machine"): a run with much stolen time
