@@ -53,7 +53,7 @@ def test_each_headline_is_shown_beside_its_same_run_baseline_and_the_ratio(br, t
                             "robots_sustained": 20}, quick=True)
     rows = br.rows(live)
     assert rows[1][4] == "2 (latency, worker / put)"
-    assert ["robots sustained", "20", "", "", ""] in rows
+    assert ["robots sustained (default priority)", "20", "", "", ""] in rows
     (tmp_path / "engine.json").write_text(json.dumps(rec))
     (tmp_path / "live.quick.json").write_text(json.dumps(live))
     text = br.render(br.load_records(tmp_path))

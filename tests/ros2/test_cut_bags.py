@@ -19,6 +19,8 @@ from tests.ros2.conftest import but_input, read_csv
 #: the columns each primitive measures (its exploration's part of an object's row)
 MEASURES = {"tap": ("restitution",), "indent": ("stiffness", "viscosity"), "slide": ("friction",)}
 CUTS = (0.10, 0.20, 0.30, 0.40, 0.50, 0.60, 0.70, 0.80, 0.90, 0.95)
+#: the fast tier's cuts (the full tier's no-metadata case cuts at every one of CUTS)
+FAST_CUTS = (0.10, 0.40, 0.70, 0.95)
 ENDS = "the recording ends inside this trial"
 
 
@@ -75,7 +77,7 @@ def _check_rows(got: list[dict], whole: dict, trials: list, last_lt: int) -> tup
                          ids=["no-metadata", "metadata"])  # the fast tier: one of the two
 def test_a_cut_bag_gives_every_exploration_that_ended_before_the_cut(whole, tmp_path, capsys, metadata):
     bag, rows, trials = whole
-    for fraction in CUTS:
+    for fraction in (FAST_CUTS if metadata else CUTS):
         folder, f = _cut(bag, tmp_path / f"cut{int(fraction * 100)}", fraction, metadata=metadata)
         info = resolve(str(folder))
         assert set(info.topics) == {"/ft_sensor/wrench", "/tcp_pose", "/trial_events"}

@@ -605,7 +605,9 @@ def bench_live(args: argparse.Namespace) -> dict[str, Any]:
         "runs": per_run,
         "runs_total": len(per_run),
         "target_robots": TARGET_ROBOTS,
-        "runs_at_target": sum(1 for r in per_run if r["robots_p99_under_10ms"] >= TARGET_ROBOTS),
+        # (null when the ramp has no step of TARGET_ROBOTS: --quick)
+        "runs_at_target": (sum(1 for r in per_run if r["robots_p99_under_10ms"] >= TARGET_ROBOTS)
+                           if TARGET_ROBOTS in ramp else None),
         "two_workers": {**_summary(steps2), "ramp": steps2},
         # the headline's own priority: as `streamosr live` runs by default
         "worker_nice": priority.current_nice(),
