@@ -250,6 +250,16 @@ class ZenohHub:
             self._put_many(got)
         return n
 
+    def _drain_before(self) -> None:
+        """What the channels hold, queued before an item a callback queues (hold ``_drain_lock``;
+        a closed channel holds nothing more)."""
+        import zenoh
+
+        try:
+            self._drain_channels()
+        except zenoh.ZError:
+            pass
+
     # -- registry of named hubs (a worker shares one hub between its pipelines) --
     def register(self, name: str) -> None:
         with ZenohHub._registry_lock:
@@ -274,7 +284,7 @@ class ZenohHub:
             self._put(item[0], item)
             return
         with self._drain_lock:
-            self._drain_channels()
+            self._drain_before()
             self._put(item[0], item)
 
     def _item(self, sample: Any, history: bool = False) -> HubItem | None:
@@ -382,7 +392,7 @@ class ZenohHub:
             self._put(robot, item)
             return
         with self._drain_lock:  # the samples the channel holds came before the miss
-            self._drain_channels()
+            self._drain_before()
             self._put(robot, item)
 
 
