@@ -38,8 +38,8 @@ holding a CPU wake-up latency request (``--cpu-latency-us``, default
 :mod:`streamosr.bench.cpu_latency`), as the deploy guide (docs/howto/deploy-workers.md) sets a
 dedicated host; the simulated robots and the router share the two cores with it. Where this user
 may not raise a priority or make the request, that line runs without what it may not have, and
-the JSON says so (``worker_nice``, ``worker_cpu_latency_us``, a note); ``null`` when it may have
-neither.
+the JSON says so (``host_settings.nice``, ``host_settings.cpu_latency_us``,
+``host_settings_notes``); ``host_settings`` is ``null`` when it may have neither.
 
 Machine: every step, the floor and the whole run report ``machine``, the share of all CPUs'
 time that the hypervisor stole, that anything on this machine used, and that was idle, over
