@@ -59,9 +59,7 @@ class RmwZenohHub(ZenohHub):
                  root: str = KEY_ROOT, queue_size: int = 4096, log: Callable[[str], None] | None = _stderr,
                  drain_ms: float = DRAIN_MS):
         self.domain = int(domain)
-        self.drain_s = float(drain_ms) / 1e3
         self._channels: list[tuple[Any, str, str]] = []  # (subscriber, robot, topic), drained together
-        self._drainer: threading.Thread | None = None
         self.route = route
         self.log = log
         self._glock = threading.Lock()
@@ -77,7 +75,9 @@ class RmwZenohHub(ZenohHub):
 
         # before the subscribers are declared: tokens already up arrive at once
         self._selectors = [zenoh.KeyExpr(check_robot_expr(r)) for r in robots] or [zenoh.KeyExpr("*")]
-        super().__init__(session, robots, root=root, queue_size=queue_size)
+        # the base hub's drain thread (its period, its idle back-off, its end with the session),
+        # started with the first data subscriber, drains these channels (_drain_channels)
+        super().__init__(session, robots, root=root, queue_size=queue_size, drain_ms=drain_ms)
 
     def _declare(self) -> None:
         self._live_subs = [self.session.liveliness().declare_subscriber(
@@ -126,9 +126,7 @@ class RmwZenohHub(ZenohHub):
             with self._glock:
                 self._data_subs[e.topic] = sub
                 self._channels = [*self._channels, (sub, robot, e.topic)]
-                if self._drainer is None:
-                    self._drainer = threading.Thread(target=self._drain, name="rmw-zenoh-drain", daemon=True)
-                    self._drainer.start()
+                self._start_drain()
         if first:
             with self._lock:
                 self._alive[robot] = True
@@ -155,13 +153,9 @@ class RmwZenohHub(ZenohHub):
                 self.log(f"rmw_zenoh domain {self.domain}: robot {robot!r} gone (its last publisher's "
                          f"liveliness token, {got[1].topic}, was dropped)")
 
-    def _drain(self) -> None:
-        """The drain thread: every ``drain_s``, every channel emptied, each robot's messages queued
-        at once (:meth:`~streamosr.io.zenoh.hub.ZenohHub._put_many`)."""
-        while not self._closed.is_set():
-            t0 = time.monotonic()
-            self.drain_once()
-            self._closed.wait(max(0.0, self.drain_s - (time.monotonic() - t0)))
+    def _drain_channels(self) -> int:
+        """The drain thread's work (:meth:`~streamosr.io.zenoh.hub.ZenohHub._drain_loop`)."""
+        return self.drain_once()
 
     def drain_once(self) -> int:
         """Take what every channel holds now and queue it, one hub item per topic and key (lists of
@@ -205,8 +199,6 @@ class RmwZenohHub(ZenohHub):
 
     def close(self) -> None:
         self._closed.set()
-        if self._drainer is not None and self._drainer is not threading.current_thread():
-            self._drainer.join(5.0)
         for s in list(self._data_subs.values()):
             if s is not None:
                 self._subs.append(s)

@@ -210,10 +210,16 @@ class ZenohHub:
             for r in self.robots
         ]
         if self.drain_ms > 0:
-            self._drain_thread = threading.Thread(target=self._drain_loop, name="zenoh-hub-drain", daemon=True)
-            self._drain_thread.start()
+            self._start_drain()
 
     # -- the drain thread ------------------------------------------------------------
+    def _start_drain(self) -> None:
+        """Start the drain thread, once (a hub of another key layout: when its first channel exists)."""
+        if self._drain_thread is None:
+            self._drain_thread = threading.Thread(target=self._drain_loop, name=f"{type(self).__name__}-drain",
+                                                  daemon=True)
+            self._drain_thread.start()
+
     def _drain_loop(self) -> None:
         """Every ``drain_ms`` (:data:`IDLE_DRAIN_MS` when idle), what the channels hold, queued."""
         import zenoh
@@ -233,7 +239,8 @@ class ZenohHub:
 
     def _drain_channels(self) -> int:
         """Queue what every channel holds now, each robot's samples in one hand-off (hold
-        ``_drain_lock``); returns how many samples were taken."""
+        ``_drain_lock``); returns how many samples were taken (a hub of another key layout
+        drains its own channels)."""
         got: dict[str, list[HubItem]] = {}
         n = 0
         for sub in self._subs:
