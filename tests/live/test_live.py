@@ -17,6 +17,7 @@ import pytest
 from streamosr.io.payload import to_jsonable
 from streamosr.io.zenoh.config import open_session
 from streamosr_haptics.operators.messages import PROPERTIES
+from streamosr_haptics.simulator.session import GAP_NS
 from streamosr_haptics.workflows.commands.monitor import MonitorState, watch
 from streamosr_haptics.workflows.live.command import Worker, replay
 from streamosr_haptics.workflows.live.sim_robot import publish_session, session_messages
@@ -228,8 +229,11 @@ def _worker(router, **kw) -> tuple[Worker, threading.Thread, dict]:
 def test_publisher_killed_mid_trial_then_next_session_processed(router, tmp_path):
     ep = router[0]
     said: list[str] = []
+    # silent for longer than the robot's idle between two trials (GAP_NS), so only the kill ends the run
+    silence_s = GAP_NS / 1e9 + 0.5
     w, t, summary = _worker(router, robots=["kill-1"], out=str(tmp_path / "res.mcap"),
-                            state_dir=str(tmp_path / "state"), overrides=["source.silence_s=1.0"], log=said.append)
+                            state_dir=str(tmp_path / "state"), overrides=[f"source.silence_s={silence_s:g}"],
+                            log=said.append)
     s = open_session(mode="client", connect=router)
     starts: list[dict] = []
     sub = s.declare_subscriber("streamosr/kill-1/trial", lambda x: starts.append(json.loads(x.payload.to_bytes())))
