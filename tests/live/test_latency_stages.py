@@ -88,10 +88,17 @@ def test_metrics_are_published_when_new_and_an_ended_runs_again_only_every_repea
     publish()
     assert [k for k, _ in sent[2:]] == ["streamosr/arm-1/out/worker"]
     clock[0] += lw.METRICS_REPEAT_S
+    encoded: list = []
+    real_dumps = lw.json.dumps
+    monkeypatch.setattr(lw.json, "dumps", lambda *a, **kw: encoded.append(1) or real_dumps(*a, **kw))
     publish()  # both unchanged for the repeat period: again, for a monitor that joined late
-    assert len(sent) == 5
+    assert len(sent) == 5 and sent[3:] == [sent[2], sent[1]]  # what each sent last, the same bytes
+    assert encoded == []  # a repeat puts the JSON made when the metrics were new
     publish(force=True)  # the worker's last word
-    assert len(sent) == 7
+    assert len(sent) == 7 and encoded == []
+    runs["arm-2"].metrics = {"robot": "arm-2", "running": False, "t_ns": 3}  # new ones are encoded anew
+    publish()
+    assert sent[-1] == ("streamosr/arm-2/out/worker", real_dumps(runs["arm-2"].metrics, separators=(",", ":")))
 
 
 class _Cycle:

@@ -315,7 +315,7 @@ class Worker:
         self._labels: Any = None  # streamosr_haptics.workflows.commands.label.LiveLabels: the cmd/label topic
         self._metric_pubs: dict[str, Any] = {}
         self._metric_seq = 0
-        self._metrics_sent: dict[str, tuple[dict[str, Any], float]] = {}  # robot -> (doc, when)
+        self._metrics_sent: dict[str, tuple[dict[str, Any], float, str]] = {}  # robot -> (doc, when, its JSON)
         self._gc = GcPauses(freeze_after_ms=GC_FREEZE_AFTER_MS, freeze_every_s=GC_FREEZE_EVERY_S)
         self._nice = os.getpriority(os.PRIO_PROCESS, 0)  # the host's (systemd Nice=, or bench live's)
         self._cpu_latency = _held_cpu_latency_us()
@@ -511,9 +511,10 @@ class Worker:
     def _publish_metrics(self, force: bool = False) -> None:
         """Publish each robot's metrics that are new since the last call; unchanged ones (a
         robot whose run ended) again every :data:`METRICS_REPEAT_S`, for a monitor that joins
-        late. Serialising is what costs (about 1 ms per robot, holding the GIL the dispatcher
+        late. Serialising is what costs (about 0.1 ms per robot, holding the GIL the dispatcher
         needs): republishing every robot ever seen each second made the p99 of ``bench live``
-        grow with the robots of earlier steps."""
+        grow with the robots of earlier steps; a repeat puts the JSON made when the metrics were
+        new again (a worker that served a thousand robots repeats them for the puts alone)."""
         if self._session is None:
             return
         import zenoh
@@ -524,16 +525,17 @@ class Worker:
             if metrics is None:
                 continue
             last = self._metrics_sent.get(robot)
-            if not force and last is not None and last[0] is metrics and now - last[1] < METRICS_REPEAT_S:
+            same = last is not None and last[0] is metrics
+            if not force and same and now - last[1] < METRICS_REPEAT_S:
                 continue
-            self._metrics_sent[robot] = (metrics, now)
             key = output_key(robot, "/worker", self.root)
             pub = self._metric_pubs.get(key)
             if pub is None:
                 pub = self._session.declare_publisher(key, encoding=zenoh.Encoding.APPLICATION_JSON,
                                                       congestion_control=zenoh.CongestionControl.DROP)
                 self._metric_pubs[key] = pub
-            data = json.dumps(to_jsonable(metrics), separators=(",", ":"))
+            data = last[2] if same else json.dumps(to_jsonable(metrics), separators=(",", ":"))
+            self._metrics_sent[robot] = (metrics, now, data)
             self._metric_seq += 1
             pub.put(data, attachment=encode_attachment(self._epoch, self._metric_seq, time.time_ns(), time.time_ns()))
 
