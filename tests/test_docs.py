@@ -117,6 +117,7 @@ QUOTES: list[tuple[str, str, Callable[[], Any]] | tuple[str, str, Callable[[], A
      lambda: tuple(reversed(assigned("workflows/bench/live.py", "ramp_host"))), lambda a, b: (ints(a), ints(b))),
     ("LIVE.md", r"its step of (\d+) robots \(`TARGET_ROBOTS`\)", lambda: constant(BENCH, "TARGET_ROBOTS")),
     ("LIVE.md", r"freezes what exists every ([\d.]+) s \(`GC_FREEZE_EVERY_S`", lambda: constant(WORKER, "GC_FREEZE_EVERY_S")),
+    ("ROS2.md", r"unsubscribed (\d+) s later \(`RETIRE_S`\)", lambda: constant("streamosr.io.rmw_zenoh.hub", "RETIRE_S")),
     ("LIVE.md", r"the thread drains every\s+(\d+) ms \(`IDLE_DRAIN_MS`\)",
      lambda: constant("streamosr.io.zenoh.hub", "IDLE_DRAIN_MS")),
     ("LIVE.md", r"never fell more than (\d+) ms behind its schedule and the\s+p99 latency is under (\d+) ms",

@@ -20,7 +20,11 @@ one batch per topic; the price is at most ``drain_ms`` more latency (``bench liv
 
 A robot is *alive* while one of its publishers' tokens is; it *appears* with its first and
 *goes* with its last (counted, and told to ``log``), which ends its pipeline as for a streamosr
-robot whose token went.
+robot whose token went. A topic whose last publisher's token went is unsubscribed ``retire_s``
+later, after a last drain of its channel (what was sent before the token went and is still on
+its way is queued first): a worker serving a fleet whose robots come and go keeps subscribers
+only for the topics that have a publisher. A publisher of the topic that comes back in the
+meantime keeps the subscriber; one that comes after gets a new one.
 """
 
 from __future__ import annotations
@@ -40,6 +44,9 @@ __all__ = ["RmwZenohHub", "Route"]
 #: the drain thread empties the data subscribers' FIFO channels this often (ms)
 DRAIN_MS = 50.0
 
+#: a topic is unsubscribed this long (s) after its last publisher's liveliness token went
+RETIRE_S = 2.0
+
 #: ``route(topic, msgtype) -> robot id | None``
 Route = Callable[[str, str], "str | None"]
 
@@ -57,7 +64,7 @@ class RmwZenohHub(ZenohHub):
 
     def __init__(self, session: Any, robots: Sequence[str] = ("*",), *, domain: int = 0, route: Route,
                  root: str = KEY_ROOT, queue_size: int = 4096, log: Callable[[str], None] | None = _stderr,
-                 drain_ms: float = DRAIN_MS):
+                 drain_ms: float = DRAIN_MS, retire_s: float = RETIRE_S):
         self.domain = int(domain)
         self._channels: list[tuple[Any, str, str]] = []  # (subscriber, robot, topic), drained together
         self.route = route
@@ -65,8 +72,10 @@ class RmwZenohHub(ZenohHub):
         self._glock = threading.Lock()
         self._pubs: dict[str, tuple[str, Any]] = {}  # token key -> (robot, entity)
         self._topics: dict[str, dict[str, str]] = {}  # robot -> topic -> type
-        self._topic_robot: dict[str, str] = {}
-        self._data_subs: dict[str, Any] = {}
+        self._data_subs: dict[str, Any] = {}  # topic -> its data subscriber (None while declared)
+        self.retire_s = float(retire_s)
+        self._retire: dict[str, float] = {}  # topic without a publisher -> when to unsubscribe (monotonic)
+        self.retired_topics = 0
         self.appeared: dict[str, int] = {}
         self.disappeared: dict[str, int] = {}
         self.bad_tokens = 0
@@ -116,7 +125,7 @@ class RmwZenohHub(ZenohHub):
             first = not any(r == robot for r, _ in self._pubs.values())
             self._pubs[key] = (robot, e)
             self._topics.setdefault(robot, {})[e.topic] = e.msgtype
-            self._topic_robot[e.topic] = robot
+            self._retire.pop(e.topic, None)  # a publisher again: the subscriber stays
             new_topic = e.topic not in self._data_subs
             if new_topic:
                 self._data_subs[e.topic] = None
@@ -142,8 +151,10 @@ class RmwZenohHub(ZenohHub):
             got = self._pubs.pop(key, None)
             if got is None:
                 return
-            robot = got[0]
+            robot, topic = got[0], got[1].topic
             last = not any(r == robot for r, _ in self._pubs.values())
+            if not any(e.topic == topic for _, e in self._pubs.values()):
+                self._retire[topic] = time.monotonic() + self.retire_s
         if last:
             with self._lock:
                 self._alive[robot] = False
@@ -164,7 +175,8 @@ class RmwZenohHub(ZenohHub):
         got: dict[str, list[tuple]] = {}
         recv_ns = now_ns()
         n = 0
-        for sub, robot, topic in self._channels:
+        retiring = self._take_retiring() if self._retire else []
+        for sub, robot, topic in (self._channels + retiring) if retiring else self._channels:
             by_key: dict[str, tuple[list[bytes], list[bytes | None]]] = {}
             while (sample := sub.try_recv()) is not None:
                 key = str(sample.key_expr)
@@ -181,7 +193,23 @@ class RmwZenohHub(ZenohHub):
                 n += len(datas)
         if got:
             self._put_many(got, counts=n)
+        for sub, _, _ in retiring:  # drained above; nothing reads it now (this is the drain thread)
+            sub.undeclare()
         return n
+
+    def _take_retiring(self) -> list[tuple[Any, str, str]]:
+        """The channels of the topics due to be unsubscribed, taken out of the drain's list."""
+        now = time.monotonic()
+        with self._glock:
+            due = {t for t, at in self._retire.items() if at <= now and self._data_subs.get(t) is not None}
+            if not due:
+                return []
+            for t in due:
+                del self._retire[t], self._data_subs[t]
+            retiring = [c for c in self._channels if c[2] in due]
+            self._channels = [c for c in self._channels if c[2] not in due]
+            self.retired_topics += len(due)
+        return retiring
 
     # -- what was discovered ------------------------------------------------------------
     def topics(self, robot: str) -> dict[str, str]:
@@ -193,8 +221,10 @@ class RmwZenohHub(ZenohHub):
         """Counters of the discovery (robots appeared / gone, topics not used, bad tokens)."""
         with self._glock:
             publishers = sorted(f"{e.topic} [{e.msgtype}]" for _, e in self._pubs.values())
+            subscribed = sorted(self._data_subs)
         return {"domain": self.domain, "appeared": dict(self.appeared), "disappeared": dict(self.disappeared),
                 "publishers": publishers, "unused_topics": dict(sorted(self.unused_topics.items())),
+                "subscribed_topics": subscribed, "retired_topics": self.retired_topics,
                 "bad_tokens": self.bad_tokens}
 
     def close(self) -> None:
