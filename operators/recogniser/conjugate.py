@@ -117,13 +117,22 @@ def _multigammaln(a: np.ndarray, d: int) -> np.ndarray:
 ONE_CLASS_K0 = 0.1
 
 
+#: the full prior's ``nu0 - D + 1`` at most: where every known class has the same spread the
+#: marginal likelihood rises without bound along ``nu0`` (``psi0 / nu0`` fixed, a Student-t of
+#: ten thousand degrees of freedom is a Gaussian), and the optimiser would follow that ridge to its
+#: iteration cap (28,000 evaluations instead of about 700)
+NU0_CAP = 1e4
+_LOG_NU0_CAP = math.log(NU0_CAP)
+
+
 def fit_prior(Z: np.ndarray, y: np.ndarray, covariance: str = "full") -> Prior:
     """Empirical-Bayes prior from labelled rows: type-II maximum likelihood over the classes.
 
     ``m0`` is the mean of the class means; the rest maximise the sum over classes of the
     log marginal likelihood of their rows (fit time only: scipy's optimiser, numpy). With one
     class the spread of class centres cannot be learnt (the likelihood grows without bound in
-    ``k0``): ``k0`` is then fixed at :data:`ONE_CLASS_K0`, the rest fitted as usual.
+    ``k0``): ``k0`` is then fixed at :data:`ONE_CLASS_K0`, the rest fitted as usual. Classes
+    that all have the same spread put ``nu0`` at :data:`NU0_CAP` (the rest fitted there).
 
     >>> rng = np.random.default_rng(3)
     >>> Z = np.vstack([rng.normal(rng.normal(0, 2, 2), 0.5, (30, 2)) for _ in range(8)])
@@ -164,10 +173,18 @@ def fit_prior(Z: np.ndarray, y: np.ndarray, covariance: str = "full") -> Prior:
                      + d / 2.0 * float(np.log(k0 / kn).sum()))
             return -total
 
+        def capped(intermediate_result: Any) -> None:  # (scipy's name) the classes share one spread
+            if intermediate_result.x[d] > _LOG_NU0_CAP:
+                raise StopIteration
+
         start = np.concatenate([np.log(pooled * 3.0), [np.log(4.0)], [] if fixed_k0 else [np.log(0.1)]])
-        res = minimize(nll, start, method="Nelder-Mead",
-                       options={"maxiter": 4000, "xatol": 1e-6, "fatol": 1e-8})
+        opts = {"maxiter": 4000, "xatol": 1e-6, "fatol": 1e-8}
+        res = minimize(nll, start, method="Nelder-Mead", options=opts, callback=capped)
         th = res.x
+        if th[d] > _LOG_NU0_CAP:  # nu0 at its cap, the scale and k0 fitted there
+            rest = minimize(lambda t: nll(np.insert(t, d, _LOG_NU0_CAP)), np.delete(th, d),
+                            method="Nelder-Mead", options=opts)
+            th = np.insert(rest.x, d, _LOG_NU0_CAP)
         nu0 = d - 1.0 + float(np.exp(th[d]))
         k0 = ONE_CLASS_K0 if fixed_k0 else float(np.exp(th[d + 1]))
         return Prior("full", np.ascontiguousarray(m0), np.asarray(k0), nu0,

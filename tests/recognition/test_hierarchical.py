@@ -107,6 +107,35 @@ def test_the_prior_of_a_new_class_is_learnt_from_the_known_classes():
         assert 0.5 < drop < 20
 
 
+def test_classes_of_one_spread_put_the_prior_at_its_cap_without_running_to_the_iteration_limit(monkeypatch):
+    """Homoscedastic classes: the marginal likelihood rises along nu0 without bound; the fit stops
+    at NU0_CAP and fits the scale there, in a few hundred evaluations (not the 28,000 of maxiter)."""
+    import scipy.optimize
+
+    from streamosr_haptics.operators.recogniser.conjugate import NU0_CAP
+
+    runs = []
+    minimize = scipy.optimize.minimize
+
+    def counted(*a, **kw):
+        res = minimize(*a, **kw)
+        runs.append(res.nfev)
+        return res
+
+    monkeypatch.setattr(scipy.optimize, "minimize", counted)
+    rng = np.random.default_rng(4)
+    Z = np.vstack([rng.normal(rng.normal(0, 3, 3), 0.2, (40, 3)) for _ in range(8)])  # one spread
+    p = fit_prior(Z, np.repeat(np.arange(8), 40), "full")
+    assert p.nu0 - 3 + 1 == pytest.approx(NU0_CAP)
+    assert sum(runs) < 3000 and len(runs) == 2  # the ridge, then the scale at the cap
+    assert np.diag(p.psi0) / p.nu0 == pytest.approx(np.full(3, 0.04), rel=0.15)  # the shared variance
+    runs.clear()
+    spreads = np.repeat(rng.uniform(0.05, 1.0, 8), 40)[:, None]  # classes of their own spreads
+    Z2 = np.vstack([rng.normal(rng.normal(0, 3, 3), 1.0, (40, 3)) for _ in range(8)]) * spreads
+    q = fit_prior(Z2, np.repeat(np.arange(8), 40), "full")
+    assert q.nu0 - 3 + 1 < NU0_CAP / 100 and len(runs) == 1  # an interior optimum: one run, no cap
+
+
 def test_promoted_class_is_recognised_and_keeps_learning():
     Xtr, ytr, novel, _ = _objects()
     m = BayesOpenSet(seed=0).fit(Xtr, ytr)
