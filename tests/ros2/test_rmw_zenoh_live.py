@@ -40,14 +40,17 @@ def results(path: Path) -> list[tuple[str, dict]]:
 
 
 def serve(msgs, tmp_path: Path, *, domain: int, drop: set[int] | None = None, profile: dict | None = None,
-          type_hash: dict | None = None) -> tuple[dict, list[tuple[str, dict]]]:
+          type_hash: dict | None = None, workers: list | None = None) -> tuple[dict, list[tuple[str, dict]]]:
     """A worker (peer, connecting to the robot, as rmw_zenoh's sessions talk peer to peer) serving
-    the fake robot until it goes; returns the worker's summary and the robot's results."""
+    the fake robot until it goes; returns the worker's summary and the robot's results (``workers``
+    gets the worker)."""
     robot_session = open_session(mode="peer", listen=["tcp/127.0.0.1:0"], adminspace=True)
     try:
         w = Worker(session=dict(mode="peer", connect=listening_locators(robot_session), listen=[]),
                    exit_when_done=True, rmw_zenoh=True, domain=domain, profile=profile or {},
                    out=str(tmp_path / "res.mcap"), max_wait_s=30)
+        if workers is not None:
+            workers.append(w)
         ready = threading.Event()
         summary: dict = {}
         t = threading.Thread(target=lambda: summary.update(w.run(ready)), daemon=True)
@@ -67,10 +70,17 @@ def serve(msgs, tmp_path: Path, *, domain: int, drop: set[int] | None = None, pr
 
 def test_live_features_equal_estimate_on_the_same_samples_as_a_bag(sponge, tmp_path):
     trials, bag, msgs = sponge
-    summary, res = serve(msgs, tmp_path, domain=11)
+    workers: list = []
+    summary, res = serve(msgs, tmp_path, domain=11, workers=workers)
     r = summary["robots"]["ros2"]
     assert (r["errors"], r["gaps"], r["missing"], r["dead_letters"]) == ([], 0, 0, 0)
     assert r["messages"] == len(msgs.messages)  # every message, once
+    # where the force lots spent their time: one observation per lot of the wrench topic
+    w = workers[0]
+    lat = w.robot_metrics(w._robots["ros2"])["latency"]
+    forces = sum(1 for t, _, _ in msgs.messages if t == "/ft_sensor/wrench")
+    assert 0 < lat["transport"]["n"] == lat["queue"]["n"] == lat["compute"]["n"] < forces
+    assert 0 <= lat["queue"]["max_ms"] < 30_000 and lat["transport"]["max_ms"] < 30_000
     assert summary["rmw_zenoh"]["appeared"] == {"ros2": 1} and summary["rmw_zenoh"]["disappeared"] == {"ros2": 1}
     ends = [p for t, p in res if t == "/trial/end"]
     assert [e["primitive"] for e in ends] == ["tap", "indent", "slide"] and all(e["valid"] for e in ends)

@@ -29,6 +29,7 @@ from typing import Any
 from streamosr import __version__
 from streamosr.errors import SpecError, UserError
 from streamosr.io.payload import to_jsonable
+from streamosr.io.rmw_zenoh.layout import dds_type_name, decode_attachment
 from streamosr.io.zenoh.config import (
     open_session,
 )
@@ -91,7 +92,7 @@ GC_COMPACT_WITHIN_S = 600.0
 class _RobotRun:
     """One robot's pipeline runs (one after another) and what they did."""
 
-    def __init__(self, robot: str):
+    def __init__(self, robot: str, force_dds: str = ""):
         self.robot = robot
         self.runs = 0
         self.resumed = 0
@@ -102,7 +103,7 @@ class _RobotRun:
         self.back = threading.Event()
         self.back.set()
         self.metrics: dict[str, Any] | None = None  # the latest robot_metrics(), set by the dispatcher
-        self.latency = _Stages()
+        self.latency = _Stages(force_dds)
 
 
 class _Stages:
@@ -112,27 +113,44 @@ class _Stages:
     not the history a robot's cache replays when it appears), ``queue`` from
     there until the dispatcher takes it, ``compute`` until the pipeline has processed (and
     published the outputs of) the group it came in; ``snapshot`` times the state saves
-    (made after a group is processed: counted in that group's ``compute`` too)."""
+    (made after a group is processed: counted in that group's ``compute`` too).
 
-    __slots__ = ("transport", "queue", "compute", "snapshot")
+    A ROS 2 robot on rmw_zenoh (``force_dds``: its force type as rmw_zenoh names it,
+    ``geometry_msgs::msg::dds_::WrenchStamped_``): one observation per lot of its force topic
+    that a drain took, for the lot's last message (its attachment's source timestamp); its
+    ``transport`` runs to that drain, so it holds up to ``drain_ms`` of the channel's wait."""
 
-    def __init__(self) -> None:
+    __slots__ = ("transport", "queue", "compute", "snapshot", "force_dds")
+    STAGES = ("transport", "queue", "compute", "snapshot")
+
+    def __init__(self, force_dds: str = "") -> None:
         self.transport = StageHistogram()
         self.queue = StageHistogram()
         self.compute = StageHistogram()
         self.snapshot = StageHistogram()
+        self.force_dds = force_dds + ";" if force_dds else ""
 
     def observe(self, items: list[tuple], taken_ns: int, done_ns: int) -> None:
+        dds = self.force_dds
         for item in items:
-            if item[1] == "force" and not (len(item) > 6 and item[6]):  # history replies: not live
+            if dds:  # (robot, topic, payloads, attachments, "<dds type>;<hash>", recv_ns)
+                if not (item[4].startswith(dds) and item[3]):
+                    continue
+                try:
+                    pub: int | None = decode_attachment(item[3][-1]).source_ts
+                except ValueError:  # the source counts and drops it
+                    continue
+            elif item[1] == "force" and not (len(item) > 6 and item[6]):  # history replies: not live
                 pub = attachment_pub_ns(item[3])
-                if pub is not None:
-                    self.transport.add_ns(item[5] - pub)
-                    self.queue.add_ns(taken_ns - item[5])
-                    self.compute.add_ns(done_ns - taken_ns)
+            else:
+                continue
+            if pub is not None:
+                self.transport.add_ns(item[5] - pub)
+                self.queue.add_ns(taken_ns - item[5])
+                self.compute.add_ns(done_ns - taken_ns)
 
     def to_json(self) -> dict[str, Any]:
-        return {k: getattr(self, k).to_json() for k in self.__slots__}
+        return {k: getattr(self, k).to_json() for k in self.STAGES}
 
 
 class _Pipe:
@@ -486,6 +504,17 @@ class Worker:
             self._model_error = f"{type(exc).__name__}: {exc}"
 
     # -- metrics ------------------------------------------------------------------------
+    def _force_dds(self, robot: str) -> str:
+        """A ROS 2 robot's force type as rmw_zenoh names it (for its latency stages); "" for ours."""
+        if not self.rmw_zenoh:
+            return ""
+        # deferred: ROS 2 robots on rmw_zenoh only (--rmw-zenoh)
+        from streamosr_haptics.operators.ros2_profile import DEFAULT_TYPE, parse_profile
+        from streamosr_haptics.workflows.ros2_input import rmw_robot_ids
+
+        types = {rid: r.force.type for rid, r in zip(rmw_robot_ids(self.profile), parse_profile(self.profile))}
+        return dds_type_name(types.get(robot) or DEFAULT_TYPE["force"])
+
     def robot_metrics(self, rr: _RobotRun) -> dict[str, Any]:
         """What the worker knows of one robot's pipeline (published as ``out/worker``)."""
         m: dict[str, Any] = {"robot": rr.robot, "worker": self.worker_id, "running": rr.running,
@@ -584,7 +613,7 @@ class Worker:
                         with self._lock:
                             rr = self._robots.get(robot)
                             if rr is None:
-                                rr = self._robots[robot] = _RobotRun(robot)
+                                rr = self._robots[robot] = _RobotRun(robot, self._force_dds(robot))
                                 rr.back.clear()
                         try:
                             pipe = pipes[robot] = _Pipe(self, rr)
