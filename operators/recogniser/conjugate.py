@@ -124,6 +124,11 @@ ONE_CLASS_K0 = 0.1
 NU0_CAP = 1e4
 _LOG_NU0_CAP = math.log(NU0_CAP)
 
+#: the least within-class variance a fitted prior or shape states (scaled units, where the
+#: features' spread is about 1): known classes of one row each (no scatter) teach no spread, and
+#: a zero one made a new class's predictive singular (its distances inf, its decisions NaN)
+VAR_FLOOR = 1e-9
+
 
 def fit_prior(Z: np.ndarray, y: np.ndarray, covariance: str = "full") -> Prior:
     """Empirical-Bayes prior from labelled rows: type-II maximum likelihood over the classes.
@@ -188,7 +193,7 @@ def fit_prior(Z: np.ndarray, y: np.ndarray, covariance: str = "full") -> Prior:
         nu0 = d - 1.0 + float(np.exp(th[d]))
         k0 = ONE_CLASS_K0 if fixed_k0 else float(np.exp(th[d + 1]))
         return Prior("full", np.ascontiguousarray(m0), np.asarray(k0), nu0,
-                     np.ascontiguousarray(np.diag(np.exp(th[:d]))))
+                     np.ascontiguousarray(np.diag(np.maximum(np.exp(th[:d]), VAR_FLOOR * nu0))))
     ss = np.array([np.diag(s) for s in scatter])  # (K, D)
     a0, b0, k0 = np.empty(d), np.empty(d), np.empty(d)
     for j in range(d):
@@ -205,6 +210,7 @@ def fit_prior(Z: np.ndarray, y: np.ndarray, covariance: str = "full") -> Prior:
         res = minimize(nll1, np.log([2.0, 2.0 * v] + ([] if fixed_k0 else [0.1])), method="Nelder-Mead",
                        options={"maxiter": 4000, "xatol": 1e-7, "fatol": 1e-9})
         a0[j], b0[j] = np.exp(res.x[:2])
+        b0[j] = max(b0[j], VAR_FLOOR * a0[j])
         k0[j] = ONE_CLASS_K0 if fixed_k0 else float(np.exp(res.x[2]))
     return Prior("diag", np.ascontiguousarray(m0), k0, a0=a0, b0=b0)
 
@@ -538,7 +544,8 @@ def fit_shapes(Z: np.ndarray, y: np.ndarray, grid: np.ndarray | None = None
     _, n, _, scatter = class_stats(Z, y)
     k, d = len(n), Z.shape[1]
     cov = scatter / np.maximum(n - 1.0, 1.0)[:, None, None]
-    cov = cov + np.eye(d) * 1e-9 * np.maximum(np.trace(cov, axis1=1, axis2=2) / d, 1e-12)[:, None, None]
+    scale = np.trace(cov, axis1=1, axis2=2) / d
+    cov = cov + np.eye(d) * np.where(scale > 0, 1e-9 * np.maximum(scale, 1e-12), VAR_FLOOR)[:, None, None]
     grid = np.geomspace(d + 1.5, 400.0, 40) if grid is None else np.asarray(grid, float)
 
     def mgl(a: float) -> float:

@@ -136,6 +136,24 @@ def test_classes_of_one_spread_put_the_prior_at_its_cap_without_running_to_the_i
     assert q.nu0 - 3 + 1 < NU0_CAP / 100 and len(runs) == 1  # an interior optimum: one run, no cap
 
 
+def test_a_known_class_of_one_row_still_gives_finite_decisions():
+    """No within-class spread to learn (one known class, one training row, as a tiny recording
+    gives): the prior's and the shapes' variance floor keeps every predictive finite, so no
+    distance is inf and no decision NaN (it was, for every seed here, before the floor)."""
+    import warnings
+
+    for seed in range(3):
+        rng = np.random.default_rng(seed)
+        Xtr = np.exp(rng.normal(0, 1, (1, 4)))
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # an inf - inf in the distances is a RuntimeWarning
+            m = BayesOpenSet(seed=0).fit(Xtr, np.array(["a"]))
+            steps = [m.learn_one(x) for x in np.exp(rng.normal(0, 1, (8, 4)))]
+            steps.append(m.learn_one(Xtr[0]))
+        assert all(np.isfinite(s.score) for s in steps)
+        assert (steps[-1].known, steps[-1].label) == (True, "a")  # its own row: the class
+
+
 def test_promoted_class_is_recognised_and_keeps_learning():
     Xtr, ytr, novel, _ = _objects()
     m = BayesOpenSet(seed=0).fit(Xtr, ytr)
