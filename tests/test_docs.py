@@ -86,6 +86,7 @@ def ints(text: str) -> list[int]:
 
 
 RUNNER = "streamosr.runner"
+CONJUGATE = "streamosr_haptics.operators.recogniser.conjugate"
 WORKER = "streamosr_haptics.workflows.live.worker"
 BENCH = "streamosr_haptics.workflows.bench.live"
 FEED = "streamosr_haptics.workflows.service.rows:FeatureFeed"
@@ -117,6 +118,9 @@ QUOTES: list[tuple[str, str, Callable[[], Any]] | tuple[str, str, Callable[[], A
      lambda: tuple(reversed(assigned("workflows/bench/live.py", "ramp_host"))), lambda a, b: (ints(a), ints(b))),
     ("LIVE.md", r"its step of (\d+) robots \(`TARGET_ROBOTS`\)", lambda: constant(BENCH, "TARGET_ROBOTS")),
     ("LIVE.md", r"freezes what exists every ([\d.]+) s \(`GC_FREEZE_EVERY_S`", lambda: constant(WORKER, "GC_FREEZE_EVERY_S")),
+    ("BAYES.md", r"`NU0_CAP` \(([\d,]+) degrees", lambda: constant(CONJUGATE, "NU0_CAP"),
+     lambda a: float(a.replace(",", ""))),
+    ("BAYES.md", r"at least `VAR_FLOOR` \(([\de.-]+) in scaled", lambda: constant(CONJUGATE, "VAR_FLOOR")),
     ("ROS2.md", r"unsubscribed (\d+) s later \(`RETIRE_S`\)", lambda: constant("streamosr.io.rmw_zenoh.hub", "RETIRE_S")),
     ("LIVE.md", r"the thread drains every\s+(\d+) ms \(`IDLE_DRAIN_MS`\)",
      lambda: constant("streamosr.io.zenoh.hub", "IDLE_DRAIN_MS")),
