@@ -153,7 +153,8 @@ def ros2_messages(robot: str, start_ns: int) -> list[tuple[int, str, bytes]]:
 
 def _attachments(seqs: np.ndarray, stamps: np.ndarray, gid: bytes) -> list[bytes]:
     """rmw_zenoh's attachments (:func:`~streamosr.io.rmw_zenoh.layout.encode_attachment`'s layout:
-    int64 sequence number, int64 source timestamp, the gid's length byte and the gid), made at once."""
+    int64 sequence number, int64 source timestamp, the gid's length byte and the gid), made at once
+    (the publisher writes the time of each put over the source timestamps, ``stamps``)."""
     n = seqs.size
     arr = np.empty((n, 33), np.uint8)
     arr[:, 0:8] = seqs.astype("<i8").view(np.uint8).reshape(n, 8)
@@ -208,7 +209,9 @@ def _publisher(ep: str, robots: list[str], conn: Any, lead_s: float, stagger_s: 
             time.sleep((due - now) / 1e9)
         elif now - due > late:
             late = now - due
-        pub.put(data, attachment=att)
+        # the source timestamp is the time of the put, as rmw_zenoh's publisher stamps it (the
+        # worker's transport stage runs from it)
+        pub.put(data, attachment=b"".join((att[:8], time.time_ns().to_bytes(8, "little"), att[16:])))
         if force:
             force_pub[robots[i]].append((stamp, time.time_ns()))
     cpu = time.process_time() - cpu0
