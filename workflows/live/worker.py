@@ -117,8 +117,9 @@ class _Stages:
 
     A ROS 2 robot on rmw_zenoh (``force_dds``: its force type as rmw_zenoh names it,
     ``geometry_msgs::msg::dds_::WrenchStamped_``): one observation per lot of its force topic
-    that a drain took, for the lot's last message (its attachment's source timestamp); its
-    ``transport`` runs to that drain, so it holds up to ``drain_ms`` of the channel's wait."""
+    that a drain took, timed for the lot's last message (``transport`` from its attachment's
+    source timestamp, rmw_zenoh's time of the put, to the drain; the lot's earlier messages
+    waited longer in the channel, up to ``drain_ms``)."""
 
     __slots__ = ("transport", "queue", "compute", "snapshot", "force_dds")
     STAGES = ("transport", "queue", "compute", "snapshot")
