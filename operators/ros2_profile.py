@@ -30,6 +30,7 @@ streamosr.errors.UserError: robot profile: force.normal.scale must be a number; 
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -51,6 +52,7 @@ DEFAULT_FIELDS: dict[str, tuple[str, str]] = {
 #: the message type of each stream when a profile names none
 DEFAULT_TYPE = {"force": WRENCH, "position": POSE}
 _ROBOT_KEYS = {"name", "session", "stamp", "object", "force", "position", "trials"}
+_MSGTYPE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*/msg/[A-Za-z][A-Za-z0-9_]*$")
 _STREAM_KEYS = {"topic", "type", "mounting", "normal", "tangential", "stamp", "estimated"}
 _AXIS_KEYS = {"field", "joint", "sign", "scale"}
 _TRIAL_KEYS = {"topic", "mode", "ground_truth"}
@@ -143,7 +145,11 @@ def _stream(t: Any, where: str) -> StreamMap:
         raise _bad(where + "estimated", "true or false", est)
     if est and where.endswith("position."):
         raise _bad(where + "estimated", "left out (only the force can be estimated)", est)
-    return StreamMap(_str(t, "topic", where), _str(t, "type", where), normal, tangential,
+    typ = _str(t, "type", where)
+    if typ and _MSGTYPE.match(typ) is None:  # else no topic ever matches it, and nothing says why
+        raise _bad(where + "type", "a ROS message type, 'package/msg/Name' (ROS 1 bags' types too, as rosbags "
+                   "names them: 'geometry_msgs/msg/WrenchStamped')", typ)
+    return StreamMap(_str(t, "topic", where), typ, normal, tangential,
                      _str(t, "stamp", where, "", ("", "header", "log")), est)
 
 

@@ -101,6 +101,11 @@ def test_bad_profile_names_the_key(bags, tmp_path):
     prof.write_text('[force]\ntopc = "/x"\n')
     with pytest.raises(UserError, match=r"unknown key 'force.topc'"):
         estimate([str(bags["markers"])], str(tmp_path / "f.csv"), quiet=True, profile=str(prof))
+    for typ in ("WrenchStamped", "geometry_msgs/WrenchStamped"):  # a ROS 1 habit, or the bare name
+        prof.write_text(f'[position]\ntype = "{typ}"\n')
+        with pytest.raises(UserError, match=rf"position.type must be a ROS message type, 'package/msg/Name' .*"
+                                            rf"got '{typ}'"):
+            estimate([str(bags["markers"])], str(tmp_path / "f.csv"), quiet=True, profile=str(prof))
 
 
 def test_a_folder_that_is_not_a_bag(tmp_path):

@@ -514,7 +514,10 @@ class Worker:
         from streamosr_haptics.workflows.ros2_input import rmw_robot_ids
 
         types = {rid: r.force.type for rid, r in zip(rmw_robot_ids(self.profile), parse_profile(self.profile))}
-        return dds_type_name(types.get(robot) or DEFAULT_TYPE["force"])
+        try:
+            return dds_type_name(types.get(robot) or DEFAULT_TYPE["force"])
+        except ValueError:  # not pkg/msg/Name: the source says so; the stages stay empty
+            return ""
 
     def robot_metrics(self, rr: _RobotRun) -> dict[str, Any]:
         """What the worker knows of one robot's pipeline (published as ``out/worker``)."""
