@@ -513,11 +513,9 @@ class Worker:
         from streamosr_haptics.operators.ros2_profile import DEFAULT_TYPE, parse_profile
         from streamosr_haptics.workflows.ros2_input import rmw_robot_ids
 
+        # (parse_profile refuses a type that is not package/msg/Name, so dds_type_name takes it)
         types = {rid: r.force.type for rid, r in zip(rmw_robot_ids(self.profile), parse_profile(self.profile))}
-        try:
-            return dds_type_name(types.get(robot) or DEFAULT_TYPE["force"])
-        except ValueError:  # not pkg/msg/Name: the source says so; the stages stay empty
-            return ""
+        return dds_type_name(types.get(robot) or DEFAULT_TYPE["force"])
 
     def robot_metrics(self, rr: _RobotRun) -> dict[str, Any]:
         """What the worker knows of one robot's pipeline (published as ``out/worker``)."""
