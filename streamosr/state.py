@@ -119,6 +119,9 @@ def _loads_raw(data: bytes, name: str) -> Any:
 
 def loads_state(data: bytes, *, name: str = "<bytes>") -> Any:
     """Inverse of :func:`dumps_state` (versions 1 and 2); ``name`` is used in error messages."""
+    if not data.startswith((_MAGIC, b"PK\x03\x04")):  # neither kind (np.load would guess a pickle)
+        raise DataError(f"{name}: not a streamosr state file (expected one beginning {_MAGIC!r} or an .npz "
+                        f"archive; it begins {bytes(data[:12])!r})")
     try:
         if data.startswith(_MAGIC):
             doc, arrays = _loads_raw(data, name)

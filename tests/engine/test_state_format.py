@@ -45,3 +45,10 @@ def test_a_cut_file_is_a_data_error():
     data = dumps_state({"a": np.arange(100)})
     with pytest.raises(DataError, match="not a streamosr state file"):
         loads_state(data[:-8], name="cut")
+
+
+def test_a_file_of_another_kind_is_named_by_its_first_bytes_not_numpy_s_pickle_hint():
+    with pytest.raises(DataError, match=r"^t\.csv: not a streamosr state file \(expected one beginning "
+                                        r"b'STREAMOSR-STATE 2\\n' or an \.npz archive; it begins b'a,b\\n1,2\\n'\)$") as e:
+        loads_state(b"a,b\n1,2\n", name="t.csv")
+    assert "pickle" not in str(e.value)
