@@ -23,7 +23,7 @@ from importlib.metadata import entry_points
 from typing import Any
 
 from streamosr import __version__
-from streamosr.errors import DataError, Interrupted, SpecError, StepError, UserError
+from streamosr.errors import DamagedInput, DataError, Interrupted, SpecError, StepError, UserError
 
 __all__ = [
     "add_common",
@@ -257,6 +257,27 @@ def check_complete(result: Any, outputs: Sequence[str | None] = (), *, checkpoin
                       json_emitted=json_emitted)
 
 
+def damage_account(exc: DamagedInput, built: Any) -> DamagedInput:
+    """``exc`` (a source met damaged input), saying what the run wrote and how to keep it.
+
+    The sinks of ``built`` keep their ``.partial`` files, holding everything computed from the
+    readable input; the same run with the source's ``on_damage = "warn"`` writes the same output
+    as the finished file.
+    """
+    # deferred: start-up of every streamosr command; only this one needs it
+    from streamosr.operator import Sink
+
+    ops = built.operators
+    paths = [getattr(ops[n], "path", None) for n in built.order if isinstance(ops[n], Sink)]
+    paths = [p for p in paths if isinstance(p, str)]
+    srcs = [n for n in built.sources if "on_damage" in getattr(type(ops[n]), "params", {})]
+    keep = " or ".join(f"--set {n}.on_damage=warn" for n in srcs)
+    msg = f"{exc}; {outputs_account(paths)}, all that was computed from the readable input"
+    if keep and paths:
+        msg += f" ({keep} keeps it as the finished output)"
+    return DamagedInput(msg)
+
+
 def check_outputs(*pairs: tuple[str, str | None]) -> None:
     """Check up front that every output path given can be written: ``("--out", path), ...``."""
     # deferred: start-up of every streamosr command; only this one needs it
@@ -298,7 +319,10 @@ def run_pipeline(
                 runner.restore(load_state(resume))
             except (ValueError, KeyError, TypeError) as exc:
                 raise DataError(f"{resume}: cannot resume from this state file: {exc}") from None
-        result = runner.run()
+        try:
+            result = runner.run()
+        except DamagedInput as exc:
+            raise damage_account(exc, built) from None
     return result
 
 
@@ -367,7 +391,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
         result = run_pipeline(args.spec, args.set, params=params, stats=args.stats, as_json=args.json,
                               max_messages=args.max_messages, checkpoint=args.checkpoint,
                               checkpoint_every_s=args.checkpoint_every, resume=args.resume)
-    except DataError as exc:  # damaged input: say what was kept
+    except DamagedInput:
+        raise  # run_pipeline said what was written
+    except DataError as exc:  # other bad input met on the way: say what was kept
         raise DataError(f"{exc}; kept: {outputs_account(outputs).removeprefix('wrote ')}") from None
     if args.json:
         emit_json(result.to_json())

@@ -7,7 +7,7 @@ bad value): the CLI prints it as one line and exits with code 2.
 
 from __future__ import annotations
 
-__all__ = ["ConfigError", "DataError", "Interrupted", "SpecError", "StepError", "NotFittedError", "UserError", "ignore_interrupts", "signal_name"]
+__all__ = ["ConfigError", "DamagedInput", "DataError", "Interrupted", "SpecError", "StepError", "NotFittedError", "UserError", "ignore_interrupts", "signal_name"]
 
 
 class UserError(Exception):
@@ -53,6 +53,12 @@ class SpecError(UserError):
 
 class DataError(UserError):
     """Input data (a file, a topic) is damaged or not what was expected."""
+
+
+class DamagedInput(DataError):
+    """A source met damaged input (its ``on_damage`` is ``"error"``) after emitting everything
+    readable: what was computed from it is flushed, and the sinks keep their ``.partial`` files.
+    A command adds what it wrote and how to keep it (``on_damage = "warn"``)."""
 
 
 class NotFittedError(ValueError, AttributeError):

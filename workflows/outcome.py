@@ -24,7 +24,8 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from streamosr.errors import DataError, UserError
+from streamosr.cli import damage_account
+from streamosr.errors import DamagedInput, DataError, UserError
 from streamosr.io.outfile import write_text
 from streamosr.runner import Runner
 from streamosr.state import load_state
@@ -98,7 +99,10 @@ def run_resumable(built: Any, *, progress: Callable[[int], None] | None = None, 
             raise DataError(f"--resume {resume}: cannot resume this run from it: {exc}") from None
         if restored is not None:
             restored()
-    return runner.run()
+    try:
+        return runner.run()
+    except DamagedInput as exc:
+        raise damage_account(exc, built) from None
 
 
 def _top(counts: dict[str, Any], n: int = 4) -> str:

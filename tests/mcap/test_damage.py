@@ -147,10 +147,35 @@ def test_cli_run_exits_2_after_writing_results(chunked, tmp_path):
     assert res.returncode == 2, res.stderr
     assert "Traceback" not in res.stderr
     assert f"{bad}: truncated at byte" in res.stderr
-    assert f"kept: {out}.partial" in res.stderr and res.stderr.count("\n") == 1
+    assert f"wrote {out}.partial" in res.stderr and res.stderr.count("\n") == 1
+    assert "(--set src.on_damage=warn keeps it as the finished output)" in res.stderr
     assert not out.exists()  # incomplete output never under the final name
-    lines = (tmp_path / "ends.jsonl.partial").read_text().splitlines()
-    assert len(lines) >= 5  # the trials replayed before the damage were written
+    partial = (tmp_path / "ends.jsonl.partial").read_text()
+    assert len(partial.splitlines()) >= 5  # the trials replayed before the damage were written
+    # what the error says: the same run with on_damage = "warn" finishes that output
+    res = subprocess.run([sys.executable, "-m", "streamosr", "run", str(spec), "--set", "src.on_damage=warn"],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert out.read_text() == partial
+
+
+def test_estimate_names_its_partial_rows_and_how_to_keep_them(chunked, tmp_path, capsys):
+    """``estimate`` of a cut recording: exit 2, one line naming the rows it wrote (``.partial``)
+    and the setting that keeps them; with that setting the same rows are the finished CSV."""
+    from streamosr.cli import main
+
+    data = chunked.path.read_bytes()
+    bad = tmp_path / "cut.mcap"
+    bad.write_bytes(data[: int(len(data) * 0.7)])
+    out = tmp_path / "f.csv"
+    assert main(["estimate", str(bad), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"{bad}: truncated at byte" in err
+    assert f"wrote {out}.partial (" in err and "(--set source.on_damage=warn keeps it as the finished output)" in err
+    partial = (tmp_path / "f.csv.partial").read_text()
+    assert len(partial.splitlines()) > 1 and not out.exists()
+    assert main(["estimate", str(bad), "--out", str(out), "--set", "source.on_damage=warn"]) == 0
+    assert out.read_text() == partial
 
 
 def test_inspect_exits_2_on_damage(chunked, tmp_path):

@@ -18,7 +18,7 @@ Damage (truncation, CRC mismatch, bad framing; mcap raises ``struct.error``,
 downstream and stays there. A chunk whose compression or CRC is bad is skipped
 whole (its messages are counted as lost) and reading goes on with the next
 chunk; damage to the outer record framing ends that file. With
-``on_damage = "error"`` (the default) the source raises a :class:`DataError`
+``on_damage = "error"`` (the default) the source raises a :class:`~streamosr.errors.DamagedInput` (a ``DataError``)
 naming each file, the byte offset reached and the messages read once
 everything readable has been emitted: the runner flushes every step first, so
 results computed before the damage are written, and the CLI exits with code 2.
@@ -51,7 +51,7 @@ from collections.abc import Callable, Iterator
 from itertools import count
 from typing import Any
 
-from streamosr.errors import ConfigError, DataError
+from streamosr.errors import ConfigError, DamagedInput
 from streamosr.io.mcap.reader import READ_ERRORS, Damage, FileReader
 from streamosr.message import Message
 from streamosr.operator import Param, Source
@@ -183,7 +183,7 @@ class McapSource(Source):
             self._mark(buf)
             yield buf
         if self._any_damage() and self.on_damage == "error":
-            raise DataError(self.damage_report())
+            raise DamagedInput(self.damage_report())
 
     def _mark(self, buf: list[Message]) -> None:
         """Remember the last emitted log time and how many messages at it were emitted."""

@@ -50,7 +50,7 @@ from mcap.exceptions import EndOfFile, RecordLengthLimitExceeded
 from mcap.records import Channel, Chunk, Schema
 from mcap.records import Message as McapMessage
 
-from streamosr.errors import ConfigError, DataError, UserError
+from streamosr.errors import ConfigError, DamagedInput, UserError
 from streamosr.io.mcap.reader import READ_ERRORS, SkippingReader
 from streamosr.io.mcap.records import ChunkError, decompress_chunk, split_chunk
 from streamosr.io.rosbag.batch import Ros2Batch
@@ -342,7 +342,7 @@ class RosbagSource(Source):
         if buf:
             yield buf
         if self._damage and self.on_damage == "error":
-            raise DataError(self.damage_report())
+            raise DamagedInput(self.damage_report())
 
     def damage_report(self) -> str:
         """One line naming every unfinished or damaged file (empty when the bags were intact)."""
