@@ -257,19 +257,19 @@ def check_complete(result: Any, outputs: Sequence[str | None] = (), *, checkpoin
                       json_emitted=json_emitted)
 
 
-def damage_account(exc: DamagedInput, built: Any) -> DamagedInput:
+def damage_account(exc: DamagedInput, built: Any, also: Sequence[str] = ()) -> DamagedInput:
     """``exc`` (a source met damaged input), saying what the run wrote and how to keep it.
 
     The sinks of ``built`` keep their ``.partial`` files, holding everything computed from the
-    readable input; the same run with the source's ``on_damage = "warn"`` writes the same output
-    as the finished file.
+    readable input (``also``: files the command wrote from it besides); the same run with the
+    source's ``on_damage = "warn"`` writes the same output as the finished file.
     """
     # deferred: start-up of every streamosr command; only this one needs it
     from streamosr.operator import Sink
 
     ops = built.operators
     paths = [getattr(ops[n], "path", None) for n in built.order if isinstance(ops[n], Sink)]
-    paths = [p for p in paths if isinstance(p, str)]
+    paths = [p for p in paths if isinstance(p, str)] + list(also)
     srcs = [n for n in built.sources if "on_damage" in getattr(type(ops[n]), "params", {})]
     keep = " or ".join(f"--set {n}.on_damage=warn" for n in srcs)
     msg = f"{exc}; {outputs_account(paths)}, all that was computed from the readable input"

@@ -83,9 +83,12 @@ def add_batch_args(p: argparse.ArgumentParser) -> None:
 
 def run_resumable(built: Any, *, progress: Callable[[int], None] | None = None, checkpoint: str | None = None,
                   resume: str | None = None, checkpoint_every_s: float | None = None,
-                  restored: Callable[[], None] | None = None) -> Any:
+                  restored: Callable[[], None] | None = None,
+                  salvage: Callable[[], Sequence[str]] | None = None) -> Any:
     """Run ``built`` with an optional checkpoint, restored from ``resume`` first (then ``restored()``
-    is called: what the steps count at that point is what the interrupted run had done)."""
+    is called: what the steps count at that point is what the interrupted run had done).
+    On damaged input, ``salvage()`` writes what the command makes of the steps' results (the
+    paths it wrote) before the error names every output."""
     runner = Runner(built, progress=progress, checkpoint=checkpoint, checkpoint_every_s=checkpoint_every_s)
     if resume:
         if not Path(resume).is_file():
@@ -102,7 +105,7 @@ def run_resumable(built: Any, *, progress: Callable[[int], None] | None = None, 
     try:
         return runner.run()
     except DamagedInput as exc:
-        raise damage_account(exc, built) from None
+        raise damage_account(exc, built, salvage() if salvage is not None else ()) from None
 
 
 def _top(counts: dict[str, Any], n: int = 4) -> str:

@@ -146,3 +146,23 @@ def test_replay_with_a_trained_model_decides_each_exploration_when_it_ends(tmp_p
     assert [t for t, _ in decisions] == [t for t, _ in features]
     # and they come while the recording goes on, not all after it
     assert decisions[0][0] < max(ends) and sorted(t for t, _ in decisions) == [t for t, _ in decisions]
+
+
+def test_a_damaged_recording_keeps_its_feature_rows_as_partial_files(tmp_path, capsys):
+    """The feature rows completed before the damage are written (``--features-out``, as
+    ``.partial``) and named with the results; with ``on_damage=warn`` the same rows are the
+    finished table, and the stale ``.partial`` goes."""
+    data = SAMPLE.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: int(len(data) * 0.75)])
+    out, feats = tmp_path / "r.mcap", tmp_path / "f.csv"
+    args = ["replay", str(cut), "--seed", "1", "--known-classes", "2", "--out", str(out),
+            "--features-out", str(feats), "--method", "paper"]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"{cut}: truncated at byte" in err
+    assert f"wrote {out}.partial (" in err and f", {feats}.partial (" in err
+    partial = (tmp_path / "f.csv.partial").read_text()
+    assert len(partial.splitlines()) > 1 and not feats.exists() and not out.exists()
+    assert main([*args, "--set", "source.on_damage=warn"]) == 0
+    assert feats.read_text() == partial and not (tmp_path / "f.csv.partial").exists() and out.exists()

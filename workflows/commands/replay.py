@@ -36,6 +36,7 @@ from streamosr.cli import (
     make_progress,
 )
 from streamosr.errors import DataError, UserError
+from streamosr.io.outfile import PARTIAL_SUFFIX
 from streamosr_haptics.operators.messages import PROPERTIES
 from streamosr_haptics.pipelines import spec_path
 from streamosr_haptics.workflows.commands.curve_plot import save_plot, text_plot
@@ -162,17 +163,29 @@ def replay(
     if print_spec:
         sys.stdout.write(p.to_toml())
         return {}
+    ops = built.operators
+    split, monitor = ops["split"], ops["monitor"]
+
+    def keep_rows(suffix: str = "") -> list[str]:
+        """The feature rows completed so far, kept whatever happened next (``suffix``
+        ``.partial``: from damaged input, never under the name of a finished table)."""
+        table = split.table()
+        if not (features_out and len(table)):
+            return []
+        write_features(features_out + suffix, table)
+        if not suffix:  # what an earlier run of damaged input left is stale now
+            Path(features_out + PARTIAL_SUFFIX).unlink(missing_ok=True)
+        return [features_out + suffix]
+
     t0 = time.perf_counter()
     with make_progress("replay", unit="MB", quiet=quiet) as bar:
         bar.follow(built)
         result = run_resumable(built, checkpoint=checkpoint, resume=resume,
-                               checkpoint_every_s=checkpoint_every_s)
+                               checkpoint_every_s=checkpoint_every_s,
+                               salvage=lambda: keep_rows(PARTIAL_SUFFIX))
     wall = time.perf_counter() - t0
-    ops = built.operators
-    split, monitor = ops["split"], ops["monitor"]
     table = split.table()
-    if features_out and len(table):  # the rows completed so far are kept, whatever happened next
-        write_features(features_out, table)
+    keep_rows()
     results = out if out and "results" in built.steps else None
     check_complete(result, [results, features_out if len(table) else None], checkpoint=checkpoint,
                    rows=f"{len(table):,} explorations completed (the protocol's decisions need the whole "
