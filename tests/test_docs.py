@@ -121,6 +121,8 @@ QUOTES: list[tuple[str, str, Callable[[], Any]] | tuple[str, str, Callable[[], A
     ("BAYES.md", r"`NU0_CAP` \(([\d,]+) degrees", lambda: constant(CONJUGATE, "NU0_CAP"),
      lambda a: float(a.replace(",", ""))),
     ("BAYES.md", r"at least `VAR_FLOOR` \(([\de.-]+) in scaled", lambda: constant(CONJUGATE, "VAR_FLOOR")),
+    ("RECOGNISER.md", r"at\s+least `EPSILON_FLOOR` \(([\de.-]+)\)",
+     lambda: constant("streamosr_haptics.operators.recogniser.bayes", "EPSILON_FLOOR")),
     ("ROS2.md", r"unsubscribed (\d+) s later \(`RETIRE_S`\)", lambda: constant("streamosr.io.rmw_zenoh.hub", "RETIRE_S")),
     ("LIVE.md", r"the thread drains every\s+(\d+) ms \(`IDLE_DRAIN_MS`\)",
      lambda: constant("streamosr.io.zenoh.hub", "IDLE_DRAIN_MS")),

@@ -23,11 +23,16 @@ from scipy.special import logsumexp
 from streamosr.params import Configurable, Param
 from streamosr_haptics.operators.recogniser.checks import check_fitted
 
-__all__ = ["CLASSIFIER_PARAMS", "PROMOTION_PRIOR", "PROMOTION_WEIGHT", "VAR_SMOOTHING", "GaussianClasses",
+__all__ = ["CLASSIFIER_PARAMS", "EPSILON_FLOOR", "PROMOTION_PRIOR", "PROMOTION_WEIGHT", "VAR_SMOOTHING", "GaussianClasses",
            "NaiveBayesClassifier", "check_samples", "check_xy"]
 
 
 VAR_SMOOTHING = Param(float, 1e-9, interval=(0.0, None), doc="GaussianNB var_smoothing")
+#: the least smoothing added to every variance: GaussianNB's ``var_smoothing`` times the largest
+#: feature variance is 0 when every training row is alike (one row: a calibration fold of a tiny
+#: table), and its zero variances gave NaN scores; it binds only then (scaled features: the
+#: smoothing is otherwise about ``var_smoothing``, 1e-9)
+EPSILON_FLOOR = 1e-12
 PROMOTION_PRIOR = Param(float, 10.0, interval=(0.0, None),
                          doc="pseudo-samples of the widest known spread in a promoted class's variance")
 PROMOTION_WEIGHT = Param(str, "mean", choices=("mean", "count"),
@@ -63,6 +68,9 @@ class GaussianClasses(Configurable):
         self.var_ = np.asarray(nb.var_, float)
         self.class_count_ = np.asarray(nb.class_count_, float)
         self.epsilon_ = float(nb.epsilon_)
+        if not self.epsilon_ >= EPSILON_FLOOR:  # every training row alike: GaussianNB's epsilon is 0
+            self.var_ = self.var_ + (EPSILON_FLOOR - self.epsilon_)
+            self.epsilon_ = EPSILON_FLOOR
         self.log_prior_ = np.log(np.asarray(nb.class_prior_, float))
         self.weight_ = self.class_count_.copy()
         return self

@@ -116,3 +116,19 @@ def test_scaler_log_then_standardise():
         FeatureScaler().fit(np.array([[-1.0, 1, 1, 1]]))
     with pytest.raises(ConfigError, match=r"setting 'log_columns' must be some of .*\(unknown property 'mass'\)"):
         FeatureScaler(log_columns=("mass",))
+
+
+def test_a_training_set_of_alike_rows_gives_finite_scores_not_nan():
+    """GaussianNB's smoothing is var_smoothing x the largest feature variance: 0 when every
+    row is alike (a calibration fold of one row), and its zero variances gave NaN scores and
+    a NaN tau_nov. The floor keeps them finite; the row is its own class's best match."""
+    import warnings
+
+    X = np.array([[1.0, 2.0, 3.0, 4.0]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a log(0) or 0 / 0 is a RuntimeWarning
+        g = GaussianClasses().fit(X, np.array(["a"]))
+        ll = g.class_log_likelihood(np.vstack([X, X + 1.0]))
+        gate = NoveltyGate(seed=0).fit(np.vstack([X, X, X + 0.5]), np.array(["a", "a", "b"]))
+    assert g.epsilon_ > 0 and np.isfinite(ll).all() and ll[0, 0] > ll[1, 0]
+    assert np.isfinite(gate.tau_nov_)
