@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from streamosr.errors import DataError
+from streamosr.io.file_kind import KIND_NAMES, describe_head, sniff_bytes
 
 __all__ = ["dumps_state", "loads_state", "load_state", "save_state"]
 
@@ -120,8 +121,10 @@ def _loads_raw(data: bytes, name: str) -> Any:
 def loads_state(data: bytes, *, name: str = "<bytes>") -> Any:
     """Inverse of :func:`dumps_state` (versions 1 and 2); ``name`` is used in error messages."""
     if not data.startswith((_MAGIC, b"PK\x03\x04")):  # neither kind (np.load would guess a pickle)
+        head = bytes(data[:16])
+        kind = KIND_NAMES.get(sniff_bytes(head), "")
         raise DataError(f"{name}: not a streamosr state file (expected one beginning {_MAGIC!r} or an .npz "
-                        f"archive; it begins {bytes(data[:12])!r})")
+                        f"archive; it starts with {describe_head(head)}{', ' + kind if kind else ''})")
     try:
         if data.startswith(_MAGIC):
             doc, arrays = _loads_raw(data, name)

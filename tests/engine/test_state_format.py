@@ -49,6 +49,8 @@ def test_a_cut_file_is_a_data_error():
 
 def test_a_file_of_another_kind_is_named_by_its_first_bytes_not_numpy_s_pickle_hint():
     with pytest.raises(DataError, match=r"^t\.csv: not a streamosr state file \(expected one beginning "
-                                        r"b'STREAMOSR-STATE 2\\n' or an \.npz archive; it begins b'a,b\\n1,2\\n'\)$") as e:
+                                        r"b'STREAMOSR-STATE 2\\n' or an \.npz archive; it starts with 'a,b' \(text\)\)$") as e:
         loads_state(b"a,b\n1,2\n", name="t.csv")
     assert "pickle" not in str(e.value)
+    with pytest.raises(DataError, match=r"it starts with bytes 89 4d .* \(binary\), an MCAP file\)$"):
+        loads_state(b"\x89MCAP0\r\n\x01\x17\x00\x00\x00", name="r.mcap.partial")

@@ -117,6 +117,11 @@ def test_label_lists_clusters_of_a_results_mcap_and_refuses_to_promote_there(tmp
     bad.write_bytes(b"not an mcap")
     assert main(["label", str(bad)]) == 2
     assert "not a readable results MCAP" in capsys.readouterr().err
+    # what a stopped or damaged replay leaves (results.mcap.partial) is a results MCAP too
+    partial = tmp_path / "results.mcap.partial"
+    partial.write_bytes(path.read_bytes())
+    assert main(["label", str(partial), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["clusters"] == got["clusters"]
 
 
 class _Runner:

@@ -42,6 +42,7 @@ from typing import Any
 
 from streamosr.cli import add_command, add_common, emit_json
 from streamosr.errors import DataError, UserError
+from streamosr.io.file_kind import sniff
 from streamosr_haptics.workflows.live.spec import add_method_option
 
 __all__ = ["LiveLabels", "add_parser", "clusters_in_results", "label_state"]
@@ -232,7 +233,7 @@ def _cmd(args: argparse.Namespace) -> int:
         raise UserError("give either --cluster/--name or --auto, not both")
     if (args.cluster is None) != (args.name is None) and not args.auto:
         raise UserError("--cluster and --name go together (the cluster and its class name)")
-    if path.endswith(".mcap"):
+    if path.endswith(".mcap") or sniff(path) == "mcap":  # a results file, whatever its name (.partial)
         if act:
             raise UserError(f"{path} is a results MCAP: it holds the decisions, not the "
                             "recogniser's state; promote in a state file (a live worker's "
