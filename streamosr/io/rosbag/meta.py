@@ -26,7 +26,6 @@ from streamosr.errors import UserError
 from streamosr.io.file_kind import KIND_NAMES, require_bag_file, sniff
 from streamosr.io.mcap.records import READ_ERRORS
 from streamosr.io.rosbag.db3 import sqlite3_state, sqlite3_topics
-from streamosr.io.rosbag.ros1 import ros1_state, ros1_topics
 from streamosr.io.rosbag.unfinished import scan_mcap
 
 __all__ = ["BagInfo", "is_bag", "resolve"]
@@ -140,6 +139,9 @@ def _file_topics_of(path: str, storage: str, size: int, mtime_ns: int) -> tuple[
         return (*sqlite3_topics(path), {}, f"{path}: unfinished bag file (the recorder did not close it: {why})"
                 if why else "")
     if storage == "ros1":
+        # deferred: rosbags' ROS 1 reader is 25 ms of every command's start-up, for ROS 1 bags only
+        from streamosr.io.rosbag.ros1 import ros1_state, ros1_topics
+
         why = ros1_state(path)
         return (*ros1_topics(path), f"{path}: unfinished bag file (no index records: {why})" if why else "")
     t, c, end = _summary_topics(path)
