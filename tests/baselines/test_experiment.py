@@ -25,6 +25,26 @@ def small_csv(tmp_path_factory):
     return str(path)
 
 
+def test_a_table_too_small_for_any_clustering_gets_nan_figures_not_a_crash(tmp_path, capsys):
+    """7 objects x 4 explorations: in these splits no sample reaches the clusterer, so every
+    online ARI curve is empty; the update-threshold table and the report's summary say n/a
+    (an IndexError and an empty-array minimum before)."""
+    from streamosr_haptics.simulator.truth import true_features, write_features_csv
+    from streamosr_haptics.workflows.experiments.results_doc import _summary
+
+    path = tmp_path / "t7.csv"
+    write_features_csv(true_features(objects=7, trials=4, seed=0), path)
+    assert main(["experiment", "update-threshold", "--quick", "--repetitions", "2", "--features", str(path),
+                 "--out", str(tmp_path / "o"), "--json"]) == 0
+    capsys.readouterr()
+    res = run(["update-threshold"], features=str(path), repetitions=2, quick=True, quiet=True)
+    ut = res["update-threshold"]
+    assert all(len(r[t]["curve"]) == 0 for r in ut["per_repetition"] for t in r)
+    assert all(r["online_final"]["n"] == 0 for r in ut["aggregate"]["rows"].values())
+    (line,) = _summary(res)
+    assert "spans n/a" in line and "no sample reached the clusterer" in line
+
+
 @pytest.mark.slow  # the whole quick experiment (tables, figures, JSON, report)
 def test_quick_all_writes_tables_figures_json_and_report(small_csv, tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("STREAMOSR_NO_PROGRESS", "1")

@@ -110,7 +110,9 @@ def aggregate(name: str, reps: list[dict[str, Any]]) -> dict[str, Any]:
             n = min(len(r[tau]["curve"]) for r in reps)
             c = np.array([r[tau]["curve"][:n] for r in reps], float)
             curves[tau] = {"mean": c.mean(axis=0).tolist(), "std": c.std(axis=0).tolist()}
-            rows[tau] = {"online_final": mean_std([r[tau]["curve"][-1] for r in reps]),
+            # a repetition whose clusterer got no sample has an empty curve: no final ARI (NaN)
+            rows[tau] = {"online_final": mean_std([r[tau]["curve"][-1] if len(r[tau]["curve"]) else np.nan
+                                                   for r in reps]),
                          "ari_all": mean_std([r[tau]["ari_all"] for r in reps]),
                          "ari_kept": mean_std([r[tau]["ari_kept"] for r in reps])}
         return {"rows": rows, "curves": curves}

@@ -166,12 +166,17 @@ def _summary(results: dict[str, Any]) -> list[str]:
         curves = results["update-threshold"]["aggregate"]["curves"]
         c = np.asarray(curves[best]["mean"])
         head = c[: max(2, len(c) // 2)]
-        at = int(np.argmin(head)) + 1 if len(head) else 0
-        out.append(f"- **tau_update (Fig. 5).** Final ARI spans {max(finals) - min(finals):.3f} "
-                   f"across tau_update (best {best}; the paper: 15, by about 0.02). The mean online "
-                   f"curve (tau_update {best}) is lowest, {float(head.min()):.2f}, after {at} "
-                   f"samples and ends at {c[-1]:.2f} (paper: from 0.96 down to 0.6 within the "
-                   "first 5 samples, then recovering to about 0.7).")
+        span = max(finals) - min(finals)
+        text = (f"- **tau_update (Fig. 5).** Final ARI spans {f'{span:.3f}' if np.isfinite(span) else 'n/a'} "
+                f"across tau_update (best {best}; the paper: 15, by about 0.02).")
+        if len(head):
+            at = int(np.argmin(head)) + 1
+            text += (f" The mean online curve (tau_update {best}) is lowest, {float(head.min()):.2f}, "
+                     f"after {at} samples and ends at {c[-1]:.2f} (paper: from 0.96 down to 0.6 within "
+                     "the first 5 samples, then recovering to about 0.7).")
+        else:  # a repetition whose clusterer got no sample cuts the mean curve to nothing
+            text += " No mean online curve: in some repetition no sample reached the clusterer."
+        out.append(text)
     return out
 
 

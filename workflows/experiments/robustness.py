@@ -96,12 +96,23 @@ def run(X: np.ndarray, labels: np.ndarray, *, repetitions: int = 25, seed: int =
     cells = map_splits(_one, jobs_list, jobs)
     agg: dict[str, dict[str, dict[str, dict[str, float]]]] = {}
     for c in cells:
-        agg.setdefault(c["features"], {})[c["method"]] = {
-            k: {"mean": float(np.nanmean(v)), "std": float(np.nanstd(v))}
-            for k, v in c["values"].items()}
+        agg.setdefault(c["features"], {})[c["method"]] = {k: _nan_mean_std(v) for k, v in c["values"].items()}
     return {"aggregate": agg, "per_repetition": cells,
             "setup": {"feature_sets": paths, "repetitions": repetitions,
                       "seed": seed, "methods": sorted(methods.METHODS), "quick": quick}}
+
+
+def _nan_mean_std(values: Any) -> dict[str, float]:
+    """Mean and std of the finite ``values``; NaN, without numpy's warning, when there are none
+    (a metric no repetition could measure, e.g. an ARI with no sample clustered).
+
+    >>> _nan_mean_std([float("nan")]), _nan_mean_std([1.0, float("nan"), 3.0])
+    ({'mean': nan, 'std': nan}, {'mean': 2.0, 'std': 1.0})
+    """
+    v = np.asarray(values, float)
+    if not np.isfinite(v).any():
+        return {"mean": float("nan"), "std": float("nan")}
+    return {"mean": float(np.nanmean(v)), "std": float(np.nanstd(v))}
 
 
 def _paired(cells: list[dict[str, Any]], features: str, method: str, metric: str) -> tuple[int, int, int]:
