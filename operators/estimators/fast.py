@@ -133,7 +133,7 @@ from streamosr_haptics.operators.estimators.layout import (
 __all__ = ["indent_run", "slide_run", "tap_run", "warm_up"]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _accept(s, cfg, ti):
     """Time bookkeeping of one finite sample: -1 reject, 0 first sample, else dt (s)."""
     if s[INIT] == 0.0:
@@ -163,12 +163,12 @@ def _cv_init(s, cfg, z):
     s[P11] = cfg[C_SV0]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _q(q, dt):
     return q * (dt**3 / 3.0), q * (dt**2 / 2.0), q * dt
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _cv_predict(s, dt, q):
     """filterpy ``predict(F, Q)`` of the constant-velocity filter, in place."""
     s[X0] = s[X0] + dt * s[X1]
@@ -269,7 +269,7 @@ def _update_into(s, th, pth, n, h, z, r, w):
             s[pth + i * n + j] = acc + (k[i] * r) * k[j]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _param_predict(s, cfg, pth, qth, n, ti):
     """Random walk: ``P += diag(q) * (t - t_last_update)`` (no-op before the first update)."""
     if s[N_UPDATES] > 0.0:
@@ -278,7 +278,7 @@ def _param_predict(s, cfg, pth, qth, n, ti):
             s[pth + i * n + i] += cfg[qth + i] * dtp
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _contact(s, ti):
     s[N_CONTACT] += 1.0
     if s[STARTED] == 0.0:
@@ -291,7 +291,7 @@ def _contact(s, ti):
     s[T_LAST] = ti
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _indent_gate(s, cfg, f, p, ti, dt):
     """Contact bookkeeping of one accepted sample; True when the parameters are updated on it
     (in contact, unsaturated, after ``settle_s`` of uninterrupted contact)."""
@@ -338,7 +338,7 @@ def _indent_cascade(s, cfg, dt, ti, f, p, upd, h, w):
         s[T_PARAM] = ti
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _state_update(s, g0, g1, z, r):
     """filterpy ``update(z, H=h)`` of the 2-parameter filter at ``X0`` / ``P00``: the
     loops of :func:`_update_into` unrolled for n = 2, in their order of operations."""
@@ -370,7 +370,7 @@ def _state_update(s, g0, g1, z, r):
     s[P00 + 3] = ((0.0 + c10 * i10) + c11 * i11) + (k1 * r) * k1
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _theta_update(s, h0, h1, h2, z, r):
     """filterpy ``update(z, H=h)`` of the 3-parameter filter at ``INDENT_TH`` / ``INDENT_PTH``: the
     loops of :func:`_update_into` unrolled for n = 3, in their order of operations."""
@@ -422,7 +422,7 @@ def _theta_update(s, h0, h1, h2, z, r):
     s[INDENT_PTH + 8] = (((0.0 + c20 * i20) + c21 * i21) + c22 * i22) + (k2 * r) * k2
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _quad2(s, o, g0, g1, st=1):
     """``g P g'`` of the 2 x 2 covariance at ``o`` (elements ``st`` apart), in filterpy's order
     (``H (P H')``)."""
@@ -431,7 +431,7 @@ def _quad2(s, o, g0, g1, st=1):
     return (0.0 + g0 * r0) + g1 * r1
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _quad3(s, o, h0, h1, h2):
     """``h P h'`` of the 3 x 3 covariance at ``o``, in filterpy's order (``H (P H')``)."""
     r0 = ((0.0 + s[o] * h0) + s[o + 1] * h1) + s[o + 2] * h2
@@ -563,7 +563,7 @@ def _lag_predict(s, dt, lag):
     return head
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _indent_dual(s, cfg, dt, ti, f, p, upd, h, g, w):
     """Dual filter (Wan & Nelson), each filter updated with the other's latest estimate: both
     time updates; the state filter's position update; the parameter filter's update on a force
@@ -605,7 +605,7 @@ def _indent_dual(s, cfg, dt, ti, f, p, upd, h, g, w):
         _state_update(s, g0, g1, z, rx)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _dual_param_update(s, cfg, x0, x1, pxx, st, f, tf):
     """The dual's parameter filter on force ``f`` at time ``tf`` through the state ``(x0, x1)``
     of covariance ``s[pxx], s[pxx + st], ...`` (row major, elements ``st`` apart)."""
