@@ -99,7 +99,7 @@ class _EstimatorOperator(Operator):
         return self.threads > 1
 
     def warm_up(self) -> None:
-        """Compile the backend's kernels (or load them from numba's cache): 10-20 s on a fresh
+        """Compile the backend's kernels (or load them from numba's cache): 10-30 s on a fresh
         install, which a live worker spends before it subscribes, not on its first robot."""
         warm = getattr(import_module(BACKENDS[self._settings["backend"]]), "warm_up", None)
         if warm is not None:

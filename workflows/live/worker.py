@@ -422,7 +422,7 @@ class Worker:
         """Every step's :meth:`~streamosr.operator.Operator.warm_up` on a pipeline that serves no
         robot, before the worker subscribes; returns the seconds it took.
 
-        On a fresh install that is numba compiling the estimators' kernels, 10-20 s. Done at the
+        On a fresh install that is numba compiling the estimators' kernels, 10-30 s. Done at the
         first robot's first message instead, it held up the dispatcher while the robots' data
         filled the hub's queue and zenoh's blocking congestion control closed the router's link
         to the worker (after ``wait_before_close``, 5 s): samples of a fast robot were lost
