@@ -58,7 +58,10 @@ class DataError(UserError):
 class DamagedInput(DataError):
     """A source met damaged input (its ``on_damage`` is ``"error"``) after emitting everything
     readable: what was computed from it is flushed, and the sinks keep their ``.partial`` files.
-    A command adds what it wrote and how to keep it (``on_damage = "warn"``)."""
+    A command adds what it wrote and how to keep it (``on_damage = "warn"``); ``report`` is the
+    damage alone, without that account (what a dataset's per-input task reports)."""
+
+    report: str = ""
 
 
 class NotFittedError(ValueError, AttributeError):

@@ -80,10 +80,30 @@ def test_a_damaged_input_is_flagged_the_others_processed_exit_2(tmp_path, capsys
     assert len(rows) == 17 and sum(r["valid"] == "True" for r in rows) == 16
     bad, = (r for r in rows if r["input"] == str(d / "r02.mcap"))
     assert bad["valid"] == "False" and bad["reason"].startswith("input: ")
+    # the damage, not the task's temporary files (what one input run alone adds to its error)
+    for said in (err[-1], bad["reason"]):
+        assert "streamosr-estimate-" not in said and "on_damage" not in said
     # the failed input is tried again next time (the others are reused)
     assert main(["estimate", str(d), "--out", str(out), "--json"]) == 2
     said = json.loads(capsys.readouterr().out)
     assert (said["processed"], said["reused"]) == (1, 2)
+
+
+def test_a_truncated_input_is_named_by_its_damage_not_by_its_task_s_temporary_files(tmp_path, capsys):
+    """Run alone, a cut recording's error adds the .partial it wrote and the on_damage setting;
+    in a dataset that file is the task's temporary one, so the dataset names the damage only."""
+    d = tmp_path / "d"
+    _dataset(d, 1)
+    (d / "r01.mcap").write_bytes(SAMPLE.read_bytes()[: int(SAMPLE.stat().st_size * 0.7)])
+    out = tmp_path / "f.csv"
+    assert main(["estimate", str(d), "--out", str(out)]) == 2
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    with open(out, newline="") as f:
+        bad = [r for r in csv.DictReader(f) if r["input"] == str(d / "r01.mcap")]
+    assert bad and all(r["valid"] == "False" for r in bad)
+    for said in (last, bad[0]["reason"]):
+        assert "truncated at byte" in said, said
+        assert "streamosr-estimate-" not in said and ".partial" not in said and "on_damage" not in said
 
 
 def test_a_list_file_and_user_mistakes(tmp_path, capsys):

@@ -96,8 +96,9 @@ def test_a_damaged_input_is_named_the_others_replayed_exit_2_and_retried_next_ti
     assert main(["replay", str(d / "*.mcap"), "--out", str(out)]) == 2
     cap = capsys.readouterr()
     assert f"{d / 's9.mcap'}: failed: " in cap.out
-    assert cap.err.strip().splitlines()[-1].startswith(
-        f"streamosr: error: 1 of 2 input(s) could not be replayed: {d / 's9.mcap'}: ")
+    last = cap.err.strip().splitlines()[-1]
+    assert last.startswith(f"streamosr: error: 1 of 2 input(s) could not be replayed: {d / 's9.mcap'}: ")
+    assert ".partial" not in last and "on_damage" not in last
     assert _results(out) == {"s1": alone["s1"]}
     man = json.loads((tmp_path / "res.manifest.json").read_text())
     assert [e["status"] for e in man["inputs"]] == ["ok", "failed"] and man["inputs"][1]["reason"]

@@ -289,8 +289,8 @@ def _estimate_task(path: str, settings: dict[str, Any]) -> Any:
                                        quiet=True, profile=settings["profile"], trials=settings["trials"],
                                        labels=settings["labels"], fill={"input": path},
                                        threads=settings.get("threads"))
-                except UserError as exc:
-                    raise UserError(localise(str(exc), local, path)) from None
+                except UserError as exc:  # a damaged input: the damage, not the task's temporary files
+                    raise UserError(localise(getattr(exc, "report", "") or str(exc), local, path)) from None
         except UserError as exc:  # a damaged input: its rows say why; the other inputs go on
             why = str(exc).splitlines()[0].split("; streamosr reads ")[0].removeprefix(f"{path}: ")
             return TaskResult(path, rows=_flagged(Path(out + ".partial"), columns, why), error=why,

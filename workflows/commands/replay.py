@@ -630,8 +630,8 @@ def _replay_task(path: str, settings: dict[str, Any]) -> Any:
                                    known_classes=settings["known_classes"], out=out, spec=settings["spec"],
                                    overrides=settings["overrides"], quiet=True, profile=settings["profile"],
                                    trials=settings["trials"], labels=settings["labels"], method=settings["method"])
-                except UserError as exc:
-                    raise UserError(localise(str(exc), local, path)) from None
+                except UserError as exc:  # a damaged input: the damage, not the task's temporary files
+                    raise UserError(localise(getattr(exc, "report", "") or str(exc), local, path)) from None
                 s = localise(json_safe(s), local, path)
         except UserError as exc:  # a damaged input: named, the other inputs go on
             why = str(exc).splitlines()[0].split("; streamosr reads ")[0].removeprefix(f"{path}: ")
