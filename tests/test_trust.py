@@ -88,6 +88,26 @@ def test_estimate_stopped_then_resumed_writes_the_uninterrupted_csv(tmp_path, re
     assert not (tmp_path / "f.csv.partial").exists()
 
 
+def test_replay_stopped_keeps_its_feature_rows_as_partial_not_as_a_finished_table(tmp_path):
+    """SIGINT mid-replay: exit 130, the rows so far in F.csv.partial (named in the one line),
+    nothing under F.csv or the results' own name."""
+    rec = tmp_path / "s.mcap"  # 20 objects x 6: a replay of about 4 s after its start-up
+    p = streamosr("simulate", "--objects", "20", "--trials", "6", "--seed", "3", "--out", str(rec))
+    assert p.wait(timeout=300) == 0
+    out, feats = tmp_path / "r.mcap", tmp_path / "f.csv"
+    p = streamosr("replay", str(rec), "--out", str(out), "--features-out", str(feats), "--known-classes", "12")
+    wait_for(tmp_path / "r.mcap.partial", p)
+    time.sleep(1.0)  # a quarter of the way: explorations done, the recording not read
+    stop_now(p, signal.SIGINT)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 130, err
+    line, = err.strip().splitlines()
+    assert line.startswith("streamosr: interrupted by SIGINT after ") and f"{feats}.partial (" in line
+    assert not feats.exists() and not out.exists()
+    with open(tmp_path / "f.csv.partial", newline="") as f:
+        assert list(csv.DictReader(f))
+
+
 def _offset_in(pid: int, path: Path) -> int | None:
     """How far process ``pid`` has read ``path`` (its open descriptors' offsets), or None."""
     best = None

@@ -168,7 +168,7 @@ def replay(
 
     def keep_rows(suffix: str = "") -> list[str]:
         """The feature rows completed so far, kept whatever happened next (``suffix``
-        ``.partial``: from damaged input, never under the name of a finished table)."""
+        ``.partial``: from a stopped, failed or damaged run, never under a finished table's name)."""
         table = split.table()
         if not (features_out and len(table)):
             return []
@@ -185,13 +185,14 @@ def replay(
                                salvage=lambda: keep_rows(PARTIAL_SUFFIX))
     wall = time.perf_counter() - t0
     table = split.table()
-    keep_rows()
+    finished = result.stopped not in ("signal", "error") and not result.error
+    keep_rows("" if finished else PARTIAL_SUFFIX)  # a stopped or failed run's table never looks finished
     results = out if out and "results" in built.steps else None
     check_complete(result, [results, features_out if len(table) else None], checkpoint=checkpoint,
                    rows=f"{len(table):,} explorations completed (the protocol's decisions need the whole "
                         "recording: none made)")
     if result.stopped == "error" or result.error:
-        kept = f" (feature rows so far in {features_out})" if features_out and len(table) else ""
+        kept = f" (feature rows so far in {features_out}{PARTIAL_SUFFIX})" if features_out and len(table) else ""
         msg = str(result.error)
         if "known_classes" in msg:
             msg += "; choose fewer with --known-classes"
