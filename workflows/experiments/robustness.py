@@ -38,6 +38,7 @@ from streamosr_haptics.workflows.experiments.data import (
     estimated_session_features,
     true_session_features,
 )
+from streamosr_haptics.workflows.experiments.report_study import mean_std
 from streamosr_haptics.workflows.experiments.sections import (
     map_splits,
     pyplot,
@@ -96,23 +97,13 @@ def run(X: np.ndarray, labels: np.ndarray, *, repetitions: int = 25, seed: int =
     cells = map_splits(_one, jobs_list, jobs)
     agg: dict[str, dict[str, dict[str, dict[str, float]]]] = {}
     for c in cells:
-        agg.setdefault(c["features"], {})[c["method"]] = {k: _nan_mean_std(v) for k, v in c["values"].items()}
+        # the finite values' mean and std (NaN, without numpy's warning, when there are none: a
+        # metric no repetition could measure, e.g. an ARI with no sample clustered)
+        agg.setdefault(c["features"], {})[c["method"]] = {
+            k: {m: mean_std(v)[m] for m in ("mean", "std")} for k, v in c["values"].items()}
     return {"aggregate": agg, "per_repetition": cells,
             "setup": {"feature_sets": paths, "repetitions": repetitions,
                       "seed": seed, "methods": sorted(methods.METHODS), "quick": quick}}
-
-
-def _nan_mean_std(values: Any) -> dict[str, float]:
-    """Mean and std of the finite ``values``; NaN, without numpy's warning, when there are none
-    (a metric no repetition could measure, e.g. an ARI with no sample clustered).
-
-    >>> _nan_mean_std([float("nan")]), _nan_mean_std([1.0, float("nan"), 3.0])
-    ({'mean': nan, 'std': nan}, {'mean': 2.0, 'std': 1.0})
-    """
-    v = np.asarray(values, float)
-    if not np.isfinite(v).any():
-        return {"mean": float("nan"), "std": float("nan")}
-    return {"mean": float(np.nanmean(v)), "std": float(np.nanstd(v))}
 
 
 def _paired(cells: list[dict[str, Any]], features: str, method: str, metric: str) -> tuple[int, int, int]:
