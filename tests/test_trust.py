@@ -88,16 +88,13 @@ def test_estimate_stopped_then_resumed_writes_the_uninterrupted_csv(tmp_path, re
     assert not (tmp_path / "f.csv.partial").exists()
 
 
-def test_replay_stopped_keeps_its_feature_rows_as_partial_not_as_a_finished_table(tmp_path):
+def test_replay_stopped_keeps_its_feature_rows_as_partial_not_as_a_finished_table(tmp_path, recording):
     """SIGINT mid-replay: exit 130, the rows so far in F.csv.partial (named in the one line),
     nothing under F.csv or the results' own name."""
-    rec = tmp_path / "s.mcap"  # 20 objects x 6: a replay of about 4 s after its start-up
-    p = streamosr("simulate", "--objects", "20", "--trials", "6", "--seed", "3", "--out", str(rec))
-    assert p.wait(timeout=300) == 0
     out, feats = tmp_path / "r.mcap", tmp_path / "f.csv"
-    p = streamosr("replay", str(rec), "--out", str(out), "--features-out", str(feats), "--known-classes", "12")
-    wait_for(tmp_path / "r.mcap.partial", p)
-    time.sleep(1.0)  # a quarter of the way: explorations done, the recording not read
+    p = streamosr("replay", str(recording), "--out", str(out), "--features-out", str(feats),
+                  "--known-classes", "12")
+    wait_mid_way(p, recording, lo=0.5)  # explorations done (the reader runs a few chunks ahead)
     stop_now(p, signal.SIGINT)
     _, err = p.communicate(timeout=60)
     assert p.returncode == 130, err
@@ -126,18 +123,23 @@ def _offset_in(pid: int, path: Path) -> int | None:
     return best
 
 
-def test_inspect_stopped_reports_a_partial_account_and_no_invalid_trial(tmp_path, recording):
-    p = streamosr("inspect", str(recording), "--json")
-    size = recording.stat().st_size
-    # inspect writes nothing while it reads: freeze it once it is mid-way through the file
+def wait_mid_way(p: subprocess.Popen, path: Path, lo: float = 0.1, hi: float = 0.8) -> None:
+    """Return once process ``p`` is seen reading ``path`` between ``lo`` and ``hi`` of its size."""
+    size = path.stat().st_size
     deadline = time.monotonic() + 60
     while True:
-        assert p.poll() is None, "inspect ended before it was seen reading the middle of the file"
-        assert time.monotonic() < deadline, "inspect never reached the middle of the file"
-        pos = _offset_in(p.pid, recording)
-        if pos is not None and 0.1 * size < pos < 0.8 * size:
-            break
+        assert p.poll() is None, f"the command ended before it was seen reading the middle of {path}"
+        assert time.monotonic() < deadline, f"the command never reached the middle of {path}"
+        pos = _offset_in(p.pid, path)
+        if pos is not None and lo * size < pos < hi * size:
+            return
         time.sleep(0.002)
+
+
+def test_inspect_stopped_reports_a_partial_account_and_no_invalid_trial(tmp_path, recording):
+    p = streamosr("inspect", str(recording), "--json")
+    # inspect writes nothing while it reads: stop it once it is mid-way through the file
+    wait_mid_way(p, recording)
     stop_now(p, signal.SIGINT)
     out, err = p.communicate(timeout=60)
     assert p.returncode == 130, err
