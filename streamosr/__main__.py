@@ -1,7 +1,5 @@
 """``python -m streamosr`` runs the CLI."""
 
-import sys
+from streamosr.cli import console
 
-from streamosr.cli import main
-
-sys.exit(main())
+console()

@@ -14,13 +14,14 @@ from __future__ import annotations
 
 import argparse
 import difflib
+import gc
 import json
 import os
 import re
 import sys
 from collections.abc import Callable, Sequence
 from importlib.metadata import entry_points
-from typing import Any
+from typing import Any, NoReturn
 
 from streamosr import __version__
 from streamosr.errors import DamagedInput, DataError, Interrupted, SpecError, StepError, UserError
@@ -672,6 +673,23 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
 
 
+def console() -> NoReturn:
+    """The ``streamosr`` program (``[project.scripts]``, ``python -m streamosr``): :func:`main`,
+    then the exit.
+
+    Before the interpreter shuts down, what is left is frozen out of the garbage collector's
+    sight (``gc.freeze``). Its last full collection would walk every object the process made
+    (numba's alone are over a million) to free memory that the exit frees anyway: 0.3-0.4 s of
+    every command that loaded the estimators. Objects are still finalised by reference counting
+    as the modules go; what is skipped is cyclic garbage only, and the commands close their
+    files themselves. (In-process callers, tests among them, call :func:`main`, which leaves the
+    collector alone.)
+    """
+    code = main()
+    gc.freeze()
+    sys.exit(code)
+
+
 def _interrupted(exc: Interrupted, args: argparse.Namespace) -> int:
     """One line on stderr (and the same as JSON with --json); exit 128 + signal."""
     text = str(exc)
@@ -690,4 +708,4 @@ def _interrupted(exc: Interrupted, args: argparse.Namespace) -> int:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    console()

@@ -1,4 +1,4 @@
-"""Latency histograms with fixed bins, and the process's garbage-collector pauses.
+"""Latency histograms with fixed bins, and the process's garbage-collector pauses and freezes.
 
 A live worker times each input message in stages (the transport up to its subscriber, the
 wait in its queue, the compute until the batch's outputs are published) and publishes the
@@ -19,13 +19,15 @@ True
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import math
+import threading
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 
-__all__ = ["BINS", "BIN_LOW_MS", "PER_DECADE", "GcPauses", "StageHistogram", "bin_upper_ms", "merge",
-           "percentile"]
+__all__ = ["BINS", "BIN_LOW_MS", "PER_DECADE", "GcPauses", "StageHistogram", "bin_upper_ms",
+           "heap_frozen", "merge", "percentile"]
 
 #: lower edge of the first bin (ms); anything faster counts there
 BIN_LOW_MS = 0.01
@@ -215,3 +217,38 @@ class GcPauses:
 
     def __exit__(self, *exc: object) -> None:
         self.stop()
+
+
+_frozen_lock = threading.Lock()
+_frozen_users = 0  # heap_frozen blocks open in this process (runs in several threads)
+
+
+@contextlib.contextmanager
+def heap_frozen() -> Iterator[Callable[[], None]]:
+    """Inside the block, what exists at its start is frozen (``gc.freeze``): a batch run's full
+    collections scan what the run makes, not again and again the modules, numba's objects and the
+    built pipeline that outlive it. It yields a function that freezes what exists by then (call
+    it once what is loaded lazily has loaded). On leaving the last open block of the process,
+    everything is unfrozen: cyclic garbage frozen meanwhile is collected as usual after it.
+
+    >>> with heap_frozen() as again:
+    ...     frozen = gc.get_freeze_count() > 0
+    ...     again()
+    >>> frozen, gc.get_freeze_count()
+    (True, 0)
+
+    Blocks nest and may be open in several threads at once; the heap is unfrozen when the last
+    one closes. (A process that freezes for itself, as the live worker does, should not run
+    batch pipelines in these blocks meanwhile: the last one to close unfreezes that too.)
+    """
+    global _frozen_users
+    with _frozen_lock:
+        _frozen_users += 1
+        gc.freeze()
+    try:
+        yield gc.freeze
+    finally:
+        with _frozen_lock:
+            _frozen_users -= 1
+            if _frozen_users == 0:
+                gc.unfreeze()

@@ -50,6 +50,7 @@ from typing import Any
 
 from streamosr.errors import StepError
 from streamosr.feeds import live_chunks, replay_chunks
+from streamosr.latency import heap_frozen
 from streamosr.message import DEAD_LETTER_TOPIC, DeadLetter, Message
 from streamosr.operator import Operator, PushSource, Sink, Source
 from streamosr.pipeline import DEAD_LETTER, BuiltPipeline
@@ -458,34 +459,42 @@ class Runner:
             for sig in (signal.SIGINT, signal.SIGTERM):
                 old_handlers[sig] = signal.signal(sig, lambda signum, _frame: self.stop("signal", signum))
         error: BaseException | None = None
-        try:
+        # what exists now outlives the run; frozen again after the first chunk, once the steps have
+        # loaded what they load lazily (numba's kernels): full collections then scan only what the
+        # run makes, and those the run makes are what cost (measured: 0.30 -> 0.06 s on the full session)
+        with heap_frozen() as freeze_again:
             try:
-                self.start()
-                gens = []
-                if replay:
-                    gens.append(replay_chunks({n: self.p.operators[n] for n in replay}, self.chunk_size))
-                if live:
-                    gens.append(live_chunks({n: self.p.operators[n] for n in live},
-                                            chunk_size=self.chunk_size, queue_size=self.queue_size,
-                                            backpressure=self.backpressure, dropped=self._dropped,
-                                            stopped=lambda: self._stop_reason is not None))
-                for gen in gens:
-                    for group in gen:
-                        self.feed_group(group)
+                try:
+                    self.start()
+                    gens = []
+                    if replay:
+                        gens.append(replay_chunks({n: self.p.operators[n] for n in replay}, self.chunk_size))
+                    if live:
+                        gens.append(live_chunks({n: self.p.operators[n] for n in live},
+                                                chunk_size=self.chunk_size, queue_size=self.queue_size,
+                                                backpressure=self.backpressure, dropped=self._dropped,
+                                                stopped=lambda: self._stop_reason is not None))
+                    first = True
+                    for gen in gens:
+                        for group in gen:
+                            self.feed_group(group)
+                            if first:
+                                freeze_again()
+                                first = False
+                            if self.stopping:
+                                break
                         if self.stopping:
                             break
-                    if self.stopping:
-                        break
-            except KeyboardInterrupt:
-                self.stop("signal", signal.SIGINT)
-            except BaseException as exc:
-                error = exc
-            if not self._started:  # failed before start() set the clock
-                self._started, self._t_start, self._read, self._last_time = True, time.perf_counter(), 0, None
-            result = self.finish(error)
-        finally:
-            for sig, h in old_handlers.items():
-                signal.signal(sig, h)
+                except KeyboardInterrupt:
+                    self.stop("signal", signal.SIGINT)
+                except BaseException as exc:
+                    error = exc
+                if not self._started:  # failed before start() set the clock
+                    self._started, self._t_start, self._read, self._last_time = True, time.perf_counter(), 0, None
+                result = self.finish(error)
+            finally:
+                for sig, h in old_handlers.items():
+                    signal.signal(sig, h)
         if error is not None:
             raise error
         return result

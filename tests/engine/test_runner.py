@@ -286,3 +286,69 @@ def test_skip_policy_on_a_batch_sink_writes_the_good_messages_once():
     Runner(built, handle_signals=False).run()
     assert built.operators["out"].written == [1, 2, 4, 5, 7]
     assert [d.payload.log_time for d in built.operators["dl"].messages] == [2, 5]
+
+
+class _FreezeProbe(Operator):
+    """Records the collector's frozen-object count at every message."""
+
+    name = "test-freeze-probe"
+    seen: list[int] = []
+
+    def process(self, msg, emit):
+        import gc
+
+        _FreezeProbe.seen.append(gc.get_freeze_count())
+        emit(msg)
+
+
+def test_a_run_freezes_what_outlives_it_and_unfreezes_after_it_even_when_a_step_fails():
+    """What exists when a run starts (and after its first chunk) is out of the collector's sight
+    while it runs; nothing stays frozen after it, whether it ends or a step fails."""
+    import gc
+
+    gc.unfreeze()
+    for bad in ([], [4]):
+        _FreezeProbe.seen = []
+        p = Pipeline("freeze")
+        p.add("src", Numbers, count=9, chunk=3)
+        p.add("probe", _FreezeProbe, inputs=["src"])
+        p.add("bad", FailOn, inputs=["probe"], bad=bad)
+        p.add("out", "memory-sink", inputs=["bad"])
+        runner = Runner(p.build(), handle_signals=False)
+        if bad:
+            with pytest.raises(StepError):
+                runner.run()
+        else:
+            runner.run()
+        assert _FreezeProbe.seen and min(_FreezeProbe.seen) > 0
+        # frozen again after the first chunk: the later chunks see at least as many frozen objects
+        assert _FreezeProbe.seen[3] >= _FreezeProbe.seen[0]
+        assert gc.get_freeze_count() == 0
+
+
+def test_heap_frozen_blocks_nest_and_the_last_one_out_unfreezes():
+    import gc
+    import threading
+
+    from streamosr.latency import heap_frozen
+
+    gc.unfreeze()
+    with heap_frozen():
+        with heap_frozen():
+            assert gc.get_freeze_count() > 0
+        assert gc.get_freeze_count() > 0  # the outer block is still open
+        inside = threading.Event()
+        leave = threading.Event()
+
+        def other() -> None:
+            with heap_frozen():
+                inside.set()
+                leave.wait(10)
+
+        t = threading.Thread(target=other)
+        t.start()
+        assert inside.wait(10)
+    assert gc.get_freeze_count() > 0  # another thread's block is still open
+    leave.set()
+    t.join(10)
+    assert gc.get_freeze_count() == 0
