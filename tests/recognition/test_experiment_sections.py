@@ -35,7 +35,8 @@ def test_section_runs_writes_and_reports_json(name, features, tmp_path, capsys):
         assert set(rows) == {"3", "5", "10", "auto", "bayes-3", "bayes-5", "bayes-10", "bayes-auto"}
         assert 0 <= rows["5"]["promoted_recognition"]["mean"] <= 1
         assert 0 <= rows["5"]["all_samples_recognition"]["mean"] <= 1
-        assert "all_samples_recognition" not in rows["auto"]
+        assert 0 <= rows["bayes-5"]["joint_recognition"]["mean"] <= 1
+        assert "all_samples_recognition" not in rows["auto"] and "joint_recognition" not in rows["auto"]
     else:
         assert len(rows) == 20 and all(0 <= r["false_novel"]["mean"] <= 1 for r in rows.values())
     md = (out / f"{name}.md").read_text()
@@ -43,6 +44,7 @@ def test_section_runs_writes_and_reports_json(name, features, tmp_path, capsys):
     if name == "promotion":  # the bound column and what it says of the 88 % target; where misses go
         assert "learnt from all its stream samples (bound)" in md and "The bound column" in md
         assert "88 % target" in md and "another cluster of the same object" in md
+        assert "(joint ceiling)" in md and "The joint-ceiling column" in md
         assert 0 <= rows["bayes-5"]["promoted_in_own_cluster"]["mean"] <= 1
 
 

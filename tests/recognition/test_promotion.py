@@ -330,3 +330,29 @@ def test_protocol_promotion_skips_a_cluster_the_repair_merged_away():
         rec.cluster_size(1)
     split = type("S", (), {"test": np.arange(2)})()
     assert _promotions_now(rec, 1, 1, split, np.array(["x", "x"]), 1, None) == []
+
+
+@pytest.mark.parametrize("bayes", [True, False])
+def test_joint_ceiling_hands_each_novel_object_over_at_its_nth_sample(bayes, monkeypatch):
+    """The joint ceiling of the promotion experiment: classes apart by far more than their spread
+    are recognised after their perfect clusters are promoted (nearly all); with their labels
+    rotated after the n-th sample (each object's later samples are another object's), next to
+    none is."""
+    from streamosr_haptics.workflows.experiments import promotion
+
+    t = prepare_table(synthetic.table(objects=10, trials=12, seed=2, spread=0.02)).valid_rows()
+    X, labels = t.X, t.labels
+    split = next(iter(splits(labels, repetitions=1, known_classes=6, seed=0)))
+    assert promotion._joint(split, X, labels, 5, bayes=bayes) >= 0.9
+    # the labels of the novel objects' later samples rotated: promoted, but scored as another object
+    novel = sorted(set(labels[split.test].tolist()) - set(split.known))
+    rotate = dict(zip(novel, novel[1:] + novel[:1]))
+    seen: dict[str, int] = {}
+    wrong = labels.copy()
+    for i in split.test:
+        lab = str(labels[i])
+        if lab in rotate:
+            seen[lab] = seen.get(lab, 0) + 1
+            if seen[lab] > 5:
+                wrong[i] = rotate[lab]
+    assert promotion._joint(split, X, wrong, 5, bayes=bayes) < 0.2

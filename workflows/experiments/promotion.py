@@ -26,7 +26,12 @@ Per repetition, on the same split and stream:
   scored as ``promoted_recognition`` is (:func:`_ideal`);
 - ``all_samples_recognition``: an optimistic bound of any promotion from samples of
   the stream: the same, with the class learnt from *all* of the object's stream
-  samples, the scored later ones included (``_ideal(..., fit_all=True)``).
+  samples, the scored later ones included (``_ideal(..., fit_all=True)``);
+- ``joint_recognition``: the ceiling of the task as the run faces it. Every novel
+  object is promoted from exactly its first n stream samples, all in one stream: a
+  perfect clusterer hands each object over at its n-th sample, and the classes
+  promoted so far compete for the later samples (:func:`_joint`). ``ideal_recognition``
+  promotes one object at a time, so nothing else promoted competes.
 """
 
 from __future__ import annotations
@@ -128,6 +133,53 @@ def _ideal_bayes(split: Any, X: np.ndarray, labels: np.ndarray, n: int,
     return hits / total if total else float("nan")
 
 
+def _joint(split: Any, X: np.ndarray, labels: np.ndarray, n: int, bayes: bool) -> float:
+    """Share of the later samples of novel objects called known with their name when every
+    novel object is promoted from exactly its first ``n`` stream samples, in one stream.
+
+    Stream order is kept. A novel object's first ``n`` samples go to the user, not to the
+    recogniser (a perfect cluster of them); at the n-th, the object becomes a class. Every other
+    sample is decided as the method decides it: :class:`BayesOpenSet` learns from it
+    (``learn_one``, its promoted classes keep learning), the paper's gate and classifier
+    decide with the classes promoted so far.
+    """
+    import copy
+
+    known = set(split.known)
+    if bayes:
+        model: Any = BayesOpenSet(seed=split.seed).fit(X[split.train], labels[split.train])
+    else:
+        rec = OpenSetRecogniser(seed=split.seed).fit(X[split.train], labels[split.train])
+        gate, clf = copy.deepcopy(rec.gate), copy.deepcopy(rec.classifier)
+    held: dict[str, list[int]] = {}
+    promoted: set[str] = set()
+    hits = total = 0
+    for i in split.test:
+        lab = str(labels[i])
+        if lab not in known and lab not in promoted:
+            rows = held.setdefault(lab, [])
+            rows.append(int(i))
+            if len(rows) == n:
+                if bayes:
+                    model.add_class(X[rows], lab)
+                else:
+                    Z = rec.scaler.transform(X[rows])
+                    gate.promote(Z, lab)
+                    clf.promote(Z, lab)
+                promoted.add(lab)
+            continue
+        if bayes:
+            s = model.learn_one(X[i])
+            ok = bool(s.known) and s.label == lab
+        else:
+            z = rec.scaler.transform(X[i : i + 1])
+            ok = bool(gate.is_known(z)[0]) and clf.predict(z)[0] == lab
+        if lab in promoted:
+            hits += int(ok)
+            total += 1
+    return hits / total if total else float("nan")
+
+
 def _rep(split: Any, X: np.ndarray, labels: np.ndarray, ns: tuple[int, ...]) -> dict[str, Any]:
     base = run_stream(X, labels, split)
     test = labels[split.test]
@@ -145,6 +197,7 @@ def _rep(split: Any, X: np.ndarray, labels: np.ndarray, ns: tuple[int, ...]) -> 
         if key != "auto":
             out[key]["ideal_recognition"] = _ideal(split, X, labels, int(key))
             out[key]["all_samples_recognition"] = _ideal(split, X, labels, int(key), fit_all=True)
+            out[key]["joint_recognition"] = _joint(split, X, labels, int(key), bayes=False)
     # the same for the hierarchical Bayes method (its own recogniser, no promotion and with)
     bayes = lambda: BayesOpenSet(seed=split.seed)  # noqa: E731
     bbase = run_stream(X, labels, split, bayes())
@@ -157,6 +210,7 @@ def _rep(split: Any, X: np.ndarray, labels: np.ndarray, ns: tuple[int, ...]) -> 
             out[bkey]["ideal_recognition"] = _ideal_bayes(split, X, labels, int(key))
             out[bkey]["all_samples_recognition"] = _ideal_bayes(split, X, labels, int(key),
                                                                 fit_all=True)
+            out[bkey]["joint_recognition"] = _joint(split, X, labels, int(key), bayes=True)
     return out
 
 
@@ -271,16 +325,18 @@ def markdown(result: dict[str, Any]) -> str:
         "",
         "| n | promoted objects (of novel) | purity | promoted recognised after promotion | "
         "same, from a perfect cluster (ceiling) | "
+        "same, every novel object from its perfect cluster in one stream (joint ceiling) | "
         "same, the class learnt from all its stream samples (bound) | "
         "original known: before → after | original recognised: before → after | "
         "other novel still novel: before → after | overall: without → with promotion |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for n, r in rows.items():
         lines.append(
             f"| {_mode(n)} | {r['promoted_objects']['mean']:.1f} of {agg['n_novel_objects']['mean']:.0f} | "
             f"{_pm(r['purity'])} | {_pm(r['promoted_recognition'])} | "
             f"{_pm(r['ideal_recognition']) if 'ideal_recognition' in r else '—'} | "
+            f"{_pm(r['joint_recognition']) if 'joint_recognition' in r else '—'} | "
             f"{_pm(r['all_samples_recognition']) if 'all_samples_recognition' in r else '—'} | "
             f"{_pm(r['orig_known_before'])} → {_pm(r['orig_known_after'])} | "
             f"{_pm(r['orig_recognition_before'])} → {_pm(r['orig_recognition_after'])} | "
@@ -306,6 +362,8 @@ def markdown(result: dict[str, Any]) -> str:
                          "0.45 of its spread, which in this world (how hard it is: `simulate "
                          f"--difficulty`) is {'enough' if ideal >= TARGET else 'not enough'} for "
                          f"{TARGET} %; {'the clusterer loses ' + format(ideal - rec, '.1f') + ' points to it' if ideal > rec else 'the clusterer is not below it'}.")
+        if "joint_recognition" in r5:
+            notes.append(_joint_note("the gate and classifier", r5, rec))
         if "all_samples_recognition" in r5:
             bound = 100 * r5["all_samples_recognition"]["mean"]
             if bound < TARGET:
@@ -345,6 +403,8 @@ def markdown(result: dict[str, Any]) -> str:
                      f"classes' known accuracy moves by {d:+.1f} points; other novel objects' "
                      f"samples still called novel: {_pm(b5['unpromoted_novel_before'])} → "
                      f"{_pm(b5['unpromoted_novel_after'])}.")
+        if "joint_recognition" in b5:
+            notes.append(_joint_note(BAYES, b5, rec))
         if "promoted_in_own_cluster" in b5:
             own = 100 * b5["promoted_in_own_cluster"]["mean"]
             notes.append(f"Where the rest of them go ({BAYES}, n = 5): {own:.1f} % of a promoted "
@@ -372,6 +432,20 @@ def markdown(result: dict[str, Any]) -> str:
                  f"without that task the paper's overall accuracy is {_pm(agg['base']['overall'])} "
                  "(every novel sample right when called novel).")
     return with_notes(lines, notes)
+
+
+def _joint_note(who: str, row: dict[str, Any], rec: float) -> str:
+    """What the joint ceiling at n = 5 says of the target and of the clusterer (``rec``, %)."""
+    joint = 100 * row["joint_recognition"]["mean"]
+    if joint < TARGET:
+        verdict = f"below the {TARGET} % target: no clusterer reaches it with these classes"
+    else:
+        verdict = (f"{joint - TARGET:.1f} points above the {TARGET} % target: reaching it takes "
+                   "clusters about as good as perfect ones")
+    return (f"The joint-ceiling column promotes every novel object from exactly its first n stream "
+            f"samples in the one stream, so the classes promoted so far compete for the later "
+            f"samples, as they do in the run. At n = 5, {who} then recognise {joint:.1f} % of "
+            f"them, {verdict}; the promotion from real clusters is {joint - rec:.1f} points below it.")
 
 
 def figure(result: dict[str, Any], path: str) -> None:
