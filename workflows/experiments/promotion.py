@@ -363,7 +363,8 @@ def markdown(result: dict[str, Any]) -> str:
                          f"--difficulty`) is {'enough' if ideal >= TARGET else 'not enough'} for "
                          f"{TARGET} %; {'the clusterer loses ' + format(ideal - rec, '.1f') + ' points to it' if ideal > rec else 'the clusterer is not below it'}.")
         if "joint_recognition" in r5:
-            notes.append(_joint_note("the gate and classifier", r5, rec))
+            notes.append(_joint_note("the gate and classifier", r5, rec,
+                                     agg["n_novel_objects"]["mean"]))
         if "all_samples_recognition" in r5:
             bound = 100 * r5["all_samples_recognition"]["mean"]
             if bound < TARGET:
@@ -404,7 +405,7 @@ def markdown(result: dict[str, Any]) -> str:
                      f"samples still called novel: {_pm(b5['unpromoted_novel_before'])} → "
                      f"{_pm(b5['unpromoted_novel_after'])}.")
         if "joint_recognition" in b5:
-            notes.append(_joint_note(BAYES, b5, rec))
+            notes.append(_joint_note(BAYES, b5, rec, agg["n_novel_objects"]["mean"]))
         if "promoted_in_own_cluster" in b5:
             own = 100 * b5["promoted_in_own_cluster"]["mean"]
             notes.append(f"Where the rest of them go ({BAYES}, n = 5): {own:.1f} % of a promoted "
@@ -434,18 +435,26 @@ def markdown(result: dict[str, Any]) -> str:
     return with_notes(lines, notes)
 
 
-def _joint_note(who: str, row: dict[str, Any], rec: float) -> str:
-    """What the joint ceiling at n = 5 says of the target and of the clusterer (``rec``, %)."""
+def _joint_note(who: str, row: dict[str, Any], rec: float, n_novel: float) -> str:
+    """What the joint ceiling at n = 5 says of the target and of the run from real clusters
+    (``rec``, %; ``n_novel``, novel objects per stream)."""
     joint = 100 * row["joint_recognition"]["mean"]
     if joint < TARGET:
-        verdict = f"below the {TARGET} % target: no clusterer reaches it with these classes"
+        verdict = f"below the {TARGET} % target even from perfect clusters"
     else:
         verdict = (f"{joint - TARGET:.1f} points above the {TARGET} % target: reaching it takes "
                    "clusters about as good as perfect ones")
+    if rec <= joint:
+        real = f"the promotion from real clusters is {joint - rec:.1f} points below it"
+    else:
+        real = (f"the promotion from real clusters scores {rec:.1f} %, above it, because it scores "
+                "only the objects whose clusters reached n "
+                f"({row['promoted_objects']['mean']:.1f} of {n_novel:.0f} novel objects on average): "
+                "those that cluster well. The ceiling scores every novel object")
     return (f"The joint-ceiling column promotes every novel object from exactly its first n stream "
             f"samples in the one stream, so the classes promoted so far compete for the later "
             f"samples, as they do in the run. At n = 5, {who} then recognise {joint:.1f} % of "
-            f"them, {verdict}; the promotion from real clusters is {joint - rec:.1f} points below it.")
+            f"them, {verdict}; {real}.")
 
 
 def figure(result: dict[str, Any], path: str) -> None:
