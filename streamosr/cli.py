@@ -276,8 +276,11 @@ def damage_account(exc: DamagedInput, built: Any, also: Sequence[str] = ()) -> D
     msg = f"{exc}; {outputs_account(paths)}, all that was computed from the readable input"
     if keep and paths:
         msg += f" ({keep} keeps it as the finished output)"
+    if exc.hint:
+        msg += f"; {exc.hint}"
     out = DamagedInput(msg)
     out.report = exc.report or str(exc)  # the damage alone (a dataset's task reports that)
+    out.hint = exc.hint
     return out
 
 

@@ -58,10 +58,12 @@ class DataError(UserError):
 class DamagedInput(DataError):
     """A source met damaged input (its ``on_damage`` is ``"error"``) after emitting everything
     readable: what was computed from it is flushed, and the sinks keep their ``.partial`` files.
-    A command adds what it wrote and how to keep it (``on_damage = "warn"``); ``report`` is the
+    A command adds what it wrote and how to keep it (``on_damage = "warn"``), then ``hint`` (the
+    source's own way to mend the input, if any: ``convert --repair`` for a bag); ``report`` is the
     damage alone, without that account (what a dataset's per-input task reports)."""
 
     report: str = ""
+    hint: str = ""
 
 
 class NotFittedError(ValueError, AttributeError):

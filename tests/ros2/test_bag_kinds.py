@@ -257,6 +257,9 @@ def test_a_damaged_db3_replays_what_comes_before_the_damage(every, tmp_path, cap
     assert main(["estimate", str(bad), "--out", str(tmp_path / "f.csv")]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("streamosr: error: damaged bag input (everything readable was replayed): ") and "\n" not in err
+    # and how to mend it, naming the bag
+    assert err.endswith(f"; `streamosr convert --repair {bad} OUT` rewrites it as a finished bag from every "
+                        "complete message")
     rows = read_csv(tmp_path / "f.csv.partial")  # as for a damaged MCAP file: the rows before the damage
     assert rows[0]["object"] == "sponge" and rows[0]["valid"] == "True"
     cut = tmp_path / "cut.db3"

@@ -58,7 +58,7 @@ from streamosr.io.rosbag.cdr import MessageBatch, gather
 from streamosr.io.rosbag.db3 import read_sqlite3
 from streamosr.io.rosbag.meta import BagInfo, is_bag, resolve
 from streamosr.io.rosbag.ros1 import read_ros1
-from streamosr.io.rosbag.unfinished import describe_end
+from streamosr.io.rosbag.unfinished import describe_end, repair_hint
 from streamosr.message import Message
 from streamosr.operator import Param, Source
 from streamosr.records import ChannelInfo
@@ -325,7 +325,9 @@ class RosbagSource(Source):
         if not self._bags:
             self.open()
         buf: list[Message] = []
+        damaged_bags: list[str] = []  # the bags to name in the repair hint
         for bag in self._bags:
+            before = len(self._damage)
             for path in bag.files:
                 for b in (self._file_batches(path) if bag.storage == "mcap" else self._other_batches(bag.storage, path)):
                     lt = int(b.log_time[-1])
@@ -339,10 +341,14 @@ class RosbagSource(Source):
                     if len(buf) >= self.chunk:
                         yield buf
                         buf = []
+            if len(self._damage) > before:
+                damaged_bags.append(bag.path)
         if buf:
             yield buf
         if self._damage and self.on_damage == "error":
-            raise DamagedInput(self.damage_report())
+            exc = DamagedInput(self.damage_report())
+            exc.hint = repair_hint(damaged_bags)
+            raise exc
 
     def damage_report(self) -> str:
         """One line naming every unfinished or damaged file (empty when the bags were intact)."""

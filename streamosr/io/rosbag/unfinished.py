@@ -43,7 +43,7 @@ from streamosr.io.mcap.records import (
     split_chunk,
 )
 
-__all__ = ["McapScan", "describe_end", "reindex_hint", "scan_mcap"]
+__all__ = ["McapScan", "describe_end", "reindex_hint", "repair_hint", "scan_mcap"]
 
 
 @dataclass
@@ -84,6 +84,24 @@ def describe_end(path: str, end: int, size: int, messages: int, last_log_time: i
     last = f", the last at log time {last_log_time} ns" if messages else ""
     return (f"{path}: unfinished bag file ({missing}): the last complete "
             f"record ends at byte {end} of {size}{why}; {messages} complete messages read{last}")
+
+
+def repair_hint(bags: list[str]) -> str:
+    """How to mend unfinished or damaged bags so that ROS tools open them again (what a command
+    adds to the error of a damaged bag input); empty for none.
+
+    >>> repair_hint(["run1"])
+    '`streamosr convert --repair run1 OUT` rewrites it as a finished bag from every complete message'
+    >>> repair_hint(["a", "b"])[:60]
+    '`streamosr convert --repair BAG OUT` rewrites each of a, b a'
+    """
+    if not bags:
+        return ""
+    if len(bags) == 1:
+        return (f"`streamosr convert --repair {bags[0]} OUT` rewrites it as a finished bag from every "
+                "complete message")
+    return (f"`streamosr convert --repair BAG OUT` rewrites each of {', '.join(bags)} as a finished bag "
+            "from every complete message")
 
 
 def reindex_hint(path: str, storage: str = "mcap") -> str:
