@@ -681,9 +681,10 @@ def console() -> NoReturn:
     then the exit.
 
     Before the interpreter shuts down, what is left is frozen out of the garbage collector's
-    sight (``gc.freeze``). Its last full collection would walk every object the process made
-    (numba's alone are over a million) to free memory that the exit frees anyway: 0.3-0.4 s of
-    every command that loaded the estimators. Objects are still finalised by reference counting
+    sight (``gc.freeze``). Its last collection would take apart, cycle by cycle, what the modules
+    leave as they go (numba's typing tables and compiled code among them, some 100,000 objects)
+    to free memory that the exit frees anyway: 0.3-0.4 s of every command that loaded the
+    estimators. Objects are still finalised by reference counting
     as the modules go; what is skipped is cyclic garbage only, and the commands close their
     files themselves. (In-process callers, tests among them, call :func:`main`, which leaves the
     collector alone.)
