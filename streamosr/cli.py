@@ -684,10 +684,9 @@ def console() -> NoReturn:
     sight (``gc.freeze``). Its last collection would take apart, cycle by cycle, what the modules
     leave as they go (numba's typing tables and compiled code among them, some 100,000 objects)
     to free memory that the exit frees anyway: 0.3-0.4 s of every command that loaded the
-    estimators. Objects are still finalised by reference counting
-    as the modules go; what is skipped is cyclic garbage only, and the commands close their
-    files themselves. (In-process callers, tests among them, call :func:`main`, which leaves the
-    collector alone.)
+    estimators. Objects are still finalised by reference counting as the modules go; what is
+    skipped is cyclic garbage only, and the commands close their files themselves. (In-process
+    callers, tests among them, call :func:`main`, which leaves the collector alone.)
     """
     code = main()
     gc.freeze()
