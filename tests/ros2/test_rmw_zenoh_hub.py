@@ -64,10 +64,22 @@ def test_a_departed_robots_topics_are_unsubscribed_after_their_last_samples_and_
         assert d["subscribed_topics"] == [] and d["disappeared"] == {"arm1": 1} and hub._channels == []
 
         again = FakeRmwRobot(robots, [("/arm1/events", STRING)], domain=21)  # the same robot comes back
+        _until(lambda: hub.discovery()["subscribed_topics"] == ["/arm1/events"],
+               "the returning robot's topic to be subscribed again")
         again.wait_matched()  # a new subscriber: the publisher matches again
-        assert hub.discovery()["subscribed_topics"] == ["/arm1/events"]
-        again.put("/arm1/events", _cdr("b0"))
-        assert _payloads(q, 1) == [_cdr("b0")]
+        # zenoh tells the robot's session of the old subscriber's end and of the new one
+        # asynchronously: put until one arrives (bounded); from then on its data flows
+        got: list[bytes] = []
+        for k in range(40):
+            again.put("/arm1/events", _cdr(f"b{k}"))
+            got = _payloads(q, 1, timeout_s=0.5)
+            if got:
+                break
+        assert got and set(got) <= {_cdr(f"b{j}") for j in range(k + 1)}
+        again.put("/arm1/events", _cdr("c0"))
+        rest: list[bytes] = []
+        _until(lambda: rest.extend(_payloads(q, 1, timeout_s=0.1)) or _cdr("c0") in rest,
+               "the returning robot's next message")
         again.close()
     finally:
         hub.close()

@@ -195,6 +195,9 @@ class RmwZenohHub(ZenohHub):
             self._put_many(got, counts=n)
         for sub, _, _ in retiring:  # drained above; nothing reads it now (this is the drain thread)
             sub.undeclare()
+        if retiring:  # counted once unsubscribed: a publisher matching from now on matches a new one
+            with self._glock:
+                self.retired_topics += len(retiring)
         return n
 
     def _take_retiring(self) -> list[tuple[Any, str, str]]:
@@ -208,7 +211,6 @@ class RmwZenohHub(ZenohHub):
                 del self._retire[t], self._data_subs[t]
             retiring = [c for c in self._channels if c[2] in due]
             self._channels = [c for c in self._channels if c[2] not in due]
-            self.retired_topics += len(due)
         return retiring
 
     # -- what was discovered ------------------------------------------------------------
