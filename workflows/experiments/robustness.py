@@ -100,7 +100,7 @@ def run(X: np.ndarray, labels: np.ndarray, *, repetitions: int = 25, seed: int =
         # the finite values' mean and std (NaN, without numpy's warning, when there are none: a
         # metric no repetition could measure, e.g. an ARI with no sample clustered)
         agg.setdefault(c["features"], {})[c["method"]] = {
-            k: {m: mean_std(v)[m] for m in ("mean", "std")} for k, v in c["values"].items()}
+            k: {"mean": (ms := mean_std(v))["mean"], "std": ms["std"]} for k, v in c["values"].items()}
     return {"aggregate": agg, "per_repetition": cells,
             "setup": {"feature_sets": paths, "repetitions": repetitions,
                       "seed": seed, "methods": sorted(methods.METHODS), "quick": quick}}
